@@ -1,0 +1,96 @@
+//! The co-leader law of Theorems 1-3 (eq. 31), as fixed by fvsa-model.md.
+//!
+//! For an agent j with error e_j = q_j − C_j and R_j = q̇_j + α e_j:
+//!
+//! ```text
+//! u_a,j = −(b + α) q̇_j − b α e_j                      (attract; linear, integrated implicitly)
+//! u_r,j = ν_j R_j^⊥,   v^⊥ = (−v_y, v_x)                (regulate; integrated explicitly)
+//! ν_j   = g Σ_k s_jk / max(d_jk, d_min),   d_jk = | ‖q_j − O_k‖ − r_k |
+//! s_jk  = sign((O_k − C_j) × (q_j(t0) − C_j)),  a × b = a_x b_y − a_y b_x,  sign(0) = +1
+//! ```
+//!
+//! A learned residual Δν_j is added to ν_j: the term stays perpendicular to R_j, so it never
+//! adds to ‖R_j‖ and the Lyapunov decrease of the attract law is kept.
+
+use crate::scenario::Obstacle;
+
+/// s_jk: the side of the line (C_j, O_k) on which agent j started.
+#[inline]
+pub fn side(goal: [f64; 2], start: [f64; 2], obstacle: [f64; 2]) -> f64 {
+    let a = [obstacle[0] - goal[0], obstacle[1] - goal[1]];
+    let b = [start[0] - goal[0], start[1] - goal[1]];
+    let c = a[0] * b[1] - a[1] * b[0];
+    if c < 0.0 { -1.0 } else { 1.0 }
+}
+
+/// d = |‖q − O‖ − r|: distance to the obstacle boundary (either side).
+#[inline]
+pub fn boundary_distance(q: [f64; 2], o: &Obstacle) -> f64 {
+    ((q[0] - o.center[0]).hypot(q[1] - o.center[1]) - o.radius).abs()
+}
+
+/// ν/g = Σ_k s_k / max(d_k, d_min) for one agent at q (s: this agent's sides, one per obstacle).
+#[inline]
+pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> f64 {
+    let mut acc = 0.0;
+    for (o, &s) in obstacles.iter().zip(sides) {
+        acc += s / boundary_distance(q, o).max(d_min);
+    }
+    acc
+}
+
+/// An upper bound of |ν/g| over one control step of length `dt`, for an agent at q moving at
+/// speed `speed`: each d_k may shrink by at most `speed·dt·2` during the step.
+#[inline]
+pub fn nu_unit_bound(q: [f64; 2], speed: f64, dt: f64, obstacles: &[Obstacle], d_min: f64) -> f64 {
+    let shrink = 2.0 * speed * dt;
+    let mut acc = 0.0;
+    for o in obstacles {
+        acc += 1.0 / (boundary_distance(q, o) - shrink).max(d_min);
+    }
+    acc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn side_convention() {
+        // Goal at origin, obstacle on the +x axis. Start below the line (y<0): (O−C)×(q0−C)
+        // = (5,0)×(10,−1) = 5·(−1) − 0 = −5 → s = −1.
+        assert_eq!(side([0.0, 0.0], [10.0, -1.0], [5.0, 0.0]), -1.0);
+        assert_eq!(side([0.0, 0.0], [10.0, 1.0], [5.0, 0.0]), 1.0);
+        // exactly on the line → +1
+        assert_eq!(side([0.0, 0.0], [10.0, 0.0], [5.0, 0.0]), 1.0);
+        // no singularity when O_x = C_x
+        assert_eq!(side([0.0, 0.0], [1.0, 10.0], [0.0, 5.0]), -1.0);
+    }
+
+    #[test]
+    fn nu_turns_the_agent_away_from_the_obstacle() {
+        // Agent at rest below the goal–obstacle line: R = q̇ + α e = α e points from the goal
+        // to the agent. u_r = ν R^⊥ must push it further below the line (negative y).
+        let goal = [0.0, 0.0];
+        let start = [10.0, -0.5];
+        let o = Obstacle {
+            center: [5.0, 0.0],
+            radius: 1.0,
+        };
+        let s = side(goal, start, o.center);
+        let nu = nu_unit(start, &[o], &[s], 1e-3);
+        let r = [start[0] - goal[0], start[1] - goal[1]]; // R = α e at rest
+        let ur = [-nu * r[1], nu * r[0]];
+        assert!(ur[1] < 0.0, "u_r = {ur:?} should point away (−y)");
+    }
+
+    #[test]
+    fn nu_bounded_at_the_boundary() {
+        let o = Obstacle {
+            center: [0.0, 0.0],
+            radius: 1.0,
+        };
+        let v = nu_unit([1.0, 0.0], &[o], &[1.0], 0.01);
+        assert_eq!(v, 100.0);
+    }
+}

@@ -1,0 +1,99 @@
+//! Whole-episode simulation of the analytic closed loop (zero residual).
+
+use crate::dynamics::{Integrator, Model, Residual, State};
+use crate::error::{Error, Result};
+use crate::metrics::{Accumulator, Metrics};
+use crate::scenario::Scenario;
+
+/// A sampled trajectory: `positions[k*n*2 + i*2 + a]` at t_k = k·dt, k = 0..=T.
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    /// Number of agents.
+    pub n: usize,
+    /// Sample times, T+1.
+    pub t: Vec<f64>,
+    /// (T+1) × n × 2.
+    pub positions: Vec<f64>,
+    /// (T+1) × n × 2.
+    pub velocities: Vec<f64>,
+    /// Total control u_i at each sample, (T+1) × n × 2.
+    pub controls: Vec<f64>,
+    /// C_i, n × 2.
+    pub goals: Vec<f64>,
+    /// Sorted co-leader indices.
+    pub coleaders: Vec<usize>,
+    /// The metrics.
+    pub metrics: Metrics,
+    /// Integrator substeps taken.
+    pub substeps: u64,
+}
+
+fn push_state(s: &State, pos: &mut Vec<f64>, vel: &mut Vec<f64>) {
+    for i in 0..s.x[0].len() {
+        pos.extend_from_slice(&[s.x[0][i], s.x[1][i]]);
+        vel.extend_from_slice(&[s.v[0][i], s.v[1][i]]);
+    }
+}
+
+/// Simulate a scenario with the analytic law. `duration`, `dt` override the scenario's.
+pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Result<Rollout> {
+    let mut scn = scn.clone();
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Error::value("duration", format!("must be finite and > 0, got {d}")));
+        }
+        scn.sim.duration = d;
+    }
+    if let Some(h) = dt {
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Error::value("dt", format!("must be finite and > 0, got {h}")));
+        }
+        scn.sim.dt = h;
+    }
+    if scn.sim.dt > scn.sim.duration {
+        return Err(Error::value(
+            "dt",
+            format!("must not exceed the duration ({}), got {}", scn.sim.duration, scn.sim.dt),
+        ));
+    }
+    let model = Model::new(&scn);
+    let mut state = Model::initial_state(&scn);
+    let mut integ = Integrator::new(model.n);
+    let res = Residual::zeros(model.n);
+    let mut acc = Accumulator::new(&model, scn.sim.contact_distance);
+    let steps = scn.steps();
+    let n = model.n;
+    let cap = (steps + 1) * n * 2;
+    let (mut pos, mut vel, mut ctl) = (
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+    );
+    let mut t = Vec::with_capacity(steps + 1);
+    let mut u = vec![0.0; 2 * n];
+    let mut ws = [vec![0.0; n], vec![0.0; n]];
+    let dt = scn.sim.dt;
+    for k in 0..=steps {
+        if k > 0 {
+            integ.step(&model, &mut state, &res, dt)?;
+            state.t = k as f64 * dt;
+        }
+        model.controls(&state, &res, &mut u, &mut ws);
+        let u2 = u.iter().map(|z| z * z).sum();
+        acc.observe(&model, &state, u2);
+        t.push(state.t);
+        push_state(&state, &mut pos, &mut vel);
+        ctl.extend_from_slice(&u);
+    }
+    Ok(Rollout {
+        n,
+        t,
+        positions: pos,
+        velocities: vel,
+        controls: ctl,
+        goals: (0..n).flat_map(|i| [model.goal[0][i], model.goal[1][i]]).collect(),
+        coleaders: model.coleaders.clone(),
+        metrics: acc.finish(),
+        substeps: integ.total_substeps,
+    })
+}
