@@ -1,0 +1,280 @@
+"""Scenarios and analytic rollouts: a thin layer over the Rust engine (``fvsa_env._core``).
+
+A scenario is what a user writes in a TOML or JSON file (see the README for every key,
+its units and its default). :class:`Scenario` validates it in Rust: bad input raises a
+``ValueError`` (or ``TypeError`` for a wrong type) whose message names the key and the
+value. :func:`simulate` integrates the closed loop of fvsa-model.md with the analytic law:
+
+    m_i q̈_i = u_f,i + [co-leader] (−(b+α) q̇_i − bα e_i) + [avoids] ν_i R_i^⊥,
+    ν_i = g Σ_k s_ik / max(d_ik, d_min),  R_i = q̇_i + α e_i,  e_i = q_i − C_i.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _core
+
+__all__ = ["Scenario", "Rollout", "simulate"]
+
+
+def _plain(obj: Any) -> Any:
+    """Turn numpy arrays and scalars (and tuples) into plain Python lists and numbers."""
+    if isinstance(obj, Mapping):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def _merge(base: dict, over: Mapping) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _format_of(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix == ".toml":
+        return "toml"
+    if suffix == ".json":
+        return "json"
+    raise ValueError(f"scenario file {str(path)!r}: unknown format {suffix!r} (use .toml or .json)")
+
+
+class Scenario:
+    """A validated scenario (immutable; ``replace`` returns a modified copy).
+
+    Build one with :meth:`load`, :meth:`from_dict` or :meth:`random`. ``to_dict()`` returns
+    every key with the defaults filled in; ``from_dict(s.to_dict()) == s`` and
+    ``Scenario.load(p) == s`` after ``s.save(p)``, for TOML and JSON alike.
+    """
+
+    __slots__ = ("_core",)
+
+    def __init__(self, core: _core.CoreScenario) -> None:
+        if not isinstance(core, _core.CoreScenario):
+            raise TypeError("use Scenario.from_dict, Scenario.load or Scenario.random")
+        self._core = core
+
+    # -- construction -------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Scenario:
+        """Validate a dict with the keys of a scenario file."""
+        if not isinstance(d, Mapping):
+            raise TypeError(f"scenario: expected a dict, got {type(d).__name__}")
+        return cls(_core.CoreScenario.from_dict(_plain(d)))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Scenario:
+        """Read a ``.toml`` or ``.json`` scenario file."""
+        p = Path(path)
+        text = p.read_text(encoding="utf-8")
+        try:
+            return cls(_core.CoreScenario.from_text(text, _format_of(p)))
+        except (ValueError, TypeError) as e:
+            raise type(e)(f"{p}: {e}") from None
+
+    @classmethod
+    def from_text(cls, text: str, fmt: str = "toml") -> Scenario:
+        """Parse TOML or JSON text."""
+        return cls(_core.CoreScenario.from_text(text, fmt))
+
+    @classmethod
+    def random(
+        cls,
+        seed: int,
+        formation: str | Any = "pentagon",
+        field: str = "sparse",
+        n_agents: int | None = None,
+        **overrides: Any,
+    ) -> Scenario:
+        """A random episode: a formation preset and an obstacle field drawn from ``seed``.
+
+        ``overrides`` are sections merged into the drawn scenario, e.g.
+        ``controller={"nu_gain": 10.0}``. Same seed, same scenario, on every platform.
+        """
+        from .presets import random_scenario
+
+        return random_scenario(seed, formation=formation, field=field, n_agents=n_agents, **overrides)
+
+    # -- export -------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Every key, defaults filled in (a fresh dict each call)."""
+        return self._core.to_dict()
+
+    def to_text(self, fmt: str = "toml") -> str:
+        """TOML or JSON text."""
+        return self._core.to_text(fmt)
+
+    def save(self, path: str | Path) -> None:
+        """Write a ``.toml`` or ``.json`` file (format from the suffix)."""
+        p = Path(path)
+        p.write_text(self._core.to_text(_format_of(p)), encoding="utf-8")
+
+    def replace(self, **sections: Any) -> Scenario:
+        """A copy with sections deep-merged, e.g. ``s.replace(controller={"nu_gain": 10})``."""
+        return Scenario.from_dict(_merge(self.to_dict(), _plain(sections)))
+
+    # -- derived ------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return self._core.n
+
+    @property
+    def coleaders(self) -> np.ndarray:
+        """Sorted co-leader indices."""
+        return np.asarray(self._core.coleaders, dtype=np.int64)
+
+    @property
+    def goals(self) -> np.ndarray:
+        """C_i = shape_i − mean(shape) + goal, (n, 2)."""
+        return np.asarray(self._core.goals, dtype=np.float64)
+
+    @property
+    def start_positions(self) -> np.ndarray:
+        """q_i(0), (n, 2)."""
+        return np.asarray(self._core.start_positions, dtype=np.float64)
+
+    @property
+    def shape(self) -> np.ndarray:
+        """Desired configuration, (n, 2)."""
+        return np.asarray(self.to_dict()["formation"]["shape"], dtype=np.float64)
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """(k, 3): centre x, centre y, radius."""
+        obs = self.to_dict()["obstacles"]
+        return np.asarray([[*o["center"], o["radius"]] for o in obs], dtype=np.float64).reshape(
+            -1, 3
+        )
+
+    @property
+    def chain_orders(self) -> tuple[np.ndarray, np.ndarray]:
+        """(σ_X, σ_Y): agent indices in chain order on each axis."""
+        x, y = self._core.chain_orders
+        return np.asarray(x, dtype=np.int64), np.asarray(y, dtype=np.int64)
+
+    @property
+    def dt(self) -> float:
+        """Control / sampling step (s)."""
+        return float(self.to_dict()["sim"]["dt"])
+
+    @property
+    def duration(self) -> float:
+        """Episode duration (s)."""
+        return float(self.to_dict()["sim"]["duration"])
+
+    # -- protocol -----------------------------------------------------------------------
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self._core == other._core
+
+    def __hash__(self) -> int:
+        return hash(self._core.to_text("json"))
+
+    def __repr__(self) -> str:
+        d = self.to_dict()
+        name = d.get("name", "")
+        return (
+            f"Scenario({name + ', ' if name else ''}n={self.n}, "
+            f"obstacles={len(d['obstacles'])}, duration={d['sim']['duration']})"
+        )
+
+    def __reduce__(self):
+        return (Scenario.from_text, (self._core.to_text("json"), "json"))
+
+
+@dataclass
+class Rollout:
+    """A sampled trajectory of the analytic closed loop.
+
+    Attributes: ``t`` (T+1,), ``positions``, ``velocities``, ``controls`` (T+1, n, 2) at
+    t = 0, dt, …, T·dt; ``goals`` (n, 2); ``coleaders`` (indices); ``metrics`` (dict, see
+    the README's metrics table); ``scenario``.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    controls: np.ndarray
+    goals: np.ndarray
+    coleaders: np.ndarray
+    metrics: dict[str, Any]
+    scenario: Scenario
+    substeps: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def save(self, path: str | Path) -> None:
+        """Write an ``.npz`` with the arrays, the metrics (JSON) and the scenario (JSON)."""
+        np.savez_compressed(
+            path,
+            t=self.t,
+            positions=self.positions,
+            velocities=self.velocities,
+            controls=self.controls,
+            goals=self.goals,
+            coleaders=self.coleaders,
+            metrics=np.array(json.dumps(self.metrics)),
+            scenario=np.array(self.scenario.to_text("json")),
+        )
+
+
+def simulate(
+    scenario: Scenario | Mapping[str, Any] | str | Path,
+    duration: float | None = None,
+    dt: float | None = None,
+) -> Rollout:
+    """Simulate a scenario with the analytic law (zero residual).
+
+    ``scenario`` is a :class:`Scenario`, a dict, or a path to a scenario file.
+    ``duration`` and ``dt`` override the scenario's ``[sim]`` values.
+    """
+    if isinstance(scenario, (str, Path)):
+        scenario = Scenario.load(scenario)
+    elif isinstance(scenario, Mapping):
+        scenario = Scenario.from_dict(scenario)
+    elif not isinstance(scenario, Scenario):
+        raise TypeError(
+            f"scenario: expected a Scenario, dict or path, got {type(scenario).__name__}"
+        )
+    for key, val in (("duration", duration), ("dt", dt)):
+        if val is not None and not isinstance(val, (int, float, np.floating, np.integer)):
+            raise TypeError(f"{key}: expected a number, got {val!r}")
+    r = _core.simulate(
+        scenario._core,
+        None if duration is None else float(duration),
+        None if dt is None else float(dt),
+    )
+    return Rollout(
+        t=r["t"],
+        positions=r["positions"],
+        velocities=r["velocities"],
+        controls=r["controls"],
+        goals=r["goals"],
+        coleaders=r["coleaders"],
+        metrics=r["metrics"],
+        scenario=scenario,
+        substeps=int(r["substeps"]),
+    )

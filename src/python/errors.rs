@@ -1,0 +1,29 @@
+//! The one mapping from the core's [`Error`] to Python exceptions. Exhaustive on purpose:
+//! a new variant does not compile until it is mapped here.
+
+use crate::error::Error;
+use pyo3::PyErr;
+use pyo3::exceptions::{PyTypeError, PyValueError};
+
+/// Convert a core error into the Python exception that names the key and the value.
+pub fn to_py(e: Error) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        Error::Type { .. } => PyTypeError::new_err(msg),
+        Error::Value { .. } | Error::UnknownKey { .. } | Error::MissingKey { .. } | Error::Parse { .. } => {
+            PyValueError::new_err(msg)
+        }
+    }
+}
+
+/// `?`-friendly extension.
+pub trait IntoPy<T> {
+    /// Map the error.
+    fn py(self) -> pyo3::PyResult<T>;
+}
+
+impl<T> IntoPy<T> for Result<T, Error> {
+    fn py(self) -> pyo3::PyResult<T> {
+        self.map_err(to_py)
+    }
+}

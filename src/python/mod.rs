@@ -1,0 +1,163 @@
+//! The Python binding layer: the only code that knows PyO3. Exposed as `fvsa_env._core`.
+
+mod convert;
+mod errors;
+
+use crate::scenario::Scenario;
+use crate::sim;
+use crate::value::Value;
+use errors::IntoPy;
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A validated scenario (immutable). Build it with `from_dict` or `from_text`.
+#[pyclass(name = "CoreScenario", module = "fvsa_env._core", frozen)]
+#[derive(Clone)]
+pub struct PyScenario {
+    pub(crate) inner: Scenario,
+}
+
+#[pymethods]
+impl PyScenario {
+    /// Validate a dict with the scenario keys.
+    #[staticmethod]
+    fn from_dict(d: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let v = convert::to_value(d, "").py()?;
+        Ok(PyScenario {
+            inner: Scenario::from_value(&v).py()?,
+        })
+    }
+
+    /// Parse and validate TOML (`fmt="toml"`) or JSON (`fmt="json"`) text.
+    #[staticmethod]
+    fn from_text(text: &str, fmt: &str) -> PyResult<Self> {
+        let inner = match fmt {
+            "toml" => Scenario::from_toml_str(text),
+            "json" => Scenario::from_json_str(text),
+            other => Err(crate::Error::value("format", format!("must be \"toml\" or \"json\", got {other:?}"))),
+        }
+        .py()?;
+        Ok(PyScenario { inner })
+    }
+
+    /// The canonical dict (every key, defaults filled in).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        convert::to_py(py, &self.inner.to_value())
+    }
+
+    /// TOML or JSON text.
+    fn to_text(&self, fmt: &str) -> PyResult<String> {
+        let v: Value = self.inner.to_value();
+        match fmt {
+            "toml" => Ok(v.to_toml_string()),
+            "json" => Ok(v.to_json_string()),
+            other => Err(errors::to_py(crate::Error::value(
+                "format",
+                format!("must be \"toml\" or \"json\", got {other:?}"),
+            ))),
+        }
+    }
+
+    /// Number of agents.
+    #[getter]
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+
+    /// Co-leader indices (resolved).
+    #[getter]
+    fn coleaders(&self) -> Vec<usize> {
+        crate::formation::coleaders(&self.inner.shape, &self.inner.coleaders)
+    }
+
+    /// C_i, list of [x, y].
+    #[getter]
+    fn goals(&self) -> Vec<[f64; 2]> {
+        self.inner.goals()
+    }
+
+    /// q_i(0), list of [x, y].
+    #[getter]
+    fn start_positions(&self) -> Vec<[f64; 2]> {
+        self.inner.start_positions()
+    }
+
+    /// Chain orders (σ_X, σ_Y).
+    #[getter]
+    fn chain_orders(&self) -> (Vec<usize>, Vec<usize>) {
+        let s = &self.inner;
+        (
+            crate::formation::Chain::new(&s.shape, 0, &s.stiffness, &s.damping).order,
+            crate::formation::Chain::new(&s.shape, 1, &s.stiffness, &s.damping).order,
+        )
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner == other.inner
+    }
+
+    fn __getnewargs__(&self) -> PyResult<(String,)> {
+        Ok((self.inner.to_value().to_json_string(),))
+    }
+
+    #[new]
+    fn new(json: &str) -> PyResult<Self> {
+        Self::from_text(json, "json")
+    }
+}
+
+fn metrics_dict<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("final_goal_error", m.final_goal_error)?;
+    d.set_item("min_pair_distance", m.min_pair_distance)?;
+    d.set_item("min_obstacle_clearance", m.min_obstacle_clearance)?;
+    d.set_item("min_clearance_coleaders", m.min_clearance_coleaders)?;
+    d.set_item("min_clearance_interior", m.min_clearance_interior)?;
+    d.set_item("formation_error", m.formation_error)?;
+    d.set_item("time_to_converge", m.time_to_converge)?;
+    d.set_item("control_effort", m.control_effort)?;
+    d.set_item("obstacle_contacts", m.obstacle_contacts)?;
+    d.set_item("obstacle_contacts_coleaders", m.obstacle_contacts_coleaders)?;
+    d.set_item("obstacle_contacts_interior", m.obstacle_contacts_interior)?;
+    d.set_item("agent_contacts", m.agent_contacts)?;
+    d.set_item("path_length", m.path_length)?;
+    d.set_item("duration", m.duration)?;
+    Ok(d)
+}
+
+/// Simulate the analytic closed loop. Returns a dict of numpy arrays and the metrics.
+#[pyfunction]
+#[pyo3(signature = (scenario, duration=None, dt=None))]
+fn simulate<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    duration: Option<f64>,
+    dt: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let scn = scenario.inner.clone();
+    let r = py.detach(move || sim::simulate(&scn, duration, dt)).py()?;
+    let n = r.n;
+    let t1 = r.t.len();
+    let d = PyDict::new(py);
+    d.set_item("t", r.t.into_pyarray(py))?;
+    let shape3 = [t1, n, 2];
+    d.set_item("positions", r.positions.into_pyarray(py).reshape(shape3)?)?;
+    d.set_item("velocities", r.velocities.into_pyarray(py).reshape(shape3)?)?;
+    d.set_item("controls", r.controls.into_pyarray(py).reshape(shape3)?)?;
+    d.set_item("goals", r.goals.into_pyarray(py).reshape([n, 2])?)?;
+    let co: Bound<'py, PyArray1<i64>> = r.coleaders.iter().map(|&i| i as i64).collect::<Vec<_>>().into_pyarray(py);
+    d.set_item("coleaders", co)?;
+    d.set_item("metrics", metrics_dict(py, &r.metrics)?)?;
+    d.set_item("substeps", r.substeps)?;
+    Ok(d)
+}
+
+/// The extension module `fvsa_env._core`.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScenario>()?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
