@@ -14,6 +14,7 @@
 pub mod control;
 pub mod dynamics;
 pub mod error;
+pub mod field;
 pub mod formation;
 pub mod metrics;
 pub mod scenario;
