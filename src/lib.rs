@@ -11,8 +11,10 @@
 //! feature.
 #![warn(missing_docs)]
 
+pub mod batch;
 pub mod control;
 pub mod dynamics;
+pub mod env;
 pub mod error;
 pub mod field;
 pub mod formation;

@@ -1,0 +1,286 @@
+"""Tests for fvsa_env/render.py (loaded by file path: no compiled extension needed)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+RENDER_PY = Path(__file__).resolve().parents[1] / "fvsa_env" / "render.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("_fvsa_render_under_test", RENDER_PY)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+rd = _load()
+BG = np.array(rd.COLORS["background"], dtype=np.uint8)
+VIEW = (-5.0, 5.0, -5.0, 5.0)
+
+
+def _pixel(r, img, xy, view=VIEW):
+    u, v = r.world_to_pixel(np.asarray(xy, dtype=float), view)
+    return img[int(np.floor(v)), int(np.floor(u))]
+
+
+def _scene(n=12, seed=0):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-3, 3, size=(n, 2))
+    goals = pos + 0.5
+    obstacles = [(0.0, 4.0, 0.6), (-4.0, -4.0, 0.5)]
+    x_order = np.argsort(pos[:, 0])
+    y_order = np.argsort(pos[:, 1])
+    trails = pos[None] + np.linspace(-0.5, 0.0, 6)[:, None, None]
+    return pos, goals, obstacles, [0, 3], x_order, y_order, trails
+
+
+def test_dtype_shape_and_fresh_array():
+    r = rd.Renderer(width=320, height=200)
+    img = r.draw(*_scene())
+    assert img.dtype == np.uint8 and img.shape == (200, 320, 3)
+    img2 = r.draw(*_scene())
+    assert img2 is not img and not np.shares_memory(img, img2)
+    img[:] = 0  # mutating a frame must not corrupt the cached background
+    assert np.array_equal(r.draw(*_scene()), img2)
+
+
+def test_agent_colours_at_projected_positions():
+    r = rd.Renderer()
+    pos = np.array([[1.0, 2.0], [-2.0, -1.5], [3.0, -3.0]])
+    img = r.draw(pos, coleaders=[0, 2], view=VIEW)
+    co = np.array(rd.COLORS["coleader"])
+    ag = np.array(rd.COLORS["agent"])
+    assert np.array_equal(_pixel(r, img, pos[0]), co)
+    assert np.array_equal(_pixel(r, img, pos[2]), co)
+    assert np.array_equal(_pixel(r, img, pos[1]), ag)
+    # boolean mask form
+    img_m = r.draw(pos, coleaders=np.array([True, False, True]), view=VIEW)
+    assert np.array_equal(img, img_m)
+
+
+def test_y_axis_up_and_x_right():
+    r = rd.Renderer()
+    uv = r.world_to_pixel(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]), VIEW)
+    assert uv[1, 1] < uv[0, 1]  # larger y -> smaller row
+    assert uv[2, 0] > uv[0, 0]  # larger x -> larger column
+    # the view's corners map to the image's corners
+    corners = r.world_to_pixel(np.array([[-5.0, -5.0], [5.0, 5.0]]), VIEW)
+    assert np.allclose(corners, [[0, 480], [480, 0]])
+
+
+def test_obstacle_centre_grey_with_dark_outline():
+    r = rd.Renderer()
+    img = r.draw(np.zeros((0, 2)), obstacles=[(1.0, -1.0, 1.5)], view=VIEW)
+    assert np.array_equal(_pixel(r, img, (1.0, -1.0)), rd.COLORS["obstacle"])
+    # just inside the rim is the outline colour
+    edge = _pixel(r, img, (1.0 + 1.5 - 0.01, -1.0))
+    assert np.array_equal(edge, rd.COLORS["obstacle_edge"])
+    # outside is background
+    assert np.array_equal(_pixel(r, img, (1.0 + 1.8, -1.0)), BG)
+    # scenario-style dict obstacles give the same picture
+    img_d = r.draw(np.zeros((0, 2)), obstacles=[{"center": [1.0, -1.0], "radius": 1.5}], view=VIEW)
+    assert np.array_equal(img, img_d)
+
+
+def test_goal_is_hollow_square():
+    r = rd.Renderer(grid=False)
+    img = r.draw(np.zeros((0, 2)), goals=[[0.0, 0.0]], view=VIEW)
+    assert np.array_equal(_pixel(r, img, (0.0, 0.0)), BG)
+    goal = np.array(rd.COLORS["goal"])
+    assert (img == goal).all(axis=2).sum() > 8
+
+
+def test_chains_coloured_between_consecutive_agents():
+    r = rd.Renderer(grid=False)
+    pos = np.array([[-3.0, 0.0], [3.0, 0.0], [3.0, 3.0]])
+    img = r.draw(pos, x_order=[0, 1], y_order=[1, 2], view=VIEW)
+    assert np.array_equal(_pixel(r, img, (0.0, 0.0)), rd.COLORS["x_chain"])
+    assert np.array_equal(_pixel(r, img, (3.0, 1.5)), rd.COLORS["y_chain"])
+    # nothing between agents that are not consecutive in a chain
+    assert np.array_equal(_pixel(r, img, (0.0, 1.5)), BG)
+
+
+def test_diagonal_line_has_no_gaps():
+    img = np.zeros((100, 100, 3), dtype=np.uint8)
+    rd.draw_segments(img, np.array([[5.3, 7.1]]), np.array([[93.7, 61.2]]), 1.0, (255, 0, 0))
+    cols = np.flatnonzero((img[..., 0] == 255).any(axis=0))
+    assert cols.min() <= 6 and cols.max() >= 92
+    assert np.all(np.diff(cols) == 1)
+
+
+def test_trails_are_faint():
+    r = rd.Renderer(grid=False)
+    pos = np.array([[2.0, 0.0]])
+    trails = np.array([[[-2.0, 0.0]], [[0.0, 0.0]], [[2.0, 0.0]]])
+    img = r.draw(pos, trails=trails, view=VIEW)
+    px = _pixel(r, img, (-1.0, 0.0)).astype(int)
+    assert not np.array_equal(px, BG)
+    trail = np.array(rd.COLORS["trail"])
+    assert np.all(px >= np.minimum(trail, BG)) and np.all(px <= np.maximum(trail, BG))
+    assert not np.array_equal(px, trail)  # blended, not opaque
+    # a list of (n, 2) arrays is accepted
+    assert np.array_equal(img, r.draw(pos, trails=list(trails), view=VIEW))
+
+
+def test_outside_view_nonfinite_and_huge_do_not_crash():
+    r = rd.Renderer(width=64, height=48)
+    far = np.array([[100.0, 100.0], [-1e30, 5.0], [np.nan, 0.0], [np.inf, -np.inf], [1e12, -1e12]])
+    img = r.draw(
+        far,
+        goals=far,
+        obstacles=[(50.0, 50.0, 1.0), (1e20, 0.0, 1.0), (np.nan, 0.0, 1.0)],
+        coleaders=[0, 1],
+        x_order=[0, 1, 2, 3, 4],
+        y_order=[4, 3, 2, 1, 0],
+        trails=np.stack([far, far * 2.0]),
+        view=VIEW,
+    )
+    assert img.shape == (48, 64, 3)
+    # segment from a NaN agent is skipped; the -1e30 -> (100, 100) chain link crosses
+    # the view, and may be drawn, but nothing else is
+    r2 = rd.Renderer(width=64, height=48, grid=False)
+    only_far = r2.draw(far[[0, 4]], goals=far[[0, 4]], obstacles=[(50.0, 50.0, 1.0)], view=VIEW)
+    assert (only_far == BG).all()
+    # a huge obstacle containing the whole view fills it
+    full = r2.draw(np.zeros((0, 2)), obstacles=[(0.0, 0.0, 1e9)], view=VIEW)
+    assert (full == np.array(rd.COLORS["obstacle"], dtype=np.uint8)).all()
+
+
+def test_partially_visible_shapes_do_not_wrap_around():
+    # An agent straddling the right edge must not leak onto the left edge (flat-index
+    # wrap), nor one straddling the bottom edge onto the top.
+    r = rd.Renderer(width=100, height=100, grid=False, agent_radius_px=6)
+    view = (0.0, 10.0, 0.0, 10.0)
+    img = r.draw(np.array([[10.0, 5.0], [5.0, 0.0]]), view=view)
+    assert (img[:, :8] == BG).all()
+    assert (img[:8, :] == BG).all()
+    assert not (img[:, -6:] == BG).all()
+    assert not (img[-6:, :] == BG).all()
+    seg = np.zeros((20, 20, 3), dtype=np.uint8)
+    rd.draw_segments(seg, np.array([[19.5, 2.0]]), np.array([[40.0, 2.0]]), 3.0, (9, 9, 9))
+    assert (seg[:, :10] == 0).all() and (seg[:, 18:] == 9).any()
+
+
+def test_deterministic():
+    a = rd.Renderer().draw(*_scene(seed=4))
+    b = rd.Renderer().draw(*_scene(seed=4))
+    assert np.array_equal(a, b)
+
+
+def test_fit_view_contains_everything_and_is_square():
+    pos, goals, obstacles, *_, trails = _scene()
+    xmin, xmax, ymin, ymax = rd.fit_view(pos, goals, obstacles, trails)
+    assert xmax - xmin == pytest.approx(ymax - ymin)
+    pts = np.concatenate([pos, goals, trails.reshape(-1, 2)])
+    assert np.all((pts[:, 0] > xmin) & (pts[:, 0] < xmax))
+    assert np.all((pts[:, 1] > ymin) & (pts[:, 1] < ymax))
+    for cx, cy, rad in obstacles:
+        assert xmin < cx - rad and cx + rad < xmax and ymin < cy - rad and cy + rad < ymax
+    # one agent: min_size keeps a sensible zoom; nothing at all: centred on origin
+    v1 = rd.fit_view(np.array([[3.0, 4.0]]))
+    assert v1[1] - v1[0] >= 1.0 and v1[0] < 3.0 < v1[1]
+    v0 = rd.fit_view()
+    assert v0[0] < 0 < v0[1] and v0[2] < 0 < v0[3]
+    # renderer method matches the image aspect ratio
+    w = rd.Renderer(width=400, height=200).fit_view(pos)
+    assert (w[1] - w[0]) / (w[3] - w[2]) == pytest.approx(2.0)
+
+
+def test_default_view_shows_all_agents():
+    r = rd.Renderer()
+    pos = np.array([[100.0, 100.0], [130.0, 90.0]])
+    img = r.draw(pos, coleaders=[0, 1])
+    co = np.array(rd.COLORS["coleader"])
+    view = r.fit_view(pos)
+    for p in pos:
+        assert np.array_equal(_pixel(r, img, p, view), co)
+
+
+def test_agent_radius_in_world_units():
+    r = rd.Renderer(grid=False, agent_radius=0.5)
+    img = r.draw(np.array([[0.0, 0.0]]), view=VIEW)
+    painted = (img != BG).any(axis=2).sum()
+    expected = np.pi * (0.5 * 48) ** 2  # 48 px per world unit
+    assert painted == pytest.approx(expected, rel=0.05)
+
+
+def test_bad_inputs_raise():
+    r = rd.Renderer()
+    pos = np.zeros((3, 2))
+    with pytest.raises(ValueError):
+        r.draw(pos, x_order=[0, 5], view=VIEW)
+    with pytest.raises(ValueError):
+        r.draw(pos, view=(1.0, 1.0, 0.0, 1.0))
+    with pytest.raises(ValueError):
+        r.draw(pos, trails=np.zeros((2, 3, 3)), view=VIEW)
+    with pytest.raises(KeyError):
+        rd.Renderer(colors={"nope": (0, 0, 0)})
+
+
+def _run(code: str, **env):
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, **env},
+    )
+
+
+def test_import_does_not_import_matplotlib():
+    res = _run(
+        f"""
+        import importlib.util, sys
+        spec = importlib.util.spec_from_file_location("r", {str(RENDER_PY)!r})
+        m = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(m)
+        m.Renderer().draw([[0.0, 0.0]])
+        m.HumanWindow()
+        assert "matplotlib" not in sys.modules, "matplotlib imported eagerly"
+        print("ok")
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    assert "ok" in res.stdout
+
+
+def test_human_window_smoke_headless():
+    pytest.importorskip("matplotlib")
+    res = _run(
+        f"""
+        import importlib.util, warnings
+        warnings.simplefilter("ignore")
+        spec = importlib.util.spec_from_file_location("r", {str(RENDER_PY)!r})
+        m = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(m)
+        r = m.Renderer(64, 48)
+        with m.HumanWindow(fps=1000) as w:
+            w.show(r.draw([[0.0, 0.0]]))
+            w.show(r.draw([[0.5, 0.0]]))
+            w.show(m.Renderer(32, 32).draw([[0.0, 0.0]]))  # size change
+            assert w.is_open
+        print("ok")
+        """,
+        MPLBACKEND="Agg",
+    )
+    assert res.returncode == 0, res.stderr
+    assert "ok" in res.stdout
+
+
+def test_huge_obstacle_rim_is_precise():
+    # radius 1e5 world units = 4.8e6 px; its rim passes through x = 0 (column 240)
+    r = rd.Renderer(grid=False)
+    img = r.draw(np.zeros((0, 2)), obstacles=[(-1e5, 0.0, 1e5)], view=VIEW)
+    row = img[240]
+    edge = np.flatnonzero((row == rd.COLORS["obstacle_edge"]).all(axis=1))
+    assert edge.tolist() == [238, 239]
+    assert (row[:238] == rd.COLORS["obstacle"]).all() and (row[240:] == BG).all()
