@@ -39,16 +39,25 @@ pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -
     acc
 }
 
-/// An upper bound of |ν/g| over one control step of length `dt`, for an agent at q moving at
-/// speed `speed`: each d_k may shrink by at most `speed·dt·2` during the step.
+/// Distance to a boundary below which an agent counts as in contact for the substep rule (m).
+pub const TOUCH_DISTANCE: f64 = 0.02;
+
+/// For an agent at q: Σ_k 1/max(d_k, d_min) (a bound of |ν/g|), max_k 1/max(d_k, d_min)
+/// (how fast ν changes per metre moved, relative to itself), and whether it is in contact
+/// now (inside an obstacle or within [`TOUCH_DISTANCE`] of a boundary).
 #[inline]
-pub fn nu_unit_bound(q: [f64; 2], speed: f64, dt: f64, obstacles: &[Obstacle], d_min: f64) -> f64 {
-    let shrink = 2.0 * speed * dt;
+pub fn nu_unit_abs(q: [f64; 2], obstacles: &[Obstacle], d_min: f64) -> (f64, f64, bool) {
     let mut acc = 0.0;
+    let mut inv_max: f64 = 0.0;
+    let mut touching = false;
     for o in obstacles {
-        acc += 1.0 / (boundary_distance(q, o) - shrink).max(d_min);
+        let c = (q[0] - o.center[0]).hypot(q[1] - o.center[1]) - o.radius;
+        touching |= c <= TOUCH_DISTANCE;
+        let inv = 1.0 / c.abs().max(d_min);
+        acc += inv;
+        inv_max = inv_max.max(inv);
     }
-    acc
+    (acc, inv_max, touching)
 }
 
 #[cfg(test)]

@@ -23,10 +23,12 @@
 //! where C_a, K_a are the damping and stiffness Laplacians of the chain plus the co-leaders'
 //! diagonal (b+α) and bα. Cost O(n) per substep, no allocation.
 //!
-//! Substeps: a control step Δt is cut into N equal substeps h = Δt/N with
-//! N = max(⌈Δt / h_max⌉, ⌈Δt · ω̂ / θ⌉), where ω̂ bounds the rotation rate |ν + Δν|/m over
-//! the step (distances allowed to shrink by 2|q̇|Δt) and θ = [`ROTATION_PER_SUBSTEP`].
-//! The explicit part is then always resolved; the implicit part never needs to be.
+//! Substeps: each substep is h = min(Δt/⌈Δt/h_max⌉, θ/ω, remaining), with ω = max_i |ν_i +
+//! Δν_i|/m_i evaluated at the start of the substep and θ = `sim.rotation_step` (default
+//! [`crate::scenario::DEFAULT_ROTATION_STEP`]): the explicit rotation of R_i by the ν term is
+//! resolved to θ radians per substep; the stiff implicit part never needs to be resolved.
+//! An agent inside an obstacle, or within 2 cm of a boundary, is
+//! only kept stable ([`CONTACT_ROTATION_STEP`]): there ν ≈ g/d_min and accuracy has no meaning.
 
 use crate::control;
 use crate::error::{Error, Result};
@@ -37,8 +39,11 @@ use crate::scenario::{AvoidMode, Obstacle, Scenario};
 pub const GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
 /// δ of ARS(2,2,2).
 pub const DELTA: f64 = 1.0 - 1.0 / (2.0 * GAMMA);
-/// θ: the largest rotation angle (rad) of R by the explicit ν term in one substep.
-pub const ROTATION_PER_SUBSTEP: f64 = 0.05;
+/// An agent may move (MOTION_PER_ROTATION · θ) × its distance to the nearest boundary per
+/// substep (ν changes as 1/d, so this bounds its relative change).
+pub const MOTION_PER_ROTATION: f64 = 10.0;
+/// θ used for an agent in (or about to be in) contact with an obstacle: stability only.
+pub const CONTACT_ROTATION_STEP: f64 = 0.5;
 /// Upper limit on substeps per control step (reached only when an agent grazes an obstacle
 /// with a very large gain).
 pub const MAX_SUBSTEPS: usize = 1 << 16;
@@ -84,6 +89,8 @@ pub struct Model {
     spring_diag: Vec<f64>,
     /// Largest substep h_max.
     pub max_substep: f64,
+    /// θ: the largest rotation of R (rad) by the explicit term in one substep.
+    pub rotation_step: f64,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -201,6 +208,7 @@ impl Model {
             damp_diag,
             spring_diag,
             max_substep: s.sim.max_substep,
+            rotation_step: s.sim.rotation_step,
         }
     }
 
@@ -282,24 +290,29 @@ impl Model {
         }
     }
 
-    /// Number of substeps for a control step of length dt from state s.
-    pub fn substeps(&self, s: &State, r: &Residual, dt: f64) -> usize {
-        let base = (dt / self.max_substep - 1e-9).ceil().max(1.0);
-        let mut omega: f64 = 0.0;
+    /// The largest rotation rate over θ, max_i ω_i/θ_i, at state s: the explicit term rotates
+    /// R_i at ω_i = |ν_i + Δν_i|/m_i; θ_i = θ for agents clear of obstacles (accuracy) and
+    /// [`CONTACT_ROTATION_STEP`] (stability only) for agents inside an obstacle or within
+    /// `control::TOUCH_DISTANCE` of a boundary. ν also changes as the agent moves: the agent may
+    /// move at most [`MOTION_PER_ROTATION`]·θ times its distance to the nearest boundary per
+    /// substep. The next substep is h ≤ 1 / this.
+    pub fn rotation_rate(&self, s: &State, r: &Residual) -> f64 {
+        let mut need: f64 = 0.0;
         for &i in &self.explicit {
-            let mut nu = 0.0;
+            let (mut nu, mut motion, mut touching) = (0.0, 0.0, false);
             if self.avoids[i] && self.nu_gain > 0.0 {
-                let speed = s.v[0][i].hypot(s.v[1][i]);
-                nu = self.nu_gain
-                    * control::nu_unit_bound(s.pos(i), speed, dt, &self.obstacles, self.nu_d_min);
+                let (u, inv_d, t) = control::nu_unit_abs(s.pos(i), &self.obstacles, self.nu_d_min);
+                nu = self.nu_gain * u;
+                motion = s.v[0][i].hypot(s.v[1][i]) * inv_d;
+                touching = t;
             }
             if self.is_coleader[i] {
                 nu += r.dnu[i].abs();
             }
-            omega = omega.max(nu * self.inv_mass[i]);
+            let theta = if touching { CONTACT_ROTATION_STEP.max(self.rotation_step) } else { self.rotation_step };
+            need = need.max(nu * self.inv_mass[i] / theta).max(motion / (MOTION_PER_ROTATION * theta));
         }
-        let rot = (dt * omega / ROTATION_PER_SUBSTEP).ceil();
-        (base.max(rot) as usize).clamp(1, MAX_SUBSTEPS)
+        need
     }
 }
 
@@ -459,17 +472,33 @@ impl Integrator {
     }
 
     /// Advance `s` by one control step dt with the residual held constant.
+    ///
+    /// Substeps: h = min(h_base, 1/rate, remaining) with h_base = dt/⌈dt/h_max⌉ and
+    /// rate = [`Model::rotation_rate`] at the start of each substep, so the explicit rotation
+    /// is resolved wherever it is fast and the step lands exactly on dt.
     /// Errors if the state stops being finite (never expected for valid input).
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
-        let nsub = m.substeps(s, r, dt);
-        let h = dt / nsub as f64;
+        let h_base = dt / (dt / m.max_substep - 1e-9).ceil().max(1.0);
         let t0 = s.t;
-        for _ in 0..nsub {
+        let mut done = 0.0;
+        let mut count = 0usize;
+        while done < dt && count < MAX_SUBSTEPS {
+            let rate = m.rotation_rate(s, r);
+            let mut h = h_base.min(dt - done);
+            if rate * h > 1.0 {
+                h = 1.0 / rate;
+            }
+            // avoid a sliver at the end
+            if dt - done - h < 1e-6 * h_base {
+                h = dt - done;
+            }
             self.substep(m, s, r, h);
+            done += h;
+            count += 1;
         }
         s.t = t0 + dt;
-        self.last_substeps = nsub;
-        self.total_substeps += nsub as u64;
+        self.last_substeps = count;
+        self.total_substeps += count as u64;
         if !s.is_finite() {
             return Err(Error::value(
                 "state",

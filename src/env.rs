@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::field::{self, FieldRng, FieldSpec, FormationSpec};
 use crate::metrics::{Accumulator, Metrics, Sample};
 use crate::scenario::{Controller, Scenario};
+use crate::value::Value;
 use rand::Rng;
 
 /// Features per slot before the obstacles.
@@ -484,3 +485,164 @@ impl Env {
         self.integ.last_substeps
     }
 }
+
+fn cfg_num(v: &Value, key: &str) -> Result<f64> {
+    match v {
+        Value::Int(i) => Ok(*i as f64),
+        Value::Float(f) if f.is_finite() => Ok(*f),
+        Value::Float(f) => Err(Error::value(key, format!("must be finite, got {f}"))),
+        o => Err(Error::ty(key, "a number", o.brief())),
+    }
+}
+
+fn cfg_bool(v: &Value, key: &str) -> Result<bool> {
+    match v {
+        Value::Bool(b) => Ok(*b),
+        o => Err(Error::ty(key, "a bool", o.brief())),
+    }
+}
+
+impl EnvConfig {
+    /// Build from a table of keyword arguments (the Python env's kwargs, already merged with
+    /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
+    /// not used). Every key is checked; unknown ones are errors.
+    pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
+        const KEYS: [&str; 15] = [
+            "formation", "n_agents", "field", "controller", "dt", "action_mode", "residual_scale",
+            "k_obstacles", "reward_weights", "goal_tolerance", "speed_tolerance",
+            "terminate_on_collision", "slots", "override_controller", "formation_size",
+        ];
+        let Value::Map(items) = v else {
+            return Err(Error::ty("config", "a table", v.brief()));
+        };
+        for (k, _) in items {
+            if !KEYS.contains(&k.as_str()) {
+                return Err(Error::UnknownKey { key: k.clone(), allowed: KEYS.to_vec() });
+            }
+        }
+        let get = |k: &str| match v.get(k) {
+            None | Some(Value::Null) => None,
+            Some(x) => Some(x),
+        };
+        let n_agents = match get("n_agents") {
+            None => None,
+            Some(Value::Int(i)) if *i >= 2 => Some(*i as usize),
+            Some(o) => return Err(Error::value("n_agents", format!("must be an integer >= 2, got {}", o.brief()))),
+        };
+        let mut controller = Controller { nu_gain: DEFAULT_NU_GAIN, ..Controller::default() };
+        if let Some(c) = get("controller") {
+            // Reuse the scenario validation of the [controller] table.
+            let probe = Value::Map(vec![
+                ("formation".into(), Value::Map(vec![(
+                    "shape".into(),
+                    Value::List(vec![
+                        Value::List(vec![Value::Float(0.0), Value::Float(0.0)]),
+                        Value::List(vec![Value::Float(1.0), Value::Float(1.0)]),
+                    ]),
+                )])),
+                ("controller".into(), c.clone()),
+            ]);
+            controller = Scenario::from_value(&probe)?.controller;
+            if c.get("nu_gain").is_none() {
+                controller.nu_gain = DEFAULT_NU_GAIN;
+            }
+        }
+        let fixed = scenario.is_some();
+        let source = match scenario {
+            Some(s) => Source::Fixed(s),
+            None => {
+                let mut formation = FormationSpec::from_value(
+                    get("formation").unwrap_or(&Value::Str("pentagon".into())),
+                    n_agents,
+                )?;
+                if let Some(sz) = get("formation_size") {
+                    formation.size = cfg_num(sz, "formation_size")?;
+                    if formation.size <= 0.0 {
+                        return Err(Error::value("formation_size", format!("must be > 0, got {}", formation.size)));
+                    }
+                }
+                let field = FieldSpec::from_value(get("field").unwrap_or(&Value::Str("medium".into())))?;
+                Source::Random { formation, field }
+            }
+        };
+        let action_mode = match get("action_mode") {
+            None => ActionMode::Nu,
+            Some(Value::Str(s)) if s == "nu" => ActionMode::Nu,
+            Some(Value::Str(s)) if s == "accel" => ActionMode::Accel,
+            Some(o) => return Err(Error::value("action_mode", format!("must be \"nu\" or \"accel\", got {}", o.brief()))),
+        };
+        let mut weights = RewardWeights::default();
+        if let Some(w) = get("reward_weights") {
+            let Value::Map(ws) = w else {
+                return Err(Error::ty("reward_weights", "a table", w.brief()));
+            };
+            for (k, x) in ws {
+                let key = format!("reward_weights.{k}");
+                let val = cfg_num(x, &key)?;
+                match k.as_str() {
+                    "progress" => weights.progress = val,
+                    "obstacle" => weights.obstacle = val,
+                    "agent" => weights.agent = val,
+                    "formation" => weights.formation = val,
+                    "effort" => weights.effort = val,
+                    "success" => weights.success = val,
+                    _ => return Err(Error::UnknownKey { key, allowed: REWARD_TERMS.to_vec() }),
+                }
+            }
+        }
+        let k_obstacles = match get("k_obstacles") {
+            None => 4,
+            Some(Value::Int(i)) if *i >= 0 && *i <= 64 => *i as usize,
+            Some(o) => return Err(Error::value("k_obstacles", format!("must be an integer in 0..=64, got {}", o.brief()))),
+        };
+        let slots = match get("slots") {
+            Some(Value::Int(i)) if *i >= 1 => *i as usize,
+            Some(o) => return Err(Error::value("slots", format!("must be an integer >= 1, got {}", o.brief()))),
+            None => match &source {
+                Source::Fixed(s) => crate::formation::coleaders(&s.shape, &s.coleaders).len(),
+                Source::Random { formation, .. } => match field::fixed_coleader_count(formation) {
+                    Some(c) => c,
+                    None => {
+                        let mut r = field::rng(0);
+                        formation.shape(&mut r)?.len()
+                    }
+                },
+            },
+        };
+        let cfg = EnvConfig {
+            source,
+            controller,
+            override_controller: match get("override_controller") {
+                Some(b) => cfg_bool(b, "override_controller")?,
+                None => !fixed || get("controller").is_some(),
+            },
+            dt: get("dt").map(|x| cfg_num(x, "dt")).transpose()?.unwrap_or(0.05),
+            action_mode,
+            residual_scale: get("residual_scale")
+                .map(|x| cfg_num(x, "residual_scale"))
+                .transpose()?
+                .unwrap_or(match action_mode {
+                    ActionMode::Nu => DEFAULT_NU_RESIDUAL_SCALE,
+                    ActionMode::Accel => DEFAULT_ACCEL_RESIDUAL_SCALE,
+                }),
+            k_obstacles,
+            weights,
+            goal_tolerance: get("goal_tolerance").map(|x| cfg_num(x, "goal_tolerance")).transpose()?.unwrap_or(0.1),
+            speed_tolerance: get("speed_tolerance").map(|x| cfg_num(x, "speed_tolerance")).transpose()?.unwrap_or(0.1),
+            terminate_on_collision: get("terminate_on_collision")
+                .map(|x| cfg_bool(x, "terminate_on_collision"))
+                .transpose()?
+                .unwrap_or(false),
+            slots,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Default ν gain g of the environments' analytic law (see the README's sweep).
+pub const DEFAULT_NU_GAIN: f64 = 10.0;
+/// Default Δν per unit action.
+pub const DEFAULT_NU_RESIDUAL_SCALE: f64 = 10.0;
+/// Default acceleration residual per unit action (m/s²).
+pub const DEFAULT_ACCEL_RESIDUAL_SCALE: f64 = 2.0;

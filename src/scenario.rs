@@ -19,6 +19,7 @@
 //! | `sim.duration` | — | s | 20.0 | samples t = 0, dt, …, duration |
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
 //! | `sim.max_substep` | h | s | 0.01 | largest integrator substep (ARS(2,2,2)) |
+//! | `sim.rotation_step` | θ | rad | 0.01 | substeps keep \|ν\|h/m ≤ θ (accuracy of the explicit ν term) |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 use crate::error::{Error, Result};
@@ -169,6 +170,8 @@ pub struct Sim {
     pub max_substep: f64,
     /// Inter-agent contact distance (m) ≥ 0.
     pub contact_distance: f64,
+    /// θ (rad) > 0: the substep keeps the rotation |ν + Δν| h / m of R at most θ.
+    pub rotation_step: f64,
 }
 
 impl Default for Sim {
@@ -178,9 +181,13 @@ impl Default for Sim {
             dt: 0.05,
             max_substep: DEFAULT_MAX_SUBSTEP,
             contact_distance: 0.1,
+            rotation_step: DEFAULT_ROTATION_STEP,
         }
     }
 }
+
+/// Default θ of the substep rule (rad).
+pub const DEFAULT_ROTATION_STEP: f64 = 0.01;
 
 /// Default largest substep h of the ARS(2,2,2) integrator (s).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.01;
@@ -643,7 +650,7 @@ impl Scenario {
             check_keys(
                 s,
                 &sk,
-                &["duration", "dt", "max_substep", "contact_distance"],
+                &["duration", "dt", "max_substep", "rotation_step", "contact_distance"],
             )?;
             if let Some((x, k)) = sub(s, &sk, "duration") {
                 sim.duration = positive(x, &k)?;
@@ -653,6 +660,9 @@ impl Scenario {
             }
             if let Some((x, k)) = sub(s, &sk, "max_substep") {
                 sim.max_substep = positive(x, &k)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "rotation_step") {
+                sim.rotation_step = positive(x, &k)?;
             }
             if let Some((x, k)) = sub(s, &sk, "contact_distance") {
                 sim.contact_distance = nonneg(x, &k)?;
@@ -780,6 +790,7 @@ impl Scenario {
                     ("duration", Value::Float(self.sim.duration)),
                     ("dt", Value::Float(self.sim.dt)),
                     ("max_substep", Value::Float(self.sim.max_substep)),
+                    ("rotation_step", Value::Float(self.sim.rotation_step)),
                     ("contact_distance", Value::Float(self.sim.contact_distance)),
                 ]),
             ),

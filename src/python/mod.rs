@@ -1,6 +1,7 @@
 //! The Python binding layer: the only code that knows PyO3. Exposed as `fvsa_env._core`.
 
 mod convert;
+mod envs;
 mod errors;
 
 use crate::scenario::Scenario;
@@ -107,7 +108,7 @@ impl PyScenario {
     }
 }
 
-fn metrics_dict<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("final_goal_error", m.final_goal_error)?;
     d.set_item("min_pair_distance", m.min_pair_distance)?;
@@ -153,11 +154,41 @@ fn simulate<'py>(
     Ok(d)
 }
 
+/// A random scenario: formation preset (name, shape or table), field preset (name or table).
+#[pyfunction]
+#[pyo3(signature = (seed, formation, field, n_agents=None, controller=None))]
+fn random_scenario(
+    seed: u64,
+    formation: &Bound<'_, PyAny>,
+    field: &Bound<'_, PyAny>,
+    n_agents: Option<usize>,
+    controller: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyScenario> {
+    let f = convert::to_value(formation, "formation").py()?;
+    let fs = crate::field::FormationSpec::from_value(&f, n_agents).py()?;
+    let fl = convert::to_value(field, "field").py()?;
+    let fd = crate::field::FieldSpec::from_value(&fl).py()?;
+    let mut cfgv = vec![];
+    if let Some(c) = controller {
+        cfgv.push(("controller".to_string(), convert::to_value(c, "controller").py()?));
+    }
+    let cfg = crate::env::EnvConfig::from_value(&Value::Map(cfgv), None).py()?;
+    let mut ctl = cfg.controller;
+    if controller.is_none() {
+        ctl = crate::scenario::Controller::default();
+    }
+    Ok(PyScenario {
+        inner: crate::field::generate(seed, &fs, &fd, ctl).py()?,
+    })
+}
+
 /// The extension module `fvsa_env._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(random_scenario, m)?)?;
+    envs::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

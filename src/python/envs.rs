@@ -1,0 +1,281 @@
+//! `CoreEnv` (one episode) and `CoreBatch` (many, stepped with the GIL released).
+
+use super::convert;
+use super::errors::IntoPy;
+use super::PyScenario;
+use crate::batch::Batch;
+use crate::env::{Env, EnvConfig, METRIC_NAMES, REWARD_TERMS, metrics_vector};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Arc;
+
+fn config(cfg: &Bound<'_, PyAny>, scenario: Option<&PyScenario>) -> PyResult<EnvConfig> {
+    let v = convert::to_value(cfg, "").py()?;
+    EnvConfig::from_value(&v, scenario.map(|s| s.inner.clone())).py()
+}
+
+fn metrics_py<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
+    super::metrics_dict(py, m)
+}
+
+fn xy<'py>(py: Python<'py>, a: &[Vec<f64>; 2]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let n = a[0].len();
+    let v: Vec<f64> = (0..n).flat_map(|i| [a[0][i], a[1][i]]).collect();
+    Ok(v.into_pyarray(py).reshape([n, 2])?)
+}
+
+/// One environment (one episode at a time).
+#[pyclass(name = "CoreEnv", module = "fvsa_env._core")]
+pub struct PyEnv {
+    env: Env,
+}
+
+#[pymethods]
+impl PyEnv {
+    #[new]
+    #[pyo3(signature = (cfg, scenario=None))]
+    fn new(cfg: &Bound<'_, PyAny>, scenario: Option<PyRef<'_, PyScenario>>) -> PyResult<Self> {
+        let cfg = config(cfg, scenario.as_deref())?;
+        Ok(PyEnv { env: Env::new(Arc::new(cfg)).py()? })
+    }
+
+    /// Start an episode; returns the observation.
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.env.reset(seed).py()?;
+        let mut o = vec![0.0f32; self.env.config().obs_dim()];
+        self.env.observe(&mut o);
+        Ok(o.into_pyarray(py))
+    }
+
+    /// One control step: (obs, reward, terminated, success, collided, terms).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyReadonlyArray1<'py, f32>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, bool, [f64; 6])> {
+        let a = action.as_slice()?;
+        let out = self.env.step(a).py()?;
+        let mut o = vec![0.0f32; self.env.config().obs_dim()];
+        self.env.observe(&mut o);
+        Ok((o.into_pyarray(py), out.reward, out.terminated, out.success, out.collided, out.terms))
+    }
+
+    /// The current observation.
+    fn observe<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let mut o = vec![0.0f32; self.env.config().obs_dim()];
+        self.env.observe(&mut o);
+        o.into_pyarray(py)
+    }
+
+    /// The episode's metrics so far.
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        metrics_py(py, &self.env.metrics())
+    }
+
+    /// Last sample: (agents in obstacle, pairs in contact, formation error, max goal error, max speed, min clearance).
+    fn last_sample(&self) -> (u32, u32, f64, f64, f64, f64) {
+        let s = self.env.last_sample();
+        (s.agents_in_obstacle, s.pairs_in_contact, s.formation_error, s.max_goal_error, s.max_speed, s.min_clearance)
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.env.config().obs_dim()
+    }
+    #[getter]
+    fn obs_per_slot(&self) -> usize {
+        self.env.config().obs_per_slot()
+    }
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.env.config().act_dim()
+    }
+    #[getter]
+    fn n_slots(&self) -> usize {
+        self.env.config().slots
+    }
+    /// Agent index per slot (-1 for padding).
+    #[getter]
+    fn slot_agents(&self) -> Vec<i64> {
+        self.env.slots.iter().map(|&i| if i == usize::MAX { -1 } else { i as i64 }).collect()
+    }
+    #[getter]
+    fn n(&self) -> usize {
+        self.env.model.n
+    }
+    #[getter]
+    fn steps(&self) -> usize {
+        self.env.steps
+    }
+    #[getter]
+    fn time(&self) -> f64 {
+        self.env.state.t
+    }
+    #[getter]
+    fn episode_seed(&self) -> u64 {
+        self.env.episode_seed
+    }
+    #[getter]
+    fn last_substeps(&self) -> usize {
+        self.env.last_substeps()
+    }
+    #[getter]
+    fn scenario(&self) -> PyScenario {
+        PyScenario { inner: self.env.scenario.clone() }
+    }
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        xy(py, &self.env.state.x)
+    }
+    #[getter]
+    fn velocities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        xy(py, &self.env.state.v)
+    }
+    #[getter]
+    fn goals<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        xy(py, &self.env.model.goal)
+    }
+    /// The analytic ν per agent now (0 for agents without avoidance).
+    #[getter]
+    fn nu<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let m = &self.env.model;
+        (0..m.n).map(|i| m.nu(i, self.env.state.pos(i))).collect::<Vec<_>>().into_pyarray(py)
+    }
+}
+
+/// N environments stepped together (GIL released, threads across environments).
+#[pyclass(name = "CoreBatch", module = "fvsa_env._core")]
+pub struct PyBatch {
+    batch: Batch,
+}
+
+#[pymethods]
+impl PyBatch {
+    #[new]
+    #[pyo3(signature = (cfg, num_envs, scenario=None, threads=0, max_episode_steps=None))]
+    fn new(
+        cfg: &Bound<'_, PyAny>,
+        num_envs: usize,
+        scenario: Option<PyRef<'_, PyScenario>>,
+        threads: usize,
+        max_episode_steps: Option<usize>,
+    ) -> PyResult<Self> {
+        let cfg = config(cfg, scenario.as_deref())?;
+        Ok(PyBatch { batch: Batch::new(cfg, num_envs, threads, max_episode_steps).py()? })
+    }
+
+    /// Reset all: sub-env i gets seed + i. Returns obs (N, obs_dim).
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = self.batch.len();
+        let od = self.batch.config().obs_dim();
+        let b = &mut self.batch;
+        let obs = py.detach(|| b.reset(seed)).py()?;
+        Ok(obs.into_pyarray(py).reshape([n, od])?)
+    }
+
+    /// Step all. Returns a dict of arrays: obs, reward, terminated, truncated, success,
+    /// reset, ended, terms (N, 6), metrics (N, 14; NaN rows where no episode ended).
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.batch.len();
+        let od = self.batch.config().obs_dim();
+        let ad = self.batch.config().act_dim();
+        let shape = actions.shape();
+        if shape != [n, ad] {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "actions: must have shape ({n}, {ad}), got {shape:?}"
+            )));
+        }
+        let a = actions.as_slice()?;
+        let b = &mut self.batch;
+        let out = py.detach(|| b.step(a)).py()?;
+        let d = PyDict::new(py);
+        d.set_item("obs", out.obs.into_pyarray(py).reshape([n, od])?)?;
+        d.set_item("reward", out.reward.into_pyarray(py))?;
+        d.set_item("terminated", out.terminated.into_pyarray(py))?;
+        d.set_item("truncated", out.truncated.into_pyarray(py))?;
+        d.set_item("success", out.success.into_pyarray(py))?;
+        d.set_item("reset", out.reset.into_pyarray(py))?;
+        d.set_item("ended", out.ended.into_pyarray(py))?;
+        d.set_item("terms", out.terms.into_pyarray(py).reshape([n, 6])?)?;
+        d.set_item("metrics", out.metrics.into_pyarray(py).reshape([n, 14])?)?;
+        Ok(d)
+    }
+
+    fn __len__(&self) -> usize {
+        self.batch.len()
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.batch.config().obs_dim()
+    }
+    #[getter]
+    fn obs_per_slot(&self) -> usize {
+        self.batch.config().obs_per_slot()
+    }
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.batch.config().act_dim()
+    }
+    #[getter]
+    fn n_slots(&self) -> usize {
+        self.batch.config().slots
+    }
+    /// Scenario of sub-env i.
+    fn scenario(&self, i: usize) -> PyResult<PyScenario> {
+        self.check(i)?;
+        Ok(PyScenario { inner: self.batch.env(i).scenario.clone() })
+    }
+    /// Positions of sub-env i, (n, 2).
+    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.check(i)?;
+        xy(py, &self.batch.env(i).state.x)
+    }
+    /// Velocities of sub-env i, (n, 2).
+    fn velocities<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.check(i)?;
+        xy(py, &self.batch.env(i).state.v)
+    }
+    /// Slot → agent of sub-env i (-1 for padding).
+    fn slot_agents(&self, i: usize) -> PyResult<Vec<i64>> {
+        self.check(i)?;
+        Ok(self.batch.env(i).slots.iter().map(|&a| if a == usize::MAX { -1 } else { a as i64 }).collect())
+    }
+    /// Current metrics of sub-env i.
+    fn metrics<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        self.check(i)?;
+        metrics_py(py, &self.batch.env(i).metrics())
+    }
+    /// Current metrics of every sub-env as (N, 14).
+    fn metrics_all<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let n = self.batch.len();
+        let v: Vec<f64> = (0..n).flat_map(|i| metrics_vector(&self.batch.env(i).metrics())).collect();
+        Ok(v.into_pyarray(py).reshape([n, 14])?)
+    }
+}
+
+impl PyBatch {
+    fn check(&self, i: usize) -> PyResult<()> {
+        if i >= self.batch.len() {
+            return Err(pyo3::exceptions::PyIndexError::new_err(format!(
+                "env index {i} out of range (num_envs = {})",
+                self.batch.len()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Register the classes and constants.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyEnv>()?;
+    m.add_class::<PyBatch>()?;
+    m.add("REWARD_TERMS", REWARD_TERMS.to_vec())?;
+    m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
+    m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
+    m.add("DEFAULT_NU_GAIN", crate::env::DEFAULT_NU_GAIN)?;
+    Ok(())
+}
