@@ -8,7 +8,40 @@ PettingZoo and vector environments for learning a residual on ν.
 
 from __future__ import annotations
 
+from typing import Any
+
 from ._core import __version__
 from .scenario import Rollout, Scenario, simulate
 
-__all__ = ["Rollout", "Scenario", "simulate", "__version__"]
+__all__ = ["Rollout", "Scenario", "simulate", "parallel_env", "env", "__version__"]
+
+
+def _register() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # gymnasium is an optional extra
+        return
+    if "FVSA-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="FVSA-v0",
+            entry_point="fvsa_env.envs.single:FVSAEnv",
+            vector_entry_point="fvsa_env.envs.vector:FVSAVectorEnv",
+            max_episode_steps=600,
+        )
+
+
+_register()
+
+
+def parallel_env(**kwargs: Any):
+    """The PettingZoo ParallelEnv (agents = co-leaders, ``coleader_<index>``)."""
+    from .envs.parallel import FVSAParallelEnv
+
+    return FVSAParallelEnv(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The PettingZoo AEC env (``parallel_to_aec`` of :func:`parallel_env`)."""
+    from .envs.parallel import aec_env
+
+    return aec_env(**kwargs)

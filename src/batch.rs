@@ -113,6 +113,34 @@ impl Batch {
         Ok(obs)
     }
 
+    /// Reset, right now, the sub-environments where `mask` is true (each to the next seed of
+    /// its own stream) and return every sub-environment's current observation, N × obs_dim.
+    /// This is the same-step autoreset of SB3 on top of the NEXT_STEP batch.
+    pub fn reset_where(&mut self, mask: &[bool]) -> Result<Vec<f32>> {
+        if mask.len() != self.envs.len() {
+            return Err(Error::value("mask", format!("must have {} entries, got {}", self.envs.len(), mask.len())));
+        }
+        let od = self.cfg.obs_dim();
+        let mut obs = vec![0.0f32; self.envs.len() * od];
+        let envs = &mut self.envs;
+        let needs = &mut self.needs_reset;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(needs.par_iter_mut())
+                .zip(obs.par_chunks_mut(od))
+                .zip(mask.par_iter())
+                .try_for_each(|(((e, need), o), &m)| -> Result<()> {
+                    if m {
+                        e.reset(None)?;
+                        *need = false;
+                    }
+                    e.observe(o);
+                    Ok(())
+                })
+        })?;
+        Ok(obs)
+    }
+
     /// Step every sub-environment; `actions` is N × act_dim.
     pub fn step(&mut self, actions: &[f32]) -> Result<BatchOut> {
         let n = self.envs.len();

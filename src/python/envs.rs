@@ -205,6 +205,16 @@ impl PyBatch {
         Ok(d)
     }
 
+    /// Reset now where `mask` is true; returns every sub-env's observation (N, obs_dim).
+    fn reset_where<'py>(&mut self, py: Python<'py>, mask: PyReadonlyArray1<'py, bool>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = self.batch.len();
+        let od = self.batch.config().obs_dim();
+        let m = mask.as_slice()?;
+        let b = &mut self.batch;
+        let obs = py.detach(|| b.reset_where(m)).py()?;
+        Ok(obs.into_pyarray(py).reshape([n, od])?)
+    }
+
     fn __len__(&self) -> usize {
         self.batch.len()
     }

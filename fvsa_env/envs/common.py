@@ -1,0 +1,83 @@
+"""Shared keyword handling of the FVSA environments (single, vector, PettingZoo)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from ..scenario import Scenario, _plain
+
+#: Keyword arguments accepted by every FVSA environment, with their defaults.
+ENV_DEFAULTS: dict[str, Any] = {
+    "formation": "pentagon",
+    "n_agents": None,
+    "formation_size": None,
+    "field": "medium",
+    "scenario": None,
+    "action_mode": "nu",
+    "residual_scale": None,
+    "dt": 0.05,
+    "nu_gain": None,
+    "alpha": None,
+    "b": None,
+    "avoid": None,
+    "reward_weights": None,
+    "terminate_on_collision": False,
+    "k_obstacles": 4,
+    "goal_tolerance": 0.1,
+    "speed_tolerance": 0.1,
+}
+
+_GAINS = ("nu_gain", "alpha", "b", "avoid")
+
+
+def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScenario | None]:
+    """Validate the keyword arguments; return the engine config dict and the fixed scenario."""
+    unknown = sorted(set(kwargs) - set(ENV_DEFAULTS))
+    if unknown:
+        raise TypeError(
+            f"unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
+            f"allowed: {', '.join(ENV_DEFAULTS)}"
+        )
+    kw = {**ENV_DEFAULTS, **kwargs}
+    scenario = kw.pop("scenario")
+    core = None
+    if scenario is not None:
+        if isinstance(scenario, Scenario):
+            core = scenario._core
+        elif isinstance(scenario, dict):
+            core = Scenario.from_dict(scenario)._core
+        else:
+            core = Scenario.load(scenario)._core
+    controller = {k: kw.pop(k) for k in _GAINS}
+    controller = {k: v for k, v in controller.items() if v is not None}
+    for k in ("dt", "goal_tolerance", "speed_tolerance", "residual_scale", "formation_size"):
+        v = kw.get(k)
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise TypeError(f"{k}: expected a number, got {v!r}")
+            if not math.isfinite(float(v)):
+                raise ValueError(f"{k}: must be finite, got {v!r}")
+    for k in ("k_obstacles", "n_agents"):
+        v = kw.get(k)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+            raise TypeError(f"{k}: expected an int, got {v!r}")
+    if not isinstance(kw["terminate_on_collision"], (bool, np.bool_)):
+        raise TypeError(f"terminate_on_collision: expected a bool, got {kw['terminate_on_collision']!r}")
+    cfg = {k: _plain(v) for k, v in kw.items() if v is not None}
+    if controller:
+        cfg["controller"] = _plain(controller)
+    if core is not None:
+        for k in ("formation", "field", "n_agents", "formation_size"):
+            if k in kwargs and kwargs[k] is not None:
+                raise ValueError(f"{k}: cannot be combined with a fixed scenario")
+            cfg.pop(k, None)
+    return cfg, core
+
+
+def plain_float(x: Any) -> float:
+    """A Python float."""
+    return float(x)

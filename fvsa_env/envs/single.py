@@ -1,0 +1,240 @@
+"""``FVSA-v0``: one formation, residual actions on the co-leaders, random obstacle fields."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from .. import _core
+from ..scenario import Scenario
+from .common import ENV_DEFAULTS, build_config
+
+REWARD_TERMS: tuple[str, ...] = tuple(_core.REWARD_TERMS)
+METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
+
+
+class FVSAEnv(gym.Env, EzPickle):
+    """## Description
+
+    A formation of n planar robots (double integrators) is chained by stiff virtual
+    spring-dampers in X order and in Y order (the flexible virtual structure of the paper;
+    K = 5500, C = 12000). The co-leaders — the robots on the convex hull of the desired
+    shape — follow the analytic Lyapunov law u_a = −(b+α) q̇ − bα e plus the regulating term
+    u_r = ν R^⊥ with ν = g Σ_k s_k / d_k that bends their paths around circular obstacles.
+    The agent learns a *residual* on top of that law; the formation term u_f stays analytic.
+    Each episode draws a formation and an obstacle field from the episode seed (Rust, PCG64).
+
+    ## Action Space
+
+    ``Box(-1, 1, (slots·w,), float32)``, one slot per co-leader (sorted by agent index;
+    padded slots are ignored). ``action_mode="nu"`` (w = 1): Δν_j = residual_scale · a_j is
+    added to the analytic ν_j — it stays perpendicular to R_j, so the Lyapunov decrease is
+    kept. ``action_mode="accel"`` (w = 2): an acceleration residual residual_scale · (a_x, a_y)
+    m/s². Actions are held over the control step; values outside [-1, 1] are clipped; NaN or
+    infinite values raise ``ValueError``. **The zero action is exactly the analytic law.**
+
+    ## Observation Space
+
+    ``Box(-10, 10, (slots · (8 + 6k),), float32)``; per co-leader slot:
+
+    | Num | Observation | Scale |
+    |-----|-------------|-------|
+    | 0-1 | goal error e_j = q_j − C_j | / 10 m |
+    | 2-3 | velocity q̇_j | / 2 m/s |
+    | 4-5 | R_j = q̇_j + α e_j | / 10 m/s |
+    | 6 | analytic ν_j | asinh(ν_j) / 4 |
+    | 7 | slot active (1) or padding (0) | |
+    | 8+6m … 13+6m | m-th nearest obstacle: O − q_j (/10 m, 2), radius (/5 m), clearance (/5 m), side s_jm (±1), present (1/0) | |
+
+    ## Rewards
+
+    r = w_p (Φ_prev − Φ) − w_o·#agents inside obstacles − w_a·#pairs closer than the contact
+    distance − w_f·RMS formation error − w_e·mean a² + w_s·[success], with Φ the mean distance
+    of the agents to their goals. Defaults w = (1, 1, 1, 0.1, 0.01, 10). Each term is in
+    ``info["reward_terms"]``. Obstacle contact counts every agent, interior ones included.
+
+    ## Starting State
+
+    The formation at rest in its desired shape, centred 15-25 m from the goal (field preset),
+    or the fixed ``scenario``'s start.
+
+    ## Episode End
+
+    Terminated when every agent is within ``goal_tolerance`` of its goal and slower than
+    ``speed_tolerance`` (``info["is_success"]`` is True if, in addition, no agent touched an
+    obstacle), or on any contact if ``terminate_on_collision``. Truncated by the TimeLimit
+    (600 steps = 30 s at dt = 0.05). At the end ``info["metrics"]`` holds the engine's metrics.
+
+    ## Arguments
+
+    | kwarg | default | meaning |
+    |---|---|---|
+    | formation | "pentagon" | preset (pentagon, wedge, line, grid, ring, random) or an n x 2 shape |
+    | n_agents | preset's | agents for presets that take a size |
+    | formation_size | 1.0 | spacing of the preset (m) |
+    | field | "medium" | field preset (empty, sparse, medium, dense, gap) or a dict of parameters |
+    | scenario | None | a fixed Scenario (or dict / path) instead of random fields |
+    | action_mode | "nu" | "nu" or "accel" |
+    | residual_scale | 10 (nu), 2 (accel) | Δν or m/s² per unit action |
+    | dt | 0.05 | control step (s) |
+    | nu_gain, alpha, b, avoid | 10, 1, 1, "coleaders" | analytic law gains and avoid mode |
+    | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
+    | terminate_on_collision | False | end on any contact |
+    | k_obstacles | 4 | obstacles observed per co-leader |
+    | goal_tolerance, speed_tolerance | 0.1 m, 0.1 m/s | success test |
+    | render_mode | None | "rgb_array" or "human" |
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        EzPickle.__init__(self, render_mode=render_mode, **kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self._kwargs = {**ENV_DEFAULTS, **kwargs}
+        cfg, core_scn = build_config(kwargs)
+        self._core = _core.CoreEnv(cfg, core_scn)
+        self.n_slots = self._core.n_slots
+        self.obs_per_slot = self._core.obs_per_slot
+        self.action_width = self._core.act_dim // self.n_slots
+        bound = float(_core.OBS_BOUND)
+        self.observation_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self._act_shape = (self._core.act_dim,)
+        self.render_mode = render_mode
+        self._renderer = None
+        self._window = None
+        self._trail: deque = deque(maxlen=400)
+        self._started = False
+
+    # -- state exposed to users --------------------------------------------------------
+    @property
+    def scenario(self) -> Scenario:
+        """The current episode's scenario (replayable with ``fvsa_env.simulate``)."""
+        return Scenario(self._core.scenario)
+
+    @property
+    def dt(self) -> float:
+        """Control step (s)."""
+        return float(self._kwargs["dt"])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 2) positions now."""
+        return self._core.positions
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(n, 2) velocities now."""
+        return self._core.velocities
+
+    @property
+    def goals(self) -> np.ndarray:
+        """(n, 2) goals C_i."""
+        return self._core.goals
+
+    @property
+    def slot_agents(self) -> list[int]:
+        """Agent index of each action/observation slot (-1 = padding)."""
+        return self._core.slot_agents
+
+    @property
+    def nu(self) -> np.ndarray:
+        """The analytic ν of every agent now."""
+        return self._core.nu
+
+    def metrics(self) -> dict[str, Any]:
+        """The episode's engine metrics so far."""
+        return self._core.metrics()
+
+    # -- gymnasium API -------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            obs = self._core.reset(int(seed))
+        elif not self._started:
+            obs = self._core.reset(int(self.np_random.integers(0, 2**63 - 1)))
+        else:
+            obs = self._core.reset(None)
+        self._started = True
+        self._trail.clear()
+        if self.render_mode is not None:
+            self._trail.append(self._core.positions)
+            self._renderer = None
+        if self.render_mode == "human":
+            self.render()
+        return obs, {"episode_seed": self._core.episode_seed}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != self._act_shape:
+            if a.size == self._act_shape[0] and a.ndim <= 1:
+                a = a.reshape(self._act_shape)
+            else:
+                raise ValueError(f"action: expected shape {self._act_shape}, got {a.shape}")
+        obs, reward, terminated, success, collided, terms = self._core.step(a)
+        info: dict[str, Any] = {
+            "reward_terms": dict(zip(REWARD_TERMS, terms)),
+            "is_success": success,
+            "collided": collided,
+        }
+        spec = self.spec
+        if terminated or (
+            spec is not None
+            and spec.max_episode_steps is not None
+            and self._core.steps >= spec.max_episode_steps
+        ):
+            info["metrics"] = self._core.metrics()
+        if self.render_mode is not None:
+            self._trail.append(self._core.positions)
+            if self.render_mode == "human":
+                self.render()
+        return obs, reward, terminated, False, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to the env.")
+            return None
+        frame = self._frame()
+        if self.render_mode == "human":
+            from ..render import HumanWindow
+
+            if self._window is None:
+                self._window = HumanWindow(fps=self.metadata["render_fps"], title="FVSA-v0")
+            self._window.show(frame)
+            return None
+        return frame
+
+    def _frame(self) -> np.ndarray:
+        from ..render import Renderer
+
+        scn = self.scenario
+        trails = np.asarray(self._trail) if len(self._trail) > 1 else None
+        if self._renderer is None:
+            self._renderer = Renderer(width=480, height=480)
+            self._view = self._renderer.fit_view(
+                np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles, None
+            )
+        xo, yo = scn.chain_orders
+        return self._renderer.draw(
+            self._core.positions,
+            scn.goals,
+            scn.obstacles,
+            scn.coleaders,
+            x_order=xo,
+            y_order=yo,
+            trails=trails,
+            view=self._view,
+        )
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()
+            self._window = None

@@ -1,0 +1,133 @@
+"""``FVSAVectorEnv``: N FVSA environments stepped by one Rust call (GIL released)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .. import _core
+from ..scenario import Scenario
+from .common import ENV_DEFAULTS, build_config
+from .single import METRIC_NAMES, REWARD_TERMS
+
+
+class FVSAVectorEnv(VectorEnv):
+    """N copies of ``FVSA-v0`` in one native batch.
+
+    Semantics are Gymnasium's: ``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP`` (the
+    step after an episode ends returns the first observation of the next episode, reward 0,
+    and ignores that sub-environment's action); truncation after ``max_episode_steps``;
+    ``reset(seed=s)`` seeds sub-environment i with s + i, so the batch equals N single
+    ``FVSA-v0`` environments reset with those seeds, step for step. Infos are batched with
+    ``_key`` masks: ``is_success``, ``collided``, ``reward_terms`` (a dict of arrays) at every
+    step, and ``metrics`` (a dict of arrays, mask ``_metrics``) where an episode ended.
+
+    Arguments: ``num_envs``, ``threads`` (0 = all cores; results do not depend on it),
+    ``max_episode_steps`` (600), ``render_mode`` ("rgb_array": frames of every sub-env), and
+    every keyword of :class:`~fvsa_env.envs.single.FVSAEnv`.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 20,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        threads: int = 0,
+        max_episode_steps: int | None = 600,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: must be 'rgb_array' or None, got {render_mode!r}")
+        self._kwargs = {**ENV_DEFAULTS, **kwargs}
+        cfg, core_scn = build_config(kwargs)
+        self._core = _core.CoreBatch(
+            cfg, int(num_envs), core_scn, int(threads), None if max_episode_steps is None else int(max_episode_steps)
+        )
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = max_episode_steps
+        bound = float(_core.OBS_BOUND)
+        self.single_observation_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = render_mode
+        self.n_slots = self._core.n_slots
+        self.obs_per_slot = self._core.obs_per_slot
+        self._act_shape = (self.num_envs, self._core.act_dim)
+        self._started = False
+        self._renderers: list | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            if isinstance(seed, (list, tuple, np.ndarray)):
+                raise TypeError("seed: FVSAVectorEnv takes one int seed s (sub-env i gets s + i)")
+            obs = self._core.reset(int(seed))
+        elif not self._started:
+            obs = self._core.reset(int(self.np_random.integers(0, 2**62)))
+        else:
+            obs = self._core.reset(None)
+        self._started = True
+        self._renderers = None
+        return obs, {}
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float32)
+        if a.shape != self._act_shape:
+            raise ValueError(f"actions: expected shape {self._act_shape}, got {a.shape}")
+        a = np.ascontiguousarray(a)
+        out = self._core.step(a)
+        live = ~out["reset"]
+        terms = out["terms"]
+        infos: dict[str, Any] = {
+            "is_success": out["success"],
+            "_is_success": live,
+            "collided": np.zeros(self.num_envs, dtype=bool),
+            "_collided": live,
+            "reward_terms": {k: terms[:, j] for j, k in enumerate(REWARD_TERMS)},
+            "_reward_terms": live,
+        }
+        ended = out["ended"]
+        if ended.any():
+            m = out["metrics"]
+            infos["metrics"] = {k: m[:, j] for j, k in enumerate(METRIC_NAMES)}
+            infos["_metrics"] = ended
+        return out["obs"], out["reward"], out["terminated"], out["truncated"], infos
+
+    # -- extras --------------------------------------------------------------------------
+    def scenario(self, i: int) -> Scenario:
+        """The current scenario of sub-environment i."""
+        return Scenario(self._core.scenario(i))
+
+    def positions(self, i: int) -> np.ndarray:
+        """(n, 2) positions of sub-environment i."""
+        return self._core.positions(i)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode")
+            return None
+        from ..render import Renderer
+
+        frames = []
+        for i in range(self.num_envs):
+            scn = self.scenario(i)
+            r = Renderer(width=320, height=320)
+            view = r.fit_view(np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles)
+            xo, yo = scn.chain_orders
+            frames.append(
+                r.draw(self.positions(i), scn.goals, scn.obstacles, scn.coleaders, x_order=xo, y_order=yo, view=view)
+            )
+        return tuple(frames)
