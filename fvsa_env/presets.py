@@ -28,7 +28,11 @@ def random_scenario(
         raise ValueError(f"seed: must be a non-negative int, got {seed!r}")
     controller = overrides.pop("controller", None)
     core = _core.random_scenario(
-        seed, _plain(formation), _plain(field), n_agents, None if controller is None else _plain(controller)
+        seed,
+        _plain(formation),
+        _plain(field),
+        n_agents,
+        None if controller is None else _plain(controller),
     )
     s = Scenario(core)
     if overrides:

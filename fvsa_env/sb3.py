@@ -36,12 +36,20 @@ class FVSAVecEnv(VecEnv):
         seed: int | None = None,
         **env_kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
             raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
         cfg, core_scn = build_config(env_kwargs)
         self.env_kwargs = {**ENV_DEFAULTS, **env_kwargs}
         self._core = _core.CoreBatch(
-            cfg, int(num_envs), core_scn, int(threads), None if max_episode_steps is None else int(max_episode_steps)
+            cfg,
+            int(num_envs),
+            core_scn,
+            int(threads),
+            None if max_episode_steps is None else int(max_episode_steps),
         )
         self.n_envs = int(num_envs)
         self.shared = bool(shared)
@@ -92,10 +100,14 @@ class FVSAVecEnv(VecEnv):
             raise RuntimeError("step_wait() without step_async()")
         if self.shared:
             if a.shape not in ((self.num_envs, self.width), (self.num_envs,)):
-                raise ValueError(f"actions: expected shape ({self.num_envs}, {self.width}), got {a.shape}")
+                raise ValueError(
+                    f"actions: expected shape ({self.num_envs}, {self.width}), got {a.shape}"
+                )
             a = a.reshape(self.n_envs, self.slots * self.width)
         elif a.shape != (self.n_envs, self._core.act_dim):
-            raise ValueError(f"actions: expected shape ({self.n_envs}, {self._core.act_dim}), got {a.shape}")
+            raise ValueError(
+                f"actions: expected shape ({self.n_envs}, {self._core.act_dim}), got {a.shape}"
+            )
         out = self._core.step(np.ascontiguousarray(a))
         ended = out["ended"]
         obs = out["obs"]
@@ -109,16 +121,18 @@ class FVSAVecEnv(VecEnv):
         for i in range(self.n_envs):
             info: dict[str, Any] = {
                 "is_success": bool(out["success"][i]),
-                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist())),
+                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True)),
             }
             if ended[i]:
                 info["TimeLimit.truncated"] = bool(out["truncated"][i] and not out["terminated"][i])
-                info["metrics"] = dict(zip(METRIC_NAMES, metrics[i].tolist()))
+                info["metrics"] = dict(zip(METRIC_NAMES, metrics[i].tolist(), strict=True))
             if self.shared:
                 for s in range(self.slots):
                     row = dict(info)
                     if ended[i]:
-                        row["terminal_observation"] = terminal[i, s * self.per : (s + 1) * self.per].copy()
+                        row["terminal_observation"] = terminal[
+                            i, s * self.per : (s + 1) * self.per
+                        ].copy()
                     infos.append(row)
             else:
                 if ended[i]:
@@ -141,7 +155,9 @@ class FVSAVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
+    ) -> list[Any]:
         idx = self._get_indices(indices)
         return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in idx]
 

@@ -115,7 +115,9 @@ class Scenario:
         """
         from .presets import random_scenario
 
-        return random_scenario(seed, formation=formation, field=field, n_agents=n_agents, **overrides)
+        return random_scenario(
+            seed, formation=formation, field=field, n_agents=n_agents, **overrides
+        )
 
     # -- export -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -227,7 +229,10 @@ class Rollout:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def save(self, path: str | Path) -> None:
-        """Write an ``.npz`` with the arrays, the metrics (JSON) and the scenario (JSON)."""
+        """Write an ``.npz`` with the arrays, the metrics (strict JSON: non-finite values are
+        ``null``) and the scenario (JSON)."""
+        from .report import json_safe
+
         np.savez_compressed(
             path,
             t=self.t,
@@ -236,7 +241,7 @@ class Rollout:
             controls=self.controls,
             goals=self.goals,
             coleaders=self.coleaders,
-            metrics=np.array(json.dumps(self.metrics)),
+            metrics=np.array(json.dumps(json_safe(self.metrics), allow_nan=False)),
             scenario=np.array(self.scenario.to_text("json")),
         )
 

@@ -54,12 +54,19 @@ struct One {
 
 impl Batch {
     /// N environments, `threads` worker threads (0 = all cores).
-    pub fn new(cfg: EnvConfig, num_envs: usize, threads: usize, max_steps: Option<usize>) -> Result<Self> {
+    pub fn new(
+        cfg: EnvConfig,
+        num_envs: usize,
+        threads: usize,
+        max_steps: Option<usize>,
+    ) -> Result<Self> {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
         let cfg = Arc::new(cfg);
-        let envs = (0..num_envs).map(|_| Env::new(cfg.clone())).collect::<Result<Vec<_>>>()?;
+        let envs = (0..num_envs)
+            .map(|_| Env::new(cfg.clone()))
+            .collect::<Result<Vec<_>>>()?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -118,7 +125,10 @@ impl Batch {
     /// This is the same-step autoreset of SB3 on top of the NEXT_STEP batch.
     pub fn reset_where(&mut self, mask: &[bool]) -> Result<Vec<f32>> {
         if mask.len() != self.envs.len() {
-            return Err(Error::value("mask", format!("must have {} entries, got {}", self.envs.len(), mask.len())));
+            return Err(Error::value(
+                "mask",
+                format!("must have {} entries, got {}", self.envs.len(), mask.len()),
+            ));
         }
         let od = self.cfg.obs_dim();
         let mut obs = vec![0.0f32; self.envs.len() * od];
@@ -266,7 +276,9 @@ mod tests {
         let ad = cfg().act_dim();
         let mut done = vec![false; n];
         for t in 0..120 {
-            let acts: Vec<f32> = (0..n * ad).map(|k| (((k * 7 + t * 3) % 11) as f32 / 5.0) - 1.0).collect();
+            let acts: Vec<f32> = (0..n * ad)
+                .map(|k| (((k * 7 + t * 3) % 11) as f32 / 5.0) - 1.0)
+                .collect();
             let r1 = b1.step(&acts).unwrap();
             let r2 = b2.step(&acts).unwrap();
             assert_eq!(r1.obs, r2.obs);

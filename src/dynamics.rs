@@ -117,7 +117,10 @@ impl State {
     }
     /// True if every coordinate is finite.
     pub fn is_finite(&self) -> bool {
-        self.x.iter().chain(self.v.iter()).all(|a| a.iter().all(|z| z.is_finite()))
+        self.x
+            .iter()
+            .chain(self.v.iter())
+            .all(|a| a.iter().all(|z| z.is_finite()))
     }
 }
 
@@ -142,7 +145,9 @@ impl Residual {
     /// Reset to zero.
     pub fn clear(&mut self) {
         self.dnu.iter_mut().for_each(|z| *z = 0.0);
-        self.accel.iter_mut().for_each(|a| a.iter_mut().for_each(|z| *z = 0.0));
+        self.accel
+            .iter_mut()
+            .for_each(|a| a.iter_mut().for_each(|z| *z = 0.0));
     }
 }
 
@@ -217,8 +222,14 @@ impl Model {
         let p = s.start_positions();
         let v = s.start_velocities();
         State {
-            x: [p.iter().map(|q| q[0]).collect(), p.iter().map(|q| q[1]).collect()],
-            v: [v.iter().map(|q| q[0]).collect(), v.iter().map(|q| q[1]).collect()],
+            x: [
+                p.iter().map(|q| q[0]).collect(),
+                p.iter().map(|q| q[1]).collect(),
+            ],
+            v: [
+                v.iter().map(|q| q[0]).collect(),
+                v.iter().map(|q| q[1]).collect(),
+            ],
             t: 0.0,
         }
     }
@@ -254,7 +265,13 @@ impl Model {
     }
 
     /// Explicit accelerations g(x, v) = ((ν + Δν) R^⊥)/m + a_res on both axes.
-    pub fn explicit_accel(&self, x: &[Vec<f64>; 2], v: &[Vec<f64>; 2], r: &Residual, out: &mut [Vec<f64>; 2]) {
+    pub fn explicit_accel(
+        &self,
+        x: &[Vec<f64>; 2],
+        v: &[Vec<f64>; 2],
+        r: &Residual,
+        out: &mut [Vec<f64>; 2],
+    ) {
         for &i in &self.explicit {
             let q = [x[0][i], x[1][i]];
             let mut nu = self.nu(i, q);
@@ -309,8 +326,14 @@ impl Model {
             if self.is_coleader[i] {
                 nu += r.dnu[i].abs();
             }
-            let theta = if touching { CONTACT_ROTATION_STEP.max(self.rotation_step) } else { self.rotation_step };
-            need = need.max(nu * self.inv_mass[i] / theta).max(motion / (MOTION_PER_ROTATION * theta));
+            let theta = if touching {
+                CONTACT_ROTATION_STEP.max(self.rotation_step)
+            } else {
+                self.rotation_step
+            };
+            need = need
+                .max(nu * self.inv_mass[i] / theta)
+                .max(motion / (MOTION_PER_ROTATION * theta));
         }
         need
     }
@@ -447,7 +470,10 @@ impl Integrator {
                 self.xs[a][i] = s.x[a][i];
                 self.vs[a][i] = s.v[a][i] + gh * self.g1[a][i];
             }
-            let (mut x2, mut v2) = (std::mem::take(&mut self.x2[a]), std::mem::take(&mut self.v2[a]));
+            let (mut x2, mut v2) = (
+                std::mem::take(&mut self.x2[a]),
+                std::mem::take(&mut self.v2[a]),
+            );
             self.implicit_stage(m, a, gh, &mut x2, &mut v2);
             self.x2[a] = x2;
             self.v2[a] = v2;
@@ -519,7 +545,8 @@ mod tests {
         Scenario::from_toml_str(text).unwrap()
     }
 
-    const PENTAGON: &str = "[formation]\nshape = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]\n";
+    const PENTAGON: &str =
+        "[formation]\nshape = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]\n";
 
     #[test]
     fn chain_forces_equal_paper_matrices() {
@@ -554,7 +581,12 @@ mod tests {
             let mut f = vec![0.0; n];
             m.formation_forces(a, x.as_slice(), v.as_slice(), &mut f);
             for i in 0..n {
-                assert!((f[i] - expect[i]).abs() < 1e-12, "axis {a} agent {i}: {} vs {}", f[i], expect[i]);
+                assert!(
+                    (f[i] - expect[i]).abs() < 1e-12,
+                    "axis {a} agent {i}: {} vs {}",
+                    f[i],
+                    expect[i]
+                );
             }
         }
     }
@@ -563,8 +595,20 @@ mod tests {
     fn internal_forces_sum_to_zero_and_centroid_drifts_uniformly() {
         let mut s = scenario(PENTAGON);
         s.coleaders = CoLeaders::List(vec![]);
-        s.velocities = Some(vec![[0.3, -0.1], [0.5, 0.0], [0.1, 0.2], [0.9, 0.4], [0.2, 0.0]]);
-        s.start = Start::Positions(vec![[0.1, 0.0], [1.0, 0.9], [2.0, -0.3], [0.6, 2.1], [1.5, 1.0]]);
+        s.velocities = Some(vec![
+            [0.3, -0.1],
+            [0.5, 0.0],
+            [0.1, 0.2],
+            [0.9, 0.4],
+            [0.2, 0.0],
+        ]);
+        s.start = Start::Positions(vec![
+            [0.1, 0.0],
+            [1.0, 0.9],
+            [2.0, -0.3],
+            [0.6, 2.1],
+            [1.5, 1.0],
+        ]);
         let m = Model::new(&s);
         let mut st = Model::initial_state(&s);
         let mut f = vec![0.0; m.n];
@@ -639,7 +683,10 @@ mod tests {
             let scale = 4.0 * 12000.0;
             let mut zero = 0;
             for z in ev.iter() {
-                assert!(z.re <= 1e-9 * scale, "eigenvalue {z} has positive real part");
+                assert!(
+                    z.re <= 1e-9 * scale,
+                    "eigenvalue {z} has positive real part"
+                );
                 if z.norm() < 1e-6 * scale {
                     zero += 1;
                 }
@@ -648,7 +695,10 @@ mod tests {
             assert_eq!(zero, 2, "axis {a}: {ev:?}");
             // the fast mode is near −4C/m for the paper's values
             let fastest = ev.iter().map(|z| z.re).fold(0.0f64, f64::min);
-            assert!(fastest < -0.5 * scale && fastest > -1.5 * scale, "{fastest}");
+            assert!(
+                fastest < -0.5 * scale && fastest > -1.5 * scale,
+                "{fastest}"
+            );
         }
     }
 
@@ -683,11 +733,15 @@ mod tests {
             for _ in 0..600 {
                 integ.step(&m, &mut st, &r, 0.05).unwrap();
                 let o = &s.obstacles[0];
-                min_clear = min_clear.min((st.x[0][0] - o.center[0]).hypot(st.x[1][0] - o.center[1]) - o.radius);
+                min_clear = min_clear
+                    .min((st.x[0][0] - o.center[0]).hypot(st.x[1][0] - o.center[1]) - o.radius);
             }
             let err = st.x[0][0].hypot(st.x[1][0]);
             assert!(err < 1e-3, "start ({sx},{sy}): final error {err}");
-            assert!(min_clear > 0.0, "start ({sx},{sy}): entered the obstacle ({min_clear})");
+            assert!(
+                min_clear > 0.0,
+                "start ({sx},{sy}): entered the obstacle ({min_clear})"
+            );
         }
     }
 

@@ -31,7 +31,14 @@ pub const OBS_PER_OBSTACLE: usize = 6;
 /// Every feature is clipped to [−OBS_BOUND, OBS_BOUND].
 pub const OBS_BOUND: f32 = 10.0;
 /// Reward terms, in `StepOut::terms` order.
-pub const REWARD_TERMS: [&str; 6] = ["progress", "obstacle", "agent", "formation", "effort", "success"];
+pub const REWARD_TERMS: [&str; 6] = [
+    "progress",
+    "obstacle",
+    "agent",
+    "formation",
+    "effort",
+    "success",
+];
 /// Metric fields in vector form (see [`metrics_vector`]).
 pub const METRIC_NAMES: [&str; 14] = [
     "final_goal_error",
@@ -189,7 +196,10 @@ impl EnvConfig {
         pos("goal_tolerance", self.goal_tolerance)?;
         pos("speed_tolerance", self.speed_tolerance)?;
         if !(self.residual_scale.is_finite() && self.residual_scale >= 0.0) {
-            return Err(Error::value("residual_scale", format!("must be finite and >= 0, got {}", self.residual_scale)));
+            return Err(Error::value(
+                "residual_scale",
+                format!("must be finite and >= 0, got {}", self.residual_scale),
+            ));
         }
         let w = &self.weights;
         for (k, v) in [
@@ -292,14 +302,19 @@ impl Env {
                 }
                 s
             }
-            Source::Random { formation, field } => field::generate(seed, formation, field, cfg.controller)?,
+            Source::Random { formation, field } => {
+                field::generate(seed, formation, field, cfg.controller)?
+            }
         };
         s.sim.dt = cfg.dt;
         let n_co = crate::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(
                 "slots",
-                format!("the scenario has {n_co} co-leaders but the env has {} slots", cfg.slots),
+                format!(
+                    "the scenario has {n_co} co-leaders but the env has {} slots",
+                    cfg.slots
+                ),
             ));
         }
         Ok(s)
@@ -322,7 +337,8 @@ impl Env {
         self.slots = self.model.coleaders.clone();
         self.slots.resize(self.cfg.slots, usize::MAX);
         self.steps = 0;
-        self.model.controls(&self.state, &self.res, &mut self.u, &mut self.ws);
+        self.model
+            .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
         let u2 = self.u.iter().map(|z| z * z).sum();
         self.last = self.acc.observe(&self.model, &self.state, u2);
         self.potential = self.last.mean_goal_error;
@@ -371,7 +387,10 @@ impl Env {
             best.clear();
             for (j, ob) in m.obstacles.iter().enumerate() {
                 let c = (q[0] - ob.center[0]).hypot(q[1] - ob.center[1]) - ob.radius;
-                let pos = best.iter().position(|&(bc, _)| c < bc).unwrap_or(best.len());
+                let pos = best
+                    .iter()
+                    .position(|&(bc, _)| c < bc)
+                    .unwrap_or(best.len());
                 if pos < k {
                     best.insert(pos, (c, j));
                     best.truncate(k);
@@ -379,7 +398,8 @@ impl Env {
             }
             let sides = &m.sides[i * n_obs..(i + 1) * n_obs];
             for slot_o in 0..k {
-                let f = &mut o[OBS_BASE + OBS_PER_OBSTACLE * slot_o..OBS_BASE + OBS_PER_OBSTACLE * (slot_o + 1)];
+                let f = &mut o[OBS_BASE + OBS_PER_OBSTACLE * slot_o
+                    ..OBS_BASE + OBS_PER_OBSTACLE * (slot_o + 1)];
                 match best.get(slot_o) {
                     Some(&(c, j)) => {
                         let ob = &m.obstacles[j];
@@ -400,10 +420,16 @@ impl Env {
     pub fn check_action(&self, action: &[f32]) -> Result<()> {
         let want = self.cfg.act_dim();
         if action.len() != want {
-            return Err(Error::value("action", format!("must have {want} values, got {}", action.len())));
+            return Err(Error::value(
+                "action",
+                format!("must have {want} values, got {}", action.len()),
+            ));
         }
         if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-            return Err(Error::value(format!("action[{i}]"), format!("must be finite, got {a}")));
+            return Err(Error::value(
+                format!("action[{i}]"),
+                format!("must be finite, got {a}"),
+            ));
         }
         Ok(())
     }
@@ -438,10 +464,12 @@ impl Env {
         }
         effort /= (active.max(1) * w) as f64;
         let dt = cfg.dt;
-        self.integ.step(&self.model, &mut self.state, &self.res, dt)?;
+        self.integ
+            .step(&self.model, &mut self.state, &self.res, dt)?;
         self.steps += 1;
         self.state.t = self.steps as f64 * dt;
-        self.model.controls(&self.state, &self.res, &mut self.u, &mut self.ws);
+        self.model
+            .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
         let u2 = self.u.iter().map(|z| z * z).sum();
         let s = self.acc.observe(&self.model, &self.state, u2);
         self.last = s;
@@ -508,16 +536,31 @@ impl EnvConfig {
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
         const KEYS: [&str; 15] = [
-            "formation", "n_agents", "field", "controller", "dt", "action_mode", "residual_scale",
-            "k_obstacles", "reward_weights", "goal_tolerance", "speed_tolerance",
-            "terminate_on_collision", "slots", "override_controller", "formation_size",
+            "formation",
+            "n_agents",
+            "field",
+            "controller",
+            "dt",
+            "action_mode",
+            "residual_scale",
+            "k_obstacles",
+            "reward_weights",
+            "goal_tolerance",
+            "speed_tolerance",
+            "terminate_on_collision",
+            "slots",
+            "override_controller",
+            "formation_size",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
         };
         for (k, _) in items {
             if !KEYS.contains(&k.as_str()) {
-                return Err(Error::UnknownKey { key: k.clone(), allowed: KEYS.to_vec() });
+                return Err(Error::UnknownKey {
+                    key: k.clone(),
+                    allowed: KEYS.to_vec(),
+                });
             }
         }
         let get = |k: &str| match v.get(k) {
@@ -527,19 +570,30 @@ impl EnvConfig {
         let n_agents = match get("n_agents") {
             None => None,
             Some(Value::Int(i)) if *i >= 2 => Some(*i as usize),
-            Some(o) => return Err(Error::value("n_agents", format!("must be an integer >= 2, got {}", o.brief()))),
+            Some(o) => {
+                return Err(Error::value(
+                    "n_agents",
+                    format!("must be an integer >= 2, got {}", o.brief()),
+                ));
+            }
         };
-        let mut controller = Controller { nu_gain: DEFAULT_NU_GAIN, ..Controller::default() };
+        let mut controller = Controller {
+            nu_gain: DEFAULT_NU_GAIN,
+            ..Controller::default()
+        };
         if let Some(c) = get("controller") {
             // Reuse the scenario validation of the [controller] table.
             let probe = Value::Map(vec![
-                ("formation".into(), Value::Map(vec![(
-                    "shape".into(),
-                    Value::List(vec![
-                        Value::List(vec![Value::Float(0.0), Value::Float(0.0)]),
-                        Value::List(vec![Value::Float(1.0), Value::Float(1.0)]),
-                    ]),
-                )])),
+                (
+                    "formation".into(),
+                    Value::Map(vec![(
+                        "shape".into(),
+                        Value::List(vec![
+                            Value::List(vec![Value::Float(0.0), Value::Float(0.0)]),
+                            Value::List(vec![Value::Float(1.0), Value::Float(1.0)]),
+                        ]),
+                    )]),
+                ),
                 ("controller".into(), c.clone()),
             ]);
             controller = Scenario::from_value(&probe)?.controller;
@@ -558,10 +612,14 @@ impl EnvConfig {
                 if let Some(sz) = get("formation_size") {
                     formation.size = cfg_num(sz, "formation_size")?;
                     if formation.size <= 0.0 {
-                        return Err(Error::value("formation_size", format!("must be > 0, got {}", formation.size)));
+                        return Err(Error::value(
+                            "formation_size",
+                            format!("must be > 0, got {}", formation.size),
+                        ));
                     }
                 }
-                let field = FieldSpec::from_value(get("field").unwrap_or(&Value::Str("medium".into())))?;
+                let field =
+                    FieldSpec::from_value(get("field").unwrap_or(&Value::Str("medium".into())))?;
                 Source::Random { formation, field }
             }
         };
@@ -569,7 +627,12 @@ impl EnvConfig {
             None => ActionMode::Nu,
             Some(Value::Str(s)) if s == "nu" => ActionMode::Nu,
             Some(Value::Str(s)) if s == "accel" => ActionMode::Accel,
-            Some(o) => return Err(Error::value("action_mode", format!("must be \"nu\" or \"accel\", got {}", o.brief()))),
+            Some(o) => {
+                return Err(Error::value(
+                    "action_mode",
+                    format!("must be \"nu\" or \"accel\", got {}", o.brief()),
+                ));
+            }
         };
         let mut weights = RewardWeights::default();
         if let Some(w) = get("reward_weights") {
@@ -586,18 +649,33 @@ impl EnvConfig {
                     "formation" => weights.formation = val,
                     "effort" => weights.effort = val,
                     "success" => weights.success = val,
-                    _ => return Err(Error::UnknownKey { key, allowed: REWARD_TERMS.to_vec() }),
+                    _ => {
+                        return Err(Error::UnknownKey {
+                            key,
+                            allowed: REWARD_TERMS.to_vec(),
+                        });
+                    }
                 }
             }
         }
         let k_obstacles = match get("k_obstacles") {
             None => 4,
             Some(Value::Int(i)) if *i >= 0 && *i <= 64 => *i as usize,
-            Some(o) => return Err(Error::value("k_obstacles", format!("must be an integer in 0..=64, got {}", o.brief()))),
+            Some(o) => {
+                return Err(Error::value(
+                    "k_obstacles",
+                    format!("must be an integer in 0..=64, got {}", o.brief()),
+                ));
+            }
         };
         let slots = match get("slots") {
             Some(Value::Int(i)) if *i >= 1 => *i as usize,
-            Some(o) => return Err(Error::value("slots", format!("must be an integer >= 1, got {}", o.brief()))),
+            Some(o) => {
+                return Err(Error::value(
+                    "slots",
+                    format!("must be an integer >= 1, got {}", o.brief()),
+                ));
+            }
             None => match &source {
                 Source::Fixed(s) => crate::formation::coleaders(&s.shape, &s.coleaders).len(),
                 Source::Random { formation, .. } => match field::fixed_coleader_count(formation) {
@@ -616,7 +694,10 @@ impl EnvConfig {
                 Some(b) => cfg_bool(b, "override_controller")?,
                 None => !fixed || get("controller").is_some(),
             },
-            dt: get("dt").map(|x| cfg_num(x, "dt")).transpose()?.unwrap_or(0.05),
+            dt: get("dt")
+                .map(|x| cfg_num(x, "dt"))
+                .transpose()?
+                .unwrap_or(0.05),
             action_mode,
             residual_scale: get("residual_scale")
                 .map(|x| cfg_num(x, "residual_scale"))
@@ -627,8 +708,14 @@ impl EnvConfig {
                 }),
             k_obstacles,
             weights,
-            goal_tolerance: get("goal_tolerance").map(|x| cfg_num(x, "goal_tolerance")).transpose()?.unwrap_or(0.1),
-            speed_tolerance: get("speed_tolerance").map(|x| cfg_num(x, "speed_tolerance")).transpose()?.unwrap_or(0.1),
+            goal_tolerance: get("goal_tolerance")
+                .map(|x| cfg_num(x, "goal_tolerance"))
+                .transpose()?
+                .unwrap_or(0.1),
+            speed_tolerance: get("speed_tolerance")
+                .map(|x| cfg_num(x, "speed_tolerance"))
+                .transpose()?
+                .unwrap_or(0.1),
             terminate_on_collision: get("terminate_on_collision")
                 .map(|x| cfg_bool(x, "terminate_on_collision"))
                 .transpose()?

@@ -75,7 +75,11 @@ impl fmt::Display for Error {
             }
             Error::Value { key, message } => write!(f, "{key}: {message}"),
             Error::UnknownKey { key, allowed } => {
-                write!(f, "{key}: unknown key (allowed here: {})", allowed.join(", "))
+                write!(
+                    f,
+                    "{key}: unknown key (allowed here: {})",
+                    allowed.join(", ")
+                )
             }
             Error::MissingKey { key } => write!(f, "{key}: required key is missing"),
             Error::Parse { format, message } => write!(f, "cannot parse {format}: {message}"),

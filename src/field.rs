@@ -143,7 +143,9 @@ impl FieldSpec {
             other => {
                 return Err(Error::value(
                     "field",
-                    format!("unknown field preset {other:?} (use empty, sparse, medium, dense, gap)"),
+                    format!(
+                        "unknown field preset {other:?} (use empty, sparse, medium, dense, gap)"
+                    ),
                 ));
             }
         })
@@ -166,7 +168,10 @@ impl FieldSpec {
                         match x {
                             Value::Int(i) => Ok(*i as f64),
                             Value::Float(f) if f.is_finite() => Ok(*f),
-                            Value::Float(_) => Err(Error::value(&key, format!("must be finite, got {}", x.brief()))),
+                            Value::Float(_) => Err(Error::value(
+                                &key,
+                                format!("must be finite, got {}", x.brief()),
+                            )),
                             o => Err(Error::ty(&key, "a number", o.brief())),
                         }
                     };
@@ -176,7 +181,10 @@ impl FieldSpec {
                                 let a = num(&l[0])?;
                                 let b = num(&l[1])?;
                                 if a > b {
-                                    return Err(Error::value(&key, format!("range must have low <= high, got {}", x.brief())));
+                                    return Err(Error::value(
+                                        &key,
+                                        format!("range must have low <= high, got {}", x.brief()),
+                                    ));
                                 }
                                 Ok([a, b])
                             }
@@ -194,12 +202,20 @@ impl FieldSpec {
                         "preset" => {}
                         "n_obstacles" => match x {
                             Value::Int(i) if *i >= 0 && *i <= 10_000 => f.n_obstacles = *i as usize,
-                            o => return Err(Error::value(&key, format!("must be an integer in 0..=10000, got {}", o.brief()))),
+                            o => {
+                                return Err(Error::value(
+                                    &key,
+                                    format!("must be an integer in 0..=10000, got {}", o.brief()),
+                                ));
+                            }
                         },
                         "radius" => {
                             f.radius = range(x)?;
                             if f.radius[0] <= 0.0 {
-                                return Err(Error::value(&key, format!("radii must be > 0, got {}", x.brief())));
+                                return Err(Error::value(
+                                    &key,
+                                    format!("radii must be > 0, got {}", x.brief()),
+                                ));
                             }
                         }
                         "lateral" => f.lateral = nonneg(num(x)?)?,
@@ -208,14 +224,20 @@ impl FieldSpec {
                         "distance" => {
                             f.distance = range(x)?;
                             if f.distance[0] <= 0.0 {
-                                return Err(Error::value(&key, format!("distances must be > 0, got {}", x.brief())));
+                                return Err(Error::value(
+                                    &key,
+                                    format!("distances must be > 0, got {}", x.brief()),
+                                ));
                             }
                         }
                         "heading" => f.heading = range(x)?,
                         "duration" => {
                             f.duration = num(x)?;
                             if f.duration <= 0.0 {
-                                return Err(Error::value(&key, format!("must be > 0, got {}", x.brief())));
+                                return Err(Error::value(
+                                    &key,
+                                    format!("must be > 0, got {}", x.brief()),
+                                ));
                             }
                         }
                         "gap_factor" => f.gap_factor = range(x)?,
@@ -223,8 +245,16 @@ impl FieldSpec {
                             return Err(Error::UnknownKey {
                                 key,
                                 allowed: vec![
-                                    "preset", "n_obstacles", "radius", "lateral", "margin", "min_gap",
-                                    "distance", "heading", "duration", "gap_factor",
+                                    "preset",
+                                    "n_obstacles",
+                                    "radius",
+                                    "lateral",
+                                    "margin",
+                                    "min_gap",
+                                    "distance",
+                                    "heading",
+                                    "duration",
+                                    "gap_factor",
                                 ],
                             });
                         }
@@ -253,12 +283,23 @@ impl FormationSpec {
                                 q[a] = match &p[a] {
                                     Value::Int(z) => *z as f64,
                                     Value::Float(z) => *z,
-                                    o => return Err(Error::ty(format!("formation[{i}][{a}]"), "a number", o.brief())),
+                                    o => {
+                                        return Err(Error::ty(
+                                            format!("formation[{i}][{a}]"),
+                                            "a number",
+                                            o.brief(),
+                                        ));
+                                    }
                                 };
                             }
                             shape.push(q);
                         }
-                        o => return Err(Error::value(format!("formation[{i}]"), format!("must be a pair [x, y], got {}", o.brief()))),
+                        o => {
+                            return Err(Error::value(
+                                format!("formation[{i}]"),
+                                format!("must be a pair [x, y], got {}", o.brief()),
+                            ));
+                        }
                     }
                 }
                 FormationSpec {
@@ -271,19 +312,35 @@ impl FormationSpec {
             Value::Map(_) => {
                 let mut f = match v.get("preset") {
                     Some(Value::Str(s)) => FormationSpec::preset(s),
-                    o => return Err(Error::ty("formation.preset", "a preset name", o.map(|x| x.brief()).unwrap_or("nothing".into()))),
+                    o => {
+                        return Err(Error::ty(
+                            "formation.preset",
+                            "a preset name",
+                            o.map(|x| x.brief()).unwrap_or("nothing".into()),
+                        ));
+                    }
                 };
                 if let Some(x) = v.get("n") {
                     match x {
                         Value::Int(i) if *i >= 2 => f.n = Some(*i as usize),
-                        o => return Err(Error::value("formation.n", format!("must be an integer >= 2, got {}", o.brief()))),
+                        o => {
+                            return Err(Error::value(
+                                "formation.n",
+                                format!("must be an integer >= 2, got {}", o.brief()),
+                            ));
+                        }
                     }
                 }
                 if let Some(x) = v.get("size") {
                     f.size = match x {
                         Value::Int(i) if *i > 0 => *i as f64,
                         Value::Float(z) if z.is_finite() && *z > 0.0 => *z,
-                        o => return Err(Error::value("formation.size", format!("must be a number > 0, got {}", o.brief()))),
+                        o => {
+                            return Err(Error::value(
+                                "formation.size",
+                                format!("must be a number > 0, got {}", o.brief()),
+                            ));
+                        }
                     };
                 }
                 if let Value::Map(items) = v {
@@ -298,7 +355,13 @@ impl FormationSpec {
                 }
                 f
             }
-            o => return Err(Error::ty("formation", "a preset name, a shape or a table", o.brief())),
+            o => {
+                return Err(Error::ty(
+                    "formation",
+                    "a preset name, a shape or a table",
+                    o.brief(),
+                ));
+            }
         };
         if n.is_some() {
             f.n = n;
@@ -312,7 +375,10 @@ impl FormationSpec {
         let n = self.n;
         let check_n = |n: usize| -> Result<usize> {
             if !(2..=100_000).contains(&n) {
-                return Err(Error::value("n_agents", format!("must be in 2..=100000, got {n}")));
+                return Err(Error::value(
+                    "n_agents",
+                    format!("must be in 2..=100000, got {n}"),
+                ));
             }
             Ok(n)
         };
@@ -321,7 +387,13 @@ impl FormationSpec {
                 if let Some(n) = n
                     && n != self.shape.len()
                 {
-                    return Err(Error::value("n_agents", format!("is {n} but the explicit shape has {} rows", self.shape.len())));
+                    return Err(Error::value(
+                        "n_agents",
+                        format!(
+                            "is {n} but the explicit shape has {} rows",
+                            self.shape.len()
+                        ),
+                    ));
                 }
                 self.shape.clone()
             }
@@ -329,7 +401,10 @@ impl FormationSpec {
                 if let Some(n) = n
                     && n != 5
                 {
-                    return Err(Error::value("n_agents", format!("the pentagon preset has 5 agents, got {n}")));
+                    return Err(Error::value(
+                        "n_agents",
+                        format!("the pentagon preset has 5 agents, got {n}"),
+                    ));
                 }
                 (0..5)
                     .map(|k| {
@@ -355,7 +430,9 @@ impl FormationSpec {
             "grid" => {
                 let n = check_n(n.unwrap_or(9))?;
                 let cols = (n as f64).sqrt().ceil() as usize;
-                (0..n).map(|k| [s * (k % cols) as f64, s * (k / cols) as f64]).collect()
+                (0..n)
+                    .map(|k| [s * (k % cols) as f64, s * (k / cols) as f64])
+                    .collect()
             }
             "ring" => {
                 let n = check_n(n.unwrap_or(8))?;
@@ -385,9 +462,15 @@ impl FormationSpec {
                 while v.len() < n {
                     tries += 1;
                     if tries > 1000 * n {
-                        return Err(Error::value("formation", format!("could not place {n} random agents {min_d} m apart")));
+                        return Err(Error::value(
+                            "formation",
+                            format!("could not place {n} random agents {min_d} m apart"),
+                        ));
                     }
-                    let p = [rng.random_range(-radius..radius), rng.random_range(-radius..radius)];
+                    let p = [
+                        rng.random_range(-radius..radius),
+                        rng.random_range(-radius..radius),
+                    ];
                     if p[0].hypot(p[1]) > radius {
                         continue;
                     }
@@ -400,7 +483,9 @@ impl FormationSpec {
             other => {
                 return Err(Error::value(
                     "formation",
-                    format!("unknown formation preset {other:?} (use pentagon, wedge, line, grid, ring, random, or an explicit shape)"),
+                    format!(
+                        "unknown formation preset {other:?} (use pentagon, wedge, line, grid, ring, random, or an explicit shape)"
+                    ),
                 ));
             }
         })
@@ -409,19 +494,29 @@ impl FormationSpec {
 
 fn width_across(shape: &[[f64; 2]], dir: [f64; 2]) -> f64 {
     let perp = [-dir[1], dir[0]];
-    let proj: Vec<f64> = shape.iter().map(|p| p[0] * perp[0] + p[1] * perp[1]).collect();
+    let proj: Vec<f64> = shape
+        .iter()
+        .map(|p| p[0] * perp[0] + p[1] * perp[1])
+        .collect();
     let lo = proj.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = proj.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     hi - lo
 }
 
 /// Draw a random scenario: formation, start, goal, obstacles. Gains are `controller`.
-pub fn generate(seed: u64, formation: &FormationSpec, field: &FieldSpec, controller: Controller) -> Result<Scenario> {
+pub fn generate(
+    seed: u64,
+    formation: &FormationSpec,
+    field: &FieldSpec,
+    controller: Controller,
+) -> Result<Scenario> {
     let mut rng = rng(seed);
     let shape = formation.shape(&mut rng)?;
     let n = shape.len();
     let mean = {
-        let (sx, sy) = shape.iter().fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
+        let (sx, sy) = shape
+            .iter()
+            .fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
         [sx / n as f64, sy / n as f64]
     };
     let goal = [rng.random_range(-2.0..=2.0), rng.random_range(-2.0..=2.0)];
@@ -429,16 +524,27 @@ pub fn generate(seed: u64, formation: &FormationSpec, field: &FieldSpec, control
     let heading = rng.random_range(field.heading[0]..=field.heading[1]);
     let dir = [libm::cos(heading), libm::sin(heading)];
     let start = [goal[0] - dist * dir[0], goal[1] - dist * dir[1]];
-    let place = |c: [f64; 2]| -> Vec<[f64; 2]> { shape.iter().map(|p| [p[0] - mean[0] + c[0], p[1] - mean[1] + c[1]]).collect() };
+    let place = |c: [f64; 2]| -> Vec<[f64; 2]> {
+        shape
+            .iter()
+            .map(|p| [p[0] - mean[0] + c[0], p[1] - mean[1] + c[1]])
+            .collect()
+    };
     let pts: Vec<[f64; 2]> = place(start).into_iter().chain(place(goal)).collect();
-    let clear_of_formations = |o: &Obstacle, margin: f64| pts.iter().all(|p| (p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius > margin);
+    let clear_of_formations = |o: &Obstacle, margin: f64| {
+        pts.iter()
+            .all(|p| (p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius > margin)
+    };
     let mut obstacles: Vec<Obstacle> = Vec::new();
     let perp = [-dir[1], dir[0]];
     if field.gap {
         let width = width_across(&shape, dir);
         let gap = width * rng.random_range(field.gap_factor[0]..=field.gap_factor[1]);
         let frac = rng.random_range(0.4..=0.6);
-        let mid = [start[0] + frac * dist * dir[0], start[1] + frac * dist * dir[1]];
+        let mid = [
+            start[0] + frac * dist * dir[0],
+            start[1] + frac * dist * dir[1],
+        ];
         let shift = rng.random_range(-0.25..=0.25) * width;
         for sign in [-1.0, 1.0] {
             let r = rng.random_range(field.radius[0]..=field.radius[1]);
@@ -455,7 +561,11 @@ pub fn generate(seed: u64, formation: &FormationSpec, field: &FieldSpec, control
         for _ in 0..field.n_obstacles {
             for _try in 0..200 {
                 let frac = rng.random_range(0.2..=0.8);
-                let lat = if field.lateral > 0.0 { rng.random_range(-field.lateral..=field.lateral) } else { 0.0 };
+                let lat = if field.lateral > 0.0 {
+                    rng.random_range(-field.lateral..=field.lateral)
+                } else {
+                    0.0
+                };
                 let r = rng.random_range(field.radius[0]..=field.radius[1]);
                 let o = Obstacle {
                     center: [
@@ -464,7 +574,12 @@ pub fn generate(seed: u64, formation: &FormationSpec, field: &FieldSpec, control
                     ],
                     radius: r,
                 };
-                let apart = obstacles.iter().all(|q| (q.center[0] - o.center[0]).hypot(q.center[1] - o.center[1]) - q.radius - o.radius >= field.min_gap);
+                let apart = obstacles.iter().all(|q| {
+                    (q.center[0] - o.center[0]).hypot(q.center[1] - o.center[1])
+                        - q.radius
+                        - o.radius
+                        >= field.min_gap
+                });
                 if apart && clear_of_formations(&o, field.margin) {
                     obstacles.push(o);
                     break;
@@ -507,7 +622,9 @@ pub fn fixed_coleader_count(f: &FormationSpec) -> Option<usize> {
         return None;
     }
     let mut r = rng(0);
-    f.shape(&mut r).ok().map(|s| formation::hull_boundary(&s).len())
+    f.shape(&mut r)
+        .ok()
+        .map(|s| formation::hull_boundary(&s).len())
 }
 
 #[cfg(test)]
@@ -518,9 +635,27 @@ mod tests {
     fn same_seed_same_field() {
         for preset in ["empty", "sparse", "medium", "dense", "gap"] {
             let f = FieldSpec::preset(preset).unwrap();
-            let a = generate(7, &FormationSpec::preset("pentagon"), &f, Controller::default()).unwrap();
-            let b = generate(7, &FormationSpec::preset("pentagon"), &f, Controller::default()).unwrap();
-            let c = generate(8, &FormationSpec::preset("pentagon"), &f, Controller::default()).unwrap();
+            let a = generate(
+                7,
+                &FormationSpec::preset("pentagon"),
+                &f,
+                Controller::default(),
+            )
+            .unwrap();
+            let b = generate(
+                7,
+                &FormationSpec::preset("pentagon"),
+                &f,
+                Controller::default(),
+            )
+            .unwrap();
+            let c = generate(
+                8,
+                &FormationSpec::preset("pentagon"),
+                &f,
+                Controller::default(),
+            )
+            .unwrap();
             assert_eq!(a, b);
             assert_ne!(a, c);
         }
@@ -530,7 +665,13 @@ mod tests {
     fn obstacles_keep_their_margin_and_count() {
         let f = FieldSpec::preset("medium").unwrap();
         for seed in 0..50 {
-            let s = generate(seed, &FormationSpec::preset("grid"), &f, Controller::default()).unwrap();
+            let s = generate(
+                seed,
+                &FormationSpec::preset("grid"),
+                &f,
+                Controller::default(),
+            )
+            .unwrap();
             assert!(s.obstacles.len() <= 4);
             let pts: Vec<_> = s.start_positions().into_iter().chain(s.goals()).collect();
             for o in &s.obstacles {
@@ -547,7 +688,13 @@ mod tests {
             for n in [2usize, 3, 7, 50, 200] {
                 let mut f = FormationSpec::preset(p);
                 f.n = Some(n);
-                let s = generate(1, &f, &FieldSpec::preset("sparse").unwrap(), Controller::default()).unwrap();
+                let s = generate(
+                    1,
+                    &f,
+                    &FieldSpec::preset("sparse").unwrap(),
+                    Controller::default(),
+                )
+                .unwrap();
                 assert_eq!(s.n(), n, "{p} {n}");
             }
         }
@@ -561,7 +708,13 @@ mod tests {
         let mut r2 = rng(42);
         let y: f64 = r2.random_range(0.0..1.0);
         assert_eq!(x, y);
-        let s = generate(3, &FormationSpec::preset("pentagon"), &FieldSpec::preset("sparse").unwrap(), Controller::default()).unwrap();
+        let s = generate(
+            3,
+            &FormationSpec::preset("pentagon"),
+            &FieldSpec::preset("sparse").unwrap(),
+            Controller::default(),
+        )
+        .unwrap();
         let t = s.to_value().to_json_string();
         assert!(t.contains("random seed=3"));
     }

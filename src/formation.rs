@@ -48,8 +48,8 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t = self.k[k - 1] * ((p[b] - p[a]) - self.rest[k - 1])
-                + self.c[k - 1] * (v[b] - v[a]);
+            let t =
+                self.k[k - 1] * ((p[b] - p[a]) - self.rest[k - 1]) + self.c[k - 1] * (v[b] - v[a]);
             f[b] -= t;
             f[a] += t;
         }

@@ -264,7 +264,10 @@ fn number(v: &Value, key: &str) -> Result<f64> {
         other => return Err(Error::ty(key, "a number", other.brief())),
     };
     if !x.is_finite() {
-        return Err(Error::value(key, format!("must be finite, got {}", v.brief())));
+        return Err(Error::value(
+            key,
+            format!("must be finite, got {}", v.brief()),
+        ));
     }
     Ok(x)
 }
@@ -280,7 +283,10 @@ fn positive(v: &Value, key: &str) -> Result<f64> {
 fn nonneg(v: &Value, key: &str) -> Result<f64> {
     let x = number(v, key)?;
     if x < 0.0 {
-        return Err(Error::value(key, format!("must be >= 0, got {}", v.brief())));
+        return Err(Error::value(
+            key,
+            format!("must be >= 0, got {}", v.brief()),
+        ));
     }
     Ok(x)
 }
@@ -297,10 +303,17 @@ fn pair(v: &Value, key: &str) -> Result<[f64; 2]> {
     if l.len() != 2 {
         return Err(Error::value(
             key,
-            format!("must be a pair [x, y], got {} ({} values)", v.brief(), l.len()),
+            format!(
+                "must be a pair [x, y], got {} ({} values)",
+                v.brief(),
+                l.len()
+            ),
         ));
     }
-    Ok([number(&l[0], &format!("{key}[0]"))?, number(&l[1], &format!("{key}[1]"))?])
+    Ok([
+        number(&l[0], &format!("{key}[0]"))?,
+        number(&l[1], &format!("{key}[1]"))?,
+    ])
 }
 
 fn pairs(v: &Value, key: &str) -> Result<Vec<[f64; 2]>> {
@@ -556,7 +569,11 @@ impl Scenario {
                 CoLeaders::List(idx)
             }
             Some((other, k)) => {
-                return Err(Error::ty(k, "\"hull\" or a list of agent indices", other.brief()));
+                return Err(Error::ty(
+                    k,
+                    "\"hull\" or a list of agent indices",
+                    other.brief(),
+                ));
             }
         };
 
@@ -619,7 +636,9 @@ impl Scenario {
                 controller.avoid = AvoidMode::parse(s).ok_or_else(|| {
                     Error::value(
                         &k,
-                        format!("unknown avoid mode {s:?} (use \"coleaders\", \"all\" or \"none\")"),
+                        format!(
+                            "unknown avoid mode {s:?} (use \"coleaders\", \"all\" or \"none\")"
+                        ),
                     )
                 })?;
             }
@@ -650,7 +669,13 @@ impl Scenario {
             check_keys(
                 s,
                 &sk,
-                &["duration", "dt", "max_substep", "rotation_step", "contact_distance"],
+                &[
+                    "duration",
+                    "dt",
+                    "max_substep",
+                    "rotation_step",
+                    "contact_distance",
+                ],
             )?;
             if let Some((x, k)) = sub(s, &sk, "duration") {
                 sim.duration = positive(x, &k)?;
@@ -670,7 +695,10 @@ impl Scenario {
             if sim.dt > sim.duration {
                 return Err(Error::value(
                     "sim.dt",
-                    format!("must not exceed sim.duration ({}), got {}", sim.duration, sim.dt),
+                    format!(
+                        "must not exceed sim.duration ({}), got {}",
+                        sim.duration, sim.dt
+                    ),
                 ));
             }
         }

@@ -40,20 +40,29 @@ pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Resul
     let mut scn = scn.clone();
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(Error::value("duration", format!("must be finite and > 0, got {d}")));
+            return Err(Error::value(
+                "duration",
+                format!("must be finite and > 0, got {d}"),
+            ));
         }
         scn.sim.duration = d;
     }
     if let Some(h) = dt {
         if !(h.is_finite() && h > 0.0) {
-            return Err(Error::value("dt", format!("must be finite and > 0, got {h}")));
+            return Err(Error::value(
+                "dt",
+                format!("must be finite and > 0, got {h}"),
+            ));
         }
         scn.sim.dt = h;
     }
     if scn.sim.dt > scn.sim.duration {
         return Err(Error::value(
             "dt",
-            format!("must not exceed the duration ({}), got {}", scn.sim.duration, scn.sim.dt),
+            format!(
+                "must not exceed the duration ({}), got {}",
+                scn.sim.duration, scn.sim.dt
+            ),
         ));
     }
     let model = Model::new(&scn);
@@ -91,7 +100,9 @@ pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Resul
         positions: pos,
         velocities: vel,
         controls: ctl,
-        goals: (0..n).flat_map(|i| [model.goal[0][i], model.goal[1][i]]).collect(),
+        goals: (0..n)
+            .flat_map(|i| [model.goal[0][i], model.goal[1][i]])
+            .collect(),
         coleaders: model.coleaders.clone(),
         metrics: acc.finish(),
         substeps: integ.total_substeps,

@@ -66,7 +66,9 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
             raise TypeError(f"{k}: expected an int, got {v!r}")
     if not isinstance(kw["terminate_on_collision"], (bool, np.bool_)):
-        raise TypeError(f"terminate_on_collision: expected a bool, got {kw['terminate_on_collision']!r}")
+        raise TypeError(
+            f"terminate_on_collision: expected a bool, got {kw['terminate_on_collision']!r}"
+        )
     cfg = {k: _plain(v) for k, v in kw.items() if v is not None}
     if controller:
         cfg["controller"] = _plain(controller)

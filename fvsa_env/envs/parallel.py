@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
@@ -55,8 +54,14 @@ class FVSAParallelEnv(ParallelEnv):
         "render_fps": 20,
     }
 
-    def __init__(self, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any) -> None:
-        if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
+    def __init__(
+        self, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any
+    ) -> None:
+        if (
+            isinstance(max_cycles, bool)
+            or not isinstance(max_cycles, (int, np.integer))
+            or max_cycles < 1
+        ):
             raise ValueError(f"max_cycles: must be an int >= 1, got {max_cycles!r}")
         self._env = FVSAEnv(render_mode=render_mode, **kwargs)
         self.max_cycles = int(max_cycles)
@@ -73,7 +78,9 @@ class FVSAParallelEnv(ParallelEnv):
             candidates = list(range(core.n)) if core.n_slots >= core.n else slots
         self.possible_agents = [f"coleader_{i}" for i in candidates]
         self.agents: list[str] = []
-        self._obs_space = spaces.Box(-float(_core.OBS_BOUND), float(_core.OBS_BOUND), (self._per,), np.float32)
+        self._obs_space = spaces.Box(
+            -float(_core.OBS_BOUND), float(_core.OBS_BOUND), (self._per,), np.float32
+        )
         self._act_space = spaces.Box(-1.0, 1.0, (self._w,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
@@ -86,11 +93,9 @@ class FVSAParallelEnv(ParallelEnv):
         self._steps = 0
         self._np_random, _ = seeding.np_random(None)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - spaces are fixed per instance
     def observation_space(self, agent: str) -> spaces.Box:
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         return self._act_space
 
@@ -106,9 +111,7 @@ class FVSAParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self._env.reset(seed=seed, options=options)
         self._obs = obs
-        self._slot_of = {
-            f"coleader_{a}": s for s, a in enumerate(self._env.slot_agents) if a >= 0
-        }
+        self._slot_of = {f"coleader_{a}": s for s, a in enumerate(self._env.slot_agents) if a >= 0}
         self.agents = [a for a in self.possible_agents if a in self._slot_of]
         self._steps = 0
         return self._split(obs), {a: dict(info) for a in self.agents}

@@ -181,7 +181,7 @@ class FVSAEnv(gym.Env, EzPickle):
                 raise ValueError(f"action: expected shape {self._act_shape}, got {a.shape}")
         obs, reward, terminated, success, collided, terms = self._core.step(a)
         info: dict[str, Any] = {
-            "reward_terms": dict(zip(REWARD_TERMS, terms)),
+            "reward_terms": dict(zip(REWARD_TERMS, terms, strict=True)),
             "is_success": success,
             "collided": collided,
         }

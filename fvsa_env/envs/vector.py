@@ -46,14 +46,22 @@ class FVSAVectorEnv(VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
             raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be 'rgb_array' or None, got {render_mode!r}")
         self._kwargs = {**ENV_DEFAULTS, **kwargs}
         cfg, core_scn = build_config(kwargs)
         self._core = _core.CoreBatch(
-            cfg, int(num_envs), core_scn, int(threads), None if max_episode_steps is None else int(max_episode_steps)
+            cfg,
+            int(num_envs),
+            core_scn,
+            int(threads),
+            None if max_episode_steps is None else int(max_episode_steps),
         )
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
@@ -128,6 +136,14 @@ class FVSAVectorEnv(VectorEnv):
             view = r.fit_view(np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles)
             xo, yo = scn.chain_orders
             frames.append(
-                r.draw(self.positions(i), scn.goals, scn.obstacles, scn.coleaders, x_order=xo, y_order=yo, view=view)
+                r.draw(
+                    self.positions(i),
+                    scn.goals,
+                    scn.obstacles,
+                    scn.coleaders,
+                    x_order=xo,
+                    y_order=yo,
+                    view=view,
+                )
             )
         return tuple(frames)

@@ -32,7 +32,11 @@ pub fn to_value(obj: &Bound<'_, PyAny>, path: &str) -> Result<Value, Error> {
             let key: String = match k.cast::<PyString>() {
                 Ok(s) => s.to_string(),
                 Err(_) => {
-                    return Err(Error::ty(path, "a table with string keys", format!("key {k}")));
+                    return Err(Error::ty(
+                        path,
+                        "a table with string keys",
+                        format!("key {k}"),
+                    ));
                 }
             };
             let sub = if path.is_empty() {
@@ -80,7 +84,10 @@ pub fn to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
         Value::Float(f) => PyFloat::new(py, *f).into_any(),
         Value::Str(s) => PyString::new(py, s).into_any(),
         Value::List(l) => {
-            let items = l.iter().map(|x| to_py(py, x)).collect::<PyResult<Vec<_>>>()?;
+            let items = l
+                .iter()
+                .map(|x| to_py(py, x))
+                .collect::<PyResult<Vec<_>>>()?;
             PyList::new(py, items)?.into_any()
         }
         Value::Map(m) => {

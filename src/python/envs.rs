@@ -1,11 +1,14 @@
 //! `CoreEnv` (one episode) and `CoreBatch` (many, stepped with the GIL released).
 
+use super::PyScenario;
 use super::convert;
 use super::errors::IntoPy;
-use super::PyScenario;
 use crate::batch::Batch;
 use crate::env::{Env, EnvConfig, METRIC_NAMES, REWARD_TERMS, metrics_vector};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Arc;
@@ -37,12 +40,18 @@ impl PyEnv {
     #[pyo3(signature = (cfg, scenario=None))]
     fn new(cfg: &Bound<'_, PyAny>, scenario: Option<PyRef<'_, PyScenario>>) -> PyResult<Self> {
         let cfg = config(cfg, scenario.as_deref())?;
-        Ok(PyEnv { env: Env::new(Arc::new(cfg)).py()? })
+        Ok(PyEnv {
+            env: Env::new(Arc::new(cfg)).py()?,
+        })
     }
 
     /// Start an episode; returns the observation.
     #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         self.env.reset(seed).py()?;
         let mut o = vec![0.0f32; self.env.config().obs_dim()];
         self.env.observe(&mut o);
@@ -60,7 +69,14 @@ impl PyEnv {
         let out = self.env.step(a).py()?;
         let mut o = vec![0.0f32; self.env.config().obs_dim()];
         self.env.observe(&mut o);
-        Ok((o.into_pyarray(py), out.reward, out.terminated, out.success, out.collided, out.terms))
+        Ok((
+            o.into_pyarray(py),
+            out.reward,
+            out.terminated,
+            out.success,
+            out.collided,
+            out.terms,
+        ))
     }
 
     /// The current observation.
@@ -78,7 +94,14 @@ impl PyEnv {
     /// Last sample: (agents in obstacle, pairs in contact, formation error, max goal error, max speed, min clearance).
     fn last_sample(&self) -> (u32, u32, f64, f64, f64, f64) {
         let s = self.env.last_sample();
-        (s.agents_in_obstacle, s.pairs_in_contact, s.formation_error, s.max_goal_error, s.max_speed, s.min_clearance)
+        (
+            s.agents_in_obstacle,
+            s.pairs_in_contact,
+            s.formation_error,
+            s.max_goal_error,
+            s.max_speed,
+            s.min_clearance,
+        )
     }
 
     #[getter]
@@ -100,7 +123,11 @@ impl PyEnv {
     /// Agent index per slot (-1 for padding).
     #[getter]
     fn slot_agents(&self) -> Vec<i64> {
-        self.env.slots.iter().map(|&i| if i == usize::MAX { -1 } else { i as i64 }).collect()
+        self.env
+            .slots
+            .iter()
+            .map(|&i| if i == usize::MAX { -1 } else { i as i64 })
+            .collect()
     }
     #[getter]
     fn n(&self) -> usize {
@@ -124,7 +151,9 @@ impl PyEnv {
     }
     #[getter]
     fn scenario(&self) -> PyScenario {
-        PyScenario { inner: self.env.scenario.clone() }
+        PyScenario {
+            inner: self.env.scenario.clone(),
+        }
     }
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -142,7 +171,10 @@ impl PyEnv {
     #[getter]
     fn nu<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let m = &self.env.model;
-        (0..m.n).map(|i| m.nu(i, self.env.state.pos(i))).collect::<Vec<_>>().into_pyarray(py)
+        (0..m.n)
+            .map(|i| m.nu(i, self.env.state.pos(i)))
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
     }
 }
 
@@ -164,12 +196,18 @@ impl PyBatch {
         max_episode_steps: Option<usize>,
     ) -> PyResult<Self> {
         let cfg = config(cfg, scenario.as_deref())?;
-        Ok(PyBatch { batch: Batch::new(cfg, num_envs, threads, max_episode_steps).py()? })
+        Ok(PyBatch {
+            batch: Batch::new(cfg, num_envs, threads, max_episode_steps).py()?,
+        })
     }
 
     /// Reset all: sub-env i gets seed + i. Returns obs (N, obs_dim).
     #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = self.batch.len();
         let od = self.batch.config().obs_dim();
         let b = &mut self.batch;
@@ -179,7 +217,11 @@ impl PyBatch {
 
     /// Step all. Returns a dict of arrays: obs, reward, terminated, truncated, success,
     /// reset, ended, terms (N, 6), metrics (N, 14; NaN rows where no episode ended).
-    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyDict>> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let od = self.batch.config().obs_dim();
         let ad = self.batch.config().act_dim();
@@ -206,7 +248,11 @@ impl PyBatch {
     }
 
     /// Reset now where `mask` is true; returns every sub-env's observation (N, obs_dim).
-    fn reset_where<'py>(&mut self, py: Python<'py>, mask: PyReadonlyArray1<'py, bool>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    fn reset_where<'py>(
+        &mut self,
+        py: Python<'py>,
+        mask: PyReadonlyArray1<'py, bool>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = self.batch.len();
         let od = self.batch.config().obs_dim();
         let m = mask.as_slice()?;
@@ -237,7 +283,9 @@ impl PyBatch {
     /// Scenario of sub-env i.
     fn scenario(&self, i: usize) -> PyResult<PyScenario> {
         self.check(i)?;
-        Ok(PyScenario { inner: self.batch.env(i).scenario.clone() })
+        Ok(PyScenario {
+            inner: self.batch.env(i).scenario.clone(),
+        })
     }
     /// Positions of sub-env i, (n, 2).
     fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -252,7 +300,13 @@ impl PyBatch {
     /// Slot → agent of sub-env i (-1 for padding).
     fn slot_agents(&self, i: usize) -> PyResult<Vec<i64>> {
         self.check(i)?;
-        Ok(self.batch.env(i).slots.iter().map(|&a| if a == usize::MAX { -1 } else { a as i64 }).collect())
+        Ok(self
+            .batch
+            .env(i)
+            .slots
+            .iter()
+            .map(|&a| if a == usize::MAX { -1 } else { a as i64 })
+            .collect())
     }
     /// Current metrics of sub-env i.
     fn metrics<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
@@ -262,7 +316,9 @@ impl PyBatch {
     /// Current metrics of every sub-env as (N, 14).
     fn metrics_all<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.batch.len();
-        let v: Vec<f64> = (0..n).flat_map(|i| metrics_vector(&self.batch.env(i).metrics())).collect();
+        let v: Vec<f64> = (0..n)
+            .flat_map(|i| metrics_vector(&self.batch.env(i).metrics()))
+            .collect();
         Ok(v.into_pyarray(py).reshape([n, 14])?)
     }
 }

@@ -10,9 +10,10 @@ pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
         Error::Type { .. } => PyTypeError::new_err(msg),
-        Error::Value { .. } | Error::UnknownKey { .. } | Error::MissingKey { .. } | Error::Parse { .. } => {
-            PyValueError::new_err(msg)
-        }
+        Error::Value { .. }
+        | Error::UnknownKey { .. }
+        | Error::MissingKey { .. }
+        | Error::Parse { .. } => PyValueError::new_err(msg),
     }
 }
 

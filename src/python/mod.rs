@@ -36,7 +36,10 @@ impl PyScenario {
         let inner = match fmt {
             "toml" => Scenario::from_toml_str(text),
             "json" => Scenario::from_json_str(text),
-            other => Err(crate::Error::value("format", format!("must be \"toml\" or \"json\", got {other:?}"))),
+            other => Err(crate::Error::value(
+                "format",
+                format!("must be \"toml\" or \"json\", got {other:?}"),
+            )),
         }
         .py()?;
         Ok(PyScenario { inner })
@@ -108,7 +111,10 @@ impl PyScenario {
     }
 }
 
-pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn metrics_dict<'py>(
+    py: Python<'py>,
+    m: &crate::metrics::Metrics,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("final_goal_error", m.final_goal_error)?;
     d.set_item("min_pair_distance", m.min_pair_distance)?;
@@ -147,7 +153,12 @@ fn simulate<'py>(
     d.set_item("velocities", r.velocities.into_pyarray(py).reshape(shape3)?)?;
     d.set_item("controls", r.controls.into_pyarray(py).reshape(shape3)?)?;
     d.set_item("goals", r.goals.into_pyarray(py).reshape([n, 2])?)?;
-    let co: Bound<'py, PyArray1<i64>> = r.coleaders.iter().map(|&i| i as i64).collect::<Vec<_>>().into_pyarray(py);
+    let co: Bound<'py, PyArray1<i64>> = r
+        .coleaders
+        .iter()
+        .map(|&i| i as i64)
+        .collect::<Vec<_>>()
+        .into_pyarray(py);
     d.set_item("coleaders", co)?;
     d.set_item("metrics", metrics_dict(py, &r.metrics)?)?;
     d.set_item("substeps", r.substeps)?;
@@ -170,7 +181,10 @@ fn random_scenario(
     let fd = crate::field::FieldSpec::from_value(&fl).py()?;
     let mut cfgv = vec![];
     if let Some(c) = controller {
-        cfgv.push(("controller".to_string(), convert::to_value(c, "controller").py()?));
+        cfgv.push((
+            "controller".to_string(),
+            convert::to_value(c, "controller").py()?,
+        ));
     }
     let cfg = crate::env::EnvConfig::from_value(&Value::Map(cfgv), None).py()?;
     let mut ctl = cfg.controller;

@@ -1,0 +1,244 @@
+"""Command line: ``python -m fvsa_env <command> ...`` (also installed as ``fvsa-env``).
+
+Commands
+--------
+``simulate SCENARIO [--duration S] [--dt S] [--out rollout.npz] [--json metrics.json]
+[--plot figure.png]``
+    Simulate a scenario file (TOML or JSON) with the analytic law and print its metrics as
+    a table. ``--out`` writes the rollout (:meth:`fvsa_env.Rollout.save`), ``--json`` the
+    metrics, ``--plot`` the three-panel figure (needs matplotlib).
+
+Exit codes: 0 success; 2 bad input (an invalid scenario — the message names the key —, an
+unreadable file, or bad arguments), printed as ``error: <message>`` on stderr without a
+traceback.
+
+The metrics JSON
+----------------
+``{"scenario": path, "name": ..., "duration": s, "dt": s, "metrics": {...},
+"null_means": {key: meaning}}``. JSON has no infinity, so every non-finite number is
+written as ``null``; ``null_means`` says what each null stands for (a clearance of +inf:
+no obstacle; ``time_to_converge`` null: never converged).
+
+Adding a command
+----------------
+Write ``add_arguments(parser)`` and ``run(args) -> int`` and register them::
+
+    register(Command("evaluate", "benchmark controllers", add_arguments, run))
+
+``main`` builds one sub-parser per registered command. A command raises ``ValueError``
+or ``TypeError`` for bad input (or :class:`CLIError` with its own exit code); ``main``
+turns those into ``error: ...`` and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["CLIError", "Command", "COMMANDS", "build_parser", "main", "register"]
+
+
+class CLIError(Exception):
+    """A user-facing failure: ``main`` prints ``error: <message>`` and returns ``code``."""
+
+    def __init__(self, message: str, code: int = 2) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class Command:
+    """One sub-command: its name, a one-line help, and its two hooks."""
+
+    name: str
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    description: str | None = None
+
+
+#: Registered commands, in the order they are listed by ``--help``.
+COMMANDS: dict[str, Command] = {}
+
+
+def register(command: Command) -> Command:
+    """Add (or replace) a sub-command."""
+    COMMANDS[command.name] = command
+    return command
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def _positive_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (x > 0.0 and x < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return x
+
+
+def load_scenario(path: str | Path):
+    """Load a scenario file; a missing or unreadable file is a :class:`CLIError` (code 2)."""
+    from .scenario import Scenario
+
+    p = Path(path)
+    if not p.is_file():
+        raise CLIError(f"{p}: no such scenario file")
+    try:
+        return Scenario.load(p)
+    except OSError as e:
+        raise CLIError(f"{p}: cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise CLIError(f"{p}: not a UTF-8 text file ({e.reason})") from None
+
+
+def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
+    """The JSON document written by ``simulate --json`` (see the module docstring)."""
+    from .report import json_safe, null_notes
+
+    d = rollout.scenario.to_dict()
+    doc = {
+        "scenario": None if scenario_path is None else str(scenario_path),
+        "name": d.get("name", ""),
+        "n": int(rollout.positions.shape[1]),
+        "coleaders": [int(i) for i in rollout.coleaders],
+        "duration": float(rollout.t[-1]),
+        "dt": float(rollout.t[1] - rollout.t[0]) if len(rollout.t) > 1 else float(d["sim"]["dt"]),
+        "substeps": int(rollout.substeps),
+        "metrics": json_safe(rollout.metrics),
+        "null_means": null_notes(rollout.metrics),
+    }
+    return doc
+
+
+# ---------------------------------------------------------------------------- simulate
+
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario file (.toml or .json)")
+    p.add_argument(
+        "--duration", type=_positive_float, metavar="S", help="override sim.duration (s)"
+    )
+    p.add_argument("--dt", type=_positive_float, metavar="S", help="override sim.dt (s)")
+    p.add_argument("--out", metavar="ROLLOUT.npz", help="write the rollout arrays (.npz)")
+    p.add_argument(
+        "--json",
+        metavar="METRICS.json",
+        help="write the metrics as JSON (non-finite numbers as null, see null_means)",
+    )
+    p.add_argument("--plot", metavar="FIGURE.png", help="draw the rollout (needs matplotlib)")
+    p.add_argument("-q", "--quiet", action="store_true", help="do not print the table")
+
+
+def _simulate_run(args: argparse.Namespace) -> int:
+    from .report import format_metrics
+    from .scenario import simulate
+
+    scenario = load_scenario(args.scenario)
+    rollout = simulate(scenario, duration=args.duration, dt=args.dt)
+
+    written = []
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        rollout.save(out)
+        written.append(f"rollout  {out}")
+    if args.json:
+        jp = Path(args.json)
+        jp.parent.mkdir(parents=True, exist_ok=True)
+        doc = metrics_document(rollout, args.scenario)
+        jp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        written.append(f"metrics  {jp}")
+    if args.plot:
+        try:
+            from .plotting import plot_rollout
+        except ImportError as e:  # pragma: no cover - matplotlib missing
+            raise CLIError(f"--plot needs matplotlib (pip install 'fvsa-env[plot]'): {e}") from None
+        plot_rollout(rollout, args.plot)
+        written.append(f"figure   {args.plot}")
+
+    if not args.quiet:
+        d = scenario.to_dict()
+        name = d.get("name", "")
+        dt = rollout.t[1] - rollout.t[0] if len(rollout.t) > 1 else d["sim"]["dt"]
+        print(f"scenario   {args.scenario}" + (f"  ({name})" if name else ""))
+        print(
+            f"agents     {scenario.n}, co-leaders {[int(i) for i in rollout.coleaders]}, "
+            f"obstacles {len(d['obstacles'])}, nu_gain {d['controller']['nu_gain']:g}, "
+            f"avoid {d['controller']['avoid']}"
+        )
+        print(
+            f"time       {rollout.t[-1]:g} s in {len(rollout.t) - 1} steps of {dt:g} s "
+            f"({rollout.substeps} integrator substeps)"
+        )
+        print()
+        print(format_metrics(rollout.metrics))
+        if written:
+            print()
+            for w in written:
+                print(f"wrote {w}")
+    return 0
+
+
+register(
+    Command(
+        "simulate",
+        "simulate a scenario file with the analytic law and print its metrics",
+        _simulate_arguments,
+        _simulate_run,
+        description=(
+            "Simulate SCENARIO (TOML or JSON) with the analytic FVSA law and print the "
+            "metrics. In --json output non-finite numbers are null (a +inf clearance: no "
+            "obstacle; a null time_to_converge: never converged); 'null_means' says which."
+        ),
+    )
+)
+
+
+# ---------------------------------------------------------------------------- main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with one sub-parser per registered command."""
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="fvsa-env",
+        description="Flexible virtual structure (FVSA) formation control: simulate scenarios.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for cmd in COMMANDS.values():
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description or cmd.help)
+        cmd.add_arguments(p)
+        p.set_defaults(_run=cmd.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 ok, 2 bad input)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: --help (0) or a usage error (2)
+        return int(e.code) if isinstance(e.code, int) else 2
+    try:
+        return int(args._run(args))
+    except CLIError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return e.code
+    except (ValueError, TypeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Plain-text tables and JSON export of rollout metrics (used by the CLI and the examples).
+
+JSON has no infinity: :func:`json_safe` writes every non-finite float (``inf``: a clearance
+with no obstacle; ``nan``) as ``null``, and ``time_to_converge`` is ``null`` when the
+formation never settles. :func:`null_notes` says, for one metrics dict, what each ``null``
+stands for, so that a JSON file can carry its own explanation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+__all__ = [
+    "METRICS",
+    "format_metrics",
+    "format_table",
+    "format_value",
+    "json_safe",
+    "null_notes",
+]
+
+#: metric key -> (unit, one-line meaning); the order is the display order.
+METRICS: dict[str, tuple[str, str]] = {
+    "final_goal_error": ("m", "max_i |q_i - C_i| at the end"),
+    "time_to_converge": ("s", "first time after which every agent stays within 5 cm of C_i"),
+    "min_obstacle_clearance": ("m", "min |q_i - O_k| - r_k over the run (< 0: inside)"),
+    "min_clearance_coleaders": ("m", "the same, co-leaders only"),
+    "min_clearance_interior": ("m", "the same, interior agents only"),
+    "obstacle_contacts": ("", "events: an agent entering an obstacle"),
+    "obstacle_contacts_coleaders": ("", "the same, co-leaders"),
+    "obstacle_contacts_interior": ("", "the same, interior agents"),
+    "min_pair_distance": ("m", "min |q_i - q_j| over the run"),
+    "agent_contacts": ("", "events: a pair closer than sim.contact_distance"),
+    "formation_error": ("m", "RMS deviation of the relative shape over the run"),
+    "control_effort": ("N^2 s", "integral of sum_i |u_i|^2 dt"),
+    "path_length": ("m", "mean distance travelled per agent"),
+    "duration": ("s", "simulated time"),
+}
+
+_NULL_MEANING = {
+    "time_to_converge": "never converged (no time after which all agents stay within 5 cm)",
+}
+
+
+def format_value(value: Any, digits: int = 4) -> str:
+    """A compact rendering: ints as is, floats with ``digits`` significant digits,
+    ``inf``/``-inf``/``nan`` spelled out, ``None`` as ``never``."""
+    if value is None:
+        return "never"
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        if value == 0.0:
+            return "0"
+        a = abs(value)
+        if 1e-2 <= a < 1e5:
+            # fixed point with `digits` significant digits, trailing zeros kept short
+            decimals = max(digits - 1 - int(math.floor(math.log10(a))), 0)
+            return f"{value:.{decimals}f}"
+        return f"{value:.{digits - 1}e}"
+    return str(value)
+
+
+def format_metrics(metrics: Mapping[str, Any], describe: bool = True) -> str:
+    """An aligned ``metric  value  unit  meaning`` table of one metrics dict.
+
+    Known metrics come first in :data:`METRICS` order, any others after them.
+    """
+    keys = [k for k in METRICS if k in metrics] + [k for k in metrics if k not in METRICS]
+    rows = []
+    for k in keys:
+        unit, meaning = METRICS.get(k, ("", ""))
+        rows.append((k, format_value(metrics[k]), unit, meaning if describe else ""))
+    w0 = max([len("metric")] + [len(r[0]) for r in rows])
+    w1 = max([len("value")] + [len(r[1]) for r in rows])
+    w2 = max([len("unit")] + [len(r[2]) for r in rows])
+    lines = [f"{'metric':<{w0}}  {'value':>{w1}}  {'unit':<{w2}}  {'meaning' if describe else ''}"]
+    lines.append("-" * (w0 + w1 + w2 + 6 + (len("meaning") if describe else 0)))
+    for k, v, u, m in rows:
+        lines.append(f"{k:<{w0}}  {v:>{w1}}  {u:<{w2}}  {m}".rstrip())
+    return "\n".join(line.rstrip() for line in lines)
+
+
+Column = tuple[str, str, Callable[[Any], str] | None]
+
+
+def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column]) -> str:
+    """An aligned table: ``columns`` are ``(key, header, formatter or None)``; the first
+    column is left-aligned, the others right-aligned. Missing keys print as ``-``."""
+    cells = []
+    for r in rows:
+        line = []
+        for key, _, fmt in columns:
+            if key not in r:
+                line.append("-")
+            else:
+                line.append((fmt or format_value)(r[key]))
+        cells.append(line)
+    widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, (_, h, _) in enumerate(columns)]
+
+    def render(items: Sequence[str]) -> str:
+        out = []
+        for i, (s, w) in enumerate(zip(items, widths, strict=True)):
+            out.append(f"{s:<{w}}" if i == 0 else f"{s:>{w}}")
+        return "  ".join(out).rstrip()
+
+    lines = [render([h for _, h, _ in columns]), "  ".join("-" * w for w in widths)]
+    lines += [render(c) for c in cells]
+    return "\n".join(lines)
+
+
+def json_safe(obj: Any) -> Any:
+    """A copy of ``obj`` that ``json.dumps(..., allow_nan=False)`` accepts: non-finite
+    floats become ``None`` (``null``); numpy scalars and arrays become plain Python."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):
+        return json_safe(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def null_notes(metrics: Mapping[str, Any]) -> dict[str, str]:
+    """For each metric that :func:`json_safe` writes as ``null``: what the null means."""
+    notes = {}
+    for k, v in metrics.items():
+        if v is None:
+            notes[k] = _NULL_MEANING.get(k, "no value")
+        elif isinstance(v, float) and not math.isfinite(v):
+            if math.isnan(v):
+                notes[k] = "nan"
+            elif "clearance" in k and v > 0:
+                notes[k] = "+inf: no obstacle (or no agent of that kind) to be near"
+            else:
+                notes[k] = "+inf" if v > 0 else "-inf"
+    return notes
