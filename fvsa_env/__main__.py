@@ -205,6 +205,77 @@ register(
 # ---------------------------------------------------------------------------- main
 
 
+def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    from .evaluate import DEFAULT_CONTROLLERS, EVALUATION_SEED
+
+    p.add_argument(
+        "--controllers",
+        default=",".join(DEFAULT_CONTROLLERS),
+        help="comma-separated: analytic, analytic-paper, no-avoid, all-avoid, learned, "
+        "learned=PATH, module:callable, NAME[key=value;...] (default: %(default)s)",
+    )
+    p.add_argument("--episodes", type=int, default=300, help="fields per controller (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="first field seed (default: %(default)s)")
+    p.add_argument("--field", default="medium", help="field preset (default: %(default)s)")
+    p.add_argument("--formation", default="pentagon", help="formation preset (default: %(default)s)")
+    p.add_argument("--n-agents", type=int, default=None, help="agents, for presets that take n")
+    p.add_argument("--num-envs", type=int, default=64, help="native vector env size (default: %(default)s)")
+    p.add_argument("--threads", type=int, default=0, help="engine threads (0 = all cores)")
+    p.add_argument("--max-episode-steps", type=int, default=600, help="time limit in steps (default: 600 = 30 s)")
+    p.add_argument("--json", type=Path, default=None, help="write the summary JSON here")
+    p.add_argument("--csv", type=Path, default=None, help="write one row per episode and controller here")
+    p.add_argument("--plots", type=Path, default=None, help="write the plots into this folder")
+    p.add_argument("--out", type=Path, default=None, help="shorthand: OUT/results.json, OUT/episodes.csv, OUT/ plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _evaluate_run(args: argparse.Namespace) -> int:
+    from . import evaluate as ev
+
+    if args.episodes < 1:
+        raise CLIError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.num_envs < 1:
+        raise CLIError(f"--num-envs: must be >= 1, got {args.num_envs}")
+    report = ev.evaluate(
+        controllers=ev._split_controllers(args.controllers),
+        episodes=args.episodes,
+        seed=args.seed,
+        field=args.field,
+        formation=args.formation,
+        n_agents=args.n_agents,
+        num_envs=args.num_envs,
+        threads=args.threads,
+        max_episode_steps=args.max_episode_steps,
+        progress=not args.no_progress,
+    )
+    print(ev.format_report(report))
+    json_path, csv_path, plots = args.json, args.csv, args.plots
+    if args.out is not None:
+        json_path = json_path or args.out / "results.json"
+        csv_path = csv_path or args.out / "episodes.csv"
+        plots = plots or args.out
+    if json_path:
+        ev.write_json(report, json_path)
+        print(f"wrote {json_path}")
+    if csv_path:
+        ev.write_csv(report, csv_path)
+        print(f"wrote {csv_path}")
+    if plots:
+        for f in ev.make_plots(report, plots):
+            print(f"wrote {f}")
+    return 0
+
+
+register(
+    Command(
+        "evaluate",
+        "benchmark controllers (analytic, learned, ...) on randomized obstacle fields",
+        _evaluate_arguments,
+        _evaluate_run,
+    )
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per registered command."""
     from . import __version__

@@ -250,7 +250,7 @@ mod tests {
             residual_scale: 5.0,
             k_obstacles: 4,
             weights: RewardWeights::default(),
-            goal_tolerance: 0.1,
+            goal_tolerance: 0.05,
             speed_tolerance: 0.1,
             terminate_on_collision: false,
             slots: 5,
@@ -298,6 +298,21 @@ mod tests {
                 assert_eq!(&r1.obs[i * od..(i + 1) * od], &o[..], "env {i} step {t}");
             }
         }
+    }
+
+    #[test]
+    fn seeded_reset_is_the_field_of_that_seed_and_streams_are_disjoint() {
+        let c = cfg();
+        let mut e = Env::new(Arc::new(c.clone())).unwrap();
+        e.reset(Some(1234)).unwrap();
+        let Source::Random { formation, field } = &c.source else { unreachable!() };
+        let s = crate::field::generate(1234, formation, field, c.controller).unwrap();
+        let mut want = s.clone();
+        want.sim.dt = c.dt;
+        assert_eq!(e.scenario, want);
+        assert_eq!(e.episode_seed, 1234);
+        e.reset(None).unwrap();
+        assert!(e.episode_seed >= 1 << 63);
     }
 
     #[test]

@@ -24,6 +24,8 @@ use crate::scenario::{Controller, Scenario};
 use crate::value::Value;
 use rand::Rng;
 
+/// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
+pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
 /// Features per slot before the obstacles.
 pub const OBS_BASE: usize = 8;
 /// Features per observed obstacle.
@@ -345,13 +347,18 @@ impl Env {
         Ok(())
     }
 
-    /// Start a new episode. With a seed, the episode-seed stream restarts from it; the
-    /// episode's scenario seed is the stream's next number.
+    /// Start a new episode. With a seed s, the episode is field s — the scenario of
+    /// `fvsa_env.Scenario.random(s, …)` — and the stream of later episode seeds restarts from
+    /// s. Without a seed, the episode seed is the stream's next number with the top bit set,
+    /// so streamed (training) fields never coincide with explicitly seeded ones (< 2^63).
     pub fn reset(&mut self, seed: Option<u64>) -> Result<()> {
-        if let Some(s) = seed {
-            self.seeds = field::rng(s);
-        }
-        self.episode_seed = self.seeds.next_u64();
+        self.episode_seed = match seed {
+            Some(s) => {
+                self.seeds = field::rng(s ^ STREAM_SALT);
+                s
+            }
+            None => self.seeds.next_u64() | (1 << 63),
+        };
         self.scenario = Self::draw(&self.cfg, self.episode_seed)?;
         self.start_episode()
     }
@@ -711,7 +718,7 @@ impl EnvConfig {
             goal_tolerance: get("goal_tolerance")
                 .map(|x| cfg_num(x, "goal_tolerance"))
                 .transpose()?
-                .unwrap_or(0.1),
+                .unwrap_or(crate::metrics::CONVERGE_TOL),
             speed_tolerance: get("speed_tolerance")
                 .map(|x| cfg_num(x, "speed_tolerance"))
                 .transpose()?

@@ -27,7 +27,7 @@ ENV_DEFAULTS: dict[str, Any] = {
     "reward_weights": None,
     "terminate_on_collision": False,
     "k_obstacles": 4,
-    "goal_tolerance": 0.1,
+    "goal_tolerance": 0.05,
     "speed_tolerance": 0.1,
 }
 

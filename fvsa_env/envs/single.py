@@ -86,7 +86,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
-    | goal_tolerance, speed_tolerance | 0.1 m, 0.1 m/s | success test |
+    | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
     | render_mode | None | "rgb_array" or "human" |
     """
 

@@ -1,0 +1,127 @@
+"""Tune the analytic baseline: sweep nu_gain g (and alpha = b) on the VALIDATION fields.
+
+The learned residual is judged against the best analytic law, not against the paper's g = 1
+(that would prove nothing). For each (formation, field) preset this plays every gain on the
+validation seeds 1_000_000 ... (never the evaluation seeds 2_000_000 ...), picks the
+(g, alpha = b) with the highest success rate (ties: fewer obstacle contacts, then smaller g),
+and writes ``fvsa_env/models/tuned_gains.json`` (read by ``evaluate``'s ``analytic``) and the
+curves to ``docs/figures/gain_sweep.png`` and ``out/sweep/gain_sweep.csv``.
+
+    python examples/sweep_gain.py                       # the documented sweep (~6 min, 2 cores)
+    python examples/sweep_gain.py --episodes 50 --presets pentagon/medium   # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+from fvsa_env import evaluate as ev
+
+GAINS = [0.0, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 100.0, 200.0]
+ALPHAS = [0.5, 1.0, 2.0]
+PRESETS = ["pentagon/sparse", "pentagon/medium", "pentagon/dense", "pentagon/gap", "ring/medium"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=150)
+    ap.add_argument("--presets", default=",".join(PRESETS))
+    ap.add_argument("--gains", default=",".join(map(str, GAINS)))
+    ap.add_argument("--alphas", default=",".join(map(str, ALPHAS)))
+    ap.add_argument("--out", type=Path, default=Path("out/sweep"))
+    ap.add_argument("--write", type=Path, default=ev.TUNED_GAINS, help="tuned gains JSON to write")
+    ap.add_argument("--figure", type=Path, default=Path("docs/figures/gain_sweep.png"))
+    args = ap.parse_args()
+    gains = [float(g) for g in args.gains.split(",")]
+    alphas = [float(a) for a in args.alphas.split(",")]
+    seed0 = ev.VALIDATION_SEEDS[0]
+    rows = []
+    table = json.loads(args.write.read_text()) if args.write.exists() else {}
+    for preset in args.presets.split(","):
+        formation, field = preset.split("/")
+        t0 = time.perf_counter()
+        for a in alphas:
+            for g in gains:
+                c = ev.Controller("analytic", {"nu_gain": g, "alpha": a, "b": a})
+                recs = ev.run_episodes(c, range(seed0, seed0 + args.episodes), {"formation": formation, "field": field})
+                s = ev.summarize(recs, n_boot=200)
+                rows.append(
+                    {
+                        "preset": preset,
+                        "nu_gain": g,
+                        "alpha": a,
+                        "b": a,
+                        "episodes": len(recs),
+                        "success_rate": s["success_rate"],
+                        "success_lo": s["success_ci"][0],
+                        "success_hi": s["success_ci"][1],
+                        "obstacle_collision_rate": s["obstacle_collision_rate"],
+                        "agent_collision_rate": s["agent_collision_rate"],
+                        "converged_rate": s["converged_rate"],
+                    }
+                )
+                print(
+                    f"{preset:18s} alpha=b={a:<4} g={g:<6} success={s['success_rate']:.3f} "
+                    f"obstacle={s['obstacle_collision_rate']:.3f} converged={s['converged_rate']:.3f}",
+                    flush=True,
+                )
+        mine = [r for r in rows if r["preset"] == preset]
+        best = max(mine, key=lambda r: (r["success_rate"], -r["obstacle_collision_rate"], -r["nu_gain"]))
+        table[preset] = {
+            "nu_gain": best["nu_gain"],
+            "alpha": best["alpha"],
+            "b": best["b"],
+            "validation_success_rate": best["success_rate"],
+            "validation_episodes": best["episodes"],
+            "validation_seeds": [seed0, seed0 + args.episodes - 1],
+            "sweep": {"gains": gains, "alpha_eq_b": alphas},
+            "command": "python examples/sweep_gain.py",
+        }
+        print(f"-> {preset}: best g={best['nu_gain']} alpha=b={best['alpha']} ({time.perf_counter() - t0:.0f} s)")
+    if "pentagon/medium" in table:
+        table["default"] = {k: table["pentagon/medium"][k] for k in ("nu_gain", "alpha", "b")}
+    args.write.parent.mkdir(parents=True, exist_ok=True)
+    args.write.write_text(json.dumps(table, indent=2) + "\n")
+    args.out.mkdir(parents=True, exist_ok=True)
+    with open(args.out / "gain_sweep.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot(rows, args.figure)
+    print(f"wrote {args.write}, {args.out / 'gain_sweep.csv'}, {args.figure}")
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    presets = sorted({r["preset"] for r in rows}, key=[r["preset"] for r in rows].index)
+    fig, axes = plt.subplots(1, len(presets), figsize=(3.6 * len(presets), 3.4), squeeze=False)
+    for ax, p in zip(axes[0], presets, strict=True):
+        for a in sorted({r["alpha"] for r in rows if r["preset"] == p}):
+            rs = sorted((r for r in rows if r["preset"] == p and r["alpha"] == a), key=lambda r: r["nu_gain"])
+            x = [max(r["nu_gain"], 0.3) for r in rs]
+            y = [r["success_rate"] for r in rs]
+            lo = [r["success_rate"] - r["success_lo"] for r in rs]
+            hi = [r["success_hi"] - r["success_rate"] for r in rs]
+            ax.errorbar(x, y, yerr=[lo, hi], marker="o", ms=3, capsize=2, label=f"alpha=b={a}")
+        ax.set_xscale("log")
+        ax.set_title(p, fontsize=9)
+        ax.set_xlabel("nu_gain g (0 plotted at 0.3)")
+        ax.set_ylim(0, 1)
+    axes[0][0].set_ylabel("success rate (validation fields)")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,609 @@
+"""The benchmark: analytic ν against learned residuals on randomized obstacle fields.
+
+Every controller runs on the same fields (paired comparison): field k is
+``Scenario.random(k, formation, field)``, the episode an env reset with ``seed=k`` plays.
+Episodes run through the native vector env, in waves of ``num_envs`` consecutive seeds.
+
+Seed ranges (disjoint; never tune on the evaluation seeds):
+
+| use | seeds |
+|---|---|
+| training | drawn from the env's seed stream: 64-bit numbers with the top bit set (≥ 2^63) |
+| validation (gain sweep, checkpoint selection) | 1 000 000 … 1 009 999 |
+| evaluation (this benchmark's default) | 2 000 000 … |
+
+Controllers (``--controllers a,b,c``):
+
+| name | what |
+|---|---|
+| ``analytic`` | zero residual at the tuned gains of ``models/tuned_gains.json`` for the preset |
+| ``analytic-paper`` | zero residual at the paper's g = 1 |
+| ``no-avoid`` | ν = 0 (ablation: attract law and formation springs only) |
+| ``all-avoid`` | ν on every agent, tuned gain |
+| ``learned`` | the shipped policy (``models/residual_ppo.zip``) on the tuned analytic law |
+| ``learned=PATH`` | any SB3 checkpoint (algorithm read from the zip; sidecar ``PATH.json`` gives its env kwargs) |
+| ``module:callable`` | a user's controller: called with observations (num_envs, obs_dim), returns actions |
+| ``NAME[key=value;...]`` | any of the above with env keyword overrides, e.g. ``analytic[nu_gain=40]`` |
+
+Per episode: success (every agent within ``goal_tolerance`` of its goal and slow before the
+time limit, with no obstacle contact), obstacle contact (any agent; co-leaders and interior
+agents apart), inter-agent contact, min clearance, min pair distance, time to converge,
+control effort, formation error, path length. Aggregates carry 95 % intervals (Wilson for
+rates, percentile bootstrap for means); McNemar's exact test compares every pair of
+controllers on success, paired by field.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import math
+import time
+import zipfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import stats
+from .report import format_table, format_value, json_safe
+
+MODELS = Path(__file__).parent / "models"
+TUNED_GAINS = MODELS / "tuned_gains.json"
+SHIPPED_POLICY = MODELS / "residual_ppo.zip"
+
+VALIDATION_SEEDS = (1_000_000, 1_010_000)
+EVALUATION_SEED = 2_000_000
+
+DEFAULT_CONTROLLERS = ("analytic", "learned", "no-avoid")
+RATE_KEYS = (
+    "success",
+    "obstacle_collision",
+    "coleader_collision",
+    "interior_collision",
+    "agent_collision",
+)
+MEAN_KEYS = ("control_effort", "formation_error", "path_length", "final_goal_error")
+MEDIAN_KEYS = ("min_clearance", "min_pair_distance", "time_to_converge")
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Controller:
+    """A resolved controller: env keyword overrides and a policy (None = zero residual)."""
+
+    name: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy: Policy | None = None
+    shared: bool = False
+    description: str = ""
+
+
+# ---------------------------------------------------------------------------------------
+# gains and controllers
+
+
+def tuned_gains(formation: Any, field_preset: Any) -> dict[str, Any]:
+    """The analytic gains chosen by the sweep for this (formation, field) preset.
+
+    Falls back to the ``"default"`` entry when the preset was not swept.
+    """
+    table = json.loads(TUNED_GAINS.read_text()) if TUNED_GAINS.exists() else {}
+    key = f"{formation}/{field_preset}"
+    entry = table.get(key) or table.get("default") or {"nu_gain": 10.0}
+    return {k: entry[k] for k in ("nu_gain", "alpha", "b") if k in entry}
+
+
+def _split_controllers(text: str) -> list[str]:
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            out.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    if cur.strip():
+        out.append(cur.strip())
+    return out
+
+
+def _parse_overrides(text: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(";"))):
+        if "=" not in item:
+            raise ValueError(f"controller override {item!r}: expected key=value")
+        k, v = (s.strip() for s in item.split("=", 1))
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+    return out
+
+
+def _algorithm_of(path: Path):
+    """The SB3 algorithm class that saved ``path`` (read from the zip's ``data``)."""
+    import stable_baselines3 as sb3
+
+    with zipfile.ZipFile(path) as z:
+        data = json.loads(z.read("data"))
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for name in ("ppo", "sac", "td3", "a2c", "ddpg", "dqn"):
+        if f".{name}." in module:
+            return getattr(sb3, name.upper())
+    raise ValueError(f"learned={path}: cannot tell which SB3 algorithm saved it ({module!r})")
+
+
+def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
+    """Load an SB3 checkpoint: (policy, env kwargs from its sidecar JSON, shared mode)."""
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"learned={path}: no such file")
+    algo = _algorithm_of(p)
+    model = algo.load(p, device="cpu")
+    side = p.with_suffix(".json")
+    meta = json.loads(side.read_text()) if side.exists() else {}
+    env_kwargs = dict(meta.get("env_kwargs", {}))
+    shared = bool(meta.get("shared", False))
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        act, _ = model.predict(obs, deterministic=True)
+        return np.asarray(act, dtype=np.float32)
+
+    return policy, env_kwargs, shared
+
+
+def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
+    """Turn a controller name (see the module table) into a :class:`Controller`."""
+    overrides: dict[str, Any] = {}
+    base = name
+    if name.endswith("]") and "[" in name:
+        base, rest = name.split("[", 1)
+        overrides = _parse_overrides(rest[:-1])
+    gains = tuned_gains(formation, field_preset)
+    if base == "analytic":
+        c = Controller(name, {**gains}, description=f"analytic law, tuned gains {gains}")
+    elif base == "analytic-paper":
+        c = Controller(name, {**gains, "nu_gain": 1.0}, description="analytic law, g = 1 (paper)")
+    elif base == "no-avoid":
+        c = Controller(name, {**gains, "avoid": "none"}, description="no avoidance (nu = 0)")
+    elif base == "all-avoid":
+        c = Controller(name, {**gains, "avoid": "all"}, description="avoidance on every agent")
+    elif base == "learned" or base.startswith("learned="):
+        path = SHIPPED_POLICY if base == "learned" else Path(base.split("=", 1)[1])
+        if not Path(path).exists():
+            raise ValueError(f"{base}: no policy at {path}")
+        policy, kw, shared = load_policy(path)
+        kw = {**gains, **kw}
+        c = Controller(name, kw, policy, shared, description=f"learned residual ({Path(path).name})")
+    elif ":" in base:
+        mod, _, attr = base.partition(":")
+        try:
+            fn = getattr(importlib.import_module(mod), attr)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"controller {base!r}: cannot import ({e})") from None
+        c = Controller(name, {**gains}, fn, description=f"user controller {base}")
+    else:
+        raise ValueError(
+            f"unknown controller {name!r} (use analytic, analytic-paper, no-avoid, all-avoid, "
+            "learned, learned=PATH, module:callable)"
+        )
+    c.env_kwargs.update(overrides)
+    return c
+
+
+# ---------------------------------------------------------------------------------------
+# running episodes
+
+
+def _record(controller: str, seed: int, success: bool, m: dict[str, float], steps: int) -> dict:
+    ttc = m["time_to_converge"]
+    return {
+        "controller": controller,
+        "seed": int(seed),
+        "success": bool(success),
+        "obstacle_collision": m["obstacle_contacts"] > 0,
+        "coleader_collision": m["obstacle_contacts_coleaders"] > 0,
+        "interior_collision": m["obstacle_contacts_interior"] > 0,
+        "agent_collision": m["agent_contacts"] > 0,
+        "obstacle_contacts": int(m["obstacle_contacts"]),
+        "agent_contacts": int(m["agent_contacts"]),
+        "min_clearance": float(m["min_obstacle_clearance"]),
+        "min_clearance_coleaders": float(m["min_clearance_coleaders"]),
+        "min_clearance_interior": float(m["min_clearance_interior"]),
+        "min_pair_distance": float(m["min_pair_distance"]),
+        "time_to_converge": None if ttc is None or math.isnan(ttc) else float(ttc),
+        "control_effort": float(m["control_effort"]),
+        "formation_error": float(m["formation_error"]),
+        "path_length": float(m["path_length"]),
+        "final_goal_error": float(m["final_goal_error"]),
+        "steps": int(steps),
+    }
+
+
+def _act(c: Controller, obs: np.ndarray, n_slots: int, act_dim: int) -> np.ndarray:
+    n = obs.shape[0]
+    if c.policy is None:
+        return np.zeros((n, act_dim), dtype=np.float32)
+    if c.shared:
+        rows = obs.reshape(n * n_slots, -1)
+        a = np.asarray(c.policy(rows), dtype=np.float32).reshape(n, act_dim)
+    else:
+        a = np.asarray(c.policy(obs), dtype=np.float32).reshape(n, act_dim)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"controller {c.name}: returned non-finite actions")
+    return a
+
+
+def run_episodes(
+    c: Controller,
+    seeds: Sequence[int],
+    base_kwargs: dict[str, Any],
+    num_envs: int = 64,
+    threads: int = 0,
+    max_episode_steps: int = 600,
+    progress: Any = None,
+) -> list[dict]:
+    """Play one episode per seed with controller ``c``; one record per episode."""
+    from .envs.vector import FVSAVectorEnv
+
+    seeds = list(seeds)
+    k = max(1, min(num_envs, len(seeds)))
+    venv = FVSAVectorEnv(
+        num_envs=k, threads=threads, max_episode_steps=max_episode_steps, **{**base_kwargs, **c.env_kwargs}
+    )
+    n_slots, act_dim = venv.n_slots, venv.single_action_space.shape[0]
+    records: list[dict] = []
+    for start in range(0, len(seeds), k):
+        wave = seeds[start : start + k]
+        if wave != list(range(wave[0], wave[0] + len(wave))):
+            raise ValueError("seeds must be consecutive integers")
+        obs, _ = venv.reset(seed=wave[0])
+        live = np.zeros(k, dtype=bool)
+        live[: len(wave)] = True
+        steps = np.zeros(k, dtype=int)
+        while live.any():
+            obs, _r, term, trunc, info = venv.step(_act(c, obs, n_slots, act_dim))
+            steps += live
+            ended = (term | trunc) & live
+            for i in np.flatnonzero(ended):
+                m = {key: float(v[i]) for key, v in info["metrics"].items()}
+                records.append(_record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i])))
+                if progress is not None:
+                    progress.update(1)
+            live &= ~ended
+    venv.close()
+    return records
+
+
+# ---------------------------------------------------------------------------------------
+# statistics
+
+
+def summarize(records: Sequence[dict], n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Aggregate one controller's episodes (rates with Wilson CIs, means with bootstrap CIs)."""
+    out: dict[str, Any] = {"episodes": len(records)}
+    for k in RATE_KEYS:
+        r = stats.summarize_rate([bool(x[k]) for x in records])
+        out[f"{k}_rate"] = r["rate"]
+        out[f"{k}_ci"] = r["ci"]
+    for k in MEAN_KEYS:
+        x = np.array([r[k] for r in records], dtype=float)
+        out[f"{k}_mean"] = float(np.mean(x)) if len(x) else math.nan
+        out[f"{k}_ci"] = list(stats.bootstrap_mean_ci(x, n_boot=n_boot, seed=seed))
+    for k in MEDIAN_KEYS:
+        x = np.array([math.nan if r[k] is None else r[k] for r in records], dtype=float)
+        if k == "time_to_converge":
+            out["converged_rate"] = float(np.mean(~np.isnan(x))) if len(x) else math.nan
+        out[f"{k}_median"] = stats.median_ignoring_nan(x[np.isfinite(x)]) if len(x) else math.nan
+    return out
+
+
+def paired_tests(by_controller: dict[str, list[dict]]) -> list[dict[str, Any]]:
+    """McNemar's exact test on success for every pair of controllers, paired by seed."""
+    out = []
+    for a, b in combinations(by_controller, 2):
+        sa = {r["seed"]: r["success"] for r in by_controller[a]}
+        sb = {r["seed"]: r["success"] for r in by_controller[b]}
+        common = sorted(set(sa) & set(sb))
+        xa = np.array([sa[s] for s in common], dtype=bool)
+        xb = np.array([sb[s] for s in common], dtype=bool)
+        t = stats.mcnemar_test(xa, xb)
+        ca = {r["seed"]: r["obstacle_collision"] for r in by_controller[a]}
+        cb = {r["seed"]: r["obstacle_collision"] for r in by_controller[b]}
+        tc = stats.mcnemar_test(
+            np.array([ca[s] for s in common], dtype=bool), np.array([cb[s] for s in common], dtype=bool)
+        )
+        out.append(
+            {
+                "a": a,
+                "b": b,
+                "episodes": len(common),
+                "success_a": int(xa.sum()),
+                "success_b": int(xb.sum()),
+                "only_a_succeeds": int(t["b10"]),
+                "only_b_succeeds": int(t["b01"]),
+                "p_value": float(t["p_value"]),
+                "obstacle_collision_p_value": float(tc["p_value"]),
+                "test": "McNemar exact (two-sided binomial on discordant pairs), on success",
+            }
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# the benchmark
+
+
+def evaluate(
+    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    episodes: int = 300,
+    seed: int = EVALUATION_SEED,
+    field: Any = "medium",
+    formation: Any = "pentagon",
+    n_agents: int | None = None,
+    num_envs: int = 64,
+    threads: int = 0,
+    max_episode_steps: int = 600,
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``."""
+    if isinstance(controllers, str):
+        controllers = _split_controllers(controllers)
+    if episodes < 1:
+        raise ValueError(f"episodes: must be >= 1, got {episodes}")
+    if len(set(controllers)) != len(controllers):
+        raise ValueError(f"controllers: listed twice in {list(controllers)}")
+    resolved = [resolve(c, formation, field) for c in controllers]
+    base = {"formation": formation, "field": field, **(env_kwargs or {})}
+    if n_agents is not None:
+        base["n_agents"] = n_agents
+    seeds = list(range(seed, seed + episodes))
+    bar = None
+    if progress:
+        try:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=episodes * len(resolved), desc="episodes", unit="ep", leave=False)
+        except ImportError:
+            bar = None
+    by: dict[str, list[dict]] = {}
+    timing = {}
+    for c in resolved:
+        t0 = time.perf_counter()
+        by[c.name] = run_episodes(c, seeds, base, num_envs, threads, max_episode_steps, bar)
+        by[c.name].sort(key=lambda r: r["seed"])
+        timing[c.name] = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    report = {
+        "config": {
+            "controllers": list(controllers),
+            "descriptions": {c.name: c.description for c in resolved},
+            "env_kwargs": {c.name: c.env_kwargs for c in resolved},
+            "episodes": episodes,
+            "seed": seed,
+            "seeds": [seed, seed + episodes - 1],
+            "field": field,
+            "formation": formation,
+            "n_agents": n_agents,
+            "num_envs": num_envs,
+            "max_episode_steps": max_episode_steps,
+            "success": "every agent within goal_tolerance (0.05 m) of its goal and slower than "
+            "0.1 m/s before the time limit, and no obstacle contact in the episode",
+            "seconds": timing,
+        },
+        "controllers": {name: summarize(recs) for name, recs in by.items()},
+        "paired": paired_tests(by),
+        "episodes": [r for recs in by.values() for r in recs],
+    }
+    return report
+
+
+# ---------------------------------------------------------------------------------------
+# output
+
+
+def _rate(r: dict, key: str) -> str:
+    lo, hi = r[f"{key}_ci"]
+    return f"{100 * r[f'{key}_rate']:.1f}% [{100 * lo:.0f},{100 * hi:.0f}]"
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The terminal table: one row per controller, then the paired tests."""
+    rows = []
+    for name, r in report["controllers"].items():
+        rows.append(
+            {
+                "controller": name,
+                "n": r["episodes"],
+                "success": _rate(r, "success"),
+                "obstacle": _rate(r, "obstacle_collision"),
+                "interior": _rate(r, "interior_collision"),
+                "agent": _rate(r, "agent_collision"),
+                "clear": format_value(r["min_clearance_median"], 3),
+                "ttc": format_value(r["time_to_converge_median"], 3),
+                "effort": format_value(r["control_effort_mean"], 3),
+                "form": format_value(r["formation_error_mean"], 3),
+            }
+        )
+    cols = [
+        ("controller", "controller", str),
+        ("n", "episodes", str),
+        ("success", "success [95% CI]", str),
+        ("obstacle", "obstacle contact", str),
+        ("interior", "interior contact", str),
+        ("agent", "agent contact", str),
+        ("clear", "clearance med (m)", str),
+        ("ttc", "t_conv med (s)", str),
+        ("effort", "effort mean", str),
+        ("form", "form err (m)", str),
+    ]
+    cfg = report["config"]
+    head = (
+        f"FVSA benchmark: {cfg['episodes']} fields ({cfg['formation']} formation, "
+        f"{cfg['field']} field), seeds {cfg['seeds'][0]}..{cfg['seeds'][1]}"
+    )
+    lines = [head, "", format_table(rows, cols), ""]
+    if report["paired"]:
+        prow = [
+            {
+                "pair": f"{p['a']} vs {p['b']}",
+                "n": str(p["episodes"]),
+                "only_a": str(p["only_a_succeeds"]),
+                "only_b": str(p["only_b_succeeds"]),
+                "p": f"{p['p_value']:.3g}",
+                "pc": f"{p['obstacle_collision_p_value']:.3g}",
+            }
+            for p in report["paired"]
+        ]
+        pcols = [
+            ("pair", "paired (McNemar exact)", str),
+            ("n", "fields", str),
+            ("only_a", "only a succeeds", str),
+            ("only_b", "only b succeeds", str),
+            ("p", "p (success)", str),
+            ("pc", "p (obstacle contact)", str),
+        ]
+        lines += [format_table(prow, pcols)]
+    return "\n".join(lines)
+
+
+def write_json(report: dict[str, Any], path: str | Path) -> None:
+    """``{"config", "controllers", "paired"}`` (strict JSON; non-finite values are null)."""
+    doc = {k: report[k] for k in ("config", "controllers", "paired")}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+
+
+def write_csv(report: dict[str, Any], path: str | Path) -> None:
+    """One row per episode and controller."""
+    rows = report["episodes"]
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        if not rows:
+            return
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+
+
+def trajectory(
+    c: Controller, seed: int, base_kwargs: dict[str, Any], max_episode_steps: int = 600
+) -> tuple[Any, np.ndarray, bool]:
+    """Replay field ``seed`` under ``c`` in a single env: (scenario, positions (T+1, n, 2), success)."""
+    from .envs.single import FVSAEnv
+
+    env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
+    obs, _ = env.reset(seed=seed)
+    pos = [env.positions]
+    success = False
+    for _ in range(max_episode_steps):
+        a = _act(c, obs[None], env.n_slots, env.action_space.shape[0])[0]
+        obs, _r, term, _t, info = env.step(a)
+        pos.append(env.positions)
+        if term:
+            success = info["is_success"]
+            break
+    return env.scenario, np.array(pos), success
+
+
+def make_plots(
+    report: dict[str, Any],
+    out_dir: str | Path,
+    base_kwargs: dict[str, Any] | None = None,
+    n_fields: int = 4,
+) -> list[Path]:
+    """Rates with intervals, a clearance histogram, and a grid of the same fields under each
+    controller (fields where the controllers' outcomes differ first)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(report["controllers"])
+    files = []
+
+    # 1. rates
+    fig, ax = plt.subplots(figsize=(8, 4))
+    keys = [("success", "success"), ("obstacle_collision", "obstacle contact"), ("agent_collision", "agent contact")]
+    width = 0.8 / len(names)
+    for j, name in enumerate(names):
+        r = report["controllers"][name]
+        vals = [r[f"{k}_rate"] for k, _ in keys]
+        lo = [r[f"{k}_rate"] - r[f"{k}_ci"][0] for k, _ in keys]
+        hi = [r[f"{k}_ci"][1] - r[f"{k}_rate"] for k, _ in keys]
+        x = np.arange(len(keys)) + (j - (len(names) - 1) / 2) * width
+        ax.bar(x, vals, width, yerr=[lo, hi], capsize=3, label=name)
+    ax.set_xticks(np.arange(len(keys)), [k for _, k in keys])
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("rate (95% Wilson CI)")
+    ax.set_title(f"{report['config']['episodes']} fields, {report['config']['field']} preset")
+    ax.legend()
+    fig.tight_layout()
+    files.append(out / "rates.png")
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+
+    # 2. clearance histogram
+    fig, ax = plt.subplots(figsize=(8, 4))
+    eps = report["episodes"]
+    allc = [e["min_clearance"] for e in eps if math.isfinite(e["min_clearance"])]
+    if allc:
+        bins = np.linspace(min(allc), max(allc), 40)
+        for name in names:
+            c = [e["min_clearance"] for e in eps if e["controller"] == name and math.isfinite(e["min_clearance"])]
+            ax.hist(c, bins=bins, alpha=0.5, label=name)
+    ax.axvline(0.0, color="k", lw=1)
+    ax.set_xlabel("minimum obstacle clearance over the episode (m; < 0: inside an obstacle)")
+    ax.set_ylabel("episodes")
+    ax.legend()
+    fig.tight_layout()
+    files.append(out / "clearance_hist.png")
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+
+    # 3. the same fields under each controller
+    succ = {n: {e["seed"]: e["success"] for e in eps if e["controller"] == n} for n in names}
+    seeds = sorted(succ[names[0]])
+    differ = [s for s in seeds if len({succ[n].get(s) for n in names}) > 1]
+    chosen = (differ + [s for s in seeds if s not in differ])[:n_fields]
+    cfg = report["config"]
+    base = dict(base_kwargs or {"formation": cfg["formation"], "field": cfg["field"]})
+    if cfg.get("n_agents") is not None:
+        base["n_agents"] = cfg["n_agents"]
+    ctrls = [resolve(n, cfg["formation"], cfg["field"]) for n in names]
+    fig, axes = plt.subplots(len(chosen), len(ctrls), figsize=(3.2 * len(ctrls), 3.2 * len(chosen)), squeeze=False)
+    for i, s in enumerate(chosen):
+        for j, c in enumerate(ctrls):
+            ax = axes[i][j]
+            scn, pos, ok = trajectory(c, s, base, cfg["max_episode_steps"])
+            for ox, oy, r in scn.obstacles:
+                ax.add_patch(Circle((ox, oy), r, color="0.6"))
+            co = set(scn.coleaders.tolist())
+            for a in range(pos.shape[1]):
+                ax.plot(pos[:, a, 0], pos[:, a, 1], lw=0.8, color="tab:red" if a in co else "tab:blue")
+            g = scn.goals
+            ax.plot(g[:, 0], g[:, 1], "k+", ms=5)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{c.name}, field {s}: {'success' if ok else 'fail'}", fontsize=8)
+    fig.tight_layout()
+    files.append(out / "fields_grid.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    return files
