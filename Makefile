@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "maturin>=1.7,<2"
 	$(PY) -m pip install -q numpy "gymnasium>=1.1" "pettingzoo>=1.25" "stable-baselines3>=2.4" \
-		tqdm rich matplotlib scipy pytest ruff
+		tqdm rich matplotlib scipy pytest ruff mypy
 	touch $(STAMP)
 
 # Build the Rust engine (release) and install fvsa_env editable into .venv.
