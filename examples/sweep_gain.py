@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -79,7 +80,7 @@ def main() -> None:
             "validation_episodes": best["episodes"],
             "validation_seeds": [seed0, seed0 + args.episodes - 1],
             "sweep": {"gains": gains, "alpha_eq_b": alphas},
-            "command": "python examples/sweep_gain.py",
+            "command": "python " + " ".join(sys.argv),
         }
         print(f"-> {preset}: best g={best['nu_gain']} alpha=b={best['alpha']} ({time.perf_counter() - t0:.0f} s)")
     if "pentagon/medium" in table:

@@ -2,7 +2,7 @@
 
 The policy starts as the analytic law: the action head's weights and bias are zeroed, so
 its mean residual is exactly 0 at step 0 and the first policy *is* the tuned baseline.
-Training fields come from the env's seed stream (64-bit seeds with the top bit set);
+Training fields come from the env's seed stream (seeds in [2^62, 2^63));
 checkpoints are scored on the validation fields 1_000_000 ... (never on the evaluation
 fields 2_000_000 ... that ``python -m fvsa_env evaluate`` uses), and the best is kept.
 

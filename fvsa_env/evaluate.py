@@ -8,7 +8,7 @@ Seed ranges (disjoint; never tune on the evaluation seeds):
 
 | use | seeds |
 |---|---|
-| training | drawn from the env's seed stream: 64-bit numbers with the top bit set (≥ 2^63) |
+| training | drawn from the env's seed stream: numbers in [2^62, 2^63) |
 | validation (gain sweep, checkpoint selection) | 1 000 000 … 1 009 999 |
 | evaluation (this benchmark's default) | 2 000 000 … |
 
@@ -50,10 +50,11 @@ from typing import Any
 import numpy as np
 
 from . import stats
+from .gains import TUNED_GAINS as TUNED_GAINS
+from .gains import tuned_gains
 from .report import format_table, format_value, json_safe
 
 MODELS = Path(__file__).parent / "models"
-TUNED_GAINS = MODELS / "tuned_gains.json"
 SHIPPED_POLICY = MODELS / "residual_ppo.zip"
 
 VALIDATION_SEEDS = (1_000_000, 1_010_000)
@@ -88,17 +89,6 @@ class Controller:
 # gains and controllers
 
 
-def tuned_gains(formation: Any, field_preset: Any) -> dict[str, Any]:
-    """The analytic gains chosen by the sweep for this (formation, field) preset.
-
-    Falls back to the ``"default"`` entry when the preset was not swept.
-    """
-    table = json.loads(TUNED_GAINS.read_text()) if TUNED_GAINS.exists() else {}
-    key = f"{formation}/{field_preset}"
-    entry = table.get(key) or table.get("default") or {"nu_gain": 10.0}
-    return {k: entry[k] for k in ("nu_gain", "alpha", "b") if k in entry}
-
-
 def _split_controllers(text: str) -> list[str]:
     out, depth, cur = [], 0, ""
     for ch in text:
@@ -129,17 +119,28 @@ def _parse_overrides(text: str) -> dict[str, Any]:
     return out
 
 
-def _algorithm_of(path: Path):
-    """The SB3 algorithm class that saved ``path`` (read from the zip's ``data``)."""
+def _algorithm_of(path: Path, hint: str | None = None):
+    """The SB3 algorithm class that saved ``path``: the sidecar's ``algo`` if given, else
+    read from the zip's ``data`` (the policy's module, then algorithm-specific fields)."""
     import stable_baselines3 as sb3
 
+    names = ("ppo", "sac", "td3", "a2c", "ddpg", "dqn")
+    if hint:
+        if hint.lower() not in names:
+            raise ValueError(f"learned={path}: unknown algorithm {hint!r} (use one of {names})")
+        return getattr(sb3, hint.upper())
     with zipfile.ZipFile(path) as z:
         data = json.loads(z.read("data"))
     module = str(data.get("policy_class", {}).get("__module__", ""))
-    for name in ("ppo", "sac", "td3", "a2c", "ddpg", "dqn"):
+    for name in names:
         if f".{name}." in module:
             return getattr(sb3, name.upper())
-    raise ValueError(f"learned={path}: cannot tell which SB3 algorithm saved it ({module!r})")
+    for key, name in (("clip_range", "ppo"), ("target_entropy", "sac"), ("policy_delay", "td3")):
+        if key in data:
+            return getattr(sb3, name.upper())
+    if "normalize_advantage" in data:
+        return sb3.A2C
+    raise ValueError(f"learned={path}: cannot tell which SB3 algorithm saved it; add \"algo\" to {path.with_suffix('.json')}")
 
 
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
@@ -147,10 +148,10 @@ def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
     p = Path(path)
     if not p.exists():
         raise ValueError(f"learned={path}: no such file")
-    algo = _algorithm_of(p)
-    model = algo.load(p, device="cpu")
     side = p.with_suffix(".json")
     meta = json.loads(side.read_text()) if side.exists() else {}
+    algo = _algorithm_of(p, meta.get("algo"))
+    model = algo.load(p, device="cpu")
     env_kwargs = dict(meta.get("env_kwargs", {}))
     shared = bool(meta.get("shared", False))
 

@@ -121,6 +121,7 @@ class FVSAVecEnv(VecEnv):
         for i in range(self.n_envs):
             info: dict[str, Any] = {
                 "is_success": bool(out["success"][i]),
+                "collided": bool(out["collided"][i]),
                 "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True)),
             }
             if ended[i]:

@@ -24,6 +24,8 @@ pub struct BatchOut {
     pub truncated: Vec<bool>,
     /// N.
     pub success: Vec<bool>,
+    /// N: any contact at this step.
+    pub collided: Vec<bool>,
     /// N: this entry is the first observation of a new episode (autoreset happened).
     pub reset: Vec<bool>,
     /// N: the episode ended at this step (terminated or truncated).
@@ -204,6 +206,7 @@ impl Batch {
             terminated: Vec::with_capacity(n),
             truncated: Vec::with_capacity(n),
             success: Vec::with_capacity(n),
+            collided: Vec::with_capacity(n),
             reset: Vec::with_capacity(n),
             ended: Vec::with_capacity(n),
             terms: Vec::with_capacity(n * 6),
@@ -214,6 +217,7 @@ impl Batch {
             out.terminated.push(one.out.terminated);
             out.truncated.push(one.truncated);
             out.success.push(one.out.success);
+            out.collided.push(one.out.collided);
             out.reset.push(one.reset);
             out.ended.push(one.ended);
             out.terms.extend_from_slice(&one.out.terms);
@@ -305,14 +309,16 @@ mod tests {
         let c = cfg();
         let mut e = Env::new(Arc::new(c.clone())).unwrap();
         e.reset(Some(1234)).unwrap();
-        let Source::Random { formation, field } = &c.source else { unreachable!() };
+        let Source::Random { formation, field } = &c.source else {
+            unreachable!()
+        };
         let s = crate::field::generate(1234, formation, field, c.controller).unwrap();
         let mut want = s.clone();
         want.sim.dt = c.dt;
         assert_eq!(e.scenario, want);
         assert_eq!(e.episode_seed, 1234);
         e.reset(None).unwrap();
-        assert!(e.episode_seed >= 1 << 63);
+        assert!(e.episode_seed >= 1 << 62 && e.episode_seed < 1 << 63);
     }
 
     #[test]

@@ -232,7 +232,7 @@ pub struct StepOut {
     pub terminated: bool,
     /// Every agent at its goal and slow, with no obstacle contact in the episode.
     pub success: bool,
-    /// Any contact at this step.
+    /// Any contact (obstacle or inter-agent) at this step.
     pub collided: bool,
     /// Reward terms, [`REWARD_TERMS`] order.
     pub terms: [f64; 6],
@@ -349,15 +349,16 @@ impl Env {
 
     /// Start a new episode. With a seed s, the episode is field s — the scenario of
     /// `fvsa_env.Scenario.random(s, …)` — and the stream of later episode seeds restarts from
-    /// s. Without a seed, the episode seed is the stream's next number with the top bit set,
-    /// so streamed (training) fields never coincide with explicitly seeded ones (< 2^63).
+    /// s. Without a seed, the episode seed is the stream's next number mapped into
+    /// [2^62, 2^63) (it still fits an int64), so streamed (training) fields never coincide with
+    /// explicitly seeded ones below 2^62.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<()> {
         self.episode_seed = match seed {
             Some(s) => {
                 self.seeds = field::rng(s ^ STREAM_SALT);
                 s
             }
-            None => self.seeds.next_u64() | (1 << 63),
+            None => (self.seeds.next_u64() >> 2) | (1 << 62),
         };
         self.scenario = Self::draw(&self.cfg, self.episode_seed)?;
         self.start_episode()

@@ -286,3 +286,87 @@ impl Accumulator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    /// Two agents (both co-leaders), one obstacle of radius 1 at (10, 0); goals at (±0.5, 0).
+    fn model() -> Model {
+        let s = Scenario::from_toml_str(
+            "[formation]\nshape = [[-0.5, 0.0], [0.5, 0.0]]\n[start]\ncenter = [0.0, 5.0]\n\
+             [[obstacles]]\ncenter = [10.0, 0.0]\nradius = 1.0\n[sim]\ncontact_distance = 0.1\n",
+        )
+        .unwrap();
+        Model::new(&s)
+    }
+
+    fn state(t: f64, p: [[f64; 2]; 2]) -> State {
+        State {
+            x: [vec![p[0][0], p[1][0]], vec![p[0][1], p[1][1]]],
+            v: [vec![0.0, 0.0], vec![0.0, 0.0]],
+            t,
+        }
+    }
+
+    #[test]
+    fn hand_made_rollout_gives_known_metrics() {
+        let m = model();
+        let mut acc = Accumulator::new(&m, 0.1);
+        // t=0: far from goal; t=1: agent 1 inside the obstacle (clearance −0.5), agents 3 m
+        // apart; t=2: agents 0.05 apart (contact), t=3 and t=4: at the goals.
+        let traj = [
+            state(0.0, [[-0.5, 3.0], [0.5, 3.0]]),
+            state(1.0, [[6.5, 0.0], [9.5, 0.0]]),
+            state(2.0, [[0.0, 0.0], [0.05, 0.0]]),
+            state(3.0, [[-0.5, 0.0], [0.5, 0.0]]),
+            state(4.0, [[-0.5, 0.0], [0.5, 0.0]]),
+        ];
+        let u2 = [4.0, 2.0, 0.0, 0.0, 0.0];
+        for (s, &u) in traj.iter().zip(&u2) {
+            acc.observe(&m, s, u);
+        }
+        let r = acc.finish();
+        assert!((r.min_obstacle_clearance - (-0.5)).abs() < 1e-12, "{r:?}");
+        assert_eq!(r.obstacle_contacts, 1);
+        assert_eq!(r.obstacle_contacts_coleaders, 1);
+        assert_eq!(r.obstacle_contacts_interior, 0);
+        assert!(r.min_clearance_interior.is_infinite());
+        assert!((r.min_pair_distance - 0.05).abs() < 1e-12);
+        assert_eq!(r.agent_contacts, 1);
+        assert_eq!(r.time_to_converge, Some(3.0));
+        assert_eq!(r.final_goal_error, 0.0);
+        // trapezoid: 0.5·1·(4+2) + 0.5·1·(2+0) = 4
+        assert!((r.control_effort - 4.0).abs() < 1e-12);
+        // formation error: relative shape deviations per sample
+        // t0: 0; t1: agents at ±1.5 about the centroid → 1.0 each → 1; t2: ±0.025 → 0.475² ;
+        let e2 = [0.0, 1.0, 0.475f64.powi(2), 0.0, 0.0];
+        let want = (e2.iter().sum::<f64>() / 5.0).sqrt();
+        assert!(
+            (r.formation_error - want).abs() < 1e-12,
+            "{} vs {want}",
+            r.formation_error
+        );
+        // path length: mean over the two agents of the polyline lengths
+        let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let p0 =
+            d([-0.5, 3.0], [6.5, 0.0]) + d([6.5, 0.0], [0.0, 0.0]) + d([0.0, 0.0], [-0.5, 0.0]);
+        let p1 =
+            d([0.5, 3.0], [9.5, 0.0]) + d([9.5, 0.0], [0.05, 0.0]) + d([0.05, 0.0], [0.5, 0.0]);
+        assert!((r.path_length - (p0 + p1) / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn never_converging_gives_none_and_reentry_counts_twice() {
+        let m = model();
+        let mut acc = Accumulator::new(&m, 0.1);
+        for (k, inside) in [false, true, false, true].iter().enumerate() {
+            let x = if *inside { 9.5 } else { 7.0 };
+            acc.observe(&m, &state(k as f64, [[-5.0, 0.0], [x, 0.0]]), 0.0);
+        }
+        let r = acc.finish();
+        assert_eq!(r.time_to_converge, None);
+        assert_eq!(r.obstacle_contacts, 2);
+    }
+}

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from .. import _core
+from ..gains import tuned_gains
 from ..scenario import Scenario, _plain
 
 #: Keyword arguments accepted by every FVSA environment, with their defaults.
@@ -54,6 +55,9 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
             core = Scenario.load(scenario)._core
     controller = {k: kw.pop(k) for k in _GAINS}
     controller = {k: v for k, v in controller.items() if v is not None}
+    if scenario is None:
+        # random fields: the analytic law defaults to the gains tuned for the preset
+        controller = {**tuned_gains(kw["formation"], kw["field"]), **controller}
     for k in ("dt", "goal_tolerance", "speed_tolerance", "residual_scale", "formation_size"):
         v = kw.get(k)
         if v is not None:

@@ -129,6 +129,8 @@ class FVSAParallelEnv(ParallelEnv):
             a = np.asarray(act, dtype=np.float32).reshape(-1)
             if a.shape != (w,):
                 raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"actions[{agent!r}]: must be finite, got {a.tolist()}")
             s = self._slot_of[agent]
             full[s * w : (s + 1) * w] = a
         obs, reward, terminated, _trunc, info = self._env.step(full)

@@ -68,7 +68,9 @@ class FVSAEnv(gym.Env, EzPickle):
     Terminated when every agent is within ``goal_tolerance`` of its goal and slower than
     ``speed_tolerance`` (``info["is_success"]`` is True if, in addition, no agent touched an
     obstacle), or on any contact if ``terminate_on_collision``. Truncated by the TimeLimit
-    (600 steps = 30 s at dt = 0.05). At the end ``info["metrics"]`` holds the engine's metrics.
+    (600 steps = 30 s at dt = 0.05). ``info["metrics"]`` holds the engine's metrics at
+    termination and from the step that reaches the scenario's duration (30 s for the field
+    presets: the registered TimeLimit); ``env.unwrapped.metrics()`` gives them at any time.
 
     ## Arguments
 
@@ -82,7 +84,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | action_mode | "nu" | "nu" or "accel" |
     | residual_scale | 10 (nu), 2 (accel) | Δν or m/s² per unit action |
     | dt | 0.05 | control step (s) |
-    | nu_gain, alpha, b, avoid | 10, 1, 1, "coleaders" | analytic law gains and avoid mode |
+    | nu_gain, alpha, b, avoid | tuned, "coleaders" | analytic law gains (default: tuned for the preset, models/tuned_gains.json) and avoid mode |
     | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
@@ -113,6 +115,7 @@ class FVSAEnv(gym.Env, EzPickle):
         self._window = None
         self._trail: deque = deque(maxlen=400)
         self._started = False
+        self._horizon = 0
 
     # -- state exposed to users --------------------------------------------------------
     @property
@@ -156,14 +159,19 @@ class FVSAEnv(gym.Env, EzPickle):
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64
+        ):
+            raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
         super().reset(seed=seed)
         if seed is not None:
             obs = self._core.reset(int(seed))
         elif not self._started:
-            obs = self._core.reset(int(self.np_random.integers(0, 2**63 - 1)))
+            obs = self._core.reset(int(self.np_random.integers(0, 2**62)))
         else:
             obs = self._core.reset(None)
         self._started = True
+        self._horizon = self._core.horizon
         self._trail.clear()
         if self.render_mode is not None:
             self._trail.append(self._core.positions)
@@ -185,12 +193,7 @@ class FVSAEnv(gym.Env, EzPickle):
             "is_success": success,
             "collided": collided,
         }
-        spec = self.spec
-        if terminated or (
-            spec is not None
-            and spec.max_episode_steps is not None
-            and self._core.steps >= spec.max_episode_steps
-        ):
+        if terminated or self._core.steps >= self._horizon:
             info["metrics"] = self._core.metrics()
         if self.render_mode is not None:
             self._trail.append(self._core.positions)

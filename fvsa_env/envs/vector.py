@@ -102,7 +102,7 @@ class FVSAVectorEnv(VectorEnv):
         infos: dict[str, Any] = {
             "is_success": out["success"],
             "_is_success": live,
-            "collided": np.zeros(self.num_envs, dtype=bool),
+            "collided": out["collided"],
             "_collided": live,
             "reward_terms": {k: terms[:, j] for j, k in enumerate(REWARD_TERMS)},
             "_reward_terms": live,

@@ -141,6 +141,11 @@ impl PyEnv {
     fn time(&self) -> f64 {
         self.env.state.t
     }
+    /// Steps in the scenario's duration (round(duration/dt)).
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.env.scenario.steps()
+    }
     #[getter]
     fn episode_seed(&self) -> u64 {
         self.env.episode_seed
@@ -240,6 +245,7 @@ impl PyBatch {
         d.set_item("terminated", out.terminated.into_pyarray(py))?;
         d.set_item("truncated", out.truncated.into_pyarray(py))?;
         d.set_item("success", out.success.into_pyarray(py))?;
+        d.set_item("collided", out.collided.into_pyarray(py))?;
         d.set_item("reset", out.reset.into_pyarray(py))?;
         d.set_item("ended", out.ended.into_pyarray(py))?;
         d.set_item("terms", out.terms.into_pyarray(py).reshape([n, 6])?)?;
