@@ -23,10 +23,16 @@ pub fn side(goal: [f64; 2], start: [f64; 2], obstacle: [f64; 2]) -> f64 {
     if c < 0.0 { -1.0 } else { 1.0 }
 }
 
+/// √(dx² + dy²): IEEE-exact (portable), and several times cheaper than libm's `hypot`.
+#[inline(always)]
+pub fn norm(dx: f64, dy: f64) -> f64 {
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// d = |‖q − O‖ − r|: distance to the obstacle boundary (either side).
 #[inline]
 pub fn boundary_distance(q: [f64; 2], o: &Obstacle) -> f64 {
-    ((q[0] - o.center[0]).hypot(q[1] - o.center[1]) - o.radius).abs()
+    (norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius).abs()
 }
 
 /// ν/g = Σ_k s_k / max(d_k, d_min) for one agent at q (s: this agent's sides, one per obstacle).
@@ -34,7 +40,7 @@ pub fn boundary_distance(q: [f64; 2], o: &Obstacle) -> f64 {
 pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> f64 {
     let mut acc = 0.0;
     for (o, &s) in obstacles.iter().zip(sides) {
-        acc += s / boundary_distance(q, o).max(d_min);
+        acc += s * (1.0 / boundary_distance(q, o).max(d_min));
     }
     acc
 }
@@ -42,22 +48,32 @@ pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -
 /// Distance to a boundary below which an agent counts as in contact for the substep rule (m).
 pub const TOUCH_DISTANCE: f64 = 0.02;
 
-/// For an agent at q: Σ_k 1/max(d_k, d_min) (a bound of |ν/g|), max_k 1/max(d_k, d_min)
-/// (how fast ν changes per metre moved, relative to itself), and whether it is in contact
-/// now (inside an obstacle or within [`TOUCH_DISTANCE`] of a boundary).
+/// Everything the integrator needs from one pass over the obstacles for an agent at q.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NuTerms {
+    /// ν/g = Σ_k s_k / max(d_k, d_min).
+    pub signed: f64,
+    /// Σ_k 1 / max(d_k, d_min) (a bound of |ν/g|).
+    pub abs: f64,
+    /// max_k 1 / max(d_k, d_min): how fast ν changes per metre moved, relative to itself.
+    pub inv_max: f64,
+    /// Inside an obstacle or within [`TOUCH_DISTANCE`] of a boundary.
+    pub touching: bool,
+}
+
+/// One pass over the obstacles (see [`NuTerms`]).
 #[inline]
-pub fn nu_unit_abs(q: [f64; 2], obstacles: &[Obstacle], d_min: f64) -> (f64, f64, bool) {
-    let mut acc = 0.0;
-    let mut inv_max: f64 = 0.0;
-    let mut touching = false;
-    for o in obstacles {
-        let c = (q[0] - o.center[0]).hypot(q[1] - o.center[1]) - o.radius;
-        touching |= c <= TOUCH_DISTANCE;
+pub fn nu_terms(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> NuTerms {
+    let mut t = NuTerms::default();
+    for (o, &s) in obstacles.iter().zip(sides) {
+        let c = norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius;
+        t.touching |= c <= TOUCH_DISTANCE;
         let inv = 1.0 / c.abs().max(d_min);
-        acc += inv;
-        inv_max = inv_max.max(inv);
+        t.signed += s * inv;
+        t.abs += inv;
+        t.inv_max = t.inv_max.max(inv);
     }
-    (acc, inv_max, touching)
+    t
 }
 
 #[cfg(test)]

@@ -307,32 +307,50 @@ impl Model {
         }
     }
 
-    /// The largest rotation rate over θ, max_i ω_i/θ_i, at state s: the explicit term rotates
-    /// R_i at ω_i = |ν_i + Δν_i|/m_i; θ_i = θ for agents clear of obstacles (accuracy) and
-    /// [`CONTACT_ROTATION_STEP`] (stability only) for agents inside an obstacle or within
-    /// `control::TOUCH_DISTANCE` of a boundary. ν also changes as the agent moves: the agent may
-    /// move at most [`MOTION_PER_ROTATION`]·θ times its distance to the nearest boundary per
-    /// substep. The next substep is h ≤ 1 / this.
-    pub fn rotation_rate(&self, s: &State, r: &Residual) -> f64 {
+    /// Explicit accelerations at (x, v) (as [`Model::explicit_accel`]) and, from the same pass
+    /// over the obstacles, the largest rotation rate over θ, max_i ω_i/θ_i: the explicit term
+    /// rotates R_i at ω_i = |ν_i + Δν_i|/m_i (bounded with Σ_k 1/d_k); θ_i = θ for agents
+    /// clear of obstacles (accuracy) and [`CONTACT_ROTATION_STEP`] (stability only) for agents
+    /// inside an obstacle or within `control::TOUCH_DISTANCE` of a boundary. ν also changes as
+    /// the agent moves: it may move at most [`MOTION_PER_ROTATION`]·θ times its distance to
+    /// the nearest boundary per substep. The next substep is h ≤ 1 / the returned rate.
+    pub fn explicit_accel_and_rate(
+        &self,
+        x: &[Vec<f64>; 2],
+        v: &[Vec<f64>; 2],
+        r: &Residual,
+        out: &mut [Vec<f64>; 2],
+    ) -> f64 {
         let mut need: f64 = 0.0;
+        let with_nu = self.nu_gain > 0.0 && !self.obstacles.is_empty();
         for &i in &self.explicit {
-            let (mut nu, mut motion, mut touching) = (0.0, 0.0, false);
-            if self.avoids[i] && self.nu_gain > 0.0 {
-                let (u, inv_d, t) = control::nu_unit_abs(s.pos(i), &self.obstacles, self.nu_d_min);
-                nu = self.nu_gain * u;
-                motion = s.v[0][i].hypot(s.v[1][i]) * inv_d;
-                touching = t;
+            let q = [x[0][i], x[1][i]];
+            let (mut nu, mut bound, mut motion, mut touching) = (0.0, 0.0, 0.0, false);
+            if self.avoids[i] && with_nu {
+                let t = control::nu_terms(q, &self.obstacles, self.sides_of(i), self.nu_d_min);
+                nu = self.nu_gain * t.signed;
+                bound = self.nu_gain * t.abs;
+                motion = control::norm(v[0][i], v[1][i]) * t.inv_max;
+                touching = t.touching;
             }
+            let (mut ax, mut ay) = (0.0, 0.0);
             if self.is_coleader[i] {
-                nu += r.dnu[i].abs();
+                nu += r.dnu[i];
+                bound += r.dnu[i].abs();
+                ax = r.accel[0][i];
+                ay = r.accel[1][i];
             }
+            let rx = v[0][i] + self.alpha * (q[0] - self.goal[0][i]);
+            let ry = v[1][i] + self.alpha * (q[1] - self.goal[1][i]);
+            out[0][i] = -nu * ry * self.inv_mass[i] + ax;
+            out[1][i] = nu * rx * self.inv_mass[i] + ay;
             let theta = if touching {
                 CONTACT_ROTATION_STEP.max(self.rotation_step)
             } else {
                 self.rotation_step
             };
             need = need
-                .max(nu * self.inv_mass[i] / theta)
+                .max(bound * self.inv_mass[i] / theta)
                 .max(motion / (MOTION_PER_ROTATION * theta));
         }
         need
@@ -453,7 +471,7 @@ impl Integrator {
         }
     }
 
-    /// One ARS(2,2,2) substep of length h.
+    /// One ARS(2,2,2) substep of length h; `self.g1` holds the explicit term at `s`.
     fn substep(&mut self, m: &Model, s: &mut State, r: &Residual, h: f64) {
         let gh = GAMMA * h;
         if self.fac_h != h {
@@ -462,8 +480,7 @@ impl Integrator {
             }
             self.fac_h = h;
         }
-        // Stage 1: explicit term at y_n.
-        m.explicit_accel(&s.x, &s.v, r, &mut self.g1);
+        // Stage 1: the explicit term at y_n is already in g1 (computed with the step size).
         // Stage 2.
         for a in 0..2 {
             for i in 0..m.n {
@@ -500,7 +517,7 @@ impl Integrator {
     /// Advance `s` by one control step dt with the residual held constant.
     ///
     /// Substeps: h = min(h_base, 1/rate, remaining) with h_base = dt/⌈dt/h_max⌉ and
-    /// rate = [`Model::rotation_rate`] at the start of each substep, so the explicit rotation
+    /// rate = [`Model::explicit_accel_and_rate`] at the start of each substep, so the explicit rotation
     /// is resolved wherever it is fast and the step lands exactly on dt.
     /// Errors if the state stops being finite (never expected for valid input).
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
@@ -509,7 +526,7 @@ impl Integrator {
         let mut done = 0.0;
         let mut count = 0usize;
         while done < dt && count < MAX_SUBSTEPS {
-            let rate = m.rotation_rate(s, r);
+            let rate = m.explicit_accel_and_rate(&s.x, &s.v, r, &mut self.g1);
             let mut h = h_base.min(dt - done);
             if rate * h > 1.0 {
                 h = 1.0 / rate;
@@ -734,9 +751,9 @@ mod tests {
                 integ.step(&m, &mut st, &r, 0.05).unwrap();
                 let o = &s.obstacles[0];
                 min_clear = min_clear
-                    .min((st.x[0][0] - o.center[0]).hypot(st.x[1][0] - o.center[1]) - o.radius);
+                    .min(crate::control::norm(st.x[0][0] - o.center[0], st.x[1][0] - o.center[1]) - o.radius);
             }
-            let err = st.x[0][0].hypot(st.x[1][0]);
+            let err = crate::control::norm(st.x[0][0], st.x[1][0]);
             assert!(err < 1e-3, "start ({sx},{sy}): final error {err}");
             assert!(
                 min_clear > 0.0,
@@ -759,7 +776,7 @@ mod tests {
                 integ.step(&m, &mut st, &r, dt).unwrap();
             }
             let err = (0..m.n)
-                .map(|i| (st.x[0][i] - m.goal[0][i]).hypot(st.x[1][i] - m.goal[1][i]))
+                .map(|i| crate::control::norm(st.x[0][i] - m.goal[0][i], st.x[1][i] - m.goal[1][i]))
                 .fold(0.0, f64::max);
             assert!(err < 0.05, "dt {dt}: error {err}");
         }

@@ -373,8 +373,8 @@ impl Env {
         let k = cfg.k_obstacles;
         let n_obs = m.obstacles.len();
         let clip = |z: f64| (z as f32).clamp(-OBS_BOUND, OBS_BOUND);
-        // nearest-k scratch (k is small)
-        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        // nearest-k scratch on the stack (k ≤ 64): no allocation per step
+        let mut best = [(0.0f64, 0usize); 65];
         for (slot, &i) in self.slots.iter().enumerate() {
             let o = &mut out[slot * per..(slot + 1) * per];
             if i == usize::MAX {
@@ -392,24 +392,26 @@ impl Env {
             o[5] = clip((v[1] + m.alpha * e[1]) / 10.0);
             o[6] = clip(m.nu(i, q).asinh() / 4.0);
             o[7] = 1.0;
-            best.clear();
+            let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
-                let c = (q[0] - ob.center[0]).hypot(q[1] - ob.center[1]) - ob.radius;
-                let pos = best
-                    .iter()
-                    .position(|&(bc, _)| c < bc)
-                    .unwrap_or(best.len());
+                let c = crate::control::norm(q[0] - ob.center[0], q[1] - ob.center[1]) - ob.radius;
+                let mut pos = len;
+                while pos > 0 && c < best[pos - 1].0 {
+                    pos -= 1;
+                }
                 if pos < k {
-                    best.insert(pos, (c, j));
-                    best.truncate(k);
+                    let end = len.min(k - 1);
+                    best.copy_within(pos..end, pos + 1);
+                    best[pos] = (c, j);
+                    len = (len + 1).min(k);
                 }
             }
             let sides = &m.sides[i * n_obs..(i + 1) * n_obs];
             for slot_o in 0..k {
                 let f = &mut o[OBS_BASE + OBS_PER_OBSTACLE * slot_o
                     ..OBS_BASE + OBS_PER_OBSTACLE * (slot_o + 1)];
-                match best.get(slot_o) {
-                    Some(&(c, j)) => {
+                match (slot_o < len).then(|| best[slot_o]) {
+                    Some((c, j)) => {
                         let ob = &m.obstacles[j];
                         f[0] = clip((ob.center[0] - q[0]) / 10.0);
                         f[1] = clip((ob.center[1] - q[1]) / 10.0);

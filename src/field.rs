@@ -471,10 +471,10 @@ impl FormationSpec {
                         rng.random_range(-radius..radius),
                         rng.random_range(-radius..radius),
                     ];
-                    if p[0].hypot(p[1]) > radius {
+                    if crate::control::norm(p[0], p[1]) > radius {
                         continue;
                     }
-                    if v.iter().all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= min_d) {
+                    if v.iter().all(|q| crate::control::norm(q[0] - p[0], q[1] - p[1]) >= min_d) {
                         v.push(p);
                     }
                 }
@@ -533,7 +533,7 @@ pub fn generate(
     let pts: Vec<[f64; 2]> = place(start).into_iter().chain(place(goal)).collect();
     let clear_of_formations = |o: &Obstacle, margin: f64| {
         pts.iter()
-            .all(|p| (p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius > margin)
+            .all(|p| crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin)
     };
     let mut obstacles: Vec<Obstacle> = Vec::new();
     let perp = [-dir[1], dir[0]];
@@ -575,7 +575,7 @@ pub fn generate(
                     radius: r,
                 };
                 let apart = obstacles.iter().all(|q| {
-                    (q.center[0] - o.center[0]).hypot(q.center[1] - o.center[1])
+                    crate::control::norm(q.center[0] - o.center[0], q.center[1] - o.center[1])
                         - q.radius
                         - o.radius
                         >= field.min_gap
@@ -676,7 +676,7 @@ mod tests {
             let pts: Vec<_> = s.start_positions().into_iter().chain(s.goals()).collect();
             for o in &s.obstacles {
                 for p in &pts {
-                    assert!((p[0] - o.center[0]).hypot(p[1] - o.center[1]) - o.radius > f.margin);
+                    assert!(crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > f.margin);
                 }
             }
         }

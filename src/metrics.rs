@@ -151,10 +151,10 @@ impl Accumulator {
         let mut max_err: f64 = 0.0;
         let mut sum_err = 0.0;
         for i in 0..n {
-            let e = (s.x[0][i] - m.goal[0][i]).hypot(s.x[1][i] - m.goal[1][i]);
+            let e = crate::control::norm(s.x[0][i] - m.goal[0][i], s.x[1][i] - m.goal[1][i]);
             max_err = max_err.max(e);
             sum_err += e;
-            out.max_speed = out.max_speed.max(s.v[0][i].hypot(s.v[1][i]));
+            out.max_speed = out.max_speed.max(crate::control::norm(s.v[0][i], s.v[1][i]));
         }
         out.max_goal_error = max_err;
         out.mean_goal_error = sum_err / n as f64;
@@ -180,7 +180,7 @@ impl Accumulator {
         for i in 0..n {
             let mut inside = false;
             for (j, o) in m.obstacles.iter().enumerate() {
-                let c = (s.x[0][i] - o.center[0]).hypot(s.x[1][i] - o.center[1]) - o.radius;
+                let c = crate::control::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1]) - o.radius;
                 out.min_clearance = out.min_clearance.min(c);
                 if m.is_coleader[i] {
                     self.clear_co = self.clear_co.min(c);
@@ -225,7 +225,7 @@ impl Accumulator {
                 if dx >= best.max(cd) {
                     break;
                 }
-                let d = dx.hypot(s.x[1][j] - s.x[1][i]);
+                let d = crate::control::norm(dx, s.x[1][j] - s.x[1][i]);
                 best = best.min(d);
                 if d < cd {
                     let (lo, hi) = if i < j { (i, j) } else { (j, i) };
@@ -245,7 +245,7 @@ impl Accumulator {
             let mut p = 0.0;
             for i in 0..n {
                 let q = s.pos(i);
-                p += (q[0] - self.prev_pos[i][0]).hypot(q[1] - self.prev_pos[i][1]);
+                p += crate::control::norm(q[0] - self.prev_pos[i][0], q[1] - self.prev_pos[i][1]);
                 self.prev_pos[i] = q;
             }
             self.path += p / n as f64;
@@ -349,7 +349,7 @@ mod tests {
             r.formation_error
         );
         // path length: mean over the two agents of the polyline lengths
-        let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let d = |a: [f64; 2], b: [f64; 2]| crate::control::norm(a[0] - b[0], a[1] - b[1]);
         let p0 =
             d([-0.5, 3.0], [6.5, 0.0]) + d([6.5, 0.0], [0.0, 0.0]) + d([0.0, 0.0], [-0.5, 0.0]);
         let p1 =

@@ -505,7 +505,7 @@ impl Scenario {
             for j in 0..i {
                 let dx = shape[i][0] - shape[j][0];
                 let dy = shape[i][1] - shape[j][1];
-                if dx.hypot(dy) <= 1e-12 * scale {
+                if crate::control::norm(dx, dy) <= 1e-12 * scale {
                     return Err(Error::value(
                         &sk,
                         format!(
@@ -727,7 +727,7 @@ impl Scenario {
         for (k, o) in self.obstacles.iter().enumerate() {
             for i in 0..self.n() {
                 for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
-                    let d = (p[0] - o.center[0]).hypot(p[1] - o.center[1]);
+                    let d = crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]);
                     if d <= o.radius {
                         let key = match (what, &self.start) {
                             ("start", Start::Positions(_)) => format!("start.positions[{i}]"),

@@ -121,18 +121,28 @@ class FVSAParallelEnv(ParallelEnv):
             raise RuntimeError("step() called with no live agents: call reset() first")
         full = np.zeros(self._env.action_space.shape, dtype=np.float32)
         w = self._w
+        slot_of = self._slot_of
         for agent, act in actions.items():
-            if agent not in self._slot_of:
+            s = slot_of.get(agent)
+            if s is None:
                 if agent in self.possible_agents:
                     continue  # an agent that is done or absent this episode
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
-            a = np.asarray(act, dtype=np.float32).reshape(-1)
-            if a.shape != (w,):
+            try:
+                full[s * w : (s + 1) * w] = act
+            except (ValueError, TypeError):
+                raise ValueError(
+                    f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}"
+                ) from None
+            if np.ndim(act) > 1 or (np.ndim(act) == 0 and w != 1):
                 raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"actions[{agent!r}]: must be finite, got {a.tolist()}")
-            s = self._slot_of[agent]
-            full[s * w : (s + 1) * w] = a
+        if not np.isfinite(full).all():
+            bad = next(
+                a for a, s in slot_of.items() if not np.isfinite(full[s * w : (s + 1) * w]).all()
+            )
+            raise ValueError(
+                f"actions[{bad!r}]: must be finite, got {full[slot_of[bad] * w : (slot_of[bad] + 1) * w].tolist()}"
+            )
         obs, reward, terminated, _trunc, info = self._env.step(full)
         self._steps += 1
         truncated = self._steps >= self.max_cycles
