@@ -901,10 +901,11 @@ LINEAR_BYTES_PER_AXIS = 40 + 2 * 240 + 48 + 96 + 72
 #: refactorisation (Tridiag::factor) when h changes: per agent per axis, incl. 2 divisions
 REFACTOR_FLOPS_PER_AXIS = 13
 REFACTOR_DIVS_PER_AXIS = 2
-#: explicit ν term, per explicit agent (co-leader) per substep: explicit_accel twice
-#: (stages 1 and 2) and rotation_rate once; per obstacle: 2 sub, hypot, −r, |·|, max,
-#: 1/d or s/d, accumulate (≈ 7 flops + 1 sqrt + 1 div), plus R, R^⊥ and the output
-EXPLICIT_CALLS = 3
+#: explicit ν term, per explicit agent (co-leader) per substep: explicit_accel_and_rate
+#: (stage 1, which also gives the step size) and explicit_accel (stage 2); per obstacle:
+#: 2 sub, 2 mul + add + sqrt (the norm), −r, |·|, max, 1/d, accumulate (≈ 7 flops + 1 sqrt
+#: + 1 div), plus R, R^⊥ and the output
+EXPLICIT_CALLS = 2
 EXPLICIT_FLOPS_PER_OBSTACLE = 7
 EXPLICIT_FLOPS_FIXED = 12
 EXPLICIT_BYTES_PER_OBSTACLE = 32  # centre, radius, side
@@ -921,9 +922,8 @@ def flop_model(n: int, n_explicit: int, n_obstacles: int, refactor_fraction: flo
         frac * EXPLICIT_CALLS * n_obstacles * 2 + 2 * REFACTOR_DIVS_PER_AXIS * refactor_fraction
     )
     flops = lin + ref + expl + divsqrt
-    # f64::hypot is a libm call: n_obstacles per explicit_accel and rotation_rate call, plus
-    # the speed |v| in rotation_rate
-    hypot = frac * (EXPLICIT_CALLS * n_obstacles + 1) if n_obstacles else 0.0
+    # the engine computes norms as sqrt(dx*dx + dy*dy) (counted in div/sqrt): no libm hypot
+    hypot = 0.0
     bytes_ = 2 * LINEAR_BYTES_PER_AXIS + frac * EXPLICIT_CALLS * (
         64 + n_obstacles * EXPLICIT_BYTES_PER_OBSTACLE
     )

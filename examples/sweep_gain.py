@@ -28,7 +28,9 @@ PRESETS = ["pentagon/sparse", "pentagon/medium", "pentagon/dense", "pentagon/gap
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--episodes", type=int, default=150)
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--gains", default=",".join(map(str, GAINS)))
@@ -48,7 +50,9 @@ def main() -> None:
         for a in alphas:
             for g in gains:
                 c = ev.Controller("analytic", {"nu_gain": g, "alpha": a, "b": a})
-                recs = ev.run_episodes(c, range(seed0, seed0 + args.episodes), {"formation": formation, "field": field})
+                recs = ev.run_episodes(
+                    c, range(seed0, seed0 + args.episodes), {"formation": formation, "field": field}
+                )
                 s = ev.summarize(recs, n_boot=200)
                 rows.append(
                     {
@@ -71,7 +75,9 @@ def main() -> None:
                     flush=True,
                 )
         mine = [r for r in rows if r["preset"] == preset]
-        best = max(mine, key=lambda r: (r["success_rate"], -r["obstacle_collision_rate"], -r["nu_gain"]))
+        best = max(
+            mine, key=lambda r: (r["success_rate"], -r["obstacle_collision_rate"], -r["nu_gain"])
+        )
         table[preset] = {
             "nu_gain": best["nu_gain"],
             "alpha": best["alpha"],
@@ -82,7 +88,9 @@ def main() -> None:
             "sweep": {"gains": gains, "alpha_eq_b": alphas},
             "command": "python " + " ".join(sys.argv),
         }
-        print(f"-> {preset}: best g={best['nu_gain']} alpha=b={best['alpha']} ({time.perf_counter() - t0:.0f} s)")
+        print(
+            f"-> {preset}: best g={best['nu_gain']} alpha=b={best['alpha']} ({time.perf_counter() - t0:.0f} s)"
+        )
     if "pentagon/medium" in table:
         table["default"] = {k: table["pentagon/medium"][k] for k in ("nu_gain", "alpha", "b")}
     args.write.parent.mkdir(parents=True, exist_ok=True)
@@ -106,7 +114,10 @@ def plot(rows: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(presets), figsize=(3.6 * len(presets), 3.4), squeeze=False)
     for ax, p in zip(axes[0], presets, strict=True):
         for a in sorted({r["alpha"] for r in rows if r["preset"] == p}):
-            rs = sorted((r for r in rows if r["preset"] == p and r["alpha"] == a), key=lambda r: r["nu_gain"])
+            rs = sorted(
+                (r for r in rows if r["preset"] == p and r["alpha"] == a),
+                key=lambda r: r["nu_gain"],
+            )
             x = [max(r["nu_gain"], 0.3) for r in rs]
             y = [r["success_rate"] for r in rs]
             lo = [r["success_rate"] - r["success_lo"] for r in rs]

@@ -71,7 +71,9 @@ class Validate(BaseCallback):
 
     def _validate(self) -> None:
         a = self.args
-        c = ev.Controller("learned", dict(self.env_kwargs), make_policy_fn(self.model), a.mode == "shared")
+        c = ev.Controller(
+            "learned", dict(self.env_kwargs), make_policy_fn(self.model), a.mode == "shared"
+        )
         seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + a.val_episodes)
         base = {"formation": a.formation, "field": a.field}
         recs = ev.run_episodes(c, seeds, base, num_envs=min(64, a.val_episodes))
@@ -111,22 +113,30 @@ class Validate(BaseCallback):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
     ap.add_argument("--mode", choices=["central", "shared"], default="central")
-    ap.add_argument("--timesteps", type=int, default=3_000_000, help="env steps (all envs together)")
+    ap.add_argument(
+        "--timesteps", type=int, default=3_000_000, help="env steps (all envs together)"
+    )
     ap.add_argument("--num-envs", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--formation", default="pentagon")
     ap.add_argument("--field", default="medium")
     ap.add_argument("--action-mode", choices=["nu", "accel"], default="nu")
     ap.add_argument("--residual-scale", type=float, default=None)
-    ap.add_argument("--obstacle-weight", type=float, default=5.0, help="reward weight per agent in an obstacle")
+    ap.add_argument(
+        "--obstacle-weight", type=float, default=5.0, help="reward weight per agent in an obstacle"
+    )
     ap.add_argument("--terminate-on-collision", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--eval-every", type=int, default=250_000)
     ap.add_argument("--val-episodes", type=int, default=200)
     ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--ship", action="store_true", help="copy the best policy into fvsa_env/models/")
+    ap.add_argument(
+        "--ship", action="store_true", help="copy the best policy into fvsa_env/models/"
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
 
@@ -182,7 +192,17 @@ def main(argv=None) -> int:
     model.learn(args.timesteps, callback=cb, progress_bar=not args.no_progress)
     elapsed = time.perf_counter() - t0
     with open(out / "curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["timesteps", "seconds", "success_rate", "obstacle_collision_rate", "agent_collision_rate", "best"])
+        w = csv.DictWriter(
+            f,
+            fieldnames=[
+                "timesteps",
+                "seconds",
+                "success_rate",
+                "obstacle_collision_rate",
+                "agent_collision_rate",
+                "best",
+            ],
+        )
         w.writeheader()
         w.writerows(cb.rows)
     best_row = max(cb.rows, key=lambda r: r["success_rate"])
@@ -198,14 +218,19 @@ def main(argv=None) -> int:
         "best_at_timesteps": best_row["timesteps"],
         "best_validation_success_rate": best_row["success_rate"],
         "baseline_validation_success_rate": cb.rows[0]["success_rate"],
-        "validation_seeds": [ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + args.val_episodes - 1],
+        "validation_seeds": [
+            ev.VALIDATION_SEEDS[0],
+            ev.VALIDATION_SEEDS[0] + args.val_episodes - 1,
+        ],
         "command": "python " + " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]),
         "curve": cb.rows,
     }
     (out / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
     plot_curve(cb.rows, out / "curve.png", f"{args.algo.upper()} {args.mode}, seed {args.seed}")
-    print(f"best validation success {best_row['success_rate']:.3f} at {best_row['timesteps']} steps "
-          f"(baseline {cb.rows[0]['success_rate']:.3f}); {elapsed:.0f} s; wrote {out}")
+    print(
+        f"best validation success {best_row['success_rate']:.3f} at {best_row['timesteps']} steps "
+        f"(baseline {cb.rows[0]['success_rate']:.3f}); {elapsed:.0f} s; wrote {out}"
+    )
     if args.ship:
         models = ROOT / "fvsa_env" / "models"
         shutil.copy(out / "best.zip", models / "residual_ppo.zip")

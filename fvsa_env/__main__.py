@@ -214,18 +214,38 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated: analytic, analytic-paper, no-avoid, all-avoid, learned, "
         "learned=PATH, module:callable, NAME[key=value;...] (default: %(default)s)",
     )
-    p.add_argument("--episodes", type=int, default=300, help="fields per controller (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="first field seed (default: %(default)s)")
+    p.add_argument(
+        "--episodes", type=int, default=300, help="fields per controller (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=EVALUATION_SEED, help="first field seed (default: %(default)s)"
+    )
     p.add_argument("--field", default="medium", help="field preset (default: %(default)s)")
-    p.add_argument("--formation", default="pentagon", help="formation preset (default: %(default)s)")
+    p.add_argument(
+        "--formation", default="pentagon", help="formation preset (default: %(default)s)"
+    )
     p.add_argument("--n-agents", type=int, default=None, help="agents, for presets that take n")
-    p.add_argument("--num-envs", type=int, default=64, help="native vector env size (default: %(default)s)")
+    p.add_argument(
+        "--num-envs", type=int, default=64, help="native vector env size (default: %(default)s)"
+    )
     p.add_argument("--threads", type=int, default=0, help="engine threads (0 = all cores)")
-    p.add_argument("--max-episode-steps", type=int, default=600, help="time limit in steps (default: 600 = 30 s)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=600,
+        help="time limit in steps (default: 600 = 30 s)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the summary JSON here")
-    p.add_argument("--csv", type=Path, default=None, help="write one row per episode and controller here")
+    p.add_argument(
+        "--csv", type=Path, default=None, help="write one row per episode and controller here"
+    )
     p.add_argument("--plots", type=Path, default=None, help="write the plots into this folder")
-    p.add_argument("--out", type=Path, default=None, help="shorthand: OUT/results.json, OUT/episodes.csv, OUT/ plots")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="shorthand: OUT/results.json, OUT/episodes.csv, OUT/ plots",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

@@ -140,7 +140,9 @@ def _algorithm_of(path: Path, hint: str | None = None):
             return getattr(sb3, name.upper())
     if "normalize_advantage" in data:
         return sb3.A2C
-    raise ValueError(f"learned={path}: cannot tell which SB3 algorithm saved it; add \"algo\" to {path.with_suffix('.json')}")
+    raise ValueError(
+        f'learned={path}: cannot tell which SB3 algorithm saved it; add "algo" to {path.with_suffix(".json")}'
+    )
 
 
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
@@ -184,7 +186,9 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
             raise ValueError(f"{base}: no policy at {path}")
         policy, kw, shared = load_policy(path)
         kw = {**gains, **kw}
-        c = Controller(name, kw, policy, shared, description=f"learned residual ({Path(path).name})")
+        c = Controller(
+            name, kw, policy, shared, description=f"learned residual ({Path(path).name})"
+        )
     elif ":" in base:
         mod, _, attr = base.partition(":")
         try:
@@ -259,7 +263,10 @@ def run_episodes(
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
     venv = FVSAVectorEnv(
-        num_envs=k, threads=threads, max_episode_steps=max_episode_steps, **{**base_kwargs, **c.env_kwargs}
+        num_envs=k,
+        threads=threads,
+        max_episode_steps=max_episode_steps,
+        **{**base_kwargs, **c.env_kwargs},
     )
     n_slots, act_dim = venv.n_slots, venv.single_action_space.shape[0]
     records: list[dict] = []
@@ -277,7 +284,9 @@ def run_episodes(
             ended = (term | trunc) & live
             for i in np.flatnonzero(ended):
                 m = {key: float(v[i]) for key, v in info["metrics"].items()}
-                records.append(_record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i])))
+                records.append(
+                    _record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
+                )
                 if progress is not None:
                     progress.update(1)
             live &= ~ended
@@ -321,7 +330,8 @@ def paired_tests(by_controller: dict[str, list[dict]]) -> list[dict[str, Any]]:
         ca = {r["seed"]: r["obstacle_collision"] for r in by_controller[a]}
         cb = {r["seed"]: r["obstacle_collision"] for r in by_controller[b]}
         tc = stats.mcnemar_test(
-            np.array([ca[s] for s in common], dtype=bool), np.array([cb[s] for s in common], dtype=bool)
+            np.array([ca[s] for s in common], dtype=bool),
+            np.array([cb[s] for s in common], dtype=bool),
         )
         out.append(
             {
@@ -540,7 +550,11 @@ def make_plots(
 
     # 1. rates
     fig, ax = plt.subplots(figsize=(8, 4))
-    keys = [("success", "success"), ("obstacle_collision", "obstacle contact"), ("agent_collision", "agent contact")]
+    keys = [
+        ("success", "success"),
+        ("obstacle_collision", "obstacle contact"),
+        ("agent_collision", "agent contact"),
+    ]
     width = 0.8 / len(names)
     for j, name in enumerate(names):
         r = report["controllers"][name]
@@ -566,7 +580,11 @@ def make_plots(
     if allc:
         bins = np.linspace(min(allc), max(allc), 40)
         for name in names:
-            c = [e["min_clearance"] for e in eps if e["controller"] == name and math.isfinite(e["min_clearance"])]
+            c = [
+                e["min_clearance"]
+                for e in eps
+                if e["controller"] == name and math.isfinite(e["min_clearance"])
+            ]
             ax.hist(c, bins=bins, alpha=0.5, label=name)
     ax.axvline(0.0, color="k", lw=1)
     ax.set_xlabel("minimum obstacle clearance over the episode (m; < 0: inside an obstacle)")
@@ -587,7 +605,9 @@ def make_plots(
     if cfg.get("n_agents") is not None:
         base["n_agents"] = cfg["n_agents"]
     ctrls = [resolve(n, cfg["formation"], cfg["field"]) for n in names]
-    fig, axes = plt.subplots(len(chosen), len(ctrls), figsize=(3.2 * len(ctrls), 3.2 * len(chosen)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(chosen), len(ctrls), figsize=(3.2 * len(ctrls), 3.2 * len(chosen)), squeeze=False
+    )
     for i, s in enumerate(chosen):
         for j, c in enumerate(ctrls):
             ax = axes[i][j]
@@ -596,7 +616,9 @@ def make_plots(
                 ax.add_patch(Circle((ox, oy), r, color="0.6"))
             co = set(scn.coleaders.tolist())
             for a in range(pos.shape[1]):
-                ax.plot(pos[:, a, 0], pos[:, a, 1], lw=0.8, color="tab:red" if a in co else "tab:blue")
+                ax.plot(
+                    pos[:, a, 0], pos[:, a, 1], lw=0.8, color="tab:red" if a in co else "tab:blue"
+                )
             g = scn.goals
             ax.plot(g[:, 0], g[:, 1], "k+", ms=5)
             ax.set_aspect("equal")

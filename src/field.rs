@@ -474,7 +474,9 @@ impl FormationSpec {
                     if crate::control::norm(p[0], p[1]) > radius {
                         continue;
                     }
-                    if v.iter().all(|q| crate::control::norm(q[0] - p[0], q[1] - p[1]) >= min_d) {
+                    if v.iter()
+                        .all(|q| crate::control::norm(q[0] - p[0], q[1] - p[1]) >= min_d)
+                    {
                         v.push(p);
                     }
                 }
@@ -532,8 +534,9 @@ pub fn generate(
     };
     let pts: Vec<[f64; 2]> = place(start).into_iter().chain(place(goal)).collect();
     let clear_of_formations = |o: &Obstacle, margin: f64| {
-        pts.iter()
-            .all(|p| crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin)
+        pts.iter().all(|p| {
+            crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin
+        })
     };
     let mut obstacles: Vec<Obstacle> = Vec::new();
     let perp = [-dir[1], dir[0]];
@@ -676,7 +679,10 @@ mod tests {
             let pts: Vec<_> = s.start_positions().into_iter().chain(s.goals()).collect();
             for o in &s.obstacles {
                 for p in &pts {
-                    assert!(crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > f.margin);
+                    assert!(
+                        crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius
+                            > f.margin
+                    );
                 }
             }
         }

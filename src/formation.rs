@@ -4,8 +4,8 @@
 //! On each axis a the agents are sorted by their desired coordinate (stable sort, ties by
 //! index). Link k (1 ≤ k < n) joins σ_a(k−1) and σ_a(k) with stiffness K_{a,k}, damping
 //! C_{a,k} and rest length L_{a,k} = shape_{σ(k),a} − shape_{σ(k−1),a} ≥ 0 (0 for a shared
-//! abscissa or ordinate). The tension T_k = K_k((p_{σ(k)} − p_{σ(k−1)}) − L_k)
-//! + C_k(v_{σ(k)} − v_{σ(k−1)}) pushes −T_k on σ(k) and +T_k on σ(k−1); summed over links this
+//! abscissa or ordinate). The tension
+//! T_k = K_k((p_{σ(k)} − p_{σ(k−1)}) − L_k) + C_k(v_{σ(k)} − v_{σ(k−1)}) pushes −T_k on σ(k) and +T_k on σ(k−1); summed over links this
 //! is u_f = −(B Ẋ + D X + E) with D = ξᵀKξ, B = ξᵀCξ, E = −ξᵀK L.
 
 use crate::scenario::{CoLeaders, PerLink};

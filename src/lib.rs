@@ -10,6 +10,8 @@
 //! The core has no Python in it; the PyO3 layer lives in `python/` behind the `python`
 //! feature.
 #![warn(missing_docs)]
+// Numerical kernels walk several parallel arrays (x, v, goals, masses) with one index.
+#![allow(clippy::needless_range_loop)]
 
 pub mod batch;
 pub mod control;

@@ -154,7 +154,9 @@ impl Accumulator {
             let e = crate::control::norm(s.x[0][i] - m.goal[0][i], s.x[1][i] - m.goal[1][i]);
             max_err = max_err.max(e);
             sum_err += e;
-            out.max_speed = out.max_speed.max(crate::control::norm(s.v[0][i], s.v[1][i]));
+            out.max_speed = out
+                .max_speed
+                .max(crate::control::norm(s.v[0][i], s.v[1][i]));
         }
         out.max_goal_error = max_err;
         out.mean_goal_error = sum_err / n as f64;
@@ -180,7 +182,8 @@ impl Accumulator {
         for i in 0..n {
             let mut inside = false;
             for (j, o) in m.obstacles.iter().enumerate() {
-                let c = crate::control::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1]) - o.radius;
+                let c = crate::control::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1])
+                    - o.radius;
                 out.min_clearance = out.min_clearance.min(c);
                 if m.is_coleader[i] {
                     self.clear_co = self.clear_co.min(c);

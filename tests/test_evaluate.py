@@ -19,7 +19,9 @@ KW = dict(field="sparse", formation="pentagon", num_envs=8, progress=False)
 
 @pytest.fixture(scope="module")
 def report():
-    return ev.evaluate(["analytic", "no-avoid", "analytic-paper"], episodes=12, seed=2_000_000, **KW)
+    return ev.evaluate(
+        ["analytic", "no-avoid", "analytic-paper"], episodes=12, seed=2_000_000, **KW
+    )
 
 
 def test_schema_and_pairing(report):
@@ -40,7 +42,10 @@ def test_schema_and_pairing(report):
         assert r["episodes"] == 12
         lo, hi = r["success_ci"]
         assert 0.0 <= lo <= r["success_rate"] <= hi <= 1.0
-    seeds = {n: [e["seed"] for e in report["episodes"] if e["controller"] == n] for n in report["controllers"]}
+    seeds = {
+        n: [e["seed"] for e in report["episodes"] if e["controller"] == n]
+        for n in report["controllers"]
+    }
     assert all(s == list(range(2_000_000, 2_000_012)) for s in seeds.values())
     assert len(report["paired"]) == 3
     for p in report["paired"]:
@@ -57,7 +62,10 @@ def test_success_means_no_contact_and_converged(report):
 
 
 def test_paired_counts_match_records(report):
-    by = {n: {e["seed"]: e["success"] for e in report["episodes"] if e["controller"] == n} for n in report["controllers"]}
+    by = {
+        n: {e["seed"]: e["success"] for e in report["episodes"] if e["controller"] == n}
+        for n in report["controllers"]
+    }
     for p in report["paired"]:
         a, b = by[p["a"]], by[p["b"]]
         assert p["only_a_succeeds"] == sum(a[s] and not b[s] for s in a)
@@ -65,12 +73,16 @@ def test_paired_counts_match_records(report):
 
 
 def test_deterministic_for_a_seed(report):
-    again = ev.evaluate(["analytic", "no-avoid", "analytic-paper"], episodes=12, seed=2_000_000, **KW)
+    again = ev.evaluate(
+        ["analytic", "no-avoid", "analytic-paper"], episodes=12, seed=2_000_000, **KW
+    )
     assert again["episodes"] == report["episodes"]
 
 
 def test_wave_size_does_not_change_results(report):
-    r = ev.evaluate(["analytic"], episodes=12, seed=2_000_000, field="sparse", num_envs=5, progress=False)
+    r = ev.evaluate(
+        ["analytic"], episodes=12, seed=2_000_000, field="sparse", num_envs=5, progress=False
+    )
     mine = [e for e in report["episodes"] if e["controller"] == "analytic"]
     assert r["episodes"] == mine
 
@@ -81,15 +93,26 @@ def test_episode_equals_simulate_of_the_field():
 
     rec = ev.evaluate(["analytic"], episodes=1, seed=2_000_003, **KW)["episodes"][0]
     gains = ev.tuned_gains("pentagon", "sparse")
-    scn = fvsa_env.Scenario.random(2_000_003, formation="pentagon", field="sparse", controller=gains)
+    scn = fvsa_env.Scenario.random(
+        2_000_003, formation="pentagon", field="sparse", controller=gains
+    )
     r = fvsa_env.simulate(scn, duration=rec["steps"] * scn.dt)
-    assert math.isclose(r.metrics["min_obstacle_clearance"], rec["min_clearance"], rel_tol=0, abs_tol=1e-12)
+    assert math.isclose(
+        r.metrics["min_obstacle_clearance"], rec["min_clearance"], rel_tol=0, abs_tol=1e-12
+    )
     assert math.isclose(r.metrics["control_effort"], rec["control_effort"], rel_tol=1e-12)
 
 
 def test_user_controller_zero_equals_analytic(report):
-    r = ev.evaluate(["tests.helpers.controllers:zero", "tests.helpers.controllers:push"], episodes=12, seed=2_000_000, **KW)
-    zero = [{**e, "controller": "analytic"} for e in r["episodes"] if e["controller"].endswith(":zero")]
+    r = ev.evaluate(
+        ["tests.helpers.controllers:zero", "tests.helpers.controllers:push"],
+        episodes=12,
+        seed=2_000_000,
+        **KW,
+    )
+    zero = [
+        {**e, "controller": "analytic"} for e in r["episodes"] if e["controller"].endswith(":zero")
+    ]
     mine = [e for e in report["episodes"] if e["controller"] == "analytic"]
     assert zero == mine
     push = [e for e in r["episodes"] if e["controller"].endswith(":push")]
@@ -97,7 +120,7 @@ def test_user_controller_zero_equals_analytic(report):
 
 
 def test_overrides_and_bad_names():
-    c = ev.resolve("analytic[nu_gain=40;avoid=\"all\"]", "pentagon", "medium")
+    c = ev.resolve('analytic[nu_gain=40;avoid="all"]', "pentagon", "medium")
     assert c.env_kwargs["nu_gain"] == 40 and c.env_kwargs["avoid"] == "all"
     assert ev._split_controllers("analytic,analytic[nu_gain=1;b=2],no-avoid") == [
         "analytic",
@@ -122,7 +145,9 @@ def test_learned_checkpoint_roundtrip(tmp_path):
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     path = tmp_path / "tiny.zip"
     model.save(path)
-    (tmp_path / "tiny.json").write_text(json.dumps({"env_kwargs": {"residual_scale": 3.0}, "shared": False}))
+    (tmp_path / "tiny.json").write_text(
+        json.dumps({"env_kwargs": {"residual_scale": 3.0}, "shared": False})
+    )
     c = ev.resolve(f"learned={path}", "pentagon", "sparse")
     assert c.env_kwargs["residual_scale"] == 3.0 and c.policy is not None
     r = ev.evaluate([f"learned={path}"], episodes=2, seed=2_000_000, **KW)
@@ -133,7 +158,11 @@ def test_shipped_policy_loads():
     if not ev.SHIPPED_POLICY.exists():
         pytest.fail(f"the shipped policy {ev.SHIPPED_POLICY} is missing")
     c = ev.resolve("learned", "pentagon", "medium")
-    obs = np.zeros((3, 160), dtype=np.float32) if not c.shared else np.zeros((15, 32), dtype=np.float32)
+    obs = (
+        np.zeros((3, 160), dtype=np.float32)
+        if not c.shared
+        else np.zeros((15, 32), dtype=np.float32)
+    )
     a = c.policy(obs)
     assert np.all(np.abs(a) <= 1.0)
 
@@ -171,6 +200,9 @@ def test_json_csv_plots_and_cli(tmp_path, report):
 
 def test_cli_module_entry_point():
     r = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "evaluate", "--help"], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "fvsa_env", "evaluate", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0 and "--controllers" in r.stdout

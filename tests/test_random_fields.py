@@ -33,7 +33,6 @@ FIELD_PARAMS = {
 EPS = 1e-9
 
 
-
 def _start_goal_points(s: Scenario) -> np.ndarray:
     return np.vstack([s.start_positions, s.goals])
 

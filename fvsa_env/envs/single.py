@@ -160,7 +160,9 @@ class FVSAEnv(gym.Env, EzPickle):
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None and (
-            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64
+            isinstance(seed, bool)
+            or not isinstance(seed, (int, np.integer))
+            or not 0 <= seed < 2**64
         ):
             raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
         super().reset(seed=seed)

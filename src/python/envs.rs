@@ -25,7 +25,7 @@ fn metrics_py<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bou
 fn xy<'py>(py: Python<'py>, a: &[Vec<f64>; 2]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let n = a[0].len();
     let v: Vec<f64> = (0..n).flat_map(|i| [a[0][i], a[1][i]]).collect();
-    Ok(v.into_pyarray(py).reshape([n, 2])?)
+    v.into_pyarray(py).reshape([n, 2])
 }
 
 /// One environment (one episode at a time).
@@ -217,7 +217,7 @@ impl PyBatch {
         let od = self.batch.config().obs_dim();
         let b = &mut self.batch;
         let obs = py.detach(|| b.reset(seed)).py()?;
-        Ok(obs.into_pyarray(py).reshape([n, od])?)
+        obs.into_pyarray(py).reshape([n, od])
     }
 
     /// Step all. Returns a dict of arrays: obs, reward, terminated, truncated, success,
@@ -264,7 +264,7 @@ impl PyBatch {
         let m = mask.as_slice()?;
         let b = &mut self.batch;
         let obs = py.detach(|| b.reset_where(m)).py()?;
-        Ok(obs.into_pyarray(py).reshape([n, od])?)
+        obs.into_pyarray(py).reshape([n, od])
     }
 
     fn __len__(&self) -> usize {
@@ -325,7 +325,7 @@ impl PyBatch {
         let v: Vec<f64> = (0..n)
             .flat_map(|i| metrics_vector(&self.batch.env(i).metrics()))
             .collect();
-        Ok(v.into_pyarray(py).reshape([n, 14])?)
+        v.into_pyarray(py).reshape([n, 14])
     }
 }
 
