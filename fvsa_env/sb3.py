@@ -20,7 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, build_config
+from .envs.common import ENV_DEFAULTS, build_config, check_count
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -36,12 +36,7 @@ class FVSAVecEnv(VecEnv):
         seed: int | None = None,
         **env_kwargs: Any,
     ) -> None:
-        if (
-            isinstance(num_envs, bool)
-            or not isinstance(num_envs, (int, np.integer))
-            or num_envs < 1
-        ):
-            raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
+        num_envs = check_count("num_envs", num_envs)
         cfg, core_scn = build_config(env_kwargs)
         self.env_kwargs = {**ENV_DEFAULTS, **env_kwargs}
         self._core = _core.CoreBatch(

@@ -274,18 +274,27 @@ impl Model {
     ) {
         for &i in &self.explicit {
             let q = [x[0][i], x[1][i]];
-            let mut nu = self.nu(i, q);
-            let (mut ax, mut ay) = (0.0, 0.0);
-            if self.is_coleader[i] {
-                nu += r.dnu[i];
-                ax = r.accel[0][i];
-                ay = r.accel[1][i];
-            }
-            let rx = v[0][i] + self.alpha * (q[0] - self.goal[0][i]);
-            let ry = v[1][i] + self.alpha * (q[1] - self.goal[1][i]);
-            out[0][i] = -nu * ry * self.inv_mass[i] + ax;
-            out[1][i] = nu * rx * self.inv_mass[i] + ay;
+            let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], self.nu(i, q), r);
+            out[0][i] = gx;
+            out[1][i] = gy;
         }
+    }
+
+    /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν.
+    #[inline(always)]
+    fn explicit_of(&self, i: usize, q: [f64; 2], v: [f64; 2], nu: f64, r: &Residual) -> (f64, f64) {
+        let (mut nu, mut ax, mut ay) = (nu, 0.0, 0.0);
+        if self.is_coleader[i] {
+            nu += r.dnu[i];
+            ax = r.accel[0][i];
+            ay = r.accel[1][i];
+        }
+        let rx = v[0] + self.alpha * (q[0] - self.goal[0][i]);
+        let ry = v[1] + self.alpha * (q[1] - self.goal[1][i]);
+        (
+            -nu * ry * self.inv_mass[i] + ax,
+            nu * rx * self.inv_mass[i] + ay,
+        )
     }
 
     /// Total control u_i (force) at a state, both axes, into `u` (n × 2 row-major).
@@ -333,17 +342,12 @@ impl Model {
                 motion = control::norm(v[0][i], v[1][i]) * t.inv_max;
                 touching = t.touching;
             }
-            let (mut ax, mut ay) = (0.0, 0.0);
             if self.is_coleader[i] {
-                nu += r.dnu[i];
                 bound += r.dnu[i].abs();
-                ax = r.accel[0][i];
-                ay = r.accel[1][i];
             }
-            let rx = v[0][i] + self.alpha * (q[0] - self.goal[0][i]);
-            let ry = v[1][i] + self.alpha * (q[1] - self.goal[1][i]);
-            out[0][i] = -nu * ry * self.inv_mass[i] + ax;
-            out[1][i] = nu * rx * self.inv_mass[i] + ay;
+            let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], nu, r);
+            out[0][i] = gx;
+            out[1][i] = gy;
             let theta = if touching {
                 CONTACT_ROTATION_STEP.max(self.rotation_step)
             } else {

@@ -12,7 +12,7 @@
 //! | `goal.center` | — | m | [0,0] | C_i = shape_i − mean(shape) + center |
 //! | `controller.alpha` | α | 1/s | 1.0 | R = q̇ + α e, u_a = −(b+α)q̇ − bα e |
 //! | `controller.b` | b | 1/s | 1.0 | same |
-//! | `controller.nu_gain` | g | m²/s... (ν·d) | 1.0 | ν = g Σ s/d |
+//! | `controller.nu_gain` | g | kg·m/s (ν in kg/s) | 1.0 | ν = g Σ s/d |
 //! | `controller.avoid` | — | — | `"coleaders"` | who gets u_r = ν R^⊥ |
 //! | `controller.nu_d_min` | d_min | m | 0.01 | d is floored at d_min so ν stays bounded |
 //! | `obstacles[k].center`, `.radius` | O_k, r_k | m | none | d = |‖q − O‖ − r| |

@@ -84,6 +84,25 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
     return cfg, core
 
 
-def plain_float(x: Any) -> float:
-    """A Python float."""
-    return float(x)
+def check_count(name: str, value: Any) -> int:
+    """``value`` as an int >= 1, or a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: must be an int >= 1, got {value!r}")
+    return int(value)
+
+
+def engine_seed(seed: Any, started: bool, np_random: np.random.Generator) -> int | None:
+    """The seed to hand the engine's ``reset``: the user's seed (checked), a draw from the
+    env's seeded ``np_random`` on the very first reset without one, else None (the engine's
+    episode-seed stream continues)."""
+    if seed is not None:
+        if (
+            isinstance(seed, bool)
+            or not isinstance(seed, (int, np.integer))
+            or not 0 <= seed < 2**64
+        ):
+            raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
+        return int(seed)
+    if not started:
+        return int(np_random.integers(0, 2**62))
+    return None

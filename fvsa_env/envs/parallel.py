@@ -11,6 +11,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .. import _core
+from .common import check_count
 from .single import FVSAEnv
 
 
@@ -57,12 +58,7 @@ class FVSAParallelEnv(ParallelEnv):
     def __init__(
         self, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any
     ) -> None:
-        if (
-            isinstance(max_cycles, bool)
-            or not isinstance(max_cycles, (int, np.integer))
-            or max_cycles < 1
-        ):
-            raise ValueError(f"max_cycles: must be an int >= 1, got {max_cycles!r}")
+        max_cycles = check_count("max_cycles", max_cycles)
         self._env = FVSAEnv(render_mode=render_mode, **kwargs)
         self.max_cycles = int(max_cycles)
         self.render_mode = render_mode

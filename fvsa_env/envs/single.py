@@ -12,7 +12,7 @@ from gymnasium.utils import EzPickle
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, build_config
+from .common import ENV_DEFAULTS, build_config, engine_seed
 
 REWARD_TERMS: tuple[str, ...] = tuple(_core.REWARD_TERMS)
 METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
@@ -159,19 +159,9 @@ class FVSAEnv(gym.Env, EzPickle):
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if seed is not None and (
-            isinstance(seed, bool)
-            or not isinstance(seed, (int, np.integer))
-            or not 0 <= seed < 2**64
-        ):
-            raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
+        engine_seed(seed, True, self.np_random)  # validate before touching any state
         super().reset(seed=seed)
-        if seed is not None:
-            obs = self._core.reset(int(seed))
-        elif not self._started:
-            obs = self._core.reset(int(self.np_random.integers(0, 2**62)))
-        else:
-            obs = self._core.reset(None)
+        obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True
         self._horizon = self._core.horizon
         self._trail.clear()

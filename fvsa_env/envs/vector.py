@@ -12,7 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, build_config
+from .common import ENV_DEFAULTS, build_config, check_count, engine_seed
 from .single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -46,12 +46,7 @@ class FVSAVectorEnv(VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if (
-            isinstance(num_envs, bool)
-            or not isinstance(num_envs, (int, np.integer))
-            or num_envs < 1
-        ):
-            raise ValueError(f"num_envs: must be an int >= 1, got {num_envs!r}")
+        num_envs = check_count("num_envs", num_envs)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be 'rgb_array' or None, got {render_mode!r}")
         self._kwargs = {**ENV_DEFAULTS, **kwargs}
@@ -78,15 +73,11 @@ class FVSAVectorEnv(VectorEnv):
         self._renderers: list | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if isinstance(seed, (list, tuple, np.ndarray)):
+            raise TypeError("seed: FVSAVectorEnv takes one int seed s (sub-env i gets s + i)")
+        engine_seed(seed, True, self.np_random)
         super().reset(seed=seed)
-        if seed is not None:
-            if isinstance(seed, (list, tuple, np.ndarray)):
-                raise TypeError("seed: FVSAVectorEnv takes one int seed s (sub-env i gets s + i)")
-            obs = self._core.reset(int(seed))
-        elif not self._started:
-            obs = self._core.reset(int(self.np_random.integers(0, 2**62)))
-        else:
-            obs = self._core.reset(None)
+        obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True
         self._renderers = None
         return obs, {}
