@@ -109,6 +109,8 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
             "roofline_duration": 10.0,
             "bandwidth_mb": 256,
             "vmas_num_envs": [1, 64],
+            "vmas_min_calls": 5,
+            "vmas_agent_steps": 20000,
         }
     return {
         "quick": False,
@@ -133,6 +135,8 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
         "roofline_duration": 30.0,
         "bandwidth_mb": 1024,
         "vmas_num_envs": [1, 64, 1024],
+        "vmas_min_calls": 20,
+        "vmas_agent_steps": 400000,
     }
 
 
@@ -799,7 +803,7 @@ def bench_vmas(cfg: dict) -> dict:
             env.reset()
             zero = [torch.zeros_like(env.get_random_action(a)) for a in env.agents]
             rand = [[env.get_random_action(a) for a in env.agents] for _ in range(4)]
-            calls = max(cfg["vector_min_calls"], math.ceil(cfg["vector_agent_steps"] / (10 * N)))
+            calls = max(cfg["vmas_min_calls"], math.ceil(cfg["vmas_agent_steps"] / (10 * N)))
             for kind, pool in (("zero", [zero]), ("random", rand)):
                 times = []
                 for _ in range(cfg["reps"]):
