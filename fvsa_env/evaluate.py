@@ -1,7 +1,8 @@
 """The benchmark: analytic ν against learned residuals on randomized obstacle fields.
 
 Every controller runs on the same fields (paired comparison): field k is
-``Scenario.random(k, formation, field)``, the episode an env reset with ``seed=k`` plays.
+``Scenario.random(k, formation, field)`` (with the controller's gains), the episode an env
+reset with ``seed=k`` plays.
 Episodes run through the native vector env, in waves of ``num_envs`` consecutive seeds.
 
 Seed ranges (disjoint; never tune on the evaluation seeds):
