@@ -592,24 +592,7 @@ impl EnvConfig {
             ..Controller::default()
         };
         if let Some(c) = get("controller") {
-            // Reuse the scenario validation of the [controller] table.
-            let probe = Value::Map(vec![
-                (
-                    "formation".into(),
-                    Value::Map(vec![(
-                        "shape".into(),
-                        Value::List(vec![
-                            Value::List(vec![Value::Float(0.0), Value::Float(0.0)]),
-                            Value::List(vec![Value::Float(1.0), Value::Float(1.0)]),
-                        ]),
-                    )]),
-                ),
-                ("controller".into(), c.clone()),
-            ]);
-            controller = Scenario::from_value(&probe)?.controller;
-            if c.get("nu_gain").is_none() {
-                controller.nu_gain = DEFAULT_NU_GAIN;
-            }
+            controller = Controller::from_value(c, "controller", controller)?;
         }
         let fixed = scenario.is_some();
         let source = match scenario {

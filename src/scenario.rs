@@ -159,6 +159,37 @@ impl Default for Controller {
     }
 }
 
+impl Controller {
+    /// Validate a `[controller]` table (at dotted key `ck`) on top of `base`: keys alpha, b,
+    /// nu_gain, avoid, nu_d_min; the ones given replace `base`'s.
+    pub fn from_value(c: &Value, ck: &str, base: Controller) -> Result<Controller> {
+        let mut controller = base;
+        check_keys(c, ck, &["alpha", "b", "nu_gain", "avoid", "nu_d_min"])?;
+        if let Some((x, k)) = sub(c, ck, "alpha") {
+            controller.alpha = positive(x, &k)?;
+        }
+        if let Some((x, k)) = sub(c, ck, "b") {
+            controller.b = positive(x, &k)?;
+        }
+        if let Some((x, k)) = sub(c, ck, "nu_gain") {
+            controller.nu_gain = nonneg(x, &k)?;
+        }
+        if let Some((x, k)) = sub(c, ck, "nu_d_min") {
+            controller.nu_d_min = positive(x, &k)?;
+        }
+        if let Some((x, k)) = sub(c, ck, "avoid") {
+            let s = string(x, &k)?;
+            controller.avoid = AvoidMode::parse(s).ok_or_else(|| {
+                Error::value(
+                    &k,
+                    format!("unknown avoid mode {s:?} (use \"coleaders\", \"all\" or \"none\")"),
+                )
+            })?;
+        }
+        Ok(controller)
+    }
+}
+
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sim {
@@ -616,33 +647,10 @@ impl Scenario {
         };
 
         // controller
-        let mut controller = Controller::default();
-        if let Some((c, ck)) = sub(v, "", "controller") {
-            check_keys(c, &ck, &["alpha", "b", "nu_gain", "avoid", "nu_d_min"])?;
-            if let Some((x, k)) = sub(c, &ck, "alpha") {
-                controller.alpha = positive(x, &k)?;
-            }
-            if let Some((x, k)) = sub(c, &ck, "b") {
-                controller.b = positive(x, &k)?;
-            }
-            if let Some((x, k)) = sub(c, &ck, "nu_gain") {
-                controller.nu_gain = nonneg(x, &k)?;
-            }
-            if let Some((x, k)) = sub(c, &ck, "nu_d_min") {
-                controller.nu_d_min = positive(x, &k)?;
-            }
-            if let Some((x, k)) = sub(c, &ck, "avoid") {
-                let s = string(x, &k)?;
-                controller.avoid = AvoidMode::parse(s).ok_or_else(|| {
-                    Error::value(
-                        &k,
-                        format!(
-                            "unknown avoid mode {s:?} (use \"coleaders\", \"all\" or \"none\")"
-                        ),
-                    )
-                })?;
-            }
-        }
+        let controller = match sub(v, "", "controller") {
+            Some((c, ck)) => Controller::from_value(c, &ck, Controller::default())?,
+            None => Controller::default(),
+        };
 
         // obstacles
         let mut obstacles = Vec::new();

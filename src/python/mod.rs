@@ -179,18 +179,13 @@ fn random_scenario(
     let fs = crate::field::FormationSpec::from_value(&f, n_agents).py()?;
     let fl = convert::to_value(field, "field").py()?;
     let fd = crate::field::FieldSpec::from_value(&fl).py()?;
-    let mut cfgv = vec![];
-    if let Some(c) = controller {
-        cfgv.push((
-            "controller".to_string(),
-            convert::to_value(c, "controller").py()?,
-        ));
-    }
-    let cfg = crate::env::EnvConfig::from_value(&Value::Map(cfgv), None).py()?;
-    let mut ctl = cfg.controller;
-    if controller.is_none() {
-        ctl = crate::scenario::Controller::default();
-    }
+    let ctl = match controller {
+        Some(c) => {
+            let v = convert::to_value(c, "controller").py()?;
+            crate::scenario::Controller::from_value(&v, "controller", Default::default()).py()?
+        }
+        None => crate::scenario::Controller::default(),
+    };
     Ok(PyScenario {
         inner: crate::field::generate(seed, &fs, &fd, ctl).py()?,
     })
