@@ -206,3 +206,24 @@ def test_cli_module_entry_point():
         text=True,
     )
     assert r.returncode == 0 and "--controllers" in r.stdout
+
+
+def test_shipped_policy_beats_the_tuned_analytic_law_on_validation_fields():
+    """A regression test of the shipped result, on 48 validation fields (never the
+    evaluation seeds): the learned residual must win clearly and paired."""
+    r = ev.evaluate(
+        ["analytic", "learned"],
+        episodes=48,
+        seed=ev.VALIDATION_SEEDS[0] + 500,
+        field="medium",
+        formation="pentagon",
+        num_envs=48,
+        progress=False,
+    )
+    a = r["controllers"]["analytic"]
+    b = r["controllers"]["learned"]
+    assert b["success_rate"] >= a["success_rate"] + 0.2, (a["success_rate"], b["success_rate"])
+    assert b["obstacle_collision_rate"] < a["obstacle_collision_rate"]
+    assert b["agent_collision_rate"] <= a["agent_collision_rate"]
+    (p,) = r["paired"]
+    assert p["p_value"] < 0.05
