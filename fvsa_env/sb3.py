@@ -20,7 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, build_config, check_count
+from .envs.common import ENV_DEFAULTS, check_count, make_batch
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -37,15 +37,8 @@ class FVSAVecEnv(VecEnv):
         **env_kwargs: Any,
     ) -> None:
         num_envs = check_count("num_envs", num_envs)
-        cfg, core_scn = build_config(env_kwargs)
         self.env_kwargs = {**ENV_DEFAULTS, **env_kwargs}
-        self._core = _core.CoreBatch(
-            cfg,
-            int(num_envs),
-            core_scn,
-            int(threads),
-            None if max_episode_steps is None else int(max_episode_steps),
-        )
+        self._core = make_batch(num_envs, threads, max_episode_steps, env_kwargs)
         self.n_envs = int(num_envs)
         self.shared = bool(shared)
         self.slots = self._core.n_slots

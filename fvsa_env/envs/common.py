@@ -84,6 +84,20 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
     return cfg, core
 
 
+def make_batch(
+    num_envs: Any, threads: Any, max_episode_steps: Any, kwargs: dict[str, Any]
+) -> _core.CoreBatch:
+    """The native batch of ``num_envs`` environments with these env keyword arguments."""
+    cfg, core_scn = build_config(kwargs)
+    return _core.CoreBatch(
+        cfg,
+        check_count("num_envs", num_envs),
+        core_scn,
+        int(threads),
+        None if max_episode_steps is None else int(max_episode_steps),
+    )
+
+
 def check_count(name: str, value: Any) -> int:
     """``value`` as an int >= 1, or a ValueError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:

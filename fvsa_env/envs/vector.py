@@ -12,7 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, build_config, check_count, engine_seed
+from .common import ENV_DEFAULTS, check_count, engine_seed, make_batch
 from .single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -50,14 +50,7 @@ class FVSAVectorEnv(VectorEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be 'rgb_array' or None, got {render_mode!r}")
         self._kwargs = {**ENV_DEFAULTS, **kwargs}
-        cfg, core_scn = build_config(kwargs)
-        self._core = _core.CoreBatch(
-            cfg,
-            int(num_envs),
-            core_scn,
-            int(threads),
-            None if max_episode_steps is None else int(max_episode_steps),
-        )
+        self._core = make_batch(num_envs, threads, max_episode_steps, kwargs)
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         bound = float(_core.OBS_BOUND)
