@@ -486,7 +486,7 @@ impl Env {
         let wts = &cfg.weights;
         let reached = s.max_goal_error < cfg.goal_tolerance && s.max_speed < cfg.speed_tolerance;
         let collided = s.agents_in_obstacle > 0 || s.pairs_in_contact > 0;
-        let clean = self.acc.finish().obstacle_contacts == 0;
+        let clean = self.acc.obstacle_contacts() == 0;
         let mut terms = [
             wts.progress * (self.potential - s.mean_goal_error),
             -wts.obstacle * s.agents_in_obstacle as f64,

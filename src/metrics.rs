@@ -140,6 +140,11 @@ impl Accumulator {
         &self.last
     }
 
+    /// Obstacle contact events so far (what `finish().obstacle_contacts` reports).
+    pub fn obstacle_contacts(&self) -> u64 {
+        self.obs_events
+    }
+
     /// Record the sample at time `s.t`; `u2` is Σ_i ‖u_i‖² at that sample.
     pub fn observe(&mut self, m: &Model, s: &State, u2: f64) -> Sample {
         let n = m.n;

@@ -98,6 +98,28 @@ def make_batch(
     )
 
 
+def fit_scenario_view(renderer: Any, scn: Scenario) -> Any:
+    """A view that holds the scenario's start, goals and obstacles (fixed for an episode)."""
+    return renderer.fit_view(np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles)
+
+
+def draw_scenario(
+    renderer: Any, scn: Scenario, positions: np.ndarray, view: Any, trails: Any = None
+) -> np.ndarray:
+    """One rgb_array frame: the scenario's obstacles, goals, chains and co-leaders."""
+    xo, yo = scn.chain_orders
+    return renderer.draw(
+        positions,
+        scn.goals,
+        scn.obstacles,
+        scn.coleaders,
+        x_order=xo,
+        y_order=yo,
+        trails=trails,
+        view=view,
+    )
+
+
 def check_count(name: str, value: Any) -> int:
     """``value`` as an int >= 1, or a ValueError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:

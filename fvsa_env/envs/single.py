@@ -12,7 +12,7 @@ from gymnasium.utils import EzPickle
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, build_config, engine_seed
+from .common import ENV_DEFAULTS, build_config, draw_scenario, engine_seed, fit_scenario_view
 
 REWARD_TERMS: tuple[str, ...] = tuple(_core.REWARD_TERMS)
 METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
@@ -214,20 +214,8 @@ class FVSAEnv(gym.Env, EzPickle):
         trails = np.asarray(self._trail) if len(self._trail) > 1 else None
         if self._renderer is None:
             self._renderer = Renderer(width=480, height=480)
-            self._view = self._renderer.fit_view(
-                np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles, None
-            )
-        xo, yo = scn.chain_orders
-        return self._renderer.draw(
-            self._core.positions,
-            scn.goals,
-            scn.obstacles,
-            scn.coleaders,
-            x_order=xo,
-            y_order=yo,
-            trails=trails,
-            view=self._view,
-        )
+            self._view = fit_scenario_view(self._renderer, scn)
+        return draw_scenario(self._renderer, scn, self._core.positions, self._view, trails)
 
     def close(self):
         if self._window is not None:

@@ -12,7 +12,14 @@ from gymnasium.vector.utils import batch_space
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, check_count, engine_seed, make_batch
+from .common import (
+    ENV_DEFAULTS,
+    check_count,
+    draw_scenario,
+    engine_seed,
+    fit_scenario_view,
+    make_batch,
+)
 from .single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -117,17 +124,5 @@ class FVSAVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             scn = self.scenario(i)
             r = Renderer(width=320, height=320)
-            view = r.fit_view(np.vstack([scn.start_positions, scn.goals]), scn.goals, scn.obstacles)
-            xo, yo = scn.chain_orders
-            frames.append(
-                r.draw(
-                    self.positions(i),
-                    scn.goals,
-                    scn.obstacles,
-                    scn.coleaders,
-                    x_order=xo,
-                    y_order=yo,
-                    view=view,
-                )
-            )
+            frames.append(draw_scenario(r, scn, self.positions(i), fit_scenario_view(r, scn)))
         return tuple(frames)
