@@ -8,9 +8,11 @@ Commands
     a table. ``--out`` writes the rollout (:meth:`fvsa_env.Rollout.save`), ``--json`` the
     metrics, ``--plot`` the three-panel figure (needs matplotlib).
 
-Exit codes: 0 success; 2 bad input (an invalid scenario — the message names the key —, an
-unreadable file, or bad arguments), printed as ``error: <message>`` on stderr without a
-traceback.
+Exit codes: 0 success; 2 any failure — bad input (an invalid scenario: the message names the
+key), an unreadable or unwritable file, a full disk, bad arguments — printed as one line
+``error: <message>`` on stderr (control characters escaped), never a traceback. Output paths
+are checked before the run starts, and every file is written atomically (a temporary file,
+then a rename): a failed write leaves an existing file as it was. 130: interrupted.
 
 The metrics JSON
 ----------------
@@ -39,7 +41,19 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["CLIError", "Command", "COMMANDS", "build_parser", "main", "register"]
+__all__ = [
+    "CLIError",
+    "Command",
+    "COMMANDS",
+    "bounded_int",
+    "build_parser",
+    "error_line",
+    "main",
+    "register",
+]
+
+#: Largest ``evaluate --episodes`` (fields per controller).
+MAX_EPISODES = 1_000_000
 
 
 class CLIError(Exception):
@@ -74,6 +88,47 @@ def register(command: Command) -> Command:
 # ---------------------------------------------------------------------------- helpers
 
 
+def bounded_int(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: an int in [lo, hi] (the message names the bound)."""
+
+    def parse(text: str) -> int:
+        try:
+            x = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not lo <= x <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo}, {hi}], got {text}")
+        return x
+
+    parse.__name__ = "int"
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line (``error: ...``, exit 2)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise CLIError(f"{self.prog}: {message}")
+
+
+def error_line(e: BaseException) -> str:
+    """The one line ``main`` prints for a failure: ``error: <message>``, control characters
+    and newlines escaped (a file name or a scenario name cannot drive the terminal)."""
+    from ._io import printable
+
+    if isinstance(e, CLIError):
+        msg = str(e)
+    elif isinstance(e, OSError) and e.strerror and e.filename:
+        msg = f"{e.filename}: {e.strerror}"
+    elif isinstance(e, MemoryError):
+        msg = f"out of memory{': ' + str(e) if str(e) else ''}"
+    elif isinstance(e, (ValueError, TypeError, OSError, OverflowError)):
+        msg = str(e) or type(e).__name__
+    else:
+        msg = f"{type(e).__name__}: {e}"
+    return "error: " + printable(msg)
+
+
 def _positive_float(text: str) -> float:
     try:
         x = float(text)
@@ -89,14 +144,9 @@ def load_scenario(path: str | Path):
     from .scenario import Scenario
 
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise CLIError(f"{p}: no such scenario file")
-    try:
-        return Scenario.load(p)
-    except OSError as e:
-        raise CLIError(f"{p}: cannot read: {e.strerror or e}") from None
-    except UnicodeDecodeError as e:
-        raise CLIError(f"{p}: not a UTF-8 text file ({e.reason})") from None
+    return Scenario.load(p)
 
 
 def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
@@ -138,23 +188,25 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _simulate_run(args: argparse.Namespace) -> int:
+    from ._io import check_output, printable, write_text
     from .report import format_metrics
     from .scenario import simulate
 
     scenario = load_scenario(args.scenario)
+    for flag in ("out", "json", "plot"):
+        if getattr(args, flag):
+            check_output(getattr(args, flag), f"--{flag}")
     rollout = simulate(scenario, duration=args.duration, dt=args.dt)
 
     written = []
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
         rollout.save(out)
         written.append(f"rollout  {out}")
     if args.json:
         jp = Path(args.json)
-        jp.parent.mkdir(parents=True, exist_ok=True)
         doc = metrics_document(rollout, args.scenario)
-        jp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        write_text(jp, json.dumps(doc, indent=2, allow_nan=False) + "\n")
         written.append(f"metrics  {jp}")
     if args.plot:
         try:
@@ -168,7 +220,10 @@ def _simulate_run(args: argparse.Namespace) -> int:
         d = scenario.to_dict()
         name = d.get("name", "")
         dt = rollout.t[1] - rollout.t[0] if len(rollout.t) > 1 else d["sim"]["dt"]
-        print(f"scenario   {args.scenario}" + (f"  ({name})" if name else ""))
+        print(
+            f"scenario   {printable(str(args.scenario))}"
+            + (f"  ({printable(name)})" if name else "")
+        )
         print(
             f"agents     {scenario.n}, co-leaders {[int(i) for i in rollout.coleaders]}, "
             f"obstacles {len(d['obstacles'])}, nu_gain {d['controller']['nu_gain']:g}, "
@@ -183,7 +238,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
         if written:
             print()
             for w in written:
-                print(f"wrote {w}")
+                print(f"wrote {printable(w)}")
     return 0
 
 
@@ -215,23 +270,39 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         "learned=PATH, module:callable, NAME[key=value;...] (default: %(default)s)",
     )
     p.add_argument(
-        "--episodes", type=int, default=300, help="fields per controller (default: %(default)s)"
+        "--episodes",
+        type=bounded_int(1, MAX_EPISODES),
+        default=300,
+        help="fields per controller (default: %(default)s)",
     )
     p.add_argument(
-        "--seed", type=int, default=EVALUATION_SEED, help="first field seed (default: %(default)s)"
+        "--seed",
+        type=bounded_int(0, 2**63 - 1),
+        default=EVALUATION_SEED,
+        help="first field seed (default: %(default)s)",
     )
     p.add_argument("--field", default="medium", help="field preset (default: %(default)s)")
     p.add_argument(
         "--formation", default="pentagon", help="formation preset (default: %(default)s)"
     )
-    p.add_argument("--n-agents", type=int, default=None, help="agents, for presets that take n")
     p.add_argument(
-        "--num-envs", type=int, default=64, help="native vector env size (default: %(default)s)"
+        "--n-agents",
+        type=bounded_int(2, 100_000),
+        default=None,
+        help="agents, for presets that take n",
     )
-    p.add_argument("--threads", type=int, default=0, help="engine threads (0 = all cores)")
+    p.add_argument(
+        "--num-envs",
+        type=bounded_int(1, 65_536),
+        default=64,
+        help="native vector env size (default: %(default)s)",
+    )
+    p.add_argument(
+        "--threads", type=bounded_int(0, 1024), default=0, help="engine threads (0 = all cores)"
+    )
     p.add_argument(
         "--max-episode-steps",
-        type=int,
+        type=bounded_int(1, 10_000_000),
         default=600,
         help="time limit in steps (default: 600 = 30 s)",
     )
@@ -251,11 +322,20 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
 
 def _evaluate_run(args: argparse.Namespace) -> int:
     from . import evaluate as ev
+    from ._io import check_output, printable
 
-    if args.episodes < 1:
-        raise CLIError(f"--episodes: must be >= 1, got {args.episodes}")
-    if args.num_envs < 1:
-        raise CLIError(f"--num-envs: must be >= 1, got {args.num_envs}")
+    json_path, csv_path, plots = args.json, args.csv, args.plots
+    if args.out is not None:
+        json_path = json_path or args.out / "results.json"
+        csv_path = csv_path or args.out / "episodes.csv"
+        plots = plots or args.out
+    # every output is checked before the run, so a bad path does not cost the results
+    if json_path:
+        check_output(json_path, "--json")
+    if csv_path:
+        check_output(csv_path, "--csv")
+    if plots:
+        check_output(Path(plots) / "rates.png", "--plots")
     report = ev.evaluate(
         controllers=ev._split_controllers(args.controllers),
         episodes=args.episodes,
@@ -269,20 +349,15 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     print(ev.format_report(report))
-    json_path, csv_path, plots = args.json, args.csv, args.plots
-    if args.out is not None:
-        json_path = json_path or args.out / "results.json"
-        csv_path = csv_path or args.out / "episodes.csv"
-        plots = plots or args.out
     if json_path:
         ev.write_json(report, json_path)
-        print(f"wrote {json_path}")
+        print(f"wrote {printable(str(json_path))}")
     if csv_path:
         ev.write_csv(report, csv_path)
-        print(f"wrote {csv_path}")
+        print(f"wrote {printable(str(csv_path))}")
     if plots:
         for f in ev.make_plots(report, plots):
-            print(f"wrote {f}")
+            print(f"wrote {printable(str(f))}")
     return 0
 
 
@@ -300,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per registered command."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fvsa-env",
         description="Flexible virtual structure (FVSA) formation control: simulate scenarios.",
     )
@@ -319,15 +394,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as e:  # argparse: --help (0) or a usage error (2)
-        return int(e.code) if isinstance(e.code, int) else 2
-    try:
         return int(args._run(args))
+    except SystemExit as e:  # argparse: --help, --version
+        return int(e.code) if isinstance(e.code, int) else 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     except CLIError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(error_line(e), file=sys.stderr)
         return e.code
-    except (ValueError, TypeError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except Exception as e:  # bad input, an unwritable file, a full disk, ...: never a traceback
+        print(error_line(e), file=sys.stderr)
         return 2
 
 

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from . import stats
+from ._io import atomic_write, read_text, save_figure, write_text
 from .gains import TUNED_GAINS as TUNED_GAINS
 from .gains import tuned_gains
 from .report import format_table, format_value, json_safe
@@ -149,12 +150,20 @@ def _algorithm_of(path: Path, hint: str | None = None):
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
     """Load an SB3 checkpoint: (policy, env kwargs from its sidecar JSON, shared mode)."""
     p = Path(path)
-    if not p.exists():
+    if not p.is_file():
         raise ValueError(f"learned={path}: no such file")
     side = p.with_suffix(".json")
-    meta = json.loads(side.read_text()) if side.exists() else {}
-    algo = _algorithm_of(p, meta.get("algo"))
-    model = algo.load(p, device="cpu")
+    try:
+        meta = json.loads(read_text(side, "policy sidecar")) if side.exists() else {}
+    except json.JSONDecodeError as e:
+        raise ValueError(f"learned={path}: sidecar {side}: invalid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"learned={path}: sidecar {side}: expected a JSON object")
+    try:
+        algo = _algorithm_of(p, meta.get("algo"))
+        model = algo.load(p, device="cpu")
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, EOFError) as e:
+        raise ValueError(f"learned={path}: not a readable SB3 checkpoint ({e})") from None
     env_kwargs = dict(meta.get("env_kwargs", {}))
     shared = bool(meta.get("shared", False))
 
@@ -493,15 +502,13 @@ def format_report(report: dict[str, Any]) -> str:
 def write_json(report: dict[str, Any], path: str | Path) -> None:
     """``{"config", "controllers", "paired"}`` (strict JSON; non-finite values are null)."""
     doc = {k: report[k] for k in ("config", "controllers", "paired")}
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+    write_text(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
 
 
 def write_csv(report: dict[str, Any], path: str | Path) -> None:
     """One row per episode and controller."""
     rows = report["episodes"]
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", newline="") as f:
         if not rows:
             return
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -571,7 +578,7 @@ def make_plots(
     ax.legend()
     fig.tight_layout()
     files.append(out / "rates.png")
-    fig.savefig(files[-1], dpi=120)
+    save_figure(fig, files[-1], dpi=120)
     plt.close(fig)
 
     # 2. clearance histogram
@@ -593,7 +600,7 @@ def make_plots(
     ax.legend()
     fig.tight_layout()
     files.append(out / "clearance_hist.png")
-    fig.savefig(files[-1], dpi=120)
+    save_figure(fig, files[-1], dpi=120)
     plt.close(fig)
 
     # 3. the same fields under each controller
@@ -628,6 +635,6 @@ def make_plots(
             ax.set_title(f"{c.name}, field {s}: {'success' if ok else 'fail'}", fontsize=8)
     fig.tight_layout()
     files.append(out / "fields_grid.png")
-    fig.savefig(files[-1], dpi=110)
+    save_figure(fig, files[-1], dpi=110)
     plt.close(fig)
     return files

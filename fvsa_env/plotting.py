@@ -166,7 +166,7 @@ def plot_rollout(
     fig.suptitle(title)
 
     if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=dpi)
+        from ._io import save_figure
+
+        save_figure(fig, path, dpi=dpi)
     return fig

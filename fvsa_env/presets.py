@@ -29,10 +29,10 @@ def random_scenario(
     controller = overrides.pop("controller", None)
     core = _core.random_scenario(
         seed,
-        _plain(formation),
-        _plain(field),
+        _plain(formation, "formation"),
+        _plain(field, "field"),
         n_agents,
-        None if controller is None else _plain(controller),
+        None if controller is None else _plain(controller, "controller"),
     )
     s = Scenario(core)
     if overrides:

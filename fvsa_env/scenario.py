@@ -21,25 +21,73 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from ._io import atomic_write, printable, read_text, write_text
 
 __all__ = ["Scenario", "Rollout", "simulate"]
 
 
-def _plain(obj: Any) -> Any:
-    """Turn numpy arrays and scalars (and tuples) into plain Python lists and numbers."""
-    if isinstance(obj, Mapping):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
-    return obj
+#: Deepest nesting accepted in a scenario or an env argument (a scenario file needs 4
+#: levels); deeper input, including a container that holds itself, is a ValueError.
+MAX_DEPTH = 32
+
+
+def _plain(obj: Any, name: str = "scenario") -> Any:
+    """Turn numpy arrays and scalars (and tuples) into plain Python lists and numbers.
+
+    Iterative, with a depth limit of :data:`MAX_DEPTH`: deep or self-referencing input is a
+    ``ValueError`` naming the place, never a ``RecursionError``.
+    """
+
+    def leaf(x: Any) -> Any:
+        if isinstance(x, np.bool_):
+            return bool(x)
+        if isinstance(x, np.integer):
+            return int(x)
+        if isinstance(x, np.floating):
+            return float(x)
+        return x
+
+    def container(x: Any) -> tuple[Any, list[tuple[Any, Any]]] | None:
+        if isinstance(x, Mapping):
+            return {}, list(x.items())
+        if isinstance(x, np.ndarray):
+            if x.dtype != object:
+                return x.tolist(), []
+            x = list(x)
+        if isinstance(x, (list, tuple)):
+            return [None] * len(x), list(enumerate(x))
+        return None
+
+    def where(path: list[Any]) -> str:
+        out = name
+        for k in path:
+            out += f"[{k}]" if isinstance(k, int) else f".{k}"
+        return out
+
+    top = container(obj)
+    if top is None:
+        return leaf(obj)
+    root, items = top
+    # stack of (output container, pending (key, value) items, path)
+    stack: list[tuple[Any, list[tuple[Any, Any]], list[Any]]] = [(root, items[::-1], [])]
+    while stack:
+        out, pending, path = stack[-1]
+        if not pending:
+            stack.pop()
+            continue
+        k, v = pending.pop()
+        c = container(v)
+        if c is None:
+            out[k] = leaf(v)
+            continue
+        if len(stack) >= MAX_DEPTH:
+            raise ValueError(
+                f"{where(path + [k])}: nested deeper than {MAX_DEPTH} levels "
+                "(or a container that holds itself)"
+            )
+        out[k] = c[0]
+        stack.append((c[0], c[1][::-1], path + [k]))
+    return root
 
 
 def _merge(base: dict, over: Mapping) -> dict:
@@ -88,9 +136,10 @@ class Scenario:
     def load(cls, path: str | Path) -> Scenario:
         """Read a ``.toml`` or ``.json`` scenario file."""
         p = Path(path)
-        text = p.read_text(encoding="utf-8")
+        fmt = _format_of(p)
+        text = read_text(p, "scenario file")
         try:
-            return cls(_core.CoreScenario.from_text(text, _format_of(p)))
+            return cls(_core.CoreScenario.from_text(text, fmt))
         except (ValueError, TypeError) as e:
             raise type(e)(f"{p}: {e}") from None
 
@@ -129,9 +178,10 @@ class Scenario:
         return self._core.to_text(fmt)
 
     def save(self, path: str | Path) -> None:
-        """Write a ``.toml`` or ``.json`` file (format from the suffix)."""
+        """Write a ``.toml`` or ``.json`` file (format from the suffix), atomically: a failed
+        write leaves an existing file as it was."""
         p = Path(path)
-        p.write_text(self._core.to_text(_format_of(p)), encoding="utf-8")
+        write_text(p, self._core.to_text(_format_of(p)))
 
     def replace(self, **sections: Any) -> Scenario:
         """A copy with sections deep-merged, e.g. ``s.replace(controller={"nu_gain": 10})``."""
@@ -199,6 +249,7 @@ class Scenario:
     def __repr__(self) -> str:
         d = self.to_dict()
         name = d.get("name", "")
+        name = printable(repr(name)[1:-1]) if name else ""
         return (
             f"Scenario({name + ', ' if name else ''}n={self.n}, "
             f"obstacles={len(d['obstacles'])}, duration={d['sim']['duration']})"
@@ -233,15 +284,23 @@ class Rollout:
         ``null``) and the scenario (JSON)."""
         from .report import json_safe
 
+        metrics = json.dumps(json_safe(self.metrics), allow_nan=False)
+        p = Path(path)
+        if p.suffix != ".npz":  # np.savez appends .npz to a path; keep that behaviour
+            p = p.with_name(p.name + ".npz")
+        with atomic_write(p, "wb") as f:
+            self._savez(f, metrics)
+
+    def _savez(self, f: Any, metrics: str) -> None:
         np.savez_compressed(
-            path,
+            f,
             t=self.t,
             positions=self.positions,
             velocities=self.velocities,
             controls=self.controls,
             goals=self.goals,
             coleaders=self.coleaders,
-            metrics=np.array(json.dumps(json_safe(self.metrics), allow_nan=False)),
+            metrics=np.array(metrics),
             scenario=np.array(self.scenario.to_text("json")),
         )
 

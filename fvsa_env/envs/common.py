@@ -73,9 +73,9 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
         raise TypeError(
             f"terminate_on_collision: expected a bool, got {kw['terminate_on_collision']!r}"
         )
-    cfg = {k: _plain(v) for k, v in kw.items() if v is not None}
+    cfg = {k: _plain(v, k) for k, v in kw.items() if v is not None}
     if controller:
-        cfg["controller"] = _plain(controller)
+        cfg["controller"] = _plain(controller, "controller")
     if core is not None:
         for k in ("formation", "field", "n_agents", "formation_size"):
             if k in kwargs and kwargs[k] is not None:

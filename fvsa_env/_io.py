@@ -1,0 +1,154 @@
+"""Safe file input and output, shared by the scenario loader, the CLI and the benchmark.
+
+* :func:`read_text` reads only regular files, at most :data:`MAX_INPUT_BYTES`, and names
+  the file in every error (a FIFO would block forever, ``/dev/zero`` never ends, a non-UTF-8
+  file would otherwise raise a ``UnicodeDecodeError`` without its path).
+* :func:`atomic_write` writes a temporary file in the target's folder and renames it over
+  the target only once everything is written and flushed: a failed write (disk full, a
+  killed process) leaves the old file untouched and no partial file behind. It refuses to
+  replace anything but a regular file (renaming over ``/dev/full`` would replace the device).
+* :func:`check_output` checks, before a long run, that a path can be written.
+* :func:`printable` escapes control characters for the terminal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = [
+    "MAX_INPUT_BYTES",
+    "atomic_write",
+    "check_output",
+    "printable",
+    "read_text",
+    "save_figure",
+    "write_text",
+]
+
+#: Largest input file read (bytes): a scenario with the largest allowed agent count and
+#: explicit start positions and velocities takes about 15 MB as JSON.
+MAX_INPUT_BYTES = 64 * 2**20
+
+
+def read_text(path: str | Path, what: str = "file", limit: int = MAX_INPUT_BYTES) -> str:
+    """The UTF-8 text of the regular file ``path`` (ValueError naming it otherwise)."""
+    p = Path(path)
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; the fstat below rejects it.
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise ValueError(f"{what} {str(p)!r}: no such file") from None
+    except OSError as e:
+        raise ValueError(f"{what} {str(p)!r}: cannot open: {e.strerror or e}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise ValueError(f"{what} {str(p)!r}: not a regular file")
+    with os.fdopen(fd, "rb") as f:
+        if st.st_size > limit:
+            raise ValueError(
+                f"{what} {str(p)!r}: {st.st_size} bytes is larger than the limit of {limit} bytes"
+            )
+        try:
+            data = f.read(limit + 1)
+        except OSError as e:
+            raise ValueError(f"{what} {str(p)!r}: cannot read: {e.strerror or e}") from None
+    if len(data) > limit:
+        raise ValueError(f"{what} {str(p)!r}: larger than the limit of {limit} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(
+            f"{what} {str(p)!r}: not UTF-8 text (byte {e.start}: {e.reason})"
+        ) from None
+
+
+def _check_target(p: Path) -> None:
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        return
+    except OSError as e:
+        raise OSError(e.errno, f"cannot write {str(p)!r}: {e.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(f"cannot write {str(p)!r}: it is a directory")
+    if not stat.S_ISREG(st.st_mode):
+        raise OSError(f"cannot write {str(p)!r}: not a regular file")
+
+
+def check_output(path: str | Path, what: str = "output") -> Path:
+    """Check that ``path`` can be written (creating its folder), before any work is done.
+
+    Raises ``ValueError`` naming ``what`` and the path. A temporary file is created and
+    removed in the target's folder, so permission problems show up now, not after a run.
+    """
+    p = Path(path)
+    try:
+        _check_target(p)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".check")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise ValueError(f"{what} {str(p)!r}: cannot write there ({e.strerror or e})") from None
+    return p
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO[Any]]:
+    """Open a temporary file next to ``path``; on success rename it over ``path``.
+
+    ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. On any
+    exception the temporary file is removed and ``path`` is left as it was.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
+    p = Path(path)
+    _check_target(p)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        if mode == "w":
+            open_kwargs.setdefault("encoding", "utf-8")
+        with os.fdopen(fd, mode, **open_kwargs) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        # mkstemp creates the file 0600; give it the permissions a plain open would.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_write(path, "w") as f:
+        f.write(text)
+
+
+def printable(text: str) -> str:
+    """``text`` with every non-printable character (escape sequences, newlines, …)
+    written as a Python escape, so that it cannot drive the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
+    """``fig.savefig`` into ``path`` atomically (the format from the suffix, PNG if none)."""
+    p = Path(path)
+    fmt = p.suffix[1:].lower() or "png"
+    with atomic_write(p, "wb") as f:
+        fig.savefig(f, format=fmt, **savefig_kwargs)
+    return p

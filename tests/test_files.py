@@ -1,0 +1,254 @@
+"""Files: loading only regular files (bounded, named in every error), atomic writes that
+never lose an existing file, output paths checked before a run, and one-line CLI errors."""
+
+from __future__ import annotations
+
+import errno
+import os
+import subprocess
+import sys
+import threading
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fvsa_env import Scenario, _io, simulate
+from fvsa_env import __main__ as cli
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = ROOT / "examples" / "scenarios" / "fig3_one_obstacle.toml"
+SMALL = {"formation": {"shape": [[0, 0], [1, 0], [0, 1]]}, "sim": {"duration": 1.0}}
+
+
+# ------------------------------------------------------------------------------ loading
+
+
+def test_fifo_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "s.toml"
+    os.mkfifo(fifo)
+    result: list[BaseException] = []
+
+    def load():
+        try:
+            Scenario.load(fifo)
+        except BaseException as e:  # noqa: BLE001 - handed to the main thread
+            result.append(e)
+
+    t = threading.Thread(target=load, daemon=True)
+    t.start()
+    t.join(10)
+    assert not t.is_alive(), "Scenario.load blocked on a FIFO"
+    assert isinstance(result[0], ValueError)
+    assert "not a regular file" in str(result[0]) and str(fifo) in str(result[0])
+
+
+def test_device_symlink_is_refused(tmp_path):
+    link = tmp_path / "zero.json"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(ValueError, match="not a regular file") as e:
+        Scenario.load(link)
+    assert str(link) in str(e.value)
+
+
+def test_size_limit(tmp_path, monkeypatch):
+    p = tmp_path / "big.json"
+    p.write_text(" " * 5000 + '{"formation": {"shape": [[0, 0], [1, 1]]}}')
+    monkeypatch.setattr(_io, "MAX_INPUT_BYTES", 1000)
+    with pytest.raises(ValueError, match="larger than the limit") as e:
+        _io.read_text(p, "scenario file", limit=1000)
+    assert str(p) in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (b"\xff\xfe[formation]\n", "not UTF-8"),
+        (b"[formation\n", "cannot parse toml"),
+        (b"[formation]\nshape = 3\n", "formation.shape"),
+    ],
+)
+def test_every_load_error_names_the_file(tmp_path, content, match):
+    p = tmp_path / "bad.toml"
+    p.write_bytes(content)
+    with pytest.raises((ValueError, TypeError), match=match) as e:
+        Scenario.load(p)
+    assert str(p) in str(e.value)
+
+
+def test_missing_and_directory(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        Scenario.load(tmp_path / "nope.toml")
+    d = tmp_path / "dir.toml"
+    d.mkdir()
+    with pytest.raises(ValueError, match="not a regular file|cannot open"):
+        Scenario.load(d)
+
+
+# ------------------------------------------------------------------------------ writing
+
+
+def _disk_full(monkeypatch, after: int = 10):
+    """Make every write through os.fsync-backed files fail like a full disk."""
+    real_fsync = os.fsync
+
+    def fsync(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return real_fsync
+
+
+@pytest.mark.parametrize("suffix", [".toml", ".json"])
+def test_failed_save_keeps_the_old_file(tmp_path, monkeypatch, suffix):
+    p = tmp_path / f"s{suffix}"
+    old = Scenario.load(FIG3)
+    old.save(p)
+    before = p.read_bytes()
+    _disk_full(monkeypatch)
+    with pytest.raises(OSError, match="No space"):
+        Scenario.from_dict(SMALL).save(p)
+    assert p.read_bytes() == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == [p.name], "a temporary file was left"
+
+
+def test_save_is_complete_and_keeps_permissions(tmp_path):
+    p = tmp_path / "s.json"
+    s = Scenario.from_dict(SMALL)
+    s.save(p)
+    assert Scenario.load(p) == s
+    mode = p.stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask
+
+
+def test_rollout_save_never_leaves_a_partial_zip(tmp_path, monkeypatch):
+    r = simulate(SMALL)
+    p = tmp_path / "r.npz"
+    _disk_full(monkeypatch)
+    with pytest.raises(OSError):
+        r.save(p)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    r.save(p)
+    with zipfile.ZipFile(p) as z:
+        assert {"t.npy", "positions.npy", "metrics.npy", "scenario.npy"} <= set(z.namelist())
+    with np.load(p) as z:
+        assert np.array_equal(z["positions"], r.positions)
+
+
+def test_writing_over_a_device_is_refused(tmp_path):
+    with pytest.raises(OSError, match="not a regular file"):
+        _io.write_text("/dev/full", "x")
+    assert Path("/dev/full").exists() and not Path("/dev/full").is_file()
+
+
+# ------------------------------------------------------------------------------ the CLI
+
+
+def _run(argv, capsys):
+    code = cli.main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("flag", ["--out", "--json", "--plot"])
+def test_simulate_unwritable_output_is_found_before_the_run(tmp_path, capsys, monkeypatch, flag):
+    ran = []
+    monkeypatch.setattr("fvsa_env.scenario.simulate", lambda *a, **k: ran.append(1))
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = _run(["simulate", FIG3, flag, blocker / "sub" / "x.npz"], capsys)
+    assert code == 2
+    line = _one_error_line(err)
+    assert flag in line and "cannot write" in line
+    assert not ran
+    code, _, err = _run(["simulate", FIG3, flag, "/dev/full"], capsys)
+    assert code == 2 and "not a regular file" in _one_error_line(err)
+
+
+def test_simulate_json_failed_write_keeps_the_old_file(tmp_path, capsys, monkeypatch):
+    js = tmp_path / "m.json"
+    js.write_text("old")
+    _disk_full(monkeypatch)
+    code, _, err = _run(["simulate", FIG3, "--json", js, "-q"], capsys)
+    assert code == 2 and "No space left" in _one_error_line(err)
+    assert js.read_text() == "old"
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["evaluate", "--episodes", "10**12"], "--episodes"),
+        (["evaluate", "--episodes", "1000000000000"], "--episodes"),
+        (["evaluate", "--threads", "-1"], "--threads"),
+        (["evaluate", "--num-envs", "0"], "--num-envs"),
+        (["evaluate", "--max-episode-steps", "-1"], "--max-episode-steps"),
+        (["simulate"], "required"),
+        (["nonsense"], "invalid choice"),
+        (["simulate", FIG3, "--dt", "nan"], "--dt"),
+    ],
+)
+def test_argument_errors_are_one_line(capsys, argv, match):
+    code, _, err = _run(argv, capsys)
+    assert code == 2
+    assert match in _one_error_line(err)
+
+
+def test_evaluate_bad_output_path_before_the_run(tmp_path, capsys, monkeypatch):
+    import fvsa_env.evaluate as ev
+
+    monkeypatch.setattr(ev, "evaluate", lambda **k: pytest.fail("the run started"))
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for flag in ("--json", "--csv", "--plots", "--out"):
+        code, _, err = _run(["evaluate", flag, blocker / "x", "--episodes", "1"], capsys)
+        assert code == 2, flag
+        assert "cannot write" in _one_error_line(err)
+
+
+def test_evaluate_bad_checkpoint_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip at all")
+    code, _, err = _run(
+        ["evaluate", "--controllers", f"learned={bad}", "--episodes", "1", "--no-progress"], capsys
+    )
+    assert code == 2
+    line = _one_error_line(err)
+    assert str(bad) in line
+
+
+def test_error_messages_and_names_are_escaped(tmp_path, capsys):
+    evil = "\x1b[31mred\x1b[0m\nsecond line"
+    p = tmp_path / "evil.json"
+    Scenario.from_dict({**SMALL, "name": evil}).save(p)
+    code, out, _ = _run(["simulate", p], capsys)
+    assert code == 0
+    assert "\x1b" not in out and "\\x1b[31mred" in out
+    assert "\x1b" not in repr(Scenario.load(p))
+    bad = tmp_path / "bad\x1b[2J.toml"
+    bad.write_text("[formation]\nshape = 1\n")
+    code, _, err = _run(["simulate", bad], capsys)
+    assert code == 2
+    assert "\x1b" not in _one_error_line(err)
+
+
+def test_python_dash_m_error_has_no_traceback(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "fvsa_env", "simulate", str(FIG3), "--json", "/dev/full"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    assert _one_error_line(r.stderr)
