@@ -318,6 +318,15 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         help="shorthand: OUT/results.json, OUT/episodes.csv, OUT/ plots",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="shard the fields over Ray tasks: local (start one here), auto, or host:port",
+    )
+    p.add_argument(
+        "--ray-cpus", type=int, default=None, help="CPUs of the --ray local instance (all)"
+    )
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
@@ -347,6 +356,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         threads=args.threads,
         max_episode_steps=args.max_episode_steps,
         progress=not args.no_progress,
+        ray=args.ray,
+        ray_cpus=args.ray_cpus,
     )
     print(ev.format_report(report))
     if json_path:

@@ -376,8 +376,14 @@ def evaluate(
     max_episode_steps: int = 600,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    ray: str | None = None,
+    ray_cpus: int | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``."""
+    """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``.
+
+    ``ray``: shard the fields over Ray tasks (``fvsa_env.ray_eval``): ``"local"`` (a local
+    instance of ``ray_cpus`` CPUs), ``"auto"`` or ``"host:port"``. Same results; the
+    timings are then each controller's summed task seconds."""
     if isinstance(controllers, str):
         controllers = _split_controllers(controllers)
     if episodes < 1:
@@ -399,11 +405,18 @@ def evaluate(
             bar = None
     by: dict[str, list[dict]] = {}
     timing = {}
-    for c in resolved:
-        t0 = time.perf_counter()
-        by[c.name] = run_episodes(c, seeds, base, num_envs, threads, max_episode_steps, bar)
-        by[c.name].sort(key=lambda r: r["seed"])
-        timing[c.name] = time.perf_counter() - t0
+    if ray is not None:
+        from .ray_eval import run_controllers
+
+        by, timing = run_controllers(
+            ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, ray_cpus
+        )
+    else:
+        for c in resolved:
+            t0 = time.perf_counter()
+            by[c.name] = run_episodes(c, seeds, base, num_envs, threads, max_episode_steps, bar)
+            by[c.name].sort(key=lambda r: r["seed"])
+            timing[c.name] = time.perf_counter() - t0
     if bar is not None:
         bar.close()
     report = {
