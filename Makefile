@@ -5,7 +5,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.deps-stamp
 
-.PHONY: demo test build lint paper sweep train bench clean
+# A second, small virtualenv with the newest gymnasium the package supports: Ray's RLlib
+# (the [ray] extra, in .venv) pins an older one, so the env/API tests run on both.
+GYM_VENV  := .venv-gym
+GYM_PY    := $(GYM_VENV)/bin/python
+GYM_STAMP := $(GYM_VENV)/.deps-stamp
+
+.PHONY: demo test test-gym-latest build lint paper sweep train bench clean
 
 # Create the virtualenv and install the Python dependencies (all extras).
 $(STAMP): pyproject.toml
@@ -18,7 +24,7 @@ $(STAMP): pyproject.toml
 
 # Build the Rust engine (release) and install fvsa_env editable into .venv.
 build: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q
+	$(VENV)/bin/maturin develop --release -q --extras ray
 
 # The main job: analytic vs the shipped learned controller (and the no-avoid ablation) on
 # randomized obstacle fields, built-in defaults; prints the table, writes out/eval/.
@@ -29,6 +35,19 @@ demo: build
 test: build
 	cargo test -q
 	$(PY) -m pytest -q
+	$(MAKE) test-gym-latest
+
+# The env/API tests on the newest gymnasium and PettingZoo (no Ray, no SB3 there), against
+# the extension that `build` put into fvsa_env/.
+$(GYM_STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(GYM_VENV)
+	$(GYM_PY) -m pip install -q --upgrade pip
+	$(GYM_PY) -m pip install -q --upgrade numpy "gymnasium>=1.1" "pettingzoo>=1.25" matplotlib pytest
+	touch $(GYM_STAMP)
+
+test-gym-latest: build $(GYM_STAMP)
+	$(GYM_PY) -c "import gymnasium, pettingzoo; print('gymnasium', gymnasium.__version__, 'pettingzoo', pettingzoo.__version__)"
+	PYTHONPATH=$(CURDIR) $(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
 
 # Linters: cargo fmt, clippy (deny warnings), ruff.
 lint: build
@@ -47,4 +66,4 @@ bench: build
 	$(PY) benchmarks/throughput.py --out out/bench/throughput.json
 
 clean:
-	rm -rf target $(VENV) out
+	rm -rf target $(VENV) $(GYM_VENV) out
