@@ -13,18 +13,23 @@ GYM_STAMP := $(GYM_VENV)/.deps-stamp
 
 .PHONY: demo test test-gym-latest build lint paper sweep train bench clean
 
-# Create the virtualenv and install the Python dependencies (all extras).
+# Extras of pyproject.toml that `make build` installs (their lists live there only).
+EXTRAS ?= rl,plot,test,ray
+
+# The requirements of extras $(1) (comma-separated), read from pyproject.toml, shell-quoted.
+extra_reqs = $(shell $(PYTHON) -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(\"'\" + r + \"'\" for x in '$(1)'.split(',') for r in d['optional-dependencies'][x]))")
+
+# Create the virtualenv with maturin; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "maturin>=1.7,<2"
-	$(PY) -m pip install -q numpy "gymnasium>=1.1" "pettingzoo>=1.25" "stable-baselines3>=2.4" \
-		tqdm rich matplotlib scipy pytest ruff mypy
 	touch $(STAMP)
 
-# Build the Rust engine (release) and install fvsa_env editable into .venv.
+# Build the Rust engine (release) and install fvsa_env editable into .venv, with the
+# dependencies of the extras $(EXTRAS).
 build: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q --extras ray
+	$(VENV)/bin/maturin develop --release -q --extras $(EXTRAS)
 
 # The main job: analytic vs the shipped learned controller (and the no-avoid ablation) on
 # randomized obstacle fields, built-in defaults; prints the table, writes out/eval/.
@@ -42,7 +47,7 @@ test: build
 $(GYM_STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(GYM_VENV)
 	$(GYM_PY) -m pip install -q --upgrade pip
-	$(GYM_PY) -m pip install -q --upgrade numpy "gymnasium>=1.1" "pettingzoo>=1.25" matplotlib pytest
+	$(GYM_PY) -m pip install -q --upgrade numpy $(call extra_reqs,gym,plot) pytest
 	touch $(GYM_STAMP)
 
 test-gym-latest: build $(GYM_STAMP)

@@ -12,6 +12,11 @@ fields 2_000_000 ... that ``python -m fvsa_env evaluate`` uses), and the best is
     # parameter sharing: one policy for every co-leader (rows = env x co-leader)
     python examples/train_residual.py --mode shared
 
+The model comes from ``fvsa_env.sb3.residual_model`` (the zeroed action head) and every
+checkpoint is written by ``fvsa_env.sb3.save_checkpoint``, so ``python -m fvsa_env evaluate
+--controllers learned=runs/.../best.zip`` finds the algorithm, the mode, the env kwargs and
+(with ``--normalize-obs``) the VecNormalize statistics by itself.
+
 Outputs in ``--out`` (default ``runs/<algo>-<mode>-s<seed>``): ``best.zip`` and its sidecar
 ``best.json`` (env kwargs, mode, seed, budget, command, validation curve), ``curve.csv``,
 ``curve.png``, and periodic checkpoints. ``--ship`` copies the best policy to
@@ -30,28 +35,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecNormalize
 
 from fvsa_env import evaluate as ev
-from fvsa_env.sb3 import FVSAVecEnv
+from fvsa_env.sb3 import FVSAVecEnv, read_sidecar, residual_model, save_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def zero_action_head(model) -> None:
-    """Make the initial mean residual exactly zero (the first policy = the analytic law)."""
-    with torch.no_grad():
-        if isinstance(model, PPO):
-            model.policy.action_net.weight.zero_()
-            model.policy.action_net.bias.zero_()
-        elif isinstance(model, SAC):
-            model.actor.mu.weight.zero_()
-            model.actor.mu.bias.zero_()
-
-
-def make_policy_fn(model):
+def make_policy_fn(model, vecnormalize=None):
     def policy(obs: np.ndarray) -> np.ndarray:
+        if vecnormalize is not None:
+            obs = vecnormalize.normalize_obs(obs)
         a, _ = model.predict(obs, deterministic=True)
         return a
 
@@ -71,8 +67,9 @@ class Validate(BaseCallback):
 
     def _validate(self) -> None:
         a = self.args
+        vn = self.model.get_env() if isinstance(self.model.get_env(), VecNormalize) else None
         c = ev.Controller(
-            "learned", dict(self.env_kwargs), make_policy_fn(self.model), a.mode == "shared"
+            "learned", dict(self.env_kwargs), make_policy_fn(self.model, vn), a.mode == "shared"
         )
         seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + a.val_episodes)
         base = {"formation": a.formation, "field": a.field}
@@ -91,10 +88,10 @@ class Validate(BaseCallback):
             f"obstacle={row['obstacle_collision_rate']:.3f} agent={row['agent_collision_rate']:.3f}",
             flush=True,
         )
-        self.model.save(self.out / f"ckpt_{self.num_timesteps}.zip")
+        save_checkpoint(self.model, self.out / f"ckpt_{self.num_timesteps}.zip")
         if row["success_rate"] > self.best:
             self.best = row["success_rate"]
-            self.model.save(self.out / "best.zip")
+            save_checkpoint(self.model, self.out / "best.zip", timesteps=int(self.num_timesteps))
             row["best"] = True
 
     def _on_training_start(self) -> None:
@@ -131,6 +128,11 @@ def main(argv=None) -> int:
         "--obstacle-weight", type=float, default=5.0, help="reward weight per agent in an obstacle"
     )
     ap.add_argument("--terminate-on-collision", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument(
+        "--normalize-obs",
+        action="store_true",
+        help="wrap the env in SB3's VecNormalize (observations only; kept in the checkpoint)",
+    )
     ap.add_argument("--eval-every", type=int, default=250_000)
     ap.add_argument("--val-episodes", type=int, default=200)
     ap.add_argument("--out", type=Path, default=None)
@@ -155,9 +157,11 @@ def main(argv=None) -> int:
         "reward_weights": {"obstacle": args.obstacle_weight},
     }
     venv = FVSAVecEnv(args.num_envs, shared=args.mode == "shared", seed=args.seed, **train_kwargs)
+    if args.normalize_obs:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
     if args.algo == "ppo":
-        model = PPO(
-            "MlpPolicy",
+        model = residual_model(
+            "ppo",
             venv,
             n_steps=256,
             batch_size=2048,
@@ -169,12 +173,11 @@ def main(argv=None) -> int:
             ent_coef=0.0,
             policy_kwargs={"net_arch": [128, 128], "log_std_init": -1.0},
             seed=args.seed,
-            device="cpu",
             verbose=0,
         )
     else:
-        model = SAC(
-            "MlpPolicy",
+        model = residual_model(
+            "sac",
             venv,
             buffer_size=500_000,
             batch_size=512,
@@ -183,10 +186,8 @@ def main(argv=None) -> int:
             gradient_steps=1,
             policy_kwargs={"net_arch": [128, 128]},
             seed=args.seed,
-            device="cpu",
             verbose=0,
         )
-    zero_action_head(model)
     cb = Validate(args, env_kwargs, out)
     t0 = time.perf_counter()
     model.learn(args.timesteps, callback=cb, progress_bar=not args.no_progress)
@@ -207,10 +208,7 @@ def main(argv=None) -> int:
         w.writerows(cb.rows)
     best_row = max(cb.rows, key=lambda r: r["success_rate"])
     meta = {
-        "algo": args.algo,
-        "shared": args.mode == "shared",
-        "env_kwargs": env_kwargs,
-        "train_kwargs": train_kwargs,
+        **read_sidecar(out / "best.zip"),  # what save_checkpoint wrote with the best model
         "seed": args.seed,
         "timesteps": args.timesteps,
         "num_envs": args.num_envs,

@@ -53,7 +53,7 @@ import numpy as np
 from . import stats
 from ._io import atomic_write, read_text, save_figure, write_text
 from .gains import TUNED_GAINS as TUNED_GAINS
-from .gains import tuned_gains
+from .gains import gains_source, is_tuned, tuned_gains
 from .report import format_table, format_value, json_safe
 
 MODELS = Path(__file__).parent / "models"
@@ -85,6 +85,9 @@ class Controller:
     policy: Policy | None = None
     shared: bool = False
     description: str = ""
+    #: for checkpoints: the observation shape the policy takes and its sidecar JSON
+    obs_shape: tuple[int, ...] | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------
@@ -121,7 +124,7 @@ def _parse_overrides(text: str) -> dict[str, Any]:
     return out
 
 
-def _algorithm_of(path: Path, hint: str | None = None):
+def algorithm_of(path: Path, hint: str | None = None):
     """The SB3 algorithm class that saved ``path``: the sidecar's ``algo`` if given, else
     read from the zip's ``data`` (the policy's module, then algorithm-specific fields)."""
     import stable_baselines3 as sb3
@@ -143,35 +146,43 @@ def _algorithm_of(path: Path, hint: str | None = None):
     if "normalize_advantage" in data:
         return sb3.A2C
     raise ValueError(
-        f'learned={path}: cannot tell which SB3 algorithm saved it; add "algo" to {path.with_suffix(".json")}'
+        f"learned={path}: cannot tell which SB3 algorithm saved it; save it with "
+        'fvsa_env.sb3.save_checkpoint (or add "algo" to '
+        f"{path.with_suffix('.json')})"
     )
 
 
+_algorithm_of = algorithm_of
+
+
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any], bool]:
-    """Load an SB3 checkpoint: (policy, env kwargs from its sidecar JSON, shared mode)."""
+    """Load an SB3 checkpoint: (policy, env kwargs from its sidecar JSON, shared mode).
+
+    The sidecar (``PATH.json``, written by :func:`fvsa_env.sb3.save_checkpoint`) gives the
+    algorithm, the mode, the env keywords and the VecNormalize statistics; the policy
+    applies those to the raw observations. Without a sidecar, ``shared`` is left False
+    (:func:`resolve` then tells it from the policy's observation shape)."""
+    policy, meta, _shape = _load_checkpoint_policy(path)
+    return policy, dict(meta.get("env_kwargs", {})), bool(meta.get("shared", False))
+
+
+def _load_checkpoint_policy(path: str | Path) -> tuple[Policy, dict[str, Any], tuple[int, ...]]:
+    from .sb3 import load_checkpoint, normalizer
+
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"learned={path}: no such file")
-    side = p.with_suffix(".json")
     try:
-        meta = json.loads(read_text(side, "policy sidecar")) if side.exists() else {}
-    except json.JSONDecodeError as e:
-        raise ValueError(f"learned={path}: sidecar {side}: invalid JSON ({e})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"learned={path}: sidecar {side}: expected a JSON object")
-    try:
-        algo = _algorithm_of(p, meta.get("algo"))
-        model = algo.load(p, device="cpu")
+        model, meta = load_checkpoint(p)
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, EOFError) as e:
         raise ValueError(f"learned={path}: not a readable SB3 checkpoint ({e})") from None
-    env_kwargs = dict(meta.get("env_kwargs", {}))
-    shared = bool(meta.get("shared", False))
+    norm = normalizer(meta)
 
     def policy(obs: np.ndarray) -> np.ndarray:
-        act, _ = model.predict(obs, deterministic=True)
+        act, _ = model.predict(norm(obs), deterministic=True)
         return np.asarray(act, dtype=np.float32)
 
-    return policy, env_kwargs, shared
+    return policy, meta, tuple(int(x) for x in model.observation_space.shape)
 
 
 def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
@@ -182,10 +193,11 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
         base, rest = name.split("[", 1)
         overrides = _parse_overrides(rest[:-1])
     gains = tuned_gains(formation, field_preset)
+    source = gains_source(formation, field_preset)
     if base == "analytic":
-        c = Controller(name, {**gains}, description=f"analytic law, tuned gains {gains}")
+        c = Controller(name, {**gains}, description="analytic law")
     elif base == "analytic-paper":
-        c = Controller(name, {**gains, "nu_gain": 1.0}, description="analytic law, g = 1 (paper)")
+        c = Controller(name, {**gains, "nu_gain": 1.0}, description="analytic law, paper's g = 1")
     elif base == "no-avoid":
         c = Controller(name, {**gains, "avoid": "none"}, description="no avoidance (nu = 0)")
     elif base == "all-avoid":
@@ -194,17 +206,28 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
         path = SHIPPED_POLICY if base == "learned" else Path(base.split("=", 1)[1])
         if not Path(path).exists():
             raise ValueError(f"{base}: no policy at {path}")
-        policy, kw, shared = load_policy(path)
-        kw = {**gains, **kw}
+        policy, meta, shape = _load_checkpoint_policy(path)
+        # the checkpoint's law and action settings; its formation is checked, not applied
+        kw = {
+            **gains,
+            **{
+                k: v
+                for k, v in dict(meta.get("env_kwargs", {})).items()
+                if k not in ("formation", "n_agents", "formation_size") and v is not None
+            },
+        }
         c = Controller(
-            name, kw, policy, shared, description=f"learned residual ({Path(path).name})"
+            name,
+            kw,
+            policy,
+            bool(meta.get("shared", False)),
+            description=f"learned residual ({Path(path).name})",
+            obs_shape=shape,
+            meta=meta,
         )
+        source = "the checkpoint's" if "nu_gain" in meta.get("env_kwargs", {}) else source
     elif ":" in base:
-        mod, _, attr = base.partition(":")
-        try:
-            fn = getattr(importlib.import_module(mod), attr)
-        except (ImportError, AttributeError) as e:
-            raise ValueError(f"controller {base!r}: cannot import ({e})") from None
+        fn = _import_callable(base)
         c = Controller(name, {**gains}, fn, description=f"user controller {base}")
     else:
         raise ValueError(
@@ -212,7 +235,111 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
             "learned, learned=PATH, module:callable)"
         )
     c.env_kwargs.update(overrides)
+    law = {k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs}
+    given = [k for k in ("nu_gain", "alpha", "b") if k in overrides]
+    if base == "analytic-paper":
+        given.append("nu_gain")
+    note = source if not given else f"{source}; {', '.join(sorted(set(given)))} set here"
+    c.description = f"{c.description}: {_fmt_law(law)} ({note})"
     return c
+
+
+def _fmt_law(law: dict[str, Any]) -> str:
+    names = {"nu_gain": "g", "alpha": "alpha", "b": "b", "avoid": "avoid"}
+    return ", ".join(
+        f"{names[k]} = {v:g}" if not isinstance(v, str) else f"{names[k]} = {v}"
+        for k, v in law.items()
+    )
+
+
+def _import_callable(spec: str) -> Policy:
+    """``module:callable`` imported the way ``python -m`` does it: the current directory
+    first on ``sys.path``, so the console script and ``python -m fvsa_env`` agree."""
+    import os
+    import sys
+
+    mod, _, attr = spec.partition(":")
+    cwd = os.getcwd()
+    added = cwd not in sys.path and "" not in sys.path
+    if added:
+        sys.path.insert(0, cwd)
+    try:
+        obj: Any = importlib.import_module(mod)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as e:
+        raise ValueError(f"controller {spec!r}: cannot import ({e})") from None
+    finally:
+        if added:
+            sys.path.remove(cwd)
+    if not callable(obj):
+        raise ValueError(f"controller {spec!r}: {attr} is not callable")
+    return obj
+
+
+def _trained_formation(c: Controller) -> tuple[Any, Any]:
+    """(formation, n_agents) a checkpoint was trained with, from its sidecar (None if unknown)."""
+    for section in ("env_kwargs", "train_kwargs"):
+        kw = c.meta.get(section, {})
+        if "formation" in kw:
+            return kw["formation"], kw.get("n_agents")
+    return None, None
+
+
+def _plain_value(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, tuple):
+        return [_plain_value(v) for v in x]
+    if isinstance(x, list):
+        return [_plain_value(v) for v in x]
+    return x
+
+
+def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) -> None:
+    """Check that ``c`` fits the formation before anything runs: a checkpoint's
+    observation shape, and a policy's output shape on a probe batch of ``rows`` real
+    observations. The error names the controller and the expected shape."""
+    from .envs.single import FVSAEnv
+
+    env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
+    obs, _ = env.reset(seed=0)
+    n_slots, act_dim = env.n_slots, env.action_space.shape[0]
+    per = env.obs_per_slot
+    form = base_kwargs.get("formation", "pentagon")
+    where = f"formation {form!r} ({n_slots} co-leader slots, {per} observations each)"
+    env.close()
+    if c.policy is None:
+        return
+    trained, trained_n = _trained_formation(c)
+    n_eval = base_kwargs.get("n_agents")
+    if trained is not None and (
+        _plain_value(trained) != _plain_value(form)
+        or (trained_n is not None and n_eval is not None and trained_n != n_eval)
+    ):
+        sized = f" with n_agents {trained_n}" if trained_n is not None else ""
+        raise ValueError(
+            f"controller {c.name}: the policy was trained on formation {trained!r}{sized}"
+            + (f" and takes observations of shape {c.obs_shape}" if c.obs_shape else "")
+            + f"; {where} gives {(per,) if c.shared else obs.shape}"
+            + ("" if c.shared else " per environment")
+            + f"; pass --formation {trained}"
+            + (f" --n-agents {trained_n}" if trained_n is not None else "")
+            + " or a checkpoint trained on this formation"
+        )
+    if c.obs_shape is not None:
+        if c.obs_shape == (per,) and (per,) != obs.shape and not c.shared:
+            c.shared = True  # a parameter-sharing policy without a sidecar that says so
+        want = (per,) if c.shared else obs.shape
+        if c.obs_shape != want:
+            raise ValueError(
+                f"controller {c.name}: the policy takes observations of shape {c.obs_shape}, "
+                f"but {where} gives {want}"
+                + (" per co-leader" if c.shared else "")
+                + "; evaluate it on the formation it was trained on"
+            )
+    batch = np.repeat(obs[None], rows, axis=0)
+    _act(c, batch, n_slots, act_dim)
 
 
 # ---------------------------------------------------------------------------------------
@@ -250,9 +377,22 @@ def _act(c: Controller, obs: np.ndarray, n_slots: int, act_dim: int) -> np.ndarr
         return np.zeros((n, act_dim), dtype=np.float32)
     if c.shared:
         rows = obs.reshape(n * n_slots, -1)
-        a = np.asarray(c.policy(rows), dtype=np.float32).reshape(n, act_dim)
+        width = act_dim // n_slots
+        a = np.asarray(c.policy(rows), dtype=np.float32)
+        if a.shape != (n * n_slots, width) and not (width == 1 and a.shape == (n * n_slots,)):
+            raise ValueError(
+                f"controller {c.name}: returned actions of shape {a.shape} for observations of "
+                f"shape {rows.shape} (one row per co-leader); expected {(n * n_slots, width)}"
+            )
+        a = a.reshape(n, act_dim)
     else:
-        a = np.asarray(c.policy(obs), dtype=np.float32).reshape(n, act_dim)
+        a = np.asarray(c.policy(obs), dtype=np.float32)
+        if a.shape != (n, act_dim):
+            raise ValueError(
+                f"controller {c.name}: returned actions of shape {a.shape} for observations of "
+                f"shape {obs.shape}; expected {(n, act_dim)} (one row per environment, "
+                f"{act_dim} = {n_slots} co-leader slots x {act_dim // n_slots})"
+            )
     if not np.all(np.isfinite(a)):
         raise ValueError(f"controller {c.name}: returned non-finite actions")
     return a
@@ -276,7 +416,7 @@ def run_episodes(
         num_envs=k,
         threads=threads,
         max_episode_steps=max_episode_steps,
-        **{**base_kwargs, **c.env_kwargs},
+        **{**base_kwargs, **c.env_kwargs, "info_dicts": True},
     )
     n_slots, act_dim = venv.n_slots, venv.single_action_space.shape[0]
     records: list[dict] = []
@@ -394,6 +534,8 @@ def evaluate(
     base = {"formation": formation, "field": field, **(env_kwargs or {})}
     if n_agents is not None:
         base["n_agents"] = n_agents
+    for c in resolved:  # every controller fits the formation before any episode runs
+        check_controller(c, base)
     seeds = list(range(seed, seed + episodes))
     bar = None
     if progress:
@@ -430,6 +572,8 @@ def evaluate(
             "field": field,
             "formation": formation,
             "n_agents": n_agents,
+            "gains_tuned_for_preset": is_tuned(formation, field),
+            "gains_source": gains_source(formation, field),
             "num_envs": num_envs,
             "max_episode_steps": max_episode_steps,
             "success": "every agent within goal_tolerance (0.05 m) of its goal and slower than "
@@ -487,6 +631,11 @@ def format_report(report: dict[str, Any]) -> str:
         f"FVSA benchmark: {cfg['episodes']} fields ({cfg['formation']} formation, "
         f"{cfg['field']} field), seeds {cfg['seeds'][0]}..{cfg['seeds'][1]}"
     )
+    if not cfg.get("gains_tuned_for_preset", True):
+        head += (
+            f"\nanalytic gains: untuned default (the pentagon/medium gains): "
+            f"{cfg['formation']}/{cfg['field']} was not swept (examples/sweep_gain.py)"
+        )
     lines = [head, "", format_table(rows, cols), ""]
     if report["paired"]:
         prow = [

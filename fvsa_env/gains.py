@@ -28,3 +28,17 @@ def tuned_gains(formation: Any, field: Any) -> dict[str, float]:
     key = f"{formation}/{field}" if isinstance(formation, str) and isinstance(field, str) else ""
     entry = table.get(key) or table.get("default") or FALLBACK
     return {k: float(entry[k]) for k in ("nu_gain", "alpha", "b") if k in entry}
+
+
+def is_tuned(formation: Any, field: Any) -> bool:
+    """Whether the table has gains tuned for the preset ``formation/field`` itself (otherwise
+    :func:`tuned_gains` falls back to the ``default`` entry, tuned on pentagon/medium)."""
+    key = f"{formation}/{field}" if isinstance(formation, str) and isinstance(field, str) else ""
+    return key in _table()
+
+
+def gains_source(formation: Any, field: Any) -> str:
+    """A phrase saying where the preset's gains come from (for tables and descriptions)."""
+    if is_tuned(formation, field):
+        return f"tuned for {formation}/{field}"
+    return f"untuned default (the pentagon/medium gains; {formation}/{field} was not swept)"

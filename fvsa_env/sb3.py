@@ -4,15 +4,28 @@
 in the same step, its last observation is in ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]`` tells a time-limit end from a real one.
 
+Each episode's return and length are reported SB3's way, ``infos[i]["episode"] = {"r",
+"l", "t"}`` when it ends (in shared mode on the environment's first row only), so SB3 logs
+``rollout/ep_rew_mean`` and ``ep_len_mean`` without a ``VecMonitor``.
+
 ``shared=True`` is the parameter-sharing mode: every co-leader slot of every environment is
 one row (``num_envs · slots`` rows of the per-agent observation and action), so one PPO
 learns a single co-leader policy, as with SuperSuit's ``pettingzoo_env_to_vec_env_v1`` but
 without it. Rows of one environment share its team reward and its done flag.
+
+Helpers: :func:`residual_model` builds a PPO or SAC whose action head starts at zero (its
+first policy is exactly the analytic law) in one call; :func:`save_checkpoint` writes a
+model with a sidecar JSON that says how it was trained (algorithm, central or shared, env
+keyword arguments, VecNormalize statistics), which ``python -m fvsa_env evaluate
+--controllers learned=PATH`` reads; :func:`load_checkpoint` reads both back.
 """
 
 from __future__ import annotations
 
+import json
+import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,7 +51,11 @@ class FVSAVecEnv(VecEnv):
     ) -> None:
         num_envs = check_count("num_envs", num_envs)
         self.env_kwargs = {**ENV_DEFAULTS, **env_kwargs}
-        self._core = make_batch(num_envs, threads, max_episode_steps, env_kwargs)
+        self._core = make_batch(num_envs, threads, max_episode_steps, env_kwargs, "FVSAVecEnv")
+        self.info_dicts = bool(self.env_kwargs["info_dicts"])
+        self._ep_return = np.zeros(num_envs)
+        self._ep_length = np.zeros(num_envs, dtype=np.int64)
+        self._t0 = time.perf_counter()
         self.n_envs = int(num_envs)
         self.shared = bool(shared)
         self.slots = self._core.n_slots
@@ -77,6 +94,8 @@ class FVSAVecEnv(VecEnv):
         self._next_seed = None
         obs = self._core.reset(None if seed is None else int(seed))
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
         return self._rows(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -106,18 +125,33 @@ class FVSAVecEnv(VecEnv):
         infos: list[dict[str, Any]] = []
         terms = out["terms"]
         metrics = out["metrics"]
+        self._ep_return += out["reward"]
+        self._ep_length += 1
+        now = round(time.perf_counter() - self._t0, 6)
         for i in range(self.n_envs):
             info: dict[str, Any] = {
                 "is_success": bool(out["success"][i]),
                 "collided": bool(out["collided"][i]),
-                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True)),
             }
+            if self.info_dicts:
+                info["reward_terms"] = dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True))
+            episode = None
             if ended[i]:
                 info["TimeLimit.truncated"] = bool(out["truncated"][i] and not out["terminated"][i])
-                info["metrics"] = dict(zip(METRIC_NAMES, metrics[i].tolist(), strict=True))
+                if self.info_dicts:
+                    info["metrics"] = dict(zip(METRIC_NAMES, metrics[i].tolist(), strict=True))
+                episode = {
+                    "r": float(self._ep_return[i]),
+                    "l": int(self._ep_length[i]),
+                    "t": now,
+                }
+                self._ep_return[i] = 0.0
+                self._ep_length[i] = 0
             if self.shared:
                 for s in range(self.slots):
                     row = dict(info)
+                    if episode is not None and s == 0:
+                        row["episode"] = episode
                     if ended[i]:
                         row["terminal_observation"] = terminal[
                             i, s * self.per : (s + 1) * self.per
@@ -126,6 +160,7 @@ class FVSAVecEnv(VecEnv):
             else:
                 if ended[i]:
                     info["terminal_observation"] = terminal[i].copy()
+                    info["episode"] = episode
                 infos.append(info)
         rewards = self._expand(out["reward"]).astype(np.float32)
         dones = self._expand(ended)
@@ -158,3 +193,225 @@ class FVSAVecEnv(VecEnv):
         from .scenario import Scenario
 
         return Scenario(self._core.scenario(i))
+
+
+# ---------------------------------------------------------------------------------------
+# residual models and self-describing checkpoints
+
+#: Env keywords that shape what a policy sees and does (kept with a checkpoint and used to
+#: evaluate it). The rest (the field, reward weights, terminate_on_collision) only shape
+#: training.
+POLICY_KWARGS = (
+    "formation",
+    "n_agents",
+    "formation_size",
+    "action_mode",
+    "residual_scale",
+    "dt",
+    "nu_gain",
+    "alpha",
+    "b",
+    "avoid",
+    "k_obstacles",
+    "goal_tolerance",
+    "speed_tolerance",
+)
+CHECKPOINT_FORMAT = "fvsa-env checkpoint 1"
+ALGORITHMS = ("ppo", "sac", "td3", "a2c", "ddpg")
+
+
+def zero_action_head(model: Any) -> Any:
+    """Zero the weights and bias of the layer that outputs the action mean (PPO/A2C:
+    ``policy.action_net``; SAC/TD3/DDPG: the actor's last layer), so the initial mean
+    residual is exactly 0: the first policy is the analytic law. Returns ``model``."""
+    import torch
+
+    policy = model.policy
+    layers = []
+    if hasattr(policy, "action_net"):
+        layers.append(policy.action_net)
+    elif hasattr(policy, "actor") and hasattr(policy.actor, "mu"):
+        mu = policy.actor.mu
+        if isinstance(mu, torch.nn.Sequential):  # TD3/DDPG: Linear, then Tanh
+            mu = [m for m in mu if isinstance(m, torch.nn.Linear)][-1]
+        layers.append(mu)
+        if hasattr(policy, "actor_target") and policy.actor_target is not None:
+            tmu = policy.actor_target.mu
+            if isinstance(tmu, torch.nn.Sequential):
+                tmu = [m for m in tmu if isinstance(m, torch.nn.Linear)][-1]
+            layers.append(tmu)
+    else:
+        raise TypeError(f"zero_action_head: no action layer found in {type(policy).__name__}")
+    with torch.no_grad():
+        for layer in layers:
+            layer.weight.zero_()
+            layer.bias.zero_()
+    return model
+
+
+def residual_model(algo: str, env: Any, **kwargs: Any) -> Any:
+    """An SB3 ``PPO`` or ``SAC`` (``"ppo"``/``"sac"``) on ``env`` whose action head starts
+    at zero, so training starts *at* the analytic law instead of below it.
+
+    ``kwargs`` go to the algorithm (``policy`` defaults to ``"MlpPolicy"``, ``device`` to
+    ``"cpu"``). For PPO, the policy's initial log-std defaults to -1 (a residual of ±0.37
+    per unit action at first, instead of ±1).
+    """
+    import stable_baselines3 as sb3
+
+    name = str(algo).lower()
+    if name not in ("ppo", "sac"):
+        raise ValueError(f"algo: must be 'ppo' or 'sac', got {algo!r}")
+    policy = kwargs.pop("policy", "MlpPolicy")
+    kwargs.setdefault("device", "cpu")
+    if name == "ppo":
+        pk = dict(kwargs.pop("policy_kwargs", None) or {})
+        pk.setdefault("log_std_init", -1.0)
+        kwargs["policy_kwargs"] = pk
+    model = getattr(sb3, name.upper())(policy, env, **kwargs)
+    return zero_action_head(model)
+
+
+def _fvsa_vec_env(env: Any) -> FVSAVecEnv | None:
+    while env is not None:
+        if isinstance(env, FVSAVecEnv):
+            return env
+        env = getattr(env, "venv", None)
+    return None
+
+
+def _vecnormalize_of(env: Any) -> Any:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    while env is not None:
+        if isinstance(env, VecNormalize):
+            return env
+        env = getattr(env, "venv", None)
+    return None
+
+
+def _sidecar(path: str | Path) -> Path:
+    p = Path(path)
+    return p.with_suffix(".json")
+
+
+def save_checkpoint(
+    model: Any,
+    path: str | Path,
+    env: Any = None,
+    vecnormalize: Any = None,
+    **extra: Any,
+) -> Path:
+    """Save ``model`` to ``path`` (``.zip``) and its sidecar ``path`` with ``.json``.
+
+    The sidecar holds everything ``evaluate`` needs: ``algo``, ``shared`` (parameter
+    sharing: one row per co-leader), ``env_kwargs`` (the training env's policy-relevant
+    keywords: formation, action mode, scale, gains, ...), ``train_kwargs`` (every keyword
+    the training env had), the observation and action shapes, and ``vecnormalize`` (the
+    observation normalization statistics, when the env is, or wraps, a ``VecNormalize``;
+    or pass it). ``env`` defaults to ``model.get_env()``; it must be, or wrap, an
+    :class:`FVSAVecEnv`. ``extra`` keys (JSON-serializable) are added to the sidecar.
+    Returns the path of the ``.zip``.
+    """
+    env = model.get_env() if env is None else env
+    base = _fvsa_vec_env(env)
+    if base is None:
+        raise TypeError(
+            f"save_checkpoint: env must be an FVSAVecEnv or wrap one, got {type(env).__name__}"
+        )
+    vn = vecnormalize if vecnormalize is not None else _vecnormalize_of(env)
+    algo = type(model).__name__.lower()
+    if algo not in ALGORITHMS:
+        raise ValueError(f"save_checkpoint: unsupported algorithm {type(model).__name__}")
+    p = Path(path)
+    if p.suffix != ".zip":
+        p = p.with_name(p.name + ".zip")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    model.save(p)
+    train_kwargs = {k: v for k, v in base.env_kwargs.items() if k != "info_dicts" and v is not None}
+    policy_kwargs = {k: train_kwargs[k] for k in POLICY_KWARGS if k in train_kwargs}
+    if "scenario" not in train_kwargs:
+        # the analytic law the policy was trained on: the tuned gains of its preset unless set
+        from .gains import tuned_gains
+
+        law = tuned_gains(train_kwargs.get("formation"), train_kwargs.get("field"))
+        policy_kwargs = {**law, **policy_kwargs}
+    meta: dict[str, Any] = {
+        "format": CHECKPOINT_FORMAT,
+        "algo": algo,
+        "shared": bool(base.shared),
+        "env_kwargs": policy_kwargs,
+        "train_kwargs": train_kwargs,
+        "observation_shape": list(model.observation_space.shape),
+        "action_shape": list(model.action_space.shape),
+        "vecnormalize": None,
+    }
+    if vn is not None:
+        rms = vn.obs_rms
+        meta["vecnormalize"] = {
+            "norm_obs": bool(vn.norm_obs),
+            "clip_obs": float(vn.clip_obs),
+            "epsilon": float(vn.epsilon),
+            "mean": np.asarray(rms.mean, dtype=float).tolist(),
+            "var": np.asarray(rms.var, dtype=float).tolist(),
+            "count": float(rms.count),
+        }
+    meta.update(extra)
+    from ._io import write_text
+
+    write_text(_sidecar(p), json.dumps(_plain_json(meta), indent=2) + "\n")
+    return p
+
+
+def _plain_json(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _plain_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain_json(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain_json(x.tolist())
+    if isinstance(x, (np.integer, np.floating, np.bool_)):
+        return x.item()
+    return x
+
+
+def read_sidecar(path: str | Path) -> dict[str, Any]:
+    """The sidecar JSON of checkpoint ``path`` (``{}`` if it has none)."""
+    from ._io import read_text
+
+    side = _sidecar(path)
+    if not side.exists():
+        return {}
+    try:
+        meta = json.loads(read_text(side, "policy sidecar"))
+    except json.JSONDecodeError as e:
+        raise ValueError(f"learned={path}: sidecar {side}: invalid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"learned={path}: sidecar {side}: expected a JSON object")
+    return meta
+
+
+def normalizer(meta: dict[str, Any]):
+    """The observation transform of a sidecar's VecNormalize statistics (identity if none)."""
+    vn = meta.get("vecnormalize")
+    if not vn or not vn.get("norm_obs", True):
+        return lambda obs: obs
+    mean = np.asarray(vn["mean"], dtype=np.float64)
+    std = np.sqrt(np.asarray(vn["var"], dtype=np.float64) + float(vn.get("epsilon", 1e-8)))
+    clip = float(vn.get("clip_obs", 10.0))
+
+    def apply(obs: np.ndarray) -> np.ndarray:
+        return np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+
+    return apply
+
+
+def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+    """``(model, sidecar)`` of a checkpoint written by :func:`save_checkpoint` (or any SB3
+    zip: then the sidecar is ``{}`` and the algorithm is read from the zip)."""
+    from .evaluate import algorithm_of
+
+    p = Path(path)
+    meta = read_sidecar(p)
+    model = algorithm_of(p, meta.get("algo")).load(p, device=device)
+    return model, meta

@@ -259,7 +259,7 @@ def test_metrics_at_time_limit_truncation():
     """With the registered TimeLimit (600 steps = the field's 30 s at dt = 0.05) the
     truncating step carries the metrics; with dt = 0.1 they appear from the 30 s mark on."""
     for dt, steps in ((0.05, 600), (0.1, 600)):
-        env = _never_converging(dt=dt)
+        env = _never_converging(dt=dt, info_dicts=True)
         env.reset(seed=1)
         a = np.ones(env.action_space.shape, np.float32)
         for k in range(steps):
@@ -448,7 +448,7 @@ def test_seeded_reset_is_the_field_of_that_seed():
 @pytest.mark.parametrize("field", ["dense", "gap"])
 def test_observations_rewards_infos_along_random_episodes(name, field):
     kw = {**CONFIGS[name], "field": field}
-    env = gym.make("FVSA-v0", max_episode_steps=60, **kw)
+    env = gym.make("FVSA-v0", max_episode_steps=60, info_dicts=True, **kw)
     env.action_space.seed(0)
     space = env.observation_space
     assert space.dtype == np.float32
@@ -534,7 +534,9 @@ def test_observations_are_order_one():
 
 
 def test_success_terminates_with_bonus_when_every_agent_is_home_and_slow():
-    env = gym.make("FVSA-v0", field="empty", goal_tolerance=0.1, speed_tolerance=0.1)
+    env = gym.make(
+        "FVSA-v0", field="empty", goal_tolerance=0.1, speed_tolerance=0.1, info_dicts=True
+    )
     env.reset(seed=0)
     u = env.unwrapped
     for _ in range(600):
@@ -551,7 +553,9 @@ def test_success_terminates_with_bonus_when_every_agent_is_home_and_slow():
 
 @pytest.mark.parametrize("terminate", [True, False])
 def test_collision_penalty_and_terminate_on_collision(terminate):
-    env = gym.make("FVSA-v0", scenario=_collision_scenario(), terminate_on_collision=terminate)
+    env = gym.make(
+        "FVSA-v0", scenario=_collision_scenario(), terminate_on_collision=terminate, info_dicts=True
+    )
     env.reset(seed=0)
     hit = None
     for t in range(200):
@@ -569,7 +573,7 @@ def test_collision_penalty_and_terminate_on_collision(terminate):
 
 
 def test_obstacle_penalty_counts_interior_agents():
-    env = FVSAEnv(scenario=_interior_hit_scenario())
+    env = FVSAEnv(scenario=_interior_hit_scenario(), info_dicts=True)
     env.reset(seed=0)
     assert 4 not in env.scenario.coleaders.tolist()
     penalised = False
@@ -595,7 +599,7 @@ def test_reward_weights_scale_their_terms():
     for _ in range(5):
         *_, ib = base.step(a)
         *_, isc = scaled.step(a)
-        tb, ts = ib["reward_terms"], isc["reward_terms"]
+        tb, ts = base.reward_terms(), scaled.reward_terms()
         assert ts["progress"] == pytest.approx(2.0 * tb["progress"], rel=1e-12)
         assert ts["formation"] == 0.0
         assert ts["effort"] == pytest.approx(100.0 * tb["effort"], rel=1e-12)
@@ -684,8 +688,10 @@ VEC_CASES = {
 
 
 def _compare_vector_with_singles(kw, T, steps, random_actions, n=3, seed=100, threads=0):
-    v = gym.make_vec("FVSA-v0", num_envs=n, max_episode_steps=T, threads=threads, **kw)
-    singles = [gym.make("FVSA-v0", max_episode_steps=T, **kw) for _ in range(n)]
+    v = gym.make_vec(
+        "FVSA-v0", num_envs=n, max_episode_steps=T, threads=threads, info_dicts=True, **kw
+    )
+    singles = [gym.make("FVSA-v0", max_episode_steps=T, info_dicts=True, **kw) for _ in range(n)]
     obs, _ = v.reset(seed=seed)
     for i, s in enumerate(singles):
         o, _ = s.reset(seed=seed + i)
@@ -754,8 +760,8 @@ def test_vector_env_equals_single_envs_step_for_step(case):
 
 def test_vector_env_reports_collisions_like_the_single_env():
     kw = {"scenario": _collision_scenario()}
-    v = FVSAVectorEnv(num_envs=2, max_episode_steps=100, **kw)
-    s = FVSAEnv(**kw)
+    v = FVSAVectorEnv(num_envs=2, max_episode_steps=100, info_dicts=True, **kw)
+    s = FVSAEnv(info_dicts=True, **kw)
     v.reset(seed=0)
     s.reset(seed=0)
     seen = False

@@ -42,13 +42,7 @@ def _actions(env, rng):
 @pytest.mark.parametrize("name", CONFIG_IDS)
 def test_parallel_api_test(name):
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        if name.startswith("random"):
-            # possible_agents of a random formation is every robot; an episode's agents are
-            # only its co-leaders, so the checker notes that not all possible agents ended.
-            warnings.filterwarnings(
-                "ignore", message="No agents present but not all possible_agents"
-            )
+        warnings.simplefilter("error")  # the fixed agent set: no warning for any formation
         parallel_api_test(fvsa_env.parallel_env(max_cycles=80, **CONFIGS[name]), num_cycles=200)
 
 
@@ -109,15 +103,40 @@ def test_agents_are_the_coleaders_by_index(kw, expected):
     assert env.unwrapped_env.scenario.coleaders.tolist() == expected
 
 
-def test_random_formation_agents_follow_each_episode():
+def test_random_formation_keeps_every_robot_as_an_agent_and_masks_the_inactive():
     env = fvsa_env.parallel_env(field="sparse", formation="random", n_agents=6)
+    possible = [f"coleader_{i}" for i in range(6)]
+    assert env.possible_agents == possible
     seen = set()
+    single = env.unwrapped_env
+    per = single.obs_per_slot
+    ref = FVSAEnv(field="sparse", formation="random", n_agents=6)
     for seed in range(40):
-        env.reset(seed=seed)
-        co = env.unwrapped_env.scenario.coleaders.tolist()
-        assert env.agents == [f"coleader_{i}" for i in co]
-        assert set(env.agents) <= set(env.possible_agents)
-        seen.add(len(env.agents))
+        obs, infos = env.reset(seed=seed)
+        ref_obs, _ = ref.reset(seed=seed)
+        co = single.scenario.coleaders.tolist()
+        assert env.agents == possible and env.possible_agents == possible
+        assert env.active_agents == [f"coleader_{i}" for i in co]
+        seen.add(len(co))
+        for a in possible:
+            i = int(a.split("_")[1])
+            assert infos[a]["active"] is (i in co)
+            if i in co:
+                s = single.slot_agents.index(i)
+                assert obs[a][7] == 1.0
+                np.testing.assert_array_equal(obs[a], ref_obs[s * per : (s + 1) * per])
+            else:
+                np.testing.assert_array_equal(obs[a], np.zeros(per, np.float32))
+        # an inactive agent's action changes nothing
+        inactive = [a for a in possible if a not in env.active_agents]
+        if inactive:
+            twin = fvsa_env.parallel_env(field="sparse", formation="random", n_agents=6)
+            twin.reset(seed=seed)
+            env.reset(seed=seed)
+            acts = {a: np.array([0.3], np.float32) for a in env.active_agents}
+            o1, r1, *_ = env.step({**acts, **{a: np.array([1.0], np.float32) for a in inactive}})
+            o2, r2, *_ = twin.step(acts)
+            assert r1 == r2 and all(np.array_equal(o1[a], o2[a]) for a in possible)
     assert len(seen) > 1, "random formations should have varying numbers of co-leaders"
 
 
@@ -144,13 +163,15 @@ def test_per_agent_spaces_are_slices_of_the_single_env(name):
         slot = {f"coleader_{a}": s for s, a in enumerate(single.slot_agents) if a >= 0}
         for _ in range(30):
             for agent, o in obs.items():
-                s = slot[agent]
-                assert np.array_equal(o, sobs[s * per : (s + 1) * per])
+                s = slot.get(agent)  # None: inactive this episode (observes the padding)
+                want = np.zeros(per, np.float32) if s is None else sobs[s * per : (s + 1) * per]
+                assert np.array_equal(o, want)
                 assert par.observation_space(agent).contains(o)
             acts = _actions(par, rng)
             full = np.zeros(single.action_space.shape, np.float32)
             for agent, a in acts.items():
-                full[slot[agent] * w : (slot[agent] + 1) * w] = a
+                if agent in slot:
+                    full[slot[agent] * w : (slot[agent] + 1) * w] = a
             obs, rew, term, trunc, _ = par.step(acts)
             sobs, sr, st, _, _ = single.step(full)
             assert set(rew) == set(acts)
@@ -218,7 +239,7 @@ def test_multi_step_determinism(name):
 # Episode end, state, AEC
 # ---------------------------------------------------------------------------------------
 def test_truncation_after_max_cycles_with_metrics():
-    env = fvsa_env.parallel_env(field="sparse", max_cycles=10)
+    env = fvsa_env.parallel_env(field="sparse", max_cycles=10, info_dicts=True)
     env.reset(seed=0)
     for t in range(10):
         acts = {a: env.action_space(a).sample() for a in env.agents}

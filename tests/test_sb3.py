@@ -69,9 +69,9 @@ CASES = {
 def test_vecenv_equals_single_envs_with_same_step_reset(case):
     kw, T, steps, scale = CASES[case]
     n = 3
-    venv = FVSAVecEnv(n, max_episode_steps=T, seed=20, **kw)
+    venv = FVSAVecEnv(n, max_episode_steps=T, seed=20, info_dicts=True, **kw)
     assert isinstance(venv, VecEnv) and venv.num_envs == n
-    singles = [gym.make("FVSA-v0", max_episode_steps=T, **kw) for _ in range(n)]
+    singles = [gym.make("FVSA-v0", max_episode_steps=T, info_dicts=True, **kw) for _ in range(n)]
     obs = venv.reset()
     _check_obs(venv, obs)
     for i, s in enumerate(singles):

@@ -30,20 +30,39 @@ ENV_DEFAULTS: dict[str, Any] = {
     "k_obstacles": 4,
     "goal_tolerance": 0.05,
     "speed_tolerance": 0.1,
+    "info_dicts": False,
 }
+
+#: Keywords the Python layer handles itself (never sent to the engine).
+PYTHON_ONLY = ("info_dicts",)
 
 _GAINS = ("nu_gain", "alpha", "b", "avoid")
 
 
-def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScenario | None]:
-    """Validate the keyword arguments; return the engine config dict and the fixed scenario."""
-    unknown = sorted(set(kwargs) - set(ENV_DEFAULTS))
+def check_keywords(owner: str, kwargs: dict[str, Any], extra: tuple[str, ...] = ()) -> None:
+    """A TypeError in Python's own wording for the first unknown keyword argument.
+
+    The wording matters: wrappers such as TorchRL's ``GymEnv`` retry without a keyword
+    (``frameskip``) when the error says "got an unexpected keyword argument".
+    """
+    unknown = [k for k in kwargs if k not in ENV_DEFAULTS and k not in extra]
     if unknown:
         raise TypeError(
-            f"unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
-            f"allowed: {', '.join(ENV_DEFAULTS)}"
+            f"{owner}() got an unexpected keyword argument {unknown[0]!r} "
+            f"(allowed: {', '.join([*ENV_DEFAULTS, *extra])})"
         )
+
+
+def build_config(
+    kwargs: dict[str, Any], owner: str = "FVSAEnv"
+) -> tuple[dict[str, Any], _core.CoreScenario | None]:
+    """Validate the keyword arguments; return the engine config dict and the fixed scenario."""
+    check_keywords(owner, kwargs)
     kw = {**ENV_DEFAULTS, **kwargs}
+    for k in PYTHON_ONLY:
+        v = kw.pop(k)
+        if not isinstance(v, (bool, np.bool_)):
+            raise TypeError(f"{k}: expected a bool, got {v!r}")
     scenario = kw.pop("scenario")
     core = None
     if scenario is not None:
@@ -85,10 +104,14 @@ def build_config(kwargs: dict[str, Any]) -> tuple[dict[str, Any], _core.CoreScen
 
 
 def make_batch(
-    num_envs: Any, threads: Any, max_episode_steps: Any, kwargs: dict[str, Any]
+    num_envs: Any,
+    threads: Any,
+    max_episode_steps: Any,
+    kwargs: dict[str, Any],
+    owner: str = "FVSAVectorEnv",
 ) -> _core.CoreBatch:
     """The native batch of ``num_envs`` environments with these env keyword arguments."""
-    cfg, core_scn = build_config(kwargs)
+    cfg, core_scn = build_config(kwargs, owner)
     return _core.CoreBatch(
         cfg,
         check_count("num_envs", num_envs),

@@ -23,6 +23,14 @@ class FVSAParallelEnv(ParallelEnv):
     with ``action_mode="accel"``) on top of the analytic law. Interior robots are not agents:
     they follow the formation term u_f only.
 
+    The agent set is fixed for the env's life: ``agents == possible_agents`` after every
+    reset, for every formation. When every robot may be a co-leader (``random`` shapes,
+    whose hull changes each episode; and collinear ones), every robot is an agent and those
+    that are not co-leaders this episode are *inactive*: they observe the padding block
+    (zeros, "slot active" = 0), their actions are ignored, ``info["active"]`` is False and
+    ``active_agents`` lists the others. So SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and
+    TorchRL's ``PettingZooWrapper`` work for every formation.
+
     ## Action Space
 
     Per agent ``Box(-1, 1, (w,), float32)``, w = 1 (``nu``) or 2 (``accel``): the agent's slice
@@ -38,6 +46,13 @@ class FVSAParallelEnv(ParallelEnv):
     ## Rewards
 
     The team reward of the single env, given to every agent (``shared_reward=True``).
+
+    ## Info
+
+    Per agent, with the same keys at reset and at every step (TorchRL builds its specs
+    from the reset): ``is_success``, ``collided`` (the team's) and ``active``. With
+    ``info_dicts=True`` also ``reward_terms``, ``episode_seed`` at reset and ``metrics`` at
+    the end; otherwise ``unwrapped_env.metrics()`` and ``unwrapped_env.reward_terms()``.
 
     ## Starting State, Episode End
 
@@ -64,15 +79,19 @@ class FVSAParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self._w = self._env.action_width
         self._per = self._env.obs_per_slot
-        # Which agents can ever be co-leaders: every slot's agent over a few episodes is not
-        # enough for random shapes, so use the slot layout: fixed shapes give fixed slots.
+        # A fixed agent set for the env's whole life (SuperSuit's vectorization and TorchRL
+        # need it). Fixed shapes have fixed co-leaders: those are the agents. When every
+        # robot may be a co-leader (random shapes draw a new hull each episode), every robot
+        # is an agent, and the robots that are not co-leaders this episode are inactive:
+        # they observe the padding block (all zeros, "slot active" = 0) and their actions
+        # are ignored.
         core = self._env._core
-        slots = [a for a in core.slot_agents if a >= 0]
-        if len(slots) == core.n_slots and core.n_slots < core.n:
-            candidates = slots
+        if core.n_slots >= core.n:
+            candidates = list(range(core.n))
         else:
-            candidates = list(range(core.n)) if core.n_slots >= core.n else slots
+            candidates = [a for a in core.slot_agents if a >= 0]
         self.possible_agents = [f"coleader_{i}" for i in candidates]
+        self._possible_set = frozenset(self.possible_agents)
         self.agents: list[str] = []
         self._obs_space = spaces.Box(
             -float(_core.OBS_BOUND), float(_core.OBS_BOUND), (self._per,), np.float32
@@ -102,15 +121,32 @@ class FVSAParallelEnv(ParallelEnv):
 
     def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         per = self._per
-        return {a: obs[s * per : (s + 1) * per].copy() for a, s in self._slot_of.items()}
+        out = {}
+        for a in self.agents:
+            s = self._slot_of.get(a)
+            out[a] = np.zeros(per, np.float32) if s is None else obs[s * per : (s + 1) * per].copy()
+        return out
+
+    def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        return {a: {**info, "active": a in self._slot_of} for a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self._env.reset(seed=seed, options=options)
         self._obs = obs
         self._slot_of = {f"coleader_{a}": s for s, a in enumerate(self._env.slot_agents) if a >= 0}
-        self.agents = [a for a in self.possible_agents if a in self._slot_of]
+        self.agents = list(self.possible_agents)
         self._steps = 0
-        return self._split(obs), {a: dict(info) for a in self.agents}
+        # the same info keys at reset as at every step (TorchRL builds its specs from these)
+        first = {"is_success": False, "collided": False}
+        if self._env.info_dicts:
+            first["reward_terms"] = self._env.reward_terms()
+            first["episode_seed"] = info["episode_seed"]
+        return self._split(obs), self._infos(first)
+
+    @property
+    def active_agents(self) -> list[str]:
+        """The agents that are co-leaders this episode (the others' actions are ignored)."""
+        return [a for a in self.agents if a in self._slot_of]
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -119,19 +155,21 @@ class FVSAParallelEnv(ParallelEnv):
         w = self._w
         slot_of = self._slot_of
         for agent, act in actions.items():
-            s = slot_of.get(agent)
-            if s is None:
-                if agent in self.possible_agents:
-                    continue  # an agent that is done or absent this episode
+            if agent not in self._possible_set:
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
+            s = slot_of.get(agent)
+            if np.ndim(act) > 1 or (np.ndim(act) == 0 and w != 1) or np.size(act) != w:
+                raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
+            if s is None:  # an inactive agent this episode: its action is ignored
+                if not np.all(np.isfinite(np.asarray(act, dtype=np.float64))):
+                    raise ValueError(f"actions[{agent!r}]: must be finite, got {act!r}")
+                continue
             try:
                 full[s * w : (s + 1) * w] = act
             except (ValueError, TypeError):
                 raise ValueError(
                     f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}"
                 ) from None
-            if np.ndim(act) > 1 or (np.ndim(act) == 0 and w != 1):
-                raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
         if not np.isfinite(full).all():
             bad = next(
                 a for a, s in slot_of.items() if not np.isfinite(full[s * w : (s + 1) * w]).all()
@@ -149,9 +187,9 @@ class FVSAParallelEnv(ParallelEnv):
         rewards = dict.fromkeys(live, reward)
         terminations = dict.fromkeys(live, bool(terminated))
         truncations = dict.fromkeys(live, bool(truncated))
-        if (terminated or truncated) and "metrics" not in info:
+        if self._env.info_dicts and (terminated or truncated) and "metrics" not in info:
             info["metrics"] = self._env.metrics()
-        infos = {a: info for a in live}
+        infos = self._infos(info)
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos

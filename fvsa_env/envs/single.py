@@ -56,7 +56,8 @@ class FVSAEnv(gym.Env, EzPickle):
     r = w_p (Φ_prev − Φ) − w_o·#agents inside obstacles − w_a·#pairs closer than the contact
     distance − w_f·RMS formation error − w_e·mean a² + w_s·[success], with Φ the mean distance
     of the agents to their goals. Defaults w = (1, 1, 1, 0.1, 0.01, 10). Each term is in
-    ``info["reward_terms"]``. Obstacle contact counts every agent, interior ones included.
+    ``env.unwrapped.reward_terms()`` (and in ``info["reward_terms"]`` with
+    ``info_dicts=True``). Obstacle contact counts every agent, interior ones included.
 
     ## Starting State
 
@@ -68,9 +69,15 @@ class FVSAEnv(gym.Env, EzPickle):
     Terminated when every agent is within ``goal_tolerance`` of its goal and slower than
     ``speed_tolerance`` (``info["is_success"]`` is True if, in addition, no agent touched an
     obstacle), or on any contact if ``terminate_on_collision``. Truncated by the TimeLimit
-    (600 steps = 30 s at dt = 0.05). ``info["metrics"]`` holds the engine's metrics at
-    termination and from the step that reaches the scenario's duration (30 s for the field
-    presets: the registered TimeLimit); ``env.unwrapped.metrics()`` gives them at any time.
+    (600 steps = 30 s at dt = 0.05). ``env.unwrapped.metrics()`` gives the engine's metrics
+    of the episode so far at any time.
+
+    ## Info
+
+    Flat and numeric, so every toolchain can batch it: ``reset`` gives ``episode_seed``;
+    ``step`` gives ``is_success`` and ``collided`` (bools). With ``info_dicts=True`` a step
+    also gives the nested dicts ``reward_terms`` and, at termination and on the step that
+    reaches the scenario's duration (the registered TimeLimit), ``metrics``.
 
     ## Arguments
 
@@ -89,7 +96,11 @@ class FVSAEnv(gym.Env, EzPickle):
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
+    | info_dicts | False | also put the dicts reward_terms and metrics in info |
     | render_mode | None | "rgb_array" or "human" |
+
+    An unknown keyword raises ``TypeError`` in Python's standard wording ("got an
+    unexpected keyword argument").
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -101,8 +112,10 @@ class FVSAEnv(gym.Env, EzPickle):
                 f"render_mode: must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
             )
         self._kwargs = {**ENV_DEFAULTS, **kwargs}
-        cfg, core_scn = build_config(kwargs)
+        cfg, core_scn = build_config(kwargs, type(self).__name__)
         self._core = _core.CoreEnv(cfg, core_scn)
+        self.info_dicts = bool(self._kwargs["info_dicts"])
+        self._terms = dict.fromkeys(REWARD_TERMS, 0.0)
         self.n_slots = self._core.n_slots
         self.obs_per_slot = self._core.obs_per_slot
         self.action_width = self._core.act_dim // self.n_slots
@@ -157,6 +170,10 @@ class FVSAEnv(gym.Env, EzPickle):
         """The episode's engine metrics so far."""
         return self._core.metrics()
 
+    def reward_terms(self) -> dict[str, float]:
+        """The weighted terms of the last step's reward (zeros right after a reset)."""
+        return dict(self._terms)
+
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         engine_seed(seed, True, self.np_random)  # validate before touching any state
@@ -165,6 +182,7 @@ class FVSAEnv(gym.Env, EzPickle):
         self._started = True
         self._horizon = self._core.horizon
         self._trail.clear()
+        self._terms = dict.fromkeys(REWARD_TERMS, 0.0)
         if self.render_mode is not None:
             self._trail.append(self._core.positions)
             self._renderer = None
@@ -180,13 +198,12 @@ class FVSAEnv(gym.Env, EzPickle):
             else:
                 raise ValueError(f"action: expected shape {self._act_shape}, got {a.shape}")
         obs, reward, terminated, success, collided, terms = self._core.step(a)
-        info: dict[str, Any] = {
-            "reward_terms": dict(zip(REWARD_TERMS, terms, strict=True)),
-            "is_success": success,
-            "collided": collided,
-        }
-        if terminated or self._core.steps >= self._horizon:
-            info["metrics"] = self._core.metrics()
+        self._terms = dict(zip(REWARD_TERMS, terms, strict=True))
+        info: dict[str, Any] = {"is_success": success, "collided": collided}
+        if self.info_dicts:
+            info["reward_terms"] = dict(self._terms)
+            if terminated or self._core.steps >= self._horizon:
+                info["metrics"] = self._core.metrics()
         if self.render_mode is not None:
             self._trail.append(self._core.positions)
             if self.render_mode == "human":

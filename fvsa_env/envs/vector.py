@@ -31,8 +31,10 @@ class FVSAVectorEnv(VectorEnv):
     and ignores that sub-environment's action); truncation after ``max_episode_steps``;
     ``reset(seed=s)`` seeds sub-environment i with s + i, so the batch equals N single
     ``FVSA-v0`` environments reset with those seeds, step for step. Infos are batched with
-    ``_key`` masks: ``is_success``, ``collided``, ``reward_terms`` (a dict of arrays) at every
-    step, and ``metrics`` (a dict of arrays, mask ``_metrics``) where an episode ended.
+    ``_key`` masks: ``is_success`` and ``collided`` at every step; with ``info_dicts=True``
+    also ``reward_terms`` (a dict of arrays) at every step and ``metrics`` (a dict of
+    arrays, mask ``_metrics``) where an episode ended. ``reward_terms()`` gives the last
+    step's terms as a dict of arrays.
 
     Arguments: ``num_envs``, ``threads`` (0 = all cores; results do not depend on it),
     ``max_episode_steps`` (600), ``render_mode`` ("rgb_array": frames of every sub-env), and
@@ -57,7 +59,8 @@ class FVSAVectorEnv(VectorEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be 'rgb_array' or None, got {render_mode!r}")
         self._kwargs = {**ENV_DEFAULTS, **kwargs}
-        self._core = make_batch(num_envs, threads, max_episode_steps, kwargs)
+        self._core = make_batch(num_envs, threads, max_episode_steps, kwargs, type(self).__name__)
+        self.info_dicts = bool(self._kwargs["info_dicts"])
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         bound = float(_core.OBS_BOUND)
@@ -80,6 +83,7 @@ class FVSAVectorEnv(VectorEnv):
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True
         self._renderers = None
+        self._terms = None
         return obs, {}
 
     def step(self, actions):
@@ -95,9 +99,12 @@ class FVSAVectorEnv(VectorEnv):
             "_is_success": live,
             "collided": out["collided"],
             "_collided": live,
-            "reward_terms": {k: terms[:, j] for j, k in enumerate(REWARD_TERMS)},
-            "_reward_terms": live,
         }
+        self._terms = terms
+        if not self.info_dicts:
+            return out["obs"], out["reward"], out["terminated"], out["truncated"], infos
+        infos["reward_terms"] = {k: terms[:, j] for j, k in enumerate(REWARD_TERMS)}
+        infos["_reward_terms"] = live
         ended = out["ended"]
         if ended.any():
             m = out["metrics"]
@@ -106,6 +113,13 @@ class FVSAVectorEnv(VectorEnv):
         return out["obs"], out["reward"], out["terminated"], out["truncated"], infos
 
     # -- extras --------------------------------------------------------------------------
+    def reward_terms(self) -> dict[str, np.ndarray]:
+        """The weighted reward terms of the last step, one array (num_envs,) per term."""
+        t = getattr(self, "_terms", None)
+        if t is None:
+            return {k: np.zeros(self.num_envs) for k in REWARD_TERMS}
+        return {k: t[:, j].copy() for j, k in enumerate(REWARD_TERMS)}
+
     def scenario(self, i: int) -> Scenario:
         """The current scenario of sub-environment i."""
         return Scenario(self._core.scenario(i))
