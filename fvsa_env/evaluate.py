@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from . import stats
-from ._io import atomic_write, read_text, save_figure, write_text
+from ._io import atomic_write, save_figure, write_text
 from .gains import TUNED_GAINS as TUNED_GAINS
 from .gains import gains_source, is_tuned, tuned_gains
 from .report import format_table, format_value, json_safe

@@ -44,7 +44,7 @@ def test_single_env_infos_are_flat_and_the_dicts_are_opt_in():
     rich = gym.make("FVSA-v0", field="sparse", max_episode_steps=30, info_dicts=True)
     rich.reset(seed=3)
     a = np.full(env.action_space.shape, 0.3, np.float32)
-    for t in range(30):
+    for _ in range(30):
         *_, info = env.step(a)
         *_, rinfo = rich.step(a)
         _flat(info)
