@@ -120,7 +120,7 @@ class CoreBatch:
         cfg: Any,
         num_envs: int,
         scenario: CoreScenario | None = None,
-        threads: int = 0,
+        threads: int | None = None,
         max_episode_steps: int | None = None,
     ) -> CoreBatch: ...
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...

@@ -33,7 +33,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, check_count, make_batch
+from .envs.common import ENV_DEFAULTS, check_count, check_seed, make_batch
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -72,7 +72,7 @@ class FVSAVecEnv(VecEnv):
             rows = self.n_envs
         super().__init__(rows, obs_space, act_space)
         self._actions: np.ndarray | None = None
-        self._next_seed = seed
+        self._next_seed = check_seed(seed)
         self.max_episode_steps = max_episode_steps
 
     # -- layout --------------------------------------------------------------------------
@@ -86,7 +86,7 @@ class FVSAVecEnv(VecEnv):
 
     # -- VecEnv API ----------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        self._next_seed = seed
+        self._next_seed = check_seed(seed)
         return [None if seed is None else seed + i for i in range(self.n_envs)]
 
     def reset(self):

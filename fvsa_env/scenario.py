@@ -81,9 +81,11 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
             out[k] = leaf(v)
             continue
         if len(stack) >= MAX_DEPTH:
+            place = where(path + [k])
+            if len(place) > 100:
+                place = place[:48] + "..." + place[-48:]
             raise ValueError(
-                f"{where(path + [k])}: nested deeper than {MAX_DEPTH} levels "
-                "(or a container that holds itself)"
+                f"{place}: nested deeper than {MAX_DEPTH} levels (or a container that holds itself)"
             )
         out[k] = c[0]
         stack.append((c[0], c[1][::-1], path + [k]))

@@ -65,6 +65,7 @@ impl Batch {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
+        crate::limits::check_batch(&cfg, num_envs)?;
         let cfg = Arc::new(cfg);
         let envs = (0..num_envs)
             .map(|_| Env::new(cfg.clone()))

@@ -197,6 +197,52 @@ impl EnvConfig {
         pos("dt", self.dt)?;
         pos("goal_tolerance", self.goal_tolerance)?;
         pos("speed_tolerance", self.speed_tolerance)?;
+        use crate::limits::{self, within};
+        within("dt", self.dt, 0.0, limits::MAX_DT, "s")?;
+        within(
+            "goal_tolerance",
+            self.goal_tolerance,
+            0.0,
+            limits::MAX_LENGTH,
+            "m",
+        )?;
+        within(
+            "speed_tolerance",
+            self.speed_tolerance,
+            0.0,
+            limits::MAX_SPEED,
+            "m/s",
+        )?;
+        limits::within_incl(
+            "residual_scale",
+            self.residual_scale,
+            0.0,
+            limits::MAX_RESIDUAL_SCALE,
+            "",
+        )?;
+        let w = &self.weights;
+        for (k, v) in [
+            ("reward_weights.progress", w.progress),
+            ("reward_weights.obstacle", w.obstacle),
+            ("reward_weights.agent", w.agent),
+            ("reward_weights.formation", w.formation),
+            ("reward_weights.effort", w.effort),
+            ("reward_weights.success", w.success),
+        ] {
+            within(
+                k,
+                v,
+                -limits::MAX_REWARD_WEIGHT,
+                limits::MAX_REWARD_WEIGHT,
+                "",
+            )?;
+        }
+        if self.slots > limits::MAX_AGENTS {
+            return Err(Error::value(
+                "slots",
+                format!("must be at most {}, got {}", limits::MAX_AGENTS, self.slots),
+            ));
+        }
         if !(self.residual_scale.is_finite() && self.residual_scale >= 0.0) {
             return Err(Error::value(
                 "residual_scale",

@@ -2,7 +2,8 @@
 //!
 //! Every fallible entry point returns [`Result`]. The Python layer maps each variant to
 //! exactly one Python exception class in one place (`src/python/errors.rs`):
-//! [`Error::Type`] → `TypeError`, every other variant → `ValueError`.
+//! [`Error::Type`] → `TypeError`, [`Error::Memory`] → `MemoryError`, every other variant →
+//! `ValueError`.
 
 use std::fmt;
 
@@ -39,6 +40,13 @@ pub enum Error {
     MissingKey {
         /// Dotted key.
         key: String,
+    },
+    /// A request needs more memory than the system can give (checked before allocating).
+    Memory {
+        /// What needs it, e.g. `simulate` or `num_envs`.
+        what: String,
+        /// How much, and how much is available.
+        message: String,
     },
     /// A scenario text could not be parsed (TOML or JSON syntax).
     Parse {
@@ -83,6 +91,7 @@ impl fmt::Display for Error {
             }
             Error::MissingKey { key } => write!(f, "{key}: required key is missing"),
             Error::Parse { format, message } => write!(f, "cannot parse {format}: {message}"),
+            Error::Memory { what, message } => write!(f, "{what}: {message}"),
         }
     }
 }

@@ -27,17 +27,36 @@
 //! | `dense` | 8 | 0.4–1.2 m | 4 m | 1.5 m | 0 m | 15–25 m | 30 s |
 //! | `gap` | 2 | 1–2 m | (placed) | 1.5 m | — | 15–25 m | 30 s |
 //!
+//! Bounds: `n_obstacles` ≤ 1000 (and agents × obstacles ≤ 1e6); radius, lateral, margin,
+//! min_gap and distance ≤ 1e6 m; |heading| ≤ 1e3 rad; gap_factor in [0, 1e3]; duration
+//! ≤ 1e6 s; formation `size` ≤ 1e3 m, the formation within 1e5 m of its origin; the
+//! `random` formation ≤ 2000 agents, the others ≤ 100 000.
+//!
 //! `gap` puts two obstacles at mid-path, one each side of the path, their boundaries a gap
 //! of U[0.9, 1.3] × the formation's width (perpendicular to the path) apart (the paper's Fig. 5).
 
 use crate::error::{Error, Result};
 use crate::formation;
+use crate::limits;
 use crate::scenario::{CoLeaders, Controller, Obstacle, PerAgent, PerLink, Scenario, Sim, Start};
 use crate::value::Value;
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use std::f64::consts::PI;
+
+/// Largest |heading| of a field's heading range (rad).
+pub const MAX_HEADING: f64 = 1e3;
+/// Largest gap factor of the `gap` field.
+pub const MAX_GAP_FACTOR: f64 = 1e3;
+/// Largest obstacle count of a random field (each is placed by up to 200 tries).
+pub const MAX_FIELD_OBSTACLES: usize = 1000;
+/// Largest formation spacing `size` (m).
+pub const MAX_FORMATION_SIZE: f64 = 1e3;
+/// Largest |coordinate| of a preset formation before it is placed (m).
+pub const MAX_FORMATION_EXTENT: f64 = 1e5;
+/// Largest agent count of the `random` formation (placement by rejection is O(n²)).
+pub const MAX_RANDOM_AGENTS: usize = 2000;
 
 /// The named portable RNG of the project.
 pub type FieldRng = Pcg64;
@@ -191,26 +210,32 @@ impl FieldSpec {
                             o => Err(Error::ty(&key, "a range [low, high]", o.brief())),
                         }
                     };
-                    let nonneg = |z: f64| -> Result<f64> {
-                        if z < 0.0 {
-                            Err(Error::value(&key, format!("must be >= 0, got {z}")))
-                        } else {
-                            Ok(z)
-                        }
+                    let nonneg =
+                        |z: f64| limits::within_incl(&key, z, 0.0, limits::MAX_LENGTH, "m");
+                    // every bound keeps the draws finite: a range of width > f64::MAX panics
+                    let bounded = |r: [f64; 2], lo: f64, hi: f64, unit: &str| -> Result<[f64; 2]> {
+                        limits::within_incl(&format!("{key}[0]"), r[0], lo, hi, unit)?;
+                        limits::within_incl(&format!("{key}[1]"), r[1], lo, hi, unit)?;
+                        Ok(r)
                     };
                     match k.as_str() {
                         "preset" => {}
                         "n_obstacles" => match x {
-                            Value::Int(i) if *i >= 0 && *i <= 10_000 => f.n_obstacles = *i as usize,
+                            Value::Int(i) if *i >= 0 && *i <= MAX_FIELD_OBSTACLES as i64 => {
+                                f.n_obstacles = *i as usize
+                            }
                             o => {
                                 return Err(Error::value(
                                     &key,
-                                    format!("must be an integer in 0..=10000, got {}", o.brief()),
+                                    format!(
+                                        "must be an integer in 0..={MAX_FIELD_OBSTACLES}, got {}",
+                                        o.brief()
+                                    ),
                                 ));
                             }
                         },
                         "radius" => {
-                            f.radius = range(x)?;
+                            f.radius = bounded(range(x)?, 0.0, limits::MAX_LENGTH, "m")?;
                             if f.radius[0] <= 0.0 {
                                 return Err(Error::value(
                                     &key,
@@ -222,7 +247,7 @@ impl FieldSpec {
                         "margin" => f.margin = nonneg(num(x)?)?,
                         "min_gap" => f.min_gap = nonneg(num(x)?)?,
                         "distance" => {
-                            f.distance = range(x)?;
+                            f.distance = bounded(range(x)?, 0.0, limits::MAX_LENGTH, "m")?;
                             if f.distance[0] <= 0.0 {
                                 return Err(Error::value(
                                     &key,
@@ -230,7 +255,9 @@ impl FieldSpec {
                                 ));
                             }
                         }
-                        "heading" => f.heading = range(x)?,
+                        "heading" => {
+                            f.heading = bounded(range(x)?, -MAX_HEADING, MAX_HEADING, "rad")?
+                        }
                         "duration" => {
                             f.duration = num(x)?;
                             if f.duration <= 0.0 {
@@ -239,8 +266,9 @@ impl FieldSpec {
                                     format!("must be > 0, got {}", x.brief()),
                                 ));
                             }
+                            limits::within(&key, f.duration, 0.0, limits::MAX_DURATION, "s")?;
                         }
-                        "gap_factor" => f.gap_factor = range(x)?,
+                        "gap_factor" => f.gap_factor = bounded(range(x)?, 0.0, MAX_GAP_FACTOR, "")?,
                         _ => {
                             return Err(Error::UnknownKey {
                                 key,
@@ -282,7 +310,13 @@ impl FormationSpec {
                             for a in 0..2 {
                                 q[a] = match &p[a] {
                                     Value::Int(z) => *z as f64,
-                                    Value::Float(z) => *z,
+                                    Value::Float(z) if z.is_finite() => *z,
+                                    Value::Float(z) => {
+                                        return Err(Error::value(
+                                            format!("formation[{i}][{a}]"),
+                                            format!("must be finite, got {z}"),
+                                        ));
+                                    }
                                     o => {
                                         return Err(Error::ty(
                                             format!("formation[{i}][{a}]"),
@@ -371,13 +405,13 @@ impl FormationSpec {
 
     /// The desired shape; `rng` is used by `random` only.
     pub fn shape(&self, rng: &mut FieldRng) -> Result<Vec<[f64; 2]>> {
-        let s = self.size;
+        let s = limits::within("formation_size", self.size, 0.0, MAX_FORMATION_SIZE, "m")?;
         let n = self.n;
         let check_n = |n: usize| -> Result<usize> {
-            if !(2..=100_000).contains(&n) {
+            if !(2..=limits::MAX_AGENTS).contains(&n) {
                 return Err(Error::value(
                     "n_agents",
-                    format!("must be in 2..=100000, got {n}"),
+                    format!("must be in 2..={}, got {n}", limits::MAX_AGENTS),
                 ));
             }
             Ok(n)
@@ -455,6 +489,15 @@ impl FormationSpec {
             }
             "random" => {
                 let n = check_n(n.unwrap_or(6))?;
+                if n > MAX_RANDOM_AGENTS {
+                    // placement by rejection is quadratic in n
+                    return Err(Error::value(
+                        "n_agents",
+                        format!(
+                            "the random preset places at most {MAX_RANDOM_AGENTS} agents, got {n}"
+                        ),
+                    ));
+                }
                 let radius = s * (n as f64).sqrt() * 0.75;
                 let min_d = 0.6 * s;
                 let mut v: Vec<[f64; 2]> = Vec::with_capacity(n);
@@ -515,6 +558,29 @@ pub fn generate(
     let mut rng = rng(seed);
     let shape = formation.shape(&mut rng)?;
     let n = shape.len();
+    let extent = shape
+        .iter()
+        .flat_map(|p| p.iter())
+        .fold(0.0f64, |a, &x| a.max(x.abs()));
+    if extent > MAX_FORMATION_EXTENT {
+        return Err(Error::value(
+            "formation_size",
+            format!(
+                "the {} formation of {n} agents at size {} m reaches {extent:e} m from its origin, more than {MAX_FORMATION_EXTENT:e} m",
+                formation.preset, formation.size
+            ),
+        ));
+    }
+    if n.saturating_mul(field.n_obstacles) > limits::MAX_AGENT_OBSTACLE_PAIRS {
+        return Err(Error::value(
+            "field.n_obstacles",
+            format!(
+                "{} obstacles with {n} agents: more than {} agent-obstacle pairs",
+                field.n_obstacles,
+                limits::MAX_AGENT_OBSTACLE_PAIRS
+            ),
+        ));
+    }
     let mean = {
         let (sx, sy) = shape
             .iter()

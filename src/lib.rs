@@ -20,6 +20,7 @@ pub mod env;
 pub mod error;
 pub mod field;
 pub mod formation;
+pub mod limits;
 pub mod metrics;
 pub mod scenario;
 pub mod sim;

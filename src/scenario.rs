@@ -23,6 +23,7 @@
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 use crate::error::{Error, Result};
+use crate::limits;
 use crate::value::Value;
 
 /// A number per agent, or one for all.
@@ -186,6 +187,35 @@ impl Controller {
                 )
             })?;
         }
+        let key = |name: &str| {
+            if ck.is_empty() {
+                name.to_string()
+            } else {
+                format!("{ck}.{name}")
+            }
+        };
+        limits::within(
+            &key("alpha"),
+            controller.alpha,
+            0.0,
+            limits::MAX_GAIN,
+            "1/s",
+        )?;
+        limits::within(&key("b"), controller.b, 0.0, limits::MAX_GAIN, "1/s")?;
+        limits::within_incl(
+            &key("nu_gain"),
+            controller.nu_gain,
+            0.0,
+            limits::MAX_GAIN,
+            "",
+        )?;
+        limits::within(
+            &key("nu_d_min"),
+            controller.nu_d_min,
+            0.0,
+            limits::MAX_LENGTH,
+            "m",
+        )?;
         Ok(controller)
     }
 }
@@ -411,6 +441,77 @@ fn per_link(v: &Value, key: &str, n: usize) -> Result<PerLink> {
     }
 }
 
+/// Every coordinate within ±[`limits::MAX_COORD`].
+fn check_coords(points: &[[f64; 2]], key: &str) -> Result<()> {
+    for (i, p) in points.iter().enumerate() {
+        for a in 0..2 {
+            if p[a].is_nan() || p[a].abs() > limits::MAX_COORD {
+                let k = if points.len() == 1 && !key.ends_with(']') && !key.contains("shape") {
+                    format!("{key}[{a}]")
+                } else {
+                    format!("{key}[{i}][{a}]")
+                };
+                return Err(Error::value(
+                    k,
+                    format!(
+                        "must be within [-{m}, {m}] m, got {x}",
+                        m = limits::num(limits::MAX_COORD),
+                        x = limits::num(p[a])
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Desired points pairwise at least [`limits::MIN_SEPARATION`] apart (−0.0 equals 0.0).
+/// Expected O(n): each point is hashed to a grid cell of that size, and only the 3 × 3
+/// cells around it can hold a point that close. The pair reported is the one with the
+/// smallest later index, and for it the smallest earlier index.
+fn check_distinct(shape: &[[f64; 2]], key: &str) -> Result<()> {
+    use std::collections::HashMap;
+    let h = limits::MIN_SEPARATION;
+    // coordinates are within ±1e6 m (checked first), so a cell index fits an i64
+    let cell = |p: &[f64; 2]| ((p[0] / h).floor() as i64, (p[1] / h).floor() as i64);
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(shape.len());
+    for (i, p) in shape.iter().enumerate() {
+        let (cx, cy) = cell(p);
+        let mut close: Option<usize> = None;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(js) = grid.get(&(cx + dx, cy + dy)) {
+                    for &j in js {
+                        let q = &shape[j];
+                        let d = crate::control::norm(p[0] - q[0], p[1] - q[1]);
+                        if d < h && close.is_none_or(|c| j < c) {
+                            close = Some(j);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(j) = close {
+            let q = shape[j];
+            let msg = if p[0] == q[0] && p[1] == q[1] {
+                format!(
+                    "agents {j} and {i} share the desired point [{}, {}]; desired points must be distinct",
+                    p[0] + 0.0,
+                    p[1] + 0.0
+                )
+            } else {
+                format!(
+                    "agents {j} and {i} have desired points [{}, {}] and [{}, {}] closer than {h:e} m; desired points must be distinct",
+                    q[0], q[1], p[0], p[1]
+                )
+            };
+            return Err(Error::value(key, msg));
+        }
+        grid.entry((cx, cy)).or_default().push(i);
+    }
+    Ok(())
+}
+
 fn point_value(p: [f64; 2]) -> Value {
     Value::List(vec![Value::Float(p[0]), Value::Float(p[1])])
 }
@@ -504,7 +605,20 @@ impl Scenario {
             ],
         )?;
         let name = match sub(v, "", "name") {
-            Some((x, k)) => string(x, &k)?.to_string(),
+            Some((x, k)) => {
+                let s = string(x, &k)?;
+                if s.chars().count() > limits::MAX_NAME_CHARS {
+                    return Err(Error::value(
+                        k,
+                        format!(
+                            "has {} characters, more than the limit of {}",
+                            s.chars().count(),
+                            limits::MAX_NAME_CHARS
+                        ),
+                    ));
+                }
+                s.to_string()
+            }
             None => String::new(),
         };
 
@@ -528,25 +642,17 @@ impl Scenario {
                 format!("needs at least 2 agents, got {n}"),
             ));
         }
-        let scale = shape
-            .iter()
-            .flat_map(|p| p.iter())
-            .fold(1.0f64, |a, &x| a.max(x.abs()));
-        for i in 0..n {
-            for j in 0..i {
-                let dx = shape[i][0] - shape[j][0];
-                let dy = shape[i][1] - shape[j][1];
-                if crate::control::norm(dx, dy) <= 1e-12 * scale {
-                    return Err(Error::value(
-                        &sk,
-                        format!(
-                            "agents {j} and {i} share the desired point [{}, {}]; desired points must be distinct",
-                            shape[i][0], shape[i][1]
-                        ),
-                    ));
-                }
-            }
+        if n > limits::MAX_AGENTS {
+            return Err(Error::value(
+                &sk,
+                format!(
+                    "has {n} agents, more than the limit of {}",
+                    limits::MAX_AGENTS
+                ),
+            ));
         }
+        check_coords(&shape, &sk)?;
+        check_distinct(&shape, &sk)?;
         let mass = match sub(f, &fk, "mass") {
             None => PerAgent::Scalar(1.0),
             Some((m @ Value::List(_), k)) => {
@@ -725,8 +831,93 @@ impl Scenario {
             obstacles,
             sim,
         };
+        scn.check_bounds()?;
         scn.check_obstacle_overlap()?;
         Ok(scn)
+    }
+
+    /// The stated bounds of [`crate::limits`], each error naming the key that holds the value.
+    fn check_bounds(&self) -> Result<()> {
+        use limits::within;
+        let n = self.n();
+        match &self.mass {
+            PerAgent::Scalar(m) => {
+                within(
+                    "formation.mass",
+                    *m,
+                    limits::MIN_MASS,
+                    limits::MAX_MASS,
+                    "kg",
+                )?;
+            }
+            PerAgent::List(l) => {
+                for (i, m) in l.iter().enumerate() {
+                    let k = format!("formation.mass[{i}]");
+                    within(&k, *m, limits::MIN_MASS, limits::MAX_MASS, "kg")?;
+                }
+            }
+        }
+        for (name, link) in [("stiffness", &self.stiffness), ("damping", &self.damping)] {
+            match link {
+                PerLink::Scalar(x) => {
+                    within(&format!("formation.{name}"), *x, 0.0, limits::MAX_LINK, "")?;
+                }
+                PerLink::PerAxis { x, y } => {
+                    for (axis, l) in [("x", x), ("y", y)] {
+                        for (i, z) in l.iter().enumerate() {
+                            let k = format!("formation.{name}.{axis}[{i}]");
+                            within(&k, *z, 0.0, limits::MAX_LINK, "")?;
+                        }
+                    }
+                }
+            }
+        }
+        match &self.start {
+            Start::Center(c) => check_coords(&[*c], "start.center")?,
+            Start::Positions(p) => check_coords(p, "start.positions")?,
+        }
+        if let Some(v) = &self.velocities {
+            for (i, q) in v.iter().enumerate() {
+                for a in 0..2 {
+                    let k = format!("start.velocities[{i}][{a}]");
+                    limits::within_incl(&k, q[a], -limits::MAX_SPEED, limits::MAX_SPEED, "m/s")?;
+                }
+            }
+        }
+        check_coords(&[self.goal], "goal.center")?;
+        let k = self.obstacles.len();
+        if k > limits::MAX_OBSTACLES || n.saturating_mul(k) > limits::MAX_AGENT_OBSTACLE_PAIRS {
+            return Err(Error::value(
+                "obstacles",
+                format!(
+                    "{k} obstacles with {n} agents: at most {} obstacles and {} agent-obstacle pairs",
+                    limits::MAX_OBSTACLES,
+                    limits::MAX_AGENT_OBSTACLE_PAIRS
+                ),
+            ));
+        }
+        for (j, o) in self.obstacles.iter().enumerate() {
+            check_coords(&[o.center], &format!("obstacles[{j}].center"))?;
+            within(
+                &format!("obstacles[{j}].radius"),
+                o.radius,
+                0.0,
+                limits::MAX_LENGTH,
+                "m",
+            )?;
+        }
+        let sim = &self.sim;
+        within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
+        within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
+        limits::check_steps("sim.dt", sim.duration, sim.dt)?;
+        limits::within_incl(
+            "sim.contact_distance",
+            sim.contact_distance,
+            0.0,
+            limits::MAX_LENGTH,
+            "m",
+        )?;
+        Ok(())
     }
 
     fn check_obstacle_overlap(&self) -> Result<()> {

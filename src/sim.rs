@@ -65,6 +65,26 @@ pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Resul
             ),
         ));
     }
+    // bounds and memory before anything is allocated (an abort is never an answer)
+    let key = |k: &'static str, given: bool| if given { k } else { "sim.dt" };
+    crate::limits::within(
+        "duration",
+        scn.sim.duration,
+        0.0,
+        crate::limits::MAX_DURATION,
+        "s",
+    )?;
+    crate::limits::within(
+        key("dt", dt.is_some()),
+        scn.sim.dt,
+        0.0,
+        crate::limits::MAX_DT,
+        "s",
+    )?;
+    let steps = crate::limits::check_steps(key("dt", dt.is_some()), scn.sim.duration, scn.sim.dt)?;
+    // t, and positions, velocities and controls: 6 floats per agent and sample
+    let bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 1.0) * 8.0;
+    crate::limits::check_memory("simulate", bytes)?;
     let model = Model::new(&scn);
     let mut state = Model::initial_state(&scn);
     let mut integ = Integrator::new(model.n);

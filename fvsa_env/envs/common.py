@@ -116,8 +116,8 @@ def make_batch(
         cfg,
         check_count("num_envs", num_envs),
         core_scn,
-        int(threads),
-        None if max_episode_steps is None else int(max_episode_steps),
+        threads,
+        max_episode_steps,
     )
 
 
@@ -150,18 +150,21 @@ def check_count(name: str, value: Any) -> int:
     return int(value)
 
 
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as an int in [0, 2**64) or None; a ValueError naming ``seed`` otherwise."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
+    return int(seed)
+
+
 def engine_seed(seed: Any, started: bool, np_random: np.random.Generator) -> int | None:
     """The seed to hand the engine's ``reset``: the user's seed (checked), a draw from the
     env's seeded ``np_random`` on the very first reset without one, else None (the engine's
     episode-seed stream continues)."""
     if seed is not None:
-        if (
-            isinstance(seed, bool)
-            or not isinstance(seed, (int, np.integer))
-            or not 0 <= seed < 2**64
-        ):
-            raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
-        return int(seed)
+        return check_seed(seed)
     if not started:
         return int(np_random.integers(0, 2**62))
     return None

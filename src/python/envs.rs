@@ -18,6 +18,18 @@ fn config(cfg: &Bound<'_, PyAny>, scenario: Option<&PyScenario>) -> PyResult<Env
     EnvConfig::from_value(&v, scenario.map(|s| s.inner.clone())).py()
 }
 
+/// Largest thread count of a batch.
+const MAX_THREADS: i128 = 1024;
+
+fn seed_arg(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    match seed {
+        Some(s) if !s.is_none() => Ok(Some(
+            convert::int_arg(s, "seed", 0, u64::MAX as i128)? as u64
+        )),
+        _ => Ok(None),
+    }
+}
+
 fn metrics_py<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
     super::metrics_dict(py, m)
 }
@@ -50,8 +62,9 @@ impl PyEnv {
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        seed: Option<u64>,
+        seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let seed = seed_arg(seed)?;
         self.env.reset(seed).py()?;
         let mut o = vec![0.0f32; self.env.config().obs_dim()];
         self.env.observe(&mut o);
@@ -192,14 +205,29 @@ pub struct PyBatch {
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (cfg, num_envs, scenario=None, threads=0, max_episode_steps=None))]
+    #[pyo3(signature = (cfg, num_envs, scenario=None, threads=None, max_episode_steps=None))]
     fn new(
         cfg: &Bound<'_, PyAny>,
-        num_envs: usize,
+        num_envs: &Bound<'_, PyAny>,
         scenario: Option<PyRef<'_, PyScenario>>,
-        threads: usize,
-        max_episode_steps: Option<usize>,
+        threads: Option<&Bound<'_, PyAny>>,
+        max_episode_steps: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let num_envs =
+            convert::int_arg(num_envs, "num_envs", 1, crate::limits::MAX_ENVS as i128)? as usize;
+        let threads = match threads {
+            Some(t) if !t.is_none() => convert::int_arg(t, "threads", 0, MAX_THREADS)? as usize,
+            _ => 0,
+        };
+        let max_episode_steps = match max_episode_steps {
+            Some(m) if !m.is_none() => {
+                Some(
+                    convert::int_arg(m, "max_episode_steps", 1, crate::limits::MAX_STEPS as i128)?
+                        as usize,
+                )
+            }
+            _ => None,
+        };
         let cfg = config(cfg, scenario.as_deref())?;
         Ok(PyBatch {
             batch: Batch::new(cfg, num_envs, threads, max_episode_steps).py()?,
@@ -211,8 +239,9 @@ impl PyBatch {
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        seed: Option<u64>,
+        seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let seed = seed_arg(seed)?;
         let n = self.batch.len();
         let od = self.batch.config().obs_dim();
         let b = &mut self.batch;

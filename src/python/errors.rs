@@ -3,13 +3,14 @@
 
 use crate::error::Error;
 use pyo3::PyErr;
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
 
 /// Convert a core error into the Python exception that names the key and the value.
 pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
         Error::Type { .. } => PyTypeError::new_err(msg),
+        Error::Memory { .. } => PyMemoryError::new_err(msg),
         Error::Value { .. }
         | Error::UnknownKey { .. }
         | Error::MissingKey { .. }

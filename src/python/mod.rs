@@ -169,12 +169,19 @@ fn simulate<'py>(
 #[pyfunction]
 #[pyo3(signature = (seed, formation, field, n_agents=None, controller=None))]
 fn random_scenario(
-    seed: u64,
+    seed: &Bound<'_, PyAny>,
     formation: &Bound<'_, PyAny>,
     field: &Bound<'_, PyAny>,
-    n_agents: Option<usize>,
+    n_agents: Option<&Bound<'_, PyAny>>,
     controller: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyScenario> {
+    let seed = convert::int_arg(seed, "seed", 0, u64::MAX as i128)? as u64;
+    let n_agents = match n_agents {
+        Some(n) if !n.is_none() => {
+            Some(convert::int_arg(n, "n_agents", 2, crate::limits::MAX_AGENTS as i128)? as usize)
+        }
+        _ => None,
+    };
     let f = convert::to_value(formation, "formation").py()?;
     let fs = crate::field::FormationSpec::from_value(&f, n_agents).py()?;
     let fl = convert::to_value(field, "field").py()?;
