@@ -329,7 +329,21 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: What ``evaluate`` imports beyond numpy (all in the ``rl`` extra).
+EVALUATE_NEEDS = ("gymnasium", "scipy", "stable_baselines3")
+
+
+def _require(modules: Sequence[str], extra: str, command: str) -> None:
+    """A CLIError naming the missing modules and the extra that brings them."""
+    import importlib.util
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise CLIError(f"{command} needs {', '.join(missing)}: pip install 'fvsa-env[{extra}]'")
+
+
 def _evaluate_run(args: argparse.Namespace) -> int:
+    _require(EVALUATE_NEEDS, "rl", "evaluate")
     from . import evaluate as ev
     from ._io import check_output, printable
 

@@ -28,7 +28,14 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy import stats as _sps
+
+
+def _scipy_stats():
+    # imported on use, so that `fvsa-env simulate` and `--help` need numpy only
+    from scipy import stats
+
+    return stats
+
 
 __all__ = [
     "wilson_interval",
@@ -48,7 +55,7 @@ def _z(confidence: float) -> float:
     """Two-sided standard-normal quantile z = Phi^-1(1 - (1 - confidence) / 2)."""
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    return float(_sps.norm.ppf(0.5 + confidence / 2.0))
+    return float(_scipy_stats().norm.ppf(0.5 + confidence / 2.0))
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -121,8 +128,8 @@ def mcnemar_test(a: Any, b: Any) -> dict[str, float | int]:
         p = 1.0
         mid_p = 1.0
     else:
-        cdf = float(_sps.binom.cdf(m, nd, 0.5))
-        pmf = float(_sps.binom.pmf(m, nd, 0.5))
+        cdf = float(_scipy_stats().binom.cdf(m, nd, 0.5))
+        pmf = float(_scipy_stats().binom.pmf(m, nd, 0.5))
         p = min(1.0, 2.0 * cdf)
         mid_p = min(1.0, 2.0 * (cdf - 0.5 * pmf))
     return {
