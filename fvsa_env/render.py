@@ -27,6 +27,7 @@ interior agents, co-leaders.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -644,6 +645,7 @@ class HumanWindow:
         self._fig: Any = None
         self._im: Any = None
         self._closed_by_user = False
+        self._headless = False
 
     @property
     def is_open(self) -> bool:
@@ -651,9 +653,31 @@ class HumanWindow:
             return not self._closed_by_user
         return bool(self._plt.fignum_exists(self._fig.number))
 
+    #: matplotlib backends that draw into files or memory, never onto a screen
+    NON_INTERACTIVE = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
+
+    @property
+    def headless(self) -> bool:
+        """True once :meth:`show` found no display (a non-interactive backend)."""
+        return self._headless
+
     def _open(self, frame: np.ndarray) -> None:
         import matplotlib.pyplot as plt
 
+        backend = str(plt.get_backend()).lower()
+        if backend in self.NON_INTERACTIVE or backend.startswith("module://matplotlib_inline"):
+            import warnings
+
+            self._headless = True
+            warnings.warn(
+                f"render_mode='human': no display to show frames on (matplotlib backend "
+                f"{backend!r} is non-interactive; DISPLAY={os.environ.get('DISPLAY')!r}), so "
+                "nothing is shown and render() does not wait. Run with a display, or use "
+                "render_mode='rgb_array' to get the frames.",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+            return
         self._plt = plt
         plt.ion()
         h, w = frame.shape[:2]
@@ -666,10 +690,12 @@ class HumanWindow:
 
     def show(self, frame: np.ndarray) -> None:
         """Display ``frame`` (``(H, W, 3)`` uint8) and wait ``1 / fps`` seconds."""
-        if self._closed_by_user:
+        if self._closed_by_user or self._headless:
             return
         if self._fig is None:
             self._open(frame)
+            if self._headless:
+                return
         elif not self._plt.fignum_exists(self._fig.number):
             self._closed_by_user = True
             self._fig = self._im = None
