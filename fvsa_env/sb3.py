@@ -33,7 +33,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, check_count, check_seed, make_batch
+from .envs.common import ENV_DEFAULTS, as_action, check_count, check_seed, make_batch
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -99,23 +99,20 @@ class FVSAVecEnv(VecEnv):
         return self._rows(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float32)
+        self._actions = np.asarray(actions)
 
     def step_wait(self):
         a = self._actions
         if a is None:
             raise RuntimeError("step_wait() without step_async()")
         if self.shared:
-            if a.shape not in ((self.num_envs, self.width), (self.num_envs,)):
-                raise ValueError(
-                    f"actions: expected shape ({self.num_envs}, {self.width}), got {a.shape}"
-                )
+            if self.width == 1 and a.shape == (self.num_envs,):
+                a = a.reshape(self.num_envs, 1)
+            a = as_action(a, (self.num_envs, self.width), "actions")
             a = a.reshape(self.n_envs, self.slots * self.width)
-        elif a.shape != (self.n_envs, self._core.act_dim):
-            raise ValueError(
-                f"actions: expected shape ({self.n_envs}, {self._core.act_dim}), got {a.shape}"
-            )
-        out = self._core.step(np.ascontiguousarray(a))
+        else:
+            a = as_action(a, (self.n_envs, self._core.act_dim), "actions")
+        out = self._core.step(a)
         ended = out["ended"]
         obs = out["obs"]
         terminal = obs

@@ -83,6 +83,48 @@ impl Batch {
         })
     }
 
+    /// A batch of existing environments (all built from `cfg`), e.g. copies of another
+    /// batch's; `needs_reset[i]`: sub-environment i's episode ended at the last step.
+    pub fn from_envs(
+        cfg: Arc<EnvConfig>,
+        envs: Vec<Env>,
+        needs_reset: Vec<bool>,
+        threads: usize,
+        max_steps: Option<usize>,
+    ) -> Result<Self> {
+        if envs.is_empty() || needs_reset.len() != envs.len() {
+            return Err(Error::value(
+                "envs",
+                format!(
+                    "need >= 1 environments and one flag each, got {} and {}",
+                    envs.len(),
+                    needs_reset.len()
+                ),
+            ));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::value("threads", e.to_string()))?;
+        Ok(Batch {
+            envs,
+            needs_reset,
+            max_steps,
+            pool,
+            cfg,
+        })
+    }
+
+    /// Whether sub-environment i resets at the next step (its episode has ended).
+    pub fn needs_reset(&self, i: usize) -> bool {
+        self.needs_reset[i]
+    }
+
+    /// The time limit in steps.
+    pub fn max_steps(&self) -> Option<usize> {
+        self.max_steps
+    }
+
     /// Number of sub-environments.
     pub fn len(&self) -> usize {
         self.envs.len()

@@ -410,6 +410,22 @@ impl Env {
         self.start_episode()
     }
 
+    /// Go to the episode that `reset(base)` (None: a new environment) followed by `draws`
+    /// calls of `reset(None)` reaches, without drawing the fields in between: the state a
+    /// copy of the environment needs before it replays the episode's actions.
+    pub fn reset_after(&mut self, base: Option<u64>, draws: u64) -> Result<()> {
+        match (base, draws) {
+            (Some(s), 0) => return self.reset(Some(s)),
+            (None, 0) => return Ok(()),
+            (Some(s), _) => self.seeds = field::rng(s ^ STREAM_SALT),
+            (None, _) => self.seeds = field::rng(0),
+        }
+        for _ in 1..draws {
+            self.seeds.next_u64();
+        }
+        self.reset(None)
+    }
+
     /// Write the observation (`obs_dim` floats).
     pub fn observe(&self, out: &mut [f32]) {
         let cfg = &*self.cfg;

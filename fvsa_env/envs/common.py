@@ -168,3 +168,34 @@ def engine_seed(seed: Any, started: bool, np_random: np.random.Generator) -> int
     if not started:
         return int(np_random.integers(0, 2**62))
     return None
+
+
+def as_action(action: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
+    """``action`` as a C-contiguous float32 array of ``shape``, ready for the engine.
+
+    Any stride and any real dtype (float16/32/64, longdouble, ints) is accepted; an array of
+    the right size in fewer dimensions is reshaped when ``shape`` has one axis. Finite
+    values outside [-1, 1] are clipped (before the cast, so 1e300 is 1, not inf); a NaN or
+    infinite value is a ``ValueError`` naming its index; a non-numeric action (None, a
+    string, an object array) is a ``TypeError``.
+    """
+    if action is None or isinstance(action, (str, bytes, dict)):
+        raise TypeError(f"{name}: expected an array of numbers, got {type(action).__name__}")
+    try:
+        a = np.asarray(action)
+    except (ValueError, TypeError) as e:  # ragged nested lists
+        raise ValueError(f"{name}: expected shape {shape}, got an irregular array ({e})") from None
+    if a.dtype.kind not in "fiu":
+        raise TypeError(f"{name}: expected real numbers, got an array of dtype {a.dtype}")
+    if a.shape != shape:
+        if len(shape) == 1 and a.ndim <= 1 and a.size == shape[0]:
+            a = a.reshape(shape)
+        else:
+            raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            where = ", ".join(map(str, idx))
+            raise ValueError(f"{name}[{where}]: must be finite, got {a[idx]}")
+    return np.ascontiguousarray(np.clip(a, -1.0, 1.0), dtype=np.float32)

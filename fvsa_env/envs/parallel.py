@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .. import _core
-from .common import check_count
+from .common import as_action, check_count
 from .single import FVSAEnv
 
 
@@ -151,32 +152,22 @@ class FVSAParallelEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called with no live agents: call reset() first")
+        if not isinstance(actions, Mapping):
+            raise TypeError(
+                f"actions: expected a dict {{agent: action}}, got {type(actions).__name__}"
+            )
         full = np.zeros(self._env.action_space.shape, dtype=np.float32)
         w = self._w
         slot_of = self._slot_of
         for agent, act in actions.items():
             if agent not in self._possible_set:
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
+            name = f"actions[{agent!r}]"
+            # exactly w values (a scalar only when w = 1): a short action is not broadcast
+            a = as_action(act, (w,), name)
             s = slot_of.get(agent)
-            if np.ndim(act) > 1 or (np.ndim(act) == 0 and w != 1) or np.size(act) != w:
-                raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
-            if s is None:  # an inactive agent this episode: its action is ignored
-                if not np.all(np.isfinite(np.asarray(act, dtype=np.float64))):
-                    raise ValueError(f"actions[{agent!r}]: must be finite, got {act!r}")
-                continue
-            try:
-                full[s * w : (s + 1) * w] = act
-            except (ValueError, TypeError):
-                raise ValueError(
-                    f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}"
-                ) from None
-        if not np.isfinite(full).all():
-            bad = next(
-                a for a, s in slot_of.items() if not np.isfinite(full[s * w : (s + 1) * w]).all()
-            )
-            raise ValueError(
-                f"actions[{bad!r}]: must be finite, got {full[slot_of[bad] * w : (slot_of[bad] + 1) * w].tolist()}"
-            )
+            if s is not None:  # an inactive agent's action is checked, then ignored
+                full[s * w : (s + 1) * w] = a
         obs, reward, terminated, _trunc, info = self._env.step(full)
         self._steps += 1
         truncated = self._steps >= self.max_cycles

@@ -12,7 +12,14 @@ from gymnasium.utils import EzPickle
 
 from .. import _core
 from ..scenario import Scenario
-from .common import ENV_DEFAULTS, build_config, draw_scenario, engine_seed, fit_scenario_view
+from .common import (
+    ENV_DEFAULTS,
+    as_action,
+    build_config,
+    draw_scenario,
+    engine_seed,
+    fit_scenario_view,
+)
 
 REWARD_TERMS: tuple[str, ...] = tuple(_core.REWARD_TERMS)
 METRIC_NAMES: tuple[str, ...] = tuple(_core.METRIC_NAMES)
@@ -191,12 +198,7 @@ class FVSAEnv(gym.Env, EzPickle):
         return obs, {"episode_seed": self._core.episode_seed}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float32)
-        if a.shape != self._act_shape:
-            if a.size == self._act_shape[0] and a.ndim <= 1:
-                a = a.reshape(self._act_shape)
-            else:
-                raise ValueError(f"action: expected shape {self._act_shape}, got {a.shape}")
+        a = as_action(action, self._act_shape)
         obs, reward, terminated, success, collided, terms = self._core.step(a)
         self._terms = dict(zip(REWARD_TERMS, terms, strict=True))
         info: dict[str, Any] = {"is_success": success, "collided": collided}
@@ -209,6 +211,19 @@ class FVSAEnv(gym.Env, EzPickle):
             if self.render_mode == "human":
                 self.render()
         return obs, reward, terminated, False, info
+
+    # -- copy and pickle -----------------------------------------------------------------
+    # EzPickle would rebuild a fresh env from the constructor arguments; instead a copy or a
+    # pickle continues the episode exactly (the engine's state is replayed bit for bit).
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_window"] = None
+        state.pop("_view", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     def render(self):
         if self.render_mode is None:

@@ -14,6 +14,7 @@ from .. import _core
 from ..scenario import Scenario
 from .common import (
     ENV_DEFAULTS,
+    as_action,
     check_count,
     draw_scenario,
     engine_seed,
@@ -84,14 +85,12 @@ class FVSAVectorEnv(VectorEnv):
         self._started = True
         self._renderers = None
         self._terms = None
-        return obs, {}
+        seeds = self._core.episode_seeds()
+        return obs, {"episode_seed": seeds, "_episode_seed": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float32)
-        if a.shape != self._act_shape:
-            raise ValueError(f"actions: expected shape {self._act_shape}, got {a.shape}")
-        a = np.ascontiguousarray(a)
-        out = self._core.step(a)
+        # every action is checked before any sub-environment steps: a bad one changes nothing
+        out = self._core.step(as_action(actions, self._act_shape, "actions"))
         live = ~out["reset"]
         terms = out["terms"]
         infos: dict[str, Any] = {
@@ -111,6 +110,15 @@ class FVSAVectorEnv(VectorEnv):
             infos["metrics"] = {k: m[:, j] for j, k in enumerate(METRIC_NAMES)}
             infos["_metrics"] = ended
         return out["obs"], out["reward"], out["terminated"], out["truncated"], infos
+
+    # -- copy and pickle: the batch continues every episode exactly ------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderers"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     # -- extras --------------------------------------------------------------------------
     def reward_terms(self) -> dict[str, np.ndarray]:

@@ -40,10 +40,98 @@ fn xy<'py>(py: Python<'py>, a: &[Vec<f64>; 2]) -> PyResult<Bound<'py, PyArray2<f
     v.into_pyarray(py).reshape([n, 2])
 }
 
+/// Largest number of action values of one episode kept for pickling (40 MB).
+const MAX_LOGGED_ACTIONS: usize = 10_000_000;
+
+/// How an environment reached its current state, in terms of its public API: the last
+/// seeded reset (None: none since construction), the unseeded resets since, and the
+/// actions of the current episode. Replaying it on a new environment of the same
+/// configuration gives the same state bit for bit (the engine is deterministic), whatever
+/// the integrator and the metrics keep inside; pickling relies on it.
+#[derive(Debug, Clone, Default)]
+struct History {
+    base: Option<u64>,
+    draws: u64,
+    actions: Vec<f32>,
+    /// The episode is longer than [`MAX_LOGGED_ACTIONS`], or a step failed midway.
+    unreplayable: Option<String>,
+}
+
+impl History {
+    fn reset(&mut self, seed: Option<u64>) {
+        match seed {
+            Some(s) => {
+                self.base = Some(s);
+                self.draws = 0;
+            }
+            None => self.draws += 1,
+        }
+        self.actions.clear();
+        self.unreplayable = None;
+    }
+
+    fn record(&mut self, a: &[f32]) {
+        if self.unreplayable.is_some() {
+            return;
+        }
+        if self.actions.len() + a.len() > MAX_LOGGED_ACTIONS {
+            self.actions = Vec::new();
+            self.unreplayable = Some(format!(
+                "the episode has more than {MAX_LOGGED_ACTIONS} action values; reset it first"
+            ));
+        } else {
+            self.actions.extend_from_slice(a);
+        }
+    }
+
+    fn replay(&self, env: &mut Env) -> crate::Result<()> {
+        env.reset_after(self.base, self.draws)?;
+        let ad = env.config().act_dim();
+        for a in self.actions.chunks(ad.max(1)) {
+            env.step(a)?;
+        }
+        Ok(())
+    }
+
+    fn to_py<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        if let Some(why) = &self.unreplayable {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "cannot pickle this environment: {why} (copy.deepcopy works)"
+            )));
+        }
+        let bytes: Vec<u8> = self.actions.iter().flat_map(|a| a.to_le_bytes()).collect();
+        (self.base, self.draws, pyo3::types::PyBytes::new(py, &bytes))
+            .into_pyobject(py)
+            .map(|t| t.into_any())
+    }
+
+    fn from_py(obj: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let (base, draws, bytes): (Option<u64>, u64, Vec<u8>) = obj.extract()?;
+        if bytes.len() % 4 != 0 {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "pickled environment: corrupt action log",
+            ));
+        }
+        let actions = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        Ok(History {
+            base,
+            draws,
+            actions,
+            unreplayable: None,
+        })
+    }
+}
+
 /// One environment (one episode at a time).
 #[pyclass(name = "CoreEnv", module = "fvsa_env._core")]
 pub struct PyEnv {
     env: Env,
+    cfg: Py<PyAny>,
+    fixed: Option<PyScenario>,
+    hist: History,
 }
 
 #[pymethods]
@@ -51,10 +139,52 @@ impl PyEnv {
     #[new]
     #[pyo3(signature = (cfg, scenario=None))]
     fn new(cfg: &Bound<'_, PyAny>, scenario: Option<PyRef<'_, PyScenario>>) -> PyResult<Self> {
-        let cfg = config(cfg, scenario.as_deref())?;
+        let config = config(cfg, scenario.as_deref())?;
         Ok(PyEnv {
-            env: Env::new(Arc::new(cfg)).py()?,
+            env: Env::new(Arc::new(config)).py()?,
+            cfg: cfg.clone().unbind(),
+            fixed: scenario.map(|s| s.clone()),
+            hist: History::default(),
         })
+    }
+
+    /// An exact, independent copy (the episode continues identically in both).
+    fn __copy__(&self, py: Python<'_>) -> Self {
+        PyEnv {
+            env: self.env.clone(),
+            cfg: self.cfg.clone_ref(py),
+            fixed: self.fixed.clone(),
+            hist: self.hist.clone(),
+        }
+    }
+
+    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__(py)
+    }
+
+    /// Pickle as (config, scenario, history): unpickling replays the history.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        let py = slf.py();
+        let me = slf.borrow();
+        let restore = py.get_type::<PyEnv>().getattr("_restore")?;
+        let args = (me.cfg.clone_ref(py), me.fixed.clone(), me.hist.to_py(py)?);
+        (restore, args).into_pyobject(py).map(|t| t.into_any())
+    }
+
+    #[staticmethod]
+    #[pyo3(signature = (cfg, scenario, history))]
+    fn _restore(
+        py: Python<'_>,
+        cfg: &Bound<'_, PyAny>,
+        scenario: Option<PyRef<'_, PyScenario>>,
+        history: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let mut me = Self::new(cfg, scenario)?;
+        let hist = History::from_py(history)?;
+        let env = &mut me.env;
+        py.detach(|| hist.replay(env)).py()?;
+        me.hist = hist;
+        Ok(me)
     }
 
     /// Start an episode; returns the observation.
@@ -66,6 +196,7 @@ impl PyEnv {
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let seed = seed_arg(seed)?;
         self.env.reset(seed).py()?;
+        self.hist.reset(seed);
         let mut o = vec![0.0f32; self.env.config().obs_dim()];
         self.env.observe(&mut o);
         Ok(o.into_pyarray(py))
@@ -79,7 +210,15 @@ impl PyEnv {
         action: PyReadonlyArray1<'py, f32>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, bool, [f64; 6])> {
         let a = action.as_slice()?;
-        let out = self.env.step(a).py()?;
+        self.env.check_action(a).py()?;
+        let out = match self.env.step(a) {
+            Ok(out) => out,
+            Err(e) => {
+                self.hist.unreplayable = Some(format!("a step failed: {e}"));
+                return Err(super::errors::to_py(e));
+            }
+        };
+        self.hist.record(a);
         let mut o = vec![0.0f32; self.env.config().obs_dim()];
         self.env.observe(&mut o);
         Ok((
@@ -200,6 +339,10 @@ impl PyEnv {
 #[pyclass(name = "CoreBatch", module = "fvsa_env._core")]
 pub struct PyBatch {
     batch: Batch,
+    cfg: Py<PyAny>,
+    fixed: Option<PyScenario>,
+    threads: usize,
+    hist: Vec<History>,
 }
 
 #[pymethods]
@@ -228,10 +371,106 @@ impl PyBatch {
             }
             _ => None,
         };
-        let cfg = config(cfg, scenario.as_deref())?;
+        let config = config(cfg, scenario.as_deref())?;
         Ok(PyBatch {
-            batch: Batch::new(cfg, num_envs, threads, max_episode_steps).py()?,
+            batch: Batch::new(config, num_envs, threads, max_episode_steps).py()?,
+            cfg: cfg.clone().unbind(),
+            fixed: scenario.map(|s| s.clone()),
+            threads,
+            hist: vec![History::default(); num_envs],
         })
+    }
+
+    /// An exact, independent copy (every sub-environment continues identically).
+    fn __copy__(&self, py: Python<'_>) -> PyResult<Self> {
+        let b = &self.batch;
+        let envs = (0..b.len()).map(|i| b.env(i).clone()).collect();
+        let needs = (0..b.len()).map(|i| b.needs_reset(i)).collect();
+        let cfg = Arc::new(b.config().clone());
+        Ok(PyBatch {
+            batch: Batch::from_envs(cfg, envs, needs, self.threads, b.max_steps()).py()?,
+            cfg: self.cfg.clone_ref(py),
+            fixed: self.fixed.clone(),
+            threads: self.threads,
+            hist: self.hist.clone(),
+        })
+    }
+
+    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> PyResult<Self> {
+        self.__copy__(py)
+    }
+
+    /// Pickle as (config, scenario, threads, time limit, histories, pending resets).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        let py = slf.py();
+        let me = slf.borrow();
+        let restore = py.get_type::<PyBatch>().getattr("_restore")?;
+        let hist = me
+            .hist
+            .iter()
+            .map(|h| h.to_py(py))
+            .collect::<PyResult<Vec<_>>>()?;
+        let needs: Vec<bool> = (0..me.batch.len())
+            .map(|i| me.batch.needs_reset(i))
+            .collect();
+        let args = (
+            me.cfg.clone_ref(py),
+            me.fixed.clone(),
+            me.threads,
+            me.batch.max_steps(),
+            hist,
+            needs,
+        );
+        (restore, args).into_pyobject(py).map(|t| t.into_any())
+    }
+
+    #[staticmethod]
+    fn _restore(
+        py: Python<'_>,
+        cfg: &Bound<'_, PyAny>,
+        scenario: Option<PyRef<'_, PyScenario>>,
+        threads: usize,
+        max_episode_steps: Option<usize>,
+        histories: Vec<Bound<'_, PyAny>>,
+        needs_reset: Vec<bool>,
+    ) -> PyResult<Self> {
+        let config = Arc::new(config(cfg, scenario.as_deref())?);
+        let hist = histories
+            .iter()
+            .map(History::from_py)
+            .collect::<PyResult<Vec<_>>>()?;
+        if hist.is_empty() || hist.len() != needs_reset.len() {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "pickled batch: corrupt state",
+            ));
+        }
+        let envs = py
+            .detach(|| {
+                use rayon::prelude::*;
+                hist.par_iter()
+                    .map(|h| {
+                        let mut e = Env::new(config.clone())?;
+                        h.replay(&mut e)?;
+                        Ok(e)
+                    })
+                    .collect::<crate::Result<Vec<_>>>()
+            })
+            .py()?;
+        Ok(PyBatch {
+            batch: Batch::from_envs(config, envs, needs_reset, threads, max_episode_steps).py()?,
+            cfg: cfg.clone().unbind(),
+            fixed: scenario.map(|s| s.clone()),
+            threads,
+            hist,
+        })
+    }
+
+    /// The episode seed of every sub-environment's current episode.
+    fn episode_seeds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        (0..self.batch.len())
+            .map(|i| self.batch.env(i).episode_seed)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
     }
 
     /// Reset all: sub-env i gets seed + i. Returns obs (N, obs_dim).
@@ -246,6 +485,9 @@ impl PyBatch {
         let od = self.batch.config().obs_dim();
         let b = &mut self.batch;
         let obs = py.detach(|| b.reset(seed)).py()?;
+        for (i, h) in self.hist.iter_mut().enumerate() {
+            h.reset(seed.map(|s| s.wrapping_add(i as u64)));
+        }
         obs.into_pyarray(py).reshape([n, od])
     }
 
@@ -267,7 +509,22 @@ impl PyBatch {
         }
         let a = actions.as_slice()?;
         let b = &mut self.batch;
-        let out = py.detach(|| b.step(a)).py()?;
+        let out = match py.detach(|| b.step(a)) {
+            Ok(out) => out,
+            Err(e) => {
+                for h in &mut self.hist {
+                    h.unreplayable = Some(format!("a step failed: {e}"));
+                }
+                return Err(super::errors::to_py(e));
+            }
+        };
+        for (i, h) in self.hist.iter_mut().enumerate() {
+            if out.reset[i] {
+                h.reset(None);
+            } else {
+                h.record(&a[i * ad..(i + 1) * ad]);
+            }
+        }
         let d = PyDict::new(py);
         d.set_item("obs", out.obs.into_pyarray(py).reshape([n, od])?)?;
         d.set_item("reward", out.reward.into_pyarray(py))?;
@@ -293,6 +550,11 @@ impl PyBatch {
         let m = mask.as_slice()?;
         let b = &mut self.batch;
         let obs = py.detach(|| b.reset_where(m)).py()?;
+        for (h, &reset) in self.hist.iter_mut().zip(m) {
+            if reset {
+                h.reset(None);
+            }
+        }
         obs.into_pyarray(py).reshape([n, od])
     }
 
