@@ -310,12 +310,19 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--csv", type=Path, default=None, help="write one row per episode and controller here"
     )
-    p.add_argument("--plots", type=Path, default=None, help="write the plots into this folder")
+    p.add_argument(
+        "--plots",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write the plots (rates.png, clearance_hist.png, fields_grid.png) into DIR",
+    )
     p.add_argument(
         "--out",
         type=Path,
         default=None,
-        help="shorthand: OUT/results.json, OUT/episodes.csv, OUT/ plots",
+        metavar="OUT",
+        help="shorthand: OUT/results.json, OUT/episodes.csv and the plots in OUT/ itself",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(

@@ -22,9 +22,14 @@ Controllers (``--controllers a,b,c``):
 | ``no-avoid`` | ν = 0 (ablation: attract law and formation springs only) |
 | ``all-avoid`` | ν on every agent, tuned gain |
 | ``learned`` | the shipped policy (``models/residual_ppo.zip``) on the tuned analytic law |
-| ``learned=PATH`` | any SB3 checkpoint (algorithm read from the zip; sidecar ``PATH.json`` gives its env kwargs) |
-| ``module:callable`` | a user's controller: called with observations (num_envs, obs_dim), returns actions |
+| ``learned=PATH`` | any SB3 checkpoint; the sidecar ``PATH.json`` of ``fvsa_env.sb3.save_checkpoint`` gives the algorithm, the mode, the env kwargs (formation included) and the VecNormalize statistics; a bare zip works too |
+| ``module:callable`` | a user's controller: called with observations (num_envs, obs_dim), returns (num_envs, act_dim) actions; imported with the current directory first on ``sys.path`` |
 | ``NAME[key=value;...]`` | any of the above with env keyword overrides, e.g. ``analytic[nu_gain=40]`` |
+
+Before any episode runs, every controller is checked against the formation
+(:func:`check_controller`): a checkpoint trained on another formation, or a policy whose
+input or output shape does not fit, is a ``ValueError`` naming the controller and the
+expected shape.
 
 Per episode: success (every agent within ``goal_tolerance`` of its goal and slow before the
 time limit, with no obstacle contact), obstacle contact (any agent; co-leaders and interior

@@ -1,0 +1,183 @@
+"""Every example in the README runs as written.
+
+The test reads README.md: every fenced Python block, every command in a fenced shell block
+and every inline command that starts with ``python``. Each runs from a scratch directory
+laid out like the repository (``examples/`` and ``benchmarks/`` linked in), in this
+process, with its *size* scaled down (fewer episodes, timesteps, gains; quick benchmark
+modes) and the few writes that would land inside the package (``--write`` of the gain
+sweep, ``--ship`` of training) redirected into the scratch directory. Everything else —
+the program, its options, relative paths, the controllers — is the README's text.
+
+A command this file does not know fails the test: add its scaling below.
+"""
+
+from __future__ import annotations
+
+import re
+import runpy
+import shlex
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import tomllib
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _fenced(text: str) -> list[tuple[str, str]]:
+    return re.findall(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)
+
+
+def python_blocks() -> list[str]:
+    return [body for lang, body in _fenced(README) if lang == "python"]
+
+
+def commands() -> list[str]:
+    out: list[str] = []
+    for _lang, body in _fenced(README):
+        for line in body.splitlines():
+            line = re.sub(r"\s+#.*$", "", line).strip()
+            if re.match(r"(python|fvsa-env|make|pip|maturin)\s", line):
+                out.append(line)
+    prose = re.sub(r"^```.*?^```", "", README, flags=re.S | re.M)
+    for m in re.finditer(r"`([^`]+)`", prose):
+        text = " ".join(m.group(1).split())
+        argv = text.split()
+        if argv[0] == "python" and (argv[1:2] != ["-m"] or len(argv) > 3):
+            out.append(text)  # (not a bare mention such as `python -m fvsa_env`)
+    return list(dict.fromkeys(out))
+
+
+def _set(args: list[str], flag: str, value: str) -> list[str]:
+    """``args`` with ``flag value`` replaced (or appended)."""
+    args = list(args)
+    if flag in args:
+        args[args.index(flag) + 1] = value
+    else:
+        args += [flag, value]
+    return args
+
+
+def _scale_evaluate(args: list[str]) -> list[str]:
+    args = _set(args, "--episodes", "2")
+    args = _set(args, "--num-envs", "2")
+    return [*args, "--no-progress"]
+
+
+def _scale(script: str, args: list[str], work: Path) -> list[str]:
+    if script == "examples/sweep_gain.py":
+        gains = args[args.index("--gains") + 1].split(",")[:2] if "--gains" in args else ["5"]
+        args = _set(args, "--episodes", "2")
+        args = _set(args, "--gains", ",".join(gains))
+        args = _set(args, "--alphas", "1")
+        return _set(args, "--write", str(work / "tuned_gains.json"))
+    if script == "examples/train_residual.py":
+        for flag, v in (("--timesteps", "256"), ("--num-envs", "2"), ("--eval-every", "256")):
+            args = _set(args, flag, v)
+        return _set(args, "--val-episodes", "2")
+    if script == "examples/reproduce_paper.py":
+        return args
+    if script == "benchmarks/accuracy.py":
+        return _set(args, "--fields", "0")
+    if script == "benchmarks/throughput.py":
+        args = [a for a in args if a != "--quick"]
+        args = _set(args, "--reps", "1")
+        args = _set(args, "--presets", "n5")
+        return [*_set(args, "--skip", "numpy,scaling,roofline,vmas"), "--quick"]
+    raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """A scratch directory laid out like the repository root."""
+    w = tmp_path_factory.mktemp("readme")
+    (w / "examples").mkdir()
+    for p in (ROOT / "examples").iterdir():
+        if p.name == "train_residual.py":
+            # copied, not linked: its --ship writes next to the script's parent directory
+            shutil.copy(p, w / "examples" / p.name)
+        else:
+            (w / "examples" / p.name).symlink_to(p)
+    (w / "benchmarks").symlink_to(ROOT / "benchmarks")
+    (w / "fvsa_env" / "models").mkdir(parents=True)
+    return w
+
+
+def _run(cmd: str, work: Path, monkeypatch) -> None:
+    from fvsa_env.__main__ import main
+
+    argv = shlex.split(cmd)
+    monkeypatch.chdir(work)
+    monkeypatch.syspath_prepend(str(work))  # what `python -m` does with the current directory
+    if argv[0] == "fvsa-env" or argv[:3] == ["python", "-m", "fvsa_env"]:
+        rest = argv[1:] if argv[0] == "fvsa-env" else argv[3:]
+        if rest and rest[0] == "evaluate":
+            rest = _scale_evaluate(rest)
+        assert main(rest) == 0, cmd
+        return
+    assert argv[0] == "python" and argv[1].endswith(".py"), cmd
+    script, args = argv[1], _scale(argv[1], argv[2:], work)
+    monkeypatch.setattr(sys, "argv", [script, *args])
+    try:
+        runpy.run_path(str(work / script), run_name="__main__")
+    except SystemExit as e:
+        assert e.code in (0, None), (cmd, e.code)
+
+
+def _make_targets() -> set[str]:
+    text = (ROOT / "Makefile").read_text()
+    return set(re.findall(r"^([\w-]+):", text, re.M))
+
+
+def _extras() -> set[str]:
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    return set(meta["project"]["optional-dependencies"])
+
+
+def test_readme_has_examples():
+    assert len(python_blocks()) >= 2
+    assert len(commands()) >= 10
+
+
+@pytest.mark.parametrize("block", range(len(python_blocks())))
+def test_python_block_runs(block, work, monkeypatch):
+    monkeypatch.chdir(work)
+    code = python_blocks()[block]
+    exec(compile(code, f"README.md python block {block}", "exec"), {"__name__": "__readme__"})
+
+
+# Commands another test already runs in full: the wheel (tests/test_wheel.py builds it,
+# installs it with pip and runs the console script from another directory).
+COVERED = {
+    "maturin build --release": "tests/test_wheel.py",
+    'pip install "$(ls target/wheels/fvsa_env-*.whl)[rl]"': "tests/test_wheel.py",
+}
+
+# The learned=PATH example evaluates a second training seed: make it first (the README's
+# training command with --seed 1 and that output folder).
+NEEDS = {
+    "runs/ppo-central-s1/best.zip": "python examples/train_residual.py --algo ppo --mode central"
+    " --timesteps 3000000 --seed 1 --no-progress --out runs/ppo-central-s1",
+}
+
+
+@pytest.mark.parametrize("cmd", commands())
+def test_command_runs(cmd, work, monkeypatch):
+    argv = shlex.split(cmd)
+    if argv[0] == "make":
+        assert argv[1] in _make_targets(), f"{cmd}: no such Makefile target"
+        return
+    if cmd in COVERED:
+        return
+    if argv[0] == "pip":
+        m = re.search(r"\.\[([\w,]+)\]", cmd)
+        assert m and set(m.group(1).split(",")) <= _extras(), cmd
+        return
+    assert argv[0] in ("python", "fvsa-env"), f"{cmd}: unknown program"
+    for path, maker in NEEDS.items():
+        if path in cmd and not (work / path).exists():
+            _run(maker, work, monkeypatch)
+    _run(cmd, work, monkeypatch)
