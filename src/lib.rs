@@ -22,6 +22,8 @@ pub mod field;
 pub mod formation;
 pub mod limits;
 pub mod metrics;
+#[cfg(test)]
+mod proptests;
 pub mod scenario;
 pub mod sim;
 pub mod value;

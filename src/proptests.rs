@@ -1,0 +1,268 @@
+//! Property tests (proptest) of the parser, the random fields and the integrator, through
+//! their public API only: no input makes them panic, and without co-leader terms the
+//! integrator moves the centre of mass uniformly (the link forces are internal).
+
+use crate::dynamics::{Integrator, Model, Residual};
+use crate::field::{self, FieldSpec, FormationSpec};
+use crate::scenario::{Controller, Scenario};
+use crate::value::Value;
+use proptest::prelude::*;
+
+fn leaf() -> impl Strategy<Value = Value> {
+    prop_oneof![
+        Just(Value::Null),
+        any::<bool>().prop_map(Value::Bool),
+        any::<i64>().prop_map(Value::Int),
+        (-5i64..10).prop_map(Value::Int),
+        any::<f64>().prop_map(Value::Float),
+        prop::sample::select(vec![
+            0.0,
+            -0.0,
+            1e-308,
+            5e-324,
+            1e6,
+            1e154,
+            1e308,
+            -1e308,
+            f64::NAN,
+            f64::INFINITY
+        ])
+        .prop_map(Value::Float),
+        (-20.0f64..20.0).prop_map(Value::Float),
+        "[a-z_]{0,8}".prop_map(Value::Str),
+        prop::sample::select(vec!["hull", "coleaders", "all", "none", "medium", "gap"])
+            .prop_map(|s| Value::Str(s.to_string())),
+    ]
+}
+
+/// Any value tree, up to 4 levels deep.
+fn value() -> impl Strategy<Value = Value> {
+    leaf().prop_recursive(4, 48, 6, |inner| {
+        prop_oneof![
+            prop::collection::vec(inner.clone(), 0..6).prop_map(Value::List),
+            prop::collection::vec(("[a-z_]{1,10}", inner), 0..5).prop_map(Value::Map),
+        ]
+    })
+}
+
+fn map(items: Vec<(&str, Value)>) -> Value {
+    Value::Map(items.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+}
+
+fn pair(x: f64, y: f64) -> Value {
+    Value::List(vec![Value::Float(x), Value::Float(y)])
+}
+
+/// Trees with the scenario's keys, each holding either a sensible value or any value.
+fn scenario_like() -> impl Strategy<Value = Value> {
+    let shape = prop::collection::vec((-10.0f64..10.0, -10.0f64..10.0), 0..7)
+        .prop_map(|p| Value::List(p.into_iter().map(|(x, y)| pair(x, y)).collect()));
+    let either = |good: BoxedStrategy<Value>| prop_oneof![3 => good, 1 => value()];
+    (
+        either(shape.boxed()),
+        either((0.1f64..5.0).prop_map(Value::Float).boxed()),
+        either(
+            ((-30.0f64..-20.0), (-5.0f64..5.0))
+                .prop_map(|(x, y)| pair(x, y))
+                .boxed(),
+        ),
+        either((0.1f64..3.0).prop_map(Value::Float).boxed()),
+        either((0.1f64..2.0).prop_map(Value::Float).boxed()),
+        either((0.01f64..0.2).prop_map(Value::Float).boxed()),
+        value(),
+    )
+        .prop_map(|(shape, mass, center, radius, duration, dt, extra)| {
+            map(vec![
+                ("formation", map(vec![("shape", shape), ("mass", mass)])),
+                ("start", map(vec![("center", center)])),
+                (
+                    "obstacles",
+                    Value::List(vec![map(vec![
+                        ("center", pair(0.0, 30.0)),
+                        ("radius", radius),
+                    ])]),
+                ),
+                (
+                    "sim",
+                    map(vec![
+                        ("duration", duration),
+                        ("dt", dt.clone()),
+                        ("max_substep", dt),
+                    ]),
+                ),
+                ("controller", extra),
+            ])
+        })
+}
+
+/// A valid scenario: distinct points, masses, velocities and gains within their bounds.
+fn valid_scenario(tiny_gains: bool) -> impl Strategy<Value = Scenario> {
+    (
+        prop::collection::btree_set((-6i32..6, -6i32..6), 2..8),
+        prop::collection::vec(0.2f64..5.0, 8),
+        prop::collection::vec((-3.0f64..3.0, -3.0f64..3.0), 8),
+        10.0f64..1e4,
+        10.0f64..1e4,
+        0.1f64..10.0,
+        0.0f64..30.0,
+    )
+        .prop_map(move |(pts, masses, vel, k, c, gain, nu)| {
+            let n = pts.len();
+            let shape: Vec<Value> = pts
+                .iter()
+                .map(|&(x, y)| pair(x as f64 * 0.7, y as f64 * 0.9))
+                .collect();
+            let controller = if tiny_gains {
+                map(vec![
+                    ("alpha", Value::Float(1e-12)),
+                    ("b", Value::Float(1e-12)),
+                    ("avoid", Value::Str("none".into())),
+                ])
+            } else {
+                map(vec![
+                    ("alpha", Value::Float(gain)),
+                    ("b", Value::Float(gain)),
+                    ("nu_gain", Value::Float(nu)),
+                ])
+            };
+            let v = map(vec![
+                (
+                    "formation",
+                    map(vec![
+                        ("shape", Value::List(shape)),
+                        (
+                            "mass",
+                            Value::List(masses[..n].iter().map(|&m| Value::Float(m)).collect()),
+                        ),
+                        ("stiffness", Value::Float(k)),
+                        ("damping", Value::Float(c)),
+                    ]),
+                ),
+                (
+                    "start",
+                    map(vec![
+                        ("center", pair(-15.0, 1.0)),
+                        (
+                            "velocities",
+                            Value::List(vel[..n].iter().map(|&(x, y)| pair(x, y)).collect()),
+                        ),
+                    ]),
+                ),
+                ("controller", controller),
+                (
+                    "obstacles",
+                    Value::List(if tiny_gains {
+                        vec![]
+                    } else {
+                        vec![map(vec![
+                            ("center", pair(-7.0, 1.5)),
+                            ("radius", Value::Float(1.0)),
+                        ])]
+                    }),
+                ),
+            ]);
+            Scenario::from_value(&v).expect("the strategy builds valid scenarios")
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn parser_never_panics_on_text(text in ".{0,200}") {
+        let _ = Scenario::from_toml_str(&text);
+        let _ = Scenario::from_json_str(&text);
+    }
+
+    #[test]
+    fn parser_never_panics_on_value_trees(v in value()) {
+        let _ = Scenario::from_value(&v);
+        let _ = FieldSpec::from_value(&v);
+        let _ = FormationSpec::from_value(&v, None);
+        let _ = Controller::from_value(&v, "controller", Controller::default());
+    }
+
+    #[test]
+    fn accepted_scenarios_round_trip_within_bounds(v in scenario_like()) {
+        if let Ok(s) = Scenario::from_value(&v) {
+            prop_assert_eq!(Scenario::from_value(&s.to_value()).unwrap(), s.clone());
+            prop_assert_eq!(Scenario::from_json_str(&s.to_value().to_json_string()).unwrap(), s.clone());
+            for p in s.shape.iter().chain(s.start_positions().iter()) {
+                prop_assert!(p[0].abs() <= crate::limits::MAX_COORD);
+                prop_assert!(p[1].abs() <= crate::limits::MAX_COORD);
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn random_fields_never_panic(
+        seed in any::<u64>(),
+        formation in value(),
+        field_v in value(),
+        n in prop::option::of(0usize..40),
+    ) {
+        let f = FormationSpec::from_value(&formation, n)
+            .unwrap_or_else(|_| FormationSpec::preset("pentagon"));
+        if let Ok(fd) = FieldSpec::from_value(&field_v) {
+            let _ = field::generate(seed, &f, &fd, Controller::default());
+        }
+    }
+
+    #[test]
+    fn integrator_never_panics(
+        s in valid_scenario(false),
+        dnu in prop::collection::vec(-1e3f64..1e3, 8),
+        acc in prop::collection::vec(-1e3f64..1e3, 16),
+        dt in 0.001f64..0.2,
+    ) {
+        let model = Model::new(&s);
+        let mut state = Model::initial_state(&s);
+        let n = model.n;
+        let mut res = Residual::zeros(n);
+        res.dnu.copy_from_slice(&dnu[..n]);
+        res.accel[0].copy_from_slice(&acc[..n]);
+        res.accel[1].copy_from_slice(&acc[8..8 + n]);
+        let mut integ = Integrator::new(n);
+        for _ in 0..5 {
+            if integ.step(&model, &mut state, &res, dt).is_err() {
+                break; // a clear error is allowed; a panic or a silent NaN is not
+            }
+            prop_assert!(state.is_finite());
+        }
+    }
+
+    #[test]
+    fn centre_of_mass_moves_uniformly_without_coleader_terms(s in valid_scenario(true)) {
+        // α = b = 1e-12 and no avoidance: only the link forces act, and they are internal,
+        // so the momentum is kept and the centre of mass moves in a straight line.
+        let model = Model::new(&s);
+        let mut state = Model::initial_state(&s);
+        let n = model.n;
+        let mass: f64 = model.mass.iter().sum();
+        let centre = |st: &crate::dynamics::State, a: usize| {
+            (0..n).map(|i| model.mass[i] * st.x[a][i]).sum::<f64>() / mass
+        };
+        let momentum = |st: &crate::dynamics::State, a: usize| {
+            (0..n).map(|i| model.mass[i] * st.v[a][i]).sum::<f64>()
+        };
+        let c0 = [centre(&state, 0), centre(&state, 1)];
+        let p0 = [momentum(&state, 0), momentum(&state, 1)];
+        let res = Residual::zeros(n);
+        let mut integ = Integrator::new(n);
+        let dt = 0.05;
+        let steps = 20;
+        for _ in 0..steps {
+            integ.step(&model, &mut state, &res, dt).unwrap();
+        }
+        let t = dt * steps as f64;
+        for a in 0..2 {
+            let want = c0[a] + p0[a] / mass * t;
+            prop_assert!((centre(&state, a) - want).abs() < 1e-6, "axis {a}: {} vs {want}", centre(&state, a));
+            prop_assert!((momentum(&state, a) - p0[a]).abs() < 1e-6 * (1.0 + p0[a].abs()));
+        }
+    }
+}
