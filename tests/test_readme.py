@@ -156,11 +156,13 @@ COVERED = {
     'pip install "$(ls target/wheels/fvsa_env-*.whl)[rl]"': "tests/test_wheel.py",
 }
 
-# The learned=PATH example evaluates a second training seed: make it first (the README's
-# training command with --seed 1 and that output folder).
+# Checkpoints that README commands evaluate, and the README text that makes each: the
+# second training seed (the training command with --seed 1 and that output folder), and
+# the checkpoint the SB3 example block saves.
 NEEDS = {
     "runs/ppo-central-s1/best.zip": "python examples/train_residual.py --algo ppo --mode central"
     " --timesteps 3000000 --seed 1 --no-progress --out runs/ppo-central-s1",
+    "runs/mine/model.zip": "save_checkpoint(model, ",
 }
 
 
@@ -179,5 +181,10 @@ def test_command_runs(cmd, work, monkeypatch):
     assert argv[0] in ("python", "fvsa-env"), f"{cmd}: unknown program"
     for path, maker in NEEDS.items():
         if path in cmd and not (work / path).exists():
-            _run(maker, work, monkeypatch)
+            blocks = [b for b in python_blocks() if maker in b]
+            if blocks:
+                monkeypatch.chdir(work)
+                exec(compile(blocks[0], "README.md", "exec"), {"__name__": "__readme__"})
+            else:
+                _run(maker, work, monkeypatch)
     _run(cmd, work, monkeypatch)
