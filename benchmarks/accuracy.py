@@ -1,14 +1,19 @@
-"""Accuracy and stability of the engine against a tight stiff reference (scipy Radau).
+"""Accuracy of the engine against an independent stiff reference (scipy Radau, rtol 1e-10).
 
-    python benchmarks/accuracy.py            # ~1-2 min on 2 cores; prints two tables
-    python benchmarks/accuracy.py --json out/bench/accuracy.json
+    python benchmarks/accuracy.py                     # 5 fields per preset (120) + paper; ~10 min
+    python benchmarks/accuracy.py --per-preset 1 --json out/bench/accuracy.json
 
-Table 1: max position error over 20 s against Radau (rtol 1e-9, atol 1e-10) on every
-scenario in examples/scenarios/ and on random medium fields of the default formation whose
-closest approach to an obstacle is between 5 cm and 1 m (close passes, no contact), at the
-default integrator settings (h_max = 0.01 s, theta = 0.01 rad) and, for the random
-fields, at theta = 0.0025 (4x finer) to show the convergence.
-Table 2: stability at the paper's K = 5500, C = 12000 for control steps dt up to 0.25 s.
+Cases: every scenario in examples/scenarios/ (the paper's figures), and random fields of
+every formation preset (pentagon, wedge, line, grid, ring, random) × every field preset
+(sparse, medium, dense, gap) at the preset's tuned gains, seeds 3 000 000 + 1000·p + k.
+
+Judgement: the engine at its defaults, its dense output (cubic Hermite between accepted
+substeps) against the Radau solution, every 1 ms, over the whole episode up to the first
+time the reference comes within 5 mm of an obstacle boundary (found by root finding, so
+between the 1 ms points too). The error of a case is the largest distance between an
+agent's two positions over that window. The script prints every case, the distribution of
+the errors (median, 95th percentile, worst) and of substeps per control step, and a
+stability table at the paper's K = 5500, C = 12000 for control steps up to 0.25 s.
 """
 
 from __future__ import annotations
@@ -21,102 +26,86 @@ from pathlib import Path
 import numpy as np
 
 import fvsa_env
-from fvsa_env.reference import reference_rollout
+from fvsa_env.gains import tuned_gains
+from fvsa_env.reference import JUDGE_STEP, dense_reference
 
 ROOT = Path(__file__).resolve().parent.parent
+FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
+FIELDS = ("sparse", "medium", "dense", "gap")
+#: The accuracy bound the defaults are chosen to meet (m).
+BOUND = 1e-3
 
 
-def error(s: fvsa_env.Scenario) -> tuple[float, float, float, int]:
-    t0 = time.perf_counter()
-    r = fvsa_env.simulate(s)
-    t_engine = time.perf_counter() - t0
-    _, ref = reference_rollout(s.to_dict(), list(s.coleaders))
-    return (
-        float(np.abs(r.positions - ref).max()),
-        r.metrics["min_obstacle_clearance"],
-        t_engine,
-        r.substeps,
-    )
+def paper_cases() -> list[tuple[str, fvsa_env.Scenario]]:
+    return [
+        (p.stem, fvsa_env.Scenario.load(p))
+        for p in sorted((ROOT / "examples" / "scenarios").glob("*.toml"))
+    ]
 
 
-def close_pass_fields(count: int) -> list[fvsa_env.Scenario]:
+def random_cases(per_preset: int) -> list[tuple[str, fvsa_env.Scenario]]:
     out = []
-    for seed in range(1_000_000, 1_000_400):
-        for g in (10.0, 40.0):
+    for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
+        for k in range(per_preset):
+            seed = 3_000_000 + 1000 * p + k
             s = fvsa_env.Scenario.random(
-                seed, formation="pentagon", field="medium", controller={"nu_gain": g}
+                seed, formation=fo, field=fi, controller=tuned_gains(fo, fi)
             )
-            s = s.replace(sim={"duration": 20.0})
-            c = fvsa_env.simulate(s).metrics["min_obstacle_clearance"]
-            if 0.05 < c < 1.0:
-                out.append(s)
-        if len(out) >= count:
-            break
-    return out[:count]
+            out.append((f"{fo}/{fi} #{seed}", s))
+    return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--fields", type=int, default=8, help="random close-pass fields")
-    ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args()
-    rows = []
-    for p in sorted((ROOT / "examples" / "scenarios").glob("*.toml")):
-        s = fvsa_env.Scenario.load(p)
-        e, c, t, sub = error(s)
-        rows.append(
-            {
-                "case": p.stem,
-                "g": s.to_dict()["controller"]["nu_gain"],
-                "theta": 0.01,
-                "max_err_m": e,
-                "min_clearance_m": c,
-                "engine_s": t,
-                "substeps_per_step": sub / 400,
-            }
-        )
-    for k, s in enumerate(close_pass_fields(args.fields)):
-        for theta in (0.01, 0.0025):
-            ss = s.replace(sim={"rotation_step": theta})
-            e, c, t, sub = error(ss)
-            rows.append(
-                {
-                    "case": f"close pass {k} ({s.to_dict()['name'].split()[1]})",
-                    "g": s.to_dict()["controller"]["nu_gain"],
-                    "theta": theta,
-                    "max_err_m": e,
-                    "min_clearance_m": c,
-                    "engine_s": t,
-                    "substeps_per_step": sub / 400,
-                }
-            )
-    print(
-        f"{'case':34s} {'g':>5s} {'theta':>7s} {'max err (m)':>12s} {'min clear (m)':>14s} {'substeps/step':>14s} {'engine (ms)':>12s}"
-    )
-    for r in rows:
-        print(
-            f"{r['case']:34s} {r['g']:5.0f} {r['theta']:7.4f} {r['max_err_m']:12.2e} {r['min_clearance_m']:14.3f} {r['substeps_per_step']:14.1f} {1e3 * r['engine_s']:12.1f}"
-        )
-    touching = [r for r in rows if r["min_clearance_m"] <= 0]
-    clean = [r for r in rows if r["min_clearance_m"] > 0]
-    for theta in (0.01, 0.0025):
-        sel = [r["max_err_m"] for r in clean if r["theta"] == theta]
-        if sel:
-            print(
-                f"no contact, theta={theta}: worst {max(sel):.2e} m, median {np.median(sel):.2e} m over {len(sel)} runs"
-            )
-    if touching:
-        print(
-            f"{len(touching)} run(s) touch an obstacle: accuracy there is not claimed (stability only)"
-        )
+def judge(name: str, s: fvsa_env.Scenario) -> dict:
+    """Max position error of the engine against Radau up to the first 5 mm approach."""
+    t0 = time.perf_counter()
+    r = fvsa_env.simulate(s, dense=True)
+    engine_s = time.perf_counter() - t0
+    steps = int(round(r.t[-1] / JUDGE_STEP))
+    times = np.arange(steps + 1) * JUDGE_STEP
+    t1 = time.perf_counter()
+    tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), times)
+    ref_s = time.perf_counter() - t1
+    eng = r.interpolate(tj)
+    err = np.linalg.norm(eng - ref, axis=2).max(axis=1)
+    per_step = np.asarray(r.substeps_per_step, dtype=float)
+    return {
+        "case": name,
+        "n": int(s.n),
+        "nu_gain": float(s.to_dict()["controller"]["nu_gain"]),
+        "max_err_m": float(err.max()),
+        "judged_until_s": float(tj[-1]),
+        "episode_s": float(r.t[-1]),
+        "contact": bool(tj[-1] < r.t[-1] - 1e-9),
+        "min_clearance_m": float(r.metrics["min_obstacle_clearance"]),
+        "substeps_per_step_mean": float(per_step.mean()),
+        "substeps_per_step_max": float(per_step.max()),
+        "rejected": int(r.metrics["rejected_steps"]),
+        "engine_ms": 1e3 * engine_s,
+        "reference_s": ref_s,
+    }
 
-    stab = []
+
+def summary(rows: list[dict]) -> dict:
+    e = np.array([r["max_err_m"] for r in rows])
+    sub = np.array([r["substeps_per_step_mean"] for r in rows])
+    return {
+        "cases": len(rows),
+        "err_median": float(np.median(e)),
+        "err_p95": float(np.percentile(e, 95)),
+        "err_max": float(e.max()),
+        "within_bound": int((e <= BOUND).sum()),
+        "substeps_median": float(np.median(sub)),
+        "substeps_p95": float(np.percentile(sub, 95)),
+        "substeps_max": float(max(r["substeps_per_step_max"] for r in rows)),
+    }
+
+
+def stability() -> list[dict]:
+    out = []
     s = fvsa_env.Scenario.load(ROOT / "examples" / "scenarios" / "fig3_one_obstacle.toml")
     for dt in (0.01, 0.05, 0.1, 0.25):
         r = fvsa_env.simulate(s, dt=dt)
-        stab.append(
+        out.append(
             {
                 "dt": dt,
                 "finite": bool(np.isfinite(r.positions).all()),
@@ -124,9 +113,45 @@ def main() -> None:
                 "substeps": r.substeps,
             }
         )
-    print()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--per-preset", type=int, default=5, help="random fields per preset")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--rtol", type=float, default=None, help="override sim.rtol")
+    ap.add_argument("--atol", type=float, default=None, help="override sim.atol")
+    args = ap.parse_args()
+    over = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    rows = {"paper": [], "random": []}
     print(
-        f"{'dt (s)':>7s} {'finite':>7s} {'final goal err (m)':>19s} {'substeps':>9s}   (fig3, K=5500, C=12000, 20 s)"
+        f"{'case':30s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "
+        f"{'substeps/step':>14s} {'max':>5s} {'engine ms':>9s} {'Radau s':>8s}"
+    )
+    for kind, cases in (("paper", paper_cases()), ("random", random_cases(args.per_preset))):
+        for name, s in cases:
+            r = judge(name, s.replace(sim=over) if over else s)
+            rows[kind].append(r)
+            print(
+                f"{r['case']:30s} {r['n']:3d} {r['nu_gain']:5.0f} {r['max_err_m']:12.2e} "
+                f"{r['judged_until_s']:10.3f} {r['substeps_per_step_mean']:14.1f} "
+                f"{r['substeps_per_step_max']:5.0f} {r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
+                flush=True,
+            )
+    summ = {k: summary(v) for k, v in rows.items() if v}
+    for k, v in summ.items():
+        print(
+            f"{k}: {v['cases']} cases, error median {v['err_median']:.2e} m, p95 "
+            f"{v['err_p95']:.2e} m, worst {v['err_max']:.2e} m ({v['within_bound']} within "
+            f"{BOUND:g} m); substeps/step median {v['substeps_median']:.1f}, p95 "
+            f"{v['substeps_p95']:.1f}, worst step {v['substeps_max']:.0f}"
+        )
+    stab = stability()
+    print(
+        f"\n{'dt (s)':>7s} {'finite':>7s} {'final goal err (m)':>19s} {'substeps':>9s}   (fig3, K=5500, C=12000)"
     )
     for r in stab:
         print(
@@ -134,7 +159,9 @@ def main() -> None:
         )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"accuracy": rows, "stability": stab}, indent=2) + "\n")
+        args.json.write_text(
+            json.dumps({"cases": rows, "summary": summ, "stability": stab}, indent=2) + "\n"
+        )
 
 
 if __name__ == "__main__":

@@ -49,7 +49,10 @@ class CoreScenario:
     def __getnewargs__(self) -> tuple[str]: ...
 
 def simulate(
-    scenario: CoreScenario, duration: float | None = None, dt: float | None = None
+    scenario: CoreScenario,
+    duration: float | None = None,
+    dt: float | None = None,
+    dense: bool = False,
 ) -> dict[str, Any]: ...
 def random_scenario(
     seed: int,

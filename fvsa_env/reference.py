@@ -423,3 +423,53 @@ def reference_rollout(
     """(t, positions): the Radau solution sampled at t = k·dt, positions (T+1, n, 2)."""
     t, pos, _, _ = reference_trajectory(scenario, coleaders, duration, dt, rtol, atol)
     return t, pos
+
+
+# ---------------------------------------------------------------------------- accuracy
+
+#: A trajectory is judged up to the first time the reference comes this close to an
+#: obstacle boundary (m): closer than that the pass is a contact, not a clearance.
+CONTACT_MARGIN = 0.005
+#: Resolution (s) at which the reference and the engine's dense output are compared.
+JUDGE_STEP = 1e-3
+
+
+def dense_reference(
+    scenario: dict,
+    coleaders: Sequence[int] | None,
+    times: np.ndarray,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+) -> tuple[np.ndarray, np.ndarray, ReferenceModel]:
+    """Radau positions at ``times`` (sorted, from 0), stopped at the first time an agent comes
+    within :data:`CONTACT_MARGIN` of an obstacle boundary (found by root finding on the
+    clearance, so between the ``times`` too). Returns (judged times, positions
+    (len, n, 2), model): the times up to (excluding) that first approach."""
+    model = ReferenceModel(scenario, coleaders)
+    events = None
+    if len(model.obs_radii):
+
+        def approach(_t: float, y: np.ndarray) -> float:
+            q, _ = model.unpack(y)
+            d = np.linalg.norm(q[:, None, :] - model.obs_centers[None, :, :], axis=2)
+            return float((d - model.obs_radii[None, :]).min() - CONTACT_MARGIN)
+
+        approach.terminal = True  # type: ignore[attr-defined]
+        approach.direction = -1  # type: ignore[attr-defined]
+        events = [approach]
+    sol = solve_ivp(
+        model.rhs,
+        (0.0, float(times[-1])),
+        model.initial_state(),
+        method="Radau",
+        t_eval=times,
+        jac=model.jac,
+        rtol=rtol,
+        atol=atol,
+        events=events,
+    )
+    if sol.status == -1:
+        raise RuntimeError(f"Radau failed: {sol.message}")
+    n = model.n
+    pos = np.stack([sol.y[:n].T, sol.y[n : 2 * n].T], axis=2)
+    return sol.t, pos, model

@@ -267,7 +267,12 @@ class Rollout:
 
     Attributes: ``t`` (T+1,), ``positions``, ``velocities``, ``controls`` (T+1, n, 2) at
     t = 0, dt, …, T·dt; ``goals`` (n, 2); ``coleaders`` (indices); ``metrics`` (dict, see
-    the README's metrics table); ``scenario``.
+    the README's metrics table); ``scenario``; ``substeps`` (accepted integrator substeps in
+    total) and ``substeps_per_step`` (T,: accepted substeps of each control step). With
+    ``simulate(..., dense=True)``, ``dense_t`` (K,), ``dense_positions`` and
+    ``dense_velocities`` (K, n, 2) hold the state after every accepted substep (and at t = 0);
+    between two of them the trajectory is their cubic Hermite interpolant
+    (:meth:`Rollout.interpolate`).
     """
 
     t: np.ndarray
@@ -279,7 +284,32 @@ class Rollout:
     metrics: dict[str, Any]
     scenario: Scenario
     substeps: int = 0
+    substeps_per_step: np.ndarray | None = None
+    dense_t: np.ndarray | None = None
+    dense_positions: np.ndarray | None = None
+    dense_velocities: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def interpolate(self, times: np.ndarray) -> np.ndarray:
+        """Positions (len(times), n, 2) at arbitrary times from the dense output (cubic
+        Hermite interpolation between accepted substeps). Needs ``simulate(..., dense=True)``.
+        """
+        if self.dense_t is None or self.dense_positions is None or self.dense_velocities is None:
+            raise ValueError("interpolate: the rollout has no dense output; simulate(dense=True)")
+        tt = np.asarray(times, dtype=float)
+        td = self.dense_t
+        k = np.clip(np.searchsorted(td, tt, side="right") - 1, 0, len(td) - 2)
+        h = (td[k + 1] - td[k])[:, None, None]
+        s = ((tt - td[k])[:, None, None]) / h
+        p0, p1 = self.dense_positions[k], self.dense_positions[k + 1]
+        v0, v1 = self.dense_velocities[k], self.dense_velocities[k + 1]
+        s2, s3 = s * s, s * s * s
+        return (
+            (2 * s3 - 3 * s2 + 1) * p0
+            + (s3 - 2 * s2 + s) * h * v0
+            + (-2 * s3 + 3 * s2) * p1
+            + (s3 - s2) * h * v1
+        )
 
     def save(self, path: str | Path) -> None:
         """Write an ``.npz`` with the arrays, the metrics (strict JSON: non-finite values are
@@ -311,11 +341,13 @@ def simulate(
     scenario: Scenario | Mapping[str, Any] | str | Path,
     duration: float | None = None,
     dt: float | None = None,
+    dense: bool = False,
 ) -> Rollout:
     """Simulate a scenario with the analytic law (zero residual).
 
     ``scenario`` is a :class:`Scenario`, a dict, or a path to a scenario file.
-    ``duration`` and ``dt`` override the scenario's ``[sim]`` values.
+    ``duration`` and ``dt`` override the scenario's ``[sim]`` values. ``dense=True`` also
+    returns the state after every accepted integrator substep (see :class:`Rollout`).
     """
     if isinstance(scenario, (str, Path)):
         scenario = Scenario.load(scenario)
@@ -332,6 +364,7 @@ def simulate(
         scenario._core,
         None if duration is None else float(duration),
         None if dt is None else float(dt),
+        bool(dense),
     )
     return Rollout(
         t=r["t"],
@@ -343,4 +376,8 @@ def simulate(
         metrics=r["metrics"],
         scenario=scenario,
         substeps=int(r["substeps"]),
+        substeps_per_step=r["substeps_per_step"],
+        dense_t=r.get("dense_t"),
+        dense_positions=r.get("dense_positions"),
+        dense_velocities=r.get("dense_velocities"),
     )

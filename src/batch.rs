@@ -6,7 +6,7 @@
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
 
-use crate::env::{Env, EnvConfig, StepOut, metrics_vector};
+use crate::env::{Env, EnvConfig, METRIC_COUNT, StepOut, metrics_vector};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -32,7 +32,7 @@ pub struct BatchOut {
     pub ended: Vec<bool>,
     /// N × 6 reward terms.
     pub terms: Vec<f64>,
-    /// N × 14 episode metrics (NaN rows where the episode did not end).
+    /// N × METRIC_COUNT episode metrics (NaN rows where the episode did not end).
     pub metrics: Vec<f64>,
 }
 
@@ -51,7 +51,7 @@ struct One {
     truncated: bool,
     reset: bool,
     ended: bool,
-    metrics: [f64; 14],
+    metrics: [f64; METRIC_COUNT],
 }
 
 impl Batch {
@@ -253,7 +253,7 @@ impl Batch {
             reset: Vec::with_capacity(n),
             ended: Vec::with_capacity(n),
             terms: Vec::with_capacity(n * 6),
-            metrics: Vec::with_capacity(n * 14),
+            metrics: Vec::with_capacity(n * METRIC_COUNT),
         };
         for one in &ones {
             out.reward.push(one.out.reward);
@@ -267,7 +267,7 @@ impl Batch {
             if one.ended {
                 out.metrics.extend_from_slice(&one.metrics);
             } else {
-                out.metrics.extend_from_slice(&[f64::NAN; 14]);
+                out.metrics.extend_from_slice(&[f64::NAN; METRIC_COUNT]);
             }
         }
         Ok(out)

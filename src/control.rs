@@ -45,9 +45,6 @@ pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -
     acc
 }
 
-/// Distance to a boundary below which an agent counts as in contact for the substep rule (m).
-pub const TOUCH_DISTANCE: f64 = 0.02;
-
 /// Everything the integrator needs from one pass over the obstacles for an agent at q.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct NuTerms {
@@ -55,9 +52,8 @@ pub struct NuTerms {
     pub signed: f64,
     /// Σ_k 1 / max(d_k, d_min) (a bound of |ν/g|).
     pub abs: f64,
-    /// max_k 1 / max(d_k, d_min): how fast ν changes per metre moved, relative to itself.
-    pub inv_max: f64,
-    /// Inside an obstacle or within [`TOUCH_DISTANCE`] of a boundary.
+    /// Inside an obstacle, or closer than d_min to a boundary: ν is saturated at g/d_min
+    /// there and the trajectory is a contact.
     pub touching: bool,
 }
 
@@ -67,11 +63,10 @@ pub fn nu_terms(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) 
     let mut t = NuTerms::default();
     for (o, &s) in obstacles.iter().zip(sides) {
         let c = norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius;
-        t.touching |= c <= TOUCH_DISTANCE;
+        t.touching |= c < d_min;
         let inv = 1.0 / c.abs().max(d_min);
         t.signed += s * inv;
         t.abs += inv;
-        t.inv_max = t.inv_max.max(inv);
     }
     t
 }

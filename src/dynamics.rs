@@ -9,44 +9,117 @@
 //!     + [i co-leader] (Δν_i R_i^⊥ + m_i a_i)   (learned residual, zero-order hold)
 //! ```
 //!
-//! Split: the linear part f (springs, dampers, attract law) is stiff (fast mode ≈ −4C/m ≈
-//! −48000 s⁻¹ at the paper's K = 5500, C = 12000) and is treated implicitly; the rotation
-//! term g = (ν + Δν) R^⊥ / m + a is treated explicitly. The scheme is the IMEX Runge–Kutta
-//! ARS(2,2,2) of Ascher, Ruuth & Spiteri (1997): L-stable, stiffly accurate, second order;
-//! γ = 1 − 1/√2, δ = 1 − 1/(2γ). Each implicit stage is one tridiagonal solve per axis,
+//! Split: y = (x, v), y' = f_I(y) + f_E(y) with the linear part f_I = (v, (u_f + u_a)/m)
+//! (springs, dampers, attract law) stiff — fast mode ≈ −4C/m ≈ −48000 s⁻¹ at the paper's
+//! K = 5500, C = 12000 — and treated implicitly, and the rotation term
+//! f_E = (0, (ν + Δν) R^⊥ / m + a) treated explicitly.
+//!
+//! The scheme is the additive Runge–Kutta pair ARK3(2)4L[2]SA of Kennedy & Carpenter (2003)
+//! (ARKODE's default third-order ARK): an explicit first stage and three implicit stages
+//! with the same diagonal γ ≈ 0.4359, L-stable and stiffly accurate, third order with an
+//! embedded second-order solution ŷ. Each implicit stage is one tridiagonal solve per axis,
 //! in chain order, of
 //!
 //! ```text
-//! (M + γh C_a + γ²h² K_a) V = M v* + γh F_a(x*, 0)
+//! (M + γh C_a + γ²h² K_a) V = M v* + γh F_a(x*, 0),   X = x* + γh V
 //! ```
 //!
-//! where C_a, K_a are the damping and stiffness Laplacians of the chain plus the co-leaders'
-//! diagonal (b+α) and bα. Cost O(n) per substep, no allocation.
+//! where (x*, v*) is the stage predictor and C_a, K_a are the damping and stiffness
+//! Laplacians of the chain plus the co-leaders' diagonal (b+α) and bα. Cost O(n) per stage,
+//! no allocation in the loop.
 //!
-//! Substeps: each substep is h = min(Δt/⌈Δt/h_max⌉, θ/ω, remaining), with ω = max_i |ν_i +
-//! Δν_i|/m_i evaluated at the start of the substep and θ = `sim.rotation_step` (default
-//! [`crate::scenario::DEFAULT_ROTATION_STEP`]): the explicit rotation of R_i by the ν term is
-//! resolved to θ radians per substep; the stiff implicit part never needs to be resolved.
-//! An agent inside an obstacle, or within 2 cm of a boundary, is
-//! only kept stable ([`CONTACT_ROTATION_STEP`]): there ν ≈ g/d_min and accuracy has no meaning.
+//! Step size: the local error estimate y − ŷ is measured in the weighted RMS norm
+//!
+//! ```text
+//! ‖err‖ = √( (1/4n) Σ_c (err_c / (atol + rtol · max(|y_n,c|, |y_n+1,c|)))² )
+//! ```
+//!
+//! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
+//! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
+//! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
+//! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
+//! carried from one control step to the next and bounded by `sim.max_substep`; steps land
+//! exactly on the control step.
+//!
+//! Inside an obstacle, or closer to a boundary than d_min (`controller.nu_d_min`), ν is
+//! saturated (≈ g/d_min) and the trajectory is a contact: there a step no longer than
+//! [`CONTACT_ROTATION_STEP`]/ω (ω = max_i |ν_i + Δν_i|/m_i, the rate at which the explicit
+//! term turns R_i) is accepted whatever its error, so the cost of a contact stays bounded
+//! (≈ ω·dt/0.5 substeps per control step) while the scheme stays stable. Everywhere else the
+//! error test alone sets the step. A control step that would need more than
+//! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
+//! silent truncation.
 
 use crate::control;
 use crate::error::{Error, Result};
 use crate::formation::{self, Chain};
 use crate::scenario::{AvoidMode, Obstacle, Scenario};
 
-/// γ of ARS(2,2,2).
-pub const GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
-/// δ of ARS(2,2,2).
-pub const DELTA: f64 = 1.0 - 1.0 / (2.0 * GAMMA);
-/// An agent may move (MOTION_PER_ROTATION · θ) × its distance to the nearest boundary per
-/// substep (ν changes as 1/d, so this bounds its relative change).
-pub const MOTION_PER_ROTATION: f64 = 10.0;
-/// θ used for an agent in (or about to be in) contact with an obstacle: stability only.
+/// The ARK3(2)4L[2]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
+pub mod tableau {
+    /// Number of stages.
+    pub const STAGES: usize = 4;
+    /// γ: the diagonal of the implicit tableau.
+    pub const GAMMA: f64 = 1767732205903.0 / 4055673282236.0;
+    /// Nodes c.
+    pub const C: [f64; 4] = [0.0, 1767732205903.0 / 2027836641118.0, 0.6, 1.0];
+    /// Explicit tableau A^E (strictly lower).
+    pub const AE: [[f64; 4]; 4] = [
+        [0.0; 4],
+        [1767732205903.0 / 2027836641118.0, 0.0, 0.0, 0.0],
+        [
+            5535828885825.0 / 10492691773637.0,
+            788022342437.0 / 10882634858940.0,
+            0.0,
+            0.0,
+        ],
+        [
+            6485989280629.0 / 16251701735622.0,
+            -4246266847089.0 / 9704473918619.0,
+            10755448449292.0 / 10357097424841.0,
+            0.0,
+        ],
+    ];
+    /// Implicit tableau A^I (lower triangular; the diagonal is γ from stage 2 on).
+    pub const AI: [[f64; 4]; 4] = [
+        [0.0; 4],
+        [GAMMA, GAMMA, 0.0, 0.0],
+        [
+            2746238789719.0 / 10658868560708.0,
+            -640167445237.0 / 6845629431997.0,
+            GAMMA,
+            0.0,
+        ],
+        [B[0], B[1], B[2], GAMMA],
+    ];
+    /// Weights b (both parts; the last row of A^I: stiffly accurate).
+    pub const B: [f64; 4] = [
+        1471266399579.0 / 7840856788654.0,
+        -4482444167858.0 / 7529755066697.0,
+        11266239266428.0 / 11593286722821.0,
+        GAMMA,
+    ];
+    /// Embedded second-order weights b̂ (both parts).
+    pub const BHAT: [f64; 4] = [
+        2756255671327.0 / 12835298489170.0,
+        -10771552573575.0 / 22201958757719.0,
+        9247589265047.0 / 10645013368117.0,
+        2193209047091.0 / 5459859503100.0,
+    ];
+}
+
+/// Largest rotation ω·h (rad) of a step accepted without its error test, inside an
+/// obstacle or closer than d_min to a boundary (stability only).
 pub const CONTACT_ROTATION_STEP: f64 = 0.5;
-/// Upper limit on substeps per control step (reached only when an agent grazes an obstacle
-/// with a very large gain).
-pub const MAX_SUBSTEPS: usize = 1 << 16;
+/// Most step attempts (accepted + rejected) in one control step; more is an error.
+pub const MAX_SUBSTEPS: usize = 1_000_000;
+/// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
+pub const MIN_SUBSTEP: f64 = 1e-12;
+/// Safety factor of the step-size controller.
+const SAFETY: f64 = 0.9;
+/// PI controller exponents (Gustafsson): 0.7 and 0.4 over the embedded order + 1.
+const K_I: f64 = 0.7 / 3.0;
+const K_P: f64 = 0.4 / 3.0;
 
 /// The closed-loop model of one scenario, with everything precomputed.
 #[derive(Debug, Clone)]
@@ -87,10 +160,12 @@ pub struct Model {
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
     spring_diag: Vec<f64>,
-    /// Largest substep h_max.
+    /// Largest substep h_max (s).
     pub max_substep: f64,
-    /// θ: the largest rotation of R (rad) by the explicit term in one substep.
-    pub rotation_step: f64,
+    /// Relative tolerance of the local error test.
+    pub rtol: f64,
+    /// Absolute tolerance of the local error test (m, m/s).
+    pub atol: f64,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -213,7 +288,8 @@ impl Model {
             damp_diag,
             spring_diag,
             max_substep: s.sim.max_substep,
-            rotation_step: s.sim.rotation_step,
+            rtol: s.sim.rtol,
+            atol: s.sim.atol,
         }
     }
 
@@ -317,30 +393,27 @@ impl Model {
     }
 
     /// Explicit accelerations at (x, v) (as [`Model::explicit_accel`]) and, from the same pass
-    /// over the obstacles, the largest rotation rate over θ, max_i ω_i/θ_i: the explicit term
-    /// rotates R_i at ω_i = |ν_i + Δν_i|/m_i (bounded with Σ_k 1/d_k); θ_i = θ for agents
-    /// clear of obstacles (accuracy) and [`CONTACT_ROTATION_STEP`] (stability only) for agents
-    /// inside an obstacle or within `control::TOUCH_DISTANCE` of a boundary. ν also changes as
-    /// the agent moves: it may move at most [`MOTION_PER_ROTATION`]·θ times its distance to
-    /// the nearest boundary per substep. The next substep is h ≤ 1 / the returned rate.
+    /// over the obstacles, ω = max_i |ν_i + Δν_i| / m_i (bounded with Σ_k 1/d_k: the rate at
+    /// which the explicit term turns R_i) and whether any agent is in contact (inside an
+    /// obstacle or closer than d_min to a boundary).
     pub fn explicit_accel_and_rate(
         &self,
         x: &[Vec<f64>; 2],
         v: &[Vec<f64>; 2],
         r: &Residual,
         out: &mut [Vec<f64>; 2],
-    ) -> f64 {
-        let mut need: f64 = 0.0;
+    ) -> (f64, bool) {
+        let mut omega: f64 = 0.0;
+        let mut touching = false;
         let with_nu = self.nu_gain > 0.0 && !self.obstacles.is_empty();
         for &i in &self.explicit {
             let q = [x[0][i], x[1][i]];
-            let (mut nu, mut bound, mut motion, mut touching) = (0.0, 0.0, 0.0, false);
+            let (mut nu, mut bound) = (0.0, 0.0);
             if self.avoids[i] && with_nu {
                 let t = control::nu_terms(q, &self.obstacles, self.sides_of(i), self.nu_d_min);
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
-                motion = control::norm(v[0][i], v[1][i]) * t.inv_max;
-                touching = t.touching;
+                touching |= t.touching;
             }
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
@@ -348,16 +421,9 @@ impl Model {
             let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], nu, r);
             out[0][i] = gx;
             out[1][i] = gy;
-            let theta = if touching {
-                CONTACT_ROTATION_STEP.max(self.rotation_step)
-            } else {
-                self.rotation_step
-            };
-            need = need
-                .max(bound * self.inv_mass[i] / theta)
-                .max(motion / (MOTION_PER_ROTATION * theta));
+            omega = omega.max(bound * self.inv_mass[i]);
         }
-        need
+        (omega, touching)
     }
 }
 
@@ -414,69 +480,197 @@ impl Tridiag {
     }
 }
 
-/// The ARS(2,2,2) integrator with its workspace. Reuse one per model; no allocation per step.
+/// The accepted substeps of the last control step: the state at its start and after every
+/// accepted substep, with the substep lengths. Positions and velocities are stored per axis,
+/// state k at `x[a][k*n .. (k+1)*n]`. Between two stored states the trajectory is the cubic
+/// Hermite interpolant of positions and velocities (the dense output used to find contacts
+/// between samples).
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// Agents per state.
+    pub n: usize,
+    /// Substep lengths h_k (s), one per accepted substep.
+    pub h: Vec<f64>,
+    /// Positions per axis, states concatenated.
+    pub x: [Vec<f64>; 2],
+    /// Velocities per axis, states concatenated.
+    pub v: [Vec<f64>; 2],
+}
+
+impl Trace {
+    /// Number of stored states (accepted substeps + 1).
+    pub fn states(&self) -> usize {
+        self.h.len() + usize::from(!self.x[0].is_empty())
+    }
+    fn clear(&mut self, n: usize) {
+        self.n = n;
+        self.h.clear();
+        for a in 0..2 {
+            self.x[a].clear();
+            self.v[a].clear();
+        }
+    }
+    fn push(&mut self, s: &State) {
+        for a in 0..2 {
+            self.x[a].extend_from_slice(&s.x[a]);
+            self.v[a].extend_from_slice(&s.v[a]);
+        }
+    }
+    /// Agent i's position and velocity in stored state k.
+    #[inline]
+    pub fn at(&self, k: usize, i: usize) -> ([f64; 2], [f64; 2]) {
+        let j = k * self.n + i;
+        ([self.x[0][j], self.x[1][j]], [self.v[0][j], self.v[1][j]])
+    }
+}
+
+/// The ARK3(2)4L[2]SA integrator with its workspace and step-size controller. Reuse one per
+/// model (its step size carries over between control steps); no allocation per step once
+/// the trace has grown to the longest control step.
 #[derive(Debug, Clone)]
 pub struct Integrator {
     fac: [Tridiag; 2],
     fac_h: f64,
-    g1: [Vec<f64>; 2],
-    g2: [Vec<f64>; 2],
-    a2: [Vec<f64>; 2],
-    x2: [Vec<f64>; 2],
-    v2: [Vec<f64>; 2],
+    /// Stage velocities V_j (the position part of f_I), per stage and axis.
+    kv: [[Vec<f64>; 2]; 4],
+    /// Stage implicit accelerations (u_f + u_a)/m at Y_j.
+    ki: [[Vec<f64>; 2]; 4],
+    /// Stage explicit accelerations at Y_j.
+    ke: [[Vec<f64>; 2]; 4],
     xs: [Vec<f64>; 2],
     vs: [Vec<f64>; 2],
+    xst: [Vec<f64>; 2],
+    vst: [Vec<f64>; 2],
+    xn: [Vec<f64>; 2],
+    vn: [Vec<f64>; 2],
     rhs: Vec<f64>,
-    /// Substeps taken by the last control step.
+    /// Step size proposed by the controller for the next substep (NaN before the first).
+    h_next: f64,
+    /// Error norm of the last accepted substep (PI controller memory).
+    err_prev: f64,
+    /// Substeps accepted in the last control step.
     pub last_substeps: usize,
-    /// Substeps taken in total.
+    /// Substeps rejected in the last control step.
+    pub last_rejected: usize,
+    /// Substeps accepted in total.
     pub total_substeps: u64,
+    /// Substeps rejected in total.
+    pub total_rejected: u64,
+    /// The last control step's accepted substeps.
+    pub trace: Trace,
 }
 
 fn zeros2(n: usize) -> [Vec<f64>; 2] {
     [vec![0.0; n], vec![0.0; n]]
 }
 
+/// Implicit stage on one axis: given the predictor (x*, v*) solve
+/// (M + γhC + γ²h²K) V = M v* + γh F(x*, 0), then X = x* + γh V.
+#[allow(clippy::too_many_arguments)]
+fn implicit_stage(
+    m: &Model,
+    fac: &Tridiag,
+    a: usize,
+    gh: f64,
+    xs: &[f64],
+    vs: &[f64],
+    rhs: &mut [f64],
+    xout: &mut [f64],
+    vout: &mut [f64],
+) {
+    let ch = &m.chains[a];
+    // F(x*, 0) into vout (as scratch), then the right-hand side in chain order.
+    for i in 0..m.n {
+        vout[i] = -m.spring_diag[i] * (xs[i] - m.goal[a][i]);
+    }
+    ch.add_spring_forces(xs, vout);
+    for (p, &i) in ch.order.iter().enumerate() {
+        rhs[p] = m.mass[i] * vs[i] + gh * vout[i];
+    }
+    fac.solve(rhs);
+    for (p, &i) in ch.order.iter().enumerate() {
+        vout[i] = rhs[p];
+        xout[i] = xs[i] + gh * rhs[p];
+    }
+}
+
+/// The error estimate e = (e_x, e_v) of one axis, replaced by (I − γh J_I)⁻¹ e, J_I the
+/// Jacobian of the implicit part. The embedded solution is A- but not L-stable, so the raw
+/// difference y − ŷ keeps a share of the stiff chain modes (≈ −4C/m) that the L-stable
+/// solution itself damps; the filter (Shampine's, as in Hairer & Wanner's RADAU5) removes
+/// it and leaves the non-stiff error unchanged to leading order. With
+/// J_I = [[0, I], [−M⁻¹K_a, −M⁻¹C_a]] it is the same tridiagonal solve as a stage:
+/// (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x, ẽ_x = e_x + γh ẽ_v.
+#[allow(clippy::too_many_arguments)]
+fn filter_error(
+    m: &Model,
+    fac: &Tridiag,
+    a: usize,
+    gh: f64,
+    ex: &mut [f64],
+    ev: &mut [f64],
+    rhs: &mut [f64],
+    scratch: &mut [f64],
+) {
+    let ch = &m.chains[a];
+    for i in 0..m.n {
+        scratch[i] = -m.spring_diag[i] * ex[i];
+    }
+    ch.add_stiffness_forces(ex, scratch);
+    for (p, &i) in ch.order.iter().enumerate() {
+        rhs[p] = m.mass[i] * ev[i] + gh * scratch[i];
+    }
+    fac.solve(rhs);
+    for (p, &i) in ch.order.iter().enumerate() {
+        ev[i] = rhs[p];
+        ex[i] += gh * rhs[p];
+    }
+}
+
 impl Integrator {
     /// Workspace for a model of n agents.
     pub fn new(n: usize) -> Self {
+        let st = || [zeros2(n), zeros2(n), zeros2(n), zeros2(n)];
         Integrator {
             fac: [Tridiag::default(), Tridiag::default()],
             fac_h: f64::NAN,
-            g1: zeros2(n),
-            g2: zeros2(n),
-            a2: zeros2(n),
-            x2: zeros2(n),
-            v2: zeros2(n),
+            kv: st(),
+            ki: st(),
+            ke: st(),
             xs: zeros2(n),
             vs: zeros2(n),
+            xst: zeros2(n),
+            vst: zeros2(n),
+            xn: zeros2(n),
+            vn: zeros2(n),
             rhs: vec![0.0; n],
+            h_next: f64::NAN,
+            err_prev: 1.0,
             last_substeps: 0,
+            last_rejected: 0,
             total_substeps: 0,
+            total_rejected: 0,
+            trace: Trace::default(),
         }
     }
 
-    /// Implicit stage on axis a: given x*, v* (agent-indexed) solve
-    /// (M + γhC + γ²h²K) V = M v* + γh F(x*, 0), then X = x* + γh V.
-    fn implicit_stage(&mut self, m: &Model, a: usize, gh: f64, xout: &mut [f64], vout: &mut [f64]) {
-        let ch = &m.chains[a];
-        // F(x*, 0) into vout (as scratch), then rhs in chain order.
-        for i in 0..m.n {
-            vout[i] = -m.spring_diag[i] * (self.xs[a][i] - m.goal[a][i]);
+    /// Stage 1 (explicit) at y_n: V_1 = v_n, the linear accelerations, and the explicit
+    /// term with ω and the contact flag.
+    fn first_stage(&mut self, m: &Model, s: &State, r: &Residual) -> (f64, bool) {
+        for a in 0..2 {
+            self.kv[0][a].copy_from_slice(&s.v[a]);
+            m.linear_forces(a, &s.x[a], &s.v[a], &mut self.ki[0][a]);
+            for i in 0..m.n {
+                self.ki[0][a][i] *= m.inv_mass[i];
+            }
         }
-        ch.add_spring_forces(&self.xs[a], vout);
-        for (p, &i) in ch.order.iter().enumerate() {
-            self.rhs[p] = m.mass[i] * self.vs[a][i] + gh * vout[i];
-        }
-        self.fac[a].solve(&mut self.rhs);
-        for (p, &i) in ch.order.iter().enumerate() {
-            vout[i] = self.rhs[p];
-            xout[i] = self.xs[a][i] + gh * self.rhs[p];
-        }
+        m.explicit_accel_and_rate(&s.x, &s.v, r, &mut self.ke[0])
     }
 
-    /// One ARS(2,2,2) substep of length h; `self.g1` holds the explicit term at `s`.
-    fn substep(&mut self, m: &Model, s: &mut State, r: &Residual, h: f64) {
+    /// One attempted substep of length h from `s` (stage 1 already evaluated): writes the
+    /// candidate into (xn, vn) and returns the WRMS norm of its error estimate.
+    fn attempt(&mut self, m: &Model, s: &State, r: &Residual, h: f64) -> f64 {
+        use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
         let gh = GAMMA * h;
         if self.fac_h != h {
             for a in 0..2 {
@@ -484,68 +678,190 @@ impl Integrator {
             }
             self.fac_h = h;
         }
-        // Stage 1: the explicit term at y_n is already in g1 (computed with the step size).
-        // Stage 2.
-        for a in 0..2 {
-            for i in 0..m.n {
-                self.xs[a][i] = s.x[a][i];
-                self.vs[a][i] = s.v[a][i] + gh * self.g1[a][i];
+        let n = m.n;
+        for st in 1..STAGES {
+            for a in 0..2 {
+                for i in 0..n {
+                    let (mut dx, mut dv) = (0.0, 0.0);
+                    for j in 0..st {
+                        dx += AI[st][j] * self.kv[j][a][i];
+                        dv += AE[st][j] * self.ke[j][a][i] + AI[st][j] * self.ki[j][a][i];
+                    }
+                    self.xs[a][i] = s.x[a][i] + h * dx;
+                    self.vs[a][i] = s.v[a][i] + h * dv;
+                }
+                implicit_stage(
+                    m,
+                    &self.fac[a],
+                    a,
+                    gh,
+                    &self.xs[a],
+                    &self.vs[a],
+                    &mut self.rhs,
+                    &mut self.xst[a],
+                    &mut self.vst[a],
+                );
+                let inv_gh = 1.0 / gh;
+                for i in 0..n {
+                    self.kv[st][a][i] = self.vst[a][i];
+                    self.ki[st][a][i] = (self.vst[a][i] - self.vs[a][i]) * inv_gh;
+                }
             }
-            let (mut x2, mut v2) = (
-                std::mem::take(&mut self.x2[a]),
-                std::mem::take(&mut self.v2[a]),
+            let mut ke = std::mem::take(&mut self.ke[st]);
+            m.explicit_accel(&self.xst, &self.vst, r, &mut ke);
+            self.ke[st] = ke;
+        }
+        let mut sum = 0.0;
+        for a in 0..2 {
+            // the raw estimate y − ŷ into (xs, vs)
+            for i in 0..n {
+                let (mut x, mut v, mut ex, mut ev) = (0.0, 0.0, 0.0, 0.0);
+                for j in 0..STAGES {
+                    let acc = self.ke[j][a][i] + self.ki[j][a][i];
+                    x += B[j] * self.kv[j][a][i];
+                    v += B[j] * acc;
+                    let d = B[j] - BHAT[j];
+                    ex += d * self.kv[j][a][i];
+                    ev += d * acc;
+                }
+                self.xn[a][i] = s.x[a][i] + h * x;
+                self.vn[a][i] = s.v[a][i] + h * v;
+                self.xs[a][i] = h * ex;
+                self.vs[a][i] = h * ev;
+            }
+            // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
+            filter_error(
+                m,
+                &self.fac[a],
+                a,
+                gh,
+                &mut self.xs[a],
+                &mut self.vs[a],
+                &mut self.rhs,
+                &mut self.xst[a],
             );
-            self.implicit_stage(m, a, gh, &mut x2, &mut v2);
-            self.x2[a] = x2;
-            self.v2[a] = v2;
-        }
-        m.explicit_accel(&self.x2, &self.v2, r, &mut self.g2);
-        // Stage 3.
-        let w = h * (1.0 - GAMMA);
-        for a in 0..2 {
-            m.linear_forces(a, &self.x2[a], &self.v2[a], &mut self.a2[a]);
-            for i in 0..m.n {
-                self.xs[a][i] = s.x[a][i] + w * self.v2[a][i];
-                self.vs[a][i] = s.v[a][i]
-                    + w * self.a2[a][i] * m.inv_mass[i]
-                    + h * (DELTA * self.g1[a][i] + (1.0 - DELTA) * self.g2[a][i]);
+            for i in 0..n {
+                let wx = m.atol + m.rtol * s.x[a][i].abs().max(self.xn[a][i].abs());
+                let wv = m.atol + m.rtol * s.v[a][i].abs().max(self.vn[a][i].abs());
+                let (ex, ev) = (self.xs[a][i] / wx, self.vs[a][i] / wv);
+                sum += ex * ex + ev * ev;
             }
-            let (mut x, mut v) = (std::mem::take(&mut s.x[a]), std::mem::take(&mut s.v[a]));
-            self.implicit_stage(m, a, gh, &mut x, &mut v);
-            s.x[a] = x;
-            s.v[a] = v;
         }
-        s.t += h;
+        (sum / (4 * n) as f64).sqrt()
     }
 
-    /// Advance `s` by one control step dt with the residual held constant.
+    /// Advance `s` by one control step dt with the residual held constant, under error
+    /// control (see the module documentation). The accepted substeps are left in
+    /// [`Integrator::trace`].
     ///
-    /// Substeps: h = min(h_base, 1/rate, remaining) with h_base = dt/⌈dt/h_max⌉ and
-    /// rate = [`Model::explicit_accel_and_rate`] at the start of each substep, so the explicit rotation
-    /// is resolved wherever it is fast and the step lands exactly on dt.
-    /// Errors if the state stops being finite (never expected for valid input).
+    /// Errors if a step size would fall below [`MIN_SUBSTEP`] outside a contact, if the
+    /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
+    /// finite; the state is then left at the last accepted substep.
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
-        let h_base = dt / (dt / m.max_substep - 1e-9).ceil().max(1.0);
         let t0 = s.t;
+        let n = m.n;
+        if dt / m.max_substep > MAX_SUBSTEPS as f64 {
+            return Err(Error::value(
+                "sim.max_substep",
+                format!(
+                    "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per control \
+                     step of {dt} s: raise it to at least {:e} s",
+                    m.max_substep,
+                    dt / MAX_SUBSTEPS as f64
+                ),
+            ));
+        }
+        self.trace.clear(n);
+        self.trace.push(s);
+        if self.h_next.is_nan() || self.h_next <= 0.0 {
+            self.h_next = m.max_substep.min(dt);
+        }
         let mut done = 0.0;
-        let mut count = 0usize;
-        while done < dt && count < MAX_SUBSTEPS {
-            let rate = m.explicit_accel_and_rate(&s.x, &s.v, r, &mut self.g1);
-            let mut h = h_base.min(dt - done);
-            if rate * h > 1.0 {
-                h = 1.0 / rate;
+        let (mut accepted, mut rejected) = (0usize, 0usize);
+        while done < dt {
+            let (omega, touching) = self.first_stage(m, s, r);
+            let h_contact = if touching && omega > 0.0 {
+                CONTACT_ROTATION_STEP / omega
+            } else {
+                0.0
+            };
+            let mut retried = false;
+            loop {
+                if accepted + rejected >= MAX_SUBSTEPS {
+                    self.finish_counts(accepted, rejected);
+                    return Err(Error::value(
+                        "sim.max_substep",
+                        format!(
+                            "the control step from t = {t0} needed more than {MAX_SUBSTEPS} \
+                             integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = {:e}, \
+                             atol = {:e}): raise sim.max_substep, loosen sim.rtol / sim.atol, or \
+                             reduce the residual",
+                            m.max_substep, m.rtol, m.atol
+                        ),
+                    ));
+                }
+                let rem = dt - done;
+                let wanted = self
+                    .h_next
+                    .min(m.max_substep)
+                    .max(h_contact.min(m.max_substep));
+                let (h, clipped) = if wanted >= rem * (1.0 - 1e-9) {
+                    (rem, wanted > rem)
+                } else if wanted > 0.5 * rem {
+                    (0.5 * rem, true)
+                } else {
+                    (wanted, false)
+                };
+                let err = self.attempt(m, s, r, h);
+                let forced = touching && h <= h_contact * (1.0 + 1e-12);
+                if err <= 1.0 || (forced && err.is_finite()) {
+                    let e = err.max(1e-10);
+                    let mut fac = (SAFETY * e.powf(-K_I) * self.err_prev.powf(K_P)).clamp(0.2, 5.0);
+                    if retried {
+                        fac = fac.min(1.0);
+                    }
+                    let proposal = h * fac;
+                    self.h_next = if clipped && err <= 1.0 {
+                        proposal.max(self.h_next)
+                    } else {
+                        proposal
+                    };
+                    self.err_prev = e.min(1.0);
+                    for a in 0..2 {
+                        std::mem::swap(&mut s.x[a], &mut self.xn[a]);
+                        std::mem::swap(&mut s.v[a], &mut self.vn[a]);
+                    }
+                    done = if h == rem { dt } else { done + h };
+                    s.t = t0 + done;
+                    accepted += 1;
+                    self.trace.h.push(h);
+                    self.trace.push(s);
+                    break;
+                }
+                rejected += 1;
+                retried = true;
+                let fac = if err.is_finite() {
+                    (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+                } else {
+                    0.1
+                };
+                self.h_next = h * fac;
+                if self.h_next < MIN_SUBSTEP && !touching {
+                    self.finish_counts(accepted, rejected);
+                    return Err(Error::value(
+                        "sim.rtol",
+                        format!(
+                            "the integrator's step size fell below {MIN_SUBSTEP:e} s at t = {} \
+                             (rtol = {:e}, atol = {:e}): the tolerances cannot be met; the state \
+                             is probably diverging (error norm {err})",
+                            s.t, m.rtol, m.atol
+                        ),
+                    ));
+                }
             }
-            // avoid a sliver at the end
-            if dt - done - h < 1e-6 * h_base {
-                h = dt - done;
-            }
-            self.substep(m, s, r, h);
-            done += h;
-            count += 1;
         }
         s.t = t0 + dt;
-        self.last_substeps = count;
-        self.total_substeps += count as u64;
+        self.finish_counts(accepted, rejected);
         if !s.is_finite() {
             return Err(Error::value(
                 "state",
@@ -553,6 +869,13 @@ impl Integrator {
             ));
         }
         Ok(())
+    }
+
+    fn finish_counts(&mut self, accepted: usize, rejected: usize) {
+        self.last_substeps = accepted;
+        self.last_rejected = rejected;
+        self.total_substeps += accepted as u64;
+        self.total_rejected += rejected as u64;
     }
 }
 
@@ -568,6 +891,66 @@ mod tests {
 
     const PENTAGON: &str =
         "[formation]\nshape = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]\n";
+
+    #[test]
+    fn tableau_order_conditions() {
+        use tableau::*;
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-11;
+        for (name, a) in [("explicit", &AE), ("implicit", &AI)] {
+            for i in 0..STAGES {
+                let row: f64 = a[i].iter().sum();
+                assert!(close(row, C[i]), "{name} row {i}: {row} vs c = {}", C[i]);
+            }
+            // third order: Σb = 1, Σbc = 1/2, Σbc² = 1/3, Σb(Ac) = 1/6
+            let bc: f64 = (0..STAGES).map(|i| B[i] * C[i]).sum();
+            let bc2: f64 = (0..STAGES).map(|i| B[i] * C[i] * C[i]).sum();
+            let bac: f64 = (0..STAGES)
+                .map(|i| B[i] * (0..STAGES).map(|j| a[i][j] * C[j]).sum::<f64>())
+                .sum();
+            assert!(close(B.iter().sum(), 1.0) && close(bc, 0.5), "{name}");
+            assert!(close(bc2, 1.0 / 3.0) && close(bac, 1.0 / 6.0), "{name}");
+            // embedded second order
+            let bhc: f64 = (0..STAGES).map(|i| BHAT[i] * C[i]).sum();
+            assert!(close(BHAT.iter().sum(), 1.0) && close(bhc, 0.5), "{name}");
+        }
+        // coupling conditions of third order: Σ b_i a^E_ij c_j = Σ b_i a^I_ij c_j = 1/6 (above)
+        // and stiff accuracy: the last implicit row is b
+        assert_eq!(AI[3], B);
+    }
+
+    #[test]
+    fn step_lands_on_dt_and_counts_its_substeps() {
+        let mut s = scenario(PENTAGON);
+        s.start = Start::Center([-12.0, -9.0]);
+        s.obstacles = vec![Obstacle {
+            center: [-6.0, -4.0],
+            radius: 0.8,
+        }];
+        s.controller.nu_gain = 20.0;
+        let m = Model::new(&s);
+        let mut st = Model::initial_state(&s);
+        let mut integ = Integrator::new(m.n);
+        let r = Residual::zeros(m.n);
+        let mut total = 0;
+        for k in 1..=100 {
+            integ.step(&m, &mut st, &r, 0.05).unwrap();
+            assert!((st.t - k as f64 * 0.05).abs() < 1e-12, "t = {}", st.t);
+            let tr = &integ.trace;
+            assert_eq!(tr.states(), integ.last_substeps + 1);
+            let h: f64 = tr.h.iter().sum();
+            assert!((h - 0.05).abs() < 1e-12, "substeps sum to {h}");
+            assert!(
+                tr.h.iter()
+                    .all(|&h| h > 0.0 && h <= s.sim.max_substep * (1.0 + 1e-12))
+            );
+            // the last stored state is the state
+            let (p, v) = tr.at(integ.last_substeps, 2);
+            assert_eq!(p, st.pos(2));
+            assert_eq!(v, st.vel(2));
+            total += integ.last_substeps as u64;
+        }
+        assert_eq!(total, integ.total_substeps);
+    }
 
     #[test]
     fn chain_forces_equal_paper_matrices() {

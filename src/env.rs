@@ -42,7 +42,7 @@ pub const REWARD_TERMS: [&str; 6] = [
     "success",
 ];
 /// Metric fields in vector form (see [`metrics_vector`]).
-pub const METRIC_NAMES: [&str; 14] = [
+pub const METRIC_NAMES: [&str; 16] = [
     "final_goal_error",
     "min_pair_distance",
     "min_obstacle_clearance",
@@ -57,10 +57,15 @@ pub const METRIC_NAMES: [&str; 14] = [
     "agent_contacts",
     "path_length",
     "duration",
+    "substeps_total",
+    "rejected_steps",
 ];
 
+/// Number of metric fields.
+pub const METRIC_COUNT: usize = METRIC_NAMES.len();
+
 /// The metrics as a vector in [`METRIC_NAMES`] order (None → NaN).
-pub fn metrics_vector(m: &Metrics) -> [f64; 14] {
+pub fn metrics_vector(m: &Metrics) -> [f64; METRIC_COUNT] {
     [
         m.final_goal_error,
         m.min_pair_distance,
@@ -76,6 +81,8 @@ pub fn metrics_vector(m: &Metrics) -> [f64; 14] {
         m.agent_contacts as f64,
         m.path_length,
         m.duration,
+        m.substeps_total as f64,
+        m.rejected_steps as f64,
     ]
 }
 
@@ -543,7 +550,9 @@ impl Env {
         self.model
             .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
         let u2 = self.u.iter().map(|z| z * z).sum();
-        let s = self.acc.observe(&self.model, &self.state, u2);
+        let s = self
+            .acc
+            .observe_step(&self.model, &self.state, u2, &self.integ);
         self.last = s;
         let wts = &cfg.weights;
         let reached = s.max_goal_error < cfg.goal_tolerance && s.max_speed < cfg.speed_tolerance;

@@ -9,6 +9,15 @@
 //! is u_f = −(B Ẋ + D X + E) with D = ξᵀKξ, B = ξᵀCξ, E = −ξᵀK L.
 
 use crate::scenario::{CoLeaders, PerLink};
+use std::cmp::Ordering;
+
+/// Order of two coordinates with −0.0 and +0.0 equal (so a tie goes by index, as the spec
+/// says; `f64::total_cmp` alone would put −0.0 first). Adding +0.0 maps −0.0 to +0.0 and
+/// leaves every other value unchanged.
+#[inline]
+pub fn cmp_coord(a: f64, b: f64) -> Ordering {
+    (a + 0.0).total_cmp(&(b + 0.0))
+}
 
 /// One axis' chain of spring-dampers, in chain order.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,7 +38,7 @@ impl Chain {
         let n = shape.len();
         let mut order: Vec<usize> = (0..n).collect();
         // stable sort: ties keep index order
-        order.sort_by(|&a, &b| shape[a][axis].total_cmp(&shape[b][axis]));
+        order.sort_by(|&a, &b| cmp_coord(shape[a][axis], shape[b][axis]));
         let rest = (1..n)
             .map(|k| shape[order[k]][axis] - shape[order[k - 1]][axis])
             .collect();
@@ -55,7 +64,20 @@ impl Chain {
         }
     }
 
-    /// Same, with zero velocities.
+    /// Spring forces of displacements `p` with zero rest lengths and zero velocities: the
+    /// stiffness Laplacian applied to `p`, negated (−ξᵀKξ p), added to `f`.
+    #[inline]
+    pub fn add_stiffness_forces(&self, p: &[f64], f: &mut [f64]) {
+        let o = &self.order;
+        for k in 1..o.len() {
+            let (a, b) = (o[k - 1], o[k]);
+            let t = self.k[k - 1] * (p[b] - p[a]);
+            f[b] -= t;
+            f[a] += t;
+        }
+    }
+
+    /// Same as [`Chain::add_forces`], with zero velocities.
     #[inline]
     pub fn add_spring_forces(&self, p: &[f64], f: &mut [f64]) {
         let o = &self.order;
@@ -86,11 +108,7 @@ pub fn hull_boundary(pts: &[[f64; 2]]) -> Vec<usize> {
     };
     // Andrew's monotone chain, strict hull vertices.
     let mut idx: Vec<usize> = (0..n).collect();
-    idx.sort_by(|&a, &b| {
-        pts[a][0]
-            .total_cmp(&pts[b][0])
-            .then(pts[a][1].total_cmp(&pts[b][1]))
-    });
+    idx.sort_by(|&a, &b| cmp_coord(pts[a][0], pts[b][0]).then(cmp_coord(pts[a][1], pts[b][1])));
     let mut hull: Vec<usize> = Vec::with_capacity(2 * n);
     for pass in 0..2 {
         let start = hull.len();
@@ -167,6 +185,29 @@ mod tests {
         assert_eq!(hull_boundary(&line), vec![0, 1, 2, 3]);
         let tri = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.1]];
         assert_eq!(hull_boundary(&tri), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn negative_zero_is_the_same_coordinate_as_zero() {
+        // The same shape written with −0.0 and with 0.0: same chains, same hull.
+        let a = [[0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 2.0]];
+        let b = [
+            [-0.0, 1.0],
+            [0.0, -0.0],
+            [1.0, 0.0],
+            [-1.0, 0.5],
+            [0.5, 2.0],
+        ];
+        for axis in 0..2 {
+            let ca = Chain::new(&a, axis, &PerLink::Scalar(1.0), &PerLink::Scalar(1.0));
+            let cb = Chain::new(&b, axis, &PerLink::Scalar(1.0), &PerLink::Scalar(1.0));
+            assert_eq!(ca.order, cb.order, "axis {axis}");
+            assert_eq!(ca.rest, cb.rest, "axis {axis}");
+        }
+        // ties on x between agents 0 and 1 go by index: 0 before 1
+        let cb = Chain::new(&b, 0, &PerLink::Scalar(1.0), &PerLink::Scalar(1.0));
+        assert_eq!(cb.order, vec![3, 0, 1, 4, 2]);
+        assert_eq!(hull_boundary(&a), hull_boundary(&b));
     }
 
     #[test]

@@ -18,6 +18,8 @@
 //! | obstacles | ≤ 10 000, agents × obstacles ≤ 1e6 |
 //! | desired points | pairwise ≥ 1e-9 m apart |
 //! | dt | ≤ 1 s |
+//! | max_substep | dt / 1e6 … 1 s |
+//! | rtol, atol | 1e-14 … 1 |
 //! | duration | ≤ 1e6 s, duration / dt ≤ 1e8 steps |
 //! | name | ≤ 1000 characters |
 //! | nesting of a scenario / config value | ≤ 32 levels |
@@ -48,6 +50,11 @@ pub const MAX_AGENT_OBSTACLE_PAIRS: usize = 1_000_000;
 pub const MIN_SEPARATION: f64 = 1e-9;
 /// Largest control / sampling step (s).
 pub const MAX_DT: f64 = 1.0;
+/// Smallest integrator tolerance (rtol, atol): below it the error test asks for more than
+/// double precision can give.
+pub const MIN_TOL: f64 = 1e-14;
+/// Largest integrator tolerance (rtol, atol).
+pub const MAX_TOL: f64 = 1.0;
 /// Largest episode duration (s).
 pub const MAX_DURATION: f64 = 1e6;
 /// Largest number of control steps of one episode (duration / dt).

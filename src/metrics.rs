@@ -3,19 +3,28 @@
 //! | metric | definition |
 //! |---|---|
 //! | `final_goal_error` | max_i ‖q_i − C_i‖ at the last sample (m) |
-//! | `min_pair_distance` | min over samples and pairs of ‖q_i − q_j‖ (m) |
-//! | `min_obstacle_clearance` | min over samples, agents, obstacles of ‖q_i − O_k‖ − r_k (signed, m; +inf without obstacles) |
+//! | `min_pair_distance` | min over the trajectory and pairs of ‖q_i − q_j‖ (m) |
+//! | `min_obstacle_clearance` | min over the trajectory, agents, obstacles of ‖q_i − O_k‖ − r_k (signed, m; +inf without obstacles) |
 //! | `min_clearance_coleaders` / `_interior` | the same over co-leaders / interior agents only |
 //! | `formation_error` | √(mean over samples of mean_i ‖(q_i − q̄) − (shape_i − mean shape)‖²) (m) |
 //! | `time_to_converge` | first sample time after which max_i ‖q_i − C_i‖ < 0.05 m for good; None if never |
 //! | `control_effort` | ∫ Σ_i ‖u_i‖² dt (trapezoid over samples) |
 //! | `obstacle_contacts` | events: an (agent, obstacle) pair going from clearance > 0 to ≤ 0 |
 //! | `agent_contacts` | events: a pair going from distance ≥ contact_distance to < contact_distance |
-//! | `path_length` | mean over agents of Σ ‖q_i(t_{k+1}) − q_i(t_k)‖ (m) |
+//! | `path_length` | mean over agents of Σ ‖q_i(t_{k+1}) − q_i(t_k)‖ over the samples (m) |
+//! | `substeps_total` | integrator substeps accepted over the episode |
+//! | `rejected_steps` | integrator substeps rejected by the error test over the episode |
 //!
-//! Contacts are detected at the samples (every control step Δt), not between them.
+//! Clearances, pair distances and contact events are taken over the whole trajectory, not
+//! only at the samples: at every accepted integrator substep and at the minimum of the
+//! substep's cubic Hermite interpolant of positions and velocities (the dense output). A
+//! substep is examined only when a bound on how far the interpolant can move
+//! (‖Δq‖ + (4/27)·h·(‖q̇_k‖ + ‖q̇_k+1‖), the largest value of the Hermite basis functions
+//! being 4/27) allows it to reach a contact or a new minimum, so far-away agents cost
+//! nothing. An excursion into an obstacle and out again within one substep counts as one
+//! event.
 
-use crate::dynamics::{Model, State};
+use crate::dynamics::{Integrator, Model, State, Trace};
 use std::collections::HashSet;
 
 /// Convergence tolerance of `time_to_converge` (m).
@@ -52,20 +61,25 @@ pub struct Metrics {
     pub path_length: f64,
     /// Duration covered (s).
     pub duration: f64,
+    /// See the module table.
+    pub substeps_total: u64,
+    /// See the module table.
+    pub rejected_steps: u64,
 }
 
-/// What one sample shows (used by the RL reward).
+/// What one sample shows (used by the RL reward). The contact figures cover the control
+/// step that ended at this sample, between samples included.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Sample {
-    /// Agents inside or on an obstacle now.
+    /// Agents inside or on an obstacle at any time during the step (or now).
     pub agents_in_obstacle: u32,
-    /// Pairs closer than the contact distance now.
+    /// Pairs closer than the contact distance at any time during the step (or now).
     pub pairs_in_contact: u32,
-    /// New obstacle contact events at this sample.
+    /// New obstacle contact events during the step.
     pub new_obstacle_contacts: u32,
-    /// New inter-agent contact events at this sample.
+    /// New inter-agent contact events during the step.
     pub new_agent_contacts: u32,
-    /// Deepest penetration now (m, ≥ 0).
+    /// Deepest penetration during the step (m, ≥ 0).
     pub max_penetration: f64,
     /// RMS formation deviation now (m).
     pub formation_error: f64,
@@ -104,6 +118,14 @@ pub struct Accumulator {
     prev_pos: Vec<[f64; 2]>,
     path: f64,
     last: Sample,
+    substeps: u64,
+    rejected: u64,
+    /// Per agent: its travel bound over the current control step (m).
+    reach: Vec<f64>,
+    /// Per agent: touched an obstacle during the current control step.
+    touched: Vec<bool>,
+    /// Pairs in contact at some time during the current control step.
+    pairs_step: HashSet<u64>,
 }
 
 impl Accumulator {
@@ -132,6 +154,11 @@ impl Accumulator {
             prev_pos: Vec::new(),
             path: 0.0,
             last: Sample::default(),
+            substeps: 0,
+            rejected: 0,
+            reach: vec![0.0; model.n],
+            touched: vec![false; model.n],
+            pairs_step: HashSet::new(),
         }
     }
 
@@ -145,8 +172,175 @@ impl Accumulator {
         self.obs_events
     }
 
-    /// Record the sample at time `s.t`; `u2` is Σ_i ‖u_i‖² at that sample.
+    /// Record the sample at time `s.t` alone (the initial sample, or a state reached without
+    /// the integrator); `u2` is Σ_i ‖u_i‖² at that sample.
     pub fn observe(&mut self, m: &Model, s: &State, u2: f64) -> Sample {
+        self.sample(m, s, u2, false)
+    }
+
+    /// Record the sample at the end of a control step taken by `integ` (whose trace holds
+    /// the step's substeps, ending at `s`): contacts and minima between the samples
+    /// included, see the module documentation.
+    pub fn observe_step(&mut self, m: &Model, s: &State, u2: f64, integ: &Integrator) -> Sample {
+        let tr = &integ.trace;
+        self.substeps += integ.last_substeps as u64;
+        self.rejected += integ.last_rejected as u64;
+        if tr.states() < 2 {
+            return self.sample(m, s, u2, false);
+        }
+        let (new_obs, pen) = self.between_obstacles(m, tr);
+        let new_pairs = self.between_pairs(tr);
+        let mut out = self.sample(m, s, u2, true);
+        out.agents_in_obstacle = self.touched.iter().filter(|&&t| t).count() as u32;
+        out.new_obstacle_contacts = new_obs;
+        out.max_penetration = out.max_penetration.max(pen);
+        for &p in &self.pairs {
+            self.pairs_step.insert(p);
+        }
+        out.pairs_in_contact = self.pairs_step.len() as u32;
+        out.new_agent_contacts = new_pairs;
+        self.agent_events += new_pairs as u64;
+        self.last = out;
+        out
+    }
+
+    /// Obstacles between the samples of one control step: events, minima, and the agents
+    /// that touched (into `self.touched`, which also gets the agents inside at the end).
+    fn between_obstacles(&mut self, m: &Model, tr: &Trace) -> (u32, f64) {
+        let n = m.n;
+        let k = m.obstacles.len();
+        let states = tr.states();
+        self.touched.iter_mut().for_each(|t| *t = false);
+        // travel bound of every agent over the step
+        for i in 0..n {
+            let (p0, _) = tr.at(0, i);
+            let mut reach: f64 = 0.0;
+            for s in 0..states - 1 {
+                let (pa, va) = tr.at(s, i);
+                let (pb, vb) = tr.at(s + 1, i);
+                let r = substep_reach(pa, va, pb, vb, tr.h[s]);
+                reach = reach.max(dist(pa, p0) + r);
+            }
+            self.reach[i] = reach;
+        }
+        let (mut events, mut pen) = (0u32, 0.0f64);
+        for i in 0..n {
+            let co = m.is_coleader[i];
+            for (j, o) in m.obstacles.iter().enumerate() {
+                let gmin = if co { self.clear_co } else { self.clear_in };
+                let (p0, _) = tr.at(0, i);
+                let c0 = dist(p0, o.center) - o.radius;
+                let lb = c0 - self.reach[i];
+                let mut ins = self.in_obstacle[i * k + j];
+                if lb > 0.0 && lb >= gmin && !ins {
+                    continue; // cannot touch, cannot lower the minimum
+                }
+                let mut lo = f64::INFINITY;
+                let mut ca = c0;
+                for s in 0..states - 1 {
+                    let (pa, va) = tr.at(s, i);
+                    let (pb, vb) = tr.at(s + 1, i);
+                    let cb = dist(pb, o.center) - o.radius;
+                    let r = substep_reach(pa, va, pb, vb, tr.h[s]);
+                    let g = lo.min(gmin);
+                    let low = if ca - r > 0.0 && ca - r >= g {
+                        ca.min(cb)
+                    } else {
+                        hermite_min_dist(pa, va, pb, vb, tr.h[s], o.center) - o.radius
+                    };
+                    lo = lo.min(low);
+                    if low <= 0.0 {
+                        self.touched[i] = true;
+                        pen = pen.max(-low);
+                        if !ins {
+                            events += 1;
+                            self.obs_events += 1;
+                            if co {
+                                self.obs_events_co += 1;
+                            } else {
+                                self.obs_events_in += 1;
+                            }
+                        }
+                    }
+                    ins = cb <= 0.0;
+                    ca = cb;
+                }
+                if co {
+                    self.clear_co = self.clear_co.min(lo);
+                } else {
+                    self.clear_in = self.clear_in.min(lo);
+                }
+                self.in_obstacle[i * k + j] = ins;
+            }
+        }
+        (events, pen)
+    }
+
+    /// Pairs between the samples of one control step: events, the minimum distance, and the
+    /// pairs in contact at some time (into `self.pairs_step`). Uses `self.reach`.
+    fn between_pairs(&mut self, tr: &Trace) -> u32 {
+        let n = tr.n;
+        let states = tr.states();
+        self.pairs_step.clear();
+        let cd = self.contact_distance;
+        let thr = cd.max(self.min_pair);
+        let rmax = self.reach.iter().fold(0.0f64, |a, &b| a.max(b));
+        let xs = &tr.x[0][..n];
+        let order = &mut self.sorted;
+        for a in 1..order.len() {
+            let mut b = a;
+            while b > 0 && xs[order[b - 1]] > xs[order[b]] {
+                order.swap(b - 1, b);
+                b -= 1;
+            }
+        }
+        let mut events = 0u32;
+        for a in 0..n {
+            let i = order[a];
+            for &j in &order[a + 1..] {
+                if xs[j] - xs[i] >= thr + 2.0 * rmax {
+                    break;
+                }
+                let (pi, _) = tr.at(0, i);
+                let (pj, _) = tr.at(0, j);
+                if dist(pi, pj) - self.reach[i] - self.reach[j] >= thr {
+                    continue;
+                }
+                let (lo_i, hi_i) = if i < j { (i, j) } else { (j, i) };
+                let key = ((lo_i as u64) << 32) | hi_i as u64;
+                let mut inc = self.pairs.contains(&key);
+                let diff = |s: usize| {
+                    let (p, v) = tr.at(s, i);
+                    let (q, w) = tr.at(s, j);
+                    ([p[0] - q[0], p[1] - q[1]], [v[0] - w[0], v[1] - w[1]])
+                };
+                let (mut da, mut dva) = diff(0);
+                for s in 0..states - 1 {
+                    let (db, dvb) = diff(s + 1);
+                    let r = substep_reach(da, dva, db, dvb, tr.h[s]);
+                    let na = norm2(da);
+                    let low = if na - r >= cd.max(self.min_pair) {
+                        na.min(norm2(db))
+                    } else {
+                        hermite_min_dist(da, dva, db, dvb, tr.h[s], [0.0, 0.0])
+                    };
+                    self.min_pair = self.min_pair.min(low);
+                    if low < cd {
+                        self.pairs_step.insert(key);
+                        if !inc {
+                            events += 1;
+                        }
+                    }
+                    inc = norm2(db) < cd;
+                    da = db;
+                    dva = dvb;
+                }
+            }
+        }
+        events
+    }
+
+    fn sample(&mut self, m: &Model, s: &State, u2: f64, counted: bool) -> Sample {
         let n = m.n;
         let mut out = Sample {
             min_clearance: f64::INFINITY,
@@ -199,7 +393,7 @@ impl Accumulator {
                 if now {
                     inside = true;
                     out.max_penetration = out.max_penetration.max(-c);
-                    if !self.in_obstacle[i * k + j] {
+                    if !counted && !self.in_obstacle[i * k + j] {
                         out.new_obstacle_contacts += 1;
                         self.obs_events += 1;
                         if m.is_coleader[i] {
@@ -212,6 +406,9 @@ impl Accumulator {
                 self.in_obstacle[i * k + j] = now;
             }
             out.agents_in_obstacle += inside as u32;
+            if counted && inside {
+                self.touched[i] = true;
+            }
         }
         // pairs: sweep along x (insertion sort keeps the nearly sorted order cheap)
         let xs = &s.x[0];
@@ -243,8 +440,10 @@ impl Accumulator {
         }
         self.min_pair = self.min_pair.min(best);
         out.pairs_in_contact = self.pairs_now.len() as u32;
-        out.new_agent_contacts = self.pairs_now.difference(&self.pairs).count() as u32;
-        self.agent_events += out.new_agent_contacts as u64;
+        if !counted {
+            out.new_agent_contacts = self.pairs_now.difference(&self.pairs).count() as u32;
+            self.agent_events += out.new_agent_contacts as u64;
+        }
         std::mem::swap(&mut self.pairs, &mut self.pairs_now);
         // path length
         if self.prev_pos.is_empty() {
@@ -291,8 +490,85 @@ impl Accumulator {
             agent_contacts: self.agent_events,
             path_length: self.path,
             duration: self.t_last,
+            substeps_total: self.substeps,
+            rejected_steps: self.rejected,
         }
     }
+}
+
+#[inline]
+fn norm2(d: [f64; 2]) -> f64 {
+    crate::control::norm(d[0], d[1])
+}
+
+#[inline]
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    crate::control::norm(a[0] - b[0], a[1] - b[1])
+}
+
+/// A bound on how far the cubic Hermite interpolant of a substep of length h moves from its
+/// start: ‖Δp‖ + (4/27)·h·(‖v_a‖ + ‖v_b‖).
+#[inline]
+fn substep_reach(pa: [f64; 2], va: [f64; 2], pb: [f64; 2], vb: [f64; 2], h: f64) -> f64 {
+    dist(pa, pb) + (4.0 / 27.0) * h * (norm2(va) + norm2(vb))
+}
+
+/// Cubic Hermite interpolant of a substep at s ∈ [0, 1].
+#[inline]
+pub fn hermite(pa: [f64; 2], va: [f64; 2], pb: [f64; 2], vb: [f64; 2], h: f64, s: f64) -> [f64; 2] {
+    let s2 = s * s;
+    let s3 = s2 * s;
+    let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+    let h10 = s3 - 2.0 * s2 + s;
+    let h01 = -2.0 * s3 + 3.0 * s2;
+    let h11 = s3 - s2;
+    [
+        h00 * pa[0] + h10 * h * va[0] + h01 * pb[0] + h11 * h * vb[0],
+        h00 * pa[1] + h10 * h * va[1] + h01 * pb[1] + h11 * h * vb[1],
+    ]
+}
+
+/// The minimum over s ∈ [0, 1] of ‖H(s) − o‖ for the substep's Hermite interpolant H: nine
+/// samples, then golden-section search around the best one.
+pub fn hermite_min_dist(
+    pa: [f64; 2],
+    va: [f64; 2],
+    pb: [f64; 2],
+    vb: [f64; 2],
+    h: f64,
+    o: [f64; 2],
+) -> f64 {
+    let f = |s: f64| dist(hermite(pa, va, pb, vb, h, s), o);
+    const K: usize = 8;
+    let mut best = (f64::INFINITY, 0usize);
+    for q in 0..=K {
+        let d = f(q as f64 / K as f64);
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    let mut lo = (best.1.max(1) - 1) as f64 / K as f64;
+    let mut hi = (best.1 + 1).min(K) as f64 / K as f64;
+    const R: f64 = 0.618_033_988_749_894_8;
+    let mut x1 = hi - R * (hi - lo);
+    let mut x2 = lo + R * (hi - lo);
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    for _ in 0..24 {
+        if f1 < f2 {
+            hi = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = hi - R * (hi - lo);
+            f1 = f(x1);
+        } else {
+            lo = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = lo + R * (hi - lo);
+            f2 = f(x2);
+        }
+    }
+    best.0.min(f1).min(f2)
 }
 
 #[cfg(test)]
@@ -363,6 +639,28 @@ mod tests {
         let p1 =
             d([0.5, 3.0], [9.5, 0.0]) + d([9.5, 0.0], [0.05, 0.0]) + d([0.05, 0.0], [0.5, 0.0]);
         assert!((r.path_length - (p0 + p1) / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hermite_interpolant_and_its_minimum() {
+        // a cubic through (0,0) → (1,0) with end velocities: endpoints reproduced
+        let (pa, va, pb, vb, h) = ([0.0, 0.0], [1.0, 2.0], [1.0, 0.0], [1.0, -2.0], 1.0);
+        assert_eq!(hermite(pa, va, pb, vb, h, 0.0), pa);
+        let e = hermite(pa, va, pb, vb, h, 1.0);
+        assert!(dist(e, pb) < 1e-15);
+        // the minimum distance to a point matches a fine scan, and is never above it
+        let o = [0.5, 0.9];
+        let scan = (0..=100_000)
+            .map(|k| dist(hermite(pa, va, pb, vb, h, k as f64 / 1e5), o))
+            .fold(f64::INFINITY, f64::min);
+        let m = hermite_min_dist(pa, va, pb, vb, h, o);
+        assert!(m <= scan + 1e-12 && m > scan - 1e-9, "{m} vs {scan}");
+        // the reach bound holds along the curve
+        let r = substep_reach(pa, va, pb, vb, h);
+        for k in 0..=1000 {
+            let q = hermite(pa, va, pb, vb, h, k as f64 / 1e3);
+            assert!(dist(q, pa) <= r + 1e-12);
+        }
     }
 
     #[test]

@@ -18,8 +18,9 @@
 //! | `obstacles[k].center`, `.radius` | O_k, r_k | m | none | d = |‖q − O‖ − r| |
 //! | `sim.duration` | — | s | 20.0 | samples t = 0, dt, …, duration |
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
-//! | `sim.max_substep` | h | s | 0.01 | largest integrator substep (ARS(2,2,2)) |
-//! | `sim.rotation_step` | θ | rad | 0.01 | substeps keep \|ν\|h/m ≤ θ (accuracy of the explicit ν term) |
+//! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
+//! | `sim.rtol` | rtol | — | 1e-6 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
+//! | `sim.atol` | atol | m, m/s | 1e-6 | same |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 use crate::error::{Error, Result};
@@ -231,8 +232,10 @@ pub struct Sim {
     pub max_substep: f64,
     /// Inter-agent contact distance (m) ≥ 0.
     pub contact_distance: f64,
-    /// θ (rad) > 0: the substep keeps the rotation |ν + Δν| h / m of R at most θ.
-    pub rotation_step: f64,
+    /// Relative tolerance rtol > 0 of the local error test (see [`crate::dynamics`]).
+    pub rtol: f64,
+    /// Absolute tolerance atol > 0 (m for positions, m/s for velocities).
+    pub atol: f64,
 }
 
 impl Default for Sim {
@@ -242,16 +245,20 @@ impl Default for Sim {
             dt: 0.05,
             max_substep: DEFAULT_MAX_SUBSTEP,
             contact_distance: 0.1,
-            rotation_step: DEFAULT_ROTATION_STEP,
+            rtol: DEFAULT_RTOL,
+            atol: DEFAULT_ATOL,
         }
     }
 }
 
-/// Default θ of the substep rule (rad).
-pub const DEFAULT_ROTATION_STEP: f64 = 0.01;
+/// Default relative tolerance of the integrator's local error test.
+pub const DEFAULT_RTOL: f64 = 1e-6;
 
-/// Default largest substep h of the ARS(2,2,2) integrator (s).
-pub const DEFAULT_MAX_SUBSTEP: f64 = 0.01;
+/// Default absolute tolerance of the integrator's local error test (m, m/s).
+pub const DEFAULT_ATOL: f64 = 1e-6;
+
+/// Default largest substep h_max of the integrator (s).
+pub const DEFAULT_MAX_SUBSTEP: f64 = 0.05;
 
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -780,6 +787,18 @@ impl Scenario {
         // sim
         let mut sim = Sim::default();
         if let Some((s, sk)) = sub(v, "", "sim") {
+            if let Some((x, k)) = sub(s, &sk, "rotation_step") {
+                return Err(Error::value(
+                    &k,
+                    format!(
+                        "no longer supported (got {}): the integrator's step size now follows \
+                         its local error; set sim.rtol and sim.atol instead (defaults {:e} and {:e})",
+                        x.brief(),
+                        DEFAULT_RTOL,
+                        DEFAULT_ATOL
+                    ),
+                ));
+            }
             check_keys(
                 s,
                 &sk,
@@ -787,7 +806,8 @@ impl Scenario {
                     "duration",
                     "dt",
                     "max_substep",
-                    "rotation_step",
+                    "rtol",
+                    "atol",
                     "contact_distance",
                 ],
             )?;
@@ -800,8 +820,11 @@ impl Scenario {
             if let Some((x, k)) = sub(s, &sk, "max_substep") {
                 sim.max_substep = positive(x, &k)?;
             }
-            if let Some((x, k)) = sub(s, &sk, "rotation_step") {
-                sim.rotation_step = positive(x, &k)?;
+            if let Some((x, k)) = sub(s, &sk, "rtol") {
+                sim.rtol = positive(x, &k)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "atol") {
+                sim.atol = positive(x, &k)?;
             }
             if let Some((x, k)) = sub(s, &sk, "contact_distance") {
                 sim.contact_distance = nonneg(x, &k)?;
@@ -910,6 +933,23 @@ impl Scenario {
         within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
         within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
         limits::check_steps("sim.dt", sim.duration, sim.dt)?;
+        within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
+        let min_h = sim.dt / crate::dynamics::MAX_SUBSTEPS as f64;
+        if sim.max_substep < min_h {
+            return Err(Error::value(
+                "sim.max_substep",
+                format!(
+                    "must be at least dt / {} = {} s (at most {} substeps per control step), \
+                     got {}",
+                    crate::dynamics::MAX_SUBSTEPS,
+                    limits::num(min_h),
+                    crate::dynamics::MAX_SUBSTEPS,
+                    limits::num(sim.max_substep)
+                ),
+            ));
+        }
+        limits::within_incl("sim.rtol", sim.rtol, limits::MIN_TOL, limits::MAX_TOL, "")?;
+        limits::within_incl("sim.atol", sim.atol, limits::MIN_TOL, limits::MAX_TOL, "")?;
         limits::within_incl(
             "sim.contact_distance",
             sim.contact_distance,
@@ -1017,7 +1057,8 @@ impl Scenario {
                     ("duration", Value::Float(self.sim.duration)),
                     ("dt", Value::Float(self.sim.dt)),
                     ("max_substep", Value::Float(self.sim.max_substep)),
-                    ("rotation_step", Value::Float(self.sim.rotation_step)),
+                    ("rtol", Value::Float(self.sim.rtol)),
+                    ("atol", Value::Float(self.sim.atol)),
                     ("contact_distance", Value::Float(self.sim.contact_distance)),
                 ]),
             ),

@@ -24,8 +24,25 @@ pub struct Rollout {
     pub coleaders: Vec<usize>,
     /// The metrics.
     pub metrics: Metrics,
-    /// Integrator substeps taken.
+    /// Integrator substeps accepted in total.
     pub substeps: u64,
+    /// Accepted integrator substeps per control step, T (the step ending at sample k is
+    /// entry k − 1).
+    pub substeps_per_step: Vec<u32>,
+    /// Every accepted substep (when asked for): the dense output.
+    pub dense: Option<Dense>,
+}
+
+/// The state after every accepted integrator substep (and at t = 0): between two of them the
+/// trajectory is the cubic Hermite interpolant of positions and velocities.
+#[derive(Debug, Clone, Default)]
+pub struct Dense {
+    /// Times, K.
+    pub t: Vec<f64>,
+    /// K × n × 2.
+    pub positions: Vec<f64>,
+    /// K × n × 2.
+    pub velocities: Vec<f64>,
 }
 
 fn push_state(s: &State, pos: &mut Vec<f64>, vel: &mut Vec<f64>) {
@@ -37,6 +54,16 @@ fn push_state(s: &State, pos: &mut Vec<f64>, vel: &mut Vec<f64>) {
 
 /// Simulate a scenario with the analytic law. `duration`, `dt` override the scenario's.
 pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Result<Rollout> {
+    simulate_dense(scn, duration, dt, false)
+}
+
+/// [`simulate`], also recording every accepted substep ([`Rollout::dense`]) if `dense`.
+pub fn simulate_dense(
+    scn: &Scenario,
+    duration: Option<f64>,
+    dt: Option<f64>,
+    dense: bool,
+) -> Result<Rollout> {
     let mut scn = scn.clone();
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
@@ -102,14 +129,50 @@ pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Resul
     let mut u = vec![0.0; 2 * n];
     let mut ws = [vec![0.0; n], vec![0.0; n]];
     let dt = scn.sim.dt;
+    let mut per_step = Vec::with_capacity(steps);
+    let mut dn = dense.then(Dense::default);
     for k in 0..=steps {
         if k > 0 {
             integ.step(&model, &mut state, &res, dt)?;
             state.t = k as f64 * dt;
+            per_step.push(integ.last_substeps as u32);
+        }
+        if let Some(d) = dn.as_mut() {
+            let tr = &integ.trace;
+            let (first, t0) = if k == 0 {
+                (0, 0.0)
+            } else {
+                (1, (k - 1) as f64 * dt)
+            };
+            let states = if k == 0 { 1 } else { tr.states() };
+            let mut tk = t0;
+            for j in first..states {
+                if j > 0 {
+                    tk += tr.h[j - 1];
+                }
+                d.t.push(if j + 1 == states && k > 0 {
+                    state.t
+                } else {
+                    tk
+                });
+                for i in 0..n {
+                    let (p, v) = if k == 0 {
+                        (state.pos(i), state.vel(i))
+                    } else {
+                        tr.at(j, i)
+                    };
+                    d.positions.extend_from_slice(&p);
+                    d.velocities.extend_from_slice(&v);
+                }
+            }
         }
         model.controls(&state, &res, &mut u, &mut ws);
         let u2 = u.iter().map(|z| z * z).sum();
-        acc.observe(&model, &state, u2);
+        if k > 0 {
+            acc.observe_step(&model, &state, u2, &integ);
+        } else {
+            acc.observe(&model, &state, u2);
+        }
         t.push(state.t);
         push_state(&state, &mut pos, &mut vel);
         ctl.extend_from_slice(&u);
@@ -126,5 +189,7 @@ pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Resul
         coleaders: model.coleaders.clone(),
         metrics: acc.finish(),
         substeps: integ.total_substeps,
+        substeps_per_step: per_step,
+        dense: dn,
     })
 }

@@ -1,14 +1,17 @@
-"""The engine against an independent stiff reference (scipy Radau, rtol 1e-9, atol 1e-10).
+"""The engine against an independent stiff reference (scipy Radau, rtol = atol = 1e-10).
 
-Issue 2: at the default settings (dt = 0.05 s, max_substep = 0.01 s) positions stay within
-1e-3 m of the reference over 20 s, on every scenario in examples/scenarios/ and on others
-like them (6-9 agents, obstacles on and off the path, nu_gain up to 40), as long as no
-agent touches an obstacle. Each case asserts that it does not touch (the engine's metric,
-a finer dt = 0.01 s sampling, and the reference path all show a positive clearance).
-Runs that do touch are run too: the spec only asks that they go on (nu is bounded by its
-floor g/d_min) and that the metrics record the penetration; their error against Radau is
-printed, not bounded (it depends on how the integrator resolves the kink of |rho - r| and
-the 1/d_min plateau, and moved between 1e-4 and 1e-1 m across engine builds).
+At the default settings (dt = 0.05 s, rtol = atol = 1e-6) the engine's trajectory — its
+dense output, the cubic Hermite interpolant between accepted substeps, compared every
+1 ms — stays within 1e-3 m of the reference over the whole episode, up to the first time
+the reference comes within 5 mm of an obstacle boundary. Cases: every scenario in
+examples/scenarios/ (the paper's figures), hand-made ones (6-9 agents, unequal masses,
+per-link gains, avoidance on every agent, gains up to 40) and one random field of every
+formation preset × field preset at its tuned gains (the first field of each preset in
+``benchmarks/accuracy.py``, which runs more of them).
+
+Runs whose agents do enter an obstacle are run too: the spec only asks that they go on (ν
+is bounded by its floor g/d_min), that the cost of the contact stays bounded and that the
+metrics record the penetration, between samples included.
 
 Run with ``-s`` to see the measured error of every case.
 """
@@ -23,12 +26,22 @@ import pytest
 pytest.importorskip("scipy")
 
 from fvsa_env import Scenario, simulate  # noqa: E402
-from fvsa_env.reference import ReferenceModel, reference_trajectory, sample_times  # noqa: E402
+from fvsa_env.gains import tuned_gains  # noqa: E402
+from fvsa_env.reference import (  # noqa: E402
+    CONTACT_MARGIN,
+    JUDGE_STEP,
+    ReferenceModel,
+    dense_reference,
+    reference_trajectory,
+    sample_times,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "examples" / "scenarios"
 DURATION = 20.0
-TOL = 1e-3  # m, the issue's bound
+TOL = 1e-3  # m: the accuracy the defaults are chosen to meet
+FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
+FIELDS = ("sparse", "medium", "dense", "gap")
 
 #: gain used for example.toml, whose nu_gain = 1 lets agents cross its obstacle
 EXAMPLE_SAFE_GAIN = 20.0
@@ -173,7 +186,18 @@ def _example_cases() -> list[tuple[str, Scenario]]:
     return out
 
 
-CASES = _example_cases() + [(k, Scenario.from_dict(v)) for k, v in EXTRA.items()]
+def _random_cases() -> list[tuple[str, Scenario]]:
+    out = []
+    for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
+        seed = 3_000_000 + 1000 * p
+        s = Scenario.random(seed, formation=fo, field=fi, controller=tuned_gains(fo, fi))
+        out.append((f"{fo}-{fi}-{seed}", s))
+    return out
+
+
+HAND = _example_cases() + [(k, Scenario.from_dict(v)) for k, v in EXTRA.items()]
+RANDOM = _random_cases()
+CASES = HAND + RANDOM
 
 # the paper's g = 1 on the obstacle figures: agents do enter the obstacles here
 TOUCHING = [
@@ -191,7 +215,7 @@ def _summary():
     yield
     if RESULTS:
         w = max(len(k) for k in RESULTS)
-        print("\nmax position error against Radau (rtol 1e-9), 20 s:")
+        print("\nmax position error against Radau (rtol = atol = 1e-10):")
         for k, v in RESULTS.items():
             print(f"  {k:<{w}}  {v:.2e} m")
 
@@ -204,6 +228,7 @@ def _clearance(positions: np.ndarray, obstacles: np.ndarray) -> float:
 
 
 def _compare(s: Scenario) -> tuple[float, object, np.ndarray, np.ndarray, ReferenceModel]:
+    """Engine vs Radau at the dt samples over DURATION (no cut at contacts)."""
     r = simulate(s, duration=DURATION)
     t, pos, vel, model = reference_trajectory(s.to_dict(), list(s.coleaders), duration=DURATION)
     assert r.positions.shape == pos.shape
@@ -212,23 +237,145 @@ def _compare(s: Scenario) -> tuple[float, object, np.ndarray, np.ndarray, Refere
     return err, r, pos, vel, model
 
 
+def _judge(s: Scenario) -> tuple[float, float, object, np.ndarray, np.ndarray]:
+    """Largest distance between engine and Radau positions every 1 ms, up to the first 5 mm
+    approach of the reference: (error, judged until, rollout, times, reference)."""
+    r = simulate(s, dense=True)
+    times = np.arange(int(round(r.t[-1] / JUDGE_STEP)) + 1) * JUDGE_STEP
+    tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), times)
+    err = float(np.linalg.norm(r.interpolate(tj) - ref, axis=2).max())
+    return err, float(tj[-1]), r, tj, ref
+
+
 # ---------------------------------------------------------------------------- tests
 
 
 @pytest.mark.parametrize(("name", "scenario"), CASES, ids=[c[0] for c in CASES])
 def test_matches_reference(name, scenario):
-    err, r, pos, _, model = _compare(scenario)
+    err, until, r, tj, ref = _judge(scenario)
     RESULTS[name] = err
-    print(f"\n{name}: max |q_engine - q_radau| = {err:.2e} m")
-    obstacles = scenario.obstacles
-    if len(obstacles):
-        # the comparison is only claimed for runs where no agent touches an obstacle
-        assert r.metrics["min_obstacle_clearance"] > 0.0, r.metrics
-        assert simulate(scenario, duration=DURATION, dt=0.01).metrics["min_obstacle_clearance"] > 0
-        assert _clearance(pos, obstacles) > 0.0
-    assert list(model.coleaders) == [int(i) for i in r.coleaders]
+    print(f"\n{name}: max |q_engine - q_radau| = {err:.2e} m up to t = {until:.3f} s")
     assert np.all(np.isfinite(r.positions))
+    assert until > 0.5, "judged over less than 0.5 s: the case says nothing"
+    obstacles = scenario.obstacles
+    if len(obstacles) and until < r.t[-1] - 1e-9:
+        # the reference stopped at its first 5 mm approach, less than 1 ms after the last
+        # judged point (agents move < 10 m/s): confirm it is one
+        assert _clearance(ref[-1:], obstacles) <= CONTACT_MARGIN + 10.0 * JUDGE_STEP
     assert err < TOL
+
+
+def test_dense_output_passes_through_the_samples():
+    s = dict(CASES)["fig3_one_obstacle"]
+    r = simulate(s, dense=True)
+    assert np.array_equal(r.positions, simulate(s).positions)
+    assert np.allclose(r.interpolate(r.t), r.positions, rtol=0, atol=1e-12)
+    assert len(r.dense_t) == r.substeps + 1
+    assert np.all(np.diff(r.dense_t) > 0)
+    assert r.substeps_per_step.shape == (len(r.t) - 1,)
+    assert int(r.substeps_per_step.sum()) == r.substeps == r.metrics["substeps_total"]
+    assert r.metrics["rejected_steps"] >= 0
+
+
+def test_tighter_tolerances_are_more_accurate():
+    """The tolerances are the accuracy knob: 100× tighter gives a clearly smaller error."""
+    s = dict(CASES)["fig5_two_close_obstacles"]
+    tj = None
+    errs, subs = [], []
+    for tol in (1e-4, 1e-6, 1e-8):
+        r = simulate(s.replace(sim={"rtol": tol, "atol": tol}), dense=True)
+        if tj is None:
+            times = np.arange(int(round(r.t[-1] / JUDGE_STEP)) + 1) * JUDGE_STEP
+            tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), times)
+        errs.append(float(np.linalg.norm(r.interpolate(tj) - ref, axis=2).max()))
+        subs.append(r.substeps)
+    print(f"\nerrors {errs}, substeps {subs}")
+    assert errs[0] > 5 * errs[1] > 25 * errs[2]
+    assert subs[0] < subs[1] < subs[2]
+
+
+def test_penetration_between_samples_is_seen():
+    """Fig. 5 at the paper's g = 1 dips about 4 mm into an obstacle between two samples:
+    every sample is outside, the metrics (and the dense output) are not."""
+    s = Scenario.load(SCENARIOS / "fig5_two_close_obstacles.toml").replace(
+        controller={"nu_gain": 1.0}
+    )
+    r = simulate(s, dense=True)
+    assert _clearance(r.positions, s.obstacles) > 0.0  # all samples outside
+    fine = r.interpolate(np.arange(int(r.t[-1] / 1e-4) + 1) * 1e-4)
+    dense_min = _clearance(fine, s.obstacles)
+    m = r.metrics
+    assert dense_min < 0.0
+    assert m["min_obstacle_clearance"] < 0.0
+    assert m["obstacle_contacts"] >= 1
+    # the metric is the minimum of the same interpolant, found by search (finer than 0.1 ms)
+    assert dense_min - 1e-5 < m["min_obstacle_clearance"] <= dense_min + 1e-12
+
+
+def test_pair_contact_between_samples_is_seen():
+    """Two agents (no springs worth the name) cross each other's path between samples."""
+    s = Scenario.from_dict(
+        {
+            "formation": {"shape": [[0.0, 0.0], [3.0, 0.0]], "stiffness": 1e-6, "damping": 1e-6},
+            "start": {
+                "positions": [[-5.0, 0.0], [5.0, 0.04]],
+                "velocities": [[40.0, 0.0], [-40.0, 0.0]],
+            },
+            "controller": {"alpha": 1e-3, "b": 1e-3},
+            "sim": {"duration": 0.5, "dt": 0.05, "contact_distance": 0.1},
+        }
+    )
+    r = simulate(s, dense=True)
+    gap_samples = np.linalg.norm(r.positions[:, 0] - r.positions[:, 1], axis=1).min()
+    fine = r.interpolate(np.arange(int(r.t[-1] / 1e-5) + 1) * 1e-5)
+    gap_dense = np.linalg.norm(fine[:, 0] - fine[:, 1], axis=1).min()
+    assert gap_samples > 0.1 > gap_dense
+    assert r.metrics["agent_contacts"] == 1
+    # the metric is the minimum of the same interpolant, found by search (finer than 10 µs)
+    assert gap_dense - 1e-5 < r.metrics["min_pair_distance"] <= gap_dense + 1e-12
+
+
+def test_contact_cost_is_bounded():
+    """An agent inside an obstacle (ν saturated at g/d_min) is stepped for stability only."""
+    s = Scenario.load(SCENARIOS / "example.toml")  # g = 1: agents cross the obstacle
+    for g in (1.0, 40.0):
+        r = simulate(s.replace(controller={"nu_gain": g}))
+        assert np.all(np.isfinite(r.positions))
+        # ω ≤ g·Σ1/d_min per unit mass; steps of 0.5/ω: ≈ dt·ω/0.5 substeps at most
+        bound = s.dt * g * len(s.obstacles) / 0.01 / 0.5 + 50
+        assert r.substeps_per_step.max() <= bound, (g, r.substeps_per_step.max(), bound)
+
+
+def test_substep_limit_is_an_error_not_a_truncation():
+    s = dict(CASES)["fig3_one_obstacle"]
+    with pytest.raises(ValueError, match="sim.max_substep"):
+        simulate(s.replace(sim={"max_substep": 1e-9}))
+
+
+def test_rotation_step_is_replaced_by_tolerances():
+    d = dict(CASES)["fig3_one_obstacle"].to_dict()
+    d["sim"]["rotation_step"] = 0.01
+    with pytest.raises(ValueError, match=r"sim\.rotation_step.*sim\.rtol and sim\.atol"):
+        Scenario.from_dict(d)
+
+
+@pytest.mark.parametrize("key", ["rtol", "atol"])
+@pytest.mark.parametrize("value", [0.0, -1e-6, float("nan")])
+def test_tolerances_must_be_positive(key, value):
+    d = dict(CASES)["fig3_one_obstacle"].to_dict()
+    d["sim"][key] = value
+    with pytest.raises(ValueError, match=f"sim.{key}"):
+        Scenario.from_dict(d)
+
+
+def test_negative_zero_shape_gives_the_same_dynamics():
+    """−0.0 and 0.0 are the same coordinate: same chains, same trajectory."""
+    shape = [[0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 2.0]]
+    neg = [[-0.0, 1.0], [0.0, -0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 2.0]]
+    base = {"start": {"center": [-8.0, -3.0]}, "sim": {"duration": 5.0}}
+    a = simulate(Scenario.from_dict({**base, "formation": {"shape": shape}}))
+    b = simulate(Scenario.from_dict({**base, "formation": {"shape": neg}}))
+    assert np.array_equal(a.positions, b.positions)
 
 
 @pytest.mark.parametrize(("name", "stem", "gain"), TOUCHING, ids=[c[0] for c in TOUCHING])

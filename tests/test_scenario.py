@@ -156,7 +156,14 @@ DEFAULTS = {
         "avoid": "coleaders",
         "nu_d_min": 0.01,
     },
-    "sim": {"duration": 20.0, "dt": 0.05, "max_substep": 0.01, "contact_distance": 0.1},
+    "sim": {
+        "duration": 20.0,
+        "dt": 0.05,
+        "max_substep": 0.05,
+        "rtol": 1e-6,
+        "atol": 1e-6,
+        "contact_distance": 0.1,
+    },
 }
 
 

@@ -4,7 +4,7 @@ use super::PyScenario;
 use super::convert;
 use super::errors::IntoPy;
 use crate::batch::Batch;
-use crate::env::{Env, EnvConfig, METRIC_NAMES, REWARD_TERMS, metrics_vector};
+use crate::env::{Env, EnvConfig, METRIC_COUNT, METRIC_NAMES, REWARD_TERMS, metrics_vector};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
@@ -492,7 +492,7 @@ impl PyBatch {
     }
 
     /// Step all. Returns a dict of arrays: obs, reward, terminated, truncated, success,
-    /// reset, ended, terms (N, 6), metrics (N, 14; NaN rows where no episode ended).
+    /// reset, ended, terms (N, 6), metrics (N, METRIC_COUNT; NaN rows where no episode ended).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -535,7 +535,10 @@ impl PyBatch {
         d.set_item("reset", out.reset.into_pyarray(py))?;
         d.set_item("ended", out.ended.into_pyarray(py))?;
         d.set_item("terms", out.terms.into_pyarray(py).reshape([n, 6])?)?;
-        d.set_item("metrics", out.metrics.into_pyarray(py).reshape([n, 14])?)?;
+        d.set_item(
+            "metrics",
+            out.metrics.into_pyarray(py).reshape([n, METRIC_COUNT])?,
+        )?;
         Ok(d)
     }
 
@@ -610,13 +613,13 @@ impl PyBatch {
         self.check(i)?;
         metrics_py(py, &self.batch.env(i).metrics())
     }
-    /// Current metrics of every sub-env as (N, 14).
+    /// Current metrics of every sub-env as (N, METRIC_COUNT).
     fn metrics_all<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.batch.len();
         let v: Vec<f64> = (0..n)
             .flat_map(|i| metrics_vector(&self.batch.env(i).metrics()))
             .collect();
-        v.into_pyarray(py).reshape([n, 14])
+        v.into_pyarray(py).reshape([n, METRIC_COUNT])
     }
 }
 

@@ -130,20 +130,25 @@ pub(crate) fn metrics_dict<'py>(
     d.set_item("agent_contacts", m.agent_contacts)?;
     d.set_item("path_length", m.path_length)?;
     d.set_item("duration", m.duration)?;
+    d.set_item("substeps_total", m.substeps_total)?;
+    d.set_item("rejected_steps", m.rejected_steps)?;
     Ok(d)
 }
 
 /// Simulate the analytic closed loop. Returns a dict of numpy arrays and the metrics.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration=None, dt=None))]
+#[pyo3(signature = (scenario, duration=None, dt=None, dense=false))]
 fn simulate<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     duration: Option<f64>,
     dt: Option<f64>,
+    dense: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let scn = scenario.inner.clone();
-    let r = py.detach(move || sim::simulate(&scn, duration, dt)).py()?;
+    let r = py
+        .detach(move || sim::simulate_dense(&scn, duration, dt, dense))
+        .py()?;
     let n = r.n;
     let t1 = r.t.len();
     let d = PyDict::new(py);
@@ -162,6 +167,19 @@ fn simulate<'py>(
     d.set_item("coleaders", co)?;
     d.set_item("metrics", metrics_dict(py, &r.metrics)?)?;
     d.set_item("substeps", r.substeps)?;
+    d.set_item("substeps_per_step", r.substeps_per_step.into_pyarray(py))?;
+    if let Some(dn) = r.dense {
+        let k = dn.t.len();
+        d.set_item("dense_t", dn.t.into_pyarray(py))?;
+        d.set_item(
+            "dense_positions",
+            dn.positions.into_pyarray(py).reshape([k, n, 2])?,
+        )?;
+        d.set_item(
+            "dense_velocities",
+            dn.velocities.into_pyarray(py).reshape([k, n, 2])?,
+        )?;
+    }
     Ok(d)
 }
 
