@@ -666,16 +666,19 @@ class HumanWindow:
 
         backend = str(plt.get_backend()).lower()
         if backend in self.NON_INTERACTIVE or backend.startswith("module://matplotlib_inline"):
-            import warnings
+            # said on stderr, once per window, not as a warning: Gymnasium's env checker
+            # (and any warnings-as-errors run) must not fail on a machine without a screen
+            import sys
 
             self._headless = True
-            warnings.warn(
-                f"render_mode='human': no display to show frames on (matplotlib backend "
-                f"{backend!r} is non-interactive; DISPLAY={os.environ.get('DISPLAY')!r}), so "
-                "nothing is shown and render() does not wait. Run with a display, or use "
-                "render_mode='rgb_array' to get the frames.",
-                RuntimeWarning,
-                stacklevel=4,
+            print(
+                f"fvsa-env: render_mode='human' has no display to show frames on "
+                f"(matplotlib backend {backend!r} is non-interactive; "
+                f"DISPLAY={os.environ.get('DISPLAY')!r}): nothing is shown and render() "
+                "does not wait. Run with a display, or use render_mode='rgb_array' for the "
+                "frames.",
+                file=sys.stderr,
+                flush=True,
             )
             return
         self._plt = plt

@@ -90,7 +90,7 @@ def test_rates_title_names_formation_and_field(figures):
     assert len(ax.get_legend().get_texts()) == 4
 
 
-def test_human_render_without_a_display_warns_once_and_does_not_wait(monkeypatch):
+def test_human_render_without_a_display_says_so_once_and_does_not_wait(monkeypatch, capsys):
     import matplotlib.pyplot as plt
 
     def no_pause(*_a, **_k):
@@ -98,14 +98,14 @@ def test_human_render_without_a_display_warns_once_and_does_not_wait(monkeypatch
 
     monkeypatch.setattr(plt, "pause", no_pause)
     env = FVSAEnv(render_mode="human", field="sparse")
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a message, not a warning (env checkers stay quiet)
         env.reset(seed=0)
         for _ in range(5):
             env.step(np.zeros(env.action_space.shape, np.float32))
             assert env.render() is None
-    msgs = [str(x.message) for x in w if issubclass(x.category, RuntimeWarning)]
-    assert len(msgs) == 1, msgs
-    assert "no display" in msgs[0] and "rgb_array" in msgs[0] and "'agg'" in msgs[0]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "no display" in err[0] and "rgb_array" in err[0] and "'agg'" in err[0]
     assert env._window.headless
     env.close()

@@ -154,6 +154,9 @@ def test_python_block_runs(block, work, monkeypatch):
 COVERED = {
     "maturin build --release": "tests/test_wheel.py",
     'pip install "$(ls target/wheels/fvsa_env-*.whl)[rl]"': "tests/test_wheel.py",
+    "python examples/benchmarl_task.py --frames 6000 --algorithm mappo": (
+        "tests/test_toolchains.py::test_benchmarl_task_example_trains"
+    ),
 }
 
 # Checkpoints that README commands evaluate, and the README text that makes each: the

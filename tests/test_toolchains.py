@@ -176,3 +176,26 @@ def test_torchrl_pettingzoo_wrapper_rolls_out(name):
         obs = td["next", "coleader", "observation"]
         assert (~active).any()
         assert (obs[~active] == 0).all() and (obs[active][:, 7] == 1).all()
+
+
+# ---------------------------------------------------------------------------------------
+# BenchMARL (examples/benchmarl_task.py)
+# ---------------------------------------------------------------------------------------
+def test_benchmarl_task_example_trains(tmp_path, monkeypatch):
+    pytest.importorskip("benchmarl")  # in the test extra: installed by `make build`
+    import importlib
+    from pathlib import Path
+
+    # importable by name: BenchMARL pickles the task class into its experiment folder
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "examples"))
+    mod = importlib.import_module("benchmarl_task")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        exp = mod.make_experiment(
+            100, "mappo", tmp_path, formation="random", n_agents=6, max_cycles=50
+        )
+        assert exp.group_map == {"coleader": [f"coleader_{i}" for i in range(6)]}
+        exp.run()
+    assert exp.total_frames == 100 and exp.n_iters_performed == 1
+    logs = list(Path(exp.folder_name).rglob("*.csv"))
+    assert logs, "BenchMARL wrote its CSV logs"
