@@ -804,8 +804,7 @@ def make_plots(
     for j in range(len(names)):
         axes[j][0].set_ylim(0, max(top, 1) * 1.25)
     axes[-1][0].set_xlabel(
-        "closest approach to an obstacle over the episode (m; left of the solid line at 0: "
-        "inside an obstacle; dashed: median)"
+        "closest approach to an obstacle over the episode (m); < 0: inside one; dashed: median"
     )
     axes[0][0].set_title(f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}")
     fig.tight_layout()
