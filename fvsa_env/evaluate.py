@@ -380,7 +380,11 @@ def _act(c: Controller, obs: np.ndarray, n_slots: int, act_dim: int) -> np.ndarr
     n = obs.shape[0]
     if c.policy is None:
         return np.zeros((n, act_dim), dtype=np.float32)
-    if c.shared:
+    per = obs.shape[1] // n_slots
+    # a checkpoint that takes one co-leader's observation is a parameter-sharing policy,
+    # sidecar or not (the same rule in every process that runs it)
+    shared = c.shared or (c.obs_shape == (per,) and per != obs.shape[1])
+    if shared:
         rows = obs.reshape(n * n_slots, -1)
         width = act_dim // n_slots
         a = np.asarray(c.policy(rows), dtype=np.float32)

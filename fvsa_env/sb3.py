@@ -4,7 +4,9 @@
 in the same step, its last observation is in ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]`` tells a time-limit end from a real one.
 
-Each episode's return and length are reported SB3's way, ``infos[i]["episode"] = {"r",
+Infos hold ``is_success`` and ``collided`` (plus, with ``info_dicts=True``, the dicts
+``reward_terms`` and, when an episode ends, ``metrics``). Each episode's return and length
+are reported SB3's way, ``infos[i]["episode"] = {"r",
 "l", "t"}`` when it ends (in shared mode on the environment's first row only), so SB3 logs
 ``rollout/ep_rew_mean`` and ``ep_len_mean`` without a ``VecMonitor``.
 
