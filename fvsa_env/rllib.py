@@ -139,13 +139,15 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         core = self._core
         self._per = core.obs_per_slot
         self._w = core.act_dim // core.n_slots
-        # Fixed shapes give fixed slots (the co-leaders); a random formation's co-leaders
-        # change with the episode, so every robot is a possible agent.
-        slots = [a for a in core.slot_agents if a >= 0]
-        if len(slots) == core.n_slots and core.n_slots < core.n:
-            candidates = slots
+        # The same possible agents as the PettingZoo env: fixed shapes have fixed co-leaders;
+        # when every robot may be a co-leader (random shapes draw a new hull each episode),
+        # every robot is a possible agent. Unlike the PettingZoo env (a fixed agent set with
+        # inactive agents masked), an episode's agents are its co-leaders only: RLlib takes
+        # agents that come and go, and no padding rows enter the training batch.
+        if core.n_slots >= core.n:
+            candidates = list(range(core.n))
         else:
-            candidates = list(range(core.n)) if core.n_slots >= core.n else slots
+            candidates = [a for a in core.slot_agents if a >= 0]
         self.possible_agents = [f"coleader_{i}" for i in candidates]
         self.agents = []
         bound = float(_core.OBS_BOUND)

@@ -254,3 +254,19 @@ def test_single_agent_runner_steps_the_native_batch_like_sync_envs():
         finally:
             runner.stop()
     assert len(first["sync"]) >= 3 and first["vector_entry_point"] == first["sync"]
+
+
+def test_random_formation_agents_are_each_episodes_coleaders():
+    kw = {"field": "sparse", "formation": "random", "n_agents": 7}
+    env, pz = fr.make_multi(kw), fvsa_env.parallel_env(**kw)
+    assert env.possible_agents == pz.possible_agents == [f"coleader_{i}" for i in range(7)]
+    seen = set()
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed)
+        pobs, _ = pz.reset(seed=seed)
+        assert env.agents == pz.active_agents
+        assert env.agents == [f"coleader_{i}" for i in sorted(env.slot_agents) if i >= 0]
+        for a in env.agents:
+            np.testing.assert_array_equal(obs[a], pobs[a])
+        seen.add(tuple(env.agents))
+    assert len(seen) > 1  # the hull, and so the agents, change with the field
