@@ -271,10 +271,20 @@ def residual_model(algo: str, env: Any, **kwargs: Any) -> Any:
     return zero_action_head(model)
 
 
-def _fvsa_vec_env(env: Any) -> FVSAVecEnv | None:
+def _fvsa_vec_env(env: Any) -> Any:
+    """The FVSAVecEnv under ``env`` (or, for SB3's DummyVecEnv/SubprocVecEnv of
+    ``FVSA-v0``, a stand-in with its env kwargs and ``shared=False``); None otherwise."""
+    from types import SimpleNamespace
+
     while env is not None:
         if isinstance(env, FVSAVecEnv):
             return env
+        envs = getattr(env, "envs", None)
+        if envs:
+            inner = getattr(envs[0], "unwrapped", None)
+            kwargs = getattr(inner, "_kwargs", None)
+            if isinstance(kwargs, dict) and hasattr(inner, "_core"):
+                return SimpleNamespace(env_kwargs=dict(kwargs), shared=False)
         env = getattr(env, "venv", None)
     return None
 
@@ -316,7 +326,8 @@ def save_checkpoint(
     base = _fvsa_vec_env(env)
     if base is None:
         raise TypeError(
-            f"save_checkpoint: env must be an FVSAVecEnv or wrap one, got {type(env).__name__}"
+            "save_checkpoint: env must be an FVSAVecEnv (or a DummyVecEnv of FVSA-v0), or wrap "
+            f"one, got {type(env).__name__}"
         )
     vn = vecnormalize if vecnormalize is not None else _vecnormalize_of(env)
     algo = type(model).__name__.lower()

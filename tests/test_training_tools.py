@@ -142,6 +142,18 @@ def test_checkpoint_keeps_what_evaluate_needs(tmp_path):
     assert r["controllers"][f"learned={path}"]["episodes"] == 2
 
 
+def test_checkpoint_of_a_dummy_vec_env_of_gym_envs(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(lambda: gym.make("FVSA-v0", field="sparse", formation="wedge"), 2)
+    model = residual_model("ppo", venv, n_steps=16, batch_size=32, seed=0)
+    meta = read_sidecar(save_checkpoint(model, tmp_path / "gym.zip"))
+    assert meta["shared"] is False and meta["env_kwargs"]["formation"] == "wedge"
+    with pytest.raises(TypeError, match="FVSAVecEnv"):
+        save_checkpoint(model, tmp_path / "x.zip", env=object())
+
+
 def test_shared_checkpoint_needs_no_hand_written_sidecar(tmp_path):
     venv = FVSAVecEnv(2, shared=True, field="sparse", seed=0)
     model = residual_model("ppo", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0)
