@@ -40,6 +40,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
 
+    from fvsa_env.ray_eval import use_loopback
+
+    use_loopback()  # the local Ray instances stay on 127.0.0.1
     import ray
 
     from fvsa_env import evaluate as ev

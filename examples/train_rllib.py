@@ -153,6 +153,10 @@ def validate(module, env_kwargs: dict, episodes: int, max_episode_steps: int) ->
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not args.address:
+        from fvsa_env.ray_eval import use_loopback
+
+        use_loopback()  # a local instance stays on 127.0.0.1
     import ray
 
     import fvsa_env.rllib
@@ -161,7 +165,9 @@ def main(argv=None) -> int:
     if args.address:
         ray.init(address=args.address, log_to_driver=False)
     else:
-        ray.init(num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False)
+        ray.init(
+            address="local", num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False
+        )
     fvsa_env.rllib.register()
     env_kwargs = {"formation": args.formation, "field": args.field}
     env_config = {**env_kwargs, "max_episode_steps": args.max_episode_steps}

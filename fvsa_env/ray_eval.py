@@ -10,7 +10,7 @@ over the whole cluster: tasks report each finished episode to a progress actor t
 driver polls.
 
 ``ADDRESS``: ``local`` starts a Ray instance on this machine (``ray_cpus`` CPUs, default
-all) and stops it at the end; ``auto`` joins the cluster this machine belongs to
+all; on 127.0.0.1, see :func:`use_loopback`) and stops it at the end; ``auto`` joins the cluster this machine belongs to
 (``ray start``); ``host:port`` (or ``ray://host:10001``) joins that cluster's head. The
 package must be importable on every worker (see the README's cluster section: the wheel
 through a runtime env, or an image with it installed).
@@ -18,11 +18,25 @@ through a runtime env, or an image with it installed).
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["connect", "run_controllers"]
+__all__ = ["connect", "run_controllers", "use_loopback"]
+
+#: Ray's switch for single-machine clusters: unset, Ray advertises this machine's network
+#: address as the node's address (and its processes talk over it); "0" makes it 127.0.0.1.
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def use_loopback() -> None:
+    """Keep a Ray instance started from this process on 127.0.0.1. Ray reads the switch when
+    it is imported (and its processes inherit it), so call this before ``import ray``."""
+    if "ray" not in sys.modules:
+        os.environ.setdefault(LOOPBACK_ENV, "0")
+
 
 #: Controllers resolved in this worker process, by (name, formation, field): a worker that
 #: plays several waves of the learned policy loads the checkpoint once.
@@ -43,6 +57,8 @@ def connect(address: str, num_cpus: int | None = None) -> bool:
     ``local`` starts one with ``num_cpus`` CPUs (None: all); ``auto`` or ``host:port`` joins
     a running cluster (``num_cpus`` must then be None: a cluster's size is its own).
     """
+    if address == "local":
+        use_loopback()
     ray = _ray()
     if not isinstance(address, str) or not address.strip():
         raise ValueError(f"--ray: expected local, auto or host:port, got {address!r}")
@@ -130,6 +146,8 @@ def run_controllers(
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Play every (controller, wave) as a Ray task; returns the records by controller (sorted
     by seed, as the local run) and each controller's summed task seconds."""
+    if address == "local":
+        use_loopback()
     ray = _ray()
     already = ray.is_initialized()
     connect(address, num_cpus)

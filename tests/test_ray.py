@@ -14,7 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import ray
+
+from fvsa_env.ray_eval import LOOPBACK_ENV
+
+# Every Ray process of these tests (the head, the local instances, the CLI's) on 127.0.0.1.
+os.environ[LOOPBACK_ENV] = "0"
+
+import ray  # noqa: E402
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
@@ -66,6 +72,7 @@ def head(tmp_path_factory):
             proc.kill()
             pytest.fail(f"ray start --head did not come up:\n{log.read_text()}")
         time.sleep(0.2)
+    assert "Local node IP: 127.0.0.1" in log.read_text()
     yield address
     proc.send_signal(signal.SIGTERM)
     try:
@@ -139,6 +146,7 @@ def test_evaluate_ray_bad_arguments_fail_cleanly(capsys):
 def test_one_ppo_iteration_on_fvsa_multi_on_the_cluster(head):
     ray.init(address=head, log_to_driver=False)
     try:
+        assert [n["NodeManagerAddress"] for n in ray.nodes()] == ["127.0.0.1"]
         fr.register()
         config = (
             PPOConfig()
