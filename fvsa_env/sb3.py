@@ -336,8 +336,10 @@ def save_checkpoint(
     p = Path(path)
     if p.suffix != ".zip":
         p = p.with_name(p.name + ".zip")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    model.save(p)
+    from ._io import atomic_write
+
+    with atomic_write(p, "wb") as f:  # a failed save leaves an existing checkpoint intact
+        model.save(f)
     train_kwargs = {k: v for k, v in base.env_kwargs.items() if k != "info_dicts" and v is not None}
     policy_kwargs = {k: train_kwargs[k] for k in POLICY_KWARGS if k in train_kwargs}
     if "scenario" not in train_kwargs:

@@ -80,6 +80,11 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         return _set(args, "--val-episodes", "2")
     if script == "examples/reproduce_paper.py":
         return args
+    if script == "benchmarks/soak.py":
+        for flag, v in (("--steps", "2000"), ("--num-envs", "4"), ("--reset-every", "100")):
+            args = _set(args, flag, v)
+        args = _set(args, "--pickle-every", "200")
+        return _set(args, "--rss-tolerance-mb", "1000")  # a short run has no warm-up to speak of
     if script == "benchmarks/accuracy.py":
         return _set(args, "--fields", "0")
     if script == "benchmarks/throughput.py":

@@ -42,8 +42,9 @@ class FVSAEnv(gym.Env, EzPickle):
     padded slots are ignored). ``action_mode="nu"`` (w = 1): Δν_j = residual_scale · a_j is
     added to the analytic ν_j — it stays perpendicular to R_j, so the Lyapunov decrease is
     kept. ``action_mode="accel"`` (w = 2): an acceleration residual residual_scale · (a_x, a_y)
-    m/s². Actions are held over the control step; values outside [-1, 1] are clipped; NaN or
-    infinite values raise ``ValueError``. **The zero action is exactly the analytic law.**
+    m/s². Actions are held over the control step; any stride and real dtype is accepted; finite
+    values outside [-1, 1] are clipped (before the cast to float32, so 1e300 acts as 1); NaN or
+    infinite values raise ``ValueError`` naming the index. **The zero action is exactly the analytic law.**
 
     ## Observation Space
 

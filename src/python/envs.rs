@@ -508,12 +508,17 @@ impl PyBatch {
             )));
         }
         let a = actions.as_slice()?;
+        let needs_before: Vec<bool> = (0..n).map(|i| self.batch.needs_reset(i)).collect();
         let b = &mut self.batch;
         let out = match py.detach(|| b.step(a)) {
             Ok(out) => out,
             Err(e) => {
-                for h in &mut self.hist {
-                    h.unreplayable = Some(format!("a step failed: {e}"));
+                // Some sub-environments may have advanced before one failed: put every one
+                // back where it was (replaying its history), so a failed step changes nothing.
+                if let Err(why) = self.rebuild(py, needs_before) {
+                    for h in &mut self.hist {
+                        h.unreplayable = Some(format!("a step failed: {e}; {why}"));
+                    }
                 }
                 return Err(super::errors::to_py(e));
             }
@@ -624,6 +629,28 @@ impl PyBatch {
 }
 
 impl PyBatch {
+    /// Rebuild every sub-environment from its history (the state before the last step).
+    fn rebuild(&mut self, py: Python<'_>, needs_reset: Vec<bool>) -> crate::Result<()> {
+        if let Some(why) = self.hist.iter().find_map(|h| h.unreplayable.clone()) {
+            return Err(crate::Error::value("batch", why));
+        }
+        let cfg = Arc::new(self.batch.config().clone());
+        let hist = &self.hist;
+        let envs = py.detach(|| {
+            use rayon::prelude::*;
+            hist.par_iter()
+                .map(|h| {
+                    let mut e = Env::new(cfg.clone())?;
+                    h.replay(&mut e)?;
+                    Ok(e)
+                })
+                .collect::<crate::Result<Vec<_>>>()
+        })?;
+        self.batch =
+            Batch::from_envs(cfg, envs, needs_reset, self.threads, self.batch.max_steps())?;
+        Ok(())
+    }
+
     fn check(&self, i: usize) -> PyResult<()> {
         if i >= self.batch.len() {
             return Err(pyo3::exceptions::PyIndexError::new_err(format!(
