@@ -380,7 +380,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         ray=args.ray,
         ray_cpus=args.ray_cpus,
     )
-    print(ev.format_report(report))
+    print(printable(ev.format_report(report), keep_newlines=True))
     if json_path:
         ev.write_json(report, json_path)
         print(f"wrote {printable(str(json_path))}")

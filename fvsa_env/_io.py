@@ -137,12 +137,14 @@ def write_text(path: str | Path, text: str) -> None:
         f.write(text)
 
 
-def printable(text: str) -> str:
-    """``text`` with every non-printable character (escape sequences, newlines, …)
-    written as a Python escape, so that it cannot drive the terminal."""
+def printable(text: str, keep_newlines: bool = False) -> str:
+    """``text`` with every non-printable character (escape sequences, newlines unless
+    ``keep_newlines``, …) written as a Python escape, so that it cannot drive the terminal."""
     if text.isprintable():
         return text
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return "".join(
+        c if c.isprintable() or (keep_newlines and c == "\n") else repr(c)[1:-1] for c in text
+    )
 
 
 def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
