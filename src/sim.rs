@@ -109,8 +109,9 @@ pub fn simulate_dense(
         "s",
     )?;
     let steps = crate::limits::check_steps(key("dt", dt.is_some()), scn.sim.duration, scn.sim.dt)?;
-    // t, and positions, velocities and controls: 6 floats per agent and sample
-    let bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 1.0) * 8.0;
+    // t, the substep count, and positions, velocities and controls: 6 floats per agent and
+    // sample (the dense output, when asked for, grows with the substeps taken)
+    let bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 2.0) * 8.0;
     crate::limits::check_memory("simulate", bytes)?;
     let model = Model::new(&scn);
     let mut state = Model::initial_state(&scn);

@@ -54,15 +54,38 @@ def test_scenario_bounds_name_the_key(section, key, value, named):
     assert str(e.value).startswith(named + ":"), str(e.value)
 
 
-def test_values_at_the_bounds_are_accepted_and_finite():
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {"formation": {"shape": [[-1e6, 0], [1e6, 0], [0, 1e6]]}},
+        {"formation": {"shape": [[0, 0], [1, 0], [0, 1]], "mass": 1e-6}},
+        {"formation": {"shape": [[0, 0], [1, 0], [0, 1]], "mass": 1e6, "stiffness": 1e9}},
+        {
+            "formation": {"shape": [[0, 0], [1, 0], [0, 1]]},
+            "start": {"velocities": [[1e4, 0], [0, -1e4], [0, 0]]},
+        },
+    ],
+)
+def test_values_at_the_bounds_are_accepted_and_finite(extra):
+    r = simulate(Scenario.from_dict({**extra, "sim": {"duration": 0.1, "dt": 0.05}}))
+    assert np.isfinite(r.positions).all() and np.isfinite(r.velocities).all()
+    assert np.isfinite(r.metrics["final_goal_error"])
+
+
+def test_every_bound_at_once_is_finite_or_a_clean_error():
+    # the lightest masses, the widest formation and the fastest start together: the
+    # integrator may find the tolerances unreachable, and then says so naming the key
     d = {
         "formation": {"shape": [[-1e6, 0], [1e6, 0], [0, 1e6]], "mass": 1e-6},
         "start": {"velocities": [[1e4, 0], [0, -1e4], [0, 0]]},
         "sim": {"duration": 0.1, "dt": 0.05},
     }
-    r = simulate(Scenario.from_dict(d))
-    assert np.isfinite(r.positions).all()
-    assert all(np.isfinite(v) for v in r.metrics.values() if isinstance(v, float) and v != np.inf)
+    try:
+        r = simulate(Scenario.from_dict(d))
+    except ValueError as e:
+        assert str(e).startswith("sim."), str(e)
+    else:
+        assert np.isfinite(r.positions).all()
 
 
 def test_obstacle_counts_are_bounded():

@@ -86,7 +86,7 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         args = _set(args, "--pickle-every", "200")
         return _set(args, "--rss-tolerance-mb", "1000")  # a short run has no warm-up to speak of
     if script == "benchmarks/accuracy.py":
-        return _set(args, "--fields", "0")
+        return _set(args, "--per-preset", "0")
     if script == "benchmarks/throughput.py":
         args = [a for a in args if a != "--quick"]
         args = _set(args, "--reps", "1")
