@@ -17,7 +17,7 @@ on the env defaults (gains, field "medium"):
 2. a plain numpy batched explicit implementation of the same equations
    (``benchmarks/numpy_baseline.py``) at its largest stable substep, on the same scenarios,
    as the ratio fvsa/numpy, with both implementations' accuracy against the Radau reference
-   (and the engine's accuracy and substeps at looser ``sim.rotation_step``);
+   (and the engine's accuracy and substeps at looser ``sim.rtol`` / ``sim.atol``);
 3. VMAS ``navigation`` (10 agents, CPU) as an outside anchor, if it is installed;
 4. single-rollout cost per agent-step and per agent-substep for n = 10 … 10000, split into
    the integrator's marginal cost and the per-step work;
@@ -102,7 +102,7 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
             "stability_horizon": 0.25,
             "stability_trials": 1,  # quick: only check that the linear bound runs
             "accuracy_horizon": 0.5,
-            "rotation_steps": [0.01, 0.05, 0.1, 0.2],
+            "tolerances": [1e-6, 1e-5, 1e-4],
             "scaling_n": [10, 100, 1000, 10000],
             "scaling_agent_steps": 20000,
             "scaling_max_steps": 200,
@@ -128,7 +128,7 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
         "stability_horizon": 20.0,
         "stability_trials": 6,
         "accuracy_horizon": 5.0,
-        "rotation_steps": [0.01, 0.02, 0.05, 0.1, 0.2],
+        "tolerances": [1e-7, 1e-6, 1e-5, 1e-4, 1e-3],
         "scaling_n": [10, 100, 1000, 10000],
         "scaling_agent_steps": 400000,
         "scaling_max_steps": 600,
@@ -748,15 +748,16 @@ def bench_accuracy(cfg: dict, numpy_res: dict) -> dict:
         "engine": [],
         "numpy": [],
     }
-    for theta in cfg["rotation_steps"]:
-        s = scn.replace(sim={"rotation_step": theta})
+    default_tol = scn.to_dict()["sim"]["rtol"]
+    for tol in cfg["tolerances"]:
+        s = scn.replace(sim={"rtol": tol, "atol": tol})
         t1 = time.perf_counter()
         r = simulate(s, duration=H)
         el = time.perf_counter() - t1
         res["engine"].append(
             {
-                "rotation_step": theta,
-                "default": theta == 0.01,
+                "tolerance": tol,
+                "default": tol == default_tol,
                 "max_error_m": float(np.abs(r.positions - ref).max()),
                 "substeps_per_step": r.substeps / (len(r.t) - 1),
                 "seconds": el,
@@ -888,28 +889,34 @@ def bench_scaling(cfg: dict) -> list[dict]:
 
 # =========================================================================== 5. roofline
 
-#: flops per agent per substep of the linear (implicit) part, per axis, read off
-#: src/dynamics.rs (Integrator::substep, implicit_stage, Model::linear_forces,
-#: Chain::add_forces / add_spring_forces; one link per agent):
+#: flops per agent per accepted substep of the linear (implicit) part and the error control,
+#: per axis, read off src/dynamics.rs (Integrator::first_stage, attempt, implicit_stage,
+#: filter_error; Model::linear_forces; Chain::add_forces / add_spring_forces /
+#: add_stiffness_forces; one link per agent). ARK3(2)4L[2]SA: stage 1 explicit, stages 2-4
+#: implicit with predictors summing 1, 2 and 3 earlier stages.
 LINEAR_FLOPS_PER_AXIS = {
-    "stage 2: v* = v + γh g1": 2,
-    "implicit stage ×2: bα(x−C), spring links, rhs = m v* + γh F": 2 * (2 + 5 + 3),
-    "implicit stage ×2: Thomas forward + back sweep": 2 * (3 + 2),
-    "implicit stage ×2: V, X = x* + γh V": 2 * 2,
-    "stage 3: linear forces (diag + spring-damper links)": 4 + 8,
-    "stage 3: x*, v* combination": 2 + 8,
+    "stage 1: linear forces (diag + spring-damper links), ×1/m": 4 + 8 + 1,
+    "stages 2-4: predictors x*, v* (6 flops per earlier stage, 1+2+3 stages) + x0 + h·": 6 * 6
+    + 3 * 4,
+    "stages 2-4: bα(x−C), spring links, rhs = m v* + γh F": 3 * (2 + 5 + 3),
+    "stages 2-4: Thomas forward + back sweep": 3 * (3 + 2),
+    "stages 2-4: V, X = x* + γh V; f_I = (V − v*)/(γh)": 3 * (2 + 2),
+    "new state and error estimate: 4 stages × 9, + 6": 4 * 9 + 6,
+    "error filter: stiffness links, rhs, Thomas sweeps, update": 2 + 4 + 3 + 5 + 2,
+    "WRMS weights and sum": 12,
 }
 #: bytes moved per agent per substep per axis (8-byte loads + stores of the same loops;
 #: chain order indices 8 B): what the loops touch in L1, not DRAM traffic
-LINEAR_BYTES_PER_AXIS = 40 + 2 * 240 + 48 + 96 + 72
-#: refactorisation (Tridiag::factor) when h changes: per agent per axis, incl. 2 divisions
+LINEAR_BYTES_PER_AXIS = 72 + 6 * 56 + 3 * (40 + 240 + 48 + 48) + 4 * 56 + 48 + 200 + 64
+#: refactorisation (Tridiag::factor) when h changes (nearly every substep under error
+#: control): per agent per axis, incl. 2 divisions
 REFACTOR_FLOPS_PER_AXIS = 13
 REFACTOR_DIVS_PER_AXIS = 2
 #: explicit ν term, per explicit agent (co-leader) per substep: explicit_accel_and_rate
-#: (stage 1, which also gives the step size) and explicit_accel (stage 2); per obstacle:
-#: 2 sub, 2 mul + add + sqrt (the norm), −r, |·|, max, 1/d, accumulate (≈ 7 flops + 1 sqrt
-#: + 1 div), plus R, R^⊥ and the output
-EXPLICIT_CALLS = 2
+#: (stage 1, which also gives ω and the contact flag) and explicit_accel (stages 2-4); per
+#: obstacle: 2 sub, 2 mul + add + sqrt (the norm), −r, |·|, max, 1/d, accumulate (≈ 7 flops
+#: + 1 sqrt + 1 div), plus R, R^⊥ and the output
+EXPLICIT_CALLS = 4
 EXPLICIT_FLOPS_PER_OBSTACLE = 7
 EXPLICIT_FLOPS_FIXED = 12
 EXPLICIT_BYTES_PER_OBSTACLE = 32  # centre, radius, side
@@ -1250,7 +1257,7 @@ def _print_numpy(res: dict) -> None:
     for e in acc["engine"]:
         body.append(
             [
-                f"engine ARS(2,2,2), rotation_step {e['rotation_step']}"
+                f"engine ARK3(2)4L[2]SA, rtol = atol = {e['tolerance']:g}"
                 + (" (default)" if e["default"] else ""),
                 f"{e['substeps_per_step']:.1f}",
                 f"{e['max_error_m']:.2e}",

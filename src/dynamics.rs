@@ -681,14 +681,26 @@ impl Integrator {
         let n = m.n;
         for st in 1..STAGES {
             for a in 0..2 {
-                for i in 0..n {
-                    let (mut dx, mut dv) = (0.0, 0.0);
-                    for j in 0..st {
-                        dx += AI[st][j] * self.kv[j][a][i];
-                        dv += AE[st][j] * self.ke[j][a][i] + AI[st][j] * self.ki[j][a][i];
+                // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
+                let (xs, vs) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+                xs.fill(0.0);
+                vs.fill(0.0);
+                for j in 0..st {
+                    let (ci, ce) = (AI[st][j], AE[st][j]);
+                    let (kv, ke, ki) = (
+                        &self.kv[j][a][..n],
+                        &self.ke[j][a][..n],
+                        &self.ki[j][a][..n],
+                    );
+                    for i in 0..n {
+                        xs[i] += ci * kv[i];
+                        vs[i] += ce * ke[i] + ci * ki[i];
                     }
-                    self.xs[a][i] = s.x[a][i] + h * dx;
-                    self.vs[a][i] = s.v[a][i] + h * dv;
+                }
+                let (x0, v0) = (&s.x[a][..n], &s.v[a][..n]);
+                for i in 0..n {
+                    xs[i] = x0[i] + h * xs[i];
+                    vs[i] = v0[i] + h * vs[i];
                 }
                 implicit_stage(
                     m,
@@ -702,9 +714,11 @@ impl Integrator {
                     &mut self.vst[a],
                 );
                 let inv_gh = 1.0 / gh;
+                let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
+                let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
                 for i in 0..n {
-                    self.kv[st][a][i] = self.vst[a][i];
-                    self.ki[st][a][i] = (self.vst[a][i] - self.vs[a][i]) * inv_gh;
+                    kv[i] = vst[i];
+                    ki[i] = (vst[i] - vs[i]) * inv_gh;
                 }
             }
             let mut ke = std::mem::take(&mut self.ke[st]);
@@ -713,21 +727,34 @@ impl Integrator {
         }
         let mut sum = 0.0;
         for a in 0..2 {
-            // the raw estimate y − ŷ into (xs, vs)
-            for i in 0..n {
-                let (mut x, mut v, mut ex, mut ev) = (0.0, 0.0, 0.0, 0.0);
-                for j in 0..STAGES {
-                    let acc = self.ke[j][a][i] + self.ki[j][a][i];
-                    x += B[j] * self.kv[j][a][i];
-                    v += B[j] * acc;
-                    let d = B[j] - BHAT[j];
-                    ex += d * self.kv[j][a][i];
-                    ev += d * acc;
+            // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
+            let (xn, vn) = (&mut self.xn[a][..n], &mut self.vn[a][..n]);
+            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+            xn.fill(0.0);
+            vn.fill(0.0);
+            ex.fill(0.0);
+            ev.fill(0.0);
+            for j in 0..STAGES {
+                let (b, d) = (B[j], B[j] - BHAT[j]);
+                let (kv, ke, ki) = (
+                    &self.kv[j][a][..n],
+                    &self.ke[j][a][..n],
+                    &self.ki[j][a][..n],
+                );
+                for i in 0..n {
+                    let acc = ke[i] + ki[i];
+                    xn[i] += b * kv[i];
+                    vn[i] += b * acc;
+                    ex[i] += d * kv[i];
+                    ev[i] += d * acc;
                 }
-                self.xn[a][i] = s.x[a][i] + h * x;
-                self.vn[a][i] = s.v[a][i] + h * v;
-                self.xs[a][i] = h * ex;
-                self.vs[a][i] = h * ev;
+            }
+            let (x0, v0) = (&s.x[a][..n], &s.v[a][..n]);
+            for i in 0..n {
+                xn[i] = x0[i] + h * xn[i];
+                vn[i] = v0[i] + h * vn[i];
+                ex[i] *= h;
+                ev[i] *= h;
             }
             // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
             filter_error(
@@ -950,6 +977,41 @@ mod tests {
             total += integ.last_substeps as u64;
         }
         assert_eq!(total, integ.total_substeps);
+    }
+
+    #[test]
+    fn inside_an_obstacle_only_stability_is_kept() {
+        // One co-leader held inside an obstacle: ω = g/d·(1/m) and every control step takes
+        // about ⌈dt·ω/0.5⌉ substeps (ω moves as the agents do; twice that, +2 for the landing,
+        // at most) however tight the tolerances.
+        let mut s = scenario("[formation]\nshape = [[0.0, 0.0], [1.0, 0.0]]\n");
+        s.start = Start::Center([-30.0, 0.0]);
+        s.obstacles = vec![Obstacle {
+            center: [10.0, 10.0],
+            radius: 2.0,
+        }];
+        s.controller.nu_gain = 40.0;
+        s.sim.rtol = 1e-12;
+        s.sim.atol = 1e-12;
+        let m = Model::new(&s);
+        let mut st = Model::initial_state(&s);
+        // put both agents 0.5 m inside the boundary, at rest
+        st.x = [vec![10.0, 11.0], vec![11.5, 11.5]];
+        let mut integ = Integrator::new(m.n);
+        let r = Residual::zeros(m.n);
+        // the first control step (the agents move ≤ 5 cm: still inside)
+        let mut g1 = [vec![0.0; 2], vec![0.0; 2]];
+        let (omega, touching) = m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1);
+        assert!(touching);
+        integ.step(&m, &mut st, &r, 0.05).unwrap();
+        assert!(m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1).1);
+        let bound = 2 * (0.05 * omega / CONTACT_ROTATION_STEP).ceil() as usize + 2;
+        assert!(
+            integ.last_substeps <= bound,
+            "{} substeps, bound {bound}",
+            integ.last_substeps
+        );
+        assert!(st.is_finite());
     }
 
     #[test]

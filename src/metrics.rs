@@ -25,6 +25,11 @@
 //! event.
 
 use crate::dynamics::{Integrator, Model, State, Trace};
+
+/// Resolution (m) of the minima between samples: a substep is searched only if it could lower
+/// a minimum by more than this (or reach a contact), so an agent hovering at the running
+/// minimum distance does not trigger a search at every substep.
+pub const MIN_RESOLUTION: f64 = 1e-6;
 use std::collections::HashSet;
 
 /// Convergence tolerance of `time_to_converge` (m).
@@ -232,7 +237,7 @@ impl Accumulator {
                 let c0 = dist(p0, o.center) - o.radius;
                 let lb = c0 - self.reach[i];
                 let mut ins = self.in_obstacle[i * k + j];
-                if lb > 0.0 && lb >= gmin && !ins {
+                if lb > 0.0 && lb >= gmin - MIN_RESOLUTION && !ins {
                     continue; // cannot touch, cannot lower the minimum
                 }
                 let mut lo = f64::INFINITY;
@@ -242,8 +247,8 @@ impl Accumulator {
                     let (pb, vb) = tr.at(s + 1, i);
                     let cb = dist(pb, o.center) - o.radius;
                     let r = substep_reach(pa, va, pb, vb, tr.h[s]);
-                    let g = lo.min(gmin);
-                    let low = if ca - r > 0.0 && ca - r >= g {
+                    let g = lo.min(gmin) - MIN_RESOLUTION;
+                    let low = if (ca - r > 0.0 && ca - r >= g) || !turns(pa, va, pb, vb, o.center) {
                         ca.min(cb)
                     } else {
                         hermite_min_dist(pa, va, pb, vb, tr.h[s], o.center) - o.radius
@@ -303,7 +308,7 @@ impl Accumulator {
                 }
                 let (pi, _) = tr.at(0, i);
                 let (pj, _) = tr.at(0, j);
-                if dist(pi, pj) - self.reach[i] - self.reach[j] >= thr {
+                if dist(pi, pj) - self.reach[i] - self.reach[j] >= thr - MIN_RESOLUTION {
                     continue;
                 }
                 let (lo_i, hi_i) = if i < j { (i, j) } else { (j, i) };
@@ -319,7 +324,9 @@ impl Accumulator {
                     let (db, dvb) = diff(s + 1);
                     let r = substep_reach(da, dva, db, dvb, tr.h[s]);
                     let na = norm2(da);
-                    let low = if na - r >= cd.max(self.min_pair) {
+                    let low = if na - r >= cd.max(self.min_pair - MIN_RESOLUTION)
+                        || !turns(da, dva, db, dvb, [0.0, 0.0])
+                    {
                         na.min(norm2(db))
                     } else {
                         hermite_min_dist(da, dva, db, dvb, tr.h[s], [0.0, 0.0])
@@ -511,6 +518,17 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 #[inline]
 fn substep_reach(pa: [f64; 2], va: [f64; 2], pb: [f64; 2], vb: [f64; 2], h: f64) -> f64 {
     dist(pa, pb) + (4.0 / 27.0) * h * (norm2(va) + norm2(vb))
+}
+
+/// Whether the distance to `o` along the substep falls at its start and rises at its end:
+/// only then can its minimum lie strictly inside the substep (the interpolant of an accepted
+/// substep turns by a small angle, so the squared distance along it is unimodal); otherwise
+/// the minimum is at an end.
+#[inline]
+fn turns(pa: [f64; 2], va: [f64; 2], pb: [f64; 2], vb: [f64; 2], o: [f64; 2]) -> bool {
+    let da = (pa[0] - o[0]) * va[0] + (pa[1] - o[1]) * va[1];
+    let db = (pb[0] - o[0]) * vb[0] + (pb[1] - o[1]) * vb[1];
+    da < 0.0 && db > 0.0
 }
 
 /// Cubic Hermite interpolant of a substep at s ∈ [0, 1].

@@ -19,8 +19,8 @@
 //! | `sim.duration` | — | s | 20.0 | samples t = 0, dt, …, duration |
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
 //! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
-//! | `sim.rtol` | rtol | — | 1e-6 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
-//! | `sim.atol` | atol | m, m/s | 1e-6 | same |
+//! | `sim.rtol` | rtol | — | 1e-7 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
+//! | `sim.atol` | atol | m, m/s | 1e-7 | same |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 use crate::error::{Error, Result};
@@ -252,10 +252,10 @@ impl Default for Sim {
 }
 
 /// Default relative tolerance of the integrator's local error test.
-pub const DEFAULT_RTOL: f64 = 1e-6;
+pub const DEFAULT_RTOL: f64 = 1e-7;
 
 /// Default absolute tolerance of the integrator's local error test (m, m/s).
-pub const DEFAULT_ATOL: f64 = 1e-6;
+pub const DEFAULT_ATOL: f64 = 1e-7;
 
 /// Default largest substep h_max of the integrator (s).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.05;

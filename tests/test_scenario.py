@@ -160,8 +160,8 @@ DEFAULTS = {
         "duration": 20.0,
         "dt": 0.05,
         "max_substep": 0.05,
-        "rtol": 1e-6,
-        "atol": 1e-6,
+        "rtol": 1e-7,
+        "atol": 1e-7,
         "contact_distance": 0.1,
     },
 }
