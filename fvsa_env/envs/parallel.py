@@ -36,6 +36,9 @@ class FVSAParallelEnv(ParallelEnv):
 
     Per agent ``Box(-1, 1, (w,), float32)``, w = 1 (``nu``) or 2 (``accel``): the agent's slice
     of the single env's action. A missing agent's action counts as zero (the analytic law).
+    ``step`` takes a dict (anything else is a ``TypeError``); each action must hold exactly w
+    numbers (no broadcast), finite ones are clipped to [-1, 1], NaN or ±inf is a
+    ``ValueError`` naming the agent and the index.
 
     ## Observation Space
 

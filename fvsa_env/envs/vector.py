@@ -35,7 +35,12 @@ class FVSAVectorEnv(VectorEnv):
     ``_key`` masks: ``is_success`` and ``collided`` at every step; with ``info_dicts=True``
     also ``reward_terms`` (a dict of arrays) at every step and ``metrics`` (a dict of
     arrays, mask ``_metrics``) where an episode ended. ``reward_terms()`` gives the last
-    step's terms as a dict of arrays.
+    step's terms as a dict of arrays. ``reset`` returns ``{"episode_seed": (N,) uint64,
+    "_episode_seed": all True}``.
+
+    Every action is checked (shape, finiteness by index) before any sub-environment steps,
+    so a bad one changes nothing; ``copy.deepcopy`` and ``pickle`` continue every episode
+    exactly.
 
     Arguments: ``num_envs``, ``threads`` (0 = all cores; results do not depend on it),
     ``max_episode_steps`` (600), ``render_mode`` ("rgb_array": frames of every sub-env), and
