@@ -16,8 +16,9 @@ GYM_STAMP := $(GYM_VENV)/.deps-stamp
 # Extras of pyproject.toml that `make build` installs (their lists live there only).
 EXTRAS ?= rl,plot,test,ray
 
-# The requirements of extras $(1) (comma-separated), read from pyproject.toml, shell-quoted.
-extra_reqs = $(shell $(PYTHON) -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(\"'\" + r + \"'\" for x in '$(1)'.split(',') for r in d['optional-dependencies'][x]))")
+# The requirements of extras $(1) (space-separated: make splits call arguments at commas),
+# read from pyproject.toml, shell-quoted.
+extra_reqs = $(shell $(PYTHON) -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(\"'\" + r + \"'\" for x in '$(1)'.split() for r in d['optional-dependencies'][x]))")
 
 # Create the virtualenv with maturin; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
@@ -47,7 +48,7 @@ test: build
 $(GYM_STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(GYM_VENV)
 	$(GYM_PY) -m pip install -q --upgrade pip
-	$(GYM_PY) -m pip install -q --upgrade numpy $(call extra_reqs,gym,plot) pytest
+	$(GYM_PY) -m pip install -q --upgrade numpy $(call extra_reqs,gym plot) pytest
 	touch $(GYM_STAMP)
 
 test-gym-latest: build $(GYM_STAMP)
