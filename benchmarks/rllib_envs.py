@@ -10,7 +10,8 @@ Measured in one process, the same fields (seeds) and actions for each contender:
 3. RLlib's ``SingleAgentEnvRunner.sample`` on ``FVSA-v0``: ``gym_env_vectorize_mode=
    "vector_entry_point"`` (one native ``FVSAVectorEnv``) against ``"sync"`` (N ``FVSAEnv``).
 
-Each figure is the best of ``--repeats`` runs; ratios are against the first contender.
+The runners run in this process with one torch thread, as an env runner actor does. Each
+figure is the best of ``--repeats`` runs; ratios are against the first contender.
 
     python benchmarks/rllib_envs.py --steps 3000 --envs 8 --out out/bench/rllib_envs.json
 """
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
 
     use_loopback()  # the local Ray instances stay on 127.0.0.1
     import ray
+    import torch
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
@@ -70,6 +72,9 @@ def main(argv=None) -> int:
 
     import fvsa_env
     import fvsa_env.rllib as fr
+
+    # As in Ray's env runner actors (OMP_NUM_THREADS = their CPUs, 1): one torch thread.
+    torch.set_num_threads(1)
 
     kw = {"field": args.field}
     fr.register()
