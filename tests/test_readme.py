@@ -104,6 +104,21 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         args = _set(args, "--reps", "1")
         args = _set(args, "--presets", "n5")
         return [*_set(args, "--skip", "numpy,scaling,roofline,vmas"), "--quick"]
+    if script == "examples/train_rllib.py":
+        for flag, v in (("--iterations", "1"), ("--train-batch", "100"), ("--minibatch", "50"),
+                        ("--epochs", "1"), ("--envs-per-runner", "1"), ("--hidden", "8"),
+                        ("--max-episode-steps", "50"), ("--val-episodes", "2"),
+                        ("--sampling-steps", "50")):  # fmt: skip
+            args = _set(args, flag, v)
+        return _set(args, "--num-env-runners", "1")
+    if script == "benchmarks/rllib_envs.py":
+        for flag, v in (("--steps", "100"), ("--envs", "2"), ("--repeats", "1")):
+            args = _set(args, flag, v)
+        return args
+    if script == "benchmarks/ray_evaluate.py":
+        for flag, v in (("--episodes", "2"), ("--num-envs", "2"), ("--repeats", "1")):
+            args = _set(args, flag, v)
+        return [*_set(args, "--controllers", "analytic"), "--skip-cli-default"]
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
