@@ -52,19 +52,25 @@ pub struct NuTerms {
     pub signed: f64,
     /// Σ_k 1 / max(d_k, d_min) (a bound of |ν/g|).
     pub abs: f64,
-    /// Inside an obstacle, or closer than d_min to a boundary: ν is saturated at g/d_min
-    /// there and the trajectory is a contact.
+    /// Inside an obstacle (or on its boundary): the trajectory is a contact.
     pub touching: bool,
+    /// min_k max(d_k, d_min): the distance to the nearest boundary (+inf without obstacles).
+    pub nearest: f64,
 }
 
 /// One pass over the obstacles (see [`NuTerms`]).
 #[inline]
 pub fn nu_terms(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> NuTerms {
-    let mut t = NuTerms::default();
+    let mut t = NuTerms {
+        nearest: f64::INFINITY,
+        ..NuTerms::default()
+    };
     for (o, &s) in obstacles.iter().zip(sides) {
         let c = norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius;
-        t.touching |= c < d_min;
-        let inv = 1.0 / c.abs().max(d_min);
+        t.touching |= c <= 0.0;
+        let d = c.abs().max(d_min);
+        t.nearest = t.nearest.min(d);
+        let inv = 1.0 / d;
         t.signed += s * inv;
         t.abs += inv;
     }

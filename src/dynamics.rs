@@ -41,12 +41,16 @@
 //! carried from one control step to the next and bounded by `sim.max_substep`; steps land
 //! exactly on the control step.
 //!
-//! Inside an obstacle, or closer to a boundary than d_min (`controller.nu_d_min`), ν is
-//! saturated (≈ g/d_min) and the trajectory is a contact: there a step no longer than
-//! [`CONTACT_ROTATION_STEP`]/ω (ω = max_i |ν_i + Δν_i|/m_i, the rate at which the explicit
-//! term turns R_i) is accepted whatever its error, so the cost of a contact stays bounded
-//! (≈ ω·dt/0.5 substeps per control step) while the scheme stays stable. Everywhere else the
-//! error test alone sets the step. A control step that would need more than
+//! Inside an obstacle the trajectory is a contact, where accuracy has no meaning (and ν, with
+//! d floored at d_min = `controller.nu_d_min`, reaches g/d_min near the boundary): there the
+//! substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth & Spiteri
+//! 1997), without error test, of ω·h ≤ [`CONTACT_ROTATION_STEP`] (ω = max_i |ν_i + Δν_i|/m_i,
+//! the rate at which the explicit term turns R_i) and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i. Its new
+//! state is its last implicit stage, so the large explicit term is passed through the stiff
+//! chain before it reaches the velocities (the ARK pair's final explicit weights would apply
+//! it directly and kick one agent against the dampers). The cost of a contact stays bounded
+//! (≈ dt/h substeps per control step) and the scheme stable. Everywhere else the error test
+//! alone sets the step. A control step that would need more than
 //! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
 //! silent truncation.
 
@@ -108,9 +112,16 @@ pub mod tableau {
     ];
 }
 
-/// Largest rotation ω·h (rad) of a step accepted without its error test, inside an
-/// obstacle or closer than d_min to a boundary (stability only).
+/// Largest rotation ω·h (rad) of a substep in a contact (an agent inside an obstacle), where
+/// only stability is kept.
 pub const CONTACT_ROTATION_STEP: f64 = 0.5;
+/// Largest motion of an agent in a contact substep, in units of its distance to the nearest
+/// boundary.
+pub const CONTACT_MOTION: f64 = 5.0;
+/// γ of the ARS(2,2,2) scheme used for contact substeps.
+const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
+/// δ of ARS(2,2,2).
+const ARS_DELTA: f64 = 1.0 - 1.0 / (2.0 * ARS_GAMMA);
 /// Most step attempts (accepted + rejected) in one control step; more is an error.
 pub const MAX_SUBSTEPS: usize = 1_000_000;
 /// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
@@ -393,9 +404,12 @@ impl Model {
     }
 
     /// Explicit accelerations at (x, v) (as [`Model::explicit_accel`]) and, from the same pass
-    /// over the obstacles, ω = max_i |ν_i + Δν_i| / m_i (bounded with Σ_k 1/d_k: the rate at
-    /// which the explicit term turns R_i) and whether any agent is in contact (inside an
-    /// obstacle or closer than d_min to a boundary).
+    /// over the obstacles, whether any agent is in contact (inside an obstacle or on its
+    /// boundary) and the largest substep a contact allows: ω·h ≤
+    /// [`CONTACT_ROTATION_STEP`] with ω = max_i |ν_i + Δν_i| / m_i (bounded with Σ_k 1/d_k: the
+    /// rate at which the explicit term turns R_i), and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i (ν
+    /// changes as 1/d_i: this bounds its relative change over the substep). Returns
+    /// (that substep, touching).
     pub fn explicit_accel_and_rate(
         &self,
         x: &[Vec<f64>; 2],
@@ -403,17 +417,18 @@ impl Model {
         r: &Residual,
         out: &mut [Vec<f64>; 2],
     ) -> (f64, bool) {
-        let mut omega: f64 = 0.0;
+        let mut rate: f64 = 0.0;
         let mut touching = false;
         let with_nu = self.nu_gain > 0.0 && !self.obstacles.is_empty();
         for &i in &self.explicit {
             let q = [x[0][i], x[1][i]];
-            let (mut nu, mut bound) = (0.0, 0.0);
+            let (mut nu, mut bound, mut motion) = (0.0, 0.0, 0.0);
             if self.avoids[i] && with_nu {
                 let t = control::nu_terms(q, &self.obstacles, self.sides_of(i), self.nu_d_min);
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 touching |= t.touching;
+                motion = control::norm(v[0][i], v[1][i]) / t.nearest;
             }
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
@@ -421,9 +436,18 @@ impl Model {
             let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], nu, r);
             out[0][i] = gx;
             out[1][i] = gy;
-            omega = omega.max(bound * self.inv_mass[i]);
+            rate = rate
+                .max(bound * self.inv_mass[i] / CONTACT_ROTATION_STEP)
+                .max(motion / CONTACT_MOTION);
         }
-        (omega, touching)
+        (
+            if rate > 0.0 {
+                1.0 / rate
+            } else {
+                f64::INFINITY
+            },
+            touching,
+        )
     }
 }
 
@@ -654,8 +678,70 @@ impl Integrator {
         }
     }
 
+    /// Factorise M + γh C_a + γ²h² K_a for the product gh = γh (cached).
+    fn factor(&mut self, m: &Model, gh: f64) {
+        if self.fac_h != gh {
+            for a in 0..2 {
+                self.fac[a].factor(m, &m.chains[a], gh);
+            }
+            self.fac_h = gh;
+        }
+    }
+
+    /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
+    /// Spiteri 1997), used in contacts: its new state is its last implicit stage, so a large
+    /// explicit acceleration (ν saturated at g/d_min) is always passed through the stiff
+    /// chain before it reaches the velocities. `self.ke[0]` holds the explicit term at `s`.
+    /// The result goes to (xn, vn).
+    fn contact_substep(&mut self, m: &Model, s: &State, r: &Residual, h: f64) {
+        let n = m.n;
+        let gh = ARS_GAMMA * h;
+        self.factor(m, gh);
+        for a in 0..2 {
+            for i in 0..n {
+                self.xs[a][i] = s.x[a][i];
+                self.vs[a][i] = s.v[a][i] + gh * self.ke[0][a][i];
+            }
+            implicit_stage(
+                m,
+                &self.fac[a],
+                a,
+                gh,
+                &self.xs[a],
+                &self.vs[a],
+                &mut self.rhs,
+                &mut self.xst[a],
+                &mut self.vst[a],
+            );
+        }
+        let mut g2 = std::mem::take(&mut self.ke[1]);
+        m.explicit_accel(&self.xst, &self.vst, r, &mut g2);
+        self.ke[1] = g2;
+        let w = h * (1.0 - ARS_GAMMA);
+        for a in 0..2 {
+            m.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
+            for i in 0..n {
+                self.xs[a][i] = s.x[a][i] + w * self.vst[a][i];
+                self.vs[a][i] = s.v[a][i]
+                    + w * self.ki[1][a][i] * m.inv_mass[i]
+                    + h * (ARS_DELTA * self.ke[0][a][i] + (1.0 - ARS_DELTA) * self.ke[1][a][i]);
+            }
+            implicit_stage(
+                m,
+                &self.fac[a],
+                a,
+                gh,
+                &self.xs[a],
+                &self.vs[a],
+                &mut self.rhs,
+                &mut self.xn[a],
+                &mut self.vn[a],
+            );
+        }
+    }
+
     /// Stage 1 (explicit) at y_n: V_1 = v_n, the linear accelerations, and the explicit
-    /// term with ω and the contact flag.
+    /// term with the contact flag and the largest contact substep.
     fn first_stage(&mut self, m: &Model, s: &State, r: &Residual) -> (f64, bool) {
         for a in 0..2 {
             self.kv[0][a].copy_from_slice(&s.v[a]);
@@ -672,12 +758,7 @@ impl Integrator {
     fn attempt(&mut self, m: &Model, s: &State, r: &Residual, h: f64) -> f64 {
         use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
         let gh = GAMMA * h;
-        if self.fac_h != h {
-            for a in 0..2 {
-                self.fac[a].factor(m, &m.chains[a], gh);
-            }
-            self.fac_h = h;
-        }
+        self.factor(m, gh);
         let n = m.n;
         for st in 1..STAGES {
             for a in 0..2 {
@@ -806,12 +887,40 @@ impl Integrator {
         let mut done = 0.0;
         let (mut accepted, mut rejected) = (0usize, 0usize);
         while done < dt {
-            let (omega, touching) = self.first_stage(m, s, r);
-            let h_contact = if touching && omega > 0.0 {
-                CONTACT_ROTATION_STEP / omega
-            } else {
-                0.0
-            };
+            let (h_contact, touching) = self.first_stage(m, s, r);
+            if touching {
+                // a contact: one ARS(2,2,2) substep, stability only, no error test
+                let rem = dt - done;
+                let want = h_contact.min(m.max_substep);
+                let h = if want >= rem * (1.0 - 1e-9) {
+                    rem
+                } else if want > 0.5 * rem {
+                    0.5 * rem
+                } else {
+                    want
+                };
+                self.contact_substep(m, s, r, h);
+                for a in 0..2 {
+                    std::mem::swap(&mut s.x[a], &mut self.xn[a]);
+                    std::mem::swap(&mut s.v[a], &mut self.vn[a]);
+                }
+                done = if h == rem { dt } else { done + h };
+                s.t = t0 + done;
+                accepted += 1;
+                self.trace.h.push(h);
+                self.trace.push(s);
+                if accepted + rejected >= MAX_SUBSTEPS {
+                    self.finish_counts(accepted, rejected);
+                    return Err(Error::value(
+                        "sim.max_substep",
+                        format!(
+                            "the control step from t = {t0} needed more than {MAX_SUBSTEPS} \
+                             integrator substeps in a contact (ν + Δν too large for dt = {dt} s)"
+                        ),
+                    ));
+                }
+                continue;
+            }
             let mut retried = false;
             loop {
                 if accepted + rejected >= MAX_SUBSTEPS {
@@ -828,10 +937,7 @@ impl Integrator {
                     ));
                 }
                 let rem = dt - done;
-                let wanted = self
-                    .h_next
-                    .min(m.max_substep)
-                    .max(h_contact.min(m.max_substep));
+                let wanted = self.h_next.min(m.max_substep);
                 let (h, clipped) = if wanted >= rem * (1.0 - 1e-9) {
                     (rem, wanted > rem)
                 } else if wanted > 0.5 * rem {
@@ -840,20 +946,19 @@ impl Integrator {
                     (wanted, false)
                 };
                 let err = self.attempt(m, s, r, h);
-                let forced = touching && h <= h_contact * (1.0 + 1e-12);
-                if err <= 1.0 || (forced && err.is_finite()) {
+                if err <= 1.0 {
                     let e = err.max(1e-10);
                     let mut fac = (SAFETY * e.powf(-K_I) * self.err_prev.powf(K_P)).clamp(0.2, 5.0);
                     if retried {
                         fac = fac.min(1.0);
                     }
                     let proposal = h * fac;
-                    self.h_next = if clipped && err <= 1.0 {
+                    self.h_next = if clipped {
                         proposal.max(self.h_next)
                     } else {
                         proposal
                     };
-                    self.err_prev = e.min(1.0);
+                    self.err_prev = e;
                     for a in 0..2 {
                         std::mem::swap(&mut s.x[a], &mut self.xn[a]);
                         std::mem::swap(&mut s.v[a], &mut self.vn[a]);
@@ -873,7 +978,7 @@ impl Integrator {
                     0.1
                 };
                 self.h_next = h * fac;
-                if self.h_next < MIN_SUBSTEP && !touching {
+                if self.h_next < MIN_SUBSTEP {
                     self.finish_counts(accepted, rejected);
                     return Err(Error::value(
                         "sim.rtol",
@@ -981,9 +1086,9 @@ mod tests {
 
     #[test]
     fn inside_an_obstacle_only_stability_is_kept() {
-        // One co-leader held inside an obstacle: ω = g/d·(1/m) and every control step takes
-        // about ⌈dt·ω/0.5⌉ substeps (ω moves as the agents do; twice that, +2 for the landing,
-        // at most) however tight the tolerances.
+        // Two co-leaders inside an obstacle: the control step takes about dt / h_contact
+        // substeps (h_contact moves as the agents do; twice that, +2 for the landing, at
+        // most) however tight the tolerances.
         let mut s = scenario("[formation]\nshape = [[0.0, 0.0], [1.0, 0.0]]\n");
         s.start = Start::Center([-30.0, 0.0]);
         s.obstacles = vec![Obstacle {
@@ -1001,11 +1106,11 @@ mod tests {
         let r = Residual::zeros(m.n);
         // the first control step (the agents move ≤ 5 cm: still inside)
         let mut g1 = [vec![0.0; 2], vec![0.0; 2]];
-        let (omega, touching) = m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1);
+        let (h_contact, touching) = m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1);
         assert!(touching);
         integ.step(&m, &mut st, &r, 0.05).unwrap();
         assert!(m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1).1);
-        let bound = 2 * (0.05 * omega / CONTACT_ROTATION_STEP).ceil() as usize + 2;
+        let bound = 2 * (0.05 / h_contact).ceil() as usize + 2;
         assert!(
             integ.last_substeps <= bound,
             "{} substeps, bound {bound}",
