@@ -444,10 +444,11 @@ impl PyBatch {
                 "pickled batch: corrupt state",
             ));
         }
+        // replayed on this thread, not the pool's: allocations stay in one malloc arena,
+        // so repeated pickles keep the RSS flat (benchmarks/soak.py)
         let envs = py
             .detach(|| {
-                use rayon::prelude::*;
-                hist.par_iter()
+                hist.iter()
                     .map(|h| {
                         let mut e = Env::new(config.clone())?;
                         h.replay(&mut e)?;
@@ -636,9 +637,9 @@ impl PyBatch {
         }
         let cfg = Arc::new(self.batch.config().clone());
         let hist = &self.hist;
+        // on this thread, as in `_restore`: one malloc arena keeps the RSS flat
         let envs = py.detach(|| {
-            use rayon::prelude::*;
-            hist.par_iter()
+            hist.iter()
                 .map(|h| {
                     let mut e = Env::new(cfg.clone())?;
                     h.replay(&mut e)?;
