@@ -151,27 +151,21 @@ def validate(module, env_kwargs: dict, episodes: int, max_episode_steps: int) ->
     return out
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    if not args.address:
-        from fvsa_env.ray_eval import use_loopback
-
-        use_loopback()  # a local instance stays on 127.0.0.1
-    import ray
-
+def train(args: argparse.Namespace, ray) -> None:
+    """Build PPO on this connection, train, measure, validate, save."""
     import fvsa_env.rllib
 
-    t_start = time.perf_counter()
-    if args.address:
-        ray.init(address=args.address, log_to_driver=False)
-    else:
-        ray.init(
-            address="local", num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False
-        )
     fvsa_env.rllib.register()
     env_kwargs = {"formation": args.formation, "field": args.field}
     env_config = {**env_kwargs, "max_episode_steps": args.max_episode_steps}
     algo = build_config(args, env_config).build_algo()
+    try:
+        _loop(args, algo, env_kwargs, ray)
+    finally:
+        algo.stop()
+
+
+def _loop(args: argparse.Namespace, algo, env_kwargs: dict, ray) -> None:
     cpus = ray.cluster_resources().get("CPU", 0)
     print(
         f"Ray {ray.__version__}, cluster CPUs {cpus:g}; env runners {args.num_env_runners} x "
@@ -230,8 +224,27 @@ def main(argv=None) -> int:
         }
         (args.out / "log.json").write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {args.out / 'checkpoint'} and {args.out / 'log.json'}")
-    algo.stop()
-    ray.shutdown()
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if not args.address:
+        from fvsa_env.ray_eval import use_loopback
+
+        use_loopback()  # a local instance stays on 127.0.0.1
+    import ray
+
+    t_start = time.perf_counter()
+    if args.address:
+        ray.init(address=args.address, log_to_driver=False)
+    else:
+        ray.init(
+            address="local", num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False
+        )
+    try:
+        train(args, ray)
+    finally:
+        ray.shutdown()
     print(f"total {time.perf_counter() - t_start:.1f} s")
     return 0
 

@@ -10,10 +10,10 @@ over the whole cluster: tasks report each finished episode to a progress actor t
 driver polls.
 
 ``ADDRESS``: ``local`` starts a Ray instance on this machine (``ray_cpus`` CPUs, default
-all; on 127.0.0.1, see :func:`use_loopback`) and stops it at the end; ``auto`` joins the cluster this machine belongs to
-(``ray start``); ``host:port`` (or ``ray://host:10001``) joins that cluster's head. The
-package must be importable on every worker (see the README's cluster section: the wheel
-through a runtime env, or an image with it installed).
+all; on 127.0.0.1, see :func:`use_loopback`) and stops it at the end; ``auto`` joins the
+cluster this machine belongs to (``ray start``); ``host:port`` (or ``ray://host:10001``)
+joins that cluster's head. The package must be importable on every worker (see the README's
+cluster section: the wheel through a runtime env, or an image with it installed).
 """
 
 from __future__ import annotations

@@ -83,10 +83,16 @@ def make_multi(config: Any = None) -> FVSAMultiAgentEnv:
 
 def register() -> None:
     """Register ``"FVSA-v0"`` and ``"fvsa_multi"`` with Ray's env registry."""
-    from ray.tune.registry import register_env
+    import ray
+    from ray.tune import registry
 
-    register_env("FVSA-v0", make_single)
-    register_env("fvsa_multi", make_multi)
+    if ray.is_initialized() and hasattr(registry._global_registry, "_prefix"):
+        # Ray keys registrations by the job ID, which its registry caches on first use: a
+        # process that connects to a second cluster (or again) would register under the
+        # first connection's job ID, where this job's env runners do not look.
+        registry._global_registry._prefix = None
+    registry.register_env("FVSA-v0", make_single)
+    registry.register_env("fvsa_multi", make_multi)
 
 
 class FVSAMultiAgentEnv(MultiAgentEnv):
