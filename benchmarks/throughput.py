@@ -1,4 +1,4 @@
-"""Throughput benchmark of fvsa-env (issue 5): one command, a table, a JSON file.
+"""Throughput benchmark of fvsa-env: one command, a table, a JSON file.
 
     .venv/bin/python benchmarks/throughput.py                 # full: ~15 min on 2 free cores
     .venv/bin/python benchmarks/throughput.py --quick         # a smoke run, < 30 s

@@ -1,4 +1,4 @@
-"""``FVSA-v0`` (Gymnasium) and the native ``FVSAVectorEnv``: issue 3.
+"""``FVSA-v0`` (Gymnasium) and the native ``FVSAVectorEnv``.
 
 Covers the checkers (Gymnasium's and SB3's, warnings as errors), registration, the zero
 action = analytic law, the exposed scenario/state, observations/rewards/infos, seeding,
@@ -32,7 +32,7 @@ from fvsa_env.envs.vector import FVSAVectorEnv
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "examples" / "scenarios"
 
-#: The reward terms and metrics the issue asks for (not read from the code under test).
+#: The reward terms and metrics the environment promises (written here, not read from the code under test).
 REWARD_TERM_NAMES = {"progress", "obstacle", "agent", "formation", "effort", "success"}
 METRIC_KEYS = {
     "final_goal_error",

@@ -1,4 +1,4 @@
-"""The PettingZoo env (``fvsa_env.parallel_env`` / ``fvsa_env.env``): issue 3.
+"""The PettingZoo env (``fvsa_env.parallel_env`` / ``fvsa_env.env``).
 
 PettingZoo's own checkers, agent naming, per-agent spaces as slices of the single env,
 multi-step determinism (``parallel_seed_test`` only compares the first step), the team

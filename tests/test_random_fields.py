@@ -1,4 +1,4 @@
-"""Seeded random formations and obstacle fields: ``fvsa_env.Scenario.random`` (issue 3).
+"""Seeded random formations and obstacle fields: ``fvsa_env.Scenario.random``.
 
 Determinism per seed for every formation and field preset, agent counts from 2 to 200, the
 documented field parameters (margin to every start and goal position, obstacle counts,

@@ -1,4 +1,4 @@
-"""Scenario files: round trips (TOML, JSON, dicts), defaults, and every bad input of issue 2.
+"""Scenario files: round trips (TOML, JSON, dicts), defaults, and every bad input the schema rejects.
 
 Bad input must raise ValueError (TypeError for a wrong type) whose message names the key
 (dotted, with list indices) and, where there is one, the bad value — never a panic, never a
