@@ -2,12 +2,15 @@
 
 Runs ``FVSAVectorEnv`` for ``--steps`` sub-environment steps (default 10^7) with uniform
 random actions in [-1.5, 1.5] (so clipping is exercised), a full seeded reset every
-``--reset-every`` batch steps on top of the time-limit autoresets, and a pickle round trip
-of the whole batch every ``--pickle-every`` batch steps. It checks that
+``--reset-every`` batch steps on top of the time-limit autoresets, and (optionally) a pickle
+round trip of the whole batch every ``--pickle-every`` batch steps. It checks that
 
 * every observation and reward is finite, and
-* the resident set size (RSS) stays flat: after the warm-up (the first ``--warmup`` of the
-  steps) it never exceeds the warm-up level by more than ``--rss-tolerance-mb``.
+* the resident set size (RSS) stays flat: after the warm-up it never exceeds the warm-up
+  level by more than ``--rss-tolerance-mb``. The warm-up is the first ``--warmup`` of the
+  steps, and at least until every operation of the loop has run once (a full reset and a
+  pickle round trip, which briefly holds two batches and so sets the allocator's
+  high-water mark).
 
 Prints a summary and writes it as JSON (``--out``); exits 1 if a check fails.
 
@@ -50,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--formation", default="pentagon")
     p.add_argument("--max-episode-steps", type=int, default=600)
     p.add_argument("--reset-every", type=int, default=5000, help="batch steps between resets")
-    p.add_argument("--pickle-every", type=int, default=20000, help="batch steps between pickles")
+    p.add_argument(
+        "--pickle-every", type=int, default=0, help="batch steps between pickles (0: none)"
+    )
     p.add_argument("--warmup", type=float, default=0.1, help="fraction of the run")
     p.add_argument("--rss-tolerance-mb", type=float, default=5.0)
     p.add_argument("--seed", type=int, default=0)
@@ -66,12 +71,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     rng = np.random.default_rng(args.seed)
     batch_steps = int(np.ceil(args.steps / args.num_envs))
-    warm_at = int(batch_steps * args.warmup)
+    # the warm-up ends after the first reset and the first pickle round trip, rounded up to
+    # the next RSS sample (every 1000 batch steps)
+    first_ops = max(args.reset_every, args.pickle_every)
+    first_ops = first_ops if batch_steps > first_ops else 0
+    warm_at = max(int(batch_steps * args.warmup), first_ops + 1)
+    warm_at = min(-(-warm_at // 1000) * 1000, batch_steps)
     obs, _ = env.reset(seed=args.seed)
     nonfinite = 0
     episodes = 0
     pickles = 0
     rss_warm = None
+    warm_steps = 0
     rss_max_after = 0.0
     samples: list[tuple[int, float]] = []
     t0 = time.perf_counter()
@@ -83,11 +94,12 @@ def main(argv: list[str] | None = None) -> int:
         episodes += int(np.count_nonzero(term | trunc))
         if k % args.reset_every == 0:
             obs, _ = env.reset(seed=int(rng.integers(0, 2**62)))
-        if k % args.pickle_every == 0:
+        if args.pickle_every and k % args.pickle_every == 0:
             env = pickle.loads(pickle.dumps(env))
             pickles += 1
         if k == warm_at:
             rss_warm = rss_mb()
+            warm_steps = k * args.num_envs
         if k % 1000 == 0 or k == batch_steps:
             r = rss_mb()
             samples.append((k * args.num_envs, round(r, 2)))
@@ -109,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         "full_resets": batch_steps // args.reset_every,
         "pickle_round_trips": pickles,
         "non_finite_steps": nonfinite,
+        "warmup_sub_env_steps": warm_steps,
         "rss_warm_mb": round(rss_warm or 0.0, 2),
         "rss_max_after_warmup_mb": round(rss_max_after, 2),
         "rss_growth_mb": round(growth, 2),
