@@ -651,6 +651,19 @@ fn filter_error(
     }
 }
 
+/// The next substep for a wanted size and the time `rem` left in the control step: the rest
+/// if the wanted size reaches it, half the rest if it would leave a sliver, the wanted size
+/// otherwise. The flag says whether the wanted size was cut.
+fn land(want: f64, rem: f64) -> (f64, bool) {
+    if want >= rem * (1.0 - 1e-9) {
+        (rem, want > rem)
+    } else if want > 0.5 * rem {
+        (0.5 * rem, true)
+    } else {
+        (want, false)
+    }
+}
+
 impl Integrator {
     /// Workspace for a model of n agents.
     pub fn new(n: usize) -> Self {
@@ -891,24 +904,10 @@ impl Integrator {
             if touching {
                 // a contact: one ARS(2,2,2) substep, stability only, no error test
                 let rem = dt - done;
-                let want = h_contact.min(m.max_substep);
-                let h = if want >= rem * (1.0 - 1e-9) {
-                    rem
-                } else if want > 0.5 * rem {
-                    0.5 * rem
-                } else {
-                    want
-                };
+                let (h, _) = land(h_contact.min(m.max_substep), rem);
                 self.contact_substep(m, s, r, h);
-                for a in 0..2 {
-                    std::mem::swap(&mut s.x[a], &mut self.xn[a]);
-                    std::mem::swap(&mut s.v[a], &mut self.vn[a]);
-                }
-                done = if h == rem { dt } else { done + h };
-                s.t = t0 + done;
+                done = self.accept(s, t0, h, rem, done, dt);
                 accepted += 1;
-                self.trace.h.push(h);
-                self.trace.push(s);
                 if accepted + rejected >= MAX_SUBSTEPS {
                     self.finish_counts(accepted, rejected);
                     return Err(Error::value(
@@ -937,14 +936,7 @@ impl Integrator {
                     ));
                 }
                 let rem = dt - done;
-                let wanted = self.h_next.min(m.max_substep);
-                let (h, clipped) = if wanted >= rem * (1.0 - 1e-9) {
-                    (rem, wanted > rem)
-                } else if wanted > 0.5 * rem {
-                    (0.5 * rem, true)
-                } else {
-                    (wanted, false)
-                };
+                let (h, clipped) = land(self.h_next.min(m.max_substep), rem);
                 let err = self.attempt(m, s, r, h);
                 if err <= 1.0 {
                     let e = err.max(1e-10);
@@ -959,15 +951,8 @@ impl Integrator {
                         proposal
                     };
                     self.err_prev = e;
-                    for a in 0..2 {
-                        std::mem::swap(&mut s.x[a], &mut self.xn[a]);
-                        std::mem::swap(&mut s.v[a], &mut self.vn[a]);
-                    }
-                    done = if h == rem { dt } else { done + h };
-                    s.t = t0 + done;
+                    done = self.accept(s, t0, h, rem, done, dt);
                     accepted += 1;
-                    self.trace.h.push(h);
-                    self.trace.push(s);
                     break;
                 }
                 rejected += 1;
@@ -1001,6 +986,20 @@ impl Integrator {
             ));
         }
         Ok(())
+    }
+
+    /// Take the candidate (xn, vn) of a substep of length h as the new state, record it in
+    /// the trace, and return the time done in the control step (exactly dt on its last one).
+    fn accept(&mut self, s: &mut State, t0: f64, h: f64, rem: f64, done: f64, dt: f64) -> f64 {
+        for a in 0..2 {
+            std::mem::swap(&mut s.x[a], &mut self.xn[a]);
+            std::mem::swap(&mut s.v[a], &mut self.vn[a]);
+        }
+        let done = if h == rem { dt } else { done + h };
+        s.t = t0 + done;
+        self.trace.h.push(h);
+        self.trace.push(s);
+        done
     }
 
     fn finish_counts(&mut self, accepted: usize, rejected: usize) {

@@ -250,25 +250,6 @@ impl EnvConfig {
                 format!("must be at most {}, got {}", limits::MAX_AGENTS, self.slots),
             ));
         }
-        if !(self.residual_scale.is_finite() && self.residual_scale >= 0.0) {
-            return Err(Error::value(
-                "residual_scale",
-                format!("must be finite and >= 0, got {}", self.residual_scale),
-            ));
-        }
-        let w = &self.weights;
-        for (k, v) in [
-            ("reward_weights.progress", w.progress),
-            ("reward_weights.obstacle", w.obstacle),
-            ("reward_weights.agent", w.agent),
-            ("reward_weights.formation", w.formation),
-            ("reward_weights.effort", w.effort),
-            ("reward_weights.success", w.success),
-        ] {
-            if !v.is_finite() {
-                return Err(Error::value(k, format!("must be finite, got {v}")));
-            }
-        }
         if self.slots == 0 {
             return Err(Error::value("slots", "must be >= 1"));
         }

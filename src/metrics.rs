@@ -291,14 +291,8 @@ impl Accumulator {
         let thr = cd.max(self.min_pair);
         let rmax = self.reach.iter().fold(0.0f64, |a, &b| a.max(b));
         let xs = &tr.x[0][..n];
-        let order = &mut self.sorted;
-        for a in 1..order.len() {
-            let mut b = a;
-            while b > 0 && xs[order[b - 1]] > xs[order[b]] {
-                order.swap(b - 1, b);
-                b -= 1;
-            }
-        }
+        sort_by_x(&mut self.sorted, xs);
+        let order = &self.sorted;
         let mut events = 0u32;
         for a in 0..n {
             let i = order[a];
@@ -419,14 +413,8 @@ impl Accumulator {
         }
         // pairs: sweep along x (insertion sort keeps the nearly sorted order cheap)
         let xs = &s.x[0];
-        let order = &mut self.sorted;
-        for a in 1..order.len() {
-            let mut b = a;
-            while b > 0 && xs[order[b - 1]] > xs[order[b]] {
-                order.swap(b - 1, b);
-                b -= 1;
-            }
-        }
+        sort_by_x(&mut self.sorted, xs);
+        let order = &self.sorted;
         self.pairs_now.clear();
         let cd = self.contact_distance;
         let mut best = f64::INFINITY;
@@ -499,6 +487,18 @@ impl Accumulator {
             duration: self.t_last,
             substeps_total: self.substeps,
             rejected_steps: self.rejected,
+        }
+    }
+}
+
+/// Re-sort agent indices by x (insertion sort: the order of the last sample is nearly
+/// sorted, so this is cheap).
+fn sort_by_x(order: &mut [usize], xs: &[f64]) {
+    for a in 1..order.len() {
+        let mut b = a;
+        while b > 0 && xs[order[b - 1]] > xs[order[b]] {
+            order.swap(b - 1, b);
+            b -= 1;
         }
     }
 }
