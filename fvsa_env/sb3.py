@@ -35,7 +35,14 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, as_action, check_count, check_seed, make_batch
+from .envs.common import (
+    ENV_DEFAULTS,
+    as_action,
+    check_count,
+    check_seed,
+    engine_action,
+    make_batch,
+)
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
@@ -113,7 +120,7 @@ class FVSAVecEnv(VecEnv):
             a = as_action(a, (self.num_envs, self.width), "actions")
             a = a.reshape(self.n_envs, self.slots * self.width)
         else:
-            a = as_action(a, (self.n_envs, self._core.act_dim), "actions")
+            a = engine_action(a, (self.n_envs, self._core.act_dim), "actions")
         out = self._core.step(a)
         ended = out["ended"]
         obs = out["obs"]
@@ -121,46 +128,54 @@ class FVSAVecEnv(VecEnv):
         if ended.any():
             terminal = obs.copy()
             obs = self._core.reset_where(ended)
-        infos: list[dict[str, Any]] = []
         terms = out["terms"]
         metrics = out["metrics"]
         self._ep_return += out["reward"]
         self._ep_length += 1
-        now = round(time.perf_counter() - self._t0, 6)
-        for i in range(self.n_envs):
-            info: dict[str, Any] = {
-                "is_success": bool(out["success"][i]),
-                "collided": bool(out["collided"][i]),
-            }
-            if self.info_dicts:
-                info["reward_terms"] = dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True))
-            episode = None
-            if ended[i]:
-                info["TimeLimit.truncated"] = bool(out["truncated"][i] and not out["terminated"][i])
+        # one dict per env from Python lists (indexing numpy arrays element by element costs
+        # more than the engine's step at small n); the ended envs are few
+        per_env: list[dict[str, Any]] = [
+            {"is_success": s, "collided": c}
+            for s, c in zip(out["success"].tolist(), out["collided"].tolist(), strict=True)
+        ]
+        if self.info_dicts:
+            for info, t in zip(per_env, terms.tolist(), strict=True):
+                info["reward_terms"] = dict(zip(REWARD_TERMS, t, strict=True))
+        episodes: dict[int, dict[str, Any]] = {}
+        if ended.any():
+            now = round(time.perf_counter() - self._t0, 6)
+            truncated, terminated = out["truncated"], out["terminated"]
+            for i in np.flatnonzero(ended).tolist():
+                info = per_env[i]
+                info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
                 if self.info_dicts:
                     info["metrics"] = dict(zip(METRIC_NAMES, metrics[i].tolist(), strict=True))
-                episode = {
+                episodes[i] = {
                     "r": float(self._ep_return[i]),
                     "l": int(self._ep_length[i]),
                     "t": now,
                 }
                 self._ep_return[i] = 0.0
                 self._ep_length[i] = 0
-            if self.shared:
+        if self.shared:
+            infos: list[dict[str, Any]] = []
+            per = self.per
+            for i, info in enumerate(per_env):
+                episode = episodes.get(i)
+                if episode is None:
+                    infos.extend(dict(info) for _ in range(self.slots))
+                    continue
                 for s in range(self.slots):
                     row = dict(info)
-                    if episode is not None and s == 0:
+                    if s == 0:
                         row["episode"] = episode
-                    if ended[i]:
-                        row["terminal_observation"] = terminal[
-                            i, s * self.per : (s + 1) * self.per
-                        ].copy()
+                    row["terminal_observation"] = terminal[i, s * per : (s + 1) * per].copy()
                     infos.append(row)
-            else:
-                if ended[i]:
-                    info["terminal_observation"] = terminal[i].copy()
-                    info["episode"] = episode
-                infos.append(info)
+        else:
+            infos = per_env
+            for i, episode in episodes.items():
+                per_env[i]["terminal_observation"] = terminal[i].copy()
+                per_env[i]["episode"] = episode
         rewards = self._expand(out["reward"]).astype(np.float32)
         dones = self._expand(ended)
         return self._rows(obs), rewards, dones, infos

@@ -170,6 +170,24 @@ def engine_seed(seed: Any, started: bool, np_random: np.random.Generator) -> int
     return None
 
 
+def engine_action(action: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
+    """``action`` for an engine call that checks and clips it itself.
+
+    A C-contiguous float32 array of exactly ``shape`` goes to the engine as it is: the
+    engine raises the same ``ValueError`` naming the index for a NaN or infinite value and
+    clips to [-1, 1] (clipping a float32 before or after the cast is the same). Anything
+    else goes through :func:`as_action`.
+    """
+    if (
+        type(action) is np.ndarray
+        and action.dtype == np.float32
+        and action.shape == shape
+        and action.flags.c_contiguous
+    ):
+        return action
+    return as_action(action, shape, name)
+
+
 def as_action(action: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
     """``action`` as a C-contiguous float32 array of ``shape``, ready for the engine.
 

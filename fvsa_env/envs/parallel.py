@@ -109,6 +109,10 @@ class FVSAParallelEnv(ParallelEnv):
         )
         self._obs = None
         self._slot_of: dict[str, int] = {}
+        # per episode: (agent, slot or None) in agent order, and (agent, active) pairs
+        self._slots: list[tuple[str, int | None]] = []
+        self._active: list[tuple[str, bool]] = []
+        self._zero_parts = [np.zeros(self._w, np.float32)] * core.n_slots
         self._steps = 0
         self._np_random, _ = seeding.np_random(None)
 
@@ -124,21 +128,22 @@ class FVSAParallelEnv(ParallelEnv):
         return self._env
 
     def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        # one copy of the whole observation, then a row view per agent: the engine returns
+        # a new array every step, and ``state()`` keeps its own reference to ``obs``
         per = self._per
-        out = {}
-        for a in self.agents:
-            s = self._slot_of.get(a)
-            out[a] = np.zeros(per, np.float32) if s is None else obs[s * per : (s + 1) * per].copy()
-        return out
+        rows = obs.reshape(-1, per).copy()
+        return {a: rows[s] if s is not None else np.zeros(per, np.float32) for a, s in self._slots}
 
     def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        return {a: {**info, "active": a in self._slot_of} for a in self.agents}
+        return {a: {**info, "active": act} for a, act in self._active}
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self._env.reset(seed=seed, options=options)
         self._obs = obs
         self._slot_of = {f"coleader_{a}": s for s, a in enumerate(self._env.slot_agents) if a >= 0}
         self.agents = list(self.possible_agents)
+        self._slots = [(a, self._slot_of.get(a)) for a in self.agents]
+        self._active = [(a, s is not None) for a, s in self._slots]
         self._steps = 0
         # the same info keys at reset as at every step (TorchRL builds its specs from these)
         first = {"is_success": False, "collided": False}
@@ -159,25 +164,34 @@ class FVSAParallelEnv(ParallelEnv):
             raise TypeError(
                 f"actions: expected a dict {{agent: action}}, got {type(actions).__name__}"
             )
-        full = np.zeros(self._env.action_space.shape, dtype=np.float32)
         w = self._w
+        shape = (w,)
         slot_of = self._slot_of
+        possible = self._possible_set
+        parts = list(self._zero_parts)  # one (w,) array per slot: zeros unless given
+        ignored = []  # inactive agents' float32 actions: checked, then ignored
         for agent, act in actions.items():
-            if agent not in self._possible_set:
+            if agent not in possible:
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
-            name = f"actions[{agent!r}]"
-            # exactly w values (a scalar only when w = 1): a short action is not broadcast
-            a = as_action(act, (w,), name)
+            if not (type(act) is np.ndarray and act.dtype == np.float32 and act.shape == shape):
+                # exactly w values (a scalar only when w = 1): a short action is not broadcast
+                act = as_action(act, shape, f"actions[{agent!r}]")
+            # float32 actions go to the engine unclipped: it clips to [-1, 1] (the same)
             s = slot_of.get(agent)
-            if s is not None:  # an inactive agent's action is checked, then ignored
-                full[s * w : (s + 1) * w] = a
+            if s is None:
+                ignored.append(act)
+            else:
+                parts[s] = act
+        full = np.concatenate(parts)
+        if not np.isfinite(full).all() or (ignored and not np.isfinite(ignored).all()):
+            for agent, act in actions.items():  # raises the ValueError naming agent and index
+                as_action(act, shape, f"actions[{agent!r}]")
         obs, reward, terminated, _trunc, info = self._env.step(full)
         self._steps += 1
         truncated = self._steps >= self.max_cycles
         self._obs = obs
-        live = list(self.agents)
+        live = self.agents
         observations = self._split(obs)
-        observations = {a: observations[a] for a in live}
         rewards = dict.fromkeys(live, reward)
         terminations = dict.fromkeys(live, bool(terminated))
         truncations = dict.fromkeys(live, bool(truncated))

@@ -14,9 +14,9 @@ from .. import _core
 from ..scenario import Scenario
 from .common import (
     ENV_DEFAULTS,
-    as_action,
     build_config,
     draw_scenario,
+    engine_action,
     engine_seed,
     fit_scenario_view,
 )
@@ -123,7 +123,7 @@ class FVSAEnv(gym.Env, EzPickle):
         cfg, core_scn = build_config(kwargs, type(self).__name__)
         self._core = _core.CoreEnv(cfg, core_scn)
         self.info_dicts = bool(self._kwargs["info_dicts"])
-        self._terms = dict.fromkeys(REWARD_TERMS, 0.0)
+        self._terms: tuple[float, ...] = (0.0,) * len(REWARD_TERMS)
         self.n_slots = self._core.n_slots
         self.obs_per_slot = self._core.obs_per_slot
         self.action_width = self._core.act_dim // self.n_slots
@@ -180,7 +180,7 @@ class FVSAEnv(gym.Env, EzPickle):
 
     def reward_terms(self) -> dict[str, float]:
         """The weighted terms of the last step's reward (zeros right after a reset)."""
-        return dict(self._terms)
+        return dict(zip(REWARD_TERMS, self._terms, strict=True))
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -190,7 +190,7 @@ class FVSAEnv(gym.Env, EzPickle):
         self._started = True
         self._horizon = self._core.horizon
         self._trail.clear()
-        self._terms = dict.fromkeys(REWARD_TERMS, 0.0)
+        self._terms = (0.0,) * len(REWARD_TERMS)
         if self.render_mode is not None:
             self._trail.append(self._core.positions)
             self._renderer = None
@@ -199,12 +199,13 @@ class FVSAEnv(gym.Env, EzPickle):
         return obs, {"episode_seed": self._core.episode_seed}
 
     def step(self, action):
-        a = as_action(action, self._act_shape)
-        obs, reward, terminated, success, collided, terms = self._core.step(a)
-        self._terms = dict(zip(REWARD_TERMS, terms, strict=True))
+        obs, reward, terminated, success, collided, terms = self._core.step(
+            engine_action(action, self._act_shape)
+        )
+        self._terms = terms  # the dict is built only when asked for (reward_terms())
         info: dict[str, Any] = {"is_success": success, "collided": collided}
         if self.info_dicts:
-            info["reward_terms"] = dict(self._terms)
+            info["reward_terms"] = self.reward_terms()
             if terminated or self._core.steps >= self._horizon:
                 info["metrics"] = self._core.metrics()
         if self.render_mode is not None:

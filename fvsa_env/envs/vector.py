@@ -14,9 +14,9 @@ from .. import _core
 from ..scenario import Scenario
 from .common import (
     ENV_DEFAULTS,
-    as_action,
     check_count,
     draw_scenario,
+    engine_action,
     engine_seed,
     fit_scenario_view,
     make_batch,
@@ -95,7 +95,7 @@ class FVSAVectorEnv(VectorEnv):
 
     def step(self, actions):
         # every action is checked before any sub-environment steps: a bad one changes nothing
-        out = self._core.step(as_action(actions, self._act_shape, "actions"))
+        out = self._core.step(engine_action(actions, self._act_shape, "actions"))
         live = ~out["reset"]
         terms = out["terms"]
         infos: dict[str, Any] = {
