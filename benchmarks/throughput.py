@@ -22,7 +22,7 @@ on the env defaults (gains, field "medium"):
 4. single-rollout cost per agent-step and per agent-substep for n = 10 … 10000, split into
    the integrator's marginal cost and the per-step work;
 5. a roofline estimate (flops, bytes, libm calls and dependency chains per agent-substep of
-   src/dynamics.rs; this CPU's peak and memory bandwidth) beside the measured ns.
+   src/model/dynamics.rs; this CPU's peak and memory bandwidth) beside the measured ns.
 
 The cost of a step depends on the phase of the episode (substeps rise near obstacles), so
 all interfaces are timed on the same window of control steps after reset(seed); a long run
@@ -890,7 +890,7 @@ def bench_scaling(cfg: dict) -> list[dict]:
 # =========================================================================== 5. roofline
 
 #: flops per agent per accepted substep of the linear (implicit) part and the error control,
-#: per axis, read off src/dynamics.rs (Integrator::first_stage, attempt, implicit_stage,
+#: per axis, read off src/model/dynamics.rs (Integrator::first_stage, attempt, implicit_stage,
 #: filter_error; Model::linear_forces; Chain::add_forces / add_spring_forces /
 #: add_stiffness_forces; one link per agent). ARK3(2)4L[2]SA: stage 1 explicit, stages 2-4
 #: implicit with predictors summing 1, 2 and 3 earlier stages.
@@ -1006,7 +1006,7 @@ def bench_roofline(cfg: dict, scaling: list[dict], presets: list[str]) -> dict:
         "linear_flops_per_axis": LINEAR_FLOPS_PER_AXIS,
         "cases": [],
         "notes": [
-            "flops counted from the loops of src/dynamics.rs (add/sub/mul = 1, div/sqrt = 1 "
+            "flops counted from the loops of src/model/dynamics.rs (add/sub/mul = 1, div/sqrt = 1 "
             "but bounded separately by their throughput); bytes = what the loops load and "
             "store (mostly L1-resident for small n)",
             "DRAM traffic per agent-substep is tiny: the state is touched once per substep "

@@ -58,7 +58,7 @@ __all__ = [
     "sample_times",
 ]
 
-# engine defaults (src/scenario.rs), used only when a key is missing
+# engine defaults (src/scenario/mod.rs), used only when a key is missing
 _DEFAULT_K = 5500.0
 _DEFAULT_C = 12000.0
 
@@ -139,7 +139,7 @@ class ReferenceModel:
     Parameters
     ----------
     scenario:
-        A canonical scenario dict (see ``fvsa-model.md`` and ``src/scenario.rs``).
+        A canonical scenario dict (see ``fvsa-model.md`` and ``src/scenario/mod.rs``).
     coleaders:
         Co-leader indices. ``None`` resolves the scenario's ``formation.coleaders``
         (``"hull"`` via :func:`hull_coleaders`, or the list it gives).

@@ -213,15 +213,13 @@ class Scenario:
     @property
     def shape(self) -> np.ndarray:
         """Desired configuration, (n, 2)."""
-        return np.asarray(self.to_dict()["formation"]["shape"], dtype=np.float64)
+        return np.asarray(self._core.shape, dtype=np.float64).reshape(-1, 2)
 
     @property
     def obstacles(self) -> np.ndarray:
         """(k, 3): centre x, centre y, radius."""
-        obs = self.to_dict()["obstacles"]
-        return np.asarray([[*o["center"], o["radius"]] for o in obs], dtype=np.float64).reshape(
-            -1, 3
-        )
+        obs = self._core.obstacles
+        return np.asarray([[*c, r] for c, r in obs], dtype=np.float64).reshape(-1, 3)
 
     @property
     def chain_orders(self) -> tuple[np.ndarray, np.ndarray]:
@@ -232,12 +230,12 @@ class Scenario:
     @property
     def dt(self) -> float:
         """Control / sampling step (s)."""
-        return float(self.to_dict()["sim"]["dt"])
+        return self._core.dt
 
     @property
     def duration(self) -> float:
         """Episode duration (s)."""
-        return float(self.to_dict()["sim"]["duration"])
+        return self._core.duration
 
     # -- protocol -----------------------------------------------------------------------
     def __eq__(self, other: object) -> bool:

@@ -12,7 +12,32 @@
 //! A learned residual Δν_j is added to ν_j: the term stays perpendicular to R_j, so it never
 //! adds to ‖R_j‖ and the Lyapunov decrease of the attract law is kept.
 
-use crate::scenario::Obstacle;
+use crate::geometry::{Obstacle, norm};
+
+/// The attract law on one axis, u_a = −(b+α) q̇ − bα (q − C), with `damp` = b + α and
+/// `spring` = bα precomputed (0 on agents that are not co-leaders). Linear in (q, q̇): the
+/// integrator treats it implicitly together with u_f.
+#[inline(always)]
+pub fn attract(damp: f64, spring: f64, q: f64, v: f64, goal: f64) -> f64 {
+    -damp * v - spring * (q - goal)
+}
+
+/// R = q̇ + α (q − C), the combined error whose Lyapunov function V = ½‖R‖² the law
+/// decreases.
+#[inline(always)]
+pub fn combined_error(q: [f64; 2], v: [f64; 2], goal: [f64; 2], alpha: f64) -> [f64; 2] {
+    [
+        v[0] + alpha * (q[0] - goal[0]),
+        v[1] + alpha * (q[1] - goal[1]),
+    ]
+}
+
+/// The regulating force u_r = ν R^⊥ with R^⊥ = (−R_y, R_x): perpendicular to R, so it
+/// never changes ‖R‖.
+#[inline(always)]
+pub fn regulate(nu: f64, r: [f64; 2]) -> [f64; 2] {
+    [-nu * r[1], nu * r[0]]
+}
 
 /// s_jk: the side of the line (C_j, O_k) on which agent j started.
 #[inline]
@@ -21,12 +46,6 @@ pub fn side(goal: [f64; 2], start: [f64; 2], obstacle: [f64; 2]) -> f64 {
     let b = [start[0] - goal[0], start[1] - goal[1]];
     let c = a[0] * b[1] - a[1] * b[0];
     if c < 0.0 { -1.0 } else { 1.0 }
-}
-
-/// √(dx² + dy²): IEEE-exact (portable), and several times cheaper than libm's `hypot`.
-#[inline(always)]
-pub fn norm(dx: f64, dy: f64) -> f64 {
-    (dx * dx + dy * dy).sqrt()
 }
 
 /// d = |‖q − O‖ − r|: distance to the obstacle boundary (either side).
@@ -105,8 +124,8 @@ mod tests {
         };
         let s = side(goal, start, o.center);
         let nu = nu_unit(start, &[o], &[s], 1e-3);
-        let r = [start[0] - goal[0], start[1] - goal[1]]; // R = α e at rest
-        let ur = [-nu * r[1], nu * r[0]];
+        let r = combined_error(start, [0.0, 0.0], goal, 1.0); // R = α e at rest
+        let ur = regulate(nu, r);
         assert!(ur[1] < 0.0, "u_r = {ur:?} should point away (−y)");
     }
 

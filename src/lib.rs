@@ -13,23 +13,46 @@
 // Numerical kernels walk several parallel arrays (x, v, goals, masses) with one index.
 #![allow(clippy::needless_range_loop)]
 
-pub mod batch;
+//! ## Layout
+//!
+//! | layer | module | what it owns |
+//! |---|---|---|
+//! | leaf | `geometry` | norm, coordinate order, [`Obstacle`] |
+//! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its parser and bounds |
+//! | model | `model::formation`, `model::dynamics`, `model::metrics`, `model::sim` | chains and co-leaders, the IMEX integrator, metrics, the analytic rollout |
+//! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
+//! | presets | `presets` | seeded random formations and obstacle fields |
+//! | env | `env` (+ `config`, `batch`) | one RL episode, its configuration, the batch |
+//! | python | `python` (feature `python`) | the PyO3 binding, nothing else |
+//!
+//! The public API is what this page re-exports.
+
 pub mod control;
-pub mod dynamics;
-pub mod env;
-pub mod error;
-pub mod field;
-pub mod formation;
-pub mod limits;
-pub mod metrics;
+mod env;
+mod error;
+mod geometry;
+mod model;
+mod presets;
 #[cfg(test)]
 mod proptests;
-pub mod scenario;
-pub mod sim;
-pub mod value;
+mod scenario;
 
 #[cfg(feature = "python")]
 mod python;
 
+pub use env::{
+    ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_GAIN, DEFAULT_NU_RESIDUAL_SCALE,
+    Env, EnvConfig, OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERMS, RewardWeights, Source,
+    StepOut,
+};
 pub use error::{Error, Result};
-pub use scenario::Scenario;
+pub use geometry::Obstacle;
+pub use model::dynamics::{
+    Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual, State, Trace, tableau,
+};
+pub use model::formation::{Chain, coleaders};
+pub use model::metrics::{METRIC_COUNT, METRIC_NAMES, Metrics, metrics_vector};
+pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
+pub use presets::{FieldSpec, FormationSpec, random_scenario};
+pub use scenario::value::Value;
+pub use scenario::{AvoidMode, CoLeaders, Controller, PerAgent, PerLink, Scenario, Sim, Start};

@@ -2,10 +2,10 @@
 //! their public API only: no input makes them panic, and without co-leader terms the
 //! integrator moves the centre of mass uniformly (the link forces are internal).
 
-use crate::dynamics::{Integrator, Model, Residual};
-use crate::field::{self, FieldSpec, FormationSpec};
+use crate::model::dynamics::{Integrator, Model, Residual};
+use crate::presets::{self, FieldSpec, FormationSpec};
+use crate::scenario::value::Value;
 use crate::scenario::{Controller, Scenario};
-use crate::value::Value;
 use proptest::prelude::*;
 
 fn leaf() -> impl Strategy<Value = Value> {
@@ -188,8 +188,8 @@ proptest! {
             prop_assert_eq!(Scenario::from_value(&s.to_value()).unwrap(), s.clone());
             prop_assert_eq!(Scenario::from_json_str(&s.to_value().to_json_string()).unwrap(), s.clone());
             for p in s.shape.iter().chain(s.start_positions().iter()) {
-                prop_assert!(p[0].abs() <= crate::limits::MAX_COORD);
-                prop_assert!(p[1].abs() <= crate::limits::MAX_COORD);
+                prop_assert!(p[0].abs() <= crate::scenario::limits::MAX_COORD);
+                prop_assert!(p[1].abs() <= crate::scenario::limits::MAX_COORD);
             }
         }
     }
@@ -208,7 +208,7 @@ proptest! {
         let f = FormationSpec::from_value(&formation, n)
             .unwrap_or_else(|_| FormationSpec::preset("pentagon"));
         if let Ok(fd) = FieldSpec::from_value(&field_v) {
-            let _ = field::generate(seed, &f, &fd, Controller::default());
+            let _ = presets::random_scenario(seed, &f, &fd, Controller::default());
         }
     }
 
@@ -243,10 +243,10 @@ proptest! {
         let mut state = Model::initial_state(&s);
         let n = model.n;
         let mass: f64 = model.mass.iter().sum();
-        let centre = |st: &crate::dynamics::State, a: usize| {
+        let centre = |st: &crate::model::dynamics::State, a: usize| {
             (0..n).map(|i| model.mass[i] * st.x[a][i]).sum::<f64>() / mass
         };
-        let momentum = |st: &crate::dynamics::State, a: usize| {
+        let momentum = |st: &crate::model::dynamics::State, a: usize| {
             (0..n).map(|i| model.mass[i] * st.v[a][i]).sum::<f64>()
         };
         let c0 = [centre(&state, 0), centre(&state, 1)];

@@ -79,7 +79,6 @@ class FVSAVectorEnv(VectorEnv):
         self.obs_per_slot = self._core.obs_per_slot
         self._act_shape = (self.num_envs, self._core.act_dim)
         self._started = False
-        self._renderers: list | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if isinstance(seed, (list, tuple, np.ndarray)):
@@ -88,7 +87,6 @@ class FVSAVectorEnv(VectorEnv):
         super().reset(seed=seed)
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True
-        self._renderers = None
         self._terms = None
         seeds = self._core.episode_seeds()
         return obs, {"episode_seed": seeds, "_episode_seed": np.ones(self.num_envs, dtype=bool)}
@@ -118,9 +116,7 @@ class FVSAVectorEnv(VectorEnv):
 
     # -- copy and pickle: the batch continues every episode exactly ------------------------
     def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderers"] = None
-        return state
+        return self.__dict__.copy()
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)

@@ -1,8 +1,8 @@
 //! Python objects ↔ the core's dynamic [`Value`].
 
 use crate::error::Error;
-use crate::limits;
-use crate::value::Value;
+use crate::scenario::limits;
+use crate::scenario::value::Value;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 

@@ -3,8 +3,9 @@
 use super::PyScenario;
 use super::convert;
 use super::errors::IntoPy;
-use crate::batch::Batch;
-use crate::env::{Env, EnvConfig, METRIC_COUNT, METRIC_NAMES, REWARD_TERMS, metrics_vector};
+use crate::env::Batch;
+use crate::env::{Env, EnvConfig, REWARD_TERMS};
+use crate::model::metrics::{METRIC_COUNT, METRIC_NAMES, metrics_vector};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
@@ -30,7 +31,10 @@ fn seed_arg(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
     }
 }
 
-fn metrics_py<'py>(py: Python<'py>, m: &crate::metrics::Metrics) -> PyResult<Bound<'py, PyDict>> {
+fn metrics_py<'py>(
+    py: Python<'py>,
+    m: &crate::model::metrics::Metrics,
+) -> PyResult<Bound<'py, PyDict>> {
     super::metrics_dict(py, m)
 }
 
@@ -278,7 +282,7 @@ impl PyEnv {
         self.env
             .slots
             .iter()
-            .map(|&i| if i == usize::MAX { -1 } else { i as i64 })
+            .map(|&i| i.map_or(-1, |i| i as i64))
             .collect()
     }
     #[getter]
@@ -308,9 +312,7 @@ impl PyEnv {
     }
     #[getter]
     fn scenario(&self) -> PyScenario {
-        PyScenario {
-            inner: self.env.scenario.clone(),
-        }
+        PyScenario::wrap(self.env.scenario.clone())
     }
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -356,19 +358,23 @@ impl PyBatch {
         threads: Option<&Bound<'_, PyAny>>,
         max_episode_steps: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let num_envs =
-            convert::int_arg(num_envs, "num_envs", 1, crate::limits::MAX_ENVS as i128)? as usize;
+        let num_envs = convert::int_arg(
+            num_envs,
+            "num_envs",
+            1,
+            crate::scenario::limits::MAX_ENVS as i128,
+        )? as usize;
         let threads = match threads {
             Some(t) if !t.is_none() => convert::int_arg(t, "threads", 0, MAX_THREADS)? as usize,
             _ => 0,
         };
         let max_episode_steps = match max_episode_steps {
-            Some(m) if !m.is_none() => {
-                Some(
-                    convert::int_arg(m, "max_episode_steps", 1, crate::limits::MAX_STEPS as i128)?
-                        as usize,
-                )
-            }
+            Some(m) if !m.is_none() => Some(convert::int_arg(
+                m,
+                "max_episode_steps",
+                1,
+                crate::scenario::limits::MAX_STEPS as i128,
+            )? as usize),
             _ => None,
         };
         let config = config(cfg, scenario.as_deref())?;
@@ -589,9 +595,7 @@ impl PyBatch {
     /// Scenario of sub-env i.
     fn scenario(&self, i: usize) -> PyResult<PyScenario> {
         self.check(i)?;
-        Ok(PyScenario {
-            inner: self.batch.env(i).scenario.clone(),
-        })
+        Ok(PyScenario::wrap(self.batch.env(i).scenario.clone()))
     }
     /// Positions of sub-env i, (n, 2).
     fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -611,7 +615,7 @@ impl PyBatch {
             .env(i)
             .slots
             .iter()
-            .map(|&a| if a == usize::MAX { -1 } else { a as i64 })
+            .map(|&a| a.map_or(-1, |a| a as i64))
             .collect())
     }
     /// Current metrics of sub-env i.

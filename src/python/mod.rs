@@ -4,9 +4,9 @@ mod convert;
 mod envs;
 mod errors;
 
+use crate::model::formation::{Chain, coleaders};
+use crate::model::sim;
 use crate::scenario::Scenario;
-use crate::sim;
-use crate::value::Value;
 use errors::IntoPy;
 use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
@@ -17,6 +17,20 @@ use pyo3::types::PyDict;
 #[derive(Clone)]
 pub struct PyScenario {
     pub(crate) inner: Scenario,
+    /// Resolved co-leaders and chain orders, computed once.
+    coleaders: Vec<usize>,
+    chain_orders: (Vec<usize>, Vec<usize>),
+}
+
+impl PyScenario {
+    pub(crate) fn wrap(inner: Scenario) -> Self {
+        let chain = |axis| Chain::new(&inner.shape, axis, &inner.stiffness, &inner.damping).order;
+        PyScenario {
+            coleaders: coleaders(&inner.shape, &inner.coleaders),
+            chain_orders: (chain(0), chain(1)),
+            inner,
+        }
+    }
 }
 
 #[pymethods]
@@ -25,24 +39,13 @@ impl PyScenario {
     #[staticmethod]
     fn from_dict(d: &Bound<'_, PyAny>) -> PyResult<Self> {
         let v = convert::to_value(d, "").py()?;
-        Ok(PyScenario {
-            inner: Scenario::from_value(&v).py()?,
-        })
+        Ok(PyScenario::wrap(Scenario::from_value(&v).py()?))
     }
 
     /// Parse and validate TOML (`fmt="toml"`) or JSON (`fmt="json"`) text.
     #[staticmethod]
     fn from_text(text: &str, fmt: &str) -> PyResult<Self> {
-        let inner = match fmt {
-            "toml" => Scenario::from_toml_str(text),
-            "json" => Scenario::from_json_str(text),
-            other => Err(crate::Error::value(
-                "format",
-                format!("must be \"toml\" or \"json\", got {other:?}"),
-            )),
-        }
-        .py()?;
-        Ok(PyScenario { inner })
+        Ok(PyScenario::wrap(Scenario::from_text(text, fmt).py()?))
     }
 
     /// The canonical dict (every key, defaults filled in).
@@ -52,15 +55,7 @@ impl PyScenario {
 
     /// TOML or JSON text.
     fn to_text(&self, fmt: &str) -> PyResult<String> {
-        let v: Value = self.inner.to_value();
-        match fmt {
-            "toml" => Ok(v.to_toml_string()),
-            "json" => Ok(v.to_json_string()),
-            other => Err(errors::to_py(crate::Error::value(
-                "format",
-                format!("must be \"toml\" or \"json\", got {other:?}"),
-            ))),
-        }
+        self.inner.to_text(fmt).py()
     }
 
     /// Number of agents.
@@ -72,7 +67,7 @@ impl PyScenario {
     /// Co-leader indices (resolved).
     #[getter]
     fn coleaders(&self) -> Vec<usize> {
-        crate::formation::coleaders(&self.inner.shape, &self.inner.coleaders)
+        self.coleaders.clone()
     }
 
     /// C_i, list of [x, y].
@@ -90,11 +85,35 @@ impl PyScenario {
     /// Chain orders (σ_X, σ_Y).
     #[getter]
     fn chain_orders(&self) -> (Vec<usize>, Vec<usize>) {
-        let s = &self.inner;
-        (
-            crate::formation::Chain::new(&s.shape, 0, &s.stiffness, &s.damping).order,
-            crate::formation::Chain::new(&s.shape, 1, &s.stiffness, &s.damping).order,
-        )
+        self.chain_orders.clone()
+    }
+
+    /// The desired shape, list of [x, y] (m).
+    #[getter]
+    fn shape(&self) -> Vec<[f64; 2]> {
+        self.inner.shape.clone()
+    }
+
+    /// Obstacles, list of (center [x, y], radius) (m).
+    #[getter]
+    fn obstacles(&self) -> Vec<([f64; 2], f64)> {
+        self.inner
+            .obstacles
+            .iter()
+            .map(|o| (o.center, o.radius))
+            .collect()
+    }
+
+    /// The control step dt (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.sim.dt
+    }
+
+    /// The episode duration (s).
+    #[getter]
+    fn duration(&self) -> f64 {
+        self.inner.sim.duration
     }
 
     fn __eq__(&self, other: &Self) -> bool {
@@ -113,25 +132,17 @@ impl PyScenario {
 
 pub(crate) fn metrics_dict<'py>(
     py: Python<'py>,
-    m: &crate::metrics::Metrics,
+    m: &crate::model::metrics::Metrics,
 ) -> PyResult<Bound<'py, PyDict>> {
+    use crate::model::metrics::MetricValue;
     let d = PyDict::new(py);
-    d.set_item("final_goal_error", m.final_goal_error)?;
-    d.set_item("min_pair_distance", m.min_pair_distance)?;
-    d.set_item("min_obstacle_clearance", m.min_obstacle_clearance)?;
-    d.set_item("min_clearance_coleaders", m.min_clearance_coleaders)?;
-    d.set_item("min_clearance_interior", m.min_clearance_interior)?;
-    d.set_item("formation_error", m.formation_error)?;
-    d.set_item("time_to_converge", m.time_to_converge)?;
-    d.set_item("control_effort", m.control_effort)?;
-    d.set_item("obstacle_contacts", m.obstacle_contacts)?;
-    d.set_item("obstacle_contacts_coleaders", m.obstacle_contacts_coleaders)?;
-    d.set_item("obstacle_contacts_interior", m.obstacle_contacts_interior)?;
-    d.set_item("agent_contacts", m.agent_contacts)?;
-    d.set_item("path_length", m.path_length)?;
-    d.set_item("duration", m.duration)?;
-    d.set_item("substeps_total", m.substeps_total)?;
-    d.set_item("rejected_steps", m.rejected_steps)?;
+    for (name, v) in m.entries() {
+        match v {
+            MetricValue::Real(x) => d.set_item(name, x)?,
+            MetricValue::Count(k) => d.set_item(name, k)?,
+            MetricValue::Maybe(x) => d.set_item(name, x)?,
+        }
+    }
     Ok(d)
 }
 
@@ -195,15 +206,18 @@ fn random_scenario(
 ) -> PyResult<PyScenario> {
     let seed = convert::int_arg(seed, "seed", 0, u64::MAX as i128)? as u64;
     let n_agents = match n_agents {
-        Some(n) if !n.is_none() => {
-            Some(convert::int_arg(n, "n_agents", 2, crate::limits::MAX_AGENTS as i128)? as usize)
-        }
+        Some(n) if !n.is_none() => Some(convert::int_arg(
+            n,
+            "n_agents",
+            2,
+            crate::scenario::limits::MAX_AGENTS as i128,
+        )? as usize),
         _ => None,
     };
     let f = convert::to_value(formation, "formation").py()?;
-    let fs = crate::field::FormationSpec::from_value(&f, n_agents).py()?;
+    let fs = crate::presets::FormationSpec::from_value(&f, n_agents).py()?;
     let fl = convert::to_value(field, "field").py()?;
-    let fd = crate::field::FieldSpec::from_value(&fl).py()?;
+    let fd = crate::presets::FieldSpec::from_value(&fl).py()?;
     let ctl = match controller {
         Some(c) => {
             let v = convert::to_value(c, "controller").py()?;
@@ -211,9 +225,9 @@ fn random_scenario(
         }
         None => crate::scenario::Controller::default(),
     };
-    Ok(PyScenario {
-        inner: crate::field::generate(seed, &fs, &fd, ctl).py()?,
-    })
+    Ok(PyScenario::wrap(
+        crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?,
+    ))
 }
 
 /// The extension module `fvsa_env._core`.

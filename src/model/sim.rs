@@ -1,8 +1,8 @@
 //! Whole-episode simulation of the analytic closed loop (zero residual).
 
-use crate::dynamics::{Integrator, Model, Residual, State};
 use crate::error::{Error, Result};
-use crate::metrics::{Accumulator, Metrics};
+use crate::model::dynamics::{Integrator, Model, Residual, State};
+use crate::model::metrics::{Accumulator, Metrics};
 use crate::scenario::Scenario;
 
 /// A sampled trajectory: `positions[k*n*2 + i*2 + a]` at t_k = k·dt, k = 0..=T.
@@ -94,25 +94,29 @@ pub fn simulate_dense(
     }
     // bounds and memory before anything is allocated (an abort is never an answer)
     let key = |k: &'static str, given: bool| if given { k } else { "sim.dt" };
-    crate::limits::within(
+    crate::scenario::limits::within(
         "duration",
         scn.sim.duration,
         0.0,
-        crate::limits::MAX_DURATION,
+        crate::scenario::limits::MAX_DURATION,
         "s",
     )?;
-    crate::limits::within(
+    crate::scenario::limits::within(
         key("dt", dt.is_some()),
         scn.sim.dt,
         0.0,
-        crate::limits::MAX_DT,
+        crate::scenario::limits::MAX_DT,
         "s",
     )?;
-    let steps = crate::limits::check_steps(key("dt", dt.is_some()), scn.sim.duration, scn.sim.dt)?;
+    let steps = crate::scenario::limits::check_steps(
+        key("dt", dt.is_some()),
+        scn.sim.duration,
+        scn.sim.dt,
+    )?;
     // t, the substep count, and positions, velocities and controls: 6 floats per agent and
     // sample (the dense output, when asked for, grows with the substeps taken)
     let bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 2.0) * 8.0;
-    crate::limits::check_memory("simulate", bytes)?;
+    crate::scenario::limits::check_memory("simulate", bytes)?;
     let model = Model::new(&scn);
     let mut state = Model::initial_state(&scn);
     let mut integ = Integrator::new(model.n);

@@ -8,16 +8,8 @@
 //! T_k = K_k((p_{σ(k)} − p_{σ(k−1)}) − L_k) + C_k(v_{σ(k)} − v_{σ(k−1)}) pushes −T_k on σ(k) and +T_k on σ(k−1); summed over links this
 //! is u_f = −(B Ẋ + D X + E) with D = ξᵀKξ, B = ξᵀCξ, E = −ξᵀK L.
 
+use crate::geometry::cmp_coord;
 use crate::scenario::{CoLeaders, PerLink};
-use std::cmp::Ordering;
-
-/// Order of two coordinates with −0.0 and +0.0 equal (so a tie goes by index, as the spec
-/// says; `f64::total_cmp` alone would put −0.0 first). Adding +0.0 maps −0.0 to +0.0 and
-/// leaves every other value unchanged.
-#[inline]
-pub fn cmp_coord(a: f64, b: f64) -> Ordering {
-    (a + 0.0).total_cmp(&(b + 0.0))
-}
 
 /// One axis' chain of spring-dampers, in chain order.
 #[derive(Debug, Clone, PartialEq)]

@@ -56,8 +56,9 @@
 
 use crate::control;
 use crate::error::{Error, Result};
-use crate::formation::{self, Chain};
-use crate::scenario::{AvoidMode, Obstacle, Scenario};
+use crate::geometry::{self, Obstacle};
+use crate::model::formation::{self, Chain};
+use crate::scenario::{AvoidMode, Scenario};
 
 /// The ARK3(2)4L[2]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
 pub mod tableau {
@@ -340,7 +341,13 @@ impl Model {
     /// Linear forces F_a(x, v) of axis a (u_f + u_a), agent-indexed, written into `f`.
     pub fn linear_forces(&self, a: usize, x: &[f64], v: &[f64], f: &mut [f64]) {
         for i in 0..self.n {
-            f[i] = -self.damp_diag[i] * v[i] - self.spring_diag[i] * (x[i] - self.goal[a][i]);
+            f[i] = control::attract(
+                self.damp_diag[i],
+                self.spring_diag[i],
+                x[i],
+                v[i],
+                self.goal[a][i],
+            );
         }
         self.chains[a].add_forces(x, v, f);
     }
@@ -376,12 +383,9 @@ impl Model {
             ax = r.accel[0][i];
             ay = r.accel[1][i];
         }
-        let rx = v[0] + self.alpha * (q[0] - self.goal[0][i]);
-        let ry = v[1] + self.alpha * (q[1] - self.goal[1][i]);
-        (
-            -nu * ry * self.inv_mass[i] + ax,
-            nu * rx * self.inv_mass[i] + ay,
-        )
+        let r = control::combined_error(q, v, [self.goal[0][i], self.goal[1][i]], self.alpha);
+        let u = control::regulate(nu, r);
+        (u[0] * self.inv_mass[i] + ax, u[1] * self.inv_mass[i] + ay)
     }
 
     /// Total control u_i (force) at a state, both axes, into `u` (n × 2 row-major).
@@ -428,7 +432,7 @@ impl Model {
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 touching |= t.touching;
-                motion = control::norm(v[0][i], v[1][i]) / t.nearest;
+                motion = geometry::norm(v[0][i], v[1][i]) / t.nearest;
             }
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
@@ -1304,11 +1308,11 @@ mod tests {
                 integ.step(&m, &mut st, &r, 0.05).unwrap();
                 let o = &s.obstacles[0];
                 min_clear = min_clear.min(
-                    crate::control::norm(st.x[0][0] - o.center[0], st.x[1][0] - o.center[1])
+                    crate::geometry::norm(st.x[0][0] - o.center[0], st.x[1][0] - o.center[1])
                         - o.radius,
                 );
             }
-            let err = crate::control::norm(st.x[0][0], st.x[1][0]);
+            let err = crate::geometry::norm(st.x[0][0], st.x[1][0]);
             assert!(err < 1e-3, "start ({sx},{sy}): final error {err}");
             assert!(
                 min_clear > 0.0,
@@ -1331,7 +1335,9 @@ mod tests {
                 integ.step(&m, &mut st, &r, dt).unwrap();
             }
             let err = (0..m.n)
-                .map(|i| crate::control::norm(st.x[0][i] - m.goal[0][i], st.x[1][i] - m.goal[1][i]))
+                .map(|i| {
+                    crate::geometry::norm(st.x[0][i] - m.goal[0][i], st.x[1][i] - m.goal[1][i])
+                })
                 .fold(0.0, f64::max);
             assert!(err < 0.05, "dt {dt}: error {err}");
         }

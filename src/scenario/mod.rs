@@ -23,9 +23,12 @@
 //! | `sim.atol` | atol | m, m/s | 1e-7 | same |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
+pub mod limits;
+pub mod value;
+
 use crate::error::{Error, Result};
-use crate::limits;
-use crate::value::Value;
+use crate::geometry::Obstacle;
+use value::Value;
 
 /// A number per agent, or one for all.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,15 +126,6 @@ pub enum Start {
     Center([f64; 2]),
     /// Explicit positions.
     Positions(Vec<[f64; 2]>),
-}
-
-/// A circular obstacle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Obstacle {
-    /// Centre O_k (m).
-    pub center: [f64; 2],
-    /// Radius r_k (m), > 0.
-    pub radius: f64,
 }
 
 /// Controller gains (Theorems 1-3, eq. 31).
@@ -232,7 +226,7 @@ pub struct Sim {
     pub max_substep: f64,
     /// Inter-agent contact distance (m) ≥ 0.
     pub contact_distance: f64,
-    /// Relative tolerance rtol > 0 of the local error test (see [`crate::dynamics`]).
+    /// Relative tolerance rtol > 0 of the local error test (see [`crate::model::dynamics`]).
     pub rtol: f64,
     /// Absolute tolerance atol > 0 (m for positions, m/s for velocities).
     pub atol: f64,
@@ -490,7 +484,7 @@ fn check_distinct(shape: &[[f64; 2]], key: &str) -> Result<()> {
                 if let Some(js) = grid.get(&(cx + dx, cy + dy)) {
                     for &j in js {
                         let q = &shape[j];
-                        let d = crate::control::norm(p[0] - q[0], p[1] - q[1]);
+                        let d = crate::geometry::norm(p[0] - q[0], p[1] - q[1]);
                         if d < h && close.is_none_or(|c| j < c) {
                             close = Some(j);
                         }
@@ -533,6 +527,26 @@ fn floats_value(v: &[f64]) -> Value {
 
 fn map(items: Vec<(&str, Value)>) -> Value {
     Value::Map(items.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+}
+
+/// The text formats of a scenario file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TextFormat {
+    Toml,
+    Json,
+}
+
+impl TextFormat {
+    fn parse(format: &str) -> Result<Self> {
+        match format {
+            "toml" => Ok(TextFormat::Toml),
+            "json" => Ok(TextFormat::Json),
+            other => Err(Error::value(
+                "format",
+                format!("must be \"toml\" or \"json\", got {other:?}"),
+            )),
+        }
+    }
 }
 
 impl Scenario {
@@ -594,6 +608,23 @@ impl Scenario {
     /// Parse and validate JSON text.
     pub fn from_json_str(text: &str) -> Result<Self> {
         Self::from_value(&Value::from_json_str(text)?)
+    }
+
+    /// Parse and validate text in `format` ("toml" or "json").
+    pub fn from_text(text: &str, format: &str) -> Result<Self> {
+        match TextFormat::parse(format)? {
+            TextFormat::Toml => Self::from_toml_str(text),
+            TextFormat::Json => Self::from_json_str(text),
+        }
+    }
+
+    /// The canonical text (every key, defaults filled in) in `format` ("toml" or "json").
+    pub fn to_text(&self, format: &str) -> Result<String> {
+        let v = self.to_value();
+        Ok(match TextFormat::parse(format)? {
+            TextFormat::Toml => v.to_toml_string(),
+            TextFormat::Json => v.to_json_string(),
+        })
     }
 
     /// Validate a value tree (see the module table for keys and defaults).
@@ -859,7 +890,7 @@ impl Scenario {
         Ok(scn)
     }
 
-    /// The stated bounds of [`crate::limits`], each error naming the key that holds the value.
+    /// The stated bounds of [`crate::scenario::limits`], each error naming the key that holds the value.
     fn check_bounds(&self) -> Result<()> {
         use limits::within;
         let n = self.n();
@@ -934,16 +965,16 @@ impl Scenario {
         within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
         limits::check_steps("sim.dt", sim.duration, sim.dt)?;
         within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
-        let min_h = sim.dt / crate::dynamics::MAX_SUBSTEPS as f64;
+        let min_h = sim.dt / crate::model::dynamics::MAX_SUBSTEPS as f64;
         if sim.max_substep < min_h {
             return Err(Error::value(
                 "sim.max_substep",
                 format!(
                     "must be at least dt / {} = {} s (at most {} substeps per control step), \
                      got {}",
-                    crate::dynamics::MAX_SUBSTEPS,
+                    crate::model::dynamics::MAX_SUBSTEPS,
                     limits::num(min_h),
-                    crate::dynamics::MAX_SUBSTEPS,
+                    crate::model::dynamics::MAX_SUBSTEPS,
                     limits::num(sim.max_substep)
                 ),
             ));
@@ -966,7 +997,7 @@ impl Scenario {
         for (k, o) in self.obstacles.iter().enumerate() {
             for i in 0..self.n() {
                 for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
-                    let d = crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]);
+                    let d = crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]);
                     if d <= o.radius {
                         let key = match (what, &self.start) {
                             ("start", Start::Positions(_)) => format!("start.positions[{i}]"),

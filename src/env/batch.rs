@@ -6,8 +6,9 @@
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
 
-use crate::env::{Env, EnvConfig, METRIC_COUNT, StepOut, metrics_vector};
+use crate::env::{Env, EnvConfig, StepOut};
 use crate::error::{Error, Result};
+use crate::model::metrics::{METRIC_COUNT, metrics_vector};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -65,7 +66,7 @@ impl Batch {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
-        crate::limits::check_batch(&cfg, num_envs)?;
+        crate::scenario::limits::check_batch(&cfg, num_envs)?;
         let cfg = Arc::new(cfg);
         let envs = (0..num_envs)
             .map(|_| Env::new(cfg.clone()))
@@ -278,7 +279,7 @@ impl Batch {
 mod tests {
     use super::*;
     use crate::env::{ActionMode, RewardWeights, Source};
-    use crate::field::{FieldSpec, FormationSpec};
+    use crate::presets::{FieldSpec, FormationSpec};
     use crate::scenario::Controller;
 
     fn cfg() -> EnvConfig {
@@ -355,7 +356,7 @@ mod tests {
         let Source::Random { formation, field } = &c.source else {
             unreachable!()
         };
-        let s = crate::field::generate(1234, formation, field, c.controller).unwrap();
+        let s = crate::presets::random_scenario(1234, formation, field, c.controller).unwrap();
         let mut want = s.clone();
         want.sim.dt = c.dt;
         assert_eq!(e.scenario, want);

@@ -62,6 +62,7 @@ pub const MAX_STEPS: f64 = 1e8;
 /// Largest scenario name (characters).
 pub const MAX_NAME_CHARS: usize = 1000;
 /// Deepest nesting of a value tree.
+#[cfg_attr(not(feature = "python"), allow(dead_code))]
 pub const MAX_DEPTH: usize = 32;
 /// Largest number of environments of one batch.
 pub const MAX_ENVS: usize = 1_000_000;

@@ -36,10 +36,11 @@
 //! of U[0.9, 1.3] × the formation's width (perpendicular to the path) apart (the paper's Fig. 5).
 
 use crate::error::{Error, Result};
-use crate::formation;
-use crate::limits;
-use crate::scenario::{CoLeaders, Controller, Obstacle, PerAgent, PerLink, Scenario, Sim, Start};
-use crate::value::Value;
+use crate::geometry::Obstacle;
+use crate::model::formation;
+use crate::scenario::limits;
+use crate::scenario::value::Value;
+use crate::scenario::{CoLeaders, Controller, PerAgent, PerLink, Scenario, Sim, Start};
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -514,11 +515,11 @@ impl FormationSpec {
                         rng.random_range(-radius..radius),
                         rng.random_range(-radius..radius),
                     ];
-                    if crate::control::norm(p[0], p[1]) > radius {
+                    if crate::geometry::norm(p[0], p[1]) > radius {
                         continue;
                     }
                     if v.iter()
-                        .all(|q| crate::control::norm(q[0] - p[0], q[1] - p[1]) >= min_d)
+                        .all(|q| crate::geometry::norm(q[0] - p[0], q[1] - p[1]) >= min_d)
                     {
                         v.push(p);
                     }
@@ -549,7 +550,7 @@ fn width_across(shape: &[[f64; 2]], dir: [f64; 2]) -> f64 {
 }
 
 /// Draw a random scenario: formation, start, goal, obstacles. Gains are `controller`.
-pub fn generate(
+pub fn random_scenario(
     seed: u64,
     formation: &FormationSpec,
     field: &FieldSpec,
@@ -601,7 +602,7 @@ pub fn generate(
     let pts: Vec<[f64; 2]> = place(start).into_iter().chain(place(goal)).collect();
     let clear_of_formations = |o: &Obstacle, margin: f64| {
         pts.iter().all(|p| {
-            crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin
+            crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin
         })
     };
     let mut obstacles: Vec<Obstacle> = Vec::new();
@@ -644,7 +645,7 @@ pub fn generate(
                     radius: r,
                 };
                 let apart = obstacles.iter().all(|q| {
-                    crate::control::norm(q.center[0] - o.center[0], q.center[1] - o.center[1])
+                    crate::geometry::norm(q.center[0] - o.center[0], q.center[1] - o.center[1])
                         - q.radius
                         - o.radius
                         >= field.min_gap
@@ -704,21 +705,21 @@ mod tests {
     fn same_seed_same_field() {
         for preset in ["empty", "sparse", "medium", "dense", "gap"] {
             let f = FieldSpec::preset(preset).unwrap();
-            let a = generate(
+            let a = random_scenario(
                 7,
                 &FormationSpec::preset("pentagon"),
                 &f,
                 Controller::default(),
             )
             .unwrap();
-            let b = generate(
+            let b = random_scenario(
                 7,
                 &FormationSpec::preset("pentagon"),
                 &f,
                 Controller::default(),
             )
             .unwrap();
-            let c = generate(
+            let c = random_scenario(
                 8,
                 &FormationSpec::preset("pentagon"),
                 &f,
@@ -734,7 +735,7 @@ mod tests {
     fn obstacles_keep_their_margin_and_count() {
         let f = FieldSpec::preset("medium").unwrap();
         for seed in 0..50 {
-            let s = generate(
+            let s = random_scenario(
                 seed,
                 &FormationSpec::preset("grid"),
                 &f,
@@ -746,7 +747,7 @@ mod tests {
             for o in &s.obstacles {
                 for p in &pts {
                     assert!(
-                        crate::control::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius
+                        crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius
                             > f.margin
                     );
                 }
@@ -760,7 +761,7 @@ mod tests {
             for n in [2usize, 3, 7, 50, 200] {
                 let mut f = FormationSpec::preset(p);
                 f.n = Some(n);
-                let s = generate(
+                let s = random_scenario(
                     1,
                     &f,
                     &FieldSpec::preset("sparse").unwrap(),
@@ -780,7 +781,7 @@ mod tests {
         let mut r2 = rng(42);
         let y: f64 = r2.random_range(0.0..1.0);
         assert_eq!(x, y);
-        let s = generate(
+        let s = random_scenario(
             3,
             &FormationSpec::preset("pentagon"),
             &FieldSpec::preset("sparse").unwrap(),

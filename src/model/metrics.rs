@@ -24,7 +24,8 @@
 //! nothing. An excursion into an obstacle and out again within one substep counts as one
 //! event.
 
-use crate::dynamics::{Integrator, Model, State, Trace};
+use crate::geometry::{dist, norm};
+use crate::model::dynamics::{Integrator, Model, State, Trace};
 
 /// Resolution (m) of the minima between samples: a substep is searched only if it could lower
 /// a minimum by more than this (or reach a contact), so an agent hovering at the running
@@ -35,41 +36,108 @@ use std::collections::HashSet;
 /// Convergence tolerance of `time_to_converge` (m).
 pub const CONVERGE_TOL: f64 = 0.05;
 
-/// Aggregated metrics of one episode.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Metrics {
-    /// See the module table.
-    pub final_goal_error: f64,
-    /// See the module table.
-    pub min_pair_distance: f64,
-    /// See the module table.
-    pub min_obstacle_clearance: f64,
-    /// See the module table.
-    pub min_clearance_coleaders: f64,
-    /// See the module table.
-    pub min_clearance_interior: f64,
-    /// See the module table.
-    pub formation_error: f64,
-    /// See the module table.
-    pub time_to_converge: Option<f64>,
-    /// See the module table.
-    pub control_effort: f64,
-    /// See the module table.
-    pub obstacle_contacts: u64,
+/// A metric's value: a length or time, a count, or a time that may not exist.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MetricValue {
+    /// A real number.
+    Real(f64),
+    /// A count.
+    Count(u64),
+    /// A real number that may be absent (`time_to_converge` when it never converged).
+    Maybe(Option<f64>),
+}
+
+impl MetricValue {
+    /// As f64 (None → NaN).
+    #[inline]
+    pub fn as_f64(self) -> f64 {
+        match self {
+            MetricValue::Real(x) => x,
+            MetricValue::Count(k) => k as f64,
+            MetricValue::Maybe(x) => x.unwrap_or(f64::NAN),
+        }
+    }
+}
+
+impl From<f64> for MetricValue {
+    fn from(x: f64) -> Self {
+        MetricValue::Real(x)
+    }
+}
+impl From<u64> for MetricValue {
+    fn from(k: u64) -> Self {
+        MetricValue::Count(k)
+    }
+}
+impl From<Option<f64>> for MetricValue {
+    fn from(x: Option<f64>) -> Self {
+        MetricValue::Maybe(x)
+    }
+}
+
+/// The one list of metrics: the struct's fields, [`METRIC_NAMES`] and
+/// [`Metrics::entries`] all come from it, so their order and names cannot drift.
+macro_rules! metrics {
+    ($($(#[$doc:meta])* $name:ident: $ty:ty,)*) => {
+        /// Aggregated metrics of one episode (the module table defines each).
+        #[derive(Debug, Clone, PartialEq)]
+        pub struct Metrics {
+            $($(#[$doc])* pub $name: $ty,)*
+        }
+
+        /// Metric names, in the order of [`Metrics::entries`] and [`metrics_vector`].
+        pub const METRIC_NAMES: &[&str] = &[$(stringify!($name)),*];
+
+        impl Metrics {
+            /// (name, value) of every metric, in [`METRIC_NAMES`] order.
+            pub fn entries(&self) -> [(&'static str, MetricValue); METRIC_COUNT] {
+                [$((stringify!($name), MetricValue::from(self.$name))),*]
+            }
+        }
+    };
+}
+
+metrics! {
+    /// max_i ‖q_i − C_i‖ at the last sample (m).
+    final_goal_error: f64,
+    /// Smallest pair distance (m).
+    min_pair_distance: f64,
+    /// Smallest signed obstacle clearance (m).
+    min_obstacle_clearance: f64,
+    /// The same over co-leaders (m).
+    min_clearance_coleaders: f64,
+    /// The same over interior agents (m).
+    min_clearance_interior: f64,
+    /// RMS deviation from the desired shape (m).
+    formation_error: f64,
+    /// Time after which the goal error stays below [`CONVERGE_TOL`] (s).
+    time_to_converge: Option<f64>,
+    /// ∫ Σ_i ‖u_i‖² dt.
+    control_effort: f64,
+    /// Obstacle contact events.
+    obstacle_contacts: u64,
     /// Obstacle contact events of co-leaders.
-    pub obstacle_contacts_coleaders: u64,
+    obstacle_contacts_coleaders: u64,
     /// Obstacle contact events of interior agents.
-    pub obstacle_contacts_interior: u64,
-    /// See the module table.
-    pub agent_contacts: u64,
-    /// See the module table.
-    pub path_length: f64,
+    obstacle_contacts_interior: u64,
+    /// Agent contact events.
+    agent_contacts: u64,
+    /// Mean path length (m).
+    path_length: f64,
     /// Duration covered (s).
-    pub duration: f64,
-    /// See the module table.
-    pub substeps_total: u64,
-    /// See the module table.
-    pub rejected_steps: u64,
+    duration: f64,
+    /// Integrator substeps accepted.
+    substeps_total: u64,
+    /// Integrator substeps rejected by the error test.
+    rejected_steps: u64,
+}
+
+/// Number of metrics.
+pub const METRIC_COUNT: usize = METRIC_NAMES.len();
+
+/// The metrics as a vector in [`METRIC_NAMES`] order (None → NaN).
+pub fn metrics_vector(m: &Metrics) -> [f64; METRIC_COUNT] {
+    m.entries().map(|(_, v)| v.as_f64())
 }
 
 /// What one sample shows (used by the RL reward). The contact figures cover the control
@@ -165,11 +233,6 @@ impl Accumulator {
             touched: vec![false; model.n],
             pairs_step: HashSet::new(),
         }
-    }
-
-    /// The last sample's figures.
-    pub fn last(&self) -> &Sample {
-        &self.last
     }
 
     /// Obstacle contact events so far (what `finish().obstacle_contacts` reports).
@@ -351,12 +414,12 @@ impl Accumulator {
         let mut max_err: f64 = 0.0;
         let mut sum_err = 0.0;
         for i in 0..n {
-            let e = crate::control::norm(s.x[0][i] - m.goal[0][i], s.x[1][i] - m.goal[1][i]);
+            let e = crate::geometry::norm(s.x[0][i] - m.goal[0][i], s.x[1][i] - m.goal[1][i]);
             max_err = max_err.max(e);
             sum_err += e;
             out.max_speed = out
                 .max_speed
-                .max(crate::control::norm(s.v[0][i], s.v[1][i]));
+                .max(crate::geometry::norm(s.v[0][i], s.v[1][i]));
         }
         out.max_goal_error = max_err;
         out.mean_goal_error = sum_err / n as f64;
@@ -382,7 +445,7 @@ impl Accumulator {
         for i in 0..n {
             let mut inside = false;
             for (j, o) in m.obstacles.iter().enumerate() {
-                let c = crate::control::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1])
+                let c = crate::geometry::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1])
                     - o.radius;
                 out.min_clearance = out.min_clearance.min(c);
                 if m.is_coleader[i] {
@@ -425,7 +488,7 @@ impl Accumulator {
                 if dx >= best.max(cd) {
                     break;
                 }
-                let d = crate::control::norm(dx, s.x[1][j] - s.x[1][i]);
+                let d = crate::geometry::norm(dx, s.x[1][j] - s.x[1][i]);
                 best = best.min(d);
                 if d < cd {
                     let (lo, hi) = if i < j { (i, j) } else { (j, i) };
@@ -447,7 +510,7 @@ impl Accumulator {
             let mut p = 0.0;
             for i in 0..n {
                 let q = s.pos(i);
-                p += crate::control::norm(q[0] - self.prev_pos[i][0], q[1] - self.prev_pos[i][1]);
+                p += crate::geometry::norm(q[0] - self.prev_pos[i][0], q[1] - self.prev_pos[i][1]);
                 self.prev_pos[i] = q;
             }
             self.path += p / n as f64;
@@ -505,12 +568,7 @@ fn sort_by_x(order: &mut [usize], xs: &[f64]) {
 
 #[inline]
 fn norm2(d: [f64; 2]) -> f64 {
-    crate::control::norm(d[0], d[1])
-}
-
-#[inline]
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    crate::control::norm(a[0] - b[0], a[1] - b[1])
+    norm(d[0], d[1])
 }
 
 /// A bound on how far the cubic Hermite interpolant of a substep of length h moves from its
@@ -651,7 +709,7 @@ mod tests {
             r.formation_error
         );
         // path length: mean over the two agents of the polyline lengths
-        let d = |a: [f64; 2], b: [f64; 2]| crate::control::norm(a[0] - b[0], a[1] - b[1]);
+        let d = |a: [f64; 2], b: [f64; 2]| crate::geometry::norm(a[0] - b[0], a[1] - b[1]);
         let p0 =
             d([-0.5, 3.0], [6.5, 0.0]) + d([6.5, 0.0], [0.0, 0.0]) + d([0.0, 0.0], [-0.5, 0.0]);
         let p1 =

@@ -1,0 +1,386 @@
+//! The environment's configuration: the kwargs of the Python envs, their defaults and their
+//! checks. Every default lives here; the Python layer reads them from `_core`.
+
+use super::{OBS_BASE, OBS_PER_OBSTACLE, REWARD_TERMS};
+use crate::error::{Error, Result};
+use crate::presets::{self, FieldSpec, FormationSpec};
+use crate::scenario::value::Value;
+use crate::scenario::{Controller, Scenario};
+
+/// What the residual action acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionMode {
+    /// Δν per co-leader (1 number each).
+    Nu,
+    /// Acceleration residual per co-leader (2 numbers each).
+    Accel,
+}
+
+impl ActionMode {
+    /// Numbers per slot.
+    pub fn width(self) -> usize {
+        match self {
+            ActionMode::Nu => 1,
+            ActionMode::Accel => 2,
+        }
+    }
+}
+
+/// Reward weights: r = w_p (Φ_prev − Φ) − w_o·#agents in obstacles − w_a·#pairs in contact
+/// − w_f·formation error − w_e·mean a² + w_s·[success], Φ = mean_i ‖q_i − C_i‖.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardWeights {
+    /// w_p (1/m).
+    pub progress: f64,
+    /// w_o per agent inside an obstacle, per step.
+    pub obstacle: f64,
+    /// w_a per pair in contact, per step.
+    pub agent: f64,
+    /// w_f per metre of RMS formation deviation, per step.
+    pub formation: f64,
+    /// w_e per unit mean squared action, per step.
+    pub effort: f64,
+    /// w_s on success.
+    pub success: f64,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        RewardWeights {
+            progress: 1.0,
+            obstacle: 1.0,
+            agent: 1.0,
+            formation: 0.1,
+            effort: 0.01,
+            success: 10.0,
+        }
+    }
+}
+
+/// Where episodes come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// The same scenario every episode.
+    Fixed(Scenario),
+    /// A random formation and field per episode.
+    Random {
+        /// Formation.
+        formation: FormationSpec,
+        /// Field.
+        field: FieldSpec,
+    },
+}
+
+/// Everything that defines an environment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvConfig {
+    /// Episode source.
+    pub source: Source,
+    /// Gains for random scenarios (and for a fixed one when `override_controller`).
+    pub controller: Controller,
+    /// Apply `controller` to a fixed scenario too.
+    pub override_controller: bool,
+    /// Control step (s).
+    pub dt: f64,
+    /// Action mode.
+    pub action_mode: ActionMode,
+    /// Δν per unit action (Nu) or m/s² per unit action (Accel).
+    pub residual_scale: f64,
+    /// Obstacles observed per co-leader.
+    pub k_obstacles: usize,
+    /// Reward weights.
+    pub weights: RewardWeights,
+    /// Success: every agent within this of its goal (m)…
+    pub goal_tolerance: f64,
+    /// …and slower than this (m/s).
+    pub speed_tolerance: f64,
+    /// End the episode on any obstacle or inter-agent contact.
+    pub terminate_on_collision: bool,
+    /// Co-leader slots (fixed action/observation size; padding when fewer).
+    pub slots: usize,
+}
+
+impl EnvConfig {
+    /// Observation floats per slot.
+    pub fn obs_per_slot(&self) -> usize {
+        OBS_BASE + OBS_PER_OBSTACLE * self.k_obstacles
+    }
+    /// Observation floats.
+    pub fn obs_dim(&self) -> usize {
+        self.slots * self.obs_per_slot()
+    }
+    /// Action floats.
+    pub fn act_dim(&self) -> usize {
+        self.slots * self.action_mode.width()
+    }
+    /// Check the numbers.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |k: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::value(k, format!("must be finite and > 0, got {v}")))
+            }
+        };
+        pos("dt", self.dt)?;
+        pos("goal_tolerance", self.goal_tolerance)?;
+        pos("speed_tolerance", self.speed_tolerance)?;
+        use crate::scenario::limits::{self, within};
+        within("dt", self.dt, 0.0, limits::MAX_DT, "s")?;
+        within(
+            "goal_tolerance",
+            self.goal_tolerance,
+            0.0,
+            limits::MAX_LENGTH,
+            "m",
+        )?;
+        within(
+            "speed_tolerance",
+            self.speed_tolerance,
+            0.0,
+            limits::MAX_SPEED,
+            "m/s",
+        )?;
+        limits::within_incl(
+            "residual_scale",
+            self.residual_scale,
+            0.0,
+            limits::MAX_RESIDUAL_SCALE,
+            "",
+        )?;
+        let w = &self.weights;
+        for (k, v) in [
+            ("reward_weights.progress", w.progress),
+            ("reward_weights.obstacle", w.obstacle),
+            ("reward_weights.agent", w.agent),
+            ("reward_weights.formation", w.formation),
+            ("reward_weights.effort", w.effort),
+            ("reward_weights.success", w.success),
+        ] {
+            within(
+                k,
+                v,
+                -limits::MAX_REWARD_WEIGHT,
+                limits::MAX_REWARD_WEIGHT,
+                "",
+            )?;
+        }
+        if self.slots > limits::MAX_AGENTS {
+            return Err(Error::value(
+                "slots",
+                format!("must be at most {}, got {}", limits::MAX_AGENTS, self.slots),
+            ));
+        }
+        if self.slots == 0 {
+            return Err(Error::value("slots", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+fn cfg_num(v: &Value, key: &str) -> Result<f64> {
+    match v {
+        Value::Int(i) => Ok(*i as f64),
+        Value::Float(f) if f.is_finite() => Ok(*f),
+        Value::Float(f) => Err(Error::value(key, format!("must be finite, got {f}"))),
+        o => Err(Error::ty(key, "a number", o.brief())),
+    }
+}
+
+fn cfg_bool(v: &Value, key: &str) -> Result<bool> {
+    match v {
+        Value::Bool(b) => Ok(*b),
+        o => Err(Error::ty(key, "a bool", o.brief())),
+    }
+}
+
+impl EnvConfig {
+    /// Build from a table of keyword arguments (the Python env's kwargs, already merged with
+    /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
+    /// not used). Every key is checked; unknown ones are errors.
+    pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
+        const KEYS: [&str; 15] = [
+            "formation",
+            "n_agents",
+            "field",
+            "controller",
+            "dt",
+            "action_mode",
+            "residual_scale",
+            "k_obstacles",
+            "reward_weights",
+            "goal_tolerance",
+            "speed_tolerance",
+            "terminate_on_collision",
+            "slots",
+            "override_controller",
+            "formation_size",
+        ];
+        let Value::Map(items) = v else {
+            return Err(Error::ty("config", "a table", v.brief()));
+        };
+        for (k, _) in items {
+            if !KEYS.contains(&k.as_str()) {
+                return Err(Error::UnknownKey {
+                    key: k.clone(),
+                    allowed: KEYS.to_vec(),
+                });
+            }
+        }
+        let get = |k: &str| match v.get(k) {
+            None | Some(Value::Null) => None,
+            Some(x) => Some(x),
+        };
+        let n_agents = match get("n_agents") {
+            None => None,
+            Some(Value::Int(i)) if *i >= 2 => Some(*i as usize),
+            Some(o) => {
+                return Err(Error::value(
+                    "n_agents",
+                    format!("must be an integer >= 2, got {}", o.brief()),
+                ));
+            }
+        };
+        let mut controller = Controller {
+            nu_gain: DEFAULT_NU_GAIN,
+            ..Controller::default()
+        };
+        if let Some(c) = get("controller") {
+            controller = Controller::from_value(c, "controller", controller)?;
+        }
+        let fixed = scenario.is_some();
+        let source = match scenario {
+            Some(s) => Source::Fixed(s),
+            None => {
+                let mut formation = FormationSpec::from_value(
+                    get("formation").unwrap_or(&Value::Str("pentagon".into())),
+                    n_agents,
+                )?;
+                if let Some(sz) = get("formation_size") {
+                    formation.size = cfg_num(sz, "formation_size")?;
+                    if formation.size <= 0.0 {
+                        return Err(Error::value(
+                            "formation_size",
+                            format!("must be > 0, got {}", formation.size),
+                        ));
+                    }
+                }
+                let field =
+                    FieldSpec::from_value(get("field").unwrap_or(&Value::Str("medium".into())))?;
+                Source::Random { formation, field }
+            }
+        };
+        let action_mode = match get("action_mode") {
+            None => ActionMode::Nu,
+            Some(Value::Str(s)) if s == "nu" => ActionMode::Nu,
+            Some(Value::Str(s)) if s == "accel" => ActionMode::Accel,
+            Some(o) => {
+                return Err(Error::value(
+                    "action_mode",
+                    format!("must be \"nu\" or \"accel\", got {}", o.brief()),
+                ));
+            }
+        };
+        let mut weights = RewardWeights::default();
+        if let Some(w) = get("reward_weights") {
+            let Value::Map(ws) = w else {
+                return Err(Error::ty("reward_weights", "a table", w.brief()));
+            };
+            for (k, x) in ws {
+                let key = format!("reward_weights.{k}");
+                let val = cfg_num(x, &key)?;
+                match k.as_str() {
+                    "progress" => weights.progress = val,
+                    "obstacle" => weights.obstacle = val,
+                    "agent" => weights.agent = val,
+                    "formation" => weights.formation = val,
+                    "effort" => weights.effort = val,
+                    "success" => weights.success = val,
+                    _ => {
+                        return Err(Error::UnknownKey {
+                            key,
+                            allowed: REWARD_TERMS.to_vec(),
+                        });
+                    }
+                }
+            }
+        }
+        let k_obstacles = match get("k_obstacles") {
+            None => 4,
+            Some(Value::Int(i)) if *i >= 0 && *i <= 64 => *i as usize,
+            Some(o) => {
+                return Err(Error::value(
+                    "k_obstacles",
+                    format!("must be an integer in 0..=64, got {}", o.brief()),
+                ));
+            }
+        };
+        let slots = match get("slots") {
+            Some(Value::Int(i)) if *i >= 1 => *i as usize,
+            Some(o) => {
+                return Err(Error::value(
+                    "slots",
+                    format!("must be an integer >= 1, got {}", o.brief()),
+                ));
+            }
+            None => match &source {
+                Source::Fixed(s) => {
+                    crate::model::formation::coleaders(&s.shape, &s.coleaders).len()
+                }
+                Source::Random { formation, .. } => {
+                    match presets::fixed_coleader_count(formation) {
+                        Some(c) => c,
+                        None => {
+                            let mut r = presets::rng(0);
+                            formation.shape(&mut r)?.len()
+                        }
+                    }
+                }
+            },
+        };
+        let cfg = EnvConfig {
+            source,
+            controller,
+            override_controller: match get("override_controller") {
+                Some(b) => cfg_bool(b, "override_controller")?,
+                None => !fixed || get("controller").is_some(),
+            },
+            dt: get("dt")
+                .map(|x| cfg_num(x, "dt"))
+                .transpose()?
+                .unwrap_or(0.05),
+            action_mode,
+            residual_scale: get("residual_scale")
+                .map(|x| cfg_num(x, "residual_scale"))
+                .transpose()?
+                .unwrap_or(match action_mode {
+                    ActionMode::Nu => DEFAULT_NU_RESIDUAL_SCALE,
+                    ActionMode::Accel => DEFAULT_ACCEL_RESIDUAL_SCALE,
+                }),
+            k_obstacles,
+            weights,
+            goal_tolerance: get("goal_tolerance")
+                .map(|x| cfg_num(x, "goal_tolerance"))
+                .transpose()?
+                .unwrap_or(crate::model::metrics::CONVERGE_TOL),
+            speed_tolerance: get("speed_tolerance")
+                .map(|x| cfg_num(x, "speed_tolerance"))
+                .transpose()?
+                .unwrap_or(0.1),
+            terminate_on_collision: get("terminate_on_collision")
+                .map(|x| cfg_bool(x, "terminate_on_collision"))
+                .transpose()?
+                .unwrap_or(false),
+            slots,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Default ν gain g of the environments' analytic law (see the README's sweep).
+pub const DEFAULT_NU_GAIN: f64 = 10.0;
+/// Default Δν per unit action.
+pub const DEFAULT_NU_RESIDUAL_SCALE: f64 = 10.0;
+/// Default acceleration residual per unit action (m/s²).
+pub const DEFAULT_ACCEL_RESIDUAL_SCALE: f64 = 2.0;

@@ -1,0 +1,380 @@
+//! One RL episode on top of the engine: residual actions on the co-leaders, observations,
+//! reward and termination. Knows nothing of Gymnasium; `fvsa_env.envs` wraps it.
+//!
+//! Actions (per co-leader slot, in [−1, 1], clipped): `Nu` — Δν_j = scale · a_j added to
+//! the analytic ν_j (keeps the Lyapunov structure); `Accel` — an acceleration residual
+//! scale · (a_x, a_y) (m/s²) added to u_j/m_j. Zero action = the analytic law exactly.
+//!
+//! Observation per slot (`OBS_BASE + OBS_PER_OBSTACLE·k` floats, each clipped to ±[`OBS_BOUND`]):
+//!
+//! | index | feature | scale |
+//! |---|---|---|
+//! | 0, 1 | goal error e_j = q_j − C_j | /10 m |
+//! | 2, 3 | velocity q̇_j | /2 m/s |
+//! | 4, 5 | R_j = q̇_j + α e_j | /10 m/s |
+//! | 6 | analytic ν_j | asinh(ν)/4 |
+//! | 7 | slot active (1) or padding (0) | — |
+//! | 8 + 6m … | m-th nearest obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
+
+mod batch;
+mod config;
+
+pub use batch::Batch;
+pub use config::{
+    ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_GAIN, DEFAULT_NU_RESIDUAL_SCALE,
+    EnvConfig, RewardWeights, Source,
+};
+
+use crate::error::{Error, Result};
+use crate::model::dynamics::{Integrator, Model, Residual, State};
+use crate::model::metrics::{Accumulator, Metrics, Sample};
+use crate::presets::{self, FieldRng};
+use crate::scenario::Scenario;
+use rand::Rng;
+
+/// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
+pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
+/// Features per slot before the obstacles.
+pub const OBS_BASE: usize = 8;
+/// Features per observed obstacle.
+pub const OBS_PER_OBSTACLE: usize = 6;
+/// Every feature is clipped to [−OBS_BOUND, OBS_BOUND].
+pub const OBS_BOUND: f32 = 10.0;
+/// Reward terms, in `StepOut::terms` order.
+pub const REWARD_TERMS: [&str; 6] = [
+    "progress",
+    "obstacle",
+    "agent",
+    "formation",
+    "effort",
+    "success",
+];
+/// The outcome of one control step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepOut {
+    /// Sum of the terms.
+    pub reward: f64,
+    /// Success or (if enabled) collision.
+    pub terminated: bool,
+    /// Every agent at its goal and slow, with no obstacle contact in the episode.
+    pub success: bool,
+    /// Any contact (obstacle or inter-agent) at this step.
+    pub collided: bool,
+    /// Reward terms, [`REWARD_TERMS`] order.
+    pub terms: [f64; 6],
+}
+
+/// One episode at a time.
+#[derive(Debug, Clone)]
+pub struct Env {
+    cfg: std::sync::Arc<EnvConfig>,
+    seeds: FieldRng,
+    /// The current episode's scenario.
+    pub scenario: Scenario,
+    /// Its model.
+    pub model: Model,
+    /// The state.
+    pub state: State,
+    integ: Integrator,
+    res: Residual,
+    acc: Accumulator,
+    /// Agent index per slot (`None` for a padding slot).
+    pub slots: Vec<Option<usize>>,
+    /// Control steps taken in this episode.
+    pub steps: usize,
+    potential: f64,
+    /// Seed the current scenario was drawn with.
+    pub episode_seed: u64,
+    u: Vec<f64>,
+    ws: [Vec<f64>; 2],
+    last: Sample,
+}
+
+impl Env {
+    /// A new environment; it holds a first episode drawn from seed 0 until `reset`.
+    pub fn new(cfg: std::sync::Arc<EnvConfig>) -> Result<Self> {
+        cfg.validate()?;
+        let scenario = Self::draw(&cfg, 0)?;
+        let model = Model::new(&scenario);
+        let mut env = Env {
+            state: Model::initial_state(&scenario),
+            integ: Integrator::new(scenario.n()),
+            res: Residual::zeros(scenario.n()),
+            acc: Accumulator::new(&model, scenario.sim.contact_distance),
+            model,
+            slots: vec![],
+            steps: 0,
+            potential: 0.0,
+            episode_seed: 0,
+            u: vec![],
+            ws: [vec![], vec![]],
+            last: Sample::default(),
+            seeds: presets::rng(0),
+            scenario,
+            cfg,
+        };
+        env.begin_episode();
+        Ok(env)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    fn draw(cfg: &EnvConfig, seed: u64) -> Result<Scenario> {
+        let mut s = match &cfg.source {
+            Source::Fixed(s) => {
+                let mut s = s.clone();
+                if cfg.override_controller {
+                    s.controller = cfg.controller;
+                }
+                s
+            }
+            Source::Random { formation, field } => {
+                presets::random_scenario(seed, formation, field, cfg.controller)?
+            }
+        };
+        s.sim.dt = cfg.dt;
+        let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
+        if n_co > cfg.slots {
+            return Err(Error::value(
+                "slots",
+                format!(
+                    "the scenario has {n_co} co-leaders but the env has {} slots",
+                    cfg.slots
+                ),
+            ));
+        }
+        Ok(s)
+    }
+
+    /// Build the model of the current scenario and begin its episode.
+    fn start_episode(&mut self) -> Result<()> {
+        self.model = Model::new(&self.scenario);
+        self.begin_episode();
+        Ok(())
+    }
+
+    /// Begin an episode of the current scenario and model: initial state, fresh integrator
+    /// and metrics, slots, the first sample.
+    fn begin_episode(&mut self) {
+        let s = &self.scenario;
+        let n = s.n();
+        self.state = Model::initial_state(s);
+        if self.u.len() != 2 * n {
+            self.res = Residual::zeros(n);
+            self.u = vec![0.0; 2 * n];
+            self.ws = [vec![0.0; n], vec![0.0; n]];
+        } else {
+            self.res.clear();
+        }
+        self.integ = Integrator::new(n);
+        self.acc = Accumulator::new(&self.model, s.sim.contact_distance);
+        self.slots.clear();
+        self.slots
+            .extend(self.model.coleaders.iter().map(|&i| Some(i)));
+        self.slots.resize(self.cfg.slots, None);
+        self.steps = 0;
+        self.model
+            .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
+        let u2 = self.u.iter().map(|z| z * z).sum();
+        self.last = self.acc.observe(&self.model, &self.state, u2);
+        self.potential = self.last.mean_goal_error;
+    }
+
+    /// Start a new episode. With a seed s, the episode is field s — the scenario of
+    /// `fvsa_env.Scenario.random(s, …)` — and the stream of later episode seeds restarts from
+    /// s. Without a seed, the episode seed is the stream's next number mapped into
+    /// [2^62, 2^63) (it still fits an int64), so streamed (training) fields never coincide with
+    /// explicitly seeded ones below 2^62.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<()> {
+        self.episode_seed = match seed {
+            Some(s) => {
+                self.seeds = presets::rng(s ^ STREAM_SALT);
+                s
+            }
+            None => (self.seeds.next_u64() >> 2) | (1 << 62),
+        };
+        self.scenario = Self::draw(&self.cfg, self.episode_seed)?;
+        self.start_episode()
+    }
+
+    /// Go to the episode that `reset(base)` (None: a new environment) followed by `draws`
+    /// calls of `reset(None)` reaches, without drawing the fields in between: the state a
+    /// copy of the environment needs before it replays the episode's actions.
+    pub fn reset_after(&mut self, base: Option<u64>, draws: u64) -> Result<()> {
+        match (base, draws) {
+            (Some(s), 0) => return self.reset(Some(s)),
+            (None, 0) => return Ok(()),
+            (Some(s), _) => self.seeds = presets::rng(s ^ STREAM_SALT),
+            (None, _) => self.seeds = presets::rng(0),
+        }
+        for _ in 1..draws {
+            self.seeds.next_u64();
+        }
+        self.reset(None)
+    }
+
+    /// Write the observation (`obs_dim` floats).
+    pub fn observe(&self, out: &mut [f32]) {
+        let cfg = &*self.cfg;
+        let per = cfg.obs_per_slot();
+        let m = &self.model;
+        let st = &self.state;
+        let k = cfg.k_obstacles;
+        let n_obs = m.obstacles.len();
+        let clip = |z: f64| (z as f32).clamp(-OBS_BOUND, OBS_BOUND);
+        // nearest-k scratch on the stack (k ≤ 64): no allocation per step
+        let mut best = [(0.0f64, 0usize); 65];
+        for (slot, &i) in self.slots.iter().enumerate() {
+            let o = &mut out[slot * per..(slot + 1) * per];
+            let Some(i) = i else {
+                o.iter_mut().for_each(|z| *z = 0.0);
+                continue;
+            };
+            let q = st.pos(i);
+            let v = st.vel(i);
+            let e = [q[0] - m.goal[0][i], q[1] - m.goal[1][i]];
+            o[0] = clip(e[0] / 10.0);
+            o[1] = clip(e[1] / 10.0);
+            o[2] = clip(v[0] / 2.0);
+            o[3] = clip(v[1] / 2.0);
+            let r = crate::control::combined_error(q, v, [m.goal[0][i], m.goal[1][i]], m.alpha);
+            o[4] = clip(r[0] / 10.0);
+            o[5] = clip(r[1] / 10.0);
+            o[6] = clip(m.nu(i, q).asinh() / 4.0);
+            o[7] = 1.0;
+            let mut len = 0usize;
+            for (j, ob) in m.obstacles.iter().enumerate() {
+                let c = crate::geometry::norm(q[0] - ob.center[0], q[1] - ob.center[1]) - ob.radius;
+                let mut pos = len;
+                while pos > 0 && c < best[pos - 1].0 {
+                    pos -= 1;
+                }
+                if pos < k {
+                    let end = len.min(k - 1);
+                    best.copy_within(pos..end, pos + 1);
+                    best[pos] = (c, j);
+                    len = (len + 1).min(k);
+                }
+            }
+            let sides = &m.sides[i * n_obs..(i + 1) * n_obs];
+            for slot_o in 0..k {
+                let f = &mut o[OBS_BASE + OBS_PER_OBSTACLE * slot_o
+                    ..OBS_BASE + OBS_PER_OBSTACLE * (slot_o + 1)];
+                match (slot_o < len).then(|| best[slot_o]) {
+                    Some((c, j)) => {
+                        let ob = &m.obstacles[j];
+                        f[0] = clip((ob.center[0] - q[0]) / 10.0);
+                        f[1] = clip((ob.center[1] - q[1]) / 10.0);
+                        f[2] = clip(ob.radius / 5.0);
+                        f[3] = clip(c / 5.0);
+                        f[4] = sides[j] as f32;
+                        f[5] = 1.0;
+                    }
+                    None => f.iter_mut().for_each(|z| *z = 0.0),
+                }
+            }
+        }
+    }
+
+    /// Validate an action: finite, right length. Errors name the index and value.
+    pub fn check_action(&self, action: &[f32]) -> Result<()> {
+        let want = self.cfg.act_dim();
+        if action.len() != want {
+            return Err(Error::value(
+                "action",
+                format!("must have {want} values, got {}", action.len()),
+            ));
+        }
+        if let Some((i, a)) = action.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            return Err(Error::value(
+                format!("action[{i}]"),
+                format!("must be finite, got {a}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Advance one control step with `action` (checked, then clipped to [−1, 1]).
+    pub fn step(&mut self, action: &[f32]) -> Result<StepOut> {
+        self.check_action(action)?;
+        let cfg = &*self.cfg;
+        let w = cfg.action_mode.width();
+        let scale = cfg.residual_scale;
+        let mut effort = 0.0;
+        let mut active = 0usize;
+        for (slot, &i) in self.slots.iter().enumerate() {
+            let Some(i) = i else {
+                continue;
+            };
+            active += 1;
+            match cfg.action_mode {
+                ActionMode::Nu => {
+                    let a = (action[slot] as f64).clamp(-1.0, 1.0);
+                    self.res.dnu[i] = scale * a;
+                    effort += a * a;
+                }
+                ActionMode::Accel => {
+                    let ax = (action[slot * w] as f64).clamp(-1.0, 1.0);
+                    let ay = (action[slot * w + 1] as f64).clamp(-1.0, 1.0);
+                    self.res.accel[0][i] = scale * ax;
+                    self.res.accel[1][i] = scale * ay;
+                    effort += ax * ax + ay * ay;
+                }
+            }
+        }
+        effort /= (active.max(1) * w) as f64;
+        let dt = cfg.dt;
+        self.integ
+            .step(&self.model, &mut self.state, &self.res, dt)?;
+        self.steps += 1;
+        self.state.t = self.steps as f64 * dt;
+        self.model
+            .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
+        let u2 = self.u.iter().map(|z| z * z).sum();
+        let s = self
+            .acc
+            .observe_step(&self.model, &self.state, u2, &self.integ);
+        self.last = s;
+        let wts = &cfg.weights;
+        let reached = s.max_goal_error < cfg.goal_tolerance && s.max_speed < cfg.speed_tolerance;
+        let collided = s.agents_in_obstacle > 0 || s.pairs_in_contact > 0;
+        let clean = self.acc.obstacle_contacts() == 0;
+        let mut terms = [
+            wts.progress * (self.potential - s.mean_goal_error),
+            -wts.obstacle * s.agents_in_obstacle as f64,
+            -wts.agent * s.pairs_in_contact as f64,
+            -wts.formation * s.formation_error,
+            -wts.effort * effort,
+            0.0,
+        ];
+        if reached && clean {
+            terms[5] = wts.success;
+        }
+        self.potential = s.mean_goal_error;
+        Ok(StepOut {
+            reward: terms.iter().sum(),
+            terminated: reached || (cfg.terminate_on_collision && collided),
+            success: reached && clean,
+            collided,
+            terms,
+        })
+    }
+
+    /// The episode's metrics so far.
+    pub fn metrics(&self) -> Metrics {
+        self.acc.finish()
+    }
+
+    /// The last sample's figures.
+    pub fn last_sample(&self) -> &Sample {
+        &self.last
+    }
+
+    /// Integrator substeps of the last control step.
+    pub fn last_substeps(&self) -> usize {
+        self.integ.last_substeps
+    }
+}
