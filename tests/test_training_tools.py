@@ -276,8 +276,8 @@ def test_descriptions_follow_overrides_and_untuned_presets_say_so():
     assert "g = 40" in d["analytic[nu_gain=40]"] and f"g = {g:g}," not in d["analytic[nu_gain=40]"]
     assert r["config"]["gains_tuned_for_preset"] is True
     assert "untuned" not in ev.format_report(r)
-    u = ev.evaluate(["analytic"], episodes=2, **{**KW, "formation": "ring", "field": "dense"})
+    u = ev.evaluate(["analytic"], episodes=2, **{**KW, "formation": "wedge", "field": "empty"})
     assert u["config"]["gains_tuned_for_preset"] is False
     assert "untuned default" in u["config"]["descriptions"]["analytic"]
     head = ev.format_report(u).splitlines()[:2]
-    assert "untuned default" in head[1] and "ring/dense" in head[1]
+    assert "untuned default" in head[1] and "wedge/empty" in head[1]

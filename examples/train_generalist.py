@@ -1,0 +1,286 @@
+"""Train the generalist residual: one order-invariant co-leader policy for every formation.
+
+One PPO (``fvsa_env.generalist.SetPolicy``: a shared per-co-leader network with pooled
+formation and obstacle summaries, no fixed slot count) is trained on a mix of every
+formation preset and field preset at once: pentagon, wedge, line, grid and ring on the
+sparse, medium, dense and gap fields, plus random formations with n from 4 to 12 on each
+field. Every batch runs on its preset's tuned analytic law (``tuned_gains.json``), and the
+residual starts at exactly zero, so step 0 *is* the tuned law on every preset.
+
+Training fields come from the env's seed streams; every ``--eval-every`` steps the policy
+is scored on ``--val-episodes`` validation fields (1_000_000 ...) of every validation
+preset (never on the evaluation fields 2_000_000 ... that ``python -m fvsa_env evaluate``
+uses), and the checkpoint with the best mean success over the presets is kept.
+
+    python examples/train_generalist.py --timesteps 10000000 --seed 0 --out runs/generalist-s0
+
+Outputs in ``--out``: ``best.zip`` + ``best.json`` (the sidecar: action settings, budget,
+command, the per-preset validation curve), ``curve.csv`` (one row per validation and
+preset), ``curve.png``. ``--ship`` copies the best policy to
+``fvsa_env/models/generalist.zip`` (+ ``.json``) and the curve to
+``docs/figures/generalist_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+
+from fvsa_env import evaluate as ev
+from fvsa_env import generalist as gen
+
+ROOT = Path(__file__).resolve().parent.parent
+FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring")
+FIELDS = ("sparse", "medium", "dense", "gap")
+#: random formations: the sizes trained on each field (together every n from 4 to 12)
+RANDOM_SIZES = {
+    "sparse": (4, 6, 8, 10, 12, 5),
+    "medium": (4, 6, 8, 10, 12, 7),
+    "dense": (4, 6, 8, 10, 12, 9),
+    "gap": (4, 6, 8, 10, 12, 11),
+}
+MAX_SLOTS = 12
+#: validation presets: (formation, field, n_agents or None for the preset's default)
+VALIDATION = [(f, fl, None) for f in (*FORMATIONS, "random") for fl in FIELDS]
+
+
+def preset_name(formation: str, field: str, n: int | None) -> str:
+    return f"{formation}/{field}" + (f"/n{n}" if n is not None else "")
+
+
+def training_specs(envs_per_preset: int) -> list[tuple[int, dict]]:
+    specs = [(envs_per_preset, {"formation": f, "field": fl}) for f in FORMATIONS for fl in FIELDS]
+    for fl, sizes in RANDOM_SIZES.items():
+        specs += [(1, {"formation": "random", "field": fl, "n_agents": n}) for n in sizes]
+    return specs
+
+
+def validate(policy, presets, episodes: int) -> list[dict]:
+    rows = []
+    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
+    for formation, field, n in presets:
+        base = {"formation": formation, "field": field}
+        if n is not None:
+            base["n_agents"] = n
+        c = ev.Controller("generalist", {}, policy)
+        recs = ev.run_episodes(c, seeds, base, num_envs=min(64, episodes), threads=1)
+        rows.append(
+            {
+                "preset": preset_name(formation, field, n),
+                "success_rate": float(np.mean([r["success"] for r in recs])),
+                "obstacle_collision_rate": float(np.mean([r["obstacle_collision"] for r in recs])),
+                "interior_collision_rate": float(np.mean([r["interior_collision"] for r in recs])),
+                "agent_collision_rate": float(np.mean([r["agent_collision"] for r in recs])),
+            }
+        )
+    return rows
+
+
+class Validate(BaseCallback):
+    def __init__(self, args, env_kwargs: dict, out: Path) -> None:
+        super().__init__()
+        self.args, self.env_kwargs, self.out = args, env_kwargs, out
+        self.next = 0
+        self.rows: list[dict] = []
+        self.best = -1.0
+        self.t0 = time.perf_counter()
+
+    def _validate(self) -> None:
+        self.model.policy.set_training_mode(False)
+        t0 = time.perf_counter()
+        per = validate(
+            gen.policy_function(self.model.policy.net), VALIDATION, self.args.val_episodes
+        )
+        mean = float(np.mean([r["success_rate"] for r in per]))
+        step = int(self.num_timesteps)
+        row = {
+            "timesteps": step,
+            "seconds": round(time.perf_counter() - self.t0, 1),
+            "mean_success_rate": mean,
+            "presets": per,
+        }
+        self.rows.append(row)
+        worst = min(per, key=lambda r: r["success_rate"])
+        print(
+            f"[validate] t={step:>9d} ({row['seconds']:.0f} s, validation {time.perf_counter() - t0:.0f} s) "
+            f"mean success={mean:.3f} worst {worst['preset']} {worst['success_rate']:.3f} | "
+            + " ".join(f"{r['preset']}={r['success_rate']:.2f}" for r in per),
+            flush=True,
+        )
+        gen.save(self.model, self.out / "last.zip", self.env_kwargs, timesteps=step)
+        if mean > self.best:
+            self.best = mean
+            gen.save(self.model, self.out / "best.zip", self.env_kwargs, timesteps=step)
+            row["best"] = True
+        self.model.policy.set_training_mode(True)
+
+    def _on_training_start(self) -> None:
+        self._validate()
+        self.next = self.args.eval_every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next:
+            self._validate()
+            self.next += self.args.eval_every
+        limit = self.args.max_seconds
+        return limit is None or time.perf_counter() - self.t0 < limit
+
+    def _on_training_end(self) -> None:
+        if not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps:
+            self._validate()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--timesteps", type=int, default=10_000_000, help="env steps, all envs")
+    ap.add_argument("--envs-per-preset", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--max-seconds",
+        type=float,
+        default=None,
+        help="also stop (after a last validation) once training has run this long",
+    )
+    ap.add_argument("--n-steps", type=int, default=256)
+    ap.add_argument("--batch-size", type=int, default=2048)
+    ap.add_argument("--epochs", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--hidden", type=int, default=64)
+    ap.add_argument("--residual-scale", type=float, default=10.0)
+    ap.add_argument("--obstacle-weight", type=float, default=5.0)
+    ap.add_argument("--eval-every", type=int, default=1_000_000)
+    ap.add_argument("--val-episodes", type=int, default=40)
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--ship", action="store_true")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(1)
+    out = args.out or ROOT / "runs" / f"generalist-s{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = {"action_mode": "nu", "residual_scale": args.residual_scale, "k_obstacles": 4}
+    specs = training_specs(args.envs_per_preset)
+    venv = gen.MixedPresetVecEnv(
+        specs,
+        MAX_SLOTS,
+        seed=10**12 * (args.seed + 1),
+        terminate_on_collision=True,
+        reward_weights={"obstacle": args.obstacle_weight},
+        **env_kwargs,
+    )
+    print(f"{len(specs)} batches, {venv.num_envs} envs, observation {venv.observation_space.shape}")
+    model = PPO(
+        gen.SetPolicy,
+        venv,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.epochs,
+        learning_rate=args.lr,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.0,
+        policy_kwargs={"k_obstacles": 4, "hidden": args.hidden, "log_std_init": -1.0},
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+    cb = Validate(args, env_kwargs, out)
+    t0 = time.perf_counter()
+    model.learn(args.timesteps, callback=cb)
+    elapsed = time.perf_counter() - t0
+    with open(out / "curve.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["timesteps", "seconds", "preset", "success_rate", "obstacle_collision_rate"])
+        for row in cb.rows:
+            for p in row["presets"]:
+                w.writerow(
+                    [
+                        row["timesteps"],
+                        row["seconds"],
+                        p["preset"],
+                        p["success_rate"],
+                        p["obstacle_collision_rate"],
+                    ]
+                )
+    best = max(cb.rows, key=lambda r: r["mean_success_rate"])
+    meta = {
+        **json.loads((out / "best.json").read_text()),
+        "seed": args.seed,
+        "timesteps": args.timesteps,
+        "timesteps_run": int(model.num_timesteps),
+        "max_seconds": args.max_seconds,
+        "num_envs": venv.num_envs,
+        "training_batches": [kw for _, kw in specs],
+        "seconds": round(elapsed, 1),
+        "best_at_timesteps": best["timesteps"],
+        "best_validation_mean_success_rate": best["mean_success_rate"],
+        "baseline_validation_mean_success_rate": cb.rows[0]["mean_success_rate"],
+        "validation_seeds": [
+            ev.VALIDATION_SEEDS[0],
+            ev.VALIDATION_SEEDS[0] + args.val_episodes - 1,
+        ],
+        "command": "python " + " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]),
+        "curve": cb.rows,
+    }
+    (out / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
+    plot_curve(cb.rows, out / "curve.png", f"generalist PPO, seed {args.seed}")
+    print(
+        f"best validation mean success {best['mean_success_rate']:.3f} at {best['timesteps']} "
+        f"steps (analytic {cb.rows[0]['mean_success_rate']:.3f}); {elapsed:.0f} s; wrote {out}"
+    )
+    if args.ship:
+        models = ROOT / "fvsa_env" / "models"
+        shutil.copy(out / "best.zip", models / "generalist.zip")
+        shutil.copy(out / "best.json", models / "generalist.json")
+        figs = ROOT / "docs" / "figures"
+        figs.mkdir(parents=True, exist_ok=True)
+        shutil.copy(out / "curve.png", figs / "generalist_curve.png")
+        print(f"shipped to {models}")
+    return 0
+
+
+def plot_curve(rows: list[dict], path: Path, title: str) -> None:
+    """Validation success per formation (mean over the fields) and over every preset."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["timesteps"] for r in rows]) / 1e6
+    fig, ax = plt.subplots(figsize=(7, 4))
+    forms = sorted({p["preset"].split("/")[0] for p in rows[0]["presets"]})
+    for f in forms:
+        y = [
+            np.mean([p["success_rate"] for p in r["presets"] if p["preset"].split("/")[0] == f])
+            for r in rows
+        ]
+        ax.plot(t, y, "-", lw=1.2, label=f)
+    ax.plot(t, [r["mean_success_rate"] for r in rows], "ko-", lw=2, ms=4, label="all presets")
+    ax.axhline(
+        rows[0]["mean_success_rate"], color="k", ls=":", lw=1, label="tuned analytic (step 0)"
+    )
+    ax.set_xlabel("environment steps (millions)")
+    ax.set_ylabel("success rate on validation fields")
+    ax.set_ylim(0, 1)
+    ax.set_title(f"{title}: mean over the 4 fields per formation", fontsize=10)
+    ax.legend(fontsize=8, ncol=2, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

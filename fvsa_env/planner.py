@@ -1,0 +1,241 @@
+"""A privileged planner: a global path for the whole formation, tracked by the analytic law.
+
+The ceiling of the benchmark, not a controller a robot could run: at the first step of an
+episode it reads every obstacle of the field (the env observes up to ``K_OBSTACLES`` per
+co-leader, all of them on the presets) and plans, then drives the co-leaders' goals along
+the path as moving waypoints.
+
+Planning happens in the frame of the formation's *shift*: the formation at shift D puts
+co-leader j at C_j + D, so a robot at p (a point of the desired shape, relative to the
+co-leaders' goal centroid) touches obstacle (O, r) exactly when D lies in the disc of
+radius r around O − p. The shape is sampled (every co-leader, the centroid, the midpoints
+between them), the discs are inflated by ``MARGIN``, and a grid A* (Dijkstra on an
+8-connected ``CELL`` grid with a clearance cost) finds the cheapest shift path from the
+start shift (the mean goal error) to 0; string pulling shortens it. Cells inside the discs
+are not forbidden but cost ``BLOCKED_COST`` each, so a path always exists (a start or goal
+that sits in an inflated disc is left by the shortest way).
+
+Tracking: the co-leaders run the attract law u_a = −(b + α) q̇_j − bα e_j with α = b =
+``GAIN`` and no ν (``avoid="none"``: the path already avoids the obstacles, and ν's fixed
+passing sides would fight a path that passes on the other side), plus the acceleration
+residual bα d + (b + α) ḋ, which turns it into −(b + α)(q̇_j − ḋ) − bα(e_j − d): the same
+law attracted to the moving waypoint C_j + d(t). The waypoint d(t) moves along the path at
+``SPEED`` while the formation keeps within ``LEASH`` of it, and stops at the goal (d = 0).
+The formation term u_f and the interior robots are untouched.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .generalist import ACTIVE, OBSTACLE, OWN
+
+K_OBSTACLES = 32
+GAIN = 2.0
+SPEED = 1.6
+LEASH = 0.6
+MARGIN = 0.35
+CELL = 0.2
+BLOCKED_COST = 200.0
+RESIDUAL_SCALE = 200.0
+
+#: env keywords the planner runs with (its law; the field and formation are the run's)
+ENV_KWARGS: dict[str, Any] = {
+    "action_mode": "accel",
+    "residual_scale": RESIDUAL_SCALE,
+    "avoid": "none",
+    "alpha": GAIN,
+    "b": GAIN,
+    "k_obstacles": K_OBSTACLES,
+}
+
+
+def _slots(obs_row: np.ndarray) -> np.ndarray:
+    per = OWN + OBSTACLE * K_OBSTACLES
+    return obs_row.reshape(-1, per)
+
+
+def read_field(obs_row: np.ndarray) -> dict[str, np.ndarray]:
+    """The field seen from one environment's observation, in the frame of the co-leaders'
+    goal centroid: ``obstacles`` (m, 3: x, y, r), ``offsets`` (co-leader goals, c, 2),
+    ``shift`` (the formation's mean goal error, 2), ``velocity`` (mean, 2)."""
+    s = _slots(obs_row)
+    s = s[s[:, ACTIVE] > 0.5]
+    e = s[:, 0:2].astype(np.float64) * 10.0
+    v = s[:, 2:4].astype(np.float64) * 2.0
+    blocks = s[:, OWN:].reshape(len(s), K_OBSTACLES, OBSTACLE).astype(np.float64)
+    # obstacle m seen by co-leader j: O − q_j; plus e_j = q_j − C_j gives O − C_j
+    present = blocks[..., 5] > 0.5
+    rel = blocks[..., 0:2] * 10.0 + e[:, None, :]
+    radius = blocks[..., 2] * 5.0
+    ref = np.flatnonzero(present[0])
+    if len(ref) == 0:
+        offsets = np.zeros((len(s), 2))
+        obstacles = np.zeros((0, 3))
+    else:
+        # C_j − C_0 from one obstacle both see (obstacles are told apart by their radius)
+        r0 = radius[0, ref[0]]
+        p0 = rel[0, ref[0]]
+        offsets = np.zeros((len(s), 2))
+        for j in range(len(s)):
+            k = np.flatnonzero(present[j] & (np.abs(radius[j] - r0) < 1e-5))
+            offsets[j] = p0 - rel[j, k[0]] if len(k) else 0.0
+        offsets -= offsets.mean(axis=0)
+        # rel[0] is O − C_0, and O − C̄ = (O − C_0) + (C_0 − C̄) = rel[0] + offsets[0]
+        obstacles = np.column_stack([rel[0, ref] + offsets[0], radius[0, ref]])
+    return {
+        "obstacles": obstacles,
+        "offsets": offsets,
+        "shift": e.mean(axis=0),
+        "velocity": v.mean(axis=0),
+    }
+
+
+def shape_points(offsets: np.ndarray) -> np.ndarray:
+    """Points that cover the formation's desired shape: the co-leaders, the centroid and
+    the midpoints between the centroid and each co-leader and between co-leaders in turn
+    around the centroid."""
+    c = offsets
+    ang = np.arctan2(c[:, 1], c[:, 0])
+    ring = c[np.argsort(ang)]
+    mids = 0.5 * (ring + np.roll(ring, -1, axis=0))
+    return np.vstack([c, np.zeros((1, 2)), 0.5 * c, mids])
+
+
+def plan(field: dict[str, np.ndarray]) -> np.ndarray:
+    """The formation's shift path (a polyline, k × 2) from ``field["shift"]`` to 0."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    start = field["shift"]
+    goal = np.zeros(2)
+    obst = field["obstacles"]
+    if len(obst) == 0:
+        return np.vstack([start, goal])
+    pts = shape_points(field["offsets"])
+    centres = (obst[:, None, 0:2] - pts[None, :, :]).reshape(-1, 2)
+    radii = np.repeat(obst[:, 2], len(pts)) + MARGIN
+    lo = np.minimum(start, goal) - 6.0
+    hi = np.maximum(start, goal) + 6.0
+    nx, ny = (np.ceil((hi - lo) / CELL).astype(int) + 1).tolist()
+    xs = lo[0] + CELL * np.arange(nx)
+    ys = lo[1] + CELL * np.arange(ny)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    cells = np.column_stack([gx.ravel(), gy.ravel()])
+    clear = np.full(len(cells), np.inf)
+    for c, r in zip(centres, radii, strict=True):
+        clear = np.minimum(clear, np.hypot(cells[:, 0] - c[0], cells[:, 1] - c[1]) - r)
+    cost = 1.0 + BLOCKED_COST * (clear < 0) + 2.0 * np.exp(-np.maximum(clear, 0.0) / 0.3)
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, w = [], [], []
+    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = idx[max(0, -dx) : nx - max(0, dx), max(0, -dy) : ny - max(0, dy)]
+        b = idx[max(0, dx) : nx + min(0, dx), max(0, dy) : ny + min(0, dy)]
+        length = CELL * np.hypot(dx, dy)
+        wt = length * 0.5 * (cost[a.ravel()] + cost[b.ravel()])
+        rows += [a.ravel(), b.ravel()]
+        cols += [b.ravel(), a.ravel()]
+        w += [wt, wt]
+    graph = coo_matrix(
+        (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(nx * ny, nx * ny),
+    ).tocsr()
+
+    def node(p):
+        i = int(np.clip(np.rint((p[0] - lo[0]) / CELL), 0, nx - 1))
+        j = int(np.clip(np.rint((p[1] - lo[1]) / CELL), 0, ny - 1))
+        return idx[i, j]
+
+    s, g = node(start), node(goal)
+    _, pred = dijkstra(graph, indices=s, return_predecessors=True)
+    path = [g]
+    while path[-1] != s and pred[path[-1]] >= 0:
+        path.append(pred[path[-1]])
+    path = path[::-1]
+    poly = (
+        np.vstack([start, cells[path[1:-1]], goal]) if len(path) > 2 else np.vstack([start, goal])
+    )
+    blocked = clear < 0
+
+    def visible(p, q):
+        n = max(2, int(np.ceil(np.hypot(*(q - p)) / (0.5 * CELL))))
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        seg = p + t * (q - p)
+        ii = np.clip(np.rint((seg[:, 0] - lo[0]) / CELL).astype(int), 0, nx - 1)
+        jj = np.clip(np.rint((seg[:, 1] - lo[1]) / CELL).astype(int), 0, ny - 1)
+        return not blocked[idx[ii, jj]][1:-1].any()
+
+    out = [poly[0]]
+    i = 0
+    while i < len(poly) - 1:  # string pulling: go straight to the last point still in sight
+        j = i + 1
+        while j + 1 < len(poly) and visible(poly[i], poly[j + 1]):
+            j += 1
+        out.append(poly[j])
+        i = j
+    return np.array(out)
+
+
+class _Track:
+    """One episode's plan and the progress of its waypoint along it."""
+
+    def __init__(self, path: np.ndarray) -> None:
+        self.path = path
+        seg = np.diff(path, axis=0)
+        self.lengths = np.hypot(seg[:, 0], seg[:, 1])
+        self.cum = np.concatenate([[0.0], np.cumsum(self.lengths)])
+        self.s = 0.0
+
+    def point(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        total = self.cum[-1]
+        if total <= 0:
+            return self.path[-1], np.zeros(2)
+        s = min(max(s, 0.0), total)
+        k = min(int(np.searchsorted(self.cum, s, side="right")) - 1, len(self.lengths) - 1)
+        t = (s - self.cum[k]) / max(self.lengths[k], 1e-12)
+        tangent = (self.path[k + 1] - self.path[k]) / max(self.lengths[k], 1e-12)
+        return self.path[k] + t * (self.path[k + 1] - self.path[k]), tangent
+
+
+class Planner:
+    """The planner as a controller function of raw observation batches (accel mode,
+    ``ENV_KWARGS``): returns (num_envs, 2 · slots) actions. Keeps one plan per environment
+    row and plans again at the first step of each episode (every co-leader at rest)."""
+
+    def __init__(self, dt: float = 0.05) -> None:
+        self.dt = float(dt)
+        self.tracks: dict[int, _Track] = {}
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        n = obs.shape[0]
+        per = OWN + OBSTACLE * K_OBSTACLES
+        if obs.ndim != 2 or obs.shape[1] % per:
+            raise ValueError(
+                f"planner: observations of shape {obs.shape}; expected (num_envs, slots x {per}) "
+                f"(the planner runs with k_obstacles = {K_OBSTACLES})"
+            )
+        slots = obs.shape[1] // per
+        blocks = obs.reshape(n, slots, per)
+        active = blocks[:, :, ACTIVE] > 0.5
+        out = np.zeros((n, 2), dtype=np.float64)
+        k_p, k_d = GAIN * GAIN, 2.0 * GAIN
+        for i in range(n):
+            act = blocks[i][active[i]]
+            tr = self.tracks.get(i)
+            if tr is None or np.all(act[:, 2:4] == 0.0):  # the first step of an episode
+                tr = _Track(plan(read_field(obs[i])))
+                self.tracks[i] = tr
+            shift = act[:, 0:2].astype(np.float64).mean(axis=0) * 10.0
+            d, tangent = tr.point(tr.s)
+            ddot = np.zeros(2)
+            if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
+                tr.s += SPEED * self.dt
+                d, tangent = tr.point(tr.s)
+                if tr.s < tr.cum[-1]:
+                    ddot = SPEED * tangent
+            out[i] = k_p * d + k_d * ddot
+        res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], slots, axis=1) * active[..., None]
+        return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * slots)

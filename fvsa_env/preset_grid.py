@@ -1,0 +1,129 @@
+"""The benchmark over a grid of presets: every formation × field, the same fields for every
+controller of a preset (paired), McNemar's exact test against the tuned analytic law.
+
+``run_grid`` plays ``episodes`` evaluation fields (2_000_000 ...) of each preset with each
+controller and returns ``{"config", "presets": {preset: {"controllers": summaries,
+"paired": tests}}}``; ``format_grid`` prints one row per preset and controller (success,
+obstacle, interior and agent contact, p against ``analytic``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from . import evaluate as ev
+
+FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
+FIELDS = ("sparse", "medium", "dense", "gap")
+PRESETS = tuple(f"{f}/{fl}" for f in FORMATIONS for fl in FIELDS)
+#: the controllers of the grid; ``all-avoid`` only where there are interior robots
+CONTROLLERS = ("analytic", "learned", "planner")
+INTERIOR = ("grid", "ring")
+
+
+def controller(name: str, formation: str, field: str) -> ev.Controller:
+    """A grid controller: ``generalist``/``planner`` here, the rest from ``evaluate``."""
+    if name == "planner":
+        from . import planner
+
+        return ev.Controller(
+            name,
+            dict(planner.ENV_KWARGS),
+            planner.Planner(),
+            description="privileged global planner, tracked by the attract law",
+        )
+    if name in ("learned", "generalist"):
+        from . import generalist
+        from .gains import tuned_gains
+
+        policy, meta = generalist.load_policy()
+        kw = {**tuned_gains(formation, field), **meta["env_kwargs"]}
+        return ev.Controller(name, kw, policy, description="generalist residual")
+    return ev.resolve(name, formation, field)
+
+
+def run_grid(
+    presets: Sequence[str] = PRESETS,
+    controllers: Sequence[str] = CONTROLLERS,
+    episodes: int = 300,
+    seed: int = ev.EVALUATION_SEED,
+    all_avoid_where_interior: bool = True,
+    num_envs: int = 64,
+    threads: int = 0,
+    log: Any = None,
+) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "config": {
+            "episodes": episodes,
+            "seeds": [seed, seed + episodes - 1],
+            "controllers": list(controllers),
+            "success": "every agent within 0.05 m of its goal and slower than 0.1 m/s before "
+            "30 s, and no obstacle contact in the episode",
+            "test": "McNemar exact (two-sided), paired by field, on success, against analytic",
+        },
+        "presets": {},
+    }
+    seeds = range(seed, seed + episodes)
+    for preset in presets:
+        formation, field = preset.split("/")
+        names = list(controllers)
+        if all_avoid_where_interior and formation in INTERIOR and "all-avoid" not in names:
+            names.append("all-avoid")
+        by: dict[str, list[dict]] = {}
+        seconds: dict[str, float] = {}
+        base = {"formation": formation, "field": field}
+        for name in names:
+            c = controller(name, formation, field)
+            t0 = time.perf_counter()
+            by[name] = sorted(
+                ev.run_episodes(c, seeds, base, num_envs=num_envs, threads=threads),
+                key=lambda r: r["seed"],
+            )
+            seconds[name] = round(time.perf_counter() - t0, 1)
+        paired = [t for t in ev.paired_tests(by) if "analytic" in (t["a"], t["b"])]
+        out["presets"][preset] = {
+            "gains_source": ev.gains_source(formation, field),
+            "seconds": seconds,
+            "controllers": {n: ev.summarize(r, n_boot=200) for n, r in by.items()},
+            "paired": paired,
+        }
+        if log is not None:
+            log(format_grid(out, [preset]))
+    return out
+
+
+def _p_against_analytic(entry: dict[str, Any], name: str) -> dict[str, Any] | None:
+    for t in entry["paired"]:
+        if {t["a"], t["b"]} == {"analytic", name}:
+            return t
+    return None
+
+
+def format_grid(report: dict[str, Any], presets: Sequence[str] | None = None) -> str:
+    """One line per preset and controller."""
+    lines = []
+    head = (
+        f"{'preset':16s} {'controller':11s} {'success':>8s} {'obstacle':>9s} {'interior':>9s} "
+        f"{'agent':>6s} {'won/lost vs analytic':>21s} {'p (McNemar)':>12s}"
+    )
+    lines.append(head)
+    lines.append("-" * len(head))
+    for preset in presets or report["presets"]:
+        entry = report["presets"][preset]
+        for name, s in entry["controllers"].items():
+            t = _p_against_analytic(entry, name)
+            if t is None:
+                wl, p = "", ""
+            else:
+                won = t["only_b_succeeds"] if t["b"] == name else t["only_a_succeeds"]
+                lost = t["only_a_succeeds"] if t["b"] == name else t["only_b_succeeds"]
+                wl, p = f"{won}/{lost}", f"{t['p_value']:.2g}"
+            lines.append(
+                f"{preset:16s} {name:11s} {100 * s['success_rate']:7.1f}% "
+                f"{100 * s['obstacle_collision_rate']:8.1f}% "
+                f"{100 * s['interior_collision_rate']:8.1f}% "
+                f"{100 * s['agent_collision_rate']:5.1f}% {wl:>21s} {p:>12s}"
+            )
+    return "\n".join(lines)
