@@ -27,7 +27,7 @@ import numpy as np
 
 import fvsa_env
 from fvsa_env.gains import tuned_gains
-from fvsa_env.reference import JUDGE_STEP, dense_reference
+from fvsa_env.testing.reference import JUDGE_STEP, dense_reference
 
 ROOT = Path(__file__).resolve().parent.parent
 FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")

@@ -2,8 +2,8 @@
 
 This is what a user would write without the engine: B scenarios stepped together as
 (B, n) arrays per axis, the same equations as ``fvsa-model.md`` (and as
-``fvsa_env.reference``, whose conventions it reuses; the scenario dicts are parsed with
-:class:`fvsa_env.reference.ReferenceModel`, the hot loop below is written independently):
+``fvsa_env.testing.reference``, whose conventions it reuses; the scenario dicts are parsed with
+:class:`fvsa_env.testing.reference.ReferenceModel`, the hot loop below is written independently):
 
 * u_f: link tensions T = K((p_σ(k) − p_σ(k−1)) − L) + C(v_σ(k) − v_σ(k−1)) in chain order
   (fancy indexing / ``np.take_along_axis``), −T on σ(k), +T on σ(k−1);
@@ -27,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fvsa_env.reference import ReferenceModel
+from fvsa_env.testing.reference import ReferenceModel
 
 __all__ = [
     "NumpyBatch",

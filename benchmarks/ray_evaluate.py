@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     use_loopback()  # the local Ray instances stay on 127.0.0.1
     import ray
 
-    from fvsa_env import evaluate as ev
+    from fvsa_env import benchmark as ev
 
     kw = dict(
         controllers=args.controllers,
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     ray.shutdown()
     startup += time.perf_counter() - t0
 
-    n_ctrl = len(ev._split_controllers(args.controllers))
+    n_ctrl = len(ev.split_controllers(args.controllers))
     base = best["local, threads=1"]
     print(
         f"{args.episodes} fields x {n_ctrl} controllers ({args.controllers}), {args.field} field, "

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     use_loopback()
     import ray
 
-    from fvsa_env import evaluate as ev
+    from fvsa_env import benchmark as ev
 
     def probe():
         import sys

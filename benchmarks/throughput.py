@@ -725,7 +725,7 @@ def bench_numpy(cfg: dict, env_rows: list[dict], presets: list[str]) -> dict:
 
 def bench_accuracy(cfg: dict, numpy_res: dict) -> dict:
     """Max position error against Radau (rtol 1e-9) of the engine and of the numpy baseline."""
-    from fvsa_env.reference import reference_rollout
+    from fvsa_env.testing.reference import reference_rollout
 
     H = cfg["accuracy_horizon"]
     # a short start-goal distance, so that the formation passes its obstacles within H

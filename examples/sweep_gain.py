@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 
 GAINS = [0.0, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 100.0, 200.0]
 ALPHAS = [0.5, 1.0, 2.0]

@@ -38,7 +38,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 from fvsa_env.sb3 import FVSAVecEnv, read_sidecar, residual_model, save_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -137,7 +137,7 @@ def measure_sampling(algo, steps: int, num_env_runners: int) -> dict:
 
 def validate(module, env_kwargs: dict, episodes: int, max_episode_steps: int) -> dict:
     """Success of the policy and of the analytic law on the first validation fields."""
-    from fvsa_env import evaluate as ev
+    from fvsa_env import benchmark as ev
 
     seeds = list(range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes))
     out = {}

@@ -261,7 +261,7 @@ register(
 
 
 def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
-    from .evaluate import DEFAULT_CONTROLLERS, EVALUATION_SEED
+    from .benchmark import DEFAULT_CONTROLLERS, EVALUATION_SEED
 
     p.add_argument(
         "--controllers",
@@ -351,7 +351,7 @@ def _require(modules: Sequence[str], extra: str, command: str) -> None:
 
 def _evaluate_run(args: argparse.Namespace) -> int:
     _require(EVALUATE_NEEDS, "rl", "evaluate")
-    from . import evaluate as ev
+    from . import benchmark as ev
     from ._io import check_output, printable
 
     json_path, csv_path, plots = args.json, args.csv, args.plots
@@ -367,7 +367,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     if plots:
         check_output(Path(plots) / "rates.png", "--plots")
     report = ev.evaluate(
-        controllers=ev._split_controllers(args.controllers),
+        controllers=ev.split_controllers(args.controllers),
         episodes=args.episodes,
         seed=args.seed,
         field=args.field,

@@ -101,7 +101,7 @@ def _shard(
 ) -> tuple[list[dict], float]:
     """One wave: the first ``n_real`` of ``seeds`` are the shard's fields, the rest pad the
     vector env to the local run's size (their records are dropped)."""
-    from .evaluate import resolve, run_episodes
+    from .benchmark import resolve, run_episodes
 
     key = (name, repr(formation), repr(field))
     if key not in _RESOLVED:

@@ -436,7 +436,7 @@ def normalizer(meta: dict[str, Any]):
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
     """``(model, sidecar)`` of a checkpoint written by :func:`save_checkpoint` (or any SB3
     zip: then the sidecar is ``{}`` and the algorithm is read from the zip)."""
-    from .evaluate import algorithm_of
+    from .benchmark.controllers import algorithm_of
 
     p = Path(path)
     meta = read_sidecar(p)

@@ -27,7 +27,7 @@ pytest.importorskip("scipy")
 
 from fvsa_env import Scenario, simulate  # noqa: E402
 from fvsa_env.gains import tuned_gains  # noqa: E402
-from fvsa_env.reference import (  # noqa: E402
+from fvsa_env.testing.reference import (  # noqa: E402
     CONTACT_MARGIN,
     JUDGE_STEP,
     ReferenceModel,

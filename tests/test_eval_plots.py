@@ -13,7 +13,8 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from fvsa_env import evaluate as ev  # noqa: E402
+from fvsa_env import benchmark as ev  # noqa: E402
+from fvsa_env.benchmark import plots  # noqa: E402
 from fvsa_env.envs.single import FVSAEnv  # noqa: E402
 
 
@@ -29,14 +30,14 @@ def figures(tmp_path_factory):
         max_episode_steps=200,
     )
     captured = {}
-    real = ev.save_figure
+    real = plots.save_figure
 
     def keep(fig, path, **kw):
         captured[Path(path).name] = fig
         return real(fig, path, **kw)
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(ev, "save_figure", keep)
+    mp.setattr(plots, "save_figure", keep)
     try:
         files = ev.make_plots(report, tmp_path_factory.mktemp("plots"), n_fields=2)
     finally:

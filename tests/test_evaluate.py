@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -122,7 +122,7 @@ def test_user_controller_zero_equals_analytic(report):
 def test_overrides_and_bad_names():
     c = ev.resolve('analytic[nu_gain=40;avoid="all"]', "pentagon", "medium")
     assert c.env_kwargs["nu_gain"] == 40 and c.env_kwargs["avoid"] == "all"
-    assert ev._split_controllers("analytic,analytic[nu_gain=1;b=2],no-avoid") == [
+    assert ev.split_controllers("analytic,analytic[nu_gain=1;b=2],no-avoid") == [
         "analytic",
         "analytic[nu_gain=1;b=2]",
         "no-avoid",

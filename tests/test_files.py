@@ -206,7 +206,7 @@ def test_argument_errors_are_one_line(capsys, argv, match):
 
 
 def test_evaluate_bad_output_path_before_the_run(tmp_path, capsys, monkeypatch):
-    import fvsa_env.evaluate as ev
+    import fvsa_env.benchmark as ev
 
     monkeypatch.setattr(ev, "evaluate", lambda **k: pytest.fail("the run started"))
     blocker = tmp_path / "file"

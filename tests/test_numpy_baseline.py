@@ -1,4 +1,4 @@
-"""The plain numpy baseline of benchmarks/ implements the same physics as fvsa_env.reference.
+"""The plain numpy baseline of benchmarks/ implements the same physics as fvsa_env.testing.reference.
 
 A correctness test of the baseline that the throughput benchmark compares the engine with
 (not a timing test): its right-hand side equals the reference's at arbitrary states, its
@@ -25,7 +25,7 @@ from numpy_baseline import (  # noqa: E402
 )
 
 from fvsa_env import Scenario  # noqa: E402
-from fvsa_env.reference import ReferenceModel, reference_rollout  # noqa: E402
+from fvsa_env.testing.reference import ReferenceModel, reference_rollout  # noqa: E402
 
 GAIN = {"nu_gain": 10.0}
 

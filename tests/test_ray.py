@@ -28,7 +28,7 @@ from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
 import fvsa_env
 import fvsa_env.rllib as fr
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
 from fvsa_env.envs.vector import FVSAVectorEnv
 

@@ -1,26 +1,14 @@
-"""Self-checks of the pure numpy/scipy reference (fvsa_env/reference.py). No Rust involved.
-
-The module is loaded from its file path so that these tests run whether or not the compiled
-``fvsa_env._core`` (imported by ``fvsa_env/__init__.py``) has been built.
-"""
+"""Self-checks of the pure numpy/scipy reference (fvsa_env/testing/reference.py): the model
+itself, against the spec's invariants, with no call into the Rust engine."""
 
 from __future__ import annotations
-
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("scipy")
 
-_PATH = Path(__file__).resolve().parents[1] / "fvsa_env" / "reference.py"
-_spec = importlib.util.spec_from_file_location("fvsa_reference_selfcheck", _PATH)
-assert _spec is not None and _spec.loader is not None
-ref = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = ref
-_spec.loader.exec_module(ref)
+from fvsa_env.testing import reference as ref  # noqa: E402
 
 PENTAGON = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]
 

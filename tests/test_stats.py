@@ -1,28 +1,19 @@
-"""Tests for fvsa_env/stats.py (loaded by file path: no compiled extension needed)."""
+"""The benchmark's statistics (fvsa_env.benchmark.summary, on scipy.stats): known values, the
+closed-form Wilson interval, McNemar's p-value by exact enumeration, and the bootstrap's
+handling of seeds, NaN, infinities and empty input."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-scipy_stats = pytest.importorskip("scipy.stats")
+pytest.importorskip("scipy.stats")
 
-
-def _load(name: str):
-    path = Path(__file__).resolve().parents[1] / "fvsa_env" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"_fvsa_{name}_under_test", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-st = _load("stats")
+from fvsa_env.benchmark import summary as st  # noqa: E402
 
 
 def _pairs(b01: int, b10: int, both: int = 0, neither: int = 0):
@@ -50,8 +41,8 @@ def test_wilson_known_values(k, n, expected):
     assert hi == pytest.approx(expected[1], abs=1e-3)
 
 
-def test_wilson_explicit_formula_and_scipy():
-    z = scipy_stats.norm.ppf(0.975)
+def test_wilson_explicit_formula():
+    z = 1.959963984540054  # the standard normal's 0.975 quantile
     for k, n in [(3, 7), (8, 10), (1, 50), (49, 50), (120, 200)]:
         p = k / n
         centre = (p + z * z / (2 * n)) / (1 + z * z / n)
@@ -59,9 +50,6 @@ def test_wilson_explicit_formula_and_scipy():
         lo, hi = st.wilson_interval(k, n)
         assert lo == pytest.approx(centre - half, abs=1e-12)
         assert hi == pytest.approx(centre + half, abs=1e-12)
-        ref = scipy_stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-        assert lo == pytest.approx(ref.low, abs=1e-9)
-        assert hi == pytest.approx(ref.high, abs=1e-9)
 
 
 def test_wilson_edges_symmetry_and_confidence():
@@ -89,7 +77,6 @@ def test_mcnemar_exact_known_value():
     assert (r["b01"], r["b10"], r["n_discordant"], r["n"]) == (1, 9, 10, 45)
     assert r["statistic"] == 1
     assert r["p_value"] == pytest.approx(0.021484375, abs=1e-9)
-    assert r["p_value"] == pytest.approx(2 * scipy_stats.binom.cdf(1, 10, 0.5))
     # mid-p: 2 * (cdf(1) - pmf(1) / 2) = 2 * (11 - 5) / 1024
     assert r["mid_p_value"] == pytest.approx(12 / 1024)
 
@@ -111,16 +98,18 @@ def test_mcnemar_balanced_or_no_discordant_is_one(b01, b10):
     assert r["mid_p_value"] <= 1.0
 
 
-def test_mcnemar_matches_scipy_binomtest():
+def test_mcnemar_matches_exact_enumeration():
+    """p = min(1, 2 P(X <= min(b01, b10))), X ~ Binomial(b01 + b10, 1/2), summed exactly."""
     rng = np.random.default_rng(3)
     for _ in range(20):
         a = rng.random(60) < 0.6
         b = rng.random(60) < 0.5
         r = st.mcnemar_test(a, b)
-        if r["n_discordant"] == 0:
+        nd, m = r["n_discordant"], min(r["b01"], r["b10"])
+        if nd == 0:
             continue
-        ref = scipy_stats.binomtest(r["b01"], r["n_discordant"], 0.5).pvalue
-        assert r["p_value"] == pytest.approx(ref, rel=1e-9)
+        exact = min(1.0, 2 * sum(math.comb(nd, i) for i in range(m + 1)) / 2**nd)
+        assert r["p_value"] == pytest.approx(exact, rel=1e-9)
 
 
 def test_mcnemar_input_validation():
@@ -184,7 +173,7 @@ def test_bootstrap_nan_inf_and_empty():
         st.bootstrap_mean_ci(x, inf="keep")
 
 
-def test_bootstrap_long_sample_is_chunked_but_consistent():
+def test_bootstrap_long_sample():
     x = np.random.default_rng(4).exponential(size=5000)
     lo, hi = st.bootstrap_mean_ci(x, n_boot=1000, seed=0)
     assert lo < x.mean() < hi

@@ -15,7 +15,7 @@ import pytest
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import VecNormalize
 
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
 from fvsa_env.sb3 import (
     FVSAVecEnv,

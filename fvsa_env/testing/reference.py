@@ -58,11 +58,6 @@ __all__ = [
     "sample_times",
 ]
 
-# engine defaults (src/scenario/mod.rs), used only when a key is missing
-_DEFAULT_K = 5500.0
-_DEFAULT_C = 12000.0
-
-
 # ---------------------------------------------------------------------------- formation
 
 
@@ -139,7 +134,8 @@ class ReferenceModel:
     Parameters
     ----------
     scenario:
-        A canonical scenario dict (see ``fvsa-model.md`` and ``src/scenario/mod.rs``).
+        A canonical scenario dict, every key present: ``Scenario.to_dict()`` (the engine owns
+        the defaults; this model takes them as given).
     coleaders:
         Co-leader indices. ``None`` resolves the scenario's ``formation.coleaders``
         (``"hull"`` via :func:`hull_coleaders`, or the list it gives).
@@ -163,32 +159,32 @@ class ReferenceModel:
                     raise ValueError(f"formation.shape: agents {j} and {i} share a desired point")
         self.n = n
         self.shape = shape
-        self.mass = np.broadcast_to(np.asarray(f.get("mass", 1.0), dtype=float), (n,)).copy()
+        self.mass = np.broadcast_to(np.asarray(f["mass"], dtype=float), (n,)).copy()
 
         # desired positions C_i = S_i − mean(S) + goal
-        goal = np.asarray(scenario.get("goal", {}).get("center", [0.0, 0.0]), dtype=float)
+        goal = np.asarray(scenario["goal"]["center"], dtype=float)
         rel = shape - shape.mean(axis=0)
         self.goals = rel + goal
 
         # initial state
-        start = scenario.get("start", {"center": [0.0, 0.0]})
+        start = scenario["start"]
         if "positions" in start:
             self.q0 = np.asarray(start["positions"], dtype=float).reshape(n, 2)
         else:
-            self.q0 = rel + np.asarray(start.get("center", [0.0, 0.0]), dtype=float)
-        vel = start.get("velocities", scenario.get("velocities"))
+            self.q0 = rel + np.asarray(start["center"], dtype=float)
+        vel = start.get("velocities")
         self.v0 = np.zeros((n, 2)) if vel is None else np.asarray(vel, dtype=float).reshape(n, 2)
 
         # controller
-        ctl = scenario.get("controller", {})
-        self.alpha = float(ctl.get("alpha", 1.0))
-        self.b = float(ctl.get("b", 1.0))
-        self.nu_gain = float(ctl.get("nu_gain", 1.0))
-        self.nu_d_min = float(ctl.get("nu_d_min", 0.01))
-        avoid = ctl.get("avoid", "coleaders")
+        ctl = scenario["controller"]
+        self.alpha = float(ctl["alpha"])
+        self.b = float(ctl["b"])
+        self.nu_gain = float(ctl["nu_gain"])
+        self.nu_d_min = float(ctl["nu_d_min"])
+        avoid = ctl["avoid"]
 
         if coleaders is None:
-            choice = f.get("coleaders", "hull")
+            choice = f["coleaders"]
             coleaders = hull_coleaders(shape) if choice == "hull" else choice
         self.coleaders = sorted(int(j) for j in coleaders)
         self.is_coleader = np.zeros(n, dtype=bool)
@@ -203,7 +199,7 @@ class ReferenceModel:
             raise ValueError(f"controller.avoid: unknown mode {avoid!r}")
 
         # obstacles and the fixed sides s_ik = sign((O_k − C_i) × (q_i(0) − C_i)), sign(0) = +1
-        obs = scenario.get("obstacles", [])
+        obs = scenario["obstacles"]
         self.obs_centers = np.asarray([o["center"] for o in obs], dtype=float).reshape(-1, 2)
         self.obs_radii = np.asarray([o["radius"] for o in obs], dtype=float).reshape(-1)
         oc = self.obs_centers[None, :, :] - self.goals[:, None, :]  # (n, m, 2)
@@ -221,8 +217,8 @@ class ReferenceModel:
         lead = self.is_coleader.astype(float)
         for a in (0, 1):
             xi = incidence(self.orders[a])
-            K = _per_link(f.get("stiffness", _DEFAULT_K), a, n, "stiffness")
-            Cd = _per_link(f.get("damping", _DEFAULT_C), a, n, "damping")
+            K = _per_link(f["stiffness"], a, n, "stiffness")
+            Cd = _per_link(f["damping"], a, n, "damping")
             L = xi @ shape[:, a]
             self.links.append((K, Cd, L))
             D = xi.T @ (K[:, None] * xi)  # spring Laplacian ξᵀKξ
@@ -385,9 +381,9 @@ def reference_trajectory(
     ``duration`` and ``dt`` default to the scenario's ``sim`` values.
     """
     model = ReferenceModel(scenario, coleaders)
-    sim = scenario.get("sim", {})
-    duration = float(sim.get("duration", 20.0) if duration is None else duration)
-    dt = float(sim.get("dt", 0.05) if dt is None else dt)
+    sim = scenario["sim"]
+    duration = float(sim["duration"] if duration is None else duration)
+    dt = float(sim["dt"] if dt is None else dt)
     t = sample_times(duration, dt)
     y0 = model.initial_state()
     if len(t) == 1:

@@ -1,0 +1,218 @@
+"""The benchmark's figures: rates with intervals, the clearance histogram, and the same
+fields replayed under each controller."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._io import save_figure
+from .controllers import Controller, act, resolve
+
+
+def trajectory(
+    c: Controller, seed: int, base_kwargs: dict[str, Any], max_episode_steps: int = 600
+) -> tuple[Any, np.ndarray, bool]:
+    """Replay field ``seed`` under ``c`` in a single env: (scenario, positions (T+1, n, 2), success)."""
+    from ..envs.single import FVSAEnv
+
+    env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
+    obs, _ = env.reset(seed=seed)
+    pos = [env.positions]
+    success = False
+    for _ in range(max_episode_steps):
+        a = act(c, obs[None], env.n_slots, env.action_space.shape[0])[0]
+        obs, _r, term, _t, info = env.step(a)
+        pos.append(env.positions)
+        if term:
+            success = info["is_success"]
+            break
+    return env.scenario, np.array(pos), success
+
+
+def _scale_bar_length(span: float) -> float:
+    """A round length (1, 2 or 5 × 10^k m) near a fifth of ``span``."""
+    target = max(span / 5.0, 1e-9)
+    k = math.floor(math.log10(target))
+    return min((m * 10.0**k for m in (1, 2, 5, 10)), key=lambda x: abs(x - target))
+
+
+def make_plots(
+    report: dict[str, Any],
+    out_dir: str | Path,
+    base_kwargs: dict[str, Any] | None = None,
+    n_fields: int = 4,
+) -> list[Path]:
+    """Rates with intervals, a clearance histogram, and a grid of the same fields under each
+    controller (fields where the controllers' outcomes differ first)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(report["controllers"])
+    files = []
+
+    cfg = report["config"]
+    where = f"{cfg['formation']} formation, {cfg['field']} field"
+    colors = [f"C{j % 10}" for j in range(len(names))]
+
+    # 1. rates
+    fig, ax = plt.subplots(figsize=(8, 4))
+    keys = [
+        ("success", "success"),
+        ("obstacle_collision", "obstacle contact"),
+        ("agent_collision", "agent contact"),
+    ]
+    width = 0.8 / len(names)
+    for j, name in enumerate(names):
+        r = report["controllers"][name]
+        vals = [r[f"{k}_rate"] for k, _ in keys]
+        lo = [r[f"{k}_rate"] - r[f"{k}_ci"][0] for k, _ in keys]
+        hi = [r[f"{k}_ci"][1] - r[f"{k}_rate"] for k, _ in keys]
+        x = np.arange(len(keys)) + (j - (len(names) - 1) / 2) * width
+        ax.bar(x, vals, width, yerr=[lo, hi], capsize=3, label=name, color=colors[j])
+    ax.set_xticks(np.arange(len(keys)), [k for _, k in keys])
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("rate (95% Wilson CI)")
+    ax.set_title(f"{cfg['episodes']} fields: {where}")
+    ax.legend()
+    fig.tight_layout()
+    files.append(out / "rates.png")
+    save_figure(fig, files[-1], dpi=120)
+    plt.close(fig)
+
+    # 2. clearance distributions: one panel per controller (small multiples, shared axes)
+    eps = report["episodes"]
+    per = {
+        n: np.array(
+            [
+                e["min_clearance"]
+                for e in eps
+                if e["controller"] == n and math.isfinite(e["min_clearance"])
+            ]
+        )
+        for n in names
+    }
+    allc = np.concatenate([v for v in per.values() if len(v)] or [np.zeros(0)])
+    fig, axes = plt.subplots(
+        len(names), 1, figsize=(8, 1.1 + 1.25 * len(names)), sharex=True, squeeze=False
+    )
+    bins = np.linspace(allc.min(), allc.max(), 41) if len(allc) else 10
+    if len(allc) and allc.min() == allc.max():
+        bins = np.linspace(allc.min() - 0.5, allc.max() + 0.5, 41)
+    top = 0
+    for j, name in enumerate(names):
+        ax = axes[j][0]
+        c = per[name]
+        if len(c):
+            h, *_ = ax.hist(c, bins=bins, color=colors[j], alpha=0.85)
+            top = max(top, h.max())
+            ax.axvline(np.median(c), color="k", ls="--", lw=1)
+            inside = float(np.mean(c < 0.0))
+            ax.text(
+                0.99,
+                0.9,
+                f"{name}: median {np.median(c):.2f} m, inside an obstacle in {100 * inside:.0f}%",
+                transform=ax.transAxes,
+                ha="right",
+                va="top",
+                fontsize=9,
+            )
+        else:
+            ax.text(0.5, 0.5, f"{name}: no obstacle", transform=ax.transAxes, ha="center")
+        ax.axvline(0.0, color="k", lw=1.2)
+        ax.set_ylabel("episodes", fontsize=8)
+    for j in range(len(names)):
+        axes[j][0].set_ylim(0, max(top, 1) * 1.25)
+    axes[-1][0].set_xlabel(
+        "closest approach to an obstacle over the episode (m); < 0: inside one; dashed: median"
+    )
+    axes[0][0].set_title(f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}")
+    fig.tight_layout()
+    files.append(out / "clearance_hist.png")
+    save_figure(fig, files[-1], dpi=120)
+    plt.close(fig)
+
+    # 3. the same fields under each controller
+    succ = {n: {e["seed"]: e["success"] for e in eps if e["controller"] == n} for n in names}
+    seeds = sorted(succ[names[0]])
+    differ = [s for s in seeds if len({succ[n].get(s) for n in names}) > 1]
+    chosen = (differ + [s for s in seeds if s not in differ])[:n_fields]
+    base = dict(base_kwargs or {"formation": cfg["formation"], "field": cfg["field"]})
+    if cfg.get("n_agents") is not None:
+        base["n_agents"] = cfg["n_agents"]
+    ctrls = [resolve(n, cfg["formation"], cfg["field"]) for n in names]
+    runs = [[trajectory(c, s, base, cfg["max_episode_steps"]) for c in ctrls] for s in chosen]
+    # one scale for every panel: the largest extent of any field (paths and obstacles)
+    centers, span = [], 1.0
+    for row in runs:
+        pts = [p.reshape(-1, 2) for _, p, _ in row]
+        scn = row[0][0]
+        obs = np.asarray(scn.obstacles, dtype=float).reshape(-1, 3)
+        lo = np.min([p.min(axis=0) for p in pts], axis=0)
+        hi = np.max([p.max(axis=0) for p in pts], axis=0)
+        if len(obs):
+            lo = np.minimum(lo, (obs[:, :2] - obs[:, 2:]).min(axis=0))
+            hi = np.maximum(hi, (obs[:, :2] + obs[:, 2:]).max(axis=0))
+        centers.append((lo + hi) / 2)
+        span = max(span, float(np.max(hi - lo)))
+    half = 0.55 * span
+    bar = _scale_bar_length(span)
+    fig, axes = plt.subplots(
+        len(chosen),
+        len(ctrls),
+        figsize=(3.0 * len(ctrls), 3.0 * len(chosen) + 0.9),
+        squeeze=False,
+    )
+    for i, (s, row) in enumerate(zip(chosen, runs, strict=True)):
+        cx, cy = centers[i]
+        for j, (c, (scn, pos, ok)) in enumerate(zip(ctrls, row, strict=True)):
+            ax = axes[i][j]
+            for ox, oy, r in scn.obstacles:
+                ax.add_patch(Circle((ox, oy), r, color="0.65", zorder=1))
+            co = set(scn.coleaders.tolist())
+            for a in range(pos.shape[1]):
+                color = "tab:red" if a in co else "tab:blue"
+                ax.plot(pos[:, a, 0], pos[:, a, 1], lw=0.8, color=color, zorder=2)
+            ax.plot(pos[0, :, 0], pos[0, :, 1], "o", mfc="none", mec="k", ms=3.5, mew=0.8, zorder=3)
+            ax.plot(pos[-1, :, 0], pos[-1, :, 1], "o", color="k", ms=1.8, zorder=4)
+            g = scn.goals
+            ax.plot(g[:, 0], g[:, 1], "+", color="tab:green", ms=6, mew=1.2, zorder=5)
+            ax.set_xlim(cx - half, cx + half)
+            ax.set_ylim(cy - half, cy + half)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            x0, y0 = cx - half + 0.06 * span, cy - half + 0.06 * span
+            ax.plot([x0, x0 + bar], [y0, y0], color="k", lw=2, solid_capstyle="butt")
+            ax.text(
+                x0 + bar / 2, y0 + 0.02 * span, f"{bar:g} m", ha="center", va="bottom", fontsize=7
+            )
+            verdict = "success" if ok else "fail"
+            ax.set_title(
+                f"{c.name}\nfield {s}: {verdict}", fontsize=8, color="k" if ok else "tab:red"
+            )
+    interior = any(len(scn.coleaders) < scn.n for row in runs for scn, _, _ in row)
+    handles = [
+        Line2D([], [], color="tab:red", lw=1.2, label="co-leader path"),
+        *([Line2D([], [], color="tab:blue", lw=1.2, label="interior robot path")] * interior),
+        Line2D([], [], ls="none", marker="o", mfc="none", mec="k", label="start"),
+        Line2D([], [], ls="none", marker="o", color="k", ms=3, label="end"),
+        Line2D([], [], ls="none", marker="+", color="tab:green", ms=8, mew=1.5, label="goal"),
+        Circle((0, 0), 1, color="0.65", label="obstacle"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(f"The same fields under each controller: {where}", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+    files.append(out / "fields_grid.png")
+    save_figure(fig, files[-1], dpi=110)
+    plt.close(fig)
+    return files

@@ -1,0 +1,99 @@
+"""The benchmark's outputs: the terminal table, JSON and CSV."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+from .._io import atomic_write, write_text
+from ..report import format_table, format_value, json_safe
+
+
+def _rate(r: dict, key: str) -> str:
+    lo, hi = r[f"{key}_ci"]
+    return f"{100 * r[f'{key}_rate']:.1f}% [{100 * lo:.0f},{100 * hi:.0f}]"
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The terminal table: one row per controller, then the paired tests."""
+    rows = []
+    for name, r in report["controllers"].items():
+        rows.append(
+            {
+                "controller": name,
+                "n": r["episodes"],
+                "success": _rate(r, "success"),
+                "obstacle": _rate(r, "obstacle_collision"),
+                "interior": _rate(r, "interior_collision"),
+                "agent": _rate(r, "agent_collision"),
+                "clear": format_value(r["min_clearance_median"], 3),
+                "ttc": format_value(r["time_to_converge_median"], 3),
+                "effort": format_value(r["control_effort_mean"], 3),
+                "form": format_value(r["formation_error_mean"], 3),
+            }
+        )
+    cols = [
+        ("controller", "controller", str),
+        ("n", "episodes", str),
+        ("success", "success [95% CI]", str),
+        ("obstacle", "obstacle contact", str),
+        ("interior", "interior contact", str),
+        ("agent", "agent contact", str),
+        ("clear", "clearance med (m)", str),
+        ("ttc", "t_conv med (s)", str),
+        ("effort", "effort mean", str),
+        ("form", "form err (m)", str),
+    ]
+    cfg = report["config"]
+    head = (
+        f"FVSA benchmark: {cfg['episodes']} fields ({cfg['formation']} formation, "
+        f"{cfg['field']} field), seeds {cfg['seeds'][0]}..{cfg['seeds'][1]}"
+    )
+    if not cfg.get("gains_tuned_for_preset", True):
+        head += (
+            f"\nanalytic gains: untuned default (the pentagon/medium gains): "
+            f"{cfg['formation']}/{cfg['field']} was not swept (examples/sweep_gain.py)"
+        )
+    lines = [head, "", format_table(rows, cols), ""]
+    if report["paired"]:
+        prow = [
+            {
+                "pair": f"{p['a']} vs {p['b']}",
+                "n": str(p["episodes"]),
+                "only_a": str(p["only_a_succeeds"]),
+                "only_b": str(p["only_b_succeeds"]),
+                "p": f"{p['p_value']:.3g}",
+                "pc": f"{p['obstacle_collision_p_value']:.3g}",
+            }
+            for p in report["paired"]
+        ]
+        pcols = [
+            ("pair", "paired (McNemar exact)", str),
+            ("n", "fields", str),
+            ("only_a", "only a succeeds", str),
+            ("only_b", "only b succeeds", str),
+            ("p", "p (success)", str),
+            ("pc", "p (obstacle contact)", str),
+        ]
+        lines += [format_table(prow, pcols)]
+    return "\n".join(lines)
+
+
+def write_json(report: dict[str, Any], path: str | Path) -> None:
+    """``{"config", "controllers", "paired"}`` (strict JSON; non-finite values are null)."""
+    doc = {k: report[k] for k in ("config", "controllers", "paired")}
+    write_text(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+
+
+def write_csv(report: dict[str, Any], path: str | Path) -> None:
+    """One row per episode and controller."""
+    rows = report["episodes"]
+    with atomic_write(path, "w", newline="") as f:
+        if not rows:
+            return
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if v is None else v) for k, v in r.items()})
