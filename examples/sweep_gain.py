@@ -102,6 +102,10 @@ def main() -> None:
         w.writerows(rows)
     plot(rows, args.figure)
     print(f"wrote {args.write}, {args.out / 'gain_sweep.csv'}, {args.figure}")
+    if args.write.resolve() == ev.TUNED_GAINS.resolve():
+        print(
+            "the engine embeds this table at build time: rebuild it (make build) to use the new gains"
+        )
 
 
 def plot(rows: list[dict], path: Path) -> None:

@@ -9,12 +9,14 @@ __all__ = [
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
-    "DEFAULT_NU_GAIN",
     "METRIC_NAMES",
     "OBS_BOUND",
     "REWARD_TERMS",
+    "env_defaults",
     "random_scenario",
     "simulate",
+    "tuned_gains",
+    "tuned_presets",
     "__version__",
 ]
 
@@ -22,7 +24,10 @@ __version__: str
 REWARD_TERMS: list[str]
 METRIC_NAMES: list[str]
 OBS_BOUND: float
-DEFAULT_NU_GAIN: float
+
+def env_defaults() -> dict[str, Any]: ...
+def tuned_gains(formation: Any, field: Any) -> dict[str, float]: ...
+def tuned_presets() -> list[str]: ...
 
 @final
 class CoreScenario:

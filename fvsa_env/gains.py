@@ -7,34 +7,25 @@ fields, and the environments default to those gains.
 
 from __future__ import annotations
 
-import json
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from . import _core
+
 TUNED_GAINS = Path(__file__).parent / "models" / "tuned_gains.json"
-#: Used when the table has neither the preset nor a "default" entry.
-FALLBACK = {"nu_gain": 10.0, "alpha": 1.0, "b": 1.0}
-
-
-@lru_cache(maxsize=1)
-def _table() -> dict[str, Any]:
-    return json.loads(TUNED_GAINS.read_text()) if TUNED_GAINS.exists() else {}
 
 
 def tuned_gains(formation: Any, field: Any) -> dict[str, float]:
-    """``{"nu_gain", "alpha", "b"}`` for the preset ``formation/field`` (or the default entry)."""
-    table = _table()
-    key = f"{formation}/{field}" if isinstance(formation, str) and isinstance(field, str) else ""
-    entry = table.get(key) or table.get("default") or FALLBACK
-    return {k: float(entry[k]) for k in ("nu_gain", "alpha", "b") if k in entry}
+    """``{"nu_gain", "alpha", "b"}`` for the preset ``formation/field`` (names), else the
+    table's ``default`` entry. The engine owns the lookup (it embeds the table at build time)."""
+    return dict(_core.tuned_gains(formation, field))
 
 
 def is_tuned(formation: Any, field: Any) -> bool:
     """Whether the table has gains tuned for the preset ``formation/field`` itself (otherwise
     :func:`tuned_gains` falls back to the ``default`` entry, tuned on pentagon/medium)."""
     key = f"{formation}/{field}" if isinstance(formation, str) and isinstance(field, str) else ""
-    return key in _table()
+    return key in _core.tuned_presets()
 
 
 def gains_source(formation: Any, field: Any) -> str:

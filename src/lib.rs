@@ -41,9 +41,9 @@ mod scenario;
 mod python;
 
 pub use env::{
-    ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_GAIN, DEFAULT_NU_RESIDUAL_SCALE,
-    Env, EnvConfig, OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERMS, RewardWeights, Source,
-    StepOut,
+    ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, Env, EnvConfig,
+    OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERMS, RewardWeights, Source, StepOut,
+    env_defaults,
 };
 pub use error::{Error, Result};
 pub use geometry::Obstacle;
@@ -53,6 +53,6 @@ pub use model::dynamics::{
 pub use model::formation::{Chain, coleaders};
 pub use model::metrics::{METRIC_COUNT, METRIC_NAMES, Metrics, metrics_vector};
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
-pub use presets::{FieldSpec, FormationSpec, random_scenario};
+pub use presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains, tuned_presets};
 pub use scenario::value::Value;
 pub use scenario::{AvoidMode, CoLeaders, Controller, PerAgent, PerLink, Scenario, Sim, Start};

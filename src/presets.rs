@@ -697,6 +697,56 @@ pub fn fixed_coleader_count(f: &FormationSpec) -> Option<usize> {
         .map(|s| formation::hull_boundary(&s).len())
 }
 
+/// The tuned analytic gains, one entry per `formation/field` preset and a `default` entry
+/// (`fvsa_env/models/tuned_gains.json`, written by `examples/sweep_gain.py` from validation
+/// fields; embedded at build time, so rebuild after a sweep).
+const TUNED_GAINS_JSON: &str = include_str!("../fvsa_env/models/tuned_gains.json");
+
+fn tuned_table() -> &'static Value {
+    static TABLE: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        Value::from_json_str(TUNED_GAINS_JSON).expect("tuned_gains.json is valid JSON")
+    })
+}
+
+/// The presets with gains of their own in the tuned table (`formation/field` keys).
+pub fn tuned_presets() -> Vec<String> {
+    match tuned_table() {
+        Value::Map(items) => items
+            .iter()
+            .map(|(k, _)| k.clone())
+            .filter(|k| k != "default")
+            .collect(),
+        _ => vec![],
+    }
+}
+
+/// The analytic law's gains (g, α, b) for a formation and field preset, by name: the
+/// preset's entry of the tuned table, else its `default` entry (also for formations or
+/// fields given as tables). ν's other settings are [`Controller::default`]'s.
+pub fn tuned_gains(formation: Option<&str>, field: Option<&str>) -> Controller {
+    let table = tuned_table();
+    let key = match (formation, field) {
+        (Some(f), Some(d)) => format!("{f}/{d}"),
+        _ => String::new(),
+    };
+    let entry = table
+        .get(&key)
+        .or_else(|| table.get("default"))
+        .expect("tuned_gains.json has a default entry");
+    let num = |k: &str| match entry.get(k) {
+        Some(Value::Float(x)) => *x,
+        Some(Value::Int(i)) => *i as f64,
+        _ => panic!("tuned_gains.json: {key}.{k} is not a number"),
+    };
+    Controller {
+        nu_gain: num("nu_gain"),
+        alpha: num("alpha"),
+        b: num("b"),
+        ..Controller::default()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -790,5 +840,17 @@ mod tests {
         .unwrap();
         let t = s.to_value().to_json_string();
         assert!(t.contains("random seed=3"));
+    }
+
+    #[test]
+    fn tuned_gains_cover_every_preset_and_fall_back_to_default() {
+        let d = tuned_gains(None, None);
+        assert!(d.nu_gain > 0.0 && d.alpha > 0.0 && d.b > 0.0);
+        for name in tuned_presets() {
+            let (f, fd) = name.split_once('/').unwrap();
+            let c = tuned_gains(Some(f), Some(fd));
+            assert!(c.nu_gain >= 0.0 && c.alpha > 0.0 && c.b > 0.0, "{name}");
+        }
+        assert_eq!(tuned_gains(Some("pentagon"), Some("no-such-field")), d);
     }
 }

@@ -2,36 +2,16 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from .. import _core
-from ..gains import tuned_gains
 from ..scenario import Scenario, _plain
 
-#: Keyword arguments accepted by every FVSA environment, with their defaults.
-ENV_DEFAULTS: dict[str, Any] = {
-    "formation": "pentagon",
-    "n_agents": None,
-    "formation_size": None,
-    "field": "medium",
-    "scenario": None,
-    "action_mode": "nu",
-    "residual_scale": None,
-    "dt": 0.05,
-    "nu_gain": None,
-    "alpha": None,
-    "b": None,
-    "avoid": None,
-    "reward_weights": None,
-    "terminate_on_collision": False,
-    "k_obstacles": 4,
-    "goal_tolerance": 0.05,
-    "speed_tolerance": 0.1,
-    "info_dicts": False,
-}
+#: Keyword arguments accepted by every FVSA environment, with their defaults: the engine's
+#: (None: the engine decides, e.g. the preset's tuned gains), then the Python layer's own.
+ENV_DEFAULTS: dict[str, Any] = {**_core.env_defaults(), "info_dicts": False}
 
 #: Keywords the Python layer handles itself (never sent to the engine).
 PYTHON_ONLY = ("info_dicts",)
@@ -72,26 +52,10 @@ def build_config(
             core = Scenario.from_dict(scenario)._core
         else:
             core = Scenario.load(scenario)._core
+    # the engine merges the given gains onto the preset's tuned ones (or the scenario's),
+    # and checks every value's type and range
     controller = {k: kw.pop(k) for k in _GAINS}
     controller = {k: v for k, v in controller.items() if v is not None}
-    if scenario is None:
-        # random fields: the analytic law defaults to the gains tuned for the preset
-        controller = {**tuned_gains(kw["formation"], kw["field"]), **controller}
-    for k in ("dt", "goal_tolerance", "speed_tolerance", "residual_scale", "formation_size"):
-        v = kw.get(k)
-        if v is not None:
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-                raise TypeError(f"{k}: expected a number, got {v!r}")
-            if not math.isfinite(float(v)):
-                raise ValueError(f"{k}: must be finite, got {v!r}")
-    for k in ("k_obstacles", "n_agents"):
-        v = kw.get(k)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
-            raise TypeError(f"{k}: expected an int, got {v!r}")
-    if not isinstance(kw["terminate_on_collision"], (bool, np.bool_)):
-        raise TypeError(
-            f"terminate_on_collision: expected a bool, got {kw['terminate_on_collision']!r}"
-        )
     cfg = {k: _plain(v, k) for k, v in kw.items() if v is not None}
     if controller:
         cfg["controller"] = _plain(controller, "controller")

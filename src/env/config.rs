@@ -234,16 +234,27 @@ impl EnvConfig {
         let n_agents = match get("n_agents") {
             None => None,
             Some(Value::Int(i)) if *i >= 2 => Some(*i as usize),
-            Some(o) => {
+            Some(o @ Value::Int(_)) => {
                 return Err(Error::value(
                     "n_agents",
                     format!("must be an integer >= 2, got {}", o.brief()),
                 ));
             }
+            Some(o) => return Err(Error::ty("n_agents", "an int", o.brief())),
         };
-        let mut controller = Controller {
-            nu_gain: DEFAULT_NU_GAIN,
-            ..Controller::default()
+        // The law's base: a fixed scenario's own gains; for random fields the gains tuned for
+        // the preset (by name), else the tuned table's default entry.
+        let name = |k: &str, default: &'static str| match get(k) {
+            None => Some(default),
+            Some(Value::Str(x)) => Some(x.as_str()),
+            Some(_) => None,
+        };
+        let mut controller = match &scenario {
+            Some(s) => s.controller,
+            None => presets::tuned_gains(
+                name("formation", DEFAULT_FORMATION),
+                name("field", DEFAULT_FIELD),
+            ),
         };
         if let Some(c) = get("controller") {
             controller = Controller::from_value(c, "controller", controller)?;
@@ -253,7 +264,7 @@ impl EnvConfig {
             Some(s) => Source::Fixed(s),
             None => {
                 let mut formation = FormationSpec::from_value(
-                    get("formation").unwrap_or(&Value::Str("pentagon".into())),
+                    get("formation").unwrap_or(&Value::Str(DEFAULT_FORMATION.into())),
                     n_agents,
                 )?;
                 if let Some(sz) = get("formation_size") {
@@ -265,8 +276,9 @@ impl EnvConfig {
                         ));
                     }
                 }
-                let field =
-                    FieldSpec::from_value(get("field").unwrap_or(&Value::Str("medium".into())))?;
+                let field = FieldSpec::from_value(
+                    get("field").unwrap_or(&Value::Str(DEFAULT_FIELD.into())),
+                )?;
                 Source::Random { formation, field }
             }
         };
@@ -306,8 +318,11 @@ impl EnvConfig {
             }
         }
         let k_obstacles = match get("k_obstacles") {
-            None => 4,
+            None => DEFAULT_K_OBSTACLES,
             Some(Value::Int(i)) if *i >= 0 && *i <= 64 => *i as usize,
+            Some(o) if !matches!(o, Value::Int(_)) => {
+                return Err(Error::ty("k_obstacles", "an int", o.brief()));
+            }
             Some(o) => {
                 return Err(Error::value(
                     "k_obstacles",
@@ -348,7 +363,7 @@ impl EnvConfig {
             dt: get("dt")
                 .map(|x| cfg_num(x, "dt"))
                 .transpose()?
-                .unwrap_or(0.05),
+                .unwrap_or(DEFAULT_DT),
             action_mode,
             residual_scale: get("residual_scale")
                 .map(|x| cfg_num(x, "residual_scale"))
@@ -362,11 +377,11 @@ impl EnvConfig {
             goal_tolerance: get("goal_tolerance")
                 .map(|x| cfg_num(x, "goal_tolerance"))
                 .transpose()?
-                .unwrap_or(crate::model::metrics::CONVERGE_TOL),
+                .unwrap_or(DEFAULT_GOAL_TOLERANCE),
             speed_tolerance: get("speed_tolerance")
                 .map(|x| cfg_num(x, "speed_tolerance"))
                 .transpose()?
-                .unwrap_or(0.1),
+                .unwrap_or(DEFAULT_SPEED_TOLERANCE),
             terminate_on_collision: get("terminate_on_collision")
                 .map(|x| cfg_bool(x, "terminate_on_collision"))
                 .transpose()?
@@ -378,9 +393,46 @@ impl EnvConfig {
     }
 }
 
-/// Default ν gain g of the environments' analytic law (see the README's sweep).
-pub const DEFAULT_NU_GAIN: f64 = 10.0;
+/// Default formation preset of the environments.
+pub const DEFAULT_FORMATION: &str = "pentagon";
+/// Default field preset of the environments.
+pub const DEFAULT_FIELD: &str = "medium";
+/// Default control step dt (s).
+pub const DEFAULT_DT: f64 = 0.05;
+/// Default number of observed obstacles per co-leader.
+pub const DEFAULT_K_OBSTACLES: usize = 4;
+/// Default success tolerance on every agent's goal error (m).
+pub const DEFAULT_GOAL_TOLERANCE: f64 = crate::model::metrics::CONVERGE_TOL;
+/// Default success tolerance on every agent's speed (m/s).
+pub const DEFAULT_SPEED_TOLERANCE: f64 = 0.1;
 /// Default Δν per unit action.
 pub const DEFAULT_NU_RESIDUAL_SCALE: f64 = 10.0;
 /// Default acceleration residual per unit action (m/s²).
 pub const DEFAULT_ACCEL_RESIDUAL_SCALE: f64 = 2.0;
+
+/// The keyword arguments of the Python environments, in their documented order, with their
+/// defaults (`Null`: none, the engine decides: the preset's tuned gains, the action mode's
+/// residual scale, the formation's own size). The Python layer reads this list; it holds no
+/// default of its own.
+pub fn env_defaults() -> Vec<(&'static str, Value)> {
+    let s = |x: &str| Value::Str(x.into());
+    vec![
+        ("formation", s(DEFAULT_FORMATION)),
+        ("n_agents", Value::Null),
+        ("formation_size", Value::Null),
+        ("field", s(DEFAULT_FIELD)),
+        ("scenario", Value::Null),
+        ("action_mode", s("nu")),
+        ("residual_scale", Value::Null),
+        ("dt", Value::Float(DEFAULT_DT)),
+        ("nu_gain", Value::Null),
+        ("alpha", Value::Null),
+        ("b", Value::Null),
+        ("avoid", Value::Null),
+        ("reward_weights", Value::Null),
+        ("terminate_on_collision", Value::Bool(false)),
+        ("k_obstacles", Value::Int(DEFAULT_K_OBSTACLES as i64)),
+        ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
+        ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
+    ]
+}

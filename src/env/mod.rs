@@ -21,8 +21,8 @@ mod config;
 
 pub use batch::Batch;
 pub use config::{
-    ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_GAIN, DEFAULT_NU_RESIDUAL_SCALE,
-    EnvConfig, RewardWeights, Source,
+    ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, EnvConfig, RewardWeights,
+    Source, env_defaults,
 };
 
 use crate::error::{Error, Result};

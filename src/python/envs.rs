@@ -667,6 +667,39 @@ impl PyBatch {
     }
 }
 
+/// The env keyword arguments with their defaults, in order (None: the engine decides).
+#[pyfunction]
+fn env_defaults<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in crate::env::env_defaults() {
+        d.set_item(k, convert::to_py(py, &v)?)?;
+    }
+    Ok(d)
+}
+
+/// The analytic gains {nu_gain, alpha, b} for a formation and field preset (names; anything
+/// else gets the tuned table's default entry).
+#[pyfunction]
+fn tuned_gains<'py>(
+    py: Python<'py>,
+    formation: &Bound<'py, PyAny>,
+    field: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let name = |x: &Bound<'py, PyAny>| x.extract::<String>().ok();
+    let c = crate::presets::tuned_gains(name(formation).as_deref(), name(field).as_deref());
+    let d = PyDict::new(py);
+    d.set_item("nu_gain", c.nu_gain)?;
+    d.set_item("alpha", c.alpha)?;
+    d.set_item("b", c.b)?;
+    Ok(d)
+}
+
+/// The `formation/field` presets with gains of their own in the tuned table.
+#[pyfunction]
+fn tuned_presets() -> Vec<String> {
+    crate::presets::tuned_presets()
+}
+
 /// Register the classes and constants.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEnv>()?;
@@ -674,6 +707,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("REWARD_TERMS", REWARD_TERMS.to_vec())?;
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
-    m.add("DEFAULT_NU_GAIN", crate::env::DEFAULT_NU_GAIN)?;
+    m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(tuned_gains, m)?)?;
+    m.add_function(wrap_pyfunction!(tuned_presets, m)?)?;
     Ok(())
 }
