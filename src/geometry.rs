@@ -1,7 +1,11 @@
 //! Plane geometry shared by every layer: the Euclidean norm, the coordinate order with
-//! −0.0 = +0.0, and the circular obstacle. A leaf module: it imports nothing of the crate.
+//! −0.0 = +0.0, the circular obstacle, and a cell index of nearby pairs ([`Cells`]). A leaf
+//! module: it imports nothing of the crate.
 
 use std::cmp::Ordering;
+
+mod cells;
+pub use cells::{Cells, bounds};
 
 /// A circular obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -24,7 +24,7 @@
 //! nothing. An excursion into an obstacle and out again within one substep counts as one
 //! event.
 
-use crate::geometry::{dist, norm};
+use crate::geometry::{Cells, bounds, cmp_coord, dist, norm};
 use crate::model::dynamics::{Integrator, Model, State, Trace};
 
 /// Resolution (m) of the minima between samples: a substep is searched only if it could lower
@@ -188,6 +188,14 @@ pub struct Accumulator {
     pairs: HashSet<u64>,
     pairs_now: HashSet<u64>,
     sorted: Vec<usize>,
+    /// Per agent: its position in `sorted`.
+    rank: Vec<u32>,
+    /// Candidate pairs of the between-sample sweep, as (rank, rank) packed in a u64.
+    candidates: Vec<u64>,
+    /// Cell index of the agents at the samples (closest pair, pairs in contact).
+    cells: Cells,
+    /// Cell index of the agents at the start of a control step (pairs between samples).
+    cells_step: Cells,
     prev_pos: Vec<[f64; 2]>,
     path: f64,
     last: Sample,
@@ -224,6 +232,10 @@ impl Accumulator {
             pairs: HashSet::new(),
             pairs_now: HashSet::new(),
             sorted: model.chains[0].order.clone(),
+            rank: vec![0; model.n],
+            candidates: Vec::new(),
+            cells: Cells::new(),
+            cells_step: Cells::new(),
             prev_pos: Vec::new(),
             path: 0.0,
             last: Sample::default(),
@@ -347,61 +359,118 @@ impl Accumulator {
     /// Pairs between the samples of one control step: events, the minimum distance, and the
     /// pairs in contact at some time (into `self.pairs_step`). Uses `self.reach`.
     fn between_pairs(&mut self, tr: &Trace) -> u32 {
-        let n = tr.n;
         let states = tr.states();
         self.pairs_step.clear();
         let cd = self.contact_distance;
         let thr = cd.max(self.min_pair);
         let rmax = self.reach.iter().fold(0.0f64, |a, &b| a.max(b));
-        let xs = &tr.x[0][..n];
-        sort_by_x(&mut self.sorted, xs);
+        self.pair_candidates(tr, thr, rmax);
         let order = &self.sorted;
         let mut events = 0u32;
-        for a in 0..n {
-            let i = order[a];
-            for &j in &order[a + 1..] {
-                if xs[j] - xs[i] >= thr + 2.0 * rmax {
-                    break;
-                }
-                let (pi, _) = tr.at(0, i);
-                let (pj, _) = tr.at(0, j);
-                if dist(pi, pj) - self.reach[i] - self.reach[j] >= thr - MIN_RESOLUTION {
-                    continue;
-                }
-                let (lo_i, hi_i) = if i < j { (i, j) } else { (j, i) };
-                let key = ((lo_i as u64) << 32) | hi_i as u64;
-                let mut inc = self.pairs.contains(&key);
-                let diff = |s: usize| {
-                    let (p, v) = tr.at(s, i);
-                    let (q, w) = tr.at(s, j);
-                    ([p[0] - q[0], p[1] - q[1]], [v[0] - w[0], v[1] - w[1]])
+        for &c in &self.candidates {
+            let (i, j) = (order[(c >> 32) as usize], order[c as u32 as usize]);
+            let (lo_i, hi_i) = if i < j { (i, j) } else { (j, i) };
+            let key = ((lo_i as u64) << 32) | hi_i as u64;
+            let mut inc = self.pairs.contains(&key);
+            let diff = |s: usize| {
+                let (p, v) = tr.at(s, i);
+                let (q, w) = tr.at(s, j);
+                ([p[0] - q[0], p[1] - q[1]], [v[0] - w[0], v[1] - w[1]])
+            };
+            let (mut da, mut dva) = diff(0);
+            for s in 0..states - 1 {
+                let (db, dvb) = diff(s + 1);
+                let r = substep_reach(da, dva, db, dvb, tr.h[s]);
+                let na = norm2(da);
+                let low = if na - r >= cd.max(self.min_pair - MIN_RESOLUTION)
+                    || !turns(da, dva, db, dvb, [0.0, 0.0])
+                {
+                    na.min(norm2(db))
+                } else {
+                    hermite_min_dist(da, dva, db, dvb, tr.h[s], [0.0, 0.0])
                 };
-                let (mut da, mut dva) = diff(0);
-                for s in 0..states - 1 {
-                    let (db, dvb) = diff(s + 1);
-                    let r = substep_reach(da, dva, db, dvb, tr.h[s]);
-                    let na = norm2(da);
-                    let low = if na - r >= cd.max(self.min_pair - MIN_RESOLUTION)
-                        || !turns(da, dva, db, dvb, [0.0, 0.0])
-                    {
-                        na.min(norm2(db))
-                    } else {
-                        hermite_min_dist(da, dva, db, dvb, tr.h[s], [0.0, 0.0])
-                    };
-                    self.min_pair = self.min_pair.min(low);
-                    if low < cd {
-                        self.pairs_step.insert(key);
-                        if !inc {
-                            events += 1;
-                        }
+                self.min_pair = self.min_pair.min(low);
+                if low < cd {
+                    self.pairs_step.insert(key);
+                    if !inc {
+                        events += 1;
                     }
-                    inc = norm2(db) < cd;
-                    da = db;
-                    dva = dvb;
                 }
+                inc = norm2(db) < cd;
+                da = db;
+                dva = dvb;
             }
         }
         events
+    }
+
+    /// The pairs the sweep along x of one control step examines, in its order, into
+    /// `self.candidates` as (rank i, rank j) (ranks in x order at the step's start, in
+    /// `self.sorted`): i before j in x order, closer in x than `thr + 2·rmax`, and possibly
+    /// closer than `thr` during the step (start distance minus both travel bounds). The order
+    /// matters: the minimum found so far decides how each pair is searched.
+    ///
+    /// Each such pair is closer than `thr + 2·rmax` (+ rounding, far below MIN_RESOLUTION), so
+    /// cells of that side hold them all: O(n log n + P), P the pairs in adjacent cells.
+    fn pair_candidates(&mut self, tr: &Trace, thr: f64, rmax: f64) {
+        let n = tr.n;
+        let xs = &tr.x[0][..n];
+        let ys = &tr.x[1][..n];
+        sort_by_x(&mut self.sorted, xs);
+        for (a, &i) in self.sorted.iter().enumerate() {
+            self.rank[i] = a as u32;
+        }
+        let reach = thr + 2.0 * rmax;
+        self.cells_step.build(xs, ys, reach + MIN_RESOLUTION);
+        let (rank, reach_of, cand) = (&self.rank, &self.reach, &mut self.candidates);
+        cand.clear();
+        self.cells_step.for_each_pair(|i, j| {
+            let (i, j) = if rank[i] < rank[j] { (i, j) } else { (j, i) };
+            if xs[j] - xs[i] >= reach {
+                return;
+            }
+            let (pi, _) = tr.at(0, i);
+            let (pj, _) = tr.at(0, j);
+            if dist(pi, pj) - reach_of[i] - reach_of[j] >= thr - MIN_RESOLUTION {
+                return;
+            }
+            cand.push(((rank[i] as u64) << 32) | rank[j] as u64);
+        });
+        cand.sort_unstable();
+    }
+
+    /// The closest distance between two agents at positions (xs, ys) (+inf for fewer than
+    /// two), and the pairs closer than the contact distance (into `self.pairs_now`), from
+    /// cells of a side that the closest distance is found at or below: every pair at most
+    /// the side apart is in adjacent cells, so then the closest one is, and every pair in
+    /// contact. Exact, in O(n log n + P), P the pairs in adjacent cells (O(n) at a side of
+    /// the order of the closest distance, by packing).
+    fn closest_and_contacts(&mut self, xs: &[f64], ys: &[f64]) -> f64 {
+        let n = xs.len();
+        let cd = self.contact_distance;
+        self.pairs_now.clear();
+        if n < 2 {
+            return f64::INFINITY;
+        }
+        let mut side = first_side(&self.sorted, xs, ys, cd);
+        loop {
+            self.cells.build(xs, ys, side);
+            let pairs = &mut self.pairs_now;
+            pairs.clear();
+            let mut best = f64::INFINITY;
+            self.cells.for_each_pair(|i, j| {
+                let d = norm(xs[j] - xs[i], ys[j] - ys[i]);
+                best = best.min(d);
+                if d < cd {
+                    let (lo, hi) = if i < j { (i, j) } else { (j, i) };
+                    pairs.insert(((lo as u64) << 32) | hi as u64);
+                }
+            });
+            if best <= side {
+                return best;
+            }
+            side *= 2.0; // no pair within the side: the closest is farther out
+        }
     }
 
     fn sample(&mut self, m: &Model, s: &State, u2: f64, counted: bool) -> Sample {
@@ -474,28 +543,10 @@ impl Accumulator {
                 self.touched[i] = true;
             }
         }
-        // pairs: sweep along x (insertion sort keeps the nearly sorted order cheap)
-        let xs = &s.x[0];
-        sort_by_x(&mut self.sorted, xs);
-        let order = &self.sorted;
-        self.pairs_now.clear();
-        let cd = self.contact_distance;
-        let mut best = f64::INFINITY;
-        for a in 0..n {
-            let i = order[a];
-            for &j in &order[a + 1..] {
-                let dx = xs[j] - xs[i];
-                if dx >= best.max(cd) {
-                    break;
-                }
-                let d = crate::geometry::norm(dx, s.x[1][j] - s.x[1][i]);
-                best = best.min(d);
-                if d < cd {
-                    let (lo, hi) = if i < j { (i, j) } else { (j, i) };
-                    self.pairs_now.insert(((lo as u64) << 32) | hi as u64);
-                }
-            }
-        }
+        // pairs: the closest distance and the pairs in contact
+        let (xs, ys) = (&s.x[0], &s.x[1]);
+        sort_by_x(&mut self.sorted, xs); // the between-sample sweep's order
+        let best = self.closest_and_contacts(xs, ys);
         self.min_pair = self.min_pair.min(best);
         out.pairs_in_contact = self.pairs_now.len() as u32;
         if !counted {
@@ -554,15 +605,47 @@ impl Accumulator {
     }
 }
 
-/// Re-sort agent indices by x (insertion sort: the order of the last sample is nearly
-/// sorted, so this is cheap).
+/// Re-sort agent indices by x, stably (equal abscissae keep their order). The order of the
+/// last sample is nearly sorted, so insertion sort finishes in O(n) swaps; past 8n swaps
+/// (an order far from sorted, e.g. a rotated grid's columns) a merge sort takes over, which
+/// gives the same order (insertion swaps only strictly inverted neighbours, so equal
+/// abscissae keep their relative order either way): O(n log n) at worst.
 fn sort_by_x(order: &mut [usize], xs: &[f64]) {
+    let mut budget = 8 * order.len();
     for a in 1..order.len() {
         let mut b = a;
         while b > 0 && xs[order[b - 1]] > xs[order[b]] {
             order.swap(b - 1, b);
             b -= 1;
+            if budget == 0 {
+                order.sort_by(|&i, &j| cmp_coord(xs[i], xs[j]));
+                return;
+            }
+            budget -= 1;
         }
+    }
+}
+
+/// The first cell side of the closest-pair search of a sample: the contact distance, or,
+/// if larger, the smaller of the closest distance between neighbours in x order (a real
+/// pair distance, so the closest one is at most that: one round) and twice the side at
+/// which the agents' bounding box holds one agent per cell (x neighbours far apart, e.g. in
+/// a turned grid: a few agents per cell). The search doubles it until a pair within the
+/// side shows up.
+fn first_side(order: &[usize], xs: &[f64], ys: &[f64], cd: f64) -> f64 {
+    let n = order.len();
+    let mut upper = f64::INFINITY;
+    for w in order.windows(2) {
+        upper = upper.min(norm(xs[w[1]] - xs[w[0]], ys[w[1]] - ys[w[0]]));
+    }
+    let ([x0, x1], [y0, y1]) = bounds(xs, ys);
+    let (w, h) = (x1 - x0, y1 - y0);
+    let dense = ((w * h) / n as f64).sqrt().max(w.max(h) / n as f64);
+    let side = cd.max(upper.min(2.0 * dense));
+    if side > 0.0 {
+        side
+    } else {
+        dense.max(f64::MIN_POSITIVE)
     }
 }
 
@@ -667,6 +750,176 @@ mod tests {
             x: [vec![p[0][0], p[1][0]], vec![p[0][1], p[1][1]]],
             v: [vec![0.0, 0.0], vec![0.0, 0.0]],
             t,
+        }
+    }
+
+    /// A model of n agents (an n-agent line: only n matters to the pair searches).
+    fn model_n(n: usize) -> Model {
+        let shape: Vec<String> = (0..n).map(|i| format!("[{}.0, 0.0]", i)).collect();
+        let s = Scenario::from_toml_str(&format!(
+            "[formation]\nshape = [{}]\n[start]\ncenter = [0.0, 5.0]\n",
+            shape.join(", ")
+        ))
+        .unwrap();
+        Model::new(&s)
+    }
+
+    /// xorshift64: uniform in [0, 1).
+    fn uniform(state: &mut u64) -> f64 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Point sets that stress a pair search: uniform, a grid (ties on both axes), a turned
+    /// grid (x neighbours far apart), two far clusters, a line, coincident points.
+    fn layouts(seed: u64) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let mut r = seed | 1;
+        let mut out = Vec::new();
+        for n in [2usize, 3, 17, 100, 400] {
+            let k = (n as f64).sqrt().ceil() as usize;
+            let mut sets: Vec<Vec<[f64; 2]>> = vec![
+                (0..n)
+                    .map(|_| [uniform(&mut r) * 10.0, uniform(&mut r) * 10.0])
+                    .collect(),
+                (0..n)
+                    .map(|i| [(i % k) as f64 * 0.5, (i / k) as f64 * 0.5])
+                    .collect(),
+                (0..n)
+                    .map(|i| {
+                        let (a, b) = ((i % k) as f64, (i / k) as f64);
+                        let t: f64 = 0.01;
+                        [a * t.cos() - b * t.sin(), a * t.sin() + b * t.cos()]
+                    })
+                    .collect(),
+                (0..n)
+                    .map(|i| {
+                        let c = if i % 2 == 0 { 0.0 } else { 1e4 };
+                        [c + uniform(&mut r) * 1e-3, uniform(&mut r) * 1e-3]
+                    })
+                    .collect(),
+                (0..n).map(|i| [i as f64 * 0.3, 2.0]).collect(),
+            ];
+            let mut dup: Vec<[f64; 2]> =
+                (0..n).map(|_| [uniform(&mut r), uniform(&mut r)]).collect();
+            dup[n - 1] = dup[0];
+            sets.push(dup);
+            // small random motions of each (the nearly sorted orders of a rollout)
+            for set in sets {
+                out.push(split(&set));
+                let moved: Vec<[f64; 2]> = set
+                    .iter()
+                    .map(|p| {
+                        [
+                            p[0] + 0.05 * (uniform(&mut r) - 0.5),
+                            p[1] + 0.05 * (uniform(&mut r) - 0.5),
+                        ]
+                    })
+                    .collect();
+                out.push(split(&moved));
+            }
+        }
+        out
+    }
+
+    fn split(set: &[[f64; 2]]) -> (Vec<f64>, Vec<f64>) {
+        set.iter().map(|p| (p[0], p[1])).unzip()
+    }
+
+    #[test]
+    fn closest_pair_and_contacts_equal_brute_force() {
+        for (k, (xs, ys)) in layouts(7).into_iter().enumerate() {
+            let n = xs.len();
+            let m = model_n(n);
+            for cd in [0.0, 0.1, 0.7, 50.0] {
+                let mut acc = Accumulator::new(&m, cd);
+                for _ in 0..2 {
+                    // twice: the second build starts from the first one's order
+                    sort_by_x(&mut acc.sorted, &xs);
+                    let best = acc.closest_and_contacts(&xs, &ys);
+                    let (mut want, mut pairs) = (f64::INFINITY, HashSet::new());
+                    for i in 0..n {
+                        for j in i + 1..n {
+                            let d = norm(xs[j] - xs[i], ys[j] - ys[i]);
+                            want = want.min(d);
+                            if d < cd {
+                                pairs.insert(((i as u64) << 32) | j as u64);
+                            }
+                        }
+                    }
+                    assert_eq!(best.to_bits(), want.to_bits(), "layout {k}, cd {cd}");
+                    assert_eq!(acc.pairs_now, pairs, "layout {k}, cd {cd}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn between_sample_candidates_equal_the_full_sweep() {
+        let mut r = 99u64;
+        for (k, (xs, ys)) in layouts(3).into_iter().enumerate() {
+            let n = xs.len();
+            let m = model_n(n);
+            let mut acc = Accumulator::new(&m, 0.1);
+            // a trace of one substep: the layout, then a small motion
+            let mut tr = Trace {
+                n,
+                h: vec![0.01],
+                x: [xs.clone(), ys.clone()],
+                v: [vec![0.0; 2 * n], vec![0.0; 2 * n]],
+            };
+            for i in 0..n {
+                tr.x[0].push(xs[i] + 0.01);
+                tr.x[1].push(ys[i]);
+            }
+            for (thr, spread) in [(0.1, 0.0), (0.5, 0.02), (0.3, 0.3), (f64::INFINITY, 0.01)] {
+                for i in 0..n {
+                    acc.reach[i] = spread * uniform(&mut r);
+                }
+                let rmax = acc.reach.iter().fold(0.0f64, |a, &b| a.max(b));
+                acc.pair_candidates(&tr, thr, rmax);
+                // the sweep along x of every pair, in x order, without the early exit
+                let order = acc.sorted.clone();
+                let mut want = Vec::new();
+                for a in 0..n {
+                    for b in a + 1..n {
+                        let (i, j) = (order[a], order[b]);
+                        if xs[j] - xs[i] >= thr + 2.0 * rmax {
+                            continue;
+                        }
+                        let d = dist([xs[i], ys[i]], [xs[j], ys[j]]);
+                        if d - acc.reach[i] - acc.reach[j] >= thr - MIN_RESOLUTION {
+                            continue;
+                        }
+                        want.push(((a as u64) << 32) | b as u64);
+                    }
+                }
+                assert_eq!(acc.candidates, want, "layout {k}, thr {thr}");
+                for w in order.windows(2) {
+                    assert!(xs[w[0]] <= xs[w[1]]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sort_by_x_is_the_stable_sort_past_its_swap_budget() {
+        let mut r = 5u64;
+        for n in [1usize, 2, 50, 300] {
+            // ties (a few distinct abscissae, ±0) and a reversed order (n² / 2 swaps)
+            let xs: Vec<f64> = (0..n)
+                .map(|i| match i % 4 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => (uniform(&mut r) * 5.0).floor(),
+                })
+                .collect();
+            let mut rev: Vec<usize> = (0..n).rev().collect();
+            let mut want = rev.clone();
+            want.sort_by(|&i, &j| cmp_coord(xs[i], xs[j]));
+            sort_by_x(&mut rev, &xs);
+            assert_eq!(rev, want);
         }
     }
 
