@@ -115,8 +115,14 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     presets = sorted({r["preset"] for r in rows}, key=[r["preset"] for r in rows].index)
-    fig, axes = plt.subplots(1, len(presets), figsize=(3.6 * len(presets), 3.4), squeeze=False)
-    for ax, p in zip(axes[0], presets, strict=True):
+    cols = min(4, len(presets))
+    nrows = -(-len(presets) // cols)
+    fig, axes = plt.subplots(
+        nrows, cols, figsize=(3.6 * cols, 3.0 * nrows), squeeze=False, sharex=True, sharey=True
+    )
+    for ax in axes.flat[len(presets) :]:
+        ax.set_visible(False)
+    for ax, p in zip(axes.flat, presets, strict=False):
         for a in sorted({r["alpha"] for r in rows if r["preset"] == p}):
             rs = sorted(
                 (r for r in rows if r["preset"] == p and r["alpha"] == a),
@@ -128,11 +134,17 @@ def plot(rows: list[dict], path: Path) -> None:
             hi = [r["success_hi"] - r["success_rate"] for r in rs]
             ax.errorbar(x, y, yerr=[lo, hi], marker="o", ms=3, capsize=2, label=f"alpha=b={a}")
         ax.set_xscale("log")
+        ticks = sorted({max(r["nu_gain"], 0.3) for r in rows if r["preset"] == p})
+        ax.set_xticks(ticks, [f"{t:g}" if t > 0.3 else "0" for t in ticks], fontsize=7)
+        ax.minorticks_off()
         ax.set_title(p, fontsize=9)
-        ax.set_xlabel("nu_gain g (0 plotted at 0.3)")
         ax.set_ylim(0, 1)
-    axes[0][0].set_ylabel("success rate (validation fields)")
-    axes[0][-1].legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("nu_gain g (0 plotted at 0.3)")
+    for row in axes:
+        row[0].set_ylabel("success (validation)")
+    axes.flat[0].legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
