@@ -36,7 +36,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
-from fvsa_env import evaluate as ev
+from fvsa_env import benchmark as ev
 from fvsa_env import generalist as gen
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -13,7 +13,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from . import evaluate as ev
+from . import benchmark as ev
+from .gains import gains_source
 
 FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
 FIELDS = ("sparse", "medium", "dense", "gap")
@@ -24,23 +25,13 @@ INTERIOR = ("grid", "ring")
 
 
 def controller(name: str, formation: str, field: str) -> ev.Controller:
-    """A grid controller: ``generalist``/``planner`` here, the rest from ``evaluate``."""
-    if name == "planner":
-        from . import planner
+    """A grid controller, by its benchmark name (``learned``: the generalist)."""
+    if name == "learned":
+        from .generalist import SHIPPED_GENERALIST
 
-        return ev.Controller(
-            name,
-            dict(planner.ENV_KWARGS),
-            planner.Planner(),
-            description="privileged global planner, tracked by the attract law",
-        )
-    if name in ("learned", "generalist"):
-        from . import generalist
-        from .gains import tuned_gains
-
-        policy, meta = generalist.load_policy()
-        kw = {**tuned_gains(formation, field), **meta["env_kwargs"]}
-        return ev.Controller(name, kw, policy, description="generalist residual")
+        c = ev.resolve(f"learned={SHIPPED_GENERALIST}", formation, field)
+        c.name = name
+        return c
     return ev.resolve(name, formation, field)
 
 
@@ -84,7 +75,7 @@ def run_grid(
             seconds[name] = round(time.perf_counter() - t0, 1)
         paired = [t for t in ev.paired_tests(by) if "analytic" in (t["a"], t["b"])]
         out["presets"][preset] = {
-            "gains_source": ev.gains_source(formation, field),
+            "gains_source": gains_source(formation, field),
             "seconds": seconds,
             "controllers": {n: ev.summarize(r, n_boot=200) for n, r in by.items()},
             "paired": paired,

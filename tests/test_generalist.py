@@ -8,7 +8,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-from fvsa_env import evaluate as ev  # noqa: E402
+from fvsa_env import benchmark as ev  # noqa: E402
 from fvsa_env import generalist as gen  # noqa: E402
 from fvsa_env import planner as pl  # noqa: E402
 

@@ -7,7 +7,9 @@
 | ``no-avoid`` | ν = 0 (ablation: attract law and formation springs only) |
 | ``all-avoid`` | ν on every agent, tuned gain |
 | ``learned`` | the shipped policy (``models/residual_ppo.zip``) on the tuned analytic law |
-| ``learned=PATH`` | any SB3 checkpoint; the sidecar ``PATH.json`` of ``fvsa_env.sb3.save_checkpoint`` gives the algorithm, the mode, the env kwargs (formation included) and the VecNormalize statistics; a bare zip works too |
+| ``learned-pentagon`` | the pentagon specialist (``models/residual_ppo.zip``, central PPO on pentagon/medium) |
+| ``planner`` | the privileged ceiling (:mod:`fvsa_env.planner`): a global path for the formation through the whole field, tracked by the attract law through moving waypoints |
+| ``learned=PATH`` | a generalist checkpoint of ``examples/train_generalist.py`` (any formation), or any SB3 checkpoint; the sidecar ``PATH.json`` of ``fvsa_env.sb3.save_checkpoint`` gives the algorithm, the mode, the env kwargs (formation included) and the VecNormalize statistics; a bare zip works too |
 | ``module:callable`` | a user's controller: called with observations (num_envs, obs_dim), returns (num_envs, act_dim) actions; imported with the current directory first on ``sys.path`` |
 | ``NAME[key=value;...]`` | any of the above with env keyword overrides, e.g. ``analytic[nu_gain=40]`` |
 
@@ -160,8 +162,26 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
         c = Controller(name, {**gains, "avoid": "none"}, description="no avoidance (nu = 0)")
     elif base == "all-avoid":
         c = Controller(name, {**gains, "avoid": "all"}, description="avoidance on every agent")
-    elif base == "learned" or base.startswith("learned="):
-        path = SHIPPED_POLICY if base == "learned" else Path(base.split("=", 1)[1])
+    elif base == "planner":
+        from .. import planner
+
+        c = Controller(
+            name,
+            {**gains, **planner.ENV_KWARGS},
+            planner.Planner(),
+            description="privileged planner (global path for the formation, attract law "
+            "tracking it through moving waypoints)",
+        )
+        source = "the planner's own"
+    elif (
+        base.startswith("learned=")
+        and Path(base.split("=", 1)[1]).exists()
+        and _is_generalist(base.split("=", 1)[1])
+    ):
+        c = _generalist(name, Path(base.split("=", 1)[1]), gains)
+    elif base in ("learned", "learned-pentagon") or base.startswith("learned="):
+        path = {"learned": SHIPPED_POLICY, "learned-pentagon": SHIPPED_POLICY}.get(base)
+        path = path if path is not None else Path(base.split("=", 1)[1])
         if not Path(path).exists():
             raise ValueError(f"{base}: no policy at {path}")
         policy, meta, shape = _load_checkpoint_policy(path)
@@ -190,7 +210,7 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
     else:
         raise ValueError(
             f"unknown controller {name!r} (use analytic, analytic-paper, no-avoid, all-avoid, "
-            "learned, learned=PATH, module:callable)"
+            "learned, learned-pentagon, learned=PATH, planner, module:callable)"
         )
     c.env_kwargs.update(overrides)
     law = {k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs}
@@ -200,6 +220,27 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
     note = source if not given else f"{source}; {', '.join(sorted(set(given)))} set here"
     c.description = f"{c.description}: {_fmt_law(law)} ({note})"
     return c
+
+
+def _is_generalist(path: str | Path) -> bool:
+    from ..generalist import is_generalist
+
+    return is_generalist(path)
+
+
+def _generalist(name: str, path: Path, gains: dict[str, Any]) -> Controller:
+    """A generalist checkpoint (``fvsa_env.generalist``): one policy for every formation,
+    run on the preset's own tuned law."""
+    from ..generalist import load_policy as load_generalist
+
+    policy, meta = load_generalist(path)
+    return Controller(
+        name,
+        {**gains, **meta.get("env_kwargs", {})},
+        policy,
+        description=f"learned residual, every formation ({path.name})",
+        meta=meta,
+    )
 
 
 def _fmt_law(law: dict[str, Any]) -> str:

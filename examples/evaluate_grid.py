@@ -1,0 +1,98 @@
+"""The benchmark over every formation × field preset (the README's main table).
+
+Every controller plays the same evaluation fields (2_000_000 ...) of each preset, so each
+comparison is paired; McNemar's exact test compares each controller with the preset's tuned
+analytic law. ``all-avoid`` (ν on every robot) joins on the formations with interior robots.
+
+    python examples/evaluate_grid.py --episodes 300 --json docs/eval_grid.json --markdown
+    python examples/evaluate_grid.py --presets ring/medium,grid/dense --episodes 100
+
+``--markdown`` prints the README's table (one row per preset) after the plain one.
+``--from-json`` only prints the tables of an earlier run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from fvsa_env import preset_grid as pg
+
+
+def markdown(report: dict) -> str:
+    """One row per preset: success of analytic / learned / planner, the paired test of
+    learned against analytic, and each contact rate as analytic / learned / planner."""
+    pct = lambda x: f"{100 * x:.1f}"  # noqa: E731
+    lines = [
+        "| preset | success: analytic | learned | planner | learned vs analytic: won/lost, p "
+        "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for preset, e in report["presets"].items():
+        c = e["controllers"]
+        names = [n for n in ("analytic", "learned", "planner") if n in c]
+        t = next((x for x in e["paired"] if {x["a"], x["b"]} == {"analytic", "learned"}), None)
+        test = ""
+        if t is not None:
+            won = t["only_b_succeeds"] if t["b"] == "learned" else t["only_a_succeeds"]
+            lost = t["only_a_succeeds"] if t["b"] == "learned" else t["only_b_succeeds"]
+            better = c["learned"]["success_rate"] > c["analytic"]["success_rate"]
+            p = f"{t['p_value']:.1e}"
+            test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
+
+        def rates(key: str, names=names, c=c) -> str:
+            return " / ".join(pct(c[n][key]) for n in names)
+
+        lines.append(
+            f"| {preset} | "
+            + " | ".join(pct(c[n]["success_rate"]) for n in ("analytic", "learned", "planner"))
+            + f" | {test} | {rates('obstacle_collision_rate')} | "
+            f"{rates('interior_collision_rate')} | {rates('agent_collision_rate')} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--presets", default=",".join(pg.PRESETS))
+    ap.add_argument("--controllers", default=",".join(pg.CONTROLLERS))
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--from-json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if args.from_json is not None:
+        report = json.loads(args.from_json.read_text())
+    else:
+        t0 = time.perf_counter()
+        report = pg.run_grid(
+            args.presets.split(","),
+            args.controllers.split(","),
+            episodes=args.episodes,
+            threads=args.threads,
+            log=lambda text: print(text, flush=True),
+        )
+        report["config"]["seconds"] = round(time.perf_counter() - t0, 1)
+        report["config"]["command"] = "python " + " ".join(
+            [Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]
+        )
+        if args.json is not None:
+            from fvsa_env.report import json_safe
+
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(json_safe(report), indent=1) + "\n")
+    print(pg.format_grid(report))
+    if args.markdown:
+        print()
+        print(markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
