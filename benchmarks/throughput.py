@@ -418,7 +418,7 @@ def bench_single_interfaces(preset: str, cfg: dict, rows: list[dict]) -> None:
     pz = fvsa_env.parallel_env(max_cycles=MAX_EPISODE_STEPS, **kw)
     pz.reset(seed=SEED)
     slot_agents = pz.unwrapped_env.slot_agents
-    w = pz.unwrapped_env.action_width
+    w = pz.unwrapped_env.act_per_slot
     names = list(pz.agents)
     slot_of = {a: slot_agents.index(int(a.split("_")[1])) for a in names}
     for kind, acts in pools.items():
@@ -492,9 +492,9 @@ def bench_vector(preset: str, cfg: dict, rows: list[dict]) -> None:
 
 def bench_sb3(preset: str, cfg: dict, rows: list[dict]) -> None:
     try:
-        from fvsa_env.sb3 import FVSAVecEnv
+        from fvsa_env.sb3 import SB3VecEnv
     except ImportError as e:  # stable-baselines3 is an optional extra
-        rows.append({"preset": preset, "interface": "sb3.FVSAVecEnv", "skipped": str(e)})
+        rows.append({"preset": preset, "interface": "sb3.SB3VecEnv", "skipped": str(e)})
         return
     kw = env_kwargs(preset)
     n = n_agents(preset)
@@ -503,7 +503,7 @@ def bench_sb3(preset: str, cfg: dict, rows: list[dict]) -> None:
         rows.append(
             {
                 "preset": preset,
-                "interface": "sb3.FVSAVecEnv",
+                "interface": "sb3.SB3VecEnv",
                 "skipped": f"{N}·{n} agents > "
                 f"max_vector_agents {cfg['max_vector_agents']} (--quick)",
             }
@@ -512,7 +512,7 @@ def bench_sb3(preset: str, cfg: dict, rows: list[dict]) -> None:
     W, K = cfg["window"]
     rng = np.random.default_rng(777)
     for T in cfg["threads"]:
-        venv = FVSAVecEnv(num_envs=N, threads=T, max_episode_steps=MAX_EPISODE_STEPS, **kw)
+        venv = SB3VecEnv(num_envs=N, threads=T, max_episode_steps=MAX_EPISODE_STEPS, **kw)
         shape = (N, *venv.action_space.shape)
         pools = {
             "zero": np.zeros((1, *shape), np.float32),
@@ -529,7 +529,7 @@ def bench_sb3(preset: str, cfg: dict, rows: list[dict]) -> None:
 
         for kind, acts in pools.items():
             times = [_window_vector(step, reset, acts, cfg) for _ in range(cfg["reps"])]
-            rows.append(_row(preset, n, "sb3.FVSAVecEnv", N, T, kind, K, times))
+            rows.append(_row(preset, n, "sb3.SB3VecEnv", N, T, kind, K, times))
         venv.close()
 
 
@@ -537,7 +537,7 @@ def bench_overhead(cfg: dict) -> dict:
     """µs per call of each interface where the engine has almost nothing to do (pentagon,
     field "empty": 5 substeps per step, no ν), so the layers' own cost shows."""
     from fvsa_env.envs.vector import FVSAVectorEnv
-    from fvsa_env.sb3 import FVSAVecEnv
+    from fvsa_env.sb3 import SB3VecEnv
 
     kw = {"formation": "pentagon", "field": "empty"}
     steps = cfg["overhead_steps"]
@@ -547,7 +547,7 @@ def bench_overhead(cfg: dict) -> dict:
     a = np.zeros(u.action_space.shape, np.float32)
     pz = fvsa_env.parallel_env(**kw)
     pz.reset(seed=SEED)
-    d = {k: np.zeros(u.action_width, np.float32) for k in pz.agents}
+    d = {k: np.zeros(u.act_per_slot, np.float32) for k in pz.agents}
 
     def timed(step, reset) -> dict:
         """``step`` returns True when a single env's episode ended (then reset, timed)."""
@@ -582,14 +582,14 @@ def bench_overhead(cfg: dict) -> dict:
         rows[f"gymnasium.make_vec N={N}"] = timed(
             lambda v=v, A=A: v.step(A) and False, lambda v=v: v.reset(seed=SEED)
         )
-        sb = FVSAVecEnv(num_envs=N, threads=1, **kw)
+        sb = SB3VecEnv(num_envs=N, threads=1, **kw)
 
         def sb_step(sb=sb, A=A):
             sb.step_async(A)
             sb.step_wait()
             return False
 
-        rows[f"sb3.FVSAVecEnv N={N}"] = timed(sb_step, sb.reset)
+        rows[f"sb3.SB3VecEnv N={N}"] = timed(sb_step, sb.reset)
     base = rows["_core.CoreEnv.step"]["us_per_call"]
     for k, r in rows.items():
         N = int(k.split("N=")[1]) if "N=" in k else 1

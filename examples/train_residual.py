@@ -39,7 +39,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from fvsa_env import benchmark as ev
-from fvsa_env.sb3 import FVSAVecEnv, read_sidecar, residual_model, save_checkpoint
+from fvsa_env.sb3 import SB3VecEnv, read_sidecar, residual_model, save_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         "terminate_on_collision": args.terminate_on_collision,
         "reward_weights": {"obstacle": args.obstacle_weight},
     }
-    venv = FVSAVecEnv(args.num_envs, shared=args.mode == "shared", seed=args.seed, **train_kwargs)
+    venv = SB3VecEnv(args.num_envs, shared=args.mode == "shared", seed=args.seed, **train_kwargs)
     if args.normalize_obs:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
     if args.algo == "ppo":

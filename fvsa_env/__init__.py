@@ -34,14 +34,15 @@ _register()
 
 
 def parallel_env(**kwargs: Any):
-    """The PettingZoo ParallelEnv (agents = co-leaders, ``coleader_<index>``)."""
-    from .envs.parallel import FVSAParallelEnv
+    """The PettingZoo ParallelEnv (agents = co-leaders, ``coleader_<index>``); the same as
+    ``fvsa_env.fvsa_v0.parallel_env``."""
+    from .fvsa_v0 import parallel_env
 
-    return FVSAParallelEnv(**kwargs)
+    return parallel_env(**kwargs)
 
 
 def env(**kwargs: Any):
-    """The PettingZoo AEC env (``parallel_to_aec`` of :func:`parallel_env`)."""
-    from .envs.parallel import aec_env
+    """The PettingZoo AEC env; the same as ``fvsa_env.fvsa_v0.env``."""
+    from .fvsa_v0 import env
 
-    return aec_env(**kwargs)
+    return env(**kwargs)

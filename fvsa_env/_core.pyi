@@ -9,6 +9,8 @@ __all__ = [
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
+    "FIELD_PRESETS",
+    "FORMATION_PRESETS",
     "METRIC_NAMES",
     "OBS_BOUND",
     "REWARD_TERMS",
@@ -24,6 +26,8 @@ __version__: str
 REWARD_TERMS: list[str]
 METRIC_NAMES: list[str]
 OBS_BOUND: float
+FORMATION_PRESETS: list[str]
+FIELD_PRESETS: list[str]
 
 def env_defaults() -> dict[str, Any]: ...
 def tuned_gains(formation: Any, field: Any) -> dict[str, float]: ...

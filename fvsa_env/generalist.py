@@ -167,7 +167,7 @@ class SetPolicy(ActorCriticPolicy):
 
 
 class MixedPresetVecEnv(VecEnv):
-    """One SB3 VecEnv over several :class:`~fvsa_env.sb3.FVSAVecEnv` batches (central
+    """One SB3 VecEnv over several :class:`~fvsa_env.sb3.SB3VecEnv` batches (central
     mode), each with its own formation, field and size; every observation is padded to
     ``max_slots`` co-leader slots (padding slots read as inactive) and every action is cut
     back to the batch's own slots.
@@ -184,11 +184,11 @@ class MixedPresetVecEnv(VecEnv):
         max_episode_steps: int = 600,
         **common: Any,
     ) -> None:
-        from .sb3 import FVSAVecEnv
+        from .sb3 import SB3VecEnv
 
         self.subs = []
         for i, (n, kw) in enumerate(specs):
-            sub = FVSAVecEnv(
+            sub = SB3VecEnv(
                 n,
                 max_episode_steps=max_episode_steps,
                 seed=int(seed) + 10**6 * i,

@@ -144,7 +144,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         self._core = _core.CoreEnv(cfg, core_scn)
         core = self._core
         self._per = core.obs_per_slot
-        self._w = core.act_dim // core.n_slots
+        self._act_per_slot = core.act_dim // core.n_slots
         # The same possible agents as the PettingZoo env: fixed shapes have fixed co-leaders;
         # when every robot may be a co-leader (random shapes draw a new hull each episode),
         # every robot is a possible agent. Unlike the PettingZoo env (a fixed agent set with
@@ -158,7 +158,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         self.agents = []
         bound = float(_core.OBS_BOUND)
         obs_space = spaces.Box(-bound, bound, (self._per,), np.float32)
-        act_space = spaces.Box(-1.0, 1.0, (self._w,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (self._act_per_slot,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, act_space)
         self._slot_of: dict[str, int] = {}
@@ -184,7 +184,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
     def step(self, action_dict: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called with no live agents: call reset() first")
-        w, slot_of = self._w, self._slot_of
+        w, slot_of = self._act_per_slot, self._slot_of
         full = np.zeros(self._act_dim, dtype=np.float32)
         for agent, act in action_dict.items():
             s = slot_of.get(agent)

@@ -1,6 +1,6 @@
 """stable-baselines3 ``VecEnv`` backed by the native batch.
 
-``FVSAVecEnv(num_envs, **env_kwargs)`` has SB3's semantics: an episode that ends is reset
+``SB3VecEnv(num_envs, **env_kwargs)`` has SB3's semantics: an episode that ends is reset
 in the same step, its last observation is in ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]`` tells a time-limit end from a real one.
 
@@ -46,7 +46,7 @@ from .envs.common import (
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
-class FVSAVecEnv(VecEnv):
+class SB3VecEnv(VecEnv):
     """SB3 VecEnv over ``num_envs`` FVSA environments (see the module docstring)."""
 
     def __init__(
@@ -60,7 +60,7 @@ class FVSAVecEnv(VecEnv):
     ) -> None:
         num_envs = check_count("num_envs", num_envs)
         self.env_kwargs = {**ENV_DEFAULTS, **env_kwargs}
-        self._core = make_batch(num_envs, threads, max_episode_steps, env_kwargs, "FVSAVecEnv")
+        self._core = make_batch(num_envs, threads, max_episode_steps, env_kwargs, "SB3VecEnv")
         self.info_dicts = bool(self.env_kwargs["info_dicts"])
         self._ep_return = np.zeros(num_envs)
         self._ep_length = np.zeros(num_envs, dtype=np.int64)
@@ -287,12 +287,12 @@ def residual_model(algo: str, env: Any, **kwargs: Any) -> Any:
 
 
 def _fvsa_vec_env(env: Any) -> Any:
-    """The FVSAVecEnv under ``env`` (or, for SB3's DummyVecEnv/SubprocVecEnv of
+    """The SB3VecEnv under ``env`` (or, for SB3's DummyVecEnv/SubprocVecEnv of
     ``FVSA-v0``, a stand-in with its env kwargs and ``shared=False``); None otherwise."""
     from types import SimpleNamespace
 
     while env is not None:
-        if isinstance(env, FVSAVecEnv):
+        if isinstance(env, SB3VecEnv):
             return env
         envs = getattr(env, "envs", None)
         if envs:
@@ -334,14 +334,14 @@ def save_checkpoint(
     the training env had), the observation and action shapes, and ``vecnormalize`` (the
     observation normalization statistics, when the env is, or wraps, a ``VecNormalize``;
     or pass it). ``env`` defaults to ``model.get_env()``; it must be, or wrap, an
-    :class:`FVSAVecEnv`. ``extra`` keys (JSON-serializable) are added to the sidecar.
+    :class:`SB3VecEnv`. ``extra`` keys (JSON-serializable) are added to the sidecar.
     Returns the path of the ``.zip``.
     """
     env = model.get_env() if env is None else env
     base = _fvsa_vec_env(env)
     if base is None:
         raise TypeError(
-            "save_checkpoint: env must be an FVSAVecEnv (or a DummyVecEnv of FVSA-v0), or wrap "
+            "save_checkpoint: env must be an SB3VecEnv (or a DummyVecEnv of FVSA-v0), or wrap "
             f"one, got {type(env).__name__}"
         )
     vn = vecnormalize if vecnormalize is not None else _vecnormalize_of(env)
@@ -442,3 +442,8 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[st
     meta = read_sidecar(p)
     model = algorithm_of(p, meta.get("algo")).load(p, device=device)
     return model, meta
+
+
+#: The earlier name of :class:`SB3VecEnv`, kept for checkpoints' training scripts written
+#: against it.
+FVSAVecEnv = SB3VecEnv

@@ -164,11 +164,20 @@ class Scenario:
         ``overrides`` are sections merged into the drawn scenario, e.g.
         ``controller={"nu_gain": 10.0}``. Same seed, same scenario, on every platform.
         """
-        from .presets import random_scenario
-
-        return random_scenario(
-            seed, formation=formation, field=field, n_agents=n_agents, **overrides
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed: must be a non-negative int, got {seed!r}")
+        controller = overrides.pop("controller", None)
+        core = _core.random_scenario(
+            seed,
+            _plain(formation, "formation"),
+            _plain(field, "field"),
+            n_agents,
+            None if controller is None else _plain(controller, "controller"),
         )
+        s = cls(core)
+        if overrides:
+            s = s.replace(**overrides)
+        return s
 
     # -- export -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

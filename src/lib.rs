@@ -53,6 +53,9 @@ pub use model::dynamics::{
 pub use model::formation::{Chain, coleaders};
 pub use model::metrics::{METRIC_COUNT, METRIC_NAMES, Metrics, metrics_vector};
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
-pub use presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains, tuned_presets};
+pub use presets::{
+    FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, random_scenario, tuned_gains,
+    tuned_presets,
+};
 pub use scenario::value::Value;
-pub use scenario::{AvoidMode, CoLeaders, Controller, PerAgent, PerLink, Scenario, Sim, Start};
+pub use scenario::{AvoidMode, CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};

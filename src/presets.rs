@@ -40,7 +40,7 @@ use crate::geometry::Obstacle;
 use crate::model::formation;
 use crate::scenario::limits;
 use crate::scenario::value::Value;
-use crate::scenario::{CoLeaders, Controller, PerAgent, PerLink, Scenario, Sim, Start};
+use crate::scenario::{CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -61,6 +61,11 @@ pub const MAX_RANDOM_AGENTS: usize = 2000;
 
 /// The named portable RNG of the project.
 pub type FieldRng = Pcg64;
+
+/// The formation presets, by name.
+pub const FORMATION_PRESETS: [&str; 6] = ["pentagon", "wedge", "line", "grid", "ring", "random"];
+/// The field presets, by name.
+pub const FIELD_PRESETS: [&str; 5] = ["empty", "sparse", "medium", "dense", "gap"];
 
 /// A new RNG for `seed`.
 pub fn rng(seed: u64) -> FieldRng {
@@ -164,7 +169,8 @@ impl FieldSpec {
                 return Err(Error::value(
                     "field",
                     format!(
-                        "unknown field preset {other:?} (use empty, sparse, medium, dense, gap)"
+                        "unknown field preset {other:?} (use {})",
+                        FIELD_PRESETS.join(", ")
                     ),
                 ));
             }
@@ -530,7 +536,8 @@ impl FormationSpec {
                 return Err(Error::value(
                     "formation",
                     format!(
-                        "unknown formation preset {other:?} (use pentagon, wedge, line, grid, ring, random, or an explicit shape)"
+                        "unknown formation preset {other:?} (use {}, or an explicit shape)",
+                        FORMATION_PRESETS.join(", ")
                     ),
                 ));
             }
@@ -554,7 +561,7 @@ pub fn random_scenario(
     seed: u64,
     formation: &FormationSpec,
     field: &FieldSpec,
-    controller: Controller,
+    controller: Gains,
 ) -> Result<Scenario> {
     let mut rng = rng(seed);
     let shape = formation.shape(&mut rng)?;
@@ -723,8 +730,8 @@ pub fn tuned_presets() -> Vec<String> {
 
 /// The analytic law's gains (g, α, b) for a formation and field preset, by name: the
 /// preset's entry of the tuned table, else its `default` entry (also for formations or
-/// fields given as tables). ν's other settings are [`Controller::default`]'s.
-pub fn tuned_gains(formation: Option<&str>, field: Option<&str>) -> Controller {
+/// fields given as tables). ν's other settings are [`Gains::default`]'s.
+pub fn tuned_gains(formation: Option<&str>, field: Option<&str>) -> Gains {
     let table = tuned_table();
     let key = match (formation, field) {
         (Some(f), Some(d)) => format!("{f}/{d}"),
@@ -739,11 +746,11 @@ pub fn tuned_gains(formation: Option<&str>, field: Option<&str>) -> Controller {
         Some(Value::Int(i)) => *i as f64,
         _ => panic!("tuned_gains.json: {key}.{k} is not a number"),
     };
-    Controller {
+    Gains {
         nu_gain: num("nu_gain"),
         alpha: num("alpha"),
         b: num("b"),
-        ..Controller::default()
+        ..Gains::default()
     }
 }
 
@@ -755,27 +762,12 @@ mod tests {
     fn same_seed_same_field() {
         for preset in ["empty", "sparse", "medium", "dense", "gap"] {
             let f = FieldSpec::preset(preset).unwrap();
-            let a = random_scenario(
-                7,
-                &FormationSpec::preset("pentagon"),
-                &f,
-                Controller::default(),
-            )
-            .unwrap();
-            let b = random_scenario(
-                7,
-                &FormationSpec::preset("pentagon"),
-                &f,
-                Controller::default(),
-            )
-            .unwrap();
-            let c = random_scenario(
-                8,
-                &FormationSpec::preset("pentagon"),
-                &f,
-                Controller::default(),
-            )
-            .unwrap();
+            let a = random_scenario(7, &FormationSpec::preset("pentagon"), &f, Gains::default())
+                .unwrap();
+            let b = random_scenario(7, &FormationSpec::preset("pentagon"), &f, Gains::default())
+                .unwrap();
+            let c = random_scenario(8, &FormationSpec::preset("pentagon"), &f, Gains::default())
+                .unwrap();
             assert_eq!(a, b);
             assert_ne!(a, c);
         }
@@ -785,13 +777,8 @@ mod tests {
     fn obstacles_keep_their_margin_and_count() {
         let f = FieldSpec::preset("medium").unwrap();
         for seed in 0..50 {
-            let s = random_scenario(
-                seed,
-                &FormationSpec::preset("grid"),
-                &f,
-                Controller::default(),
-            )
-            .unwrap();
+            let s = random_scenario(seed, &FormationSpec::preset("grid"), &f, Gains::default())
+                .unwrap();
             assert!(s.obstacles.len() <= 4);
             let pts: Vec<_> = s.start_positions().into_iter().chain(s.goals()).collect();
             for o in &s.obstacles {
@@ -815,7 +802,7 @@ mod tests {
                     1,
                     &f,
                     &FieldSpec::preset("sparse").unwrap(),
-                    Controller::default(),
+                    Gains::default(),
                 )
                 .unwrap();
                 assert_eq!(s.n(), n, "{p} {n}");
@@ -835,7 +822,7 @@ mod tests {
             3,
             &FormationSpec::preset("pentagon"),
             &FieldSpec::preset("sparse").unwrap(),
-            Controller::default(),
+            Gains::default(),
         )
         .unwrap();
         let t = s.to_value().to_json_string();

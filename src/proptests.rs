@@ -5,7 +5,7 @@
 use crate::model::dynamics::{Integrator, Model, Residual};
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
-use crate::scenario::{Controller, Scenario};
+use crate::scenario::{Gains, Scenario};
 use proptest::prelude::*;
 
 fn leaf() -> impl Strategy<Value = Value> {
@@ -179,7 +179,7 @@ proptest! {
         let _ = Scenario::from_value(&v);
         let _ = FieldSpec::from_value(&v);
         let _ = FormationSpec::from_value(&v, None);
-        let _ = Controller::from_value(&v, "controller", Controller::default());
+        let _ = Gains::from_value(&v, "controller", Gains::default());
     }
 
     #[test]
@@ -208,7 +208,7 @@ proptest! {
         let f = FormationSpec::from_value(&formation, n)
             .unwrap_or_else(|_| FormationSpec::preset("pentagon"));
         if let Ok(fd) = FieldSpec::from_value(&field_v) {
-            let _ = presets::random_scenario(seed, &f, &fd, Controller::default());
+            let _ = presets::random_scenario(seed, &f, &fd, Gains::default());
         }
     }
 

@@ -13,7 +13,7 @@ import pytest
 import fvsa_env  # noqa: F401 - registers FVSA-v0
 from fvsa_env import Scenario, _core, simulate
 from fvsa_env.envs.vector import FVSAVectorEnv
-from fvsa_env.sb3 import FVSAVecEnv
+from fvsa_env.sb3 import SB3VecEnv
 
 BASE = {"formation": {"shape": [[0, 0], [1, 0.6], [2, -0.3]]}}
 
@@ -141,8 +141,8 @@ def test_batch_size_is_bounded_and_memory_checked():
         (lambda: _core.random_scenario(2**64, "pentagon", "sparse"), "seed"),
         (lambda: FVSAVectorEnv(num_envs=2, threads=-1), "threads"),
         (lambda: FVSAVectorEnv(num_envs=2, max_episode_steps=-1), "max_episode_steps"),
-        (lambda: FVSAVecEnv(num_envs=2, seed=-1), "seed"),
-        (lambda: FVSAVecEnv(num_envs=2).seed(2**64), "seed"),
+        (lambda: SB3VecEnv(num_envs=2, seed=-1), "seed"),
+        (lambda: SB3VecEnv(num_envs=2).seed(2**64), "seed"),
         (lambda: gym.make("FVSA-v0").reset(seed=-1), "seed"),
         (lambda: gym.make("FVSA-v0", n_agents=-1, formation="grid"), "n_agents"),
         (lambda: gym.make("FVSA-v0", k_obstacles=-1), "k_obstacles"),

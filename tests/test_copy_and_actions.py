@@ -14,7 +14,7 @@ import pytest
 import fvsa_env
 from fvsa_env.envs.single import FVSAEnv
 from fvsa_env.envs.vector import FVSAVectorEnv
-from fvsa_env.sb3 import FVSAVecEnv
+from fvsa_env.sb3 import SB3VecEnv
 
 COPIES = {
     "deepcopy": copy.deepcopy,
@@ -92,7 +92,7 @@ def test_vector_env_copy_continues_exactly_across_autoresets():
 
 @pytest.mark.parametrize("shared", [False, True])
 def test_sb3_vecenv_copy_continues_exactly(shared):
-    v = FVSAVecEnv(num_envs=3, shared=shared, max_episode_steps=20, seed=5)
+    v = SB3VecEnv(num_envs=3, shared=shared, max_episode_steps=20, seed=5)
     rng = np.random.default_rng(2)
     v.reset()
     for _ in range(30):
@@ -220,7 +220,7 @@ def test_a_bad_batch_action_changes_nothing():
     for _ in range(30):  # still usable, and identical to the batch that never saw it
         a = rng.uniform(-1, 1, v.action_space.shape)
         _same(v.step(a), untouched.step(a))
-    sb = FVSAVecEnv(num_envs=2, seed=0)
+    sb = SB3VecEnv(num_envs=2, seed=0)
     sb.reset()
     with pytest.raises(ValueError, match=r"actions\[1, 0\]"):
         bad = np.zeros((2, *sb.action_space.shape))

@@ -33,7 +33,7 @@ def test_schema_and_pairing(report):
             "success_ci",
             "obstacle_collision_rate",
             "agent_collision_rate",
-            "min_clearance_median",
+            "min_obstacle_clearance_median",
             "time_to_converge_median",
             "control_effort_mean",
             "formation_error_mean",
@@ -57,7 +57,7 @@ def test_success_means_no_contact_and_converged(report):
     for e in report["episodes"]:
         if e["success"]:
             assert not e["obstacle_collision"]
-            assert e["min_clearance"] > 0
+            assert e["min_obstacle_clearance"] > 0
             assert e["time_to_converge"] is not None
 
 
@@ -98,7 +98,7 @@ def test_episode_equals_simulate_of_the_field():
     )
     r = fvsa_env.simulate(scn, duration=rec["steps"] * scn.dt)
     assert math.isclose(
-        r.metrics["min_obstacle_clearance"], rec["min_clearance"], rel_tol=0, abs_tol=1e-12
+        r.metrics["min_obstacle_clearance"], rec["min_obstacle_clearance"], rel_tol=0, abs_tol=1e-12
     )
     assert math.isclose(r.metrics["control_effort"], rec["control_effort"], rel_tol=1e-12)
 
@@ -116,7 +116,7 @@ def test_user_controller_zero_equals_analytic(report):
     mine = [e for e in report["episodes"] if e["controller"] == "analytic"]
     assert zero == mine
     push = [e for e in r["episodes"] if e["controller"].endswith(":push")]
-    assert [e["min_clearance"] for e in push] != [e["min_clearance"] for e in mine]
+    assert [e["min_obstacle_clearance"] for e in push] != [e["min_obstacle_clearance"] for e in mine]
 
 
 def test_overrides_and_bad_names():
@@ -139,9 +139,9 @@ def test_learned_checkpoint_roundtrip(tmp_path):
     """learned=PATH loads any SB3 checkpoint (algorithm read from the zip) with its sidecar."""
     from stable_baselines3 import PPO
 
-    from fvsa_env.sb3 import FVSAVecEnv
+    from fvsa_env.sb3 import SB3VecEnv
 
-    venv = FVSAVecEnv(2, field="sparse", seed=0)
+    venv = SB3VecEnv(2, field="sparse", seed=0)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     path = tmp_path / "tiny.zip"
     model.save(path)

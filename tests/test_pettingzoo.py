@@ -145,7 +145,7 @@ def test_per_agent_spaces_are_slices_of_the_single_env(name):
     kw = CONFIGS[name]
     par = fvsa_env.parallel_env(**kw)
     single = FVSAEnv(**kw)
-    per, w = single.obs_per_slot, single.action_width
+    per, w = single.obs_per_slot, single.act_per_slot
     for agent in par.possible_agents:
         osp, asp = par.observation_space(agent), par.action_space(agent)
         assert isinstance(osp, spaces.Box) and osp.dtype == np.float32

@@ -1,4 +1,4 @@
-"""stable-baselines3: ``fvsa_env.sb3.FVSAVecEnv`` (centralised and parameter-sharing modes).
+"""stable-baselines3: ``fvsa_env.sb3.SB3VecEnv`` (centralised and parameter-sharing modes).
 
 SB3 semantics against N single ``FVSA-v0`` envs (same-step reset, ``terminal_observation``,
 ``TimeLimit.truncated``), the shared-mode layout, observation invariants, bad input, and a
@@ -19,7 +19,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 import fvsa_env  # noqa: F401  (registers FVSA-v0)
 from fvsa_env import Scenario
 from fvsa_env.envs.vector import FVSAVectorEnv
-from fvsa_env.sb3 import FVSAVecEnv
+from fvsa_env.sb3 import SB3VecEnv
 
 
 def _collision_scenario() -> Scenario:
@@ -69,7 +69,7 @@ CASES = {
 def test_vecenv_equals_single_envs_with_same_step_reset(case):
     kw, T, steps, scale = CASES[case]
     n = 3
-    venv = FVSAVecEnv(n, max_episode_steps=T, seed=20, info_dicts=True, **kw)
+    venv = SB3VecEnv(n, max_episode_steps=T, seed=20, info_dicts=True, **kw)
     assert isinstance(venv, VecEnv) and venv.num_envs == n
     singles = [gym.make("FVSA-v0", max_episode_steps=T, info_dicts=True, **kw) for _ in range(n)]
     obs = venv.reset()
@@ -108,7 +108,7 @@ def test_vecenv_equals_single_envs_with_same_step_reset(case):
 
 
 def test_seed_then_reset_matches_the_native_vector_env():
-    venv = FVSAVecEnv(2, field="medium")
+    venv = SB3VecEnv(2, field="medium")
     seeds = venv.seed(11)
     assert list(seeds) == [11, 12]
     obs = venv.reset()
@@ -132,8 +132,8 @@ def test_seed_then_reset_matches_the_native_vector_env():
 )
 def test_shared_mode_rows_are_coleader_slots(kw):
     n, T = 2, 12
-    shared = FVSAVecEnv(n, shared=True, max_episode_steps=T, seed=4, **kw)
-    central = FVSAVecEnv(n, shared=False, max_episode_steps=T, seed=4, **kw)
+    shared = SB3VecEnv(n, shared=True, max_episode_steps=T, seed=4, **kw)
+    central = SB3VecEnv(n, shared=False, max_episode_steps=T, seed=4, **kw)
     slots, per, w = central.slots, central.per, central.width
     assert shared.num_envs == n * slots
     assert shared.observation_space.shape == (per,)
@@ -171,8 +171,8 @@ def test_shared_mode_rows_are_coleader_slots(kw):
 # ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("shared", [False, True])
 def test_bad_actions(shared):
-    venv = FVSAVecEnv(2, shared=shared, field="sparse", seed=0)
-    twin = FVSAVecEnv(2, shared=shared, field="sparse", seed=0)
+    venv = SB3VecEnv(2, shared=shared, field="sparse", seed=0)
+    twin = SB3VecEnv(2, shared=shared, field="sparse", seed=0)
     venv.reset()
     twin.reset()
     shape = (venv.num_envs, *venv.action_space.shape)
@@ -211,11 +211,11 @@ def test_bad_actions(shared):
 def test_bad_kwargs(kw, exc, name):
     kw = {"num_envs": 2, **kw}
     with pytest.raises(exc, match=name):
-        FVSAVecEnv(**kw)
+        SB3VecEnv(**kw)
 
 
 def test_vecenv_plumbing_and_vecmonitor():
-    venv = FVSAVecEnv(2, field="sparse", max_episode_steps=5, seed=0)
+    venv = SB3VecEnv(2, field="sparse", max_episode_steps=5, seed=0)
     assert venv.get_attr("render_mode") == [None, None]
     assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
     assert isinstance(venv.scenario(1), Scenario)
@@ -235,7 +235,7 @@ def test_vecenv_plumbing_and_vecmonitor():
 def test_short_ppo_training_runs_and_acts(shared):
     torch.manual_seed(0)
     venv = VecMonitor(
-        FVSAVecEnv(
+        SB3VecEnv(
             4 if not shared else 2, shared=shared, field="sparse", max_episode_steps=100, seed=0
         )
     )

@@ -16,7 +16,7 @@ import pytest
 import fvsa_env
 from fvsa_env.envs.single import REWARD_TERMS, FVSAEnv
 from fvsa_env.envs.vector import FVSAVectorEnv
-from fvsa_env.sb3 import FVSAVecEnv
+from fvsa_env.sb3 import SB3VecEnv
 
 FORMATIONS = {
     "pentagon": {"field": "sparse"},
@@ -66,7 +66,7 @@ def test_vector_and_sb3_infos_are_flat_by_default():
         assert set(info) == {"is_success", "_is_success", "collided", "_collided"}
     terms = v.reward_terms()
     assert set(terms) == set(REWARD_TERMS) and all(x.shape == (2,) for x in terms.values())
-    s = FVSAVecEnv(2, field="sparse", max_episode_steps=5, seed=0)
+    s = SB3VecEnv(2, field="sparse", max_episode_steps=5, seed=0)
     s.reset()
     for _ in range(5):
         *_, infos = s.step(np.zeros((2, 5), np.float32))
@@ -81,10 +81,10 @@ def test_vector_and_sb3_infos_are_flat_by_default():
         lambda **k: FVSAEnv(**k),
         lambda **k: gym.make("FVSA-v0", **k),
         lambda **k: FVSAVectorEnv(num_envs=2, **k),
-        lambda **k: FVSAVecEnv(2, **k),
+        lambda **k: SB3VecEnv(2, **k),
         lambda **k: fvsa_env.parallel_env(**k),
     ],
-    ids=["FVSAEnv", "gym.make", "FVSAVectorEnv", "FVSAVecEnv", "parallel_env"],
+    ids=["FVSAEnv", "gym.make", "FVSAVectorEnv", "SB3VecEnv", "parallel_env"],
 )
 def test_unknown_keyword_is_a_type_error_in_pythons_wording(make):
     with pytest.raises(TypeError, match=r"got an unexpected keyword argument 'frameskip'"):

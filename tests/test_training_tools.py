@@ -18,7 +18,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
 from fvsa_env.sb3 import (
-    FVSAVecEnv,
+    SB3VecEnv,
     load_checkpoint,
     read_sidecar,
     residual_model,
@@ -35,7 +35,7 @@ KW = {"field": "sparse", "formation": "pentagon", "num_envs": 4, "progress": Fal
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 @pytest.mark.parametrize("shared", [False, True])
 def test_residual_model_starts_at_the_analytic_law(algo, shared):
-    venv = FVSAVecEnv(2, shared=shared, field="sparse", seed=0)
+    venv = SB3VecEnv(2, shared=shared, field="sparse", seed=0)
     model = residual_model(algo, venv, seed=0, **({"learning_starts": 0} if algo == "sac" else {}))
     assert isinstance(model, PPO if algo == "ppo" else SAC)
     obs = venv.reset()
@@ -58,13 +58,13 @@ def test_residual_model_starts_at_the_analytic_law(algo, shared):
 
 def test_residual_model_rejects_other_algorithms():
     with pytest.raises(ValueError, match="algo"):
-        residual_model("dqn", FVSAVecEnv(1, field="sparse"))
+        residual_model("dqn", SB3VecEnv(1, field="sparse"))
 
 
 @pytest.mark.parametrize("shared", [False, True])
 def test_vecenv_reports_episode_returns_and_lengths(shared):
     T = 7
-    venv = FVSAVecEnv(2, shared=shared, field="sparse", max_episode_steps=T, seed=0)
+    venv = SB3VecEnv(2, shared=shared, field="sparse", max_episode_steps=T, seed=0)
     venv.reset()
     rows = venv.num_envs
     ret = np.zeros(rows)
@@ -89,7 +89,7 @@ def test_vecenv_reports_episode_returns_and_lengths(shared):
 def test_sb3_logs_ep_rew_mean_without_vecmonitor(tmp_path):
     from stable_baselines3.common.logger import configure
 
-    venv = FVSAVecEnv(2, field="sparse", max_episode_steps=8, seed=0)
+    venv = SB3VecEnv(2, field="sparse", max_episode_steps=8, seed=0)
     model = residual_model("ppo", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(32)
@@ -106,7 +106,7 @@ def test_sb3_logs_ep_rew_mean_without_vecmonitor(tmp_path):
 # ---------------------------------------------------------------------------------------
 def _normalized_ppo(formation="pentagon", shared=False, **kw):
     venv = VecNormalize(
-        FVSAVecEnv(2, shared=shared, field="sparse", formation=formation, seed=0, **kw),
+        SB3VecEnv(2, shared=shared, field="sparse", formation=formation, seed=0, **kw),
         norm_reward=False,
     )
     model = residual_model("ppo", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0)
@@ -150,12 +150,12 @@ def test_checkpoint_of_a_dummy_vec_env_of_gym_envs(tmp_path):
     model = residual_model("ppo", venv, n_steps=16, batch_size=32, seed=0)
     meta = read_sidecar(save_checkpoint(model, tmp_path / "gym.zip"))
     assert meta["shared"] is False and meta["env_kwargs"]["formation"] == "wedge"
-    with pytest.raises(TypeError, match="FVSAVecEnv"):
+    with pytest.raises(TypeError, match="SB3VecEnv"):
         save_checkpoint(model, tmp_path / "x.zip", env=object())
 
 
 def test_shared_checkpoint_needs_no_hand_written_sidecar(tmp_path):
-    venv = FVSAVecEnv(2, shared=True, field="sparse", seed=0)
+    venv = SB3VecEnv(2, shared=True, field="sparse", seed=0)
     model = residual_model("ppo", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0)
     path = save_checkpoint(model, tmp_path / "shared.zip")
     assert read_sidecar(path)["shared"] is True
@@ -170,7 +170,7 @@ def test_shared_checkpoint_needs_no_hand_written_sidecar(tmp_path):
 
 
 def test_mismatched_formation_fails_before_anything_runs(tmp_path):
-    model = residual_model("ppo", FVSAVecEnv(1, field="sparse", formation="ring", seed=0))
+    model = residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", seed=0))
     path = save_checkpoint(model, tmp_path / "ring.zip")
     name = f"learned={path}"
     with pytest.raises(ValueError, match=r"controller learned=.*ring.*\(192,\).*\(160,\)"):
@@ -178,7 +178,7 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
     ok = ev.evaluate([name], episodes=2, **{**KW, "formation": "ring"})
     assert ok["controllers"][name]["episodes"] == 2
     # same observation size, other shape: still an error (the sidecar names the formation)
-    wedge = residual_model("ppo", FVSAVecEnv(1, field="sparse", formation="wedge", seed=0))
+    wedge = residual_model("ppo", SB3VecEnv(1, field="sparse", formation="wedge", seed=0))
     wpath = save_checkpoint(wedge, tmp_path / "wedge.zip")
     with pytest.raises(ValueError, match="trained on formation 'wedge'"):
         ev.evaluate([f"learned={wpath}"], episodes=2, **KW)

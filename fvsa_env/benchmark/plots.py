@@ -94,9 +94,9 @@ def make_plots(
     per = {
         n: np.array(
             [
-                e["min_clearance"]
+                e["min_obstacle_clearance"]
                 for e in eps
-                if e["controller"] == n and math.isfinite(e["min_clearance"])
+                if e["controller"] == n and math.isfinite(e["min_obstacle_clearance"])
             ]
         )
         for n in names

@@ -28,7 +28,7 @@ def format_report(report: dict[str, Any]) -> str:
                 "obstacle": _rate(r, "obstacle_collision"),
                 "interior": _rate(r, "interior_collision"),
                 "agent": _rate(r, "agent_collision"),
-                "clear": format_value(r["min_clearance_median"], 3),
+                "clear": format_value(r["min_obstacle_clearance_median"], 3),
                 "ttc": format_value(r["time_to_converge_median"], 3),
                 "effort": format_value(r["control_effort_mean"], 3),
                 "form": format_value(r["formation_error_mean"], 3),

@@ -56,7 +56,7 @@ def record(controller: str, seed: int, success: bool, m: dict[str, float], steps
         "agent_collision": m["agent_contacts"] > 0,
         "obstacle_contacts": int(m["obstacle_contacts"]),
         "agent_contacts": int(m["agent_contacts"]),
-        "min_clearance": float(m["min_obstacle_clearance"]),
+        "min_obstacle_clearance": float(m["min_obstacle_clearance"]),
         "min_clearance_coleaders": float(m["min_clearance_coleaders"]),
         "min_clearance_interior": float(m["min_clearance_interior"]),
         "min_pair_distance": float(m["min_pair_distance"]),

@@ -31,7 +31,7 @@ RATE_KEYS = (
 
 MEAN_KEYS = ("control_effort", "formation_error", "path_length", "final_goal_error")
 
-MEDIAN_KEYS = ("min_clearance", "min_pair_distance", "time_to_converge")
+MEDIAN_KEYS = ("min_obstacle_clearance", "min_pair_distance", "time_to_converge")
 
 
 def _scipy_stats():

@@ -81,7 +81,7 @@ class FVSAParallelEnv(ParallelEnv):
         self._env = FVSAEnv(render_mode=render_mode, **kwargs)
         self.max_cycles = int(max_cycles)
         self.render_mode = render_mode
-        self._w = self._env.action_width
+        self._act_per_slot = self._env.act_per_slot
         self._per = self._env.obs_per_slot
         # A fixed agent set for the env's whole life (SuperSuit's vectorization and TorchRL
         # need it). Fixed shapes have fixed co-leaders: those are the agents. When every
@@ -100,7 +100,7 @@ class FVSAParallelEnv(ParallelEnv):
         self._obs_space = spaces.Box(
             -float(_core.OBS_BOUND), float(_core.OBS_BOUND), (self._per,), np.float32
         )
-        self._act_space = spaces.Box(-1.0, 1.0, (self._w,), np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, (self._act_per_slot,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
         n = core.n
@@ -112,7 +112,7 @@ class FVSAParallelEnv(ParallelEnv):
         # per episode: (agent, slot or None) in agent order, and (agent, active) pairs
         self._slots: list[tuple[str, int | None]] = []
         self._active: list[tuple[str, bool]] = []
-        self._zero_parts = [np.zeros(self._w, np.float32)] * core.n_slots
+        self._zero_parts = [np.zeros(self._act_per_slot, np.float32)] * core.n_slots
         self._steps = 0
         self._np_random, _ = seeding.np_random(None)
 
@@ -164,7 +164,7 @@ class FVSAParallelEnv(ParallelEnv):
             raise TypeError(
                 f"actions: expected a dict {{agent: action}}, got {type(actions).__name__}"
             )
-        w = self._w
+        w = self._act_per_slot
         shape = (w,)
         slot_of = self._slot_of
         possible = self._possible_set

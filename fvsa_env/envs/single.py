@@ -126,7 +126,7 @@ class FVSAEnv(gym.Env, EzPickle):
         self._terms: tuple[float, ...] = (0.0,) * len(REWARD_TERMS)
         self.n_slots = self._core.n_slots
         self.obs_per_slot = self._core.obs_per_slot
-        self.action_width = self._core.act_dim // self.n_slots
+        self.act_per_slot = self._core.act_dim // self.n_slots
         bound = float(_core.OBS_BOUND)
         self.observation_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)

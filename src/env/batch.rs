@@ -280,7 +280,7 @@ mod tests {
     use super::*;
     use crate::env::{ActionMode, RewardWeights, Source};
     use crate::presets::{FieldSpec, FormationSpec};
-    use crate::scenario::Controller;
+    use crate::scenario::Gains;
 
     fn cfg() -> EnvConfig {
         EnvConfig {
@@ -288,9 +288,9 @@ mod tests {
                 formation: FormationSpec::preset("pentagon"),
                 field: FieldSpec::preset("medium").unwrap(),
             },
-            controller: Controller {
+            controller: Gains {
                 nu_gain: 10.0,
-                ..Controller::default()
+                ..Gains::default()
             },
             override_controller: true,
             dt: 0.05,

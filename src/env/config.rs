@@ -5,7 +5,7 @@ use super::{OBS_BASE, OBS_PER_OBSTACLE, REWARD_TERMS};
 use crate::error::{Error, Result};
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
-use crate::scenario::{Controller, Scenario};
+use crate::scenario::{Gains, Scenario};
 
 /// What the residual action acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,7 +18,7 @@ pub enum ActionMode {
 
 impl ActionMode {
     /// Numbers per slot.
-    pub fn width(self) -> usize {
+    pub fn act_per_slot(self) -> usize {
         match self {
             ActionMode::Nu => 1,
             ActionMode::Accel => 2,
@@ -77,7 +77,7 @@ pub struct EnvConfig {
     /// Episode source.
     pub source: Source,
     /// Gains for random scenarios (and for a fixed one when `override_controller`).
-    pub controller: Controller,
+    pub controller: Gains,
     /// Apply `controller` to a fixed scenario too.
     pub override_controller: bool,
     /// Control step (s).
@@ -111,7 +111,7 @@ impl EnvConfig {
     }
     /// Action floats.
     pub fn act_dim(&self) -> usize {
-        self.slots * self.action_mode.width()
+        self.slots * self.action_mode.act_per_slot()
     }
     /// Check the numbers.
     pub fn validate(&self) -> Result<()> {
@@ -257,7 +257,7 @@ impl EnvConfig {
             ),
         };
         if let Some(c) = get("controller") {
-            controller = Controller::from_value(c, "controller", controller)?;
+            controller = Gains::from_value(c, "controller", controller)?;
         }
         let fixed = scenario.is_some();
         let source = match scenario {

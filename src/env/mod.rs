@@ -301,7 +301,7 @@ impl Env {
     pub fn step(&mut self, action: &[f32]) -> Result<StepOut> {
         self.check_action(action)?;
         let cfg = &*self.cfg;
-        let w = cfg.action_mode.width();
+        let w = cfg.action_mode.act_per_slot();
         let scale = cfg.residual_scale;
         let mut effort = 0.0;
         let mut active = 0usize;

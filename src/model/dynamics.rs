@@ -1289,9 +1289,9 @@ mod tests {
                 start: Start::Positions(vec![[sx, sy]]),
                 velocities: None,
                 goal: [0.0, 0.0],
-                controller: Controller {
+                controller: Gains {
                     nu_gain: 5.0,
-                    ..Controller::default()
+                    ..Gains::default()
                 },
                 obstacles: vec![Obstacle {
                     center: [sx * 0.5 + 0.2, sy * 0.5 - 0.3],

@@ -707,6 +707,11 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("REWARD_TERMS", REWARD_TERMS.to_vec())?;
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
+    m.add(
+        "FORMATION_PRESETS",
+        crate::presets::FORMATION_PRESETS.to_vec(),
+    )?;
+    m.add("FIELD_PRESETS", crate::presets::FIELD_PRESETS.to_vec())?;
     m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_gains, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_presets, m)?)?;

@@ -221,9 +221,9 @@ fn random_scenario(
     let ctl = match controller {
         Some(c) => {
             let v = convert::to_value(c, "controller").py()?;
-            crate::scenario::Controller::from_value(&v, "controller", Default::default()).py()?
+            crate::scenario::Gains::from_value(&v, "controller", Default::default()).py()?
         }
-        None => crate::scenario::Controller::default(),
+        None => crate::scenario::Gains::default(),
     };
     Ok(PyScenario::wrap(
         crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?,

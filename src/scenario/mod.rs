@@ -128,9 +128,9 @@ pub enum Start {
     Positions(Vec<[f64; 2]>),
 }
 
-/// Controller gains (Theorems 1-3, eq. 31).
+/// The co-leader law's gains, the scenario's `[controller]` section (Theorems 1-3, eq. 31).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Controller {
+pub struct Gains {
     /// α (1/s) > 0.
     pub alpha: f64,
     /// b (1/s) > 0.
@@ -143,9 +143,9 @@ pub struct Controller {
     pub nu_d_min: f64,
 }
 
-impl Default for Controller {
+impl Default for Gains {
     fn default() -> Self {
-        Controller {
+        Gains {
             alpha: 1.0,
             b: 1.0,
             nu_gain: 1.0,
@@ -155,10 +155,10 @@ impl Default for Controller {
     }
 }
 
-impl Controller {
+impl Gains {
     /// Validate a `[controller]` table (at dotted key `ck`) on top of `base`: keys alpha, b,
     /// nu_gain, avoid, nu_d_min; the ones given replace `base`'s.
-    pub fn from_value(c: &Value, ck: &str, base: Controller) -> Result<Controller> {
+    pub fn from_value(c: &Value, ck: &str, base: Gains) -> Result<Gains> {
         let mut controller = base;
         check_keys(c, ck, &["alpha", "b", "nu_gain", "avoid", "nu_d_min"])?;
         if let Some((x, k)) = sub(c, ck, "alpha") {
@@ -276,7 +276,7 @@ pub struct Scenario {
     /// Desired centroid.
     pub goal: [f64; 2],
     /// Gains.
-    pub controller: Controller,
+    pub controller: Gains,
     /// Obstacles.
     pub obstacles: Vec<Obstacle>,
     /// Simulation settings.
@@ -792,8 +792,8 @@ impl Scenario {
 
         // controller
         let controller = match sub(v, "", "controller") {
-            Some((c, ck)) => Controller::from_value(c, &ck, Controller::default())?,
-            None => Controller::default(),
+            Some((c, ck)) => Gains::from_value(c, &ck, Gains::default())?,
+            None => Gains::default(),
         };
 
         // obstacles
