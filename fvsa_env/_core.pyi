@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "AGENT_FEATURES",
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
@@ -28,6 +29,7 @@ METRIC_NAMES: list[str]
 OBS_BOUND: float
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
+AGENT_FEATURES: int
 
 def env_defaults() -> dict[str, Any]: ...
 def tuned_gains(formation: Any, field: Any) -> dict[str, float]: ...
@@ -98,6 +100,7 @@ class CoreEnv:
         tuple[float, float, float, float, float, float],
     ]: ...
     def observe(self) -> npt.NDArray[np.float32]: ...
+    def agent_features(self) -> npt.NDArray[np.float32]: ...
     def metrics(self) -> dict[str, Any]: ...
     def last_sample(self) -> tuple[int, int, float, float, float, float]: ...
     @property

@@ -42,8 +42,8 @@ mod python;
 
 pub use env::{
     ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, Env, EnvConfig,
-    OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERMS, RewardWeights, Source, StepOut,
-    env_defaults,
+    OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERM_COUNT, REWARD_TERMS, RewardWeights, Source,
+    StepOut, env_defaults,
 };
 pub use error::{Error, Result};
 pub use geometry::Obstacle;

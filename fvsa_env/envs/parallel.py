@@ -105,7 +105,10 @@ class FVSAParallelEnv(ParallelEnv):
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
         n = core.n
         self.state_space = spaces.Box(
-            -float(_core.OBS_BOUND), float(_core.OBS_BOUND), (core.obs_dim + 4 * n,), np.float32
+            -float(_core.OBS_BOUND),
+            float(_core.OBS_BOUND),
+            (core.obs_dim + _core.AGENT_FEATURES * n,),
+            np.float32,
         )
         self._obs = None
         self._slot_of: dict[str, int] = {}
@@ -203,14 +206,10 @@ class FVSAParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        e = self._env
         if self._obs is None:
             raise RuntimeError("state() called before reset()")
-        err = (e.positions - e.goals) / 10.0
-        vel = e.velocities / 2.0
-        extra = np.concatenate([err, vel], axis=1).reshape(-1).astype(np.float32)
-        bound = float(_core.OBS_BOUND)
-        return np.concatenate([self._obs, np.clip(extra, -bound, bound)])
+        # every agent's goal error and velocity, scaled as in the observation (by the engine)
+        return np.concatenate([self._obs, self._env._core.agent_features()])
 
     def render(self):
         return self._env.render()

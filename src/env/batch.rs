@@ -6,7 +6,7 @@
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
 
-use crate::env::{Env, EnvConfig, StepOut};
+use crate::env::{Env, EnvConfig, REWARD_TERM_COUNT, StepOut};
 use crate::error::{Error, Result};
 use crate::model::metrics::{METRIC_COUNT, metrics_vector};
 use rayon::prelude::*;
@@ -31,7 +31,7 @@ pub struct BatchOut {
     pub reset: Vec<bool>,
     /// N: the episode ended at this step (terminated or truncated).
     pub ended: Vec<bool>,
-    /// N × 6 reward terms.
+    /// N × REWARD_TERM_COUNT reward terms.
     pub terms: Vec<f64>,
     /// N × METRIC_COUNT episode metrics (NaN rows where the episode did not end).
     pub metrics: Vec<f64>,
@@ -253,7 +253,7 @@ impl Batch {
             collided: Vec::with_capacity(n),
             reset: Vec::with_capacity(n),
             ended: Vec::with_capacity(n),
-            terms: Vec::with_capacity(n * 6),
+            terms: Vec::with_capacity(n * REWARD_TERM_COUNT),
             metrics: Vec::with_capacity(n * METRIC_COUNT),
         };
         for one in &ones {

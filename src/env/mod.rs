@@ -40,8 +40,20 @@ pub const OBS_BASE: usize = 8;
 pub const OBS_PER_OBSTACLE: usize = 6;
 /// Every feature is clipped to [−OBS_BOUND, OBS_BOUND].
 pub const OBS_BOUND: f32 = 10.0;
+/// Observation scale of lengths: goal errors and obstacle offsets (m).
+pub const OBS_LENGTH_SCALE: f64 = 10.0;
+/// Observation scale of velocities (m/s).
+pub const OBS_SPEED_SCALE: f64 = 2.0;
+/// Observation scale of R = q̇ + α e (m/s).
+pub const OBS_COMBINED_SCALE: f64 = 10.0;
+/// Observation scale of asinh(ν).
+pub const OBS_NU_SCALE: f64 = 4.0;
+/// Observation scale of obstacle radii and clearances (m).
+pub const OBS_SIZE_SCALE: f64 = 5.0;
+/// Features per agent of [`Env::agent_features`].
+pub const AGENT_FEATURES: usize = 4;
 /// Reward terms, in `StepOut::terms` order.
-pub const REWARD_TERMS: [&str; 6] = [
+pub const REWARD_TERMS: &[&str] = &[
     "progress",
     "obstacle",
     "agent",
@@ -49,6 +61,8 @@ pub const REWARD_TERMS: [&str; 6] = [
     "effort",
     "success",
 ];
+/// Number of reward terms.
+pub const REWARD_TERM_COUNT: usize = REWARD_TERMS.len();
 /// The outcome of one control step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepOut {
@@ -61,7 +75,7 @@ pub struct StepOut {
     /// Any contact (obstacle or inter-agent) at this step.
     pub collided: bool,
     /// Reward terms, [`REWARD_TERMS`] order.
-    pub terms: [f64; 6],
+    pub terms: [f64; REWARD_TERM_COUNT],
 }
 
 /// One episode at a time.
@@ -236,14 +250,14 @@ impl Env {
             let q = st.pos(i);
             let v = st.vel(i);
             let e = [q[0] - m.goal[0][i], q[1] - m.goal[1][i]];
-            o[0] = clip(e[0] / 10.0);
-            o[1] = clip(e[1] / 10.0);
-            o[2] = clip(v[0] / 2.0);
-            o[3] = clip(v[1] / 2.0);
+            o[0] = clip(e[0] / OBS_LENGTH_SCALE);
+            o[1] = clip(e[1] / OBS_LENGTH_SCALE);
+            o[2] = clip(v[0] / OBS_SPEED_SCALE);
+            o[3] = clip(v[1] / OBS_SPEED_SCALE);
             let r = crate::control::combined_error(q, v, [m.goal[0][i], m.goal[1][i]], m.alpha);
-            o[4] = clip(r[0] / 10.0);
-            o[5] = clip(r[1] / 10.0);
-            o[6] = clip(m.nu(i, q).asinh() / 4.0);
+            o[4] = clip(r[0] / OBS_COMBINED_SCALE);
+            o[5] = clip(r[1] / OBS_COMBINED_SCALE);
+            o[6] = clip(m.nu(i, q).asinh() / OBS_NU_SCALE);
             o[7] = 1.0;
             let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
@@ -266,16 +280,30 @@ impl Env {
                 match (slot_o < len).then(|| best[slot_o]) {
                     Some((c, j)) => {
                         let ob = &m.obstacles[j];
-                        f[0] = clip((ob.center[0] - q[0]) / 10.0);
-                        f[1] = clip((ob.center[1] - q[1]) / 10.0);
-                        f[2] = clip(ob.radius / 5.0);
-                        f[3] = clip(c / 5.0);
+                        f[0] = clip((ob.center[0] - q[0]) / OBS_LENGTH_SCALE);
+                        f[1] = clip((ob.center[1] - q[1]) / OBS_LENGTH_SCALE);
+                        f[2] = clip(ob.radius / OBS_SIZE_SCALE);
+                        f[3] = clip(c / OBS_SIZE_SCALE);
                         f[4] = sides[j] as f32;
                         f[5] = 1.0;
                     }
                     None => f.iter_mut().for_each(|z| *z = 0.0),
                 }
             }
+        }
+    }
+
+    /// Every agent's goal error and velocity, scaled and clipped as in [`Env::observe`]:
+    /// [`AGENT_FEATURES`] floats per agent (e_x, e_y, q̇_x, q̇_y), agent order (the extra
+    /// part of the PettingZoo env's global state).
+    pub fn agent_features(&self, out: &mut [f32]) {
+        let clip = |z: f64| (z as f32).clamp(-OBS_BOUND, OBS_BOUND);
+        let (m, st) = (&self.model, &self.state);
+        for (i, o) in out.chunks_exact_mut(AGENT_FEATURES).enumerate() {
+            o[0] = clip((st.x[0][i] - m.goal[0][i]) / OBS_LENGTH_SCALE);
+            o[1] = clip((st.x[1][i] - m.goal[1][i]) / OBS_LENGTH_SCALE);
+            o[2] = clip(st.v[0][i] / OBS_SPEED_SCALE);
+            o[3] = clip(st.v[1][i] / OBS_SPEED_SCALE);
         }
     }
 

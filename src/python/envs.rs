@@ -4,7 +4,7 @@ use super::PyScenario;
 use super::convert;
 use super::errors::IntoPy;
 use crate::env::Batch;
-use crate::env::{Env, EnvConfig, REWARD_TERMS};
+use crate::env::{AGENT_FEATURES, Env, EnvConfig, REWARD_TERM_COUNT, REWARD_TERMS};
 use crate::model::metrics::{METRIC_COUNT, METRIC_NAMES, metrics_vector};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
@@ -212,7 +212,14 @@ impl PyEnv {
         &mut self,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f32>,
-    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, bool, [f64; 6])> {
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        bool,
+        [f64; REWARD_TERM_COUNT],
+    )> {
         let a = action.as_slice()?;
         self.env.check_action(a).py()?;
         let out = match self.env.step(a) {
@@ -233,6 +240,14 @@ impl PyEnv {
             out.collided,
             out.terms,
         ))
+    }
+
+    /// Every agent's goal error and velocity, scaled and clipped like the observation:
+    /// (e_x, e_y, v_x, v_y) per agent, agent order, flat.
+    fn agent_features<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let mut o = vec![0.0f32; self.env.model.n * AGENT_FEATURES];
+        self.env.agent_features(&mut o);
+        o.into_pyarray(py)
     }
 
     /// The current observation.
@@ -546,7 +561,10 @@ impl PyBatch {
         d.set_item("collided", out.collided.into_pyarray(py))?;
         d.set_item("reset", out.reset.into_pyarray(py))?;
         d.set_item("ended", out.ended.into_pyarray(py))?;
-        d.set_item("terms", out.terms.into_pyarray(py).reshape([n, 6])?)?;
+        d.set_item(
+            "terms",
+            out.terms.into_pyarray(py).reshape([n, REWARD_TERM_COUNT])?,
+        )?;
         d.set_item(
             "metrics",
             out.metrics.into_pyarray(py).reshape([n, METRIC_COUNT])?,
@@ -712,6 +730,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         crate::presets::FORMATION_PRESETS.to_vec(),
     )?;
     m.add("FIELD_PRESETS", crate::presets::FIELD_PRESETS.to_vec())?;
+    m.add("AGENT_FEATURES", AGENT_FEATURES)?;
     m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_gains, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_presets, m)?)?;
