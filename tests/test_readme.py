@@ -1,6 +1,6 @@
-"""Every example in the README runs as written.
+"""Every example in the README and the docs runs as written.
 
-The test reads README.md: every fenced Python block, every command in a fenced shell block
+The test reads README.md and docs/*.md: every fenced Python block, every command in a fenced shell block
 and every inline command that starts with ``python``. Each runs from a scratch directory
 laid out like the repository (``examples/`` and ``benchmarks/`` linked in), in this
 process, with its *size* scaled down (fewer episodes, timesteps, gains; quick benchmark
@@ -24,7 +24,8 @@ import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
-README = (ROOT / "README.md").read_text(encoding="utf-8")
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+README = "\n".join(p.read_text(encoding="utf-8") for p in DOCS)
 
 
 def _fenced(text: str) -> list[tuple[str, str]]:
