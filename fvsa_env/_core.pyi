@@ -12,6 +12,7 @@ __all__ = [
     "CoreScenario",
     "FIELD_PRESETS",
     "FORMATION_PRESETS",
+    "METRIC_INFO",
     "METRIC_NAMES",
     "OBS_BOUND",
     "REWARD_TERMS",
@@ -26,6 +27,7 @@ __all__ = [
 __version__: str
 REWARD_TERMS: list[str]
 METRIC_NAMES: list[str]
+METRIC_INFO: list[tuple[str, str, str]]
 OBS_BOUND: float
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]

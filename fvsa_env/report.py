@@ -12,6 +12,8 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from . import _core
+
 __all__ = [
     "METRICS",
     "format_metrics",
@@ -21,22 +23,9 @@ __all__ = [
     "null_notes",
 ]
 
-#: metric key -> (unit, one-line meaning); the order is the display order.
+#: metric key -> (unit, one-line meaning), in the engine's order (``_core.METRIC_INFO``).
 METRICS: dict[str, tuple[str, str]] = {
-    "final_goal_error": ("m", "max_i |q_i - C_i| at the end"),
-    "time_to_converge": ("s", "first time after which every agent stays within 5 cm of C_i"),
-    "min_obstacle_clearance": ("m", "min |q_i - O_k| - r_k over the run (< 0: inside)"),
-    "min_clearance_coleaders": ("m", "the same, co-leaders only"),
-    "min_clearance_interior": ("m", "the same, interior agents only"),
-    "obstacle_contacts": ("", "events: an agent entering an obstacle"),
-    "obstacle_contacts_coleaders": ("", "the same, co-leaders"),
-    "obstacle_contacts_interior": ("", "the same, interior agents"),
-    "min_pair_distance": ("m", "min |q_i - q_j| over the run"),
-    "agent_contacts": ("", "events: a pair closer than sim.contact_distance"),
-    "formation_error": ("m", "RMS deviation of the relative shape over the run"),
-    "control_effort": ("N^2 s", "integral of sum_i |u_i|^2 dt"),
-    "path_length": ("m", "mean distance travelled per agent"),
-    "duration": ("s", "simulated time"),
+    name: (unit, meaning) for name, unit, meaning in _core.METRIC_INFO
 }
 
 _NULL_MEANING = {
@@ -75,26 +64,35 @@ def format_metrics(metrics: Mapping[str, Any], describe: bool = True) -> str:
     Known metrics come first in :data:`METRICS` order, any others after them.
     """
     keys = [k for k in METRICS if k in metrics] + [k for k in metrics if k not in METRICS]
-    rows = []
-    for k in keys:
-        unit, meaning = METRICS.get(k, ("", ""))
-        rows.append((k, format_value(metrics[k]), unit, meaning if describe else ""))
-    w0 = max([len("metric")] + [len(r[0]) for r in rows])
-    w1 = max([len("value")] + [len(r[1]) for r in rows])
-    w2 = max([len("unit")] + [len(r[2]) for r in rows])
-    lines = [f"{'metric':<{w0}}  {'value':>{w1}}  {'unit':<{w2}}  {'meaning' if describe else ''}"]
-    lines.append("-" * (w0 + w1 + w2 + 6 + (len("meaning") if describe else 0)))
-    for k, v, u, m in rows:
-        lines.append(f"{k:<{w0}}  {v:>{w1}}  {u:<{w2}}  {m}".rstrip())
-    return "\n".join(line.rstrip() for line in lines)
+    rows = [
+        {
+            "metric": k,
+            "value": metrics[k],
+            "unit": METRICS.get(k, ("", ""))[0],
+            "meaning": METRICS.get(k, ("", ""))[1],
+        }
+        for k in keys
+    ]
+    cols: list[Column] = [
+        ("metric", "metric", str),
+        ("value", "value", None),
+        ("unit", "unit", str),
+    ]
+    if describe:
+        cols.append(("meaning", "meaning", str))
+    return format_table(rows, cols, align="lrll")
 
 
 Column = tuple[str, str, Callable[[Any], str] | None]
 
 
-def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column]) -> str:
-    """An aligned table: ``columns`` are ``(key, header, formatter or None)``; the first
-    column is left-aligned, the others right-aligned. Missing keys print as ``-``."""
+def format_table(
+    rows: Sequence[Mapping[str, Any]], columns: Sequence[Column], align: str | None = None
+) -> str:
+    """The one aligned text table of the package: ``columns`` are ``(key, header, formatter
+    or None)`` (None: :func:`format_value`); ``align`` has an ``l`` or ``r`` per column
+    (default: the first left, the others right). Missing keys print as ``-``."""
+    align = align or "l" + "r" * (len(columns) - 1)
     cells = []
     for r in rows:
         line = []
@@ -109,7 +107,7 @@ def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[Column]) -
     def render(items: Sequence[str]) -> str:
         out = []
         for i, (s, w) in enumerate(zip(items, widths, strict=True)):
-            out.append(f"{s:<{w}}" if i == 0 else f"{s:>{w}}")
+            out.append(f"{s:<{w}}" if align[i] == "l" else f"{s:>{w}}")
         return "  ".join(out).rstrip()
 
     lines = [render([h for _, h, _ in columns]), "  ".join("-" * w for w in widths)]

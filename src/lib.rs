@@ -51,7 +51,7 @@ pub use model::dynamics::{
     Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual, State, Trace, tableau,
 };
 pub use model::formation::{Chain, coleaders};
-pub use model::metrics::{METRIC_COUNT, METRIC_NAMES, Metrics, metrics_vector};
+pub use model::metrics::{METRIC_COUNT, METRIC_INFO, METRIC_NAMES, Metrics, metrics_vector};
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{
     FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, random_scenario, tuned_gains,

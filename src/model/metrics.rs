@@ -78,7 +78,7 @@ impl From<Option<f64>> for MetricValue {
 /// The one list of metrics: the struct's fields, [`METRIC_NAMES`] and
 /// [`Metrics::entries`] all come from it, so their order and names cannot drift.
 macro_rules! metrics {
-    ($($(#[$doc:meta])* $name:ident: $ty:ty,)*) => {
+    ($($(#[$doc:meta])* $name:ident: $ty:ty => ($unit:literal, $meaning:literal),)*) => {
         /// Aggregated metrics of one episode (the module table defines each).
         #[derive(Debug, Clone, PartialEq)]
         pub struct Metrics {
@@ -87,6 +87,9 @@ macro_rules! metrics {
 
         /// Metric names, in the order of [`Metrics::entries`] and [`metrics_vector`].
         pub const METRIC_NAMES: &[&str] = &[$(stringify!($name)),*];
+
+        /// (name, unit, one-line meaning) of every metric, in [`METRIC_NAMES`] order.
+        pub const METRIC_INFO: &[(&str, &str, &str)] = &[$((stringify!($name), $unit, $meaning)),*];
 
         impl Metrics {
             /// (name, value) of every metric, in [`METRIC_NAMES`] order.
@@ -99,37 +102,37 @@ macro_rules! metrics {
 
 metrics! {
     /// max_i ‖q_i − C_i‖ at the last sample (m).
-    final_goal_error: f64,
+    final_goal_error: f64 => ("m", "max_i |q_i - C_i| at the end"),
     /// Smallest pair distance (m).
-    min_pair_distance: f64,
+    min_pair_distance: f64 => ("m", "min |q_i - q_j| over the run"),
     /// Smallest signed obstacle clearance (m).
-    min_obstacle_clearance: f64,
+    min_obstacle_clearance: f64 => ("m", "min |q_i - O_k| - r_k over the run (< 0: inside)"),
     /// The same over co-leaders (m).
-    min_clearance_coleaders: f64,
+    min_clearance_coleaders: f64 => ("m", "the same, co-leaders only"),
     /// The same over interior agents (m).
-    min_clearance_interior: f64,
+    min_clearance_interior: f64 => ("m", "the same, interior agents only"),
     /// RMS deviation from the desired shape (m).
-    formation_error: f64,
+    formation_error: f64 => ("m", "RMS deviation of the relative shape over the run"),
     /// Time after which the goal error stays below [`CONVERGE_TOL`] (s).
-    time_to_converge: Option<f64>,
+    time_to_converge: Option<f64> => ("s", "first time after which every agent stays within 5 cm of C_i"),
     /// ∫ Σ_i ‖u_i‖² dt.
-    control_effort: f64,
+    control_effort: f64 => ("N^2 s", "integral of sum_i |u_i|^2 dt"),
     /// Obstacle contact events.
-    obstacle_contacts: u64,
+    obstacle_contacts: u64 => ("", "events: an agent entering an obstacle"),
     /// Obstacle contact events of co-leaders.
-    obstacle_contacts_coleaders: u64,
+    obstacle_contacts_coleaders: u64 => ("", "the same, co-leaders"),
     /// Obstacle contact events of interior agents.
-    obstacle_contacts_interior: u64,
+    obstacle_contacts_interior: u64 => ("", "the same, interior agents"),
     /// Agent contact events.
-    agent_contacts: u64,
+    agent_contacts: u64 => ("", "events: a pair closer than sim.contact_distance"),
     /// Mean path length (m).
-    path_length: f64,
+    path_length: f64 => ("m", "mean distance travelled per agent"),
     /// Duration covered (s).
-    duration: f64,
+    duration: f64 => ("s", "simulated time"),
     /// Integrator substeps accepted.
-    substeps_total: u64,
+    substeps_total: u64 => ("", "integrator substeps accepted"),
     /// Integrator substeps rejected by the error test.
-    rejected_steps: u64,
+    rejected_steps: u64 => ("", "integrator substeps rejected by the error test"),
 }
 
 /// Number of metrics.

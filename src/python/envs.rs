@@ -724,6 +724,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatch>()?;
     m.add("REWARD_TERMS", REWARD_TERMS.to_vec())?;
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
+    m.add("METRIC_INFO", crate::model::metrics::METRIC_INFO.to_vec())?;
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
     m.add(
         "FORMATION_PRESETS",
