@@ -55,6 +55,51 @@ def markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
+def plot(report: dict, path: Path) -> None:
+    """Success per preset with 95 % Wilson intervals, one bar per controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    presets = list(report["presets"])
+    names = [n for n in ("analytic", "learned", "planner") if n in report["config"]["controllers"]]
+    colors = {"analytic": "tab:gray", "learned": "tab:blue", "planner": "tab:green"}
+    fig, ax = plt.subplots(figsize=(13, 3.8))
+    x = np.arange(len(presets))
+    w = 0.8 / len(names)
+    for k, n in enumerate(names):
+        y = np.array([report["presets"][p]["controllers"][n]["success_rate"] for p in presets])
+        ci = np.array([report["presets"][p]["controllers"][n]["success_ci"] for p in presets])
+        ax.bar(
+            x + (k - (len(names) - 1) / 2) * w,
+            100 * y,
+            w,
+            yerr=100 * np.abs(ci.T - y),
+            capsize=1.5,
+            color=colors[n],
+            label=n,
+            error_kw={"lw": 0.7},
+        )
+    ax.set_xticks(x, [p.replace("/", "\n") for p in presets], fontsize=7)
+    for b in range(4, len(presets), 4):
+        ax.axvline(b - 0.5, color="k", lw=0.5, alpha=0.4)
+    ax.set_ylabel("success (%), 95 % CI")
+    ax.set_ylim(0, 122)
+    ax.set_yticks(range(0, 101, 20))
+    n_ep = report["config"]["episodes"]
+    ax.set_title(
+        f"success on {n_ep} held-out fields per preset (the same fields for every controller)",
+        fontsize=10,
+    )
+    ax.legend(fontsize=8, ncol=3, loc="upper left", frameon=False)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -65,6 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--figure", type=Path, default=None, help="bar chart of success per preset")
     ap.add_argument("--from-json", type=Path, default=None)
     args = ap.parse_args(argv)
     if args.from_json is not None:
@@ -88,6 +134,8 @@ def main(argv=None) -> int:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(json_safe(report), indent=1) + "\n")
     print(pg.format_grid(report))
+    if args.figure is not None:
+        plot(report, args.figure)
     if args.markdown:
         print()
         print(markdown(report))
