@@ -1,0 +1,206 @@
+//! Validation: the stated bounds of [`super::limits`], distinct desired points, and no start or
+//! goal inside an obstacle; each error names the key that holds the value.
+
+use super::*;
+use crate::error::{Error, Result};
+
+/// Every coordinate within ±[`limits::MAX_COORD`].
+pub(super) fn check_coords(points: &[[f64; 2]], key: &str) -> Result<()> {
+    for (i, p) in points.iter().enumerate() {
+        for a in 0..2 {
+            if p[a].is_nan() || p[a].abs() > limits::MAX_COORD {
+                let k = if points.len() == 1 && !key.ends_with(']') && !key.contains("shape") {
+                    format!("{key}[{a}]")
+                } else {
+                    format!("{key}[{i}][{a}]")
+                };
+                return Err(Error::value(
+                    k,
+                    format!(
+                        "must be within [-{m}, {m}] m, got {x}",
+                        m = limits::num(limits::MAX_COORD),
+                        x = limits::num(p[a])
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Desired points pairwise at least [`limits::MIN_SEPARATION`] apart (−0.0 equals 0.0).
+/// Expected O(n): each point is hashed to a grid cell of that size, and only the 3 × 3
+/// cells around it can hold a point that close. The pair reported is the one with the
+/// smallest later index, and for it the smallest earlier index.
+pub(super) fn check_distinct(shape: &[[f64; 2]], key: &str) -> Result<()> {
+    use std::collections::HashMap;
+    let h = limits::MIN_SEPARATION;
+    // coordinates are within ±1e6 m (checked first), so a cell index fits an i64
+    let cell = |p: &[f64; 2]| ((p[0] / h).floor() as i64, (p[1] / h).floor() as i64);
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::with_capacity(shape.len());
+    for (i, p) in shape.iter().enumerate() {
+        let (cx, cy) = cell(p);
+        let mut close: Option<usize> = None;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(js) = grid.get(&(cx + dx, cy + dy)) {
+                    for &j in js {
+                        let q = &shape[j];
+                        let d = crate::geometry::norm(p[0] - q[0], p[1] - q[1]);
+                        if d < h && close.is_none_or(|c| j < c) {
+                            close = Some(j);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(j) = close {
+            let q = shape[j];
+            let msg = if p[0] == q[0] && p[1] == q[1] {
+                format!(
+                    "agents {j} and {i} share the desired point [{}, {}]; desired points must be distinct",
+                    p[0] + 0.0,
+                    p[1] + 0.0
+                )
+            } else {
+                format!(
+                    "agents {j} and {i} have desired points [{}, {}] and [{}, {}] closer than {h:e} m; desired points must be distinct",
+                    q[0], q[1], p[0], p[1]
+                )
+            };
+            return Err(Error::value(key, msg));
+        }
+        grid.entry((cx, cy)).or_default().push(i);
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// The stated bounds of [`crate::scenario::limits`], each error naming the key that holds the value.
+    pub(super) fn check_bounds(&self) -> Result<()> {
+        use limits::within;
+        let n = self.n();
+        match &self.mass {
+            PerAgent::Scalar(m) => {
+                within(
+                    "formation.mass",
+                    *m,
+                    limits::MIN_MASS,
+                    limits::MAX_MASS,
+                    "kg",
+                )?;
+            }
+            PerAgent::List(l) => {
+                for (i, m) in l.iter().enumerate() {
+                    let k = format!("formation.mass[{i}]");
+                    within(&k, *m, limits::MIN_MASS, limits::MAX_MASS, "kg")?;
+                }
+            }
+        }
+        for (name, link) in [("stiffness", &self.stiffness), ("damping", &self.damping)] {
+            match link {
+                PerLink::Scalar(x) => {
+                    within(&format!("formation.{name}"), *x, 0.0, limits::MAX_LINK, "")?;
+                }
+                PerLink::PerAxis { x, y } => {
+                    for (axis, l) in [("x", x), ("y", y)] {
+                        for (i, z) in l.iter().enumerate() {
+                            let k = format!("formation.{name}.{axis}[{i}]");
+                            within(&k, *z, 0.0, limits::MAX_LINK, "")?;
+                        }
+                    }
+                }
+            }
+        }
+        match &self.start {
+            Start::Center(c) => check_coords(&[*c], "start.center")?,
+            Start::Positions(p) => check_coords(p, "start.positions")?,
+        }
+        if let Some(v) = &self.velocities {
+            for (i, q) in v.iter().enumerate() {
+                for a in 0..2 {
+                    let k = format!("start.velocities[{i}][{a}]");
+                    limits::within_incl(&k, q[a], -limits::MAX_SPEED, limits::MAX_SPEED, "m/s")?;
+                }
+            }
+        }
+        check_coords(&[self.goal], "goal.center")?;
+        let k = self.obstacles.len();
+        if k > limits::MAX_OBSTACLES || n.saturating_mul(k) > limits::MAX_AGENT_OBSTACLE_PAIRS {
+            return Err(Error::value(
+                "obstacles",
+                format!(
+                    "{k} obstacles with {n} agents: at most {} obstacles and {} agent-obstacle pairs",
+                    limits::MAX_OBSTACLES,
+                    limits::MAX_AGENT_OBSTACLE_PAIRS
+                ),
+            ));
+        }
+        for (j, o) in self.obstacles.iter().enumerate() {
+            check_coords(&[o.center], &format!("obstacles[{j}].center"))?;
+            within(
+                &format!("obstacles[{j}].radius"),
+                o.radius,
+                0.0,
+                limits::MAX_LENGTH,
+                "m",
+            )?;
+        }
+        let sim = &self.sim;
+        within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
+        within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
+        limits::check_steps("sim.dt", sim.duration, sim.dt)?;
+        within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
+        let min_h = sim.dt / crate::model::dynamics::MAX_SUBSTEPS as f64;
+        if sim.max_substep < min_h {
+            return Err(Error::value(
+                "sim.max_substep",
+                format!(
+                    "must be at least dt / {} = {} s (at most {} substeps per control step), \
+                     got {}",
+                    crate::model::dynamics::MAX_SUBSTEPS,
+                    limits::num(min_h),
+                    crate::model::dynamics::MAX_SUBSTEPS,
+                    limits::num(sim.max_substep)
+                ),
+            ));
+        }
+        limits::within_incl("sim.rtol", sim.rtol, limits::MIN_TOL, limits::MAX_TOL, "")?;
+        limits::within_incl("sim.atol", sim.atol, limits::MIN_TOL, limits::MAX_TOL, "")?;
+        limits::within_incl(
+            "sim.contact_distance",
+            sim.contact_distance,
+            0.0,
+            limits::MAX_LENGTH,
+            "m",
+        )?;
+        Ok(())
+    }
+
+    pub(super) fn check_obstacle_overlap(&self) -> Result<()> {
+        let starts = self.start_positions();
+        let goals = self.goals();
+        for (k, o) in self.obstacles.iter().enumerate() {
+            for i in 0..self.n() {
+                for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
+                    let d = crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]);
+                    if d <= o.radius {
+                        let key = match (what, &self.start) {
+                            ("start", Start::Positions(_)) => format!("start.positions[{i}]"),
+                            ("start", Start::Center(_)) => "start.center".to_string(),
+                            _ => "goal.center".to_string(),
+                        };
+                        return Err(Error::value(
+                            key,
+                            format!(
+                                "agent {i}'s {what} position [{}, {}] lies inside or on obstacles[{k}] (center [{}, {}], radius {})",
+                                p[0], p[1], o.center[0], o.center[1], o.radius
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
