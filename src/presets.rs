@@ -770,6 +770,7 @@ mod tests {
                 .unwrap();
             assert_eq!(a, b);
             assert_ne!(a, c);
+            assert!(a.name.starts_with("random seed=7 formation=pentagon"));
         }
     }
 
@@ -812,21 +813,30 @@ mod tests {
 
     #[test]
     fn portable_first_draws() {
-        // A fixed seed gives fixed numbers: this pins the RNG algorithm and seeding.
-        let mut r = rng(42);
-        let x: f64 = r.random_range(0.0..1.0);
-        let mut r2 = rng(42);
-        let y: f64 = r2.random_range(0.0..1.0);
-        assert_eq!(x, y);
-        let s = random_scenario(
-            3,
-            &FormationSpec::preset("pentagon"),
-            &FieldSpec::preset("sparse").unwrap(),
-            Gains::default(),
-        )
-        .unwrap();
-        let t = s.to_value().to_json_string();
-        assert!(t.contains("random seed=3"));
+        // The first draws of the named RNG, written down: a change of the algorithm, of its
+        // seeding or of the float conversion changes every seeded field and fails here.
+        use rand::Rng;
+        let pinned: [(u64, [u64; 2], f64, f64); 2] = [
+            (
+                0,
+                [2354861276966075475, 6411218084291373563],
+                7.09750523336854e-1,
+                -1.8442919527293267,
+            ),
+            (
+                42,
+                [4178418447715145737, 4410739922618931473],
+                7.608334106867409e-1,
+                1.1135862943260655e-1,
+            ),
+        ];
+        for (seed, raw, x, y) in pinned {
+            let mut r = rng(seed);
+            assert_eq!([r.next_u64(), r.next_u64()], raw, "seed {seed}");
+            // a half-open and a closed range, as the field draws use both
+            assert_eq!(r.random_range(0.0..1.0), x, "seed {seed}");
+            assert_eq!(r.random_range(-2.0..=2.0), y, "seed {seed}");
+        }
     }
 
     #[test]

@@ -18,8 +18,6 @@ Run with ``-s`` to see the measured error of every case.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -35,9 +33,8 @@ from fvsa_env.testing.reference import (  # noqa: E402
     reference_trajectory,
     sample_times,
 )
+from tests.helpers.common import SCENARIOS  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "examples" / "scenarios"
 DURATION = 20.0
 TOL = 1e-3  # m: the accuracy the defaults are chosen to meet
 FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")

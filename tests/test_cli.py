@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fvsa_env import __main__ as cli
+from tests.helpers.common import SCENARIOS, run_cli
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "examples" / "scenarios"
 FIG3 = SCENARIOS / "fig3_one_obstacle.toml"
 FIG2 = SCENARIOS / "fig2_recovery.toml"
 
@@ -170,21 +166,9 @@ def test_commands_plug_in(capsys):
 def test_python_dash_m(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[formation]\nshape = [[0.0, 0.0], [1.0, 1.0]]\nstifness = 1.0\n")
-    ok = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "simulate", str(FIG2), "--duration", "1"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    ok = run_cli("simulate", FIG2, "--duration", "1")
     assert ok.returncode == 0, ok.stderr
     assert "final_goal_error" in ok.stdout
-    ko = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "simulate", str(bad)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    ko = run_cli("simulate", bad)
     assert ko.returncode == 2
     assert "formation.stifness" in ko.stderr and "Traceback" not in ko.stderr

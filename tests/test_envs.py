@@ -10,13 +10,8 @@ pickling, bad input, and rendering.
 from __future__ import annotations
 
 import math
-import os
 import pickle
-import subprocess
-import sys
-import textwrap
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -28,9 +23,15 @@ import fvsa_env
 from fvsa_env import Scenario, simulate
 from fvsa_env.envs.single import FVSAEnv
 from fvsa_env.envs.vector import FVSAVectorEnv
-
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "examples" / "scenarios"
+from tests.helpers.common import (
+    ENV_DEFAULTS,
+    EPISODE_STEPS,
+    FIELD_DURATION,
+    SCENARIOS,
+    collision_scenario,
+    obs_shape,
+    run_python,
+)
 
 #: The reward terms and metrics the environment promises (written here, not read from the code under test).
 REWARD_TERM_NAMES = {"progress", "obstacle", "agent", "formation", "effort", "success"}
@@ -70,21 +71,6 @@ WRAPPED_NOTE = ".*is different from the unwrapped version.*"
 
 def _zeros(env) -> np.ndarray:
     return np.zeros(env.action_space.shape, dtype=np.float32)
-
-
-def _collision_scenario() -> Scenario:
-    """A pentagon driven straight (avoid = none) into an obstacle on its path."""
-    return Scenario.from_dict(
-        {
-            "formation": {
-                "shape": [[0.0, 1.0], [0.95, 0.31], [0.59, -0.81], [-0.59, -0.81], [-0.95, 0.31]]
-            },
-            "start": {"center": [-10.0, 0.0]},
-            "goal": {"center": [0.0, 0.0]},
-            "obstacles": [{"center": [-5.0, 0.0], "radius": 0.8}],
-            "controller": {"avoid": "none"},
-        }
-    )
 
 
 def _interior_hit_scenario() -> Scenario:
@@ -195,14 +181,14 @@ def test_registration():
     spec = gym.spec("FVSA-v0")
     assert spec.entry_point == "fvsa_env.envs.single:FVSAEnv"
     assert spec.vector_entry_point == "fvsa_env.envs.vector:FVSAVectorEnv"
-    assert spec.max_episode_steps == 600
+    assert spec.max_episode_steps == EPISODE_STEPS
     env = gym.make("FVSA-v0", field="sparse")
     assert isinstance(env.unwrapped, FVSAEnv)
-    assert env.spec.max_episode_steps == 600
+    assert env.spec.max_episode_steps == EPISODE_STEPS
 
 
 def test_make_with_module_prefix_in_fresh_process():
-    code = textwrap.dedent(
+    res = run_python(
         """
         import sys
         import gymnasium as gym
@@ -215,12 +201,9 @@ def test_make_with_module_prefix_in_fresh_process():
         print(type(v).__name__, v.num_envs)
         """
     )
-    res = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT
-    )
     assert res.returncode == 0, res.stderr
     lines = res.stdout.split("\n")
-    assert lines[0] == "FVSAEnv 600 (160,) float", lines
+    assert lines[0] == f"FVSAEnv {EPISODE_STEPS} {obs_shape(field='sparse')} float", lines
     assert lines[1] == "FVSAVectorEnv 2", lines
 
 
@@ -229,15 +212,15 @@ def _never_converging(**kw):
     return gym.make("FVSA-v0", field="sparse", action_mode="accel", **kw)
 
 
-def test_time_limit_truncates_at_600_steps():
+def test_time_limit_truncates_at_the_field_duration():
     env = _never_converging()
     env.reset(seed=4)
     a = np.zeros(env.action_space.shape, np.float32)
     a[0::2] = 1.0
-    for t in range(1, 601):
+    for t in range(1, EPISODE_STEPS + 1):
         _, _, term, trunc, info = env.step(a)
         assert not term
-        assert trunc == (t == 600), f"step {t}"
+        assert trunc == (t == EPISODE_STEPS), f"step {t}"
 
 
 @pytest.mark.parametrize("dt", [0.05, 0.2])
@@ -256,19 +239,19 @@ def test_custom_max_episode_steps_and_dt(dt):
 
 
 def test_metrics_at_time_limit_truncation():
-    """With the registered TimeLimit (600 steps = the field's 30 s at dt = 0.05) the
-    truncating step carries the metrics; with dt = 0.1 they appear from the 30 s mark on."""
-    for dt, steps in ((0.05, 600), (0.1, 600)):
+    """With the registered TimeLimit (the field's duration at the default dt) the truncating
+    step carries the metrics; at twice the dt they appear from the field's duration on."""
+    for dt in (ENV_DEFAULTS["dt"], 2 * ENV_DEFAULTS["dt"]):
         env = _never_converging(dt=dt, info_dicts=True)
         env.reset(seed=1)
         a = np.ones(env.action_space.shape, np.float32)
-        for k in range(steps):
+        for k in range(EPISODE_STEPS):
             *_, trunc, info = env.step(a)
-            if k + 1 < int(round(30.0 / dt)):
+            if k + 1 < round(FIELD_DURATION / dt):
                 assert "metrics" not in info
         assert trunc
         assert METRIC_KEYS <= set(info["metrics"])
-        assert info["metrics"]["duration"] == pytest.approx(steps * dt)
+        assert info["metrics"]["duration"] == pytest.approx(EPISODE_STEPS * dt)
 
 
 def test_metrics_on_demand_with_a_custom_time_limit():
@@ -337,7 +320,7 @@ def test_zero_action_reproduces_simulate_on_random_fields(field, seed, extra):
 )
 def test_zero_action_reproduces_simulate_on_a_fixed_scenario(scenario):
     if scenario == "dict":
-        kw = {"scenario": _collision_scenario().to_dict()}
+        kw = {"scenario": collision_scenario().to_dict()}
     elif scenario == "path":
         kw = {"scenario": str(SCENARIOS / "fig4_two_distant_obstacles.toml")}
     else:
@@ -554,7 +537,7 @@ def test_success_terminates_with_bonus_when_every_agent_is_home_and_slow():
 @pytest.mark.parametrize("terminate", [True, False])
 def test_collision_penalty_and_terminate_on_collision(terminate):
     env = gym.make(
-        "FVSA-v0", scenario=_collision_scenario(), terminate_on_collision=terminate, info_dicts=True
+        "FVSA-v0", scenario=collision_scenario(), terminate_on_collision=terminate, info_dicts=True
     )
     env.reset(seed=0)
     hit = None
@@ -663,7 +646,7 @@ def test_make_vec_returns_the_native_vector_env():
     assert isinstance(v, FVSAVectorEnv)
     assert v.num_envs == 3
     assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    assert v.max_episode_steps == 600
+    assert v.max_episode_steps == EPISODE_STEPS
     single = gym.make("FVSA-v0", field="sparse")
     assert v.single_observation_space == single.observation_space
     assert v.single_action_space == single.action_space
@@ -759,7 +742,7 @@ def test_vector_env_equals_single_envs_step_for_step(case):
 
 
 def test_vector_env_reports_collisions_like_the_single_env():
-    kw = {"scenario": _collision_scenario()}
+    kw = {"scenario": collision_scenario()}
     v = FVSAVectorEnv(num_envs=2, max_episode_steps=100, info_dicts=True, **kw)
     s = FVSAEnv(info_dicts=True, **kw)
     v.reset(seed=0)
@@ -842,15 +825,27 @@ def test_make_vec_sync_and_async_match_the_native_vector_env(mode):
 
 @pytest.mark.filterwarnings("ignore:.*Calling `close` while waiting")
 @pytest.mark.parametrize("mode", ["sync", "async"])
-def test_make_vec_sync_and_async_survive_autoresets(mode):
-    env = gym.make_vec(
-        "FVSA-v0", num_envs=2, vectorization_mode=mode, field="sparse", max_episode_steps=5
-    )
+def test_make_vec_sync_and_async_autoreset_like_the_native_vector_env(mode):
+    kw = {"field": "sparse", "max_episode_steps": 5}
+    env = gym.make_vec("FVSA-v0", num_envs=2, vectorization_mode=mode, **kw)
     try:
-        env.reset(seed=3)
+        native = FVSAVectorEnv(num_envs=2, **kw)
+        o, _ = env.reset(seed=3)
+        on, _ = native.reset(seed=3)
+        rng = np.random.default_rng(1)
+        truncated = []
         for _ in range(14):
-            env.step(env.action_space.sample())
-        env.reset()
+            a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            o, r, te, tr, _ = env.step(a)
+            on, rn, ten, trn, _ = native.step(a)
+            assert np.array_equal(o, on) and np.array_equal(r, rn)
+            assert np.array_equal(te, ten) and np.array_equal(tr, trn)
+            truncated.append(tr.tolist())
+        # NEXT_STEP: the 5th step truncates, the 6th resets, five more steps truncate again
+        assert truncated == [[k in (4, 10)] * 2 for k in range(14)]
+        o, _ = env.reset(seed=4)
+        on, _ = native.reset(seed=4)
+        assert np.array_equal(o, on)
     finally:
         env.close(**({"terminate": True} if mode == "async" else {}))
 
@@ -1037,7 +1032,7 @@ def test_render_without_mode_returns_none():
 
 
 def test_human_render_with_agg_backend_returns_none():
-    code = textwrap.dedent(
+    res = run_python(
         """
         import warnings
         warnings.simplefilter("error")
@@ -1053,15 +1048,8 @@ def test_human_render_with_agg_backend_returns_none():
         env.close()
         import matplotlib
         print(matplotlib.get_backend().lower())
-        """
-    )
-    res = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "MPLBACKEND": "Agg"},
-        cwd=ROOT,
+        """,
+        env={"MPLBACKEND": "Agg"},
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "agg"

@@ -3,17 +3,14 @@
 import csv
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
+from tests.helpers.common import OBS_PER_SLOT, obs_shape, run_cli
 
-ROOT = Path(__file__).resolve().parent.parent
 KW = dict(field="sparse", formation="pentagon", num_envs=8, progress=False)
 
 
@@ -54,11 +51,15 @@ def test_schema_and_pairing(report):
 
 
 def test_success_means_no_contact_and_converged(report):
-    for e in report["episodes"]:
-        if e["success"]:
-            assert not e["obstacle_collision"]
-            assert e["min_obstacle_clearance"] > 0
-            assert e["time_to_converge"] is not None
+    wins = [e for e in report["episodes"] if e["success"]]
+    # the seeded fields give the tuned law successes (and the no-avoid ablation contacts),
+    # so the implication below is checked on real episodes
+    assert any(e["controller"] == "analytic" for e in wins)
+    assert len(wins) < len(report["episodes"])
+    for e in wins:
+        assert not e["obstacle_collision"]
+        assert e["min_obstacle_clearance"] > 0
+        assert e["time_to_converge"] is not None
 
 
 def test_paired_counts_match_records(report):
@@ -116,7 +117,9 @@ def test_user_controller_zero_equals_analytic(report):
     mine = [e for e in report["episodes"] if e["controller"] == "analytic"]
     assert zero == mine
     push = [e for e in r["episodes"] if e["controller"].endswith(":push")]
-    assert [e["min_obstacle_clearance"] for e in push] != [e["min_obstacle_clearance"] for e in mine]
+    assert [e["min_obstacle_clearance"] for e in push] != [
+        e["min_obstacle_clearance"] for e in mine
+    ]
 
 
 def test_overrides_and_bad_names():
@@ -158,11 +161,9 @@ def test_shipped_policy_loads():
     if not ev.SHIPPED_POLICY.exists():
         pytest.fail(f"the shipped policy {ev.SHIPPED_POLICY} is missing")
     c = ev.resolve("learned", "pentagon", "medium")
-    obs = (
-        np.zeros((3, 160), dtype=np.float32)
-        if not c.shared
-        else np.zeros((15, 32), dtype=np.float32)
-    )
+    (width,) = obs_shape(formation="pentagon", field="medium")
+    shape = (3, width) if not c.shared else (3 * width // OBS_PER_SLOT, OBS_PER_SLOT)
+    obs = np.zeros(shape, dtype=np.float32)
     a = c.policy(obs)
     assert np.all(np.abs(a) <= 1.0)
 
@@ -199,12 +200,7 @@ def test_json_csv_plots_and_cli(tmp_path, report):
 
 
 def test_cli_module_entry_point():
-    r = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "evaluate", "--help"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    )
+    r = run_cli("evaluate", "--help")
     assert r.returncode == 0 and "--controllers" in r.stdout
 
 

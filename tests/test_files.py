@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import errno
 import os
-import subprocess
-import sys
 import threading
 import zipfile
 from pathlib import Path
@@ -16,9 +14,9 @@ import pytest
 
 from fvsa_env import Scenario, _io, simulate
 from fvsa_env import __main__ as cli
+from tests.helpers.common import SCENARIOS, run_cli
 
-ROOT = Path(__file__).resolve().parents[1]
-FIG3 = ROOT / "examples" / "scenarios" / "fig3_one_obstacle.toml"
+FIG3 = SCENARIOS / "fig3_one_obstacle.toml"
 SMALL = {"formation": {"shape": [[0, 0], [1, 0], [0, 1]]}, "sim": {"duration": 1.0}}
 
 
@@ -244,11 +242,6 @@ def test_error_messages_and_names_are_escaped(tmp_path, capsys):
 
 
 def test_python_dash_m_error_has_no_traceback(tmp_path):
-    r = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "simulate", str(FIG3), "--json", "/dev/full"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = run_cli("simulate", FIG3, "--json", "/dev/full")
     assert r.returncode == 2
     assert _one_error_line(r.stderr)

@@ -8,14 +8,14 @@ short rollouts follow the Radau solution, and its stability bound is where the s
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.helpers.common import ROOT
+
 pytest.importorskip("scipy")
 
-ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from numpy_baseline import (  # noqa: E402

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,9 +11,7 @@ pytest.importorskip("matplotlib")
 
 from fvsa_env import Scenario, simulate  # noqa: E402
 from fvsa_env.plotting import plot_rollout, snapshot_indices  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "examples" / "scenarios"
+from tests.helpers.common import SCENARIOS  # noqa: E402
 
 
 def test_plot_rollout_three_panels(tmp_path):
@@ -39,11 +35,8 @@ def test_snapshot_indices():
     assert snapshot_indices(t, pos, 0) == []
 
 
-def test_reproduce_paper_runs(tmp_path, capsys):
-    path = ROOT / "examples" / "reproduce_paper.py"
-    spec = importlib.util.spec_from_file_location("reproduce_paper", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_reproduce_paper_runs(tmp_path, capsys, import_script):
+    mod = import_script("examples/reproduce_paper.py")
     assert mod.main(["--out", str(tmp_path), "--no-plots"]) == 0
     out = capsys.readouterr().out
     for stem in (

@@ -31,8 +31,8 @@ import fvsa_env.rllib as fr
 from fvsa_env import benchmark as ev
 from fvsa_env.__main__ import main
 from fvsa_env.envs.vector import FVSAVectorEnv
+from tests.helpers.common import EPISODE_STEPS, run_cli
 
-ROOT = Path(__file__).resolve().parent.parent
 RAY = Path(sys.executable).parent / "ray"
 
 
@@ -82,16 +82,6 @@ def head(tmp_path_factory):
         proc.wait()
 
 
-def _cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "fvsa_env", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
-
-
 def _without_timings(doc: dict) -> dict:
     doc = json.loads(json.dumps(doc))
     del doc["config"]["seconds"]
@@ -110,8 +100,8 @@ def test_evaluate_ray_on_a_running_cluster_equals_the_local_run(head, tmp_path):
     )
     ev.write_json(local, tmp_path / "local.json")
     out = tmp_path / "ray.json"
-    r = _cli("evaluate", "--controllers", controllers, "--episodes", "20", *EVAL,
-             "--ray", head, "--json", str(out))  # fmt: skip
+    r = run_cli("evaluate", "--controllers", controllers, "--episodes", "20", *EVAL,
+                "--ray", head, "--json", out)  # fmt: skip
     assert r.returncode == 0, r.stderr
     got = json.loads(out.read_text())
     want = json.loads((tmp_path / "local.json").read_text())
@@ -121,8 +111,8 @@ def test_evaluate_ray_on_a_running_cluster_equals_the_local_run(head, tmp_path):
 
 def test_evaluate_ray_local_starts_and_stops_its_own_instance(tmp_path):
     out = tmp_path / "ray.json"
-    r = _cli("evaluate", "--controllers", "no-avoid", "--episodes", "6", *EVAL,
-             "--ray", "local", "--ray-cpus", "1", "--json", str(out))  # fmt: skip
+    r = run_cli("evaluate", "--controllers", "no-avoid", "--episodes", "6", *EVAL,
+                "--ray", "local", "--ray-cpus", "1", "--json", out)  # fmt: skip
     assert r.returncode == 0, r.stderr
     local = ev.evaluate(
         ["no-avoid"], episodes=6, seed=2_000_000, field="sparse", num_envs=8, progress=False
@@ -201,7 +191,7 @@ def test_multi_agent_env_equals_the_pettingzoo_env_step_for_step():
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=11)
     pobs, _ = pz.reset(seed=11)
-    for _ in range(600):
+    for _ in range(EPISODE_STEPS):
         assert sorted(obs) == sorted(pobs)
         for a in obs:
             np.testing.assert_array_equal(obs[a], pobs[a])
@@ -216,7 +206,7 @@ def test_multi_agent_env_equals_the_pettingzoo_env_step_for_step():
             assert all(info[a]["is_success"] == pinfo[a]["is_success"] for a in info)
             break
     else:
-        pytest.fail("episode did not end in 600 steps")
+        pytest.fail(f"episode did not end in {EPISODE_STEPS} steps")
 
 
 def test_multi_agent_env_seeds_truncation_and_bad_actions():

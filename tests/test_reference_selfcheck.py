@@ -9,8 +9,7 @@ import pytest
 pytest.importorskip("scipy")
 
 from fvsa_env.testing import reference as ref  # noqa: E402
-
-PENTAGON = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]
+from tests.helpers.common import PENTAGON  # noqa: E402
 
 
 def scenario(shape=PENTAGON, **over) -> dict:

@@ -1,28 +1,13 @@
-"""Tests for fvsa_env/render.py (loaded by file path: no compiled extension needed)."""
+"""Tests for fvsa_env/render.py: the rgb_array rasterizer and the human window."""
 
 from __future__ import annotations
-
-import importlib.util
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-RENDER_PY = Path(__file__).resolve().parents[1] / "fvsa_env" / "render.py"
+from fvsa_env import render as rd
+from tests.helpers.common import run_python
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("_fvsa_render_under_test", RENDER_PY)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-rd = _load()
 BG = np.array(rd.COLORS["background"], dtype=np.uint8)
 VIEW = (-5.0, 5.0, -5.0, 5.0)
 
@@ -226,23 +211,13 @@ def test_bad_inputs_raise():
         rd.Renderer(colors={"nope": (0, 0, 0)})
 
 
-def _run(code: str, **env):
-    return subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, **env},
-    )
-
-
+# A fresh interpreter for these two: this one has imported matplotlib already (other tests),
+# and chosen its backend.
 def test_import_does_not_import_matplotlib():
-    res = _run(
-        f"""
-        import importlib.util, sys
-        spec = importlib.util.spec_from_file_location("r", {str(RENDER_PY)!r})
-        m = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(m)
+    res = run_python(
+        """
+        import sys
+        from fvsa_env import render as m
         m.Renderer().draw([[0.0, 0.0]])
         m.HumanWindow()
         assert "matplotlib" not in sys.modules, "matplotlib imported eagerly"
@@ -255,13 +230,11 @@ def test_import_does_not_import_matplotlib():
 
 def test_human_window_smoke_headless():
     pytest.importorskip("matplotlib")
-    res = _run(
-        f"""
-        import importlib.util, warnings
+    res = run_python(
+        """
+        import warnings
         warnings.simplefilter("ignore")
-        spec = importlib.util.spec_from_file_location("r", {str(RENDER_PY)!r})
-        m = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(m)
+        from fvsa_env import render as m
         r = m.Renderer(64, 48)
         with m.HumanWindow(fps=1000) as w:
             w.show(r.draw([[0.0, 0.0]]))
@@ -270,7 +243,7 @@ def test_human_window_smoke_headless():
             assert w.is_open
         print("ok")
         """,
-        MPLBACKEND="Agg",
+        env={"MPLBACKEND": "Agg"},
     )
     assert res.returncode == 0, res.stderr
     assert "ok" in res.stdout

@@ -20,21 +20,7 @@ import fvsa_env  # noqa: F401  (registers FVSA-v0)
 from fvsa_env import Scenario
 from fvsa_env.envs.vector import FVSAVectorEnv
 from fvsa_env.sb3 import SB3VecEnv
-
-
-def _collision_scenario() -> Scenario:
-    """A pentagon driven straight (avoid = none) into an obstacle on its path."""
-    return Scenario.from_dict(
-        {
-            "formation": {
-                "shape": [[0.0, 1.0], [0.95, 0.31], [0.59, -0.81], [-0.59, -0.81], [-0.95, 0.31]]
-            },
-            "start": {"center": [-10.0, 0.0]},
-            "goal": {"center": [0.0, 0.0]},
-            "obstacles": [{"center": [-5.0, 0.0], "radius": 0.8}],
-            "controller": {"avoid": "none"},
-        }
-    )
+from tests.helpers.common import collision_scenario
 
 
 def _check_obs(venv, obs):
@@ -57,7 +43,7 @@ CASES = {
         1.0,
     ),
     "collisions": (
-        {"scenario": _collision_scenario(), "terminate_on_collision": True},
+        {"scenario": collision_scenario(), "terminate_on_collision": True},
         200,
         80,
         0.0,

@@ -16,11 +16,9 @@ import numpy as np
 import pytest
 
 from fvsa_env import Scenario, simulate
+from tests.helpers.common import PENTAGON, SCENARIOS
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((ROOT / "examples" / "scenarios").glob("*.toml"))
-
-PENTAGON = [[0.0, 0.0], [1.0, 0.6], [2.1, -0.3], [0.6, 1.9], [1.5, 1.2]]
+EXAMPLES = sorted(SCENARIOS.glob("*.toml"))
 NAN = float("nan")
 INF = float("inf")
 
@@ -194,7 +192,7 @@ def test_example_file_documents_every_key():
     to_dict produces (plus the optional ones) appears in it, set or commented out."""
     import re
 
-    text = (ROOT / "examples" / "scenarios" / "example.toml").read_text()
+    text = (SCENARIOS / "example.toml").read_text()
     d = Scenario.from_dict(VARIANTS["all-forms"]).to_dict()
     keys = {k.split(".")[-1] for k in _keys(d) if k.split(".")[0] != "obstacles"} | {
         "center",
@@ -205,7 +203,7 @@ def test_example_file_documents_every_key():
     missing = [k for k in sorted(keys) if not re.search(rf"^\s*#?\s*\[*{k}\b", text, re.M)]
     assert not missing, f"example.toml does not document {missing}"
     # and it is itself a valid scenario
-    assert Scenario.load(ROOT / "examples" / "scenarios" / "example.toml").n == 5
+    assert Scenario.load(SCENARIOS / "example.toml").n == 5
 
 
 def test_user_forms_are_kept():

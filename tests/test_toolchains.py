@@ -17,6 +17,7 @@ import fvsa_env
 from fvsa_env.envs.single import REWARD_TERMS, FVSAEnv
 from fvsa_env.envs.vector import FVSAVectorEnv
 from fvsa_env.sb3 import SB3VecEnv
+from tests.helpers.common import OBS_PER_SLOT, obs_shape
 
 FORMATIONS = {
     "pentagon": {"field": "sparse"},
@@ -151,7 +152,7 @@ def test_torchrl_gymenv_rolls_out():
     env = GymEnv("fvsa_env:FVSA-v0", field="sparse")  # TorchRL passes frameskip first
     check_env_specs(env)
     td = env.rollout(25)
-    assert td["observation"].shape == (25, 160)
+    assert td["observation"].shape == (25, *obs_shape(field="sparse"))
     assert td["next", "reward"].shape == (25, 1)
 
 
@@ -167,7 +168,7 @@ def test_torchrl_pettingzoo_wrapper_rolls_out(name):
     check_env_specs(env)
     td = env.rollout(50, break_when_any_done=False)  # crosses two episode ends
     group = env.group_map["coleader"]
-    assert td["coleader", "observation"].shape == (50, len(group), 32)
+    assert td["coleader", "observation"].shape == (50, len(group), OBS_PER_SLOT)
     info = td["next", "coleader", "info"]
     assert set(info.keys()) == {"is_success", "collided", "active"}
     if name == "random6":
@@ -181,14 +182,12 @@ def test_torchrl_pettingzoo_wrapper_rolls_out(name):
 # ---------------------------------------------------------------------------------------
 # BenchMARL (examples/benchmarl_task.py)
 # ---------------------------------------------------------------------------------------
-def test_benchmarl_task_example_trains(tmp_path, monkeypatch):
+def test_benchmarl_task_example_trains(tmp_path, import_script):
     pytest.importorskip("benchmarl")  # in the test extra: installed by `make build`
-    import importlib
     from pathlib import Path
 
     # importable by name: BenchMARL pickles the task class into its experiment folder
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "examples"))
-    mod = importlib.import_module("benchmarl_task")
+    mod = import_script("examples/benchmarl_task.py")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         exp = mod.make_experiment(

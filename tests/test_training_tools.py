@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -24,8 +25,8 @@ from fvsa_env.sb3 import (
     residual_model,
     save_checkpoint,
 )
+from tests.helpers.common import OBS_PER_SLOT, obs_shape
 
-ROOT = Path(__file__).resolve().parent.parent
 KW = {"field": "sparse", "formation": "pentagon", "num_envs": 4, "progress": False}
 
 
@@ -125,7 +126,8 @@ def test_checkpoint_keeps_what_evaluate_needs(tmp_path):
     assert {"nu_gain", "alpha", "b"} <= set(meta["env_kwargs"]), "the analytic law it trained on"
     assert "terminate_on_collision" not in meta["env_kwargs"], "training-only keywords stay out"
     assert meta["train_kwargs"]["terminate_on_collision"] is True
-    assert meta["observation_shape"] == [160] and meta["action_shape"] == [5]
+    assert meta["observation_shape"] == list(obs_shape(formation="pentagon"))
+    assert meta["action_shape"] == [5]
     vn = meta["vecnormalize"]
     np.testing.assert_allclose(vn["mean"], venv.obs_rms.mean)
     np.testing.assert_allclose(vn["var"], venv.obs_rms.var)
@@ -173,7 +175,11 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
     model = residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", seed=0))
     path = save_checkpoint(model, tmp_path / "ring.zip")
     name = f"learned={path}"
-    with pytest.raises(ValueError, match=r"controller learned=.*ring.*\(192,\).*\(160,\)"):
+    ring, pentagon = obs_shape(formation="ring"), obs_shape(formation="pentagon")
+    with pytest.raises(
+        ValueError,
+        match=rf"controller learned=.*ring.*{re.escape(str(ring))}.*{re.escape(str(pentagon))}",
+    ):
         ev.evaluate(["analytic", name], episodes=2, **KW)
     ok = ev.evaluate([name], episodes=2, **{**KW, "formation": "ring"})
     assert ok["controllers"][name]["episodes"] == 2
@@ -202,7 +208,8 @@ def test_shipped_policy_on_another_formation_is_a_clear_cli_error(tmp_path, caps
     )
     err = capsys.readouterr().err
     assert code == 2
-    assert err.startswith("error: controller learned:") and "(160,)" in err and "(192,)" in err
+    assert err.startswith("error: controller learned:")
+    assert str(obs_shape(formation="pentagon")) in err and str(obs_shape(formation="ring")) in err
     assert "--formation pentagon" in err
     out = tmp_path / "out"
     assert not out.exists() or not any(out.iterdir()), "nothing written"
@@ -223,11 +230,11 @@ def test_wrong_output_shape_names_the_controller_and_the_expected_shape(tmp_path
     assert code == 2 and "expected (2, 5)" in capsys.readouterr().err
 
 
-CONTROLLER = """
+CONTROLLER = f"""
 import numpy as np
 
 def zero(obs):
-    return np.zeros((obs.shape[0], obs.shape[1] // 32), np.float32)
+    return np.zeros((obs.shape[0], obs.shape[1] // {OBS_PER_SLOT}), np.float32)
 """
 
 

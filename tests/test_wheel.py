@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers.common import ROOT
 
 
 def _no_rust_env() -> dict[str, str]:
