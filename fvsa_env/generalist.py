@@ -5,7 +5,8 @@ sees its own block of the observation: its state (goal error, velocity, R, analy
 active flag) and its k nearest obstacles, nearest first. The co-leaders' embeddings are
 pooled over the formation (masked mean and max over the active slots) into a formation
 summary that every co-leader reads. Two rounds of this (embed, pool, embed again
-with the summary) give the per-co-leader residual Δν_j and, from the last summary, the value.
+with the summary) give the per-co-leader residual Δν_j; a second tower of the same form
+gives the value from its last summary.
 Nothing in the network depends on the number of slots: :class:`SetResidualNet` takes
 observations of shape (batch, slots, per-slot width) for any slot count, and padding slots
 (active flag 0) are masked out of every pooling and of the action likelihood.
@@ -65,39 +66,66 @@ def _pool(h: torch.Tensor, mask: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([mean, mx], dim=-1)
 
 
+class _Tower(nn.Module):
+    """Embed every slot, pool over the formation, embed again with the summary, pool."""
+
+    def __init__(self, width: int, h: int) -> None:
+        super().__init__()
+        self.embed = _mlp([width, h, h])
+        self.mix = _mlp([3 * h, h, h])
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor):
+        b, s, _ = x.shape
+        h1 = self.embed(x)  # (B, S, h): own block and the k nearest obstacles, nearest first
+        c1 = _pool(h1, mask, dim=1)  # (B, 2h): the formation summary
+        h2 = self.mix(torch.cat([h1, c1.unsqueeze(1).expand(b, s, -1)], dim=-1))
+        return h2, _pool(h2, mask, dim=1)
+
+
 class SetResidualNet(nn.Module):
     """Per-co-leader residual mean and a formation value from (batch, slots, width)
-    observations; permutation-equivariant in the slots (invariant for the value)."""
+    observations; permutation-equivariant in the slots (invariant for the value). The
+    actor and the critic have towers of their own (no shared trunk: the value loss does
+    not move the policy's features)."""
 
     def __init__(self, k_obstacles: int = 4, hidden: int = 64) -> None:
         super().__init__()
         self.k = int(k_obstacles)
         self.width = per_slot(self.k)
         h = int(hidden)
-        self.embed = _mlp([self.width, h, h])
-        self.mix = _mlp([3 * h, h, h])
+        self.pi = _Tower(self.width, h)
+        self.vf = _Tower(self.width, h)
         self.actor = nn.Sequential(_mlp([3 * h, h]), nn.Linear(h, 1))
         self.critic = nn.Sequential(_mlp([2 * h, h]), nn.Linear(h, 1))
         with torch.no_grad():  # the initial mean residual is exactly 0: the analytic law
             self.actor[-1].weight.zero_()
             self.actor[-1].bias.zero_()
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``x`` (B, S, width) → (mean (B, S), value (B,), active mask (B, S))."""
-        b, s, w = x.shape
-        if w != self.width:
+    def _check(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != self.width:
             raise ValueError(
                 f"observations: expected {self.width} features per co-leader slot "
-                f"(k_obstacles {self.k}), got {w}"
+                f"(k_obstacles {self.k}), got {x.shape[-1]}"
             )
-        mask = (x[..., ACTIVE] > 0.5).to(x.dtype)
-        h1 = self.embed(x)  # (B, S, h): own block and the k nearest obstacles, nearest first
-        c1 = _pool(h1, mask, dim=1)  # (B, 2h): the formation summary
-        h2 = self.mix(torch.cat([h1, c1.unsqueeze(1).expand(b, s, -1)], dim=-1))
-        c2 = _pool(h2, mask, dim=1)
-        mean = self.actor(torch.cat([h2, c2.unsqueeze(1).expand(b, s, -1)], dim=-1))[..., 0]
-        value = self.critic(c2)[..., 0]
-        return mean * mask, value, mask
+        return (x[..., ACTIVE] > 0.5).to(x.dtype)
+
+    def action_mean(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` (B, S, width) → (mean (B, S), active mask (B, S))."""
+        mask = self._check(x)
+        b, s, _ = x.shape
+        h, c = self.pi(x, mask)
+        mean = self.actor(torch.cat([h, c.unsqueeze(1).expand(b, s, -1)], dim=-1))[..., 0]
+        return mean * mask, mask
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` (B, S, width) → value (B,)."""
+        _, c = self.vf(x, self._check(x))
+        return self.critic(c)[..., 0]
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``x`` (B, S, width) → (mean (B, S), value (B,), active mask (B, S))."""
+        mean, mask = self.action_mean(x)
+        return mean, self.value(x), mask
 
 
 class SetPolicy(ActorCriticPolicy):
@@ -153,7 +181,7 @@ class SetPolicy(ActorCriticPolicy):
         return value.unsqueeze(-1), logp, ent
 
     def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
-        return self._heads(obs)[1].unsqueeze(-1)
+        return self.net.value(obs.float().reshape(obs.shape[0], -1, self.net.width)).unsqueeze(-1)
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self.forward(observation, deterministic)[0]
@@ -282,7 +310,7 @@ def policy_function(net: SetResidualNet):
                 f"observations of shape {tuple(x.shape)}: expected (num_envs, slots x {net.width})"
             )
         with torch.no_grad():
-            mean = net(x.reshape(n, -1, net.width))[0]
+            mean = net.action_mean(x.reshape(n, -1, net.width))[0]
         return np.clip(mean.numpy(), -1.0, 1.0).astype(np.float32)
 
     return policy
