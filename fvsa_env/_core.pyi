@@ -7,6 +7,7 @@ import numpy.typing as npt
 
 __all__ = [
     "AGENT_FEATURES",
+    "ARK_TABLEAU",
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
@@ -32,6 +33,7 @@ OBS_BOUND: float
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
 AGENT_FEATURES: int
+ARK_TABLEAU: dict[str, Any]
 
 def env_defaults() -> dict[str, Any]: ...
 def tuned_gains(formation: Any, field: Any) -> dict[str, float]: ...

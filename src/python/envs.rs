@@ -732,6 +732,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("FIELD_PRESETS", crate::presets::FIELD_PRESETS.to_vec())?;
     m.add("AGENT_FEATURES", AGENT_FEATURES)?;
+    // the integrator's tableau, for cost models that follow its structure
+    let t = PyDict::new(m.py());
+    t.set_item("stages", crate::tableau::STAGES)?;
+    t.set_item("ae", crate::tableau::AE.map(|r| r.to_vec()).to_vec())?;
+    t.set_item("ai", crate::tableau::AI.map(|r| r.to_vec()).to_vec())?;
+    m.add("ARK_TABLEAU", t)?;
     m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_gains, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_presets, m)?)?;
