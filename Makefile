@@ -55,13 +55,15 @@ test-gym-latest: build $(GYM_STAMP)
 	$(GYM_PY) -c "import gymnasium, pettingzoo; print('gymnasium', gymnasium.__version__, 'pettingzoo', pettingzoo.__version__)"
 	PYTHONPATH=$(CURDIR) $(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
 
-# Linters: cargo fmt, clippy (deny warnings), ruff.
+# Linters: cargo fmt, clippy (deny warnings), ruff (lint and format), mypy on the package
+# (configured in pyproject.toml).
 lint: build
 	cargo fmt --check
 	cargo clippy --all-targets -q -- -D warnings
 	cargo clippy --features python -q -- -D warnings
 	$(VENV)/bin/ruff check fvsa_env examples tests benchmarks
-	$(VENV)/bin/ruff format --check fvsa_env examples benchmarks
+	$(VENV)/bin/ruff format --check fvsa_env examples tests benchmarks
+	$(VENV)/bin/mypy
 
 # The paper's figures (out/paper/).
 paper: build

@@ -40,6 +40,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 __all__ = [
     "CLIError",
@@ -107,7 +108,7 @@ def bounded_int(lo: int, hi: int) -> Callable[[str], int]:
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are one line (``error: ...``, exit 2)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         raise CLIError(f"{self.prog}: {message}")
 
 

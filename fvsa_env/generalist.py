@@ -29,6 +29,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.preprocessing import get_action_dim, get_flattened_obs_dim
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from torch import nn
 
@@ -98,8 +100,8 @@ class SetResidualNet(nn.Module):
         self.actor = nn.Sequential(_mlp([3 * h, h]), nn.Linear(h, 1))
         self.critic = nn.Sequential(_mlp([2 * h, h]), nn.Linear(h, 1))
         with torch.no_grad():  # the initial mean residual is exactly 0: the analytic law
-            self.actor[-1].weight.zero_()
-            self.actor[-1].bias.zero_()
+            for p in self.actor[-1].parameters():
+                p.zero_()
 
     def _check(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.width:
@@ -142,14 +144,15 @@ class SetPolicy(ActorCriticPolicy):
     def _build(self, lr_schedule) -> None:
         self.net = SetResidualNet(self._k_obstacles, self._hidden)
         w = self.net.width
-        dim = int(np.prod(self.observation_space.shape))
-        if dim % w or dim // w != self.action_space.shape[0]:
+        dim = get_flattened_obs_dim(self.observation_space)
+        slots = get_action_dim(self.action_space)
+        if dim % w or dim // w != slots:
             raise ValueError(
-                f"SetPolicy: observation size {dim} is not {self.action_space.shape[0]} slots "
-                f"of {w} features"
+                f"SetPolicy: observation size {dim} is not {slots} slots of {w} features"
             )
         self.log_std = nn.Parameter(torch.tensor(float(self.log_std_init)))
-        self.optimizer = self.optimizer_class(
+        # as SB3's own _build: its optimizer_class is typed as the base Optimizer (no lr)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
             self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
         )
 
@@ -158,15 +161,20 @@ class SetPolicy(ActorCriticPolicy):
         data.update(k_obstacles=self._k_obstacles, hidden=self._hidden)
         return data
 
-    def _heads(self, obs: torch.Tensor):
-        x = obs.float().reshape(obs.shape[0], -1, self.net.width)
-        return self.net(x)
+    def _slots(self, obs: PyTorchObs) -> torch.Tensor:
+        """The flat observations as (B, slots, width)."""
+        if not isinstance(obs, torch.Tensor):
+            raise TypeError("SetPolicy: observations must be one flat tensor, not a dict")
+        return obs.float().reshape(obs.shape[0], -1, self.net.width)
+
+    def _heads(self, obs: PyTorchObs):
+        return self.net(self._slots(obs))
 
     def _logp(self, mean, mask, actions):
         dist = torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
         return (dist.log_prob(actions) * mask).sum(-1), (dist.entropy() * mask).sum(-1)
 
-    def forward(self, obs: torch.Tensor, deterministic: bool = False):
+    def forward(self, obs: PyTorchObs, deterministic: bool = False):
         mean, value, mask = self._heads(obs)
         if deterministic:
             actions = mean
@@ -175,18 +183,18 @@ class SetPolicy(ActorCriticPolicy):
         logp, _ = self._logp(mean, mask, actions)
         return actions, value.unsqueeze(-1), logp
 
-    def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor):
+    def evaluate_actions(self, obs: PyTorchObs, actions: torch.Tensor):
         mean, value, mask = self._heads(obs)
         logp, ent = self._logp(mean, mask, actions)
         return value.unsqueeze(-1), logp, ent
 
-    def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net.value(obs.float().reshape(obs.shape[0], -1, self.net.width)).unsqueeze(-1)
+    def predict_values(self, obs: PyTorchObs) -> torch.Tensor:
+        return self.net.value(self._slots(obs)).unsqueeze(-1)
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> torch.Tensor:
         return self.forward(observation, deterministic)[0]
 
-    def get_distribution(self, obs: torch.Tensor):  # pragma: no cover - not used by PPO here
+    def get_distribution(self, obs: PyTorchObs):  # pragma: no cover - not used by PPO here
         raise NotImplementedError("SetPolicy: use forward/evaluate_actions")
 
 

@@ -162,7 +162,6 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
 
-    @ray.remote(num_cpus=0)
     class Progress:
         def __init__(self) -> None:
             self.n = 0
@@ -173,7 +172,7 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
         def count(self) -> int:
             return self.n
 
-    progress = Progress.remote() if bar is not None else None
+    progress = ray.remote(num_cpus=0)(Progress).remote() if bar is not None else None
     task = ray.remote(num_cpus=1)(_shard)
     refs = {}
     for c in resolved:

@@ -230,7 +230,7 @@ def _disc_pixels(centers, radii, width: int, height: int, thickness: float | Non
     r = np.broadcast_to(np.asarray(radii, dtype=np.float64), (c.shape[0],))
     ok = _finite_rows(c, r[:, None]) & (r > 0)
     c, r = c[ok], r[ok]
-    parts = []
+    parts: list[np.ndarray] = []
     if c.shape[0] == 0:
         return _concat(parts)
     u, v = c[:, 0], c[:, 1]

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.rllib.utils.typing import AgentID, MultiAgentDict
 
 from . import _core
 from .envs.common import ENV_DEFAULTS, build_config, check_count, engine_seed
@@ -161,12 +162,12 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         act_space = spaces.Box(-1.0, 1.0, (self._act_per_slot,), np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, act_space)
-        self._slot_of: dict[str, int] = {}
+        self._slot_of: dict[AgentID, int] = {}
         self._act_dim = core.act_dim
         self._started = False
         self._steps = 0
 
-    def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+    def _split(self, obs: np.ndarray) -> MultiAgentDict:
         per = self._per
         return {a: obs[s * per : (s + 1) * per] for a, s in self._slot_of.items()}
 
@@ -181,7 +182,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         episode = {"episode_seed": self._core.episode_seed}
         return self._split(obs), {a: episode for a in self.agents}
 
-    def step(self, action_dict: dict[str, Any]):
+    def step(self, action_dict: MultiAgentDict):
         if not self.agents:
             raise RuntimeError("step() called with no live agents: call reset() first")
         w, slot_of = self._act_per_slot, self._slot_of
@@ -215,7 +216,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         truncateds = dict.fromkeys(live, bool(truncated))
         terminateds["__all__"] = bool(terminated)
         truncateds["__all__"] = bool(truncated)
-        infos: dict[str, Any] = {}
+        infos: MultiAgentDict = {}
         if terminated or truncated:
             end = {"is_success": bool(success), "collided": bool(collided)}
             infos = {a: end for a in live}

@@ -213,7 +213,9 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
             "learned, learned-pentagon, learned=PATH, planner, module:callable)"
         )
     c.env_kwargs.update(overrides)
-    law = {k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs}
+    law: dict[str, Any] = {
+        k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs
+    }
     given = [k for k in ("nu_gain", "alpha", "b") if k in overrides]
     if base == "analytic-paper":
         given.append("nu_gain")

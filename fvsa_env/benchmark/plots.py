@@ -174,7 +174,7 @@ def make_plots(
     )
     for i, (s, row) in enumerate(zip(chosen, runs, strict=True)):
         cx, cy = centers[i]
-        for j, (c, (scn, pos, ok)) in enumerate(zip(ctrls, row, strict=True)):
+        for j, (ctrl, (scn, pos, ok)) in enumerate(zip(ctrls, row, strict=True)):
             ax = axes[i][j]
             for ox, oy, r in scn.obstacles:
                 ax.add_patch(Circle((ox, oy), r, color="0.65", zorder=1))
@@ -198,7 +198,7 @@ def make_plots(
             )
             verdict = "success" if ok else "fail"
             ax.set_title(
-                f"{c.name}\nfield {s}: {verdict}", fontsize=8, color="k" if ok else "tab:red"
+                f"{ctrl.name}\nfield {s}: {verdict}", fontsize=8, color="k" if ok else "tab:red"
             )
     interior = any(len(scn.coleaders) < scn.n for row in runs for scn, _, _ in row)
     handles = [

@@ -157,7 +157,7 @@ def evaluate(
         except ImportError:
             bar = None
     by: dict[str, list[dict]] = {}
-    timing = {}
+    timing: dict[str, float] = {}
     if ray is not None:
         from ..ray_eval import run_controllers
 

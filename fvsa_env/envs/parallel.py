@@ -149,7 +149,7 @@ class FVSAParallelEnv(ParallelEnv):
         self._active = [(a, s is not None) for a, s in self._slots]
         self._steps = 0
         # the same info keys at reset as at every step (TorchRL builds its specs from these)
-        first = {"is_success": False, "collided": False}
+        first: dict[str, Any] = {"is_success": False, "collided": False}
         if self._env.info_dicts:
             first["reward_terms"] = self._env.reward_terms()
             first["episode_seed"] = info["episode_seed"]

@@ -128,12 +128,14 @@ class FVSAEnv(gym.Env, EzPickle):
         self.obs_per_slot = self._core.obs_per_slot
         self.act_per_slot = self._core.act_dim // self.n_slots
         bound = float(_core.OBS_BOUND)
-        self.observation_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self.observation_space: spaces.Box = spaces.Box(
+            -bound, bound, (self._core.obs_dim,), np.float32
+        )
+        self.action_space: spaces.Box = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
         self._act_shape = (self._core.act_dim,)
         self.render_mode = render_mode
-        self._renderer = None
-        self._window = None
+        self._renderer: Any = None
+        self._window: Any = None
         self._trail: deque = deque(maxlen=400)
         self._started = False
         self._horizon = 0

@@ -70,8 +70,11 @@ class FVSAVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         bound = float(_core.OBS_BOUND)
-        self.single_observation_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        obs_space = spaces.Box(-bound, bound, (self._core.obs_dim,), np.float32)
+        self.single_observation_space: spaces.Box = obs_space
+        self.single_action_space: spaces.Box = spaces.Box(
+            -1.0, 1.0, (self._core.act_dim,), np.float32
+        )
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = render_mode
