@@ -6,7 +6,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.deps-stamp
 
 # A second, small virtualenv with the newest gymnasium the package supports: Ray's RLlib
-# (the [ray] extra, in .venv) pins an older one, so the env/API tests run on both.
+# (the [ray] extra, in .venv) pins an older one, so the env/API tests run on both. The
+# package is installed there editable too, with its [test-gym] extra.
 GYM_VENV  := .venv-gym
 GYM_PY    := $(GYM_VENV)/bin/python
 GYM_STAMP := $(GYM_VENV)/.deps-stamp
@@ -15,10 +16,6 @@ GYM_STAMP := $(GYM_VENV)/.deps-stamp
 
 # Extras of pyproject.toml that `make build` installs (their lists live there only).
 EXTRAS ?= rl,plot,test,ray
-
-# The requirements of extras $(1) (space-separated: make splits call arguments at commas),
-# read from pyproject.toml, shell-quoted.
-extra_reqs = $(shell $(PYTHON) -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(' '.join(\"'\" + r + \"'\" for x in '$(1)'.split() for r in d['optional-dependencies'][x]))")
 
 # Create the virtualenv with maturin; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
@@ -43,17 +40,19 @@ test: build
 	$(PY) -m pytest -q
 	$(MAKE) test-gym-latest
 
-# The env/API tests on the newest gymnasium and PettingZoo (no Ray, no SB3 there), against
-# the extension that `build` put into fvsa_env/.
-$(GYM_STAMP): pyproject.toml Makefile
+# The env/API tests on the newest gymnasium and PettingZoo (no Ray, no SB3 there). The
+# virtualenv is made afresh (so it has the newest versions), and maturin installs the
+# package into it with the extension `build` compiled (cargo has nothing to rebuild).
+$(GYM_STAMP): pyproject.toml Makefile | build
+	rm -rf $(GYM_VENV)
 	$(PYTHON) -m venv $(GYM_VENV)
 	$(GYM_PY) -m pip install -q --upgrade pip
-	$(GYM_PY) -m pip install -q --upgrade numpy $(call extra_reqs,gym plot) pytest
+	VIRTUAL_ENV=$(CURDIR)/$(GYM_VENV) $(VENV)/bin/maturin develop --release -q --extras test-gym
 	touch $(GYM_STAMP)
 
 test-gym-latest: build $(GYM_STAMP)
 	$(GYM_PY) -c "import gymnasium, pettingzoo; print('gymnasium', gymnasium.__version__, 'pettingzoo', pettingzoo.__version__)"
-	PYTHONPATH=$(CURDIR) $(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
+	$(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
 
 # Linters: cargo fmt, clippy (deny warnings), ruff (lint and format), mypy on the package
 # (configured in pyproject.toml).
