@@ -262,9 +262,11 @@ def test_matches_reference(name, scenario):
     assert until > 0.5, "judged over less than 0.5 s: the case says nothing"
     obstacles = scenario.obstacles
     if len(obstacles) and until < r.t[-1] - 1e-9:
-        # the reference stopped at its first 5 mm approach, less than 1 ms after the last
-        # judged point (agents move < 10 m/s): confirm it is one
-        assert _clearance(ref[-1:], obstacles) <= CONTACT_MARGIN + 10.0 * JUDGE_STEP
+        # the reference stopped at its first 5 mm approach, less than one judge step after
+        # the last judged point: confirm it is one, with the distance an agent covers in a
+        # step taken from the reference's own last step (twice it, for the speed change)
+        step = float(np.linalg.norm(ref[-1] - ref[-2], axis=1).max()) if len(ref) > 1 else 0.0
+        assert _clearance(ref[-1:], obstacles) <= CONTACT_MARGIN + 2.0 * step + 1e-6
     assert err < TOL
 
 
