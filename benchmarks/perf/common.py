@@ -74,7 +74,7 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
         "long_run_steps": 3000,
         "max_vector_agents": None,
         "sb3_num_envs": 64,
-        "overhead_steps": 150,
+        "overhead_steps": 400,
         "numpy_batches": [1, 64, 1024],
         "numpy_substeps": 400,
         "stability_horizon": 20.0,

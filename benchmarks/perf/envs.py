@@ -308,39 +308,30 @@ def bench_overhead(cfg: dict) -> dict:
     pz.reset(seed=SEED)
     d = {k: np.zeros(u.act_per_slot, np.float32) for k in pz.agents}
 
-    def timed(step, reset) -> dict:
-        """``step`` returns True when a single env's episode ended (then reset, timed)."""
-        ts = []
-        for _ in range(cfg["reps"]):
-            reset()
-            t0 = time.perf_counter()
-            for _ in range(steps):
-                if step():
-                    reset()
-            ts.append((time.perf_counter() - t0) / steps * 1e6)
-        return {"us_per_call": median(ts), "us_per_call_best": min(ts)}
+    def rep(step, reset) -> float:
+        """CPU µs per call of ``step`` (True when a single env's episode ended: then reset,
+        timed). CPU time of the process (every case runs on one thread, the batch's one
+        worker included): the time other jobs hold the core is not counted."""
+        reset()
+        t0 = time.process_time()
+        for _ in range(steps):
+            if step():
+                reset()
+        return (time.process_time() - t0) / steps * 1e6
 
     def pz_step():
         pz.step(d)
         return not pz.agents
 
-    out: dict[str, Any] = {"scenario": kw, "steps": steps, "rows": {}}
-    rows = out["rows"]
-    rows["_core.CoreEnv.step"] = timed(lambda: core.step(a)[2], lambda: u.reset(seed=SEED))
-    rows["env.unwrapped.step"] = timed(lambda: u.step(a)[2], lambda: u.reset(seed=SEED))
-    rows["gymnasium.make"] = timed(
-        lambda: any(wrapped.step(a)[2:4]), lambda: wrapped.reset(seed=SEED)
-    )
-    rows["pettingzoo.parallel"] = timed(pz_step, lambda: pz.reset(seed=SEED))
+    cases = {
+        "_core.CoreEnv.step": (lambda: core.step(a)[2], lambda: u.reset(seed=SEED)),
+        "env.unwrapped.step": (lambda: u.step(a)[2], lambda: u.reset(seed=SEED)),
+        "gymnasium.make": (lambda: any(wrapped.step(a)[2:4]), lambda: wrapped.reset(seed=SEED)),
+        "pettingzoo.parallel": (pz_step, lambda: pz.reset(seed=SEED)),
+    }
     for N in (1, 64):
         A = np.zeros((N, *u.action_space.shape), np.float32)
         v = FVSAVectorEnv(num_envs=N, threads=1, **kw)
-        rows[f"_core.CoreBatch.step N={N}"] = timed(
-            lambda v=v, A=A: v._core.step(A) and False, lambda v=v: v.reset(seed=SEED)
-        )
-        rows[f"gymnasium.make_vec N={N}"] = timed(
-            lambda v=v, A=A: v.step(A) and False, lambda v=v: v.reset(seed=SEED)
-        )
         sb = SB3VecEnv(num_envs=N, threads=1, **kw)
 
         def sb_step(sb=sb, A=A):
@@ -348,7 +339,27 @@ def bench_overhead(cfg: dict) -> dict:
             sb.step_wait()
             return False
 
-        rows[f"sb3.SB3VecEnv N={N}"] = timed(sb_step, sb.reset)
+        cases[f"_core.CoreBatch.step N={N}"] = (
+            lambda v=v, A=A: v._core.step(A) and False,
+            lambda v=v: v.reset(seed=SEED),
+        )
+        cases[f"gymnasium.make_vec N={N}"] = (
+            lambda v=v, A=A: v.step(A) and False,
+            lambda v=v: v.reset(seed=SEED),
+        )
+        cases[f"sb3.SB3VecEnv N={N}"] = (sb_step, sb.reset)
+    # the repetitions go round the cases, so that a change of the machine's load falls on
+    # every case alike; one untimed round first
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    for r in range(1 + max(cfg["reps"], 5)):
+        for k, (step, reset) in cases.items():
+            t = rep(step, reset)
+            if r:
+                times[k].append(t)
+    out: dict[str, Any] = {"scenario": kw, "steps": steps, "rows": {}}
+    rows = out["rows"]
+    for k, ts in times.items():
+        rows[k] = {"us_per_call": median(ts), "us_per_call_best": min(ts), "us_reps": ts}
     base = rows["_core.CoreEnv.step"]["us_per_call"]
     for k, r in rows.items():
         N = int(k.split("N=")[1]) if "N=" in k else 1
@@ -447,7 +458,7 @@ def print_envs(res: dict) -> None:
         ov = res["overhead"]
         print(
             f"-- 1b. interface overhead: {ov['scenario']} (no ν: the "
-            "engine's own work is small); 1 thread; µs per env-step, and above "
+            "engine's own work is small); 1 thread; CPU µs per env-step, and above "
             "_core.CoreEnv.step (the raw single-env binding)"
         )
         body = [

@@ -217,7 +217,7 @@ def bench_roofline(cfg: dict, presets: list[str]) -> dict:
                 "bounds_ns_per_agent_substep_one_core": bounds(fm),
             }
         )
-    # (b) whole rollouts of the env presets (field medium, env gains): ν, refactorisations,
+    # (b) whole rollouts of the env presets (their field, env gains): ν, refactorisations,
     # sampling and metrics included
     for preset in presets:
         scns = env_scenarios(preset, [0, 1])
@@ -241,7 +241,7 @@ def bench_roofline(cfg: dict, presets: list[str]) -> dict:
         out["cases"].append(
             {
                 "case": f"simulate {preset} ({PRESETS[preset]['formation']}, n={n}, "
-                "field medium), 2 fields, whole rollout",
+                f"field {PRESETS[preset]['field']}), 2 fields, whole rollout",
                 "measured_ns_per_agent_substep": el / (subs * n) * 1e9,
                 "substeps_per_step": subs / steps,
                 "obstacles": n_obs,

@@ -185,11 +185,14 @@ class FVSAParallelEnv(ParallelEnv):
                 ignored.append(act)
             else:
                 parts[s] = act
-        full = np.concatenate(parts)
-        if not np.isfinite(full).all() or (ignored and not np.isfinite(ignored).all()):
-            for agent, act in actions.items():  # raises the ValueError naming agent and index
-                as_action(act, shape, f"actions[{agent!r}]")
-        obs, reward, terminated, _trunc, info = self._env.step(full)
+        if ignored and not np.isfinite(ignored).all():
+            self._raise_non_finite(actions)
+        try:
+            # the engine checks the whole action for finiteness before it steps
+            obs, reward, terminated, _trunc, info = self._env.step(np.concatenate(parts))
+        except ValueError:
+            self._raise_non_finite(actions)
+            raise
         self._steps += 1
         truncated = self._steps >= self.max_cycles
         self._obs = obs
@@ -204,6 +207,11 @@ class FVSAParallelEnv(ParallelEnv):
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
+
+    def _raise_non_finite(self, actions: dict[str, Any]) -> None:
+        """The ValueError naming the agent and the index of the first non-finite action."""
+        for agent, act in actions.items():
+            as_action(act, (self._act_per_slot,), f"actions[{agent!r}]")
 
     def state(self) -> np.ndarray:
         if self._obs is None:

@@ -46,6 +46,13 @@ pub struct Batch {
     cfg: Arc<EnvConfig>,
 }
 
+/// One sub-environment's share of a step: the env, its reset flag, its observation row, its
+/// outputs and its action, as the zipped iterators of [`Batch::step`] yield them.
+type EnvSlots<'a> = (
+    (((&'a mut Env, &'a mut bool), &'a mut [f32]), &'a mut One),
+    &'a [f32],
+);
+
 #[derive(Default, Clone, Copy)]
 struct One {
     out: StepOut,
@@ -219,31 +226,43 @@ impl Batch {
         let max_steps = self.max_steps;
         let envs = &mut self.envs;
         let needs = &mut self.needs_reset;
-        self.pool.install(|| {
-            envs.par_iter_mut()
-                .zip(needs.par_iter_mut())
-                .zip(obs.par_chunks_mut(od))
-                .zip(ones.par_iter_mut())
-                .zip(actions.par_chunks(ad))
-                .try_for_each(|((((e, need), o), one), a)| -> Result<()> {
-                    if *need {
-                        e.reset(None)?;
-                        e.observe(o);
-                        *need = false;
-                        one.reset = true;
-                        return Ok(());
-                    }
-                    one.out = e.step(a)?;
-                    one.truncated = max_steps.is_some_and(|m| e.steps >= m);
-                    one.ended = one.out.terminated || one.truncated;
-                    if one.ended {
-                        one.metrics = metrics_vector(&e.metrics());
-                        *need = true;
-                    }
-                    e.observe(o);
-                    Ok(())
-                })
-        })?;
+        let one_env = |((((e, need), o), one), a): EnvSlots<'_>| -> Result<()> {
+            if *need {
+                e.reset(None)?;
+                e.observe(o);
+                *need = false;
+                one.reset = true;
+                return Ok(());
+            }
+            one.out = e.step(a)?;
+            one.truncated = max_steps.is_some_and(|m| e.steps >= m);
+            one.ended = one.out.terminated || one.truncated;
+            if one.ended {
+                one.metrics = metrics_vector(&e.metrics());
+                *need = true;
+            }
+            e.observe(o);
+            Ok(())
+        };
+        if n == 1 || self.pool.current_num_threads() == 1 {
+            // one worker: the calling thread steps them (the same work, without handing it
+            // to the pool and waiting for it, several µs per call)
+            envs.iter_mut()
+                .zip(needs.iter_mut())
+                .zip(obs.chunks_mut(od))
+                .zip(ones.iter_mut())
+                .zip(actions.chunks(ad))
+                .try_for_each(one_env)?;
+        } else {
+            self.pool.install(|| {
+                envs.par_iter_mut()
+                    .zip(needs.par_iter_mut())
+                    .zip(obs.par_chunks_mut(od))
+                    .zip(ones.par_iter_mut())
+                    .zip(actions.par_chunks(ad))
+                    .try_for_each(one_env)
+            })?;
+        }
         let mut out = BatchOut {
             obs,
             reward: Vec::with_capacity(n),
