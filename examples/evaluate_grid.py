@@ -108,13 +108,27 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=",".join(pg.CONTROLLERS))
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument(
+        "--no-all-avoid",
+        action="store_true",
+        help="do not add all-avoid on the formations with interior robots",
+    )
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of success per preset")
-    ap.add_argument("--from-json", type=Path, default=None)
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="print (and with --json write) the tables of earlier runs, merged: runs of the "
+        "same fields with different controllers",
+    )
     args = ap.parse_args(argv)
     if args.from_json is not None:
-        report = json.loads(args.from_json.read_text())
+        report = pg.merge([json.loads(p.read_text()) for p in args.from_json])
+        if args.json is not None:
+            args.json.write_text(json.dumps(report, indent=1) + "\n")
     else:
         t0 = time.perf_counter()
         report = pg.run_grid(
@@ -122,6 +136,7 @@ def main(argv=None) -> int:
             args.controllers.split(","),
             episodes=args.episodes,
             threads=args.threads,
+            all_avoid_where_interior=not args.no_all_avoid,
             log=lambda text: print(text, flush=True),
         )
         report["config"]["seconds"] = round(time.perf_counter() - t0, 1)

@@ -125,6 +125,9 @@ class Validate(BaseCallback):
         self.model.policy.set_training_mode(True)
 
     def _on_training_start(self) -> None:
+        if self.rows:  # resumed: the previous run validated up to here
+            self.next = self.rows[-1]["timesteps"] + self.args.eval_every
+            return
         self._validate()
         self.next = self.args.eval_every
 
@@ -163,6 +166,11 @@ def main(argv=None) -> int:
     ap.add_argument("--eval-every", type=int, default=500_000)
     ap.add_argument("--val-episodes", type=int, default=32)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint and its curve (best.json)",
+    )
     ap.add_argument("--ship", action="store_true")
     args = ap.parse_args(argv)
 
@@ -171,10 +179,14 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = {"action_mode": "nu", "residual_scale": args.residual_scale, "k_obstacles": 4}
     specs = training_specs(args.envs_per_preset)
+    previous = json.loads((out / "best.json").read_text()) if args.resume else {}
+    if args.resume and "curve" not in previous:
+        raise SystemExit(f"--resume: {out / 'best.json'} has no curve (the run did not finish)")
     venv = gen.MixedPresetVecEnv(
         specs,
         MAX_SLOTS,
-        seed=10**12 * (args.seed + 1),
+        # a resumed run plays new training fields
+        seed=10**12 * (args.seed + 1) + 10**9 * len(previous.get("commands", [])),
         terminate_on_collision=True,
         reward_weights={"obstacle": args.obstacle_weight},
         **env_kwargs,
@@ -197,9 +209,14 @@ def main(argv=None) -> int:
         verbose=0,
     )
     cb = Validate(args, env_kwargs, out)
+    if args.resume:
+        model = PPO.load(out / "last.zip", env=venv, device="cpu")
+        cb.rows = list(previous["curve"])
+        cb.best = max(r["mean_success_rate"] for r in cb.rows)
+        cb.t0 -= previous["seconds"]
     t0 = time.perf_counter()
-    model.learn(args.timesteps, callback=cb)
-    elapsed = time.perf_counter() - t0
+    model.learn(args.timesteps, callback=cb, reset_num_timesteps=not args.resume)
+    elapsed = time.perf_counter() - t0 + previous.get("seconds", 0.0)
     with open(out / "curve.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["timesteps", "seconds", "preset", "success_rate", "obstacle_collision_rate"])
@@ -231,7 +248,10 @@ def main(argv=None) -> int:
             ev.VALIDATION_SEEDS[0],
             ev.VALIDATION_SEEDS[0] + args.val_episodes - 1,
         ],
-        "command": "python " + " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]),
+        "commands": [
+            *previous.get("commands", []),
+            "python " + " ".join([Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]),
+        ],
         "curve": cb.rows,
     }
     (out / "best.json").write_text(json.dumps(meta, indent=2) + "\n")

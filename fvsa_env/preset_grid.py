@@ -25,7 +25,13 @@ INTERIOR = ("grid", "ring")
 
 
 def controller(name: str, formation: str, field: str) -> ev.Controller:
-    """A grid controller, by its benchmark name (``learned``: the generalist)."""
+    """A grid controller, by its benchmark name (``learned``: the generalist), or
+    ``LABEL=NAME`` for a controller shown as LABEL (``seed1=learned=runs/.../best.zip``)."""
+    label, _, rest = name.partition("=")
+    if rest and label != "learned":
+        c = controller(rest, formation, field)
+        c.name = label
+        return c
     if name == "learned":
         from .generalist import SHIPPED_GENERALIST
 
@@ -49,7 +55,7 @@ def run_grid(
         "config": {
             "episodes": episodes,
             "seeds": [seed, seed + episodes - 1],
-            "controllers": list(controllers),
+            "controllers": [n.partition("=")[0] if "=" in n else n for n in controllers],
             "success": "every agent within 0.05 m of its goal and slower than 0.1 m/s before "
             "30 s, and no obstacle contact in the episode",
             "test": "McNemar exact (two-sided), paired by field, on success, against analytic",
@@ -68,20 +74,73 @@ def run_grid(
         for name in names:
             c = controller(name, formation, field)
             t0 = time.perf_counter()
-            by[name] = sorted(
+            by[c.name] = sorted(
                 ev.run_episodes(c, seeds, base, num_envs=num_envs, threads=threads),
                 key=lambda r: r["seed"],
             )
-            seconds[name] = round(time.perf_counter() - t0, 1)
-        paired = [t for t in ev.paired_tests(by) if "analytic" in (t["a"], t["b"])]
+            seconds[c.name] = round(time.perf_counter() - t0, 1)
+        outcomes = {n: _outcomes(r) for n, r in by.items()}
         out["presets"][preset] = {
             "gains_source": gains_source(formation, field),
             "seconds": seconds,
             "controllers": {n: ev.summarize(r, n_boot=200) for n, r in by.items()},
-            "paired": paired,
+            "paired": _paired(outcomes),
+            "outcomes": outcomes,
         }
         if log is not None:
             log(format_grid(out, [preset]))
+    return out
+
+
+#: per-episode outcomes kept in the report (as strings of 0/1, one character per field)
+OUTCOMES = ("success", "obstacle_collision", "interior_collision", "agent_collision")
+
+
+def _outcomes(records: list[dict]) -> dict[str, Any]:
+    out: dict[str, Any] = {"seeds": [records[0]["seed"], records[-1]["seed"]]}
+    if [r["seed"] for r in records] != list(range(out["seeds"][0], out["seeds"][1] + 1)):
+        raise ValueError("outcomes: the records must cover consecutive seeds")
+    for k in OUTCOMES:
+        out[k] = "".join("1" if r[k] else "0" for r in records)
+    return out
+
+
+def _records(o: dict[str, Any]) -> list[dict]:
+    first = o["seeds"][0]
+    return [
+        {"seed": first + i, **{k: o[k][i] == "1" for k in OUTCOMES}}
+        for i in range(len(o["success"]))
+    ]
+
+
+def _paired(outcomes: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """McNemar against ``analytic`` for every other controller, from the kept outcomes."""
+    if "analytic" not in outcomes:
+        return []
+    by = {n: _records(o) for n, o in outcomes.items()}
+    return [t for t in ev.paired_tests(by) if "analytic" in (t["a"], t["b"])]
+
+
+def merge(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One report from runs of the same fields with different controllers (the paired
+    tests are recomputed from the kept per-episode outcomes)."""
+    out: dict[str, Any] = {"config": dict(reports[0]["config"]), "presets": {}}
+    names: list[str] = []
+    for r in reports:
+        if r["config"]["seeds"] != out["config"]["seeds"]:
+            raise ValueError("merge: the runs played different fields")
+        names += [n for n in r["config"]["controllers"] if n not in names]
+        for preset, e in r["presets"].items():
+            m = out["presets"].setdefault(
+                preset,
+                {"gains_source": e["gains_source"], "seconds": {}, "controllers": {},
+                 "outcomes": {}},
+            )  # fmt: skip
+            for key in ("seconds", "controllers", "outcomes"):
+                m[key].update(e[key])
+    out["config"]["controllers"] = names
+    for m in out["presets"].values():
+        m["paired"] = _paired(m["outcomes"])
     return out
 
 
