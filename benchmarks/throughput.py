@@ -65,7 +65,7 @@ from perf.envs import (  # noqa: E402
     bench_vector,
     print_envs,
 )
-from perf.roofline import bench_roofline, print_roofline  # noqa: E402
+from perf.roofline import bench_lanes, bench_roofline, print_lanes, print_roofline  # noqa: E402
 from perf.scaling import bench_scaling, print_scaling  # noqa: E402
 from perf.targets import print_targets, targets  # noqa: E402
 from perf.versus_numpy import bench_accuracy, bench_numpy, print_numpy  # noqa: E402
@@ -101,6 +101,8 @@ def print_report(res: dict) -> None:
         print_scaling(res["scaling"])
     if "roofline" in res:
         print_roofline(res["roofline"])
+    if "lanes" in res:
+        print_lanes(res["lanes"])
     print_targets(res["targets"])
     secs = ", ".join(f"{k} {v:.1f}" for k, v in res.get("section_seconds", {}).items())
     print(f"wrote {res['out']}  ({res['seconds']:.1f} s: {secs})")
@@ -177,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         res["scaling"] = section("scaling", bench_scaling, cfg)
     if "roofline" not in skip:
         res["roofline"] = section("roofline", bench_roofline, cfg, presets)
+        res["lanes"] = section("lanes", bench_lanes, cfg, presets[0])
     res["targets"] = targets(res)
     res["section_seconds"] = timings
     res["machine"]["loadavg_end"] = _loadavg()

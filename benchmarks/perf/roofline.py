@@ -291,3 +291,65 @@ def print_roofline(rl: dict) -> None:
         "chains overlapped or one after the other; the measured CPU time of this thread"
     )
     print()
+
+
+def bench_lanes(cfg: dict, preset: str = "ring10", envs: int = 64) -> dict:
+    """How much of a SIMD lane group would work: every env takes its own number of substeps
+    per control step (error control, contacts), and a group of L lanes stepping in lockstep
+    runs as long as its slowest lane. Substeps of ``envs`` single envs (fields SEED + i, the
+    native vector env's) on the benchmark's window; efficiency = substeps done / (L × the
+    group's maximum), per control step, for groups of consecutive envs."""
+    from fvsa_env.envs.single import FVSAEnv
+
+    from .common import SEED, action_pool, env_kwargs
+
+    W, K = cfg["window"]
+    rng = np.random.default_rng(2024)
+    out: dict[str, Any] = {"preset": preset, "envs": envs, "window": [W, W + K], "rows": []}
+    for kind in ("zero", "random"):
+        subs = np.zeros((envs, K))
+        for i in range(envs):
+            env = FVSAEnv(**env_kwargs(preset))
+            env.reset(seed=SEED + i)
+            acts = (
+                np.zeros((W + K, *env.action_space.shape), np.float32)
+                if kind == "zero"
+                else action_pool(rng, env.action_space.shape, W + K)
+            )
+            for t in range(W + K):
+                _, _, term, _, _ = env.step(acts[t])
+                if t >= W:
+                    subs[i, t - W] = env._core.last_substeps
+                if term:
+                    env.reset()
+            env.close()
+        row: dict[str, Any] = {
+            "actions": kind,
+            "mean": float(subs.mean()),
+            "max": float(subs.max()),
+        }
+        for lanes in (4, 8):
+            g = subs.reshape(envs // lanes, lanes, K)
+            row[f"efficiency_{lanes}_lanes"] = float(subs.sum() / (lanes * g.max(axis=1).sum()))
+        out["rows"].append(row)
+    return out
+
+
+def print_lanes(ln: dict) -> None:
+    print(
+        f"-- 5b. SIMD lane groups in lockstep: {ln['preset']}, {ln['envs']} envs, control steps "
+        f"[{ln['window'][0]}, {ln['window'][1]}); substeps per control step per env, and the "
+        "share of lane-substeps that would do work (the rest wait for the group's slowest lane)"
+    )
+    body = [
+        [
+            r["actions"],
+            f"{r['mean']:.1f}",
+            f"{r['max']:.0f}",
+            f"{r['efficiency_4_lanes']:.2f}",
+            f"{r['efficiency_8_lanes']:.2f}",
+        ]
+        for r in ln["rows"]
+    ]
+    print(table(["actions", "mean substeps", "max", "4 lanes", "8 lanes"], body))
+    print()
