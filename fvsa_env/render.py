@@ -22,6 +22,32 @@ image; non-finite coordinates are skipped.
 
 Draw order: background, grid, obstacles, trails, goals, X chain, Y chain,
 interior agents, co-leaders.
+
+Why NumPy and not Pillow
+------------------------
+Measured by ``python benchmarks/render.py`` (the same frames drawn by this module and by a
+minimal ``PIL.ImageDraw`` equivalent, alternating in one run; ms per frame, best of 30
+rounds, on 2 cores shared with other jobs):
+
+====================== ======= ===== ====== ==============
+scene                  size    NumPy Pillow NumPy / Pillow
+====================== ======= ===== ====== ==============
+pentagon/medium        400×400 3.5   1.8    1.9
+pentagon/medium        800×800 3.8   5.1    0.75
+grid/dense             400×400 2.9   1.5    1.9
+grid/dense             800×800 4.5   5.3    0.84
+obstacle of r = 1e4 m  400×400 7.1   19     0.38
+obstacle of r = 3e4 m  400×400 6.2   73 900 0.00008
+====================== ======= ===== ====== ==============
+
+This module stays: Pillow is at most about twice as fast on small frames, slower on large
+ones (it keeps 4 bytes a pixel, so the frame is converted and copied), and both are far
+inside the 50 ms of a frame at ``render_fps`` 20. Pillow rasterizes a disc whole, so one
+large obstacle (scenarios allow radii up to 1e6 m) costs it up to a minute a frame, where
+this module clips every shape to the image (a Pillow renderer would need the same clipping
+and the same handling of non-finite coordinates). And it needs nothing beyond NumPy, the
+package's one required dependency, where Pillow (21 MiB) is not in the ``[gym]`` extra;
+its integer line widths and edge rules would also change 0.6–1.5 % of a frame's pixels.
 """
 
 from __future__ import annotations
