@@ -10,6 +10,8 @@ from tests.helpers.common import run_python
 
 BG = np.array(rd.COLORS["background"], dtype=np.uint8)
 VIEW = (-5.0, 5.0, -5.0, 5.0)
+SIZE = 480  # px, the image side the pixel-exact tests below use
+PX_PER_UNIT = SIZE / (VIEW[1] - VIEW[0])
 
 
 def _pixel(r, img, xy, view=VIEW):
@@ -53,13 +55,13 @@ def test_agent_colours_at_projected_positions():
 
 
 def test_y_axis_up_and_x_right():
-    r = rd.Renderer()
+    r = rd.Renderer(SIZE, SIZE)
     uv = r.world_to_pixel(np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]), VIEW)
     assert uv[1, 1] < uv[0, 1]  # larger y -> smaller row
     assert uv[2, 0] > uv[0, 0]  # larger x -> larger column
     # the view's corners map to the image's corners
     corners = r.world_to_pixel(np.array([[-5.0, -5.0], [5.0, 5.0]]), VIEW)
-    assert np.allclose(corners, [[0, 480], [480, 0]])
+    assert np.allclose(corners, [[0, SIZE], [SIZE, 0]])
 
 
 def test_obstacle_centre_grey_with_dark_outline():
@@ -191,10 +193,10 @@ def test_default_view_shows_all_agents():
 
 
 def test_agent_radius_in_world_units():
-    r = rd.Renderer(grid=False, agent_radius=0.5)
+    r = rd.Renderer(SIZE, SIZE, grid=False, agent_radius=0.5)
     img = r.draw(np.array([[0.0, 0.0]]), view=VIEW)
     painted = (img != BG).any(axis=2).sum()
-    expected = np.pi * (0.5 * 48) ** 2  # 48 px per world unit
+    expected = np.pi * (0.5 * PX_PER_UNIT) ** 2
     assert painted == pytest.approx(expected, rel=0.05)
 
 
@@ -250,10 +252,12 @@ def test_human_window_smoke_headless():
 
 
 def test_huge_obstacle_rim_is_precise():
-    # radius 1e5 world units = 4.8e6 px; its rim passes through x = 0 (column 240)
-    r = rd.Renderer(grid=False)
+    # radius 1e5 world units = 4.8e6 px; its rim passes through x = 0, the middle column;
+    # the outline is 2 px wide at this size (1 px per 240 px of the image's side)
+    r = rd.Renderer(SIZE, SIZE, grid=False)
     img = r.draw(np.zeros((0, 2)), obstacles=[(-1e5, 0.0, 1e5)], view=VIEW)
-    row = img[240]
+    mid = SIZE // 2
+    row = img[mid]
     edge = np.flatnonzero((row == rd.COLORS["obstacle_edge"]).all(axis=1))
-    assert edge.tolist() == [238, 239]
-    assert (row[:238] == rd.COLORS["obstacle"]).all() and (row[240:] == BG).all()
+    assert edge.tolist() == [mid - 2, mid - 1]
+    assert (row[: mid - 2] == rd.COLORS["obstacle"]).all() and (row[mid:] == BG).all()
