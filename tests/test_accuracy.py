@@ -191,8 +191,12 @@ def _random_cases() -> list[tuple[str, Scenario]]:
         out.append((f"{fo}-{fi}-{seed}", s))
     # A pass 4.7 cm from a boundary that amplifies the error made before it about 400-fold:
     # the case that sets the default tolerances (1e-6 misses the bound on it).
+    # (at the gains it was found with, before wedge/gap had tuned gains of its own)
     s = Scenario.random(
-        3_007_001, formation="wedge", field="gap", controller=tuned_gains("wedge", "gap")
+        3_007_001,
+        formation="wedge",
+        field="gap",
+        controller={"nu_gain": 5.0, "alpha": 0.5, "b": 0.5},
     )
     out.append(("wedge-gap-3007001-close-pass", s))
     return out
