@@ -28,6 +28,7 @@ from tests.helpers.common import (
     EPISODE_STEPS,
     FIELD_DURATION,
     SCENARIOS,
+    assert_saved_scenario_replays,
     collision_scenario,
     obs_shape,
     run_python,
@@ -378,13 +379,7 @@ def test_scenario_is_an_ordinary_replayable_scenario(tmp_path, suffix):
     env.reset(seed=21)
     scn = env.unwrapped.scenario
     assert isinstance(scn, Scenario)
-    path = tmp_path / f"episode{suffix}"
-    scn.save(path)
-    loaded = Scenario.load(path)
-    assert loaded == scn
-    a, b = simulate(scn, duration=3.0), simulate(loaded, duration=3.0)
-    assert np.array_equal(a.positions, b.positions)
-    assert np.array_equal(a.velocities, b.velocities)
+    assert_saved_scenario_replays(scn, tmp_path / f"episode{suffix}", duration=3.0)
 
 
 def test_state_properties():

@@ -16,6 +16,7 @@ import pytest
 
 from fvsa_env import Scenario, simulate
 from fvsa_env.envs.single import FVSAEnv
+from tests.helpers.common import assert_saved_scenario_replays
 
 FORMATIONS = ["pentagon", "wedge", "line", "grid", "ring", "random"]
 SIZED = ["wedge", "line", "grid", "ring", "random"]
@@ -215,13 +216,7 @@ def test_field_table_overrides():
 @pytest.mark.parametrize("formation", FORMATIONS)
 def test_round_trip_through_save_and_load(tmp_path, formation, suffix):
     s = Scenario.random(17, formation=formation, field="dense")
-    path = tmp_path / f"s{suffix}"
-    s.save(path)
-    loaded = Scenario.load(path)
-    assert loaded == s
-    a, b = simulate(s, duration=2.0), simulate(loaded, duration=2.0)
-    assert np.array_equal(a.positions, b.positions)
-    assert np.array_equal(a.velocities, b.velocities)
+    assert_saved_scenario_replays(s, tmp_path / f"s{suffix}", duration=2.0)
 
 
 def test_round_trip_through_to_dict():

@@ -8,7 +8,9 @@ import sys
 import textwrap
 from pathlib import Path
 
-from fvsa_env import Scenario, _core
+import numpy as np
+
+from fvsa_env import Scenario, _core, simulate
 from fvsa_env.envs.single import FVSAEnv
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -46,6 +48,17 @@ def collision_scenario() -> Scenario:
             "controller": {"avoid": "none"},
         }
     )
+
+
+def assert_saved_scenario_replays(s: Scenario, path: Path, duration: float) -> None:
+    """``s`` saved to ``path`` (TOML or JSON by its suffix) loads back equal, and the two
+    simulate to the same trajectory, bit for bit."""
+    s.save(path)
+    loaded = Scenario.load(path)
+    assert loaded == s
+    a, b = simulate(s, duration=duration), simulate(loaded, duration=duration)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.velocities, b.velocities)
 
 
 def run_python(
