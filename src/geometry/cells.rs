@@ -4,9 +4,9 @@
 //!
 //! [`Cells::for_each_pair`] visits every pair of points in the same or adjacent cells once:
 //! O(n + P) for P such pairs. P is O(n) when a cell holds a bounded number of points, which
-//! is what the callers arrange: a side of the order of the closest distance (the points are
-//! then at least a side/2 apart... by packing, at most a few per cell) or of the contact
-//! distance (pairs closer than it are the output anyway).
+//! is what the callers arrange: a side of the order of the closest distance (points that far
+//! apart fit a few to a cell) or of the contact distance (pairs closer than it are the
+//! output anyway).
 
 /// Largest number of cells along an axis: a larger side is used instead (a coarser grid
 /// still finds every pair closer than the side asked for), so cell coordinates stay exact
