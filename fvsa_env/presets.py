@@ -2,7 +2,7 @@
 
 Formation presets: ``pentagon``, ``wedge``, ``line``, ``grid``, ``ring``, ``random``, or an
 explicit n x 2 shape; field presets: ``empty``, ``sparse``, ``medium``, ``dense``, ``gap``.
-Their parameters are tabulated in the README (and in ``src/presets.rs``).
+Their parameters are tabulated in the README (and in ``src/presets/mod.rs``).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Determinism per seed for every formation and field preset, agent counts from 2 to 200, the
 documented field parameters (margin to every start and goal position, obstacle counts,
 radii, corridor, minimum gaps, the ``gap`` preset's two obstacles), round trips, overrides
-and bad input. Parameters are those tabulated in ``src/presets.rs`` / the README.
+and bad input. Parameters are those tabulated in ``src/presets/mod.rs`` / the README.
 """
 
 from __future__ import annotations
