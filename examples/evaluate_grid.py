@@ -22,36 +22,34 @@ from pathlib import Path
 from fvsa_env import preset_grid as pg
 
 
-def markdown(report: dict) -> str:
-    """One row per preset: success of analytic / learned / planner, the paired test of
-    learned against analytic, and each contact rate as analytic / learned / planner."""
-    pct = lambda x: f"{100 * x:.1f}"  # noqa: E731
+def markdown(report: dict, learned: str = "learned") -> str:
+    """One row per preset: success of analytic / ``learned`` / planner, the paired test of
+    ``learned`` against analytic, and each contact rate as analytic / learned / planner
+    ("—" where a controller did not run on the preset)."""
+    names = ("analytic", learned, "planner")
     lines = [
-        "| preset | success: analytic | learned | planner | learned vs analytic: won/lost, p "
+        f"| preset | success: analytic | {learned} | planner | {learned} vs analytic: won/lost, p "
         "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for preset, e in report["presets"].items():
         c = e["controllers"]
-        names = [n for n in ("analytic", "learned", "planner") if n in c]
-        t = next((x for x in e["paired"] if {x["a"], x["b"]} == {"analytic", "learned"}), None)
-        test = ""
+
+        def rate(n: str, key: str, c=c) -> str:
+            return f"{100 * c[n][key]:.1f}" if n in c else "—"
+
+        t = next((x for x in e["paired"] if {x["a"], x["b"]} == {"analytic", learned}), None)
+        test = "—"
         if t is not None:
-            won = t["only_b_succeeds"] if t["b"] == "learned" else t["only_a_succeeds"]
-            lost = t["only_a_succeeds"] if t["b"] == "learned" else t["only_b_succeeds"]
-            better = c["learned"]["success_rate"] > c["analytic"]["success_rate"]
+            won = t["only_b_succeeds"] if t["b"] == learned else t["only_a_succeeds"]
+            lost = t["only_a_succeeds"] if t["b"] == learned else t["only_b_succeeds"]
+            better = c[learned]["success_rate"] > c["analytic"]["success_rate"]
             p = f"{t['p_value']:.1e}"
             test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
-
-        def rates(key: str, names=names, c=c) -> str:
-            return " / ".join(pct(c[n][key]) for n in names)
-
-        lines.append(
-            f"| {preset} | "
-            + " | ".join(pct(c[n]["success_rate"]) for n in ("analytic", "learned", "planner"))
-            + f" | {test} | {rates('obstacle_collision_rate')} | "
-            f"{rates('interior_collision_rate')} | {rates('agent_collision_rate')} |"
-        )
+        cells = [rate(n, "success_rate") for n in names]
+        for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):
+            cells.append(" / ".join(rate(n, key) for n in names))
+        lines.append(f"| {preset} | " + " | ".join(cells[:3] + [test] + cells[3:]) + " |")
     return "\n".join(lines)
 
 
@@ -115,6 +113,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument(
+        "--learned", default="learned", help="the learned controller of the markdown table"
+    )
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of success per preset")
     ap.add_argument(
         "--from-json",
@@ -153,7 +154,7 @@ def main(argv=None) -> int:
         plot(report, args.figure)
     if args.markdown:
         print()
-        print(markdown(report))
+        print(markdown(report, args.learned))
     return 0
 
 

@@ -272,31 +272,36 @@ def main(argv=None) -> int:
 
 
 def plot_curve(rows: list[dict], path: Path, title: str) -> None:
-    """Validation success per formation (mean over the fields) and over every preset."""
+    """Validation success per formation (mean over its fields) and per field (mean over
+    the formations), with the mean over every preset and its step-0 value (the tuned law)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = np.array([r["timesteps"] for r in rows]) / 1e6
-    fig, ax = plt.subplots(figsize=(7, 4))
-    forms = sorted({p["preset"].split("/")[0] for p in rows[0]["presets"]})
-    for f in forms:
-        y = [
-            np.mean([p["success_rate"] for p in r["presets"] if p["preset"].split("/")[0] == f])
-            for r in rows
-        ]
-        ax.plot(t, y, "-", lw=1.2, label=f)
-    ax.plot(t, [r["mean_success_rate"] for r in rows], "ko-", lw=2, ms=4, label="all presets")
-    ax.axhline(
-        rows[0]["mean_success_rate"], color="k", ls=":", lw=1, label="tuned analytic (step 0)"
-    )
-    ax.set_xlabel("environment steps (millions)")
-    ax.set_ylabel("success rate on validation fields")
-    ax.set_ylim(0, 1)
-    ax.set_title(f"{title}: mean over the 4 fields per formation", fontsize=10)
-    ax.legend(fontsize=8, ncol=2, loc="lower right")
-    ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, part, what in ((axes[0], 0, "formation"), (axes[1], 1, "field")):
+        groups = list(dict.fromkeys(p["preset"].split("/")[part] for p in rows[0]["presets"]))
+        for g in groups:
+            y = [
+                np.mean(
+                    [p["success_rate"] for p in r["presets"] if p["preset"].split("/")[part] == g]
+                )
+                for r in rows
+            ]
+            ax.plot(t, y, "-", lw=1.2, label=g)
+        ax.plot(t, [r["mean_success_rate"] for r in rows], "ko-", lw=2, ms=4, label="all presets")
+        ax.axhline(
+            rows[0]["mean_success_rate"], color="k", ls=":", lw=1, label="all, step 0 (tuned law)"
+        )
+        ax.set_xlabel("environment steps (millions)")
+        ax.set_title(f"per {what} (mean over its presets)", fontsize=10)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2, loc="upper right")
+    axes[0].set_ylabel("success rate on validation fields")
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
