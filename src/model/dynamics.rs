@@ -592,6 +592,13 @@ fn zeros2(n: usize) -> [Vec<f64>; 2] {
     [vec![0.0; n], vec![0.0; n]]
 }
 
+/// Where an implicit stage writes its (X, V): the stage slots or the new state.
+#[derive(Clone, Copy)]
+enum StageOut {
+    Stage,
+    NewState,
+}
+
 /// Implicit stage on one axis: given the predictor (x*, v*) solve
 /// (M + γhC + γ²h²K) V = M v* + γh F(x*, 0), then X = x* + γh V.
 #[allow(clippy::too_many_arguments)]
@@ -696,6 +703,25 @@ impl Integrator {
     }
 
     /// Factorise M + γh C_a + γ²h² K_a for the product gh = γh (cached).
+    /// The implicit stage of axis `a` from the predictor (`xs`, `vs`), into `into`.
+    fn solve_stage(&mut self, m: &Model, a: usize, gh: f64, into: StageOut) {
+        let (xout, vout) = match into {
+            StageOut::Stage => (&mut self.xst[a], &mut self.vst[a]),
+            StageOut::NewState => (&mut self.xn[a], &mut self.vn[a]),
+        };
+        implicit_stage(
+            m,
+            &self.fac[a],
+            a,
+            gh,
+            &self.xs[a],
+            &self.vs[a],
+            &mut self.rhs,
+            xout,
+            vout,
+        );
+    }
+
     fn factor(&mut self, m: &Model, gh: f64) {
         if self.fac_h != gh {
             for a in 0..2 {
@@ -719,17 +745,7 @@ impl Integrator {
                 self.xs[a][i] = s.x[a][i];
                 self.vs[a][i] = s.v[a][i] + gh * self.ke[0][a][i];
             }
-            implicit_stage(
-                m,
-                &self.fac[a],
-                a,
-                gh,
-                &self.xs[a],
-                &self.vs[a],
-                &mut self.rhs,
-                &mut self.xst[a],
-                &mut self.vst[a],
-            );
+            self.solve_stage(m, a, gh, StageOut::Stage);
         }
         let mut g2 = std::mem::take(&mut self.ke[1]);
         m.explicit_accel(&self.xst, &self.vst, r, &mut g2);
@@ -743,17 +759,7 @@ impl Integrator {
                     + w * self.ki[1][a][i] * m.inv_mass[i]
                     + h * (ARS_DELTA * self.ke[0][a][i] + (1.0 - ARS_DELTA) * self.ke[1][a][i]);
             }
-            implicit_stage(
-                m,
-                &self.fac[a],
-                a,
-                gh,
-                &self.xs[a],
-                &self.vs[a],
-                &mut self.rhs,
-                &mut self.xn[a],
-                &mut self.vn[a],
-            );
+            self.solve_stage(m, a, gh, StageOut::NewState);
         }
     }
 
@@ -800,17 +806,7 @@ impl Integrator {
                     xs[i] = x0[i] + h * xs[i];
                     vs[i] = v0[i] + h * vs[i];
                 }
-                implicit_stage(
-                    m,
-                    &self.fac[a],
-                    a,
-                    gh,
-                    &self.xs[a],
-                    &self.vs[a],
-                    &mut self.rhs,
-                    &mut self.xst[a],
-                    &mut self.vst[a],
-                );
+                self.solve_stage(m, a, gh, StageOut::Stage);
                 let inv_gh = 1.0 / gh;
                 let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
                 let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
