@@ -54,7 +54,8 @@ def markdown(report: dict, learned: str = "learned") -> str:
 
 
 def plot(report: dict, path: Path) -> None:
-    """Success per preset with 95 % Wilson intervals, one bar per controller."""
+    """Success per preset with 95 % Wilson intervals, one bar per controller (none where a
+    controller did not run on the preset)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,12 +65,13 @@ def plot(report: dict, path: Path) -> None:
     presets = list(report["presets"])
     names = [n for n in ("analytic", "learned", "planner") if n in report["config"]["controllers"]]
     colors = {"analytic": "tab:gray", "learned": "tab:blue", "planner": "tab:green"}
-    fig, ax = plt.subplots(figsize=(13, 3.8))
+    fig, ax = plt.subplots(figsize=(15, 3.8))
     x = np.arange(len(presets))
     w = 0.8 / len(names)
     for k, n in enumerate(names):
-        y = np.array([report["presets"][p]["controllers"][n]["success_rate"] for p in presets])
-        ci = np.array([report["presets"][p]["controllers"][n]["success_ci"] for p in presets])
+        runs = [report["presets"][p]["controllers"].get(n) for p in presets]
+        y = np.array([np.nan if r is None else r["success_rate"] for r in runs])
+        ci = np.array([[np.nan, np.nan] if r is None else r["success_ci"] for r in runs])
         ax.bar(
             x + (k - (len(names) - 1) / 2) * w,
             100 * y,

@@ -90,6 +90,9 @@ class Validate(BaseCallback):
     def __init__(self, args, env_kwargs: dict, out: Path) -> None:
         super().__init__()
         self.args, self.env_kwargs, self.out = args, env_kwargs, out
+        self.presets = VALIDATION
+        if args.val_presets:
+            self.presets = [(*p.split("/"), None) for p in args.val_presets.split(",")]
         self.next = 0
         self.rows: list[dict] = []
         self.best = -1.0
@@ -99,7 +102,7 @@ class Validate(BaseCallback):
         self.model.policy.set_training_mode(False)
         t0 = time.perf_counter()
         per = validate(
-            gen.policy_function(self.model.policy.net), VALIDATION, self.args.val_episodes
+            gen.policy_function(self.model.policy.net), self.presets, self.args.val_episodes
         )
         mean = float(np.mean([r["success_rate"] for r in per]))
         step = int(self.num_timesteps)
@@ -165,6 +168,11 @@ def main(argv=None) -> int:
     ap.add_argument("--obstacle-weight", type=float, default=5.0)
     ap.add_argument("--eval-every", type=int, default=500_000)
     ap.add_argument("--val-episodes", type=int, default=32)
+    ap.add_argument(
+        "--val-presets",
+        default=None,
+        help="comma-separated formation/field presets to validate on (default: all 24)",
+    )
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument(
         "--resume",

@@ -25,18 +25,12 @@ INTERIOR = ("grid", "ring")
 
 
 def controller(name: str, formation: str, field: str) -> ev.Controller:
-    """A grid controller, by its benchmark name (``learned``: the generalist), or
-    ``LABEL=NAME`` for a controller shown as LABEL (``seed1=learned=runs/.../best.zip``)."""
+    """A grid controller, by its benchmark name, or ``LABEL=NAME`` for a controller shown
+    as LABEL (``seed1=learned=runs/.../best.zip``)."""
     label, _, rest = name.partition("=")
     if rest and label != "learned":
         c = controller(rest, formation, field)
         c.name = label
-        return c
-    if name == "learned":
-        from .generalist import SHIPPED_GENERALIST
-
-        c = ev.resolve(f"learned={SHIPPED_GENERALIST}", formation, field)
-        c.name = name
         return c
     return ev.resolve(name, formation, field)
 
@@ -71,8 +65,14 @@ def run_grid(
         by: dict[str, list[dict]] = {}
         seconds: dict[str, float] = {}
         base = {"formation": formation, "field": field}
+        skipped: dict[str, str] = {}
         for name in names:
             c = controller(name, formation, field)
+            try:  # a policy for other formations (the pentagon specialist) sits this one out
+                ev.check_controller(c, base)
+            except ValueError as e:
+                skipped[c.name] = str(e)
+                continue
             t0 = time.perf_counter()
             by[c.name] = sorted(
                 ev.run_episodes(c, seeds, base, num_envs=num_envs, threads=threads),
@@ -86,6 +86,7 @@ def run_grid(
             "controllers": {n: ev.summarize(r, n_boot=200) for n, r in by.items()},
             "paired": _paired(outcomes),
             "outcomes": outcomes,
+            "skipped": skipped,
         }
         if log is not None:
             log(format_grid(out, [preset]))
@@ -136,8 +137,9 @@ def merge(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 {"gains_source": e["gains_source"], "seconds": {}, "controllers": {},
                  "outcomes": {}},
             )  # fmt: skip
-            for key in ("seconds", "controllers", "outcomes"):
-                m[key].update(e[key])
+            m.setdefault("skipped", {})
+            for key in ("seconds", "controllers", "outcomes", "skipped"):
+                m[key].update(e.get(key, {}))
     out["config"]["controllers"] = names
     for m in out["presets"].values():
         m["paired"] = _paired(m["outcomes"])

@@ -144,3 +144,33 @@ def test_planner_reaches_the_goal_without_contact(formation, field):
     c = ev.Controller("planner", dict(pl.ENV_KWARGS), pl.Planner())
     ok = _success(c, formation, field, 24)
     assert ok.mean() >= 0.9, ok.mean()
+
+
+def test_preset_grid_pairs_the_fields_skips_what_does_not_fit_and_merges(tmp_path):
+    from fvsa_env import preset_grid as pg
+
+    a = pg.run_grid(["pentagon/medium", "ring/gap"], ["analytic", "learned"], episodes=4)
+    b = pg.run_grid(
+        ["pentagon/medium", "ring/gap"], ["planner"], episodes=4, all_avoid_where_interior=False
+    )
+    ring = a["presets"]["ring/gap"]
+    assert (
+        "learned" in ring["skipped"]
+        and "trained on formation 'pentagon'" in ring["skipped"]["learned"]
+    )
+    assert set(ring["controllers"]) == {"analytic", "all-avoid"}
+    m = pg.merge([a, b])
+    pent = m["presets"]["pentagon/medium"]
+    assert set(pent["controllers"]) == {"analytic", "learned", "planner"}
+    assert {frozenset((t["a"], t["b"])) for t in pent["paired"]} == {
+        frozenset(("analytic", "learned")),
+        frozenset(("analytic", "planner")),
+    }
+    # the merged test is the one a single run of both controllers gives
+    both = pg.run_grid(["pentagon/medium"], ["analytic", "planner"], episodes=4)
+    want = next(
+        t for t in both["presets"]["pentagon/medium"]["paired"] if "planner" in (t["a"], t["b"])
+    )
+    got = next(t for t in pent["paired"] if "planner" in (t["a"], t["b"]))
+    assert got == want
+    assert len(pg.format_grid(m).splitlines()) == 2 + 3 + 3  # header, pentagon, ring rows

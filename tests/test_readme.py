@@ -121,6 +121,17 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         for flag, v in (("--episodes", "2"), ("--num-envs", "2"), ("--repeats", "1")):
             args = _set(args, flag, v)
         return [*_set(args, "--controllers", "analytic"), "--skip-cli-default"]
+    if script == "examples/evaluate_grid.py":
+        args = _set(args, "--episodes", "2")
+        args = _set(args, "--presets", "pentagon/medium,ring/medium")
+        return _set(args, "--threads", "1")
+    if script == "examples/train_generalist.py":
+        args = [a for a in args if a not in ("--ship", "--resume")]
+        for flag, v in (("--timesteps", "256"), ("--n-steps", "8"), ("--envs-per-preset", "1"),
+                        ("--eval-every", "100000"), ("--val-episodes", "1"),
+                        ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
+            args = _set(args, flag, v)
+        return _set(args, "--out", str(work / "runs" / "generalist"))
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
