@@ -132,6 +132,10 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
                         ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
             args = _set(args, flag, v)
         return _set(args, "--out", str(work / "runs" / "generalist"))
+    if script == "benchmarks/render.py":
+        for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
+            args = _set(args, flag, v)
+        return _set(args, "--walls", "100")  # Pillow takes a minute a frame for a 3e4 m one
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
