@@ -42,8 +42,6 @@ OWN = 8
 OBSTACLE = 6
 ACTIVE = 7
 CHECKPOINT_FORMAT = "fvsa-env generalist 1"
-MODELS = Path(__file__).parent / "models"
-SHIPPED_GENERALIST = MODELS / "generalist.zip"
 
 
 def per_slot(k_obstacles: int) -> int:
@@ -375,7 +373,7 @@ def is_generalist(path: str | Path) -> bool:
         return False
 
 
-def load_policy(path: str | Path = SHIPPED_GENERALIST):
+def load_policy(path: str | Path):
     """``(policy, sidecar)``: the deterministic residual of a generalist checkpoint as a
     function of raw observation batches of any formation."""
     net, meta = load_net(path)
