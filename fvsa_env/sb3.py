@@ -442,8 +442,3 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[st
     meta = read_sidecar(p)
     model = algorithm_of(p, meta.get("algo")).load(p, device=device)
     return model, meta
-
-
-#: The earlier name of :class:`SB3VecEnv`, kept for checkpoints' training scripts written
-#: against it.
-FVSAVecEnv = SB3VecEnv
