@@ -592,6 +592,15 @@ fn zeros2(n: usize) -> [Vec<f64>; 2] {
     [vec![0.0; n], vec![0.0; n]]
 }
 
+/// The system every implicit solve of axis `a` shares: `rhs` = (M v + γh f) in chain order,
+/// replaced by V = (M + γhC_a + γ²h²K_a)⁻¹ rhs (the factorisation `fac`).
+fn solve_chain(m: &Model, fac: &Tridiag, a: usize, gh: f64, v: &[f64], f: &[f64], rhs: &mut [f64]) {
+    for (p, &i) in m.chains[a].order.iter().enumerate() {
+        rhs[p] = m.mass[i] * v[i] + gh * f[i];
+    }
+    fac.solve(rhs);
+}
+
 /// Where an implicit stage writes its (X, V): the stage slots or the new state.
 #[derive(Clone, Copy)]
 enum StageOut {
@@ -619,10 +628,7 @@ fn implicit_stage(
         vout[i] = -m.spring_diag[i] * (xs[i] - m.goal[a][i]);
     }
     ch.add_spring_forces(xs, vout);
-    for (p, &i) in ch.order.iter().enumerate() {
-        rhs[p] = m.mass[i] * vs[i] + gh * vout[i];
-    }
-    fac.solve(rhs);
+    solve_chain(m, fac, a, gh, vs, vout, rhs);
     for (p, &i) in ch.order.iter().enumerate() {
         vout[i] = rhs[p];
         xout[i] = xs[i] + gh * rhs[p];
@@ -652,10 +658,7 @@ fn filter_error(
         scratch[i] = -m.spring_diag[i] * ex[i];
     }
     ch.add_stiffness_forces(ex, scratch);
-    for (p, &i) in ch.order.iter().enumerate() {
-        rhs[p] = m.mass[i] * ev[i] + gh * scratch[i];
-    }
-    fac.solve(rhs);
+    solve_chain(m, fac, a, gh, ev, scratch, rhs);
     for (p, &i) in ch.order.iter().enumerate() {
         ev[i] = rhs[p];
         ex[i] += gh * rhs[p];
