@@ -327,7 +327,7 @@ impl PyEnv {
     }
     #[getter]
     fn scenario(&self) -> PyScenario {
-        PyScenario::wrap(self.env.scenario.clone())
+        PyScenario::of_episode(&self.env)
     }
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -613,7 +613,7 @@ impl PyBatch {
     /// Scenario of sub-env i.
     fn scenario(&self, i: usize) -> PyResult<PyScenario> {
         self.check(i)?;
-        Ok(PyScenario::wrap(self.batch.env(i).scenario.clone()))
+        Ok(PyScenario::of_episode(self.batch.env(i)))
     }
     /// Positions of sub-env i, (n, 2).
     fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {

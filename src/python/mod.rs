@@ -31,6 +31,16 @@ impl PyScenario {
             inner,
         }
     }
+
+    /// The scenario of an episode whose model already holds its co-leaders and chains.
+    pub(crate) fn of_episode(env: &crate::env::Env) -> Self {
+        let [x, y] = &env.model.chains;
+        PyScenario {
+            inner: env.scenario.clone(),
+            coleaders: env.model.coleaders.clone(),
+            chain_orders: (x.order.clone(), y.order.clone()),
+        }
+    }
 }
 
 #[pymethods]
