@@ -31,10 +31,10 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import get_action_dim, get_flattened_obs_dim
 from stable_baselines3.common.type_aliases import PyTorchObs
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from torch import nn
 
 from . import _core
+from .sb3 import OneObjectVecEnv, SB3VecEnv
 
 #: Width of a co-leader's own block: goal error (2), velocity (2), R (2), ν, active flag.
 OWN = 8
@@ -200,7 +200,7 @@ class SetPolicy(ActorCriticPolicy):
 # training across presets in one VecEnv
 
 
-class MixedPresetVecEnv(VecEnv):
+class MixedPresetVecEnv(OneObjectVecEnv):
     """One SB3 VecEnv over several :class:`~fvsa_env.sb3.SB3VecEnv` batches (central
     mode), each with its own formation, field and size; every observation is padded to
     ``max_slots`` co-leader slots (padding slots read as inactive) and every action is cut
@@ -218,7 +218,6 @@ class MixedPresetVecEnv(VecEnv):
         max_episode_steps: int = 600,
         **common: Any,
     ) -> None:
-        from .sb3 import SB3VecEnv
 
         self.subs = []
         for i, (n, kw) in enumerate(specs):
@@ -277,24 +276,6 @@ class MixedPresetVecEnv(VecEnv):
                     info["terminal_observation"] = self._pad(info["terminal_observation"][None])[0]
             infos.extend(inf)
         return np.concatenate(obs), np.concatenate(rew), np.concatenate(done), infos
-
-    def close(self) -> None:
-        pass
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        idx = self._get_indices(indices)
-        if attr_name == "render_mode":
-            return [None for _ in idx]
-        return [getattr(self, attr_name) for _ in idx]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args, indices: VecEnvIndices = None, **kwargs):
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
     def seed(self, seed: int | None = None):
         return [None for _ in range(self.num_envs)]

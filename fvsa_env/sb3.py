@@ -46,7 +46,34 @@ from .envs.common import (
 from .envs.single import METRIC_NAMES, REWARD_TERMS
 
 
-class SB3VecEnv(VecEnv):
+class OneObjectVecEnv(VecEnv):
+    """SB3's VecEnv for a batch that is one object, not a list of sub-envs: attributes and
+    methods are the object's, answered once per requested index, and nothing is wrapped."""
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        idx = self._get_indices(indices)
+        if attr_name == "render_mode":
+            return [None for _ in idx]
+        value = getattr(self, attr_name)
+        return [value for _ in idx]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
+    ) -> list[Any]:
+        idx = self._get_indices(indices)
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in idx]
+
+    def env_is_wrapped(self, wrapper_class, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+class SB3VecEnv(OneObjectVecEnv):
     """SB3 VecEnv over ``num_envs`` FVSA environments (see the module docstring)."""
 
     def __init__(
@@ -179,28 +206,6 @@ class SB3VecEnv(VecEnv):
         rewards = self._expand(out["reward"]).astype(np.float32)
         dones = self._expand(ended)
         return self._rows(obs), rewards, dones, infos
-
-    def close(self) -> None:
-        pass
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        idx = self._get_indices(indices)
-        if attr_name == "render_mode":
-            return [None for _ in idx]
-        value = getattr(self, attr_name)
-        return [value for _ in idx]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
-    ) -> list[Any]:
-        idx = self._get_indices(indices)
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in idx]
-
-    def env_is_wrapped(self, wrapper_class, indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
     def scenario(self, i: int):
         """The current scenario of environment i."""
