@@ -58,11 +58,33 @@ def preset_name(formation: str, field: str, n: int | None) -> str:
     return f"{formation}/{field}" + (f"/n{n}" if n is not None else "")
 
 
-def training_specs(envs_per_preset: int) -> list[tuple[int, dict]]:
-    specs = [(envs_per_preset, {"formation": f, "field": fl}) for f in FORMATIONS for fl in FIELDS]
+def training_specs(
+    envs_per_preset: int, field_weights: dict[str, int] | None = None
+) -> list[tuple[int, dict]]:
+    """The training batches: ``envs_per_preset`` × the field's weight environments of every
+    formation preset, and the field's weight environments of every random size."""
+    w = {fl: 1 for fl in FIELDS} | dict(field_weights or {})
+    specs = [
+        (envs_per_preset * w[fl], {"formation": f, "field": fl})
+        for f in FORMATIONS
+        for fl in FIELDS
+    ]
     for fl, sizes in RANDOM_SIZES.items():
-        specs += [(1, {"formation": "random", "field": fl, "n_agents": n}) for n in sizes]
+        specs += [(w[fl], {"formation": "random", "field": fl, "n_agents": n}) for n in sizes]
     return specs
+
+
+def parse_field_weights(text: str | None) -> dict[str, int]:
+    """``"gap=2,dense=1"`` → ``{"gap": 2, "dense": 1}`` (every field named, weights ≥ 1)."""
+    out: dict[str, int] = {}
+    for item in filter(None, (text or "").split(",")):
+        name, _, value = item.partition("=")
+        if name not in FIELDS or not value.isdigit() or int(value) < 1:
+            raise SystemExit(
+                f"--field-weights: {item!r}; expected FIELD=N with FIELD in {FIELDS} and N ≥ 1"
+            )
+        out[name] = int(value)
+    return out
 
 
 def validate(policy, presets, episodes: int) -> list[dict]:
@@ -152,6 +174,11 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--timesteps", type=int, default=10_000_000, help="env steps, all envs")
     ap.add_argument("--envs-per-preset", type=int, default=2)
+    ap.add_argument(
+        "--field-weights",
+        default=None,
+        help="environments per field relative to the others, e.g. gap=2 (default: all 1)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--max-seconds",
@@ -186,7 +213,7 @@ def main(argv=None) -> int:
     out = args.out or ROOT / "runs" / f"generalist-s{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = {"action_mode": "nu", "residual_scale": args.residual_scale, "k_obstacles": 4}
-    specs = training_specs(args.envs_per_preset)
+    specs = training_specs(args.envs_per_preset, parse_field_weights(args.field_weights))
     previous = json.loads((out / "best.json").read_text()) if args.resume else {}
     if args.resume and "curve" not in previous:
         raise SystemExit(f"--resume: {out / 'best.json'} has no curve (the run did not finish)")
