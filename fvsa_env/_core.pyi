@@ -16,6 +16,7 @@ __all__ = [
     "METRIC_INFO",
     "METRIC_NAMES",
     "OBS_BOUND",
+    "OBS_SCALES",
     "REWARD_TERMS",
     "env_defaults",
     "random_scenario",
@@ -30,6 +31,7 @@ REWARD_TERMS: list[str]
 METRIC_NAMES: list[str]
 METRIC_INFO: list[tuple[str, str, str]]
 OBS_BOUND: float
+OBS_SCALES: dict[str, float]
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
 AGENT_FEATURES: int

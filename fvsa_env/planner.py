@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
 from .generalist import ACTIVE, OBSTACLE, OWN
 
 K_OBSTACLES = 32
@@ -63,13 +64,14 @@ def read_field(obs_row: np.ndarray) -> dict[str, np.ndarray]:
     ``shift`` (the formation's mean goal error, 2), ``velocity`` (mean, 2)."""
     s = _slots(obs_row)
     s = s[s[:, ACTIVE] > 0.5]
-    e = s[:, 0:2].astype(np.float64) * 10.0
-    v = s[:, 2:4].astype(np.float64) * 2.0
+    scales = _core.OBS_SCALES
+    e = s[:, 0:2].astype(np.float64) * scales["length"]
+    v = s[:, 2:4].astype(np.float64) * scales["speed"]
     blocks = s[:, OWN:].reshape(len(s), K_OBSTACLES, OBSTACLE).astype(np.float64)
     # obstacle m seen by co-leader j: O − q_j; plus e_j = q_j − C_j gives O − C_j
     present = blocks[..., 5] > 0.5
-    rel = blocks[..., 0:2] * 10.0 + e[:, None, :]
-    radius = blocks[..., 2] * 5.0
+    rel = blocks[..., 0:2] * scales["length"] + e[:, None, :]
+    radius = blocks[..., 2] * scales["size"]
     ref = np.flatnonzero(present[0])
     if len(ref) == 0:
         offsets = np.zeros((len(s), 2))
@@ -202,11 +204,15 @@ class _Track:
 class Planner:
     """The planner as a controller function of raw observation batches (accel mode,
     ``ENV_KWARGS``): returns (num_envs, 2 · slots) actions. Keeps one plan per environment
-    row and plans again at the first step of each episode (every co-leader at rest)."""
+    row and plans again at the first step of each episode (every co-leader at rest).
+    After each call, ``waypoint`` and ``waypoint_velocity`` (num_envs, 2) hold every row's
+    d and ḋ (the shift of the waypoint from the goal, m, and its velocity, m/s)."""
 
     def __init__(self, dt: float = 0.05) -> None:
         self.dt = float(dt)
         self.tracks: dict[int, _Track] = {}
+        self.waypoint = np.zeros((0, 2))
+        self.waypoint_velocity = np.zeros((0, 2))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
@@ -221,6 +227,8 @@ class Planner:
         blocks = obs.reshape(n, slots, per)
         active = blocks[:, :, ACTIVE] > 0.5
         out = np.zeros((n, 2), dtype=np.float64)
+        self.waypoint = np.zeros((n, 2))
+        self.waypoint_velocity = np.zeros((n, 2))
         k_p, k_d = GAIN * GAIN, 2.0 * GAIN
         for i in range(n):
             act = blocks[i][active[i]]
@@ -228,7 +236,7 @@ class Planner:
             if tr is None or np.all(act[:, 2:4] == 0.0):  # the first step of an episode
                 tr = _Track(plan(read_field(obs[i])))
                 self.tracks[i] = tr
-            shift = act[:, 0:2].astype(np.float64).mean(axis=0) * 10.0
+            shift = act[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
             d, tangent = tr.point(tr.s)
             ddot = np.zeros(2)
             if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
@@ -237,5 +245,6 @@ class Planner:
                 if tr.s < tr.cum[-1]:
                     ddot = SPEED * tangent
             out[i] = k_p * d + k_d * ddot
+            self.waypoint[i], self.waypoint_velocity[i] = d, ddot
         res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], slots, axis=1) * active[..., None]
         return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * slots)

@@ -226,21 +226,30 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
 
 def _is_generalist(path: str | Path) -> bool:
     from ..generalist import is_generalist
+    from ..student import is_student
 
-    return is_generalist(path)
+    return is_generalist(path) or is_student(path)
 
 
 def _generalist(name: str, path: Path, gains: dict[str, Any]) -> Controller:
-    """A generalist checkpoint (``fvsa_env.generalist``): one policy for every formation,
-    run on the preset's own tuned law."""
+    """A generalist checkpoint: one policy for every formation. A PPO residual of
+    ``fvsa_env.generalist`` runs on the preset's own tuned law; a planner student of
+    ``fvsa_env.student`` on the planner's attract law (its sidecar's env keywords)."""
     from ..generalist import load_policy as load_generalist
+    from ..student import is_student
+    from ..student import load_policy as load_student
 
-    policy, meta = load_generalist(path)
+    if is_student(path):
+        policy, meta = load_student(path)
+        what = "planner student"
+    else:
+        policy, meta = load_generalist(path)
+        what = "learned residual"
     return Controller(
         name,
         {**gains, **meta.get("env_kwargs", {})},
         policy,
-        description=f"learned residual, every formation ({path.name})",
+        description=f"{what}, every formation ({path.name})",
         meta=meta,
     )
 

@@ -726,6 +726,14 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
     m.add("METRIC_INFO", crate::model::metrics::METRIC_INFO.to_vec())?;
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
+    // the observation's scales (a feature is its quantity divided by the scale)
+    let scales = pyo3::types::PyDict::new(m.py());
+    scales.set_item("length", crate::env::OBS_LENGTH_SCALE)?;
+    scales.set_item("speed", crate::env::OBS_SPEED_SCALE)?;
+    scales.set_item("combined", crate::env::OBS_COMBINED_SCALE)?;
+    scales.set_item("nu", crate::env::OBS_NU_SCALE)?;
+    scales.set_item("size", crate::env::OBS_SIZE_SCALE)?;
+    m.add("OBS_SCALES", scales)?;
     m.add(
         "FORMATION_PRESETS",
         crate::presets::FORMATION_PRESETS.to_vec(),

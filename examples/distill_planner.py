@@ -1,0 +1,308 @@
+"""Distil the privileged planner into a generalist co-leader policy (DAgger).
+
+The student (``fvsa_env.student``: the set network shared by every co-leader, any formation,
+any n) sees each co-leader's own state and its k nearest obstacles; the planner sees the
+whole field. The expert is the planner's path followed from wherever the formation is
+(``fvsa_env.student.PathExpert``). Iteration 0: the expert drives and labels its own states.
+Every later iteration: the student drives and the expert labels every state the student
+visits; the network is fit to every label so far (DAgger, Ross, Gordon & Bagnell 2011). Each iteration
+plays ``--episodes`` training fields of every preset: pentagon, wedge, line, grid and ring
+on the sparse, medium, dense and gap fields, and random formations with n from 4 to 12 on
+each field. Training fields are seeds from 2^62 on (the env's training range); after every
+iteration the student plays ``--val-episodes`` validation fields (1_000_000 ...) of every
+formation × field preset (never the evaluation fields 2_000_000 ... of ``python -m fvsa_env
+evaluate``) and the iteration with the best mean success is kept.
+
+    python examples/distill_planner.py --iterations 8 --seed 0 --out runs/student-s0
+
+Outputs in ``--out``: ``best.pt`` + ``best.json`` (the sidecar: env keywords, budget,
+command, the per-preset validation curve), ``curve.csv``, ``curve.png``. ``--ship`` copies
+the best student to ``fvsa_env/models/generalist.pt`` (+ ``.json``) and the curve to
+``docs/figures/generalist_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fvsa_env import benchmark as ev
+from fvsa_env import planner, student
+from fvsa_env.envs.vector import FVSAVectorEnv
+from fvsa_env.generalist import per_slot
+
+ROOT = Path(__file__).resolve().parent.parent
+FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring")
+FIELDS = ("sparse", "medium", "dense", "gap")
+RANDOM_SIZES = (4, 5, 6, 7, 8, 9, 10, 11, 12)
+#: the first training field (the env's training seed range starts at 2^62)
+TRAINING_SEED = 2**62
+VALIDATION = [(f, fl) for f in (*FORMATIONS, "random") for fl in FIELDS]
+
+
+def training_presets() -> list[dict]:
+    presets = [{"formation": f, "field": fl} for f in FORMATIONS for fl in FIELDS]
+    presets += [
+        {"formation": "random", "field": fl, "n_agents": n} for fl in FIELDS for n in RANDOM_SIZES
+    ]
+    return presets
+
+
+def collect(preset: dict, seeds: range, drive, k: int, stride: int):
+    """Play one episode per seed, the expert (:class:`fvsa_env.student.PathExpert`: the
+    planner's path, followed from wherever the formation is) labelling every state;
+    ``drive`` (None: the expert) chooses the actions. Returns the student's observations
+    (m, S, width) and targets (m, S, 4) of every ``stride``-th step of the live episodes,
+    and the episodes' successes."""
+    width = per_slot(k)
+    expert = student.PathExpert()
+    venv = FVSAVectorEnv(
+        num_envs=len(seeds), threads=1, max_episode_steps=600, **preset, **planner.ENV_KWARGS
+    )
+    obs, _ = venv.reset(seed=seeds[0])
+    live = np.ones(len(seeds), dtype=bool)
+    xs, ys, ok, t = [], [], np.zeros(len(seeds), dtype=bool), 0
+    while live.any():
+        d, v = expert(obs)
+        full = obs.reshape(len(obs), -1, per_slot(planner.K_OBSTACLES))
+        mine = np.ascontiguousarray(full[..., :width])
+        y = student.targets(mine, d, v)
+        if t % stride == 0:
+            xs.append(mine[live])
+            ys.append(y[live])
+        action = student.residual(mine, y) if drive is None else drive(mine.reshape(len(obs), -1))
+        obs, _r, term, trunc, info = venv.step(action)
+        ended = (term | trunc) & live
+        ok[ended] = np.asarray(info["is_success"])[ended]
+        live &= ~ended
+        t += 1
+    venv.close()
+    return np.concatenate(xs), np.concatenate(ys), ok
+
+
+def validate(net, k: int, episodes: int) -> list[dict]:
+    c = ev.Controller("student", student.env_kwargs(k), student.policy_function(net))
+    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
+    rows = []
+    for formation, field in VALIDATION:
+        recs = ev.run_episodes(c, seeds, {"formation": formation, "field": field}, threads=1)
+        rows.append(
+            {
+                "preset": f"{formation}/{field}",
+                "success_rate": float(np.mean([r["success"] for r in recs])),
+                "obstacle_collision_rate": float(np.mean([r["obstacle_collision"] for r in recs])),
+                "interior_collision_rate": float(np.mean([r["interior_collision"] for r in recs])),
+            }
+        )
+    return rows
+
+
+def fit(net, opt, data: dict, updates: int, batch: int, rng: np.random.Generator) -> float:
+    """``updates`` Adam steps on minibatches of one slot count at a time (drawn in
+    proportion to the samples); returns the mean loss of the last quarter."""
+    keys = list(data)
+    sizes = np.array([len(data[s][0]) for s in keys], dtype=float)
+    losses = []
+    net.train()
+    for _ in range(updates):
+        s = keys[rng.choice(len(keys), p=sizes / sizes.sum())]
+        x, y = data[s]
+        idx = rng.integers(0, len(x), size=min(batch, len(x)))
+        xb, yb = torch.from_numpy(x[idx]), torch.from_numpy(y[idx])
+        out, mask = net(xb)
+        # Huber: the labels of states far off the plan (the formation the student drove
+        # away from the waypoint) are large, and squared they would drown the rest
+        err = torch.nn.functional.huber_loss(out, yb, reduction="none", delta=1.0).sum(-1) * mask
+        loss = err.sum() / mask.sum().clamp(min=1.0)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    net.eval()
+    return float(np.mean(losses[-max(1, updates // 4) :]))
+
+
+def plot(rows: list[dict], path: Path, seed: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [r["iteration"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    for ax, part, names in (
+        (axes[0], 0, (*FORMATIONS, "random")),
+        (axes[1], 1, FIELDS),
+    ):
+        for name in names:
+            y = [
+                np.mean(
+                    [
+                        p["success_rate"]
+                        for p in r["presets"]
+                        if p["preset"].split("/")[part] == name
+                    ]
+                )
+                for r in rows
+            ]
+            ax.plot(it, y, marker="o", ms=3, label=name)
+        ax.plot(
+            it,
+            [r["mean_success_rate"] for r in rows],
+            "k-",
+            lw=2.2,
+            marker="o",
+            label="all presets",
+        )
+        ax.plot(
+            it,
+            [r["expert_success_rate"] for r in rows],
+            "k:",
+            label="expert driving (training fields)",
+        )
+        ax.set_xlabel("DAgger iteration (0: the expert drives)")
+        ax.set_title(
+            ["per formation (mean over its fields)", "per field (mean over its formations)"][part]
+        )
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2, loc="lower right")
+    axes[0].set_ylabel("student's success on validation fields")
+    axes[0].set_ylim(0, 1.02)
+    fig.suptitle(f"planner student (DAgger), seed {seed}: validation success, 24 presets")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--iterations", type=int, default=8, help="DAgger iterations after 0")
+    ap.add_argument(
+        "--episodes", type=int, default=16, help="training fields per preset and iteration"
+    )
+    ap.add_argument("--stride", type=int, default=4, help="keep every stride-th step's label")
+    ap.add_argument("--updates", type=int, default=3000, help="Adam steps per iteration")
+    ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--hidden", type=int, default=128)
+    ap.add_argument("--k-obstacles", type=int, default=4)
+    ap.add_argument("--val-episodes", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--ship", action="store_true")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    out = args.out or ROOT / "runs" / f"student-s{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    net = student.WaypointNet(args.k_obstacles, args.hidden)
+    opt = torch.optim.Adam(net.parameters(), lr=args.lr)
+    presets = training_presets()
+    data: dict[int, list[np.ndarray]] = {}
+    rows: list[dict] = []
+    best, t0 = -1.0, time.perf_counter()
+    samples = 0
+    for it in range(args.iterations + 1):
+        drive = None if it == 0 else student.policy_function(net)
+        won = []
+        for p_i, preset in enumerate(presets):
+            first = TRAINING_SEED + args.seed * 10**12 + it * 10**9 + p_i * 10**6
+            x, y, ok = collect(
+                preset,
+                range(first, first + args.episodes),
+                drive,
+                args.k_obstacles,
+                args.stride,
+            )
+            won.append(ok.mean())
+            s = x.shape[1]
+            if s in data:
+                data[s] = [np.concatenate([data[s][0], x]), np.concatenate([data[s][1], y])]
+            else:
+                data[s] = [x, y]
+            samples += len(x)
+        t_collect = time.perf_counter()
+        loss = fit(net, opt, data, args.updates, args.batch_size, rng)
+        t_fit = time.perf_counter()
+        per = validate(net, args.k_obstacles, args.val_episodes)
+        mean = float(np.mean([r["success_rate"] for r in per]))
+        row = {
+            "iteration": it,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "labels": int(samples),
+            "loss": loss,
+            # on the training fields of this iteration: the planner's success (iteration 0)
+            # or the student's, driving
+            "driver_success_rate": float(np.mean(won)),
+            "expert_success_rate": float(rows[0]["driver_success_rate"])
+            if rows
+            else float(np.mean(won)),
+            "mean_success_rate": mean,
+            "presets": per,
+        }
+        rows.append(row)
+        print(
+            f"[iteration {it}] {row['seconds']:.0f} s (collect {t_collect - t0:.0f}, fit {t_fit - t_collect:.0f}) "
+            f"labels {samples} loss {loss:.4f} driving {row['driver_success_rate']:.3f} "
+            f"validation {mean:.3f} | "
+            + " ".join(f"{r['preset']}={r['success_rate']:.2f}" for r in per),
+            flush=True,
+        )
+        extra = {
+            "seed": args.seed,
+            "iteration": it,
+            "labels": int(samples),
+            "seconds": row["seconds"],
+            "command": " ".join(["python examples/distill_planner.py", *sys.argv[1:]]),
+            "curve": rows,
+        }
+        student.save(net, out / "last.pt", **extra)
+        if mean > best:
+            best = mean
+            row["best"] = True
+            student.save(net, out / "best.pt", **extra)
+    meta = json.loads((out / "best.json").read_text())
+    meta["curve"] = rows
+    (out / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
+    with open(out / "curve.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(
+            ["iteration", "seconds", "labels", "preset", "success_rate", "obstacle_collision_rate"]
+        )
+        for r in rows:
+            for p in r["presets"]:
+                w.writerow(
+                    [
+                        r["iteration"],
+                        r["seconds"],
+                        r["labels"],
+                        p["preset"],
+                        p["success_rate"],
+                        p["obstacle_collision_rate"],
+                    ]
+                )
+    plot(rows, out / "curve.png", args.seed)
+    print(f"best validation mean success {best:.3f} at iteration {meta['iteration']}; wrote {out}")
+    if args.ship:
+        models = ROOT / "fvsa_env" / "models"
+        shutil.copy(out / "best.pt", models / "generalist.pt")
+        shutil.copy(out / "best.json", models / "generalist.json")
+        shutil.copy(out / "curve.png", ROOT / "docs" / "figures" / "generalist_curve.png")
+        print(f"shipped to {models / 'generalist.pt'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

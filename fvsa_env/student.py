@@ -1,0 +1,245 @@
+"""A generalist residual distilled from the planner: one co-leader policy for every formation.
+
+The privileged planner (:mod:`fvsa_env.planner`) reads the whole field, plans one path for
+the formation and tracks it with the attract law through a moving waypoint: its residual is
+the acceleration bα d + (b + α) ḋ on top of u_a = −(b + α) q̇_j − bα e_j (no ν), d being the
+waypoint's shift from the goal. The *student* sees only what the environment observes for
+each co-leader: its own block (goal error, velocity, R, ν, active flag) and its k nearest
+obstacles, plus a pooled summary of the formation (the set network of
+:mod:`fvsa_env.generalist`: shared by every co-leader, invariant to their order, any number of
+slots). For every co-leader j it predicts where the waypoint is, relative to itself,
+c_j = d − e_j, and how it moves, ḋ_j, and acts with the planner's residual built from them:
+
+    residual_j = (bα (e_j + c_j) + (b + α) ḋ_j) / scale,
+    u_a + residual = −(b + α)(q̇_j − ḋ_j) + bα c_j,
+
+the attract law drawn to the moving point q_j + c_j. With exact predictions the student
+*is* the planner (up to the dead bands: a waypoint within ``DEADBAND_SHIFT`` of the goal is
+the goal, a waypoint speed below ``DEADBAND_SPEED`` is rest, so that near the goal the
+residual is exactly 0 and the attract law converges exactly); what it has to learn is the
+planner's path from a local view of the field.
+
+It is trained by DAgger (Ross, Gordon & Bagnell 2011; ``examples/distill_planner.py``): at
+first the planner drives and labels its own states; then the student drives and the planner
+labels every state the student visits (the planner's waypoint follows the formation the
+student moves), and the network is fit to all the labels so far. The loss is the Huber loss
+(δ = 1) of c_j / ``OFFSET_SCALE`` and ḋ_j / ``SPEED_SCALE`` over the active co-leaders.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import _core, planner
+from .generalist import ACTIVE, _mlp, _Tower, per_slot
+
+CHECKPOINT_FORMAT = "fvsa-env planner student 1"
+#: the network's offset output is c_j / OFFSET_SCALE (m)
+OFFSET_SCALE = 1.0
+#: the network's velocity output is ḋ_j / SPEED_SCALE (m/s)
+SPEED_SCALE = planner.SPEED
+#: a predicted waypoint shift e_j + c_j shorter than this (m) is the goal itself, and a
+#: predicted waypoint speed below DEADBAND_SPEED (m/s) is rest: near the goal the student's
+#: residual is exactly 0 and the attract law converges exactly (a regression that is only
+#: close to 0 there would hold the formation off its goal by its error)
+DEADBAND_SHIFT = 0.15
+DEADBAND_SPEED = 0.2
+#: the attract law's gains and the residual's scale the student acts with (the planner's)
+K_P = planner.GAIN * planner.GAIN
+K_D = 2.0 * planner.GAIN
+
+
+def env_kwargs(k_obstacles: int) -> dict[str, Any]:
+    """The env keywords of the student: the planner's law, ``k_obstacles`` observed."""
+    return {**planner.ENV_KWARGS, "k_obstacles": int(k_obstacles)}
+
+
+class WaypointNet(nn.Module):
+    """(batch, slots, width) observations → (batch, slots, 4): c_j / OFFSET_SCALE and
+    ḋ_j / SPEED_SCALE per co-leader; permutation-equivariant in the slots, padding slots
+    (active flag 0) masked out of the pooling and zeroed in the output."""
+
+    def __init__(self, k_obstacles: int = 4, hidden: int = 128) -> None:
+        super().__init__()
+        self.k = int(k_obstacles)
+        self.hidden = int(hidden)
+        self.width = per_slot(self.k)
+        h = self.hidden
+        self.tower = _Tower(self.width, h)
+        self.head = nn.Sequential(_mlp([3 * h, h]), nn.Linear(h, 4))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` (B, S, width) → (outputs (B, S, 4), active mask (B, S))."""
+        if x.shape[-1] != self.width:
+            raise ValueError(
+                f"observations: expected {self.width} features per co-leader slot "
+                f"(k_obstacles {self.k}), got {x.shape[-1]}"
+            )
+        mask = (x[..., ACTIVE] > 0.5).to(x.dtype)
+        b, s, _ = x.shape
+        h, c = self.tower(x, mask)
+        out = self.head(torch.cat([h, c.unsqueeze(1).expand(b, s, -1)], dim=-1))
+        return out * mask.unsqueeze(-1), mask
+
+
+class PathExpert:
+    """The expert the student imitates: the planner's path (planned at the first step of
+    each episode from the whole field, :class:`fvsa_env.planner.Planner`), followed from
+    wherever the formation is. The waypoint is the point of the path closest to the
+    formation's shift (never more than ``BACKTRACK`` m of path behind the last one, so a
+    path that comes back near itself is not taken backwards) and moves along the path's
+    tangent at the planner's speed, d = P(s*), ḋ = SPEED · P'(s*), until the path's end,
+    the goal, where d = ḋ = 0. Unlike the planner's own waypoint, which waits on its
+    leash, this one is defined in every state, also in the states the student drives to
+    off the plan, which is what DAgger's labels need."""
+
+    BACKTRACK = 1.0
+
+    def __init__(self) -> None:
+        self.planner = planner.Planner()
+        self.progress: dict[int, tuple[int, float]] = {}
+
+    def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw observations (num_envs, slots · width of the planner's k) → (d, ḋ), each
+        (num_envs, 2)."""
+        self.planner(obs)  # plans at the first step of an episode
+        n = len(obs)
+        per = per_slot(planner.K_OBSTACLES)
+        blocks = np.asarray(obs).reshape(n, -1, per)
+        d, v = np.zeros((n, 2)), np.zeros((n, 2))
+        for i in range(n):
+            tr = self.planner.tracks[i]
+            act = blocks[i][blocks[i][:, ACTIVE] > 0.5]
+            x = act[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
+            key, last = self.progress.get(i, (0, 0.0))
+            s_min = last - self.BACKTRACK if key == id(tr) else -np.inf
+            s = _closest(tr, x, s_min)
+            self.progress[i] = (id(tr), s)
+            d[i], tangent = tr.point(s)
+            if s < tr.cum[-1]:
+                v[i] = planner.SPEED * tangent
+        return d, v
+
+
+def _closest(tr: Any, x: np.ndarray, s_min: float) -> float:
+    """Arc length of the point of ``tr``'s path closest to ``x`` among those at ≥ s_min."""
+    if tr.cum[-1] <= 0:
+        return 0.0
+    a, b = tr.path[:-1], tr.path[1:]
+    seg = b - a
+    ln2 = np.maximum((seg**2).sum(axis=1), 1e-24)
+    t = np.clip(((x - a) * seg).sum(axis=1) / ln2, 0.0, 1.0)
+    s = tr.cum[:-1] + t * tr.lengths
+    lo = np.maximum(s_min, tr.cum[:-1])
+    # on segments that start before s_min, the closest point at or after it
+    t2 = np.clip((lo - tr.cum[:-1]) / np.maximum(tr.lengths, 1e-12), 0.0, 1.0)
+    t = np.maximum(t, t2)
+    s = tr.cum[:-1] + t * tr.lengths
+    ok = tr.cum[1:] >= s_min
+    dist = np.hypot(*(a + t[:, None] * seg - x).T)
+    dist[~ok] = np.inf
+    k = int(np.argmin(dist))
+    return float(s[k]) if np.isfinite(dist[k]) else float(tr.cum[-1])
+
+
+def targets(obs_slots: np.ndarray, waypoint: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """The network's targets from the planner's waypoint: ``obs_slots`` (B, S, width) raw
+    observations, ``waypoint`` d and ``velocity`` ḋ (B, 2) → (B, S, 4)."""
+    e = obs_slots[..., 0:2].astype(np.float64) * _core.OBS_SCALES["length"]
+    c = (waypoint[:, None, :] - e) / OFFSET_SCALE
+    v = np.broadcast_to(velocity[:, None, :] / SPEED_SCALE, c.shape)
+    active = obs_slots[..., ACTIVE : ACTIVE + 1] > 0.5
+    return (np.concatenate([c, v], axis=-1) * active).astype(np.float32)
+
+
+def residual(obs_slots: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """The acceleration residual (B, 2 · S), in actions of the planner's scale, from raw
+    observations (B, S, width) and network outputs (B, S, 4)."""
+    e = obs_slots[..., 0:2].astype(np.float64) * _core.OBS_SCALES["length"]
+    d = e + out[..., 0:2].astype(np.float64) * OFFSET_SCALE
+    v = out[..., 2:4].astype(np.float64) * SPEED_SCALE
+    d *= np.hypot(d[..., 0:1], d[..., 1:2]) > DEADBAND_SHIFT
+    v *= np.hypot(v[..., 0:1], v[..., 1:2]) > DEADBAND_SPEED
+    active = obs_slots[..., ACTIVE : ACTIVE + 1] > 0.5
+    res = (K_P * d + K_D * v) / planner.RESIDUAL_SCALE * active
+    return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(len(res), -1)
+
+
+def policy_function(net: WaypointNet):
+    """The student as a function of raw observation batches (num_envs, slots · width), any
+    slot count: returns (num_envs, 2 · slots) actions."""
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] % net.width:
+            raise ValueError(
+                f"observations of shape {x.shape}: expected (num_envs, slots x {net.width})"
+            )
+        slots = x.reshape(len(x), -1, net.width)
+        with torch.no_grad():
+            out = net(torch.from_numpy(slots))[0].numpy()
+        return residual(slots, out)
+
+    return policy
+
+
+def save(net: WaypointNet, path: str | Path, **extra: Any) -> Path:
+    """Write the weights to ``path`` (.pt) and the sidecar ``.json`` (the format, the env
+    keywords the student acts with, the network's size and ``extra``)."""
+    import io
+
+    from ._io import atomic_write, write_text
+
+    p = Path(path)
+    if p.suffix != ".pt":
+        p = p.with_name(p.name + ".pt")
+    buf = io.BytesIO()
+    torch.save(net.state_dict(), buf)
+    with atomic_write(p, "wb") as f:
+        f.write(buf.getvalue())
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "generalist": True,
+        "env_kwargs": env_kwargs(net.k),
+        "k_obstacles": net.k,
+        "hidden": net.hidden,
+        **extra,
+    }
+    write_text(p.with_suffix(".json"), json.dumps(meta, indent=2) + "\n")
+    return p
+
+
+def is_student(path: str | Path) -> bool:
+    """Whether ``path`` has a student sidecar."""
+    try:
+        return (
+            json.loads(Path(path).with_suffix(".json").read_text()).get("format")
+            == CHECKPOINT_FORMAT
+        )
+    except (OSError, ValueError):
+        return False
+
+
+def load_net(path: str | Path) -> tuple[WaypointNet, dict[str, Any]]:
+    """``(net, sidecar)`` of a checkpoint written by :func:`save`."""
+    p = Path(path)
+    meta = json.loads(p.with_suffix(".json").read_text())
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{p}: not a student checkpoint (sidecar format {meta.get('format')})")
+    net = WaypointNet(int(meta["k_obstacles"]), int(meta["hidden"]))
+    net.load_state_dict(torch.load(p, map_location="cpu", weights_only=True))
+    net.eval()
+    return net, meta
+
+
+def load_policy(path: str | Path):
+    """``(policy, sidecar)`` of a student checkpoint."""
+    net, meta = load_net(path)
+    torch.set_num_threads(1)
+    return policy_function(net), meta
