@@ -2,8 +2,11 @@
 
 The student (``fvsa_env.student``: the set network shared by every co-leader, any formation,
 any n) sees each co-leader's own state and its k nearest obstacles; the planner sees the
-whole field. The expert is the planner's path followed from wherever the formation is
-(``fvsa_env.student.PathExpert``). Iteration 0: the expert drives and labels its own states.
+whole field. The expert is the planner's costs as feedback: pure pursuit of the cheapest way to the goal
+from wherever the formation is (``fvsa_env.student.Expert``). Iteration 0: the expert drives,
+its waypoint pushed off by a random offset held for 1 s (``--expert-noise``, so that the
+labels also show the way back from off the cheapest way: DART, Laskey et al. 2017), and
+labels its own states.
 Every later iteration: the student drives and the expert labels every state the student
 visits; the network is fit to every label so far (DAgger, Ross, Gordon & Bagnell 2011). Each iteration
 plays ``--episodes`` training fields of every preset: pentagon, wedge, line, grid and ring
@@ -56,29 +59,37 @@ def training_presets() -> list[dict]:
     return presets
 
 
-def collect(preset: dict, seeds: range, drive, k: int, stride: int):
-    """Play one episode per seed, the expert (:class:`fvsa_env.student.PathExpert`: the
-    planner's path, followed from wherever the formation is) labelling every state;
-    ``drive`` (None: the expert) chooses the actions. Returns the student's observations
-    (m, S, width) and targets (m, S, 4) of every ``stride``-th step of the live episodes,
-    and the episodes' successes."""
+def collect(
+    preset: dict, seeds: range, drive, k: int, stride: int, noise: float, rng: np.random.Generator
+):
+    """Play one episode per seed, the expert (:class:`fvsa_env.student.Expert`) labelling
+    every state; ``drive`` (None: the expert, its waypoint offset by ``noise`` m, redrawn
+    every second) chooses the actions. Returns the student's observations (m, S, width) and
+    targets (m, S, 4) of every ``stride``-th step of the live episodes, and the episodes'
+    successes."""
     width = per_slot(k)
-    expert = student.PathExpert()
+    expert = student.Expert()
     venv = FVSAVectorEnv(
         num_envs=len(seeds), threads=1, max_episode_steps=600, **preset, **planner.ENV_KWARGS
     )
     obs, _ = venv.reset(seed=seeds[0])
     live = np.ones(len(seeds), dtype=bool)
     xs, ys, ok, t = [], [], np.zeros(len(seeds), dtype=bool), 0
+    offset = np.zeros((len(seeds), 2))
     while live.any():
         d, v = expert(obs)
+        if t % 20 == 0:
+            offset = rng.normal(0.0, noise, offset.shape)
         full = obs.reshape(len(obs), -1, per_slot(planner.K_OBSTACLES))
         mine = np.ascontiguousarray(full[..., :width])
         y = student.targets(mine, d, v)
         if t % stride == 0:
             xs.append(mine[live])
             ys.append(y[live])
-        action = student.residual(mine, y) if drive is None else drive(mine.reshape(len(obs), -1))
+        if drive is None:
+            action = student.residual(mine, student.targets(mine, d + offset, v))
+        else:
+            action = drive(mine.reshape(len(obs), -1))
         obs, _r, term, trunc, info = venv.step(action)
         ended = (term | trunc) & live
         ok[ended] = np.asarray(info["is_success"])[ended]
@@ -196,6 +207,12 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--hidden", type=int, default=128)
     ap.add_argument("--k-obstacles", type=int, default=4)
+    ap.add_argument(
+        "--expert-noise",
+        type=float,
+        default=0.5,
+        help="m; the expert's waypoint offset at iteration 0",
+    )
     ap.add_argument("--val-episodes", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
@@ -225,6 +242,8 @@ def main(argv=None) -> int:
                 drive,
                 args.k_obstacles,
                 args.stride,
+                args.expert_noise,
+                rng,
             )
             won.append(ok.mean())
             s = x.shape[1]

@@ -106,78 +106,129 @@ def shape_points(offsets: np.ndarray) -> np.ndarray:
     return np.vstack([c, np.zeros((1, 2)), 0.5 * c, mids])
 
 
+class Grid:
+    """The planning grid of one field in the frame of the formation's shift: an 8-connected
+    ``CELL`` grid over the start, the goal (0) and 6 m around them, each cell costing 1 plus
+    ``BLOCKED_COST`` inside an inflated disc plus a clearance term, as a sparse graph."""
+
+    def __init__(self, field: dict[str, np.ndarray]) -> None:
+        from scipy.sparse import coo_matrix
+
+        start = field["shift"]
+        goal = np.zeros(2)
+        obst = field["obstacles"]
+        pts = shape_points(field["offsets"])
+        centres = (obst[:, None, 0:2] - pts[None, :, :]).reshape(-1, 2)
+        radii = np.repeat(obst[:, 2], len(pts)) + MARGIN
+        lo = np.minimum(start, goal) - 6.0
+        hi = np.maximum(start, goal) + 6.0
+        nx, ny = (np.ceil((hi - lo) / CELL).astype(int) + 1).tolist()
+        xs = lo[0] + CELL * np.arange(nx)
+        ys = lo[1] + CELL * np.arange(ny)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        cells = np.column_stack([gx.ravel(), gy.ravel()])
+        clear = np.full(len(cells), np.inf)
+        for c, r in zip(centres, radii, strict=True):
+            clear = np.minimum(clear, np.hypot(cells[:, 0] - c[0], cells[:, 1] - c[1]) - r)
+        cost = 1.0 + BLOCKED_COST * (clear < 0) + 2.0 * np.exp(-np.maximum(clear, 0.0) / 0.3)
+        idx = np.arange(nx * ny).reshape(nx, ny)
+        rows, cols, w = [], [], []
+        for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            a = idx[max(0, -dx) : nx - max(0, dx), max(0, -dy) : ny - max(0, dy)]
+            b = idx[max(0, dx) : nx + min(0, dx), max(0, dy) : ny + min(0, dy)]
+            length = CELL * np.hypot(dx, dy)
+            wt = length * 0.5 * (cost[a.ravel()] + cost[b.ravel()])
+            rows += [a.ravel(), b.ravel()]
+            cols += [b.ravel(), a.ravel()]
+            w += [wt, wt]
+        self.graph = coo_matrix(
+            (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(nx * ny, nx * ny),
+        ).tocsr()
+        self.start, self.goal = start, goal
+        self.lo, self.nx, self.ny, self.idx, self.cells = lo, nx, ny, idx, cells
+        self.blocked = clear < 0
+
+    def node(self, p: np.ndarray) -> int:
+        """The grid node nearest to ``p`` (clipped to the grid)."""
+        i = int(np.clip(np.rint((p[0] - self.lo[0]) / CELL), 0, self.nx - 1))
+        j = int(np.clip(np.rint((p[1] - self.lo[1]) / CELL), 0, self.ny - 1))
+        return int(self.idx[i, j])
+
+    def visible(self, p: np.ndarray, q: np.ndarray) -> bool:
+        """Whether the segment p–q crosses no blocked cell (its end cells aside)."""
+        n = max(2, int(np.ceil(np.hypot(*(q - p)) / (0.5 * CELL))))
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        seg = p + t * (q - p)
+        ii = np.clip(np.rint((seg[:, 0] - self.lo[0]) / CELL).astype(int), 0, self.nx - 1)
+        jj = np.clip(np.rint((seg[:, 1] - self.lo[1]) / CELL).astype(int), 0, self.ny - 1)
+        return not self.blocked[self.idx[ii, jj]][1:-1].any()
+
+
 def plan(field: dict[str, np.ndarray]) -> np.ndarray:
     """The formation's shift path (a polyline, k × 2) from ``field["shift"]`` to 0."""
-    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
     start = field["shift"]
     goal = np.zeros(2)
-    obst = field["obstacles"]
-    if len(obst) == 0:
+    if len(field["obstacles"]) == 0:
         return np.vstack([start, goal])
-    pts = shape_points(field["offsets"])
-    centres = (obst[:, None, 0:2] - pts[None, :, :]).reshape(-1, 2)
-    radii = np.repeat(obst[:, 2], len(pts)) + MARGIN
-    lo = np.minimum(start, goal) - 6.0
-    hi = np.maximum(start, goal) + 6.0
-    nx, ny = (np.ceil((hi - lo) / CELL).astype(int) + 1).tolist()
-    xs = lo[0] + CELL * np.arange(nx)
-    ys = lo[1] + CELL * np.arange(ny)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    cells = np.column_stack([gx.ravel(), gy.ravel()])
-    clear = np.full(len(cells), np.inf)
-    for c, r in zip(centres, radii, strict=True):
-        clear = np.minimum(clear, np.hypot(cells[:, 0] - c[0], cells[:, 1] - c[1]) - r)
-    cost = 1.0 + BLOCKED_COST * (clear < 0) + 2.0 * np.exp(-np.maximum(clear, 0.0) / 0.3)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    rows, cols, w = [], [], []
-    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        a = idx[max(0, -dx) : nx - max(0, dx), max(0, -dy) : ny - max(0, dy)]
-        b = idx[max(0, dx) : nx + min(0, dx), max(0, dy) : ny + min(0, dy)]
-        length = CELL * np.hypot(dx, dy)
-        wt = length * 0.5 * (cost[a.ravel()] + cost[b.ravel()])
-        rows += [a.ravel(), b.ravel()]
-        cols += [b.ravel(), a.ravel()]
-        w += [wt, wt]
-    graph = coo_matrix(
-        (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
-        shape=(nx * ny, nx * ny),
-    ).tocsr()
-
-    def node(p):
-        i = int(np.clip(np.rint((p[0] - lo[0]) / CELL), 0, nx - 1))
-        j = int(np.clip(np.rint((p[1] - lo[1]) / CELL), 0, ny - 1))
-        return idx[i, j]
-
-    s, g = node(start), node(goal)
-    _, pred = dijkstra(graph, indices=s, return_predecessors=True)
-    path = [g]
+    g = Grid(field)
+    s, e = g.node(start), g.node(goal)
+    _, pred = dijkstra(g.graph, indices=s, return_predecessors=True)
+    path = [e]
     while path[-1] != s and pred[path[-1]] >= 0:
         path.append(pred[path[-1]])
     path = path[::-1]
     poly = (
-        np.vstack([start, cells[path[1:-1]], goal]) if len(path) > 2 else np.vstack([start, goal])
+        np.vstack([start, g.cells[path[1:-1]], goal]) if len(path) > 2 else np.vstack([start, goal])
     )
-    blocked = clear < 0
-
-    def visible(p, q):
-        n = max(2, int(np.ceil(np.hypot(*(q - p)) / (0.5 * CELL))))
-        t = np.linspace(0.0, 1.0, n)[:, None]
-        seg = p + t * (q - p)
-        ii = np.clip(np.rint((seg[:, 0] - lo[0]) / CELL).astype(int), 0, nx - 1)
-        jj = np.clip(np.rint((seg[:, 1] - lo[1]) / CELL).astype(int), 0, ny - 1)
-        return not blocked[idx[ii, jj]][1:-1].any()
-
     out = [poly[0]]
     i = 0
     while i < len(poly) - 1:  # string pulling: go straight to the last point still in sight
         j = i + 1
-        while j + 1 < len(poly) and visible(poly[i], poly[j + 1]):
+        while j + 1 < len(poly) and g.visible(poly[i], poly[j + 1]):
             j += 1
         out.append(poly[j])
         i = j
     return np.array(out)
+
+
+class CostToGo:
+    """The cheapest way to the goal from *every* cell of a field's grid (one Dijkstra
+    from the goal over the same costs as :func:`plan`): a feedback version of the plan,
+    defined wherever the formation is. ``lookahead(x, distance)`` is the point reached
+    by following the cheapest way from ``x`` for about ``distance`` m (the goal, 0, if it
+    is nearer), shortened to the farthest of its cells still in sight of ``x``."""
+
+    def __init__(self, field: dict[str, np.ndarray]) -> None:
+        from scipy.sparse.csgraph import dijkstra
+
+        self.empty = len(field["obstacles"]) == 0
+        if self.empty:
+            return
+        self.grid = Grid(field)
+        self.goal_node = self.grid.node(np.zeros(2))
+        _, self.pred = dijkstra(self.grid.graph, indices=self.goal_node, return_predecessors=True)
+
+    def lookahead(self, x: np.ndarray, distance: float) -> np.ndarray:
+        if self.empty or np.hypot(*x) <= distance:
+            return np.zeros(2)
+        g = self.grid
+        v = g.node(x)
+        chain = [v]
+        for _ in range(int(np.ceil(distance / CELL)) + 1):
+            nxt = self.pred[chain[-1]]
+            if nxt < 0:  # the goal cell (or a cell cut off from it)
+                break
+            chain.append(int(nxt))
+        if chain[-1] == self.goal_node and len(chain) * CELL <= distance + CELL:
+            return np.zeros(2)
+        pts = g.cells[chain]
+        for p in pts[::-1]:
+            if np.hypot(*(p - x)) <= distance + 1e-9 and g.visible(x, p):
+                return p
+        return pts[min(1, len(pts) - 1)]
 
 
 class _Track:

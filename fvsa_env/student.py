@@ -88,64 +88,35 @@ class WaypointNet(nn.Module):
         return out * mask.unsqueeze(-1), mask
 
 
-class PathExpert:
-    """The expert the student imitates: the planner's path (planned at the first step of
-    each episode from the whole field, :class:`fvsa_env.planner.Planner`), followed from
-    wherever the formation is. The waypoint is the point of the path closest to the
-    formation's shift (never more than ``BACKTRACK`` m of path behind the last one, so a
-    path that comes back near itself is not taken backwards) and moves along the path's
-    tangent at the planner's speed, d = P(s*), ḋ = SPEED · P'(s*), until the path's end,
-    the goal, where d = ḋ = 0. Unlike the planner's own waypoint, which waits on its
-    leash, this one is defined in every state, also in the states the student drives to
-    off the plan, which is what DAgger's labels need."""
+class Expert:
+    """The expert the student imitates: the planner's costs, as feedback. At the first step
+    of each episode (every co-leader at rest) it reads the whole field and builds the
+    cheapest way to the goal from every cell (:class:`fvsa_env.planner.CostToGo`); at every
+    step its waypoint is the point ``LOOKAHEAD`` m along that way from where the formation
+    is, still in its sight (pure pursuit: d = that point, ḋ = 0, so the formation moves at
+    about bα/(b + α) · LOOKAHEAD m/s), and the goal itself once it is nearer than that.
+    Unlike the planner's waypoint, which waits on its leash along one fixed path, this one
+    depends on the current state alone, also in the states the student drives to off any
+    plan: the labels DAgger needs, and labels a policy of the state can fit."""
 
-    BACKTRACK = 1.0
+    LOOKAHEAD = planner.SPEED
 
     def __init__(self) -> None:
-        self.planner = planner.Planner()
-        self.progress: dict[int, tuple[int, float]] = {}
+        self.maps: dict[int, planner.CostToGo] = {}
 
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Raw observations (num_envs, slots · width of the planner's k) → (d, ḋ), each
         (num_envs, 2)."""
-        self.planner(obs)  # plans at the first step of an episode
         n = len(obs)
-        per = per_slot(planner.K_OBSTACLES)
-        blocks = np.asarray(obs).reshape(n, -1, per)
-        d, v = np.zeros((n, 2)), np.zeros((n, 2))
+        blocks = np.asarray(obs).reshape(n, -1, per_slot(planner.K_OBSTACLES))
+        d = np.zeros((n, 2))
         for i in range(n):
-            tr = self.planner.tracks[i]
             act = blocks[i][blocks[i][:, ACTIVE] > 0.5]
+            if i not in self.maps or np.all(act[:, 2:4] == 0.0):
+                self.maps[i] = planner.CostToGo(planner.read_field(np.asarray(obs[i])))
             x = act[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
-            key, last = self.progress.get(i, (0, 0.0))
-            s_min = last - self.BACKTRACK if key == id(tr) else -np.inf
-            s = _closest(tr, x, s_min)
-            self.progress[i] = (id(tr), s)
-            d[i], tangent = tr.point(s)
-            if s < tr.cum[-1]:
-                v[i] = planner.SPEED * tangent
-        return d, v
-
-
-def _closest(tr: Any, x: np.ndarray, s_min: float) -> float:
-    """Arc length of the point of ``tr``'s path closest to ``x`` among those at ≥ s_min."""
-    if tr.cum[-1] <= 0:
-        return 0.0
-    a, b = tr.path[:-1], tr.path[1:]
-    seg = b - a
-    ln2 = np.maximum((seg**2).sum(axis=1), 1e-24)
-    t = np.clip(((x - a) * seg).sum(axis=1) / ln2, 0.0, 1.0)
-    s = tr.cum[:-1] + t * tr.lengths
-    lo = np.maximum(s_min, tr.cum[:-1])
-    # on segments that start before s_min, the closest point at or after it
-    t2 = np.clip((lo - tr.cum[:-1]) / np.maximum(tr.lengths, 1e-12), 0.0, 1.0)
-    t = np.maximum(t, t2)
-    s = tr.cum[:-1] + t * tr.lengths
-    ok = tr.cum[1:] >= s_min
-    dist = np.hypot(*(a + t[:, None] * seg - x).T)
-    dist[~ok] = np.inf
-    k = int(np.argmin(dist))
-    return float(s[k]) if np.isfinite(dist[k]) else float(tr.cum[-1])
+            d[i] = self.maps[i].lookahead(x, self.LOOKAHEAD)
+        return d, np.zeros((n, 2))
 
 
 def targets(obs_slots: np.ndarray, waypoint: np.ndarray, velocity: np.ndarray) -> np.ndarray:

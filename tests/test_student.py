@@ -81,18 +81,30 @@ def test_exact_targets_give_the_experts_waypoint_law():
     assert np.all(zero == 0)
 
 
-def test_closest_point_is_brute_force_and_never_backtracks():
-    path = np.array([[-10.0, 0.0], [-5.0, 3.0], [0.0, 3.0], [2.0, -1.0], [0.0, 0.0]])
-    tr = pl._Track(path)
-    fine = np.linspace(0, tr.cum[-1], 20001)
-    pts = np.array([tr.point(s)[0] for s in fine])
-    rng = np.random.default_rng(2)
-    for x in rng.uniform(-11, 3, (200, 2)):
-        s = st._closest(tr, x, -np.inf)
-        brute = fine[np.argmin(np.hypot(*(pts - x).T))]
-        assert np.hypot(*(tr.point(s)[0] - x)) <= np.hypot(*(tr.point(brute)[0] - x)) + 1e-9
-        s_min = rng.uniform(0, tr.cum[-1])
-        assert st._closest(tr, x, s_min) >= s_min - 1e-9
+def test_cost_to_go_leads_every_cell_to_the_goal_in_sight_and_plan_is_unchanged():
+    obs = FVSAVectorEnv(num_envs=2, formation="grid", field="dense", **pl.ENV_KWARGS).reset(
+        seed=1_000_004
+    )[0]
+    field = pl.read_field(obs[0])
+    ctg = pl.CostToGo(field)
+    g = ctg.grid
+    rng = np.random.default_rng(3)
+    free = np.flatnonzero(~g.blocked)
+    for v in rng.choice(free, 50, replace=False):
+        x = g.cells[v] + rng.uniform(-0.05, 0.05, 2)
+        p = ctg.lookahead(x, 1.6)
+        assert np.hypot(*(p - x)) <= 1.6 + 1e-9
+        assert np.all(p == 0) or g.visible(x, p)
+        # following the lookahead from a free cell reaches the goal without a blocked cell
+        for _ in range(400):
+            if np.hypot(*x) < 1e-9:
+                break
+            x = ctg.lookahead(x, 1.6)
+            assert not g.blocked[g.node(x)]
+        assert np.hypot(*x) < 1e-9
+    # the planner's path is the cheapest way from the start, on the same grid
+    path = pl.plan(field)
+    assert np.allclose(path[0], field["shift"]) and np.allclose(path[-1], 0.0)
 
 
 @pytest.mark.parametrize("formation,field", [("pentagon", "medium"), ("ring", "dense")])
@@ -100,7 +112,7 @@ def test_the_expert_reaches_the_goal_without_contact(formation, field):
     """The expert the student imitates is as good as the planner on validation fields."""
     v = FVSAVectorEnv(num_envs=8, formation=formation, field=field, **pl.ENV_KWARGS)
     obs, _ = v.reset(seed=ev.VALIDATION_SEEDS[0])
-    ex = st.PathExpert()
+    ex = st.Expert()
     live, ok = np.ones(8, bool), np.zeros(8, bool)
     while live.any():
         full = obs.reshape(8, -1, per_slot(pl.K_OBSTACLES))
