@@ -288,6 +288,7 @@ def main(argv=None) -> int:
             "curve": rows,
         }
         student.save(net, out / "last.pt", **extra)
+        student.save(net, out / f"iteration-{it}.pt", **extra)
         if mean > best:
             best = mean
             row["best"] = True

@@ -25,12 +25,14 @@ from fvsa_env import preset_grid as pg
 def markdown(report: dict, learned: str = "learned") -> str:
     """One row per preset: success of analytic / ``learned`` / planner, the paired test of
     ``learned`` against analytic, and each contact rate as analytic / learned / planner
-    ("—" where a controller did not run on the preset)."""
+    ("—" where a controller did not run on the preset). The pentagon specialist
+    ``learned-pentagon`` gets a success column of its own where it ran."""
     names = ("analytic", learned, "planner")
     lines = [
-        f"| preset | success: analytic | {learned} | planner | {learned} vs analytic: won/lost, p "
+        f"| preset | success: analytic | {learned} | planner | learned-pentagon "
+        f"| {learned} vs analytic: won/lost, p "
         "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for preset, e in report["presets"].items():
         c = e["controllers"]
@@ -46,10 +48,10 @@ def markdown(report: dict, learned: str = "learned") -> str:
             better = c[learned]["success_rate"] > c["analytic"]["success_rate"]
             p = f"{t['p_value']:.1e}"
             test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
-        cells = [rate(n, "success_rate") for n in names]
+        cells = [rate(n, "success_rate") for n in (*names, "learned-pentagon")]
         for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):
             cells.append(" / ".join(rate(n, key) for n in names))
-        lines.append(f"| {preset} | " + " | ".join(cells[:3] + [test] + cells[3:]) + " |")
+        lines.append(f"| {preset} | " + " | ".join(cells[:4] + [test] + cells[4:]) + " |")
     return "\n".join(lines)
 
 
@@ -63,8 +65,14 @@ def plot(report: dict, path: Path) -> None:
     import numpy as np
 
     presets = list(report["presets"])
-    names = [n for n in ("analytic", "learned", "planner") if n in report["config"]["controllers"]]
-    colors = {"analytic": "tab:gray", "learned": "tab:blue", "planner": "tab:green"}
+    order = ("analytic", "learned-pentagon", "learned", "planner")
+    names = [n for n in order if n in report["config"]["controllers"]]
+    colors = {
+        "analytic": "tab:gray",
+        "learned-pentagon": "tab:orange",
+        "learned": "tab:blue",
+        "planner": "tab:green",
+    }
     fig, ax = plt.subplots(figsize=(15, 3.8))
     x = np.arange(len(presets))
     w = 0.8 / len(names)
@@ -93,7 +101,7 @@ def plot(report: dict, path: Path) -> None:
         f"success on {n_ep} held-out fields per preset (the same fields for every controller)",
         fontsize=10,
     )
-    ax.legend(fontsize=8, ncol=3, loc="upper left", frameon=False)
+    ax.legend(fontsize=8, ncol=4, loc="upper left", frameon=False)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -20,7 +20,7 @@ FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
 FIELDS = ("sparse", "medium", "dense", "gap")
 PRESETS = tuple(f"{f}/{fl}" for f in FORMATIONS for fl in FIELDS)
 #: the controllers of the grid; ``all-avoid`` only where there are interior robots
-CONTROLLERS = ("analytic", "learned", "planner")
+CONTROLLERS = ("analytic", "learned", "learned-pentagon", "planner")
 INTERIOR = ("grid", "ring")
 
 

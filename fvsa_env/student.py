@@ -45,10 +45,14 @@ OFFSET_SCALE = 1.0
 #: the network's velocity output is ḋ_j / SPEED_SCALE (m/s)
 SPEED_SCALE = planner.SPEED
 #: a predicted waypoint shift e_j + c_j shorter than this (m) is the goal itself, and a
-#: predicted waypoint speed below DEADBAND_SPEED (m/s) is rest: near the goal the student's
-#: residual is exactly 0 and the attract law converges exactly (a regression that is only
-#: close to 0 there would hold the formation off its goal by its error)
-DEADBAND_SHIFT = 0.15
+#: predicted waypoint speed below DEADBAND_SPEED (m/s) is rest. The expert's waypoint is
+#: the goal whenever the formation is within its lookahead (1.6 m) of it, so a predicted
+#: waypoint this close to the goal is that goal; snapped to it, the student's residual is
+#: exactly 0 there and the attract law converges exactly. Without the snap, a regression
+#: error of ~0.2 m near the goal leaves a false equilibrium where the predicted offset
+#: vanishes (measured: 9 of 32 pentagon/sparse validation episodes timed out 0.14-0.28 m
+#: from the goal at 0.15 m, none at 0.5 m)
+DEADBAND_SHIFT = 0.5
 DEADBAND_SPEED = 0.2
 #: the attract law's gains and the residual's scale the student acts with (the planner's)
 K_P = planner.GAIN * planner.GAIN

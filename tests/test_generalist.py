@@ -149,21 +149,21 @@ def test_planner_reaches_the_goal_without_contact(formation, field):
 def test_preset_grid_pairs_the_fields_skips_what_does_not_fit_and_merges(tmp_path):
     from fvsa_env import preset_grid as pg
 
-    a = pg.run_grid(["pentagon/medium", "ring/gap"], ["analytic", "learned"], episodes=4)
+    a = pg.run_grid(["pentagon/medium", "ring/gap"], ["analytic", "learned-pentagon"], episodes=4)
     b = pg.run_grid(
         ["pentagon/medium", "ring/gap"], ["planner"], episodes=4, all_avoid_where_interior=False
     )
     ring = a["presets"]["ring/gap"]
     assert (
-        "learned" in ring["skipped"]
-        and "trained on formation 'pentagon'" in ring["skipped"]["learned"]
+        "learned-pentagon" in ring["skipped"]
+        and "trained on formation 'pentagon'" in ring["skipped"]["learned-pentagon"]
     )
     assert set(ring["controllers"]) == {"analytic", "all-avoid"}
     m = pg.merge([a, b])
     pent = m["presets"]["pentagon/medium"]
-    assert set(pent["controllers"]) == {"analytic", "learned", "planner"}
+    assert set(pent["controllers"]) == {"analytic", "learned-pentagon", "planner"}
     assert {frozenset((t["a"], t["b"])) for t in pent["paired"]} == {
-        frozenset(("analytic", "learned")),
+        frozenset(("analytic", "learned-pentagon")),
         frozenset(("analytic", "planner")),
     }
     # the merged test is the one a single run of both controllers gives

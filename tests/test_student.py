@@ -68,6 +68,7 @@ def test_exact_targets_give_the_experts_waypoint_law():
     x = obs.reshape(len(obs), -1, per_slot(4))
     rng = np.random.default_rng(1)
     d = rng.uniform(-5, 5, (len(x), 2))
+    d[np.hypot(*d.T) < 1.0] = 2.0
     v = rng.uniform(-1.5, 1.5, (len(x), 2))
     v[np.hypot(*v.T) < 0.3] = 1.0
     got = st.residual(x, st.targets(x, d, v)).reshape(len(x), -1, 2)
@@ -149,3 +150,43 @@ def test_network_is_order_equivariant_masks_padding_and_round_trips(tmp_path):
     assert len(r) == 2
     with pytest.raises(ValueError, match="features per co-leader slot"):
         net(torch.zeros(1, 3, net.width + 1))
+
+
+def test_shipped_generalist_beats_the_tuned_law_on_validation_fields_of_several_presets():
+    """A regression test of the shipped result, on validation fields the checkpoint was not
+    chosen on (never the evaluation seeds): one formation of every kind and every field,
+    each preset on its own tuned analytic law, paired."""
+    from fvsa_env.benchmark.summary import mcnemar_test
+
+    if not ev.SHIPPED_GENERALIST.exists():
+        pytest.fail(f"the shipped generalist {ev.SHIPPED_GENERALIST} is missing")
+    ours: list[bool] = []
+    theirs: list[bool] = []
+    for formation, field in (
+        ("pentagon", "medium"),
+        ("wedge", "dense"),
+        ("ring", "gap"),
+        ("random", "sparse"),
+        ("line", "medium"),
+    ):
+        r = ev.evaluate(
+            ["analytic", "learned"],
+            episodes=32,
+            seed=ev.VALIDATION_SEEDS[0] + 500,
+            field=field,
+            formation=formation,
+            num_envs=32,
+            progress=False,
+        )
+        a, b = r["controllers"]["analytic"], r["controllers"]["learned"]
+        assert b["success_rate"] > a["success_rate"], (formation, field, a, b)
+        (p,) = r["paired"]
+        by_seed = {
+            n: {e["seed"]: e["success"] for e in r["episodes"] if e["controller"] == n}
+            for n in ("analytic", "learned")
+        }
+        seeds = sorted(by_seed["analytic"])
+        theirs += [by_seed["analytic"][s] for s in seeds]
+        ours += [by_seed["learned"][s] for s in seeds]
+    t = mcnemar_test(theirs, ours)
+    assert t["b01"] > 3 * t["b10"] and t["p_value"] < 1e-6, t

@@ -87,6 +87,8 @@ def test_wheel_is_abi3_and_carries_the_models(wheel):
     for f in (
         "fvsa_env/models/residual_ppo.zip",
         "fvsa_env/models/residual_ppo.json",
+        "fvsa_env/models/generalist.pt",
+        "fvsa_env/models/generalist.json",
         "fvsa_env/models/tuned_gains.json",
         "fvsa_env/py.typed",
         "fvsa_env/_core.pyi",

@@ -15,6 +15,7 @@ apart from the runtime (scenario, envs):
 from ..gains import TUNED_GAINS, tuned_gains
 from .controllers import (
     DEFAULT_CONTROLLERS,
+    SHIPPED_GENERALIST,
     SHIPPED_POLICY,
     Controller,
     act,
@@ -46,6 +47,7 @@ __all__ = [
     "MEAN_KEYS",
     "MEDIAN_KEYS",
     "RATE_KEYS",
+    "SHIPPED_GENERALIST",
     "SHIPPED_POLICY",
     "TUNED_GAINS",
     "VALIDATION_SEEDS",

@@ -6,10 +6,10 @@
 | ``analytic-paper`` | zero residual at the paper's g = 1 |
 | ``no-avoid`` | ν = 0 (ablation: attract law and formation springs only) |
 | ``all-avoid`` | ν on every agent, tuned gain |
-| ``learned`` | the shipped policy (``models/residual_ppo.zip``) on the tuned analytic law |
-| ``learned-pentagon`` | the pentagon specialist (``models/residual_ppo.zip``, central PPO on pentagon/medium) |
+| ``learned`` | the shipped generalist (``models/generalist.pt``, :mod:`fvsa_env.student`): one co-leader policy for every formation and n, distilled from the planner, acting on the attract law (ν off) from each co-leader's local view |
+| ``learned-pentagon`` | the pentagon specialist (``models/residual_ppo.zip``, central PPO on pentagon/medium, a Δν residual on the tuned analytic law) |
 | ``planner`` | the privileged ceiling (:mod:`fvsa_env.planner`): a global path for the formation through the whole field, tracked by the attract law through moving waypoints |
-| ``learned=PATH`` | a generalist checkpoint of ``examples/train_generalist.py`` (any formation), or any SB3 checkpoint; the sidecar ``PATH.json`` of ``fvsa_env.sb3.save_checkpoint`` gives the algorithm, the mode, the env kwargs (formation included) and the VecNormalize statistics; a bare zip works too |
+| ``learned=PATH`` | a generalist checkpoint of ``examples/distill_planner.py`` or ``examples/train_generalist.py`` (any formation), or any SB3 checkpoint; the sidecar ``PATH.json`` of ``fvsa_env.sb3.save_checkpoint`` gives the algorithm, the mode, the env kwargs (formation included) and the VecNormalize statistics; a bare zip works too |
 | ``module:callable`` | a user's controller: called with observations (num_envs, obs_dim), returns (num_envs, act_dim) actions; imported with the current directory first on ``sys.path`` |
 | ``NAME[key=value;...]`` | any of the above with env keyword overrides, e.g. ``analytic[nu_gain=40]`` |
 
@@ -35,7 +35,10 @@ from ..gains import gains_source, tuned_gains
 
 MODELS = Path(__file__).parent.parent / "models"
 
+#: the pentagon specialist (``learned-pentagon``)
 SHIPPED_POLICY = MODELS / "residual_ppo.zip"
+#: the generalist (``learned``)
+SHIPPED_GENERALIST = MODELS / "generalist.pt"
 
 DEFAULT_CONTROLLERS = ("analytic", "learned", "no-avoid")
 
@@ -173,14 +176,20 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
             "tracking it through moving waypoints)",
         )
         source = "the planner's own"
+    elif base == "learned":
+        if not SHIPPED_GENERALIST.exists():
+            raise ValueError(f"{base}: no policy at {SHIPPED_GENERALIST}")
+        c = _generalist(name, SHIPPED_GENERALIST, gains)
+        source = _generalist_source(c, source)
     elif (
         base.startswith("learned=")
         and Path(base.split("=", 1)[1]).exists()
         and _is_generalist(base.split("=", 1)[1])
     ):
         c = _generalist(name, Path(base.split("=", 1)[1]), gains)
-    elif base in ("learned", "learned-pentagon") or base.startswith("learned="):
-        path = {"learned": SHIPPED_POLICY, "learned-pentagon": SHIPPED_POLICY}.get(base)
+        source = _generalist_source(c, source)
+    elif base == "learned-pentagon" or base.startswith("learned="):
+        path = SHIPPED_POLICY if base == "learned-pentagon" else None
         path = path if path is not None else Path(base.split("=", 1)[1])
         if not Path(path).exists():
             raise ValueError(f"{base}: no policy at {path}")
@@ -252,6 +261,14 @@ def _generalist(name: str, path: Path, gains: dict[str, Any]) -> Controller:
         description=f"{what}, every formation ({path.name})",
         meta=meta,
     )
+
+
+def _generalist_source(c: Controller, tuned: str) -> str:
+    """Where a generalist's law comes from: a planner student acts on the planner's attract
+    law (its sidecar), a PPO generalist on the preset's tuned law."""
+    from ..student import CHECKPOINT_FORMAT
+
+    return "the planner's attract law" if c.meta.get("format") == CHECKPOINT_FORMAT else tuned
 
 
 def _fmt_law(law: dict[str, Any]) -> str:
