@@ -99,11 +99,11 @@ def collect(
     return np.concatenate(xs), np.concatenate(ys), ok
 
 
-def validate(net, k: int, episodes: int) -> list[dict]:
+def validate(net, k: int, episodes: int, presets=VALIDATION) -> list[dict]:
     c = ev.Controller("student", student.env_kwargs(k), student.policy_function(net))
     seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
     rows = []
-    for formation, field in VALIDATION:
+    for formation, field in presets:
         recs = ev.run_episodes(c, seeds, {"formation": formation, "field": field}, threads=1)
         rows.append(
             {
@@ -114,6 +114,26 @@ def validate(net, k: int, episodes: int) -> list[dict]:
             }
         )
     return rows
+
+
+def validate_analytic(presets: list[dict], episodes: int) -> list[dict]:
+    """The tuned analytic law on the same validation fields (the reference of the curve)."""
+    c = ev.Controller("analytic", {})
+    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
+    rows = []
+    for p in presets:
+        formation, field = p["preset"].split("/")
+        recs = ev.run_episodes(c, seeds, {"formation": formation, "field": field}, threads=1)
+        rows.append(
+            {"preset": p["preset"], "success_rate": float(np.mean([r["success"] for r in recs]))}
+        )
+    return rows
+
+
+def len_episodes(meta: dict) -> int:
+    """The number of validation fields a run used (its command's ``--val-episodes``)."""
+    words = meta["command"].split()
+    return int(words[words.index("--val-episodes") + 1]) if "--val-episodes" in words else 32
 
 
 def fit(net, opt, data: dict, updates: int, batch: int, rng: np.random.Generator) -> float:
@@ -141,7 +161,9 @@ def fit(net, opt, data: dict, updates: int, batch: int, rng: np.random.Generator
     return float(np.mean(losses[-max(1, updates // 4) :]))
 
 
-def plot(rows: list[dict], path: Path, seed: int) -> None:
+def plot(rows: list[dict], path: Path, seed: int, analytic: list[dict]) -> None:
+    """Validation success per formation and per field over the iterations, against the tuned
+    analytic law on the same validation fields (dotted)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,18 +175,20 @@ def plot(rows: list[dict], path: Path, seed: int) -> None:
         (axes[0], 0, (*FORMATIONS, "random")),
         (axes[1], 1, FIELDS),
     ):
-        for name in names:
-            y = [
-                np.mean(
-                    [
-                        p["success_rate"]
-                        for p in r["presets"]
-                        if p["preset"].split("/")[part] == name
-                    ]
+        for k, name in enumerate(names):
+            if not any(p["preset"].split("/")[part] == name for p in rows[0]["presets"]):
+                continue
+
+            def mean(presets, name=name, part=part):
+                return np.mean(
+                    [p["success_rate"] for p in presets if p["preset"].split("/")[part] == name]
                 )
-                for r in rows
-            ]
-            ax.plot(it, y, marker="o", ms=3, label=name)
+
+            color = f"C{k}"
+            ax.plot(
+                it, [mean(r["presets"]) for r in rows], marker="o", ms=3, color=color, label=name
+            )
+            ax.axhline(mean(analytic), color=color, ls=":", lw=1)
         ax.plot(
             it,
             [r["mean_success_rate"] for r in rows],
@@ -173,11 +197,12 @@ def plot(rows: list[dict], path: Path, seed: int) -> None:
             marker="o",
             label="all presets",
         )
-        ax.plot(
-            it,
-            [r["expert_success_rate"] for r in rows],
-            "k:",
-            label="expert driving (training fields)",
+        ax.axhline(
+            np.mean([p["success_rate"] for p in analytic]),
+            color="k",
+            ls=":",
+            lw=1.5,
+            label="dotted: the tuned analytic law",
         )
         ax.set_xlabel("DAgger iteration (0: the expert drives)")
         ax.set_title(
@@ -214,9 +239,20 @@ def main(argv=None) -> int:
         help="m; the expert's waypoint offset at iteration 0",
     )
     ap.add_argument("--val-episodes", type=int, default=32)
+    ap.add_argument(
+        "--val-presets",
+        default=None,
+        help="comma-separated formation/field presets to validate on (default: all 24)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--ship", action="store_true")
+    ap.add_argument(
+        "--replot",
+        type=Path,
+        default=None,
+        help="only redraw DIR/curve.png from DIR/best.json (adding the analytic reference)",
+    )
     args = ap.parse_args(argv)
 
     torch.set_num_threads(1)
@@ -227,8 +263,22 @@ def main(argv=None) -> int:
     net = student.WaypointNet(args.k_obstacles, args.hidden)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     presets = training_presets()
+    val_presets = VALIDATION
+    if args.val_presets:
+        val_presets = [tuple(p.split("/")) for p in args.val_presets.split(",")]
     data: dict[int, list[np.ndarray]] = {}
     rows: list[dict] = []
+    if args.replot is not None:
+        meta = json.loads((args.replot / "best.json").read_text())
+        if "analytic_validation" not in meta:
+            meta["analytic_validation"] = validate_analytic(
+                meta["curve"][0]["presets"], len_episodes(meta)
+            )
+            (args.replot / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
+        plot(meta["curve"], args.replot / "curve.png", meta["seed"], meta["analytic_validation"])
+        print(f"wrote {args.replot / 'curve.png'}")
+        return 0
+    analytic = validate_analytic([{"preset": "/".join(p)} for p in val_presets], args.val_episodes)
     best, t0 = -1.0, time.perf_counter()
     samples = 0
     for it in range(args.iterations + 1):
@@ -255,7 +305,7 @@ def main(argv=None) -> int:
         t_collect = time.perf_counter()
         loss = fit(net, opt, data, args.updates, args.batch_size, rng)
         t_fit = time.perf_counter()
-        per = validate(net, args.k_obstacles, args.val_episodes)
+        per = validate(net, args.k_obstacles, args.val_episodes, val_presets)
         mean = float(np.mean([r["success_rate"] for r in per]))
         row = {
             "iteration": it,
@@ -286,6 +336,7 @@ def main(argv=None) -> int:
             "seconds": row["seconds"],
             "command": " ".join(["python examples/distill_planner.py", *sys.argv[1:]]),
             "curve": rows,
+            "analytic_validation": analytic,
         }
         student.save(net, out / "last.pt", **extra)
         student.save(net, out / f"iteration-{it}.pt", **extra)
@@ -313,7 +364,7 @@ def main(argv=None) -> int:
                         p["obstacle_collision_rate"],
                     ]
                 )
-    plot(rows, out / "curve.png", args.seed)
+    plot(rows, out / "curve.png", args.seed, analytic)
     print(f"best validation mean success {best:.3f} at iteration {meta['iteration']}; wrote {out}")
     if args.ship:
         models = ROOT / "fvsa_env" / "models"

@@ -17,8 +17,8 @@ uses), and the checkpoint with the best mean success over the presets is kept.
 Outputs in ``--out``: ``best.zip`` + ``best.json`` (the sidecar: action settings, budget,
 command, the per-preset validation curve), ``curve.csv`` (one row per validation and
 preset), ``curve.png``. ``--ship`` copies the best policy to
-``fvsa_env/models/generalist.zip`` (+ ``.json``) and the curve to
-``docs/figures/generalist_curve.png``.
+``fvsa_env/models/generalist_ppo.zip`` (+ ``.json``; ``learned=PATH`` runs it) and the curve to
+``docs/figures/generalist_ppo_curve.png``.
 """
 
 from __future__ import annotations
@@ -297,11 +297,11 @@ def main(argv=None) -> int:
     )
     if args.ship:
         models = ROOT / "fvsa_env" / "models"
-        shutil.copy(out / "best.zip", models / "generalist.zip")
-        shutil.copy(out / "best.json", models / "generalist.json")
+        shutil.copy(out / "best.zip", models / "generalist_ppo.zip")
+        shutil.copy(out / "best.json", models / "generalist_ppo.json")
         figs = ROOT / "docs" / "figures"
         figs.mkdir(parents=True, exist_ok=True)
-        shutil.copy(out / "curve.png", figs / "generalist_curve.png")
+        shutil.copy(out / "curve.png", figs / "generalist_ppo_curve.png")
         print(f"shipped to {models}")
     return 0
 

@@ -132,6 +132,13 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
                         ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
             args = _set(args, flag, v)
         return _set(args, "--out", str(work / "runs" / "generalist"))
+    if script == "examples/distill_planner.py":
+        args = [a for a in args if a != "--ship"]
+        for flag, v in (("--iterations", "0"), ("--episodes", "1"), ("--updates", "5"),
+                        ("--val-episodes", "1"),
+                        ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
+            args = _set(args, flag, v)
+        return _set(args, "--out", str(work / "runs" / "student"))
     if script == "benchmarks/render.py":
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)

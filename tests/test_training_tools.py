@@ -190,13 +190,13 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
         ev.evaluate([f"learned={wpath}"], episodes=2, **KW)
 
 
-def test_shipped_policy_on_another_formation_is_a_clear_cli_error(tmp_path, capsys):
+def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, capsys):
     t0 = time.perf_counter()
     code = main(
         [
             "evaluate",
             "--controllers",
-            "analytic,all-avoid,learned",
+            "analytic,all-avoid,learned-pentagon",
             "--formation",
             "ring",
             "--episodes",
@@ -208,7 +208,7 @@ def test_shipped_policy_on_another_formation_is_a_clear_cli_error(tmp_path, caps
     )
     err = capsys.readouterr().err
     assert code == 2
-    assert err.startswith("error: controller learned:")
+    assert err.startswith("error: controller learned-pentagon:")
     assert str(obs_shape(formation="pentagon")) in err and str(obs_shape(formation="ring")) in err
     assert "--formation pentagon" in err
     out = tmp_path / "out"
