@@ -49,9 +49,8 @@ SPEED_SCALE = planner.SPEED
 #: the goal whenever the formation is within its lookahead (1.6 m) of it, so a predicted
 #: waypoint this close to the goal is that goal; snapped to it, the student's residual is
 #: exactly 0 there and the attract law converges exactly. Without the snap, a regression
-#: error of ~0.2 m near the goal leaves a false equilibrium where the predicted offset
-#: vanishes (measured: 9 of 32 pentagon/sparse validation episodes timed out 0.14-0.28 m
-#: from the goal at 0.15 m, none at 0.5 m)
+#: error of a few tenths of a metre near the goal leaves a false equilibrium where the
+#: predicted offset vanishes, and the episode times out short of the goal
 DEADBAND_SHIFT = 0.5
 DEADBAND_SPEED = 0.2
 #: the attract law's gains and the residual's scale the student acts with (the planner's)

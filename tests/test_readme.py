@@ -138,7 +138,7 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
                         ("--val-episodes", "1"),
                         ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
             args = _set(args, flag, v)
-        return _set(args, "--out", str(work / "runs" / "student"))
+        return args
     if script == "benchmarks/render.py":
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)
@@ -222,6 +222,8 @@ NEEDS = {
     "runs/ppo-central-s1/best.zip": "python examples/train_residual.py --algo ppo --mode central"
     " --timesteps 3000000 --seed 1 --no-progress --out runs/ppo-central-s1",
     "runs/mine/model.zip": "save_checkpoint(model, ",
+    "runs/student-s1/best.pt": "python examples/distill_planner.py --iterations 8 --episodes 16"
+    " --batch-size 512 --seed 1 --out runs/student-s1",
 }
 
 
