@@ -255,15 +255,11 @@ class _Track:
 class Planner:
     """The planner as a controller function of raw observation batches (accel mode,
     ``ENV_KWARGS``): returns (num_envs, 2 · slots) actions. Keeps one plan per environment
-    row and plans again at the first step of each episode (every co-leader at rest).
-    After each call, ``waypoint`` and ``waypoint_velocity`` (num_envs, 2) hold every row's
-    d and ḋ (the shift of the waypoint from the goal, m, and its velocity, m/s)."""
+    row and plans again at the first step of each episode (every co-leader at rest)."""
 
     def __init__(self, dt: float = 0.05) -> None:
         self.dt = float(dt)
         self.tracks: dict[int, _Track] = {}
-        self.waypoint = np.zeros((0, 2))
-        self.waypoint_velocity = np.zeros((0, 2))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
@@ -278,8 +274,6 @@ class Planner:
         blocks = obs.reshape(n, slots, per)
         active = blocks[:, :, ACTIVE] > 0.5
         out = np.zeros((n, 2), dtype=np.float64)
-        self.waypoint = np.zeros((n, 2))
-        self.waypoint_velocity = np.zeros((n, 2))
         k_p, k_d = GAIN * GAIN, 2.0 * GAIN
         for i in range(n):
             act = blocks[i][active[i]]
@@ -296,6 +290,5 @@ class Planner:
                 if tr.s < tr.cum[-1]:
                     ddot = SPEED * tangent
             out[i] = k_p * d + k_d * ddot
-            self.waypoint[i], self.waypoint_velocity[i] = d, ddot
         res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], slots, axis=1) * active[..., None]
         return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * slots)
