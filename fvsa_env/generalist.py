@@ -34,7 +34,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 from . import _core
-from .sb3 import OneObjectVecEnv, SB3VecEnv
+from .sb3 import OneObjectVecEnv, SB3VecEnv, read_sidecar
 
 #: Width of a co-leader's own block: goal error (2), velocity (2), R (2), ν, active flag.
 OWN = 8
@@ -328,15 +328,33 @@ def save(model: Any, path: str | Path, env_kwargs: dict[str, Any], **extra: Any)
     return p
 
 
+def sidecar_format(path: str | Path) -> str | None:
+    """The ``format`` of checkpoint ``path``'s sidecar ``.json`` (None without a readable
+    one): which loader a checkpoint needs."""
+    try:
+        return read_sidecar(path).get("format")
+    except (OSError, ValueError):
+        return None
+
+
+def checkpoint_sidecar(path: str | Path, fmt: str, what: str) -> dict[str, Any]:
+    """The sidecar of checkpoint ``path``, which must be of format ``fmt`` (else a
+    ``ValueError``: not a ``what`` checkpoint)."""
+    meta = read_sidecar(path)
+    if meta.get("format") != fmt:
+        raise ValueError(
+            f"{Path(path)}: not a {what} checkpoint (sidecar format {meta.get('format')})"
+        )
+    return meta
+
+
 def load_net(path: str | Path) -> tuple[SetResidualNet, dict[str, Any]]:
     """``(net, sidecar)`` of a checkpoint written by :func:`save` (weights only; no SB3)."""
     import io
     import zipfile
 
     p = Path(path)
-    meta = json.loads(p.with_suffix(".json").read_text())
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{p}: not a generalist checkpoint (sidecar format {meta.get('format')})")
+    meta = checkpoint_sidecar(p, CHECKPOINT_FORMAT, "generalist")
     net = SetResidualNet(int(meta["k_obstacles"]), int(meta["hidden"]))
     with zipfile.ZipFile(p) as z:
         state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
@@ -347,11 +365,7 @@ def load_net(path: str | Path) -> tuple[SetResidualNet, dict[str, Any]]:
 
 def is_generalist(path: str | Path) -> bool:
     """Whether ``path`` has a generalist sidecar."""
-    side = Path(path).with_suffix(".json")
-    try:
-        return json.loads(side.read_text()).get("format") == CHECKPOINT_FORMAT
-    except (OSError, ValueError):
-        return False
+    return sidecar_format(path) == CHECKPOINT_FORMAT
 
 
 def load_policy(path: str | Path):

@@ -37,7 +37,7 @@ import torch
 from torch import nn
 
 from . import _core, planner
-from .generalist import ACTIVE, _mlp, _Tower, per_slot
+from .generalist import ACTIVE, _mlp, _Tower, checkpoint_sidecar, per_slot, sidecar_format
 
 CHECKPOINT_FORMAT = "fvsa-env planner student 1"
 #: the network's offset output is c_j / OFFSET_SCALE (m)
@@ -191,23 +191,14 @@ def save(net: WaypointNet, path: str | Path, **extra: Any) -> Path:
 
 def is_student(path: str | Path) -> bool:
     """Whether ``path`` has a student sidecar."""
-    try:
-        return (
-            json.loads(Path(path).with_suffix(".json").read_text()).get("format")
-            == CHECKPOINT_FORMAT
-        )
-    except (OSError, ValueError):
-        return False
+    return sidecar_format(path) == CHECKPOINT_FORMAT
 
 
 def load_net(path: str | Path) -> tuple[WaypointNet, dict[str, Any]]:
     """``(net, sidecar)`` of a checkpoint written by :func:`save`."""
-    p = Path(path)
-    meta = json.loads(p.with_suffix(".json").read_text())
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{p}: not a student checkpoint (sidecar format {meta.get('format')})")
+    meta = checkpoint_sidecar(path, CHECKPOINT_FORMAT, "student")
     net = WaypointNet(int(meta["k_obstacles"]), int(meta["hidden"]))
-    net.load_state_dict(torch.load(p, map_location="cpu", weights_only=True))
+    net.load_state_dict(torch.load(Path(path), map_location="cpu", weights_only=True))
     net.eval()
     return net, meta
 

@@ -176,18 +176,13 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
             "tracking it through moving waypoints)",
         )
         source = "the planner's own"
-    elif base == "learned":
-        if not SHIPPED_GENERALIST.exists():
-            raise ValueError(f"{base}: no policy at {SHIPPED_GENERALIST}")
-        c = _generalist(name, SHIPPED_GENERALIST, gains)
-        source = _generalist_source(c, source)
-    elif (
-        base.startswith("learned=")
-        and Path(base.split("=", 1)[1]).exists()
-        and _is_generalist(base.split("=", 1)[1])
+    elif base == "learned" or (
+        base.startswith("learned=") and _generalist_format(base.split("=", 1)[1]) is not None
     ):
-        c = _generalist(name, Path(base.split("=", 1)[1]), gains)
-        source = _generalist_source(c, source)
+        ckpt = SHIPPED_GENERALIST if base == "learned" else Path(base.split("=", 1)[1])
+        if not ckpt.exists():
+            raise ValueError(f"{base}: no policy at {ckpt}")
+        c, source = _generalist(name, ckpt, gains, source)
     elif base == "learned-pentagon" or base.startswith("learned="):
         path = SHIPPED_POLICY if base == "learned-pentagon" else None
         path = path if path is not None else Path(base.split("=", 1)[1])
@@ -233,42 +228,35 @@ def resolve(name: str, formation: Any, field_preset: Any) -> Controller:
     return c
 
 
-def _is_generalist(path: str | Path) -> bool:
-    from ..generalist import is_generalist
-    from ..student import is_student
+def _generalist_format(path: str | Path) -> str | None:
+    """The sidecar format of a generalist checkpoint at ``path`` (None for anything else)."""
+    from .. import generalist, student
 
-    return is_generalist(path) or is_student(path)
+    fmt = generalist.sidecar_format(path)
+    return fmt if fmt in (generalist.CHECKPOINT_FORMAT, student.CHECKPOINT_FORMAT) else None
 
 
-def _generalist(name: str, path: Path, gains: dict[str, Any]) -> Controller:
-    """A generalist checkpoint: one policy for every formation. A PPO residual of
-    ``fvsa_env.generalist`` runs on the preset's own tuned law; a planner student of
-    ``fvsa_env.student`` on the planner's attract law (its sidecar's env keywords)."""
-    from ..generalist import load_policy as load_generalist
-    from ..student import is_student
-    from ..student import load_policy as load_student
+def _generalist(name: str, path: Path, gains: dict[str, Any], tuned: str) -> tuple[Controller, str]:
+    """A generalist checkpoint: one policy for every formation, and where its law comes
+    from. A planner student of ``fvsa_env.student`` acts on the planner's attract law (its
+    sidecar's env keywords); a PPO residual of ``fvsa_env.generalist`` on the preset's own
+    tuned law (``tuned``, the source of the gains)."""
+    from .. import generalist, student
 
-    if is_student(path):
-        policy, meta = load_student(path)
-        what = "planner student"
+    if _generalist_format(path) == student.CHECKPOINT_FORMAT:
+        policy, meta = student.load_policy(path)
+        what, source = "planner student", "the planner's attract law"
     else:
-        policy, meta = load_generalist(path)
-        what = "learned residual"
-    return Controller(
+        policy, meta = generalist.load_policy(path)
+        what, source = "learned residual", tuned
+    c = Controller(
         name,
         {**gains, **meta.get("env_kwargs", {})},
         policy,
         description=f"{what}, every formation ({path.name})",
         meta=meta,
     )
-
-
-def _generalist_source(c: Controller, tuned: str) -> str:
-    """Where a generalist's law comes from: a planner student acts on the planner's attract
-    law (its sidecar), a PPO generalist on the preset's tuned law."""
-    from ..student import CHECKPOINT_FORMAT
-
-    return "the planner's attract law" if c.meta.get("format") == CHECKPOINT_FORMAT else tuned
+    return c, source
 
 
 def _fmt_law(law: dict[str, Any]) -> str:
