@@ -48,7 +48,7 @@ FIELDS = ("sparse", "medium", "dense", "gap")
 RANDOM_SIZES = (4, 5, 6, 7, 8, 9, 10, 11, 12)
 #: the first training field (the env's training seed range starts at 2^62)
 TRAINING_SEED = 2**62
-VALIDATION = [(f, fl) for f in (*FORMATIONS, "random") for fl in FIELDS]
+VALIDATION = [f"{f}/{fl}" for f in (*FORMATIONS, "random") for fl in FIELDS]
 
 
 def training_presets() -> list[dict]:
@@ -99,41 +99,15 @@ def collect(
     return np.concatenate(xs), np.concatenate(ys), ok
 
 
-def validate(net, k: int, episodes: int, presets=VALIDATION) -> list[dict]:
+def validate(net, k: int, episodes: int, presets: list[str]) -> list[dict]:
+    """The student on the validation fields of every preset."""
     c = ev.Controller("student", student.env_kwargs(k), student.policy_function(net))
-    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
-    rows = []
-    for formation, field in presets:
-        recs = ev.run_episodes(c, seeds, {"formation": formation, "field": field}, threads=1)
-        rows.append(
-            {
-                "preset": f"{formation}/{field}",
-                "success_rate": float(np.mean([r["success"] for r in recs])),
-                "obstacle_collision_rate": float(np.mean([r["obstacle_collision"] for r in recs])),
-                "interior_collision_rate": float(np.mean([r["interior_collision"] for r in recs])),
-            }
-        )
-    return rows
+    return ev.preset_rates(c, presets, episodes)
 
 
-def validate_analytic(presets: list[dict], episodes: int) -> list[dict]:
+def validate_analytic(presets: list[str], episodes: int) -> list[dict]:
     """The tuned analytic law on the same validation fields (the reference of the curve)."""
-    c = ev.Controller("analytic", {})
-    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
-    rows = []
-    for p in presets:
-        formation, field = p["preset"].split("/")
-        recs = ev.run_episodes(c, seeds, {"formation": formation, "field": field}, threads=1)
-        rows.append(
-            {"preset": p["preset"], "success_rate": float(np.mean([r["success"] for r in recs]))}
-        )
-    return rows
-
-
-def len_episodes(meta: dict) -> int:
-    """The number of validation fields a run used (its command's ``--val-episodes``)."""
-    words = meta["command"].split()
-    return int(words[words.index("--val-episodes") + 1]) if "--val-episodes" in words else 32
+    return ev.preset_rates(ev.Controller("analytic", {}), presets, episodes)
 
 
 def fit(net, opt, data: dict, updates: int, batch: int, rng: np.random.Generator) -> float:
@@ -251,11 +225,22 @@ def main(argv=None) -> int:
         "--replot",
         type=Path,
         default=None,
-        help="only redraw DIR/curve.png from DIR/best.json (adding the analytic reference)",
+        help="only redraw DIR/curve.png from DIR/best.json (adding the analytic reference on "
+        "--val-episodes fields, which must be the run's)",
     )
     args = ap.parse_args(argv)
 
     torch.set_num_threads(1)
+    val_presets = args.val_presets.split(",") if args.val_presets else VALIDATION
+    if args.replot is not None:
+        meta = json.loads((args.replot / "best.json").read_text())
+        if "analytic_validation" not in meta:
+            presets_run = [p["preset"] for p in meta["curve"][0]["presets"]]
+            meta["analytic_validation"] = validate_analytic(presets_run, args.val_episodes)
+            (args.replot / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
+        plot(meta["curve"], args.replot / "curve.png", meta["seed"], meta["analytic_validation"])
+        print(f"wrote {args.replot / 'curve.png'}")
+        return 0
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     out = args.out or ROOT / "runs" / f"student-s{args.seed}"
@@ -263,27 +248,17 @@ def main(argv=None) -> int:
     net = student.WaypointNet(args.k_obstacles, args.hidden)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     presets = training_presets()
-    val_presets = VALIDATION
-    if args.val_presets:
-        val_presets = [tuple(p.split("/")) for p in args.val_presets.split(",")]
+    # every label so far, by slot count: (observations, targets)
     data: dict[int, list[np.ndarray]] = {}
     rows: list[dict] = []
-    if args.replot is not None:
-        meta = json.loads((args.replot / "best.json").read_text())
-        if "analytic_validation" not in meta:
-            meta["analytic_validation"] = validate_analytic(
-                meta["curve"][0]["presets"], len_episodes(meta)
-            )
-            (args.replot / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
-        plot(meta["curve"], args.replot / "curve.png", meta["seed"], meta["analytic_validation"])
-        print(f"wrote {args.replot / 'curve.png'}")
-        return 0
-    analytic = validate_analytic([{"preset": "/".join(p)} for p in val_presets], args.val_episodes)
+    analytic = validate_analytic(val_presets, args.val_episodes)
     best, t0 = -1.0, time.perf_counter()
     samples = 0
     for it in range(args.iterations + 1):
+        t_it = time.perf_counter()
         drive = None if it == 0 else student.policy_function(net)
         won = []
+        new: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         for p_i, preset in enumerate(presets):
             first = TRAINING_SEED + args.seed * 10**12 + it * 10**9 + p_i * 10**6
             x, y, ok = collect(
@@ -296,12 +271,14 @@ def main(argv=None) -> int:
                 rng,
             )
             won.append(ok.mean())
-            s = x.shape[1]
-            if s in data:
-                data[s] = [np.concatenate([data[s][0], x]), np.concatenate([data[s][1], y])]
-            else:
-                data[s] = [x, y]
+            new.setdefault(x.shape[1], []).append((x, y))
             samples += len(x)
+        for s, parts in new.items():  # appended once per iteration, in the order played
+            old = [data[s]] if s in data else []
+            data[s] = [
+                np.concatenate([*(o[0] for o in old), *(x for x, _ in parts)]),
+                np.concatenate([*(o[1] for o in old), *(y for _, y in parts)]),
+            ]
         t_collect = time.perf_counter()
         loss = fit(net, opt, data, args.updates, args.batch_size, rng)
         t_fit = time.perf_counter()
@@ -312,18 +289,15 @@ def main(argv=None) -> int:
             "seconds": round(time.perf_counter() - t0, 1),
             "labels": int(samples),
             "loss": loss,
-            # on the training fields of this iteration: the planner's success (iteration 0)
-            # or the student's, driving
+            # on the training fields of this iteration: the noisy expert's success
+            # (iteration 0) or the student's, driving
             "driver_success_rate": float(np.mean(won)),
-            "expert_success_rate": float(rows[0]["driver_success_rate"])
-            if rows
-            else float(np.mean(won)),
             "mean_success_rate": mean,
             "presets": per,
         }
         rows.append(row)
         print(
-            f"[iteration {it}] {row['seconds']:.0f} s (collect {t_collect - t0:.0f}, fit {t_fit - t_collect:.0f}) "
+            f"[iteration {it}] {row['seconds']:.0f} s (collect {t_collect - t_it:.0f}, fit {t_fit - t_collect:.0f}) "
             f"labels {samples} loss {loss:.4f} driving {row['driver_success_rate']:.3f} "
             f"validation {mean:.3f} | "
             + " ".join(f"{r['preset']}={r['success_rate']:.2f}" for r in per),

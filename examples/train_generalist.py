@@ -50,12 +50,8 @@ RANDOM_SIZES = {
     "gap": (4, 6, 8, 10, 12, 11),
 }
 MAX_SLOTS = 12
-#: validation presets: (formation, field, n_agents or None for the preset's default)
-VALIDATION = [(f, fl, None) for f in (*FORMATIONS, "random") for fl in FIELDS]
-
-
-def preset_name(formation: str, field: str, n: int | None) -> str:
-    return f"{formation}/{field}" + (f"/n{n}" if n is not None else "")
+#: validation presets (formation/field, each at its default size)
+VALIDATION = [f"{f}/{fl}" for f in (*FORMATIONS, "random") for fl in FIELDS]
 
 
 def training_specs(
@@ -87,34 +83,13 @@ def parse_field_weights(text: str | None) -> dict[str, int]:
     return out
 
 
-def validate(policy, presets, episodes: int) -> list[dict]:
-    rows = []
-    seeds = range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + episodes)
-    for formation, field, n in presets:
-        base = {"formation": formation, "field": field}
-        if n is not None:
-            base["n_agents"] = n
-        c = ev.Controller("generalist", {}, policy)
-        recs = ev.run_episodes(c, seeds, base, num_envs=min(64, episodes), threads=1)
-        rows.append(
-            {
-                "preset": preset_name(formation, field, n),
-                "success_rate": float(np.mean([r["success"] for r in recs])),
-                "obstacle_collision_rate": float(np.mean([r["obstacle_collision"] for r in recs])),
-                "interior_collision_rate": float(np.mean([r["interior_collision"] for r in recs])),
-                "agent_collision_rate": float(np.mean([r["agent_collision"] for r in recs])),
-            }
-        )
-    return rows
-
-
 class Validate(BaseCallback):
     def __init__(self, args, env_kwargs: dict, out: Path) -> None:
         super().__init__()
         self.args, self.env_kwargs, self.out = args, env_kwargs, out
         self.presets = VALIDATION
         if args.val_presets:
-            self.presets = [(*p.split("/"), None) for p in args.val_presets.split(",")]
+            self.presets = args.val_presets.split(",")
         self.next = 0
         self.rows: list[dict] = []
         self.best = -1.0
@@ -123,8 +98,9 @@ class Validate(BaseCallback):
     def _validate(self) -> None:
         self.model.policy.set_training_mode(False)
         t0 = time.perf_counter()
-        per = validate(
-            gen.policy_function(self.model.policy.net), self.presets, self.args.val_episodes
+        policy = gen.policy_function(self.model.policy.net)
+        per = ev.preset_rates(
+            ev.Controller("generalist", {}, policy), self.presets, self.args.val_episodes
         )
         mean = float(np.mean([r["success_rate"] for r in per]))
         step = int(self.num_timesteps)

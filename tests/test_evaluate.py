@@ -223,3 +223,15 @@ def test_shipped_specialist_beats_the_tuned_analytic_law_on_validation_fields():
     assert b["agent_collision_rate"] <= a["agent_collision_rate"]
     (p,) = r["paired"]
     assert p["p_value"] < 0.05
+
+
+def test_preset_rates_are_the_episodes_rates_of_each_preset():
+    c = ev.resolve("analytic", "random", "gap")
+    rows = ev.preset_rates(c, ["pentagon/sparse", "random/gap/n5"], 3)
+    assert [r["preset"] for r in rows] == ["pentagon/sparse", "random/gap/n5"]
+    recs = ev.run_episodes(
+        c, range(ev.VALIDATION_SEEDS[0], ev.VALIDATION_SEEDS[0] + 3),
+        {"formation": "random", "field": "gap", "n_agents": 5},
+    )  # fmt: skip
+    for key in ("success", "obstacle_collision", "interior_collision", "agent_collision"):
+        assert rows[1][f"{key}_rate"] == np.mean([r[key] for r in recs])

@@ -27,7 +27,14 @@ from .controllers import (
 )
 from .plots import make_plots, trajectory
 from .report import format_report, write_csv, write_json
-from .runner import EVALUATION_SEED, VALIDATION_SEEDS, evaluate, record, run_episodes
+from .runner import (
+    EVALUATION_SEED,
+    VALIDATION_SEEDS,
+    evaluate,
+    preset_rates,
+    record,
+    run_episodes,
+)
 from .summary import (
     MEAN_KEYS,
     MEDIAN_KEYS,
@@ -63,6 +70,7 @@ __all__ = [
     "mcnemar_test",
     "paired_bootstrap_diff",
     "paired_tests",
+    "preset_rates",
     "record",
     "resolve",
     "run_episodes",

@@ -115,6 +115,42 @@ def run_episodes(
     return records
 
 
+def preset_rates(
+    c: Controller,
+    presets: Sequence[str],
+    episodes: int,
+    seed: int = VALIDATION_SEEDS[0],
+    threads: int = 1,
+) -> list[dict]:
+    """Play ``episodes`` consecutive fields from ``seed`` of every preset with ``c``: one
+    row per preset, its name and its rates of success and of obstacle, interior and agent
+    contact (the training scripts' validation curves). A preset is ``"formation/field"``,
+    or ``"formation/field/nN"`` for N agents."""
+    seeds = range(seed, seed + episodes)
+    rows = []
+    for preset in presets:
+        formation, field, *size = preset.split("/")
+        base: dict[str, Any] = {"formation": formation, "field": field}
+        if size:
+            base["n_agents"] = int(size[0].removeprefix("n"))
+        recs = run_episodes(c, seeds, base, threads=threads)
+        rows.append(
+            {
+                "preset": preset,
+                **{
+                    f"{key}_rate": float(np.mean([r[key] for r in recs]))
+                    for key in (
+                        "success",
+                        "obstacle_collision",
+                        "interior_collision",
+                        "agent_collision",
+                    )
+                },
+            }
+        )
+    return rows
+
+
 def evaluate(
     controllers: Sequence[str] = DEFAULT_CONTROLLERS,
     episodes: int = 300,
