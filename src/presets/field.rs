@@ -134,6 +134,17 @@ impl FieldSpec {
                         limits::within_incl(&format!("{key}[1]"), r[1], lo, hi, unit)?;
                         Ok(r)
                     };
+                    // a length range whose low end is > 0 (radii, distances)
+                    let positive = |x: &Value, what: &str| -> Result<[f64; 2]> {
+                        let r = bounded(range(x)?, 0.0, limits::MAX_LENGTH, "m")?;
+                        if r[0] <= 0.0 {
+                            return Err(Error::value(
+                                &key,
+                                format!("{what} must be > 0, got {}", x.brief()),
+                            ));
+                        }
+                        Ok(r)
+                    };
                     match k.as_str() {
                         "preset" => {}
                         "n_obstacles" => match x {
@@ -150,27 +161,11 @@ impl FieldSpec {
                                 ));
                             }
                         },
-                        "radius" => {
-                            f.radius = bounded(range(x)?, 0.0, limits::MAX_LENGTH, "m")?;
-                            if f.radius[0] <= 0.0 {
-                                return Err(Error::value(
-                                    &key,
-                                    format!("radii must be > 0, got {}", x.brief()),
-                                ));
-                            }
-                        }
+                        "radius" => f.radius = positive(x, "radii")?,
                         "lateral" => f.lateral = nonneg(num(x)?)?,
                         "margin" => f.margin = nonneg(num(x)?)?,
                         "min_gap" => f.min_gap = nonneg(num(x)?)?,
-                        "distance" => {
-                            f.distance = bounded(range(x)?, 0.0, limits::MAX_LENGTH, "m")?;
-                            if f.distance[0] <= 0.0 {
-                                return Err(Error::value(
-                                    &key,
-                                    format!("distances must be > 0, got {}", x.brief()),
-                                ));
-                            }
-                        }
+                        "distance" => f.distance = positive(x, "distances")?,
                         "heading" => {
                             f.heading = bounded(range(x)?, -MAX_HEADING, MAX_HEADING, "rad")?
                         }
