@@ -95,6 +95,17 @@ def read_field(obs_row: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def episode_start(coleaders: np.ndarray) -> bool:
+    """Whether the active co-leader slots ``coleaders`` (c, width) are those of an episode's
+    first step (every co-leader at rest), when a controller reads the field and plans."""
+    return bool(np.all(coleaders[:, 2:4] == 0.0))
+
+
+def formation_shift(coleaders: np.ndarray) -> np.ndarray:
+    """The formation's shift (m): the mean goal error of the active co-leader slots."""
+    return coleaders[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
+
+
 def shape_points(offsets: np.ndarray) -> np.ndarray:
     """Points that cover the formation's desired shape: the co-leaders, the centroid and
     the midpoints between the centroid and each co-leader and between co-leaders in turn
@@ -278,10 +289,10 @@ class Planner:
         for i in range(n):
             act = blocks[i][active[i]]
             tr = self.tracks.get(i)
-            if tr is None or np.all(act[:, 2:4] == 0.0):  # the first step of an episode
+            if tr is None or episode_start(act):
                 tr = _Track(plan(read_field(obs[i])))
                 self.tracks[i] = tr
-            shift = act[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
+            shift = formation_shift(act)
             d, tangent = tr.point(tr.s)
             ddot = np.zeros(2)
             if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:

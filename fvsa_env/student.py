@@ -115,10 +115,9 @@ class Expert:
         d = np.zeros((n, 2))
         for i in range(n):
             act = blocks[i][blocks[i][:, ACTIVE] > 0.5]
-            if i not in self.maps or np.all(act[:, 2:4] == 0.0):
+            if i not in self.maps or planner.episode_start(act):
                 self.maps[i] = planner.CostToGo(planner.read_field(np.asarray(obs[i])))
-            x = act[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
-            d[i] = self.maps[i].lookahead(x, self.LOOKAHEAD)
+            d[i] = self.maps[i].lookahead(planner.formation_shift(act), self.LOOKAHEAD)
         return d, np.zeros((n, 2))
 
 
