@@ -198,3 +198,88 @@ pub fn simulate_dense(
         dense: dn,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::dynamics::{Integrator, Model, Residual};
+    use crate::presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains};
+
+    /// FNV-1a over the bits of every value.
+    fn fnv(h: &mut u64, xs: impl IntoIterator<Item = u64>) {
+        for x in xs {
+            for b in x.to_le_bytes() {
+                *h ^= u64::from(b);
+                *h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+
+    fn scenario(formation: &str, n: Option<usize>, field: &str, seed: u64) -> Scenario {
+        let mut f = FormationSpec::preset(formation);
+        f.n = n;
+        let gains = tuned_gains(Some(formation), Some(field));
+        random_scenario(seed, &f, &FieldSpec::preset(field).unwrap(), gains).unwrap()
+    }
+
+    /// The engine's trajectories are pinned to the bit: rollouts of the analytic law (every
+    /// sample's positions, velocities and controls, the substeps of every control step and the
+    /// metrics) and, with a large residual that drives co-leaders into obstacles (contact
+    /// substeps and rejected steps), every accepted substep's state. A change of the
+    /// arithmetic of the integrator, of its step-size control or of the metrics changes these
+    /// hashes; a change of layout or of loop structure must not.
+    #[test]
+    fn trajectories_are_pinned_to_the_bit() {
+        let mut got = vec![];
+        for (formation, n, field, seed) in [
+            ("pentagon", None, "medium", 11),
+            ("ring", Some(10), "dense", 12),
+            ("grid", None, "gap", 13),
+            ("line", None, "sparse", 14),
+            ("random", Some(7), "medium", 15),
+        ] {
+            let s = scenario(formation, n, field, seed);
+            let r = simulate(&s, Some(8.0), None).unwrap();
+            let mut h = 0xcbf2_9ce4_8422_2325u64;
+            for v in [&r.positions, &r.velocities, &r.controls] {
+                fnv(&mut h, v.iter().map(|z| z.to_bits()));
+            }
+            fnv(&mut h, r.substeps_per_step.iter().map(|&k| u64::from(k)));
+            fnv(&mut h, r.metrics.entries().iter().map(|(_, v)| v.as_f64().to_bits()));
+            got.push(h);
+        }
+        let s = scenario("pentagon", None, "dense", 21);
+        let model = Model::new(&s);
+        let mut state = Model::initial_state(&s);
+        let mut integ = Integrator::new(model.n);
+        let mut res = Residual::zeros(model.n);
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut rejected = 0;
+        for k in 0..60u32 {
+            for (j, &i) in model.coleaders.iter().enumerate() {
+                let w = f64::from(k * 7 + j as u32 * 3);
+                res.dnu[i] = 60.0 * (0.37 * w).sin();
+                res.accel[0][i] = 8.0 * (0.53 * w).cos();
+                res.accel[1][i] = 8.0 * (0.71 * w).sin();
+            }
+            integ.step(&model, &mut state, &res, 0.05).unwrap();
+            rejected += integ.last_rejected;
+            let tr = &integ.trace;
+            fnv(&mut h, tr.h.iter().map(|z| z.to_bits()));
+            for a in 0..2 {
+                fnv(&mut h, tr.x[a].iter().chain(&tr.v[a]).map(|z| z.to_bits()));
+            }
+        }
+        assert!(rejected > 0, "the residual run rejects no step: it tests less than it says");
+        got.push(h);
+        let want: [u64; 6] = [
+            0x74e973c417dd266d,
+            0xfd643ac52818fd43,
+            0xd82b95892741231d,
+            0xbe43fec0dfd52d5d,
+            0x78c0d72345662618,
+            0x61c0acb86b4d9d6d,
+        ];
+        assert_eq!(got, want, "{got:#x?}");
+    }
+}
