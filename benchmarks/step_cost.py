@@ -46,12 +46,12 @@ def load_other(path: Path) -> ModuleType:
     return mod
 
 
-def one(pkg: ModuleType, gains, seed: int, formation: str, field: str) -> tuple[float, float, int]:
+def one(pkg: ModuleType, gains, seed: int, formation: str, field: str):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
     t0 = time.perf_counter()
     r = pkg.simulate(s)
     ms = 1e3 * (time.perf_counter() - t0)
-    return ms, r.substeps / (len(r.t) - 1), int(s.n)
+    return ms, r.substeps / (len(r.t) - 1), int(s.n), r
 
 
 def stats(ms: list[float], per_step: list[float]) -> dict:
@@ -67,18 +67,27 @@ def measure(formation: str, field: str, p: int, fields: int, other: ModuleType |
     gains = tuned_gains(formation, field)
     runs: dict[str, tuple[list[float], list[float]]] = {"this": ([], []), "other": ([], [])}
     n = 0
+    identical = True
     for k in range(fields):
         seed = 4_000_000 + 1000 * p + k
         pkgs = [("this", fvsa_env)] + ([("other", other)] if other is not None else [])
         if k % 2:
             pkgs.reverse()
+        rollouts = {}
         for name, pkg in pkgs:
-            ms, sub, n = one(pkg, gains, seed, formation, field)
+            ms, sub, n, rollouts[name] = one(pkg, gains, seed, formation, field)
             runs[name][0].append(ms)
             runs[name][1].append(sub)
+        if other is not None:
+            a, b = rollouts["this"], rollouts["other"]
+            identical &= all(
+                np.array_equal(getattr(a, f), getattr(b, f))
+                for f in ("positions", "velocities", "controls", "substeps_per_step")
+            )
     out = {"preset": f"{formation}/{field}", "n": n, **stats(*runs["this"])}
     if other is not None:
         out["other"] = stats(*runs["other"])
+        out["bit_identical"] = bool(identical)
     return out
 
 
@@ -98,7 +107,7 @@ def main() -> None:
     rows = []
     head = f"{'preset':18s} {'n':>3s} {'ms/episode':>11s} {'substeps/step':>14s} {'max':>6s}"
     if other is not None:
-        head += f" | {'other ms':>9s} {'substeps/step':>14s} {'max':>6s} {'ratio':>7s}"
+        head += f" | {'other ms':>9s} {'substeps/step':>14s} {'max':>6s} {'speed-up':>8s} same bits"
     print(head)
     for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
         if wanted and f"{fo}/{fi}" not in wanted:
@@ -111,10 +120,10 @@ def main() -> None:
         )
         if other is not None:
             o = r["other"]
-            ratio = o["substeps_per_step_mean"] / r["substeps_per_step_mean"]
+            ratio = o["ms_per_episode_median"] / r["ms_per_episode_median"]
             line += (
                 f" | {o['ms_per_episode_median']:9.2f} {o['substeps_per_step_mean']:14.1f} "
-                f"{o['substeps_per_step_max']:6.0f} {ratio:6.1f}x"
+                f"{o['substeps_per_step_max']:6.0f} {ratio:7.2f}x {r['bit_identical']!s:>9s}"
             )
         print(line, flush=True)
     if args.json:

@@ -172,6 +172,8 @@ pub struct Model {
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
     spring_diag: Vec<f64>,
+    /// Both axes in their chain's order, for the integrator.
+    slots: [AxisSlots; 2],
     /// Largest substep h_max (s).
     pub max_substep: f64,
     /// Relative tolerance of the local error test.
@@ -238,6 +240,75 @@ impl Residual {
     }
 }
 
+/// One axis of the model in its chain's order: entry p belongs to chain position p, agent
+/// `Chain::order[p]`. The integrator keeps every per-axis array in this order, so that its
+/// link-force loops and tridiagonal sweeps read contiguous memory without a gather, and the
+/// sweeps of the two axes, of the same length, run side by side in one loop.
+#[derive(Debug, Clone)]
+struct AxisSlots {
+    /// `slot[i]`: the chain position of agent i (the inverse of `Chain::order`).
+    slot: Vec<usize>,
+    /// m per chain position.
+    mass: Vec<f64>,
+    /// 1/m.
+    inv_mass: Vec<f64>,
+    /// (b+α) on co-leaders, 0 elsewhere.
+    damp: Vec<f64>,
+    /// bα on co-leaders, 0 elsewhere.
+    spring: Vec<f64>,
+    /// The goal's coordinate on this axis.
+    goal: Vec<f64>,
+}
+
+impl AxisSlots {
+    fn new(
+        ch: &Chain,
+        mass: &[f64],
+        damp: &[f64],
+        spring: &[f64],
+        goals: &[[f64; 2]],
+        a: usize,
+    ) -> Self {
+        let o = &ch.order;
+        let mut slot = vec![0; o.len()];
+        for (p, &i) in o.iter().enumerate() {
+            slot[i] = p;
+        }
+        AxisSlots {
+            slot,
+            mass: o.iter().map(|&i| mass[i]).collect(),
+            inv_mass: o.iter().map(|&i| 1.0 / mass[i]).collect(),
+            damp: o.iter().map(|&i| damp[i]).collect(),
+            spring: o.iter().map(|&i| spring[i]).collect(),
+            goal: o.iter().map(|&i| goals[i][a]).collect(),
+        }
+    }
+}
+
+/// Where an axis array holds agent i's coordinate: agent-indexed ([`State`]) or in chain
+/// order (the integrator's arrays, [`AxisSlots`]).
+trait Layout {
+    fn at(&self, a: usize, i: usize) -> usize;
+}
+
+struct ByAgent;
+
+impl Layout for ByAgent {
+    #[inline(always)]
+    fn at(&self, _: usize, i: usize) -> usize {
+        i
+    }
+}
+
+struct BySlot<'m>(&'m [AxisSlots; 2]);
+
+impl Layout for BySlot<'_> {
+    #[inline(always)]
+    fn at(&self, a: usize, i: usize) -> usize {
+        self.0[a].slot[i]
+    }
+}
+
 impl Model {
     /// Build the model of a validated scenario (sides s_ik from its start positions).
     pub fn new(s: &Scenario) -> Self {
@@ -268,12 +339,14 @@ impl Model {
                 sides.push(control::side(goals[i], start[i], o.center));
             }
         }
-        let damp_diag = (0..n)
+        let damp_diag: Vec<f64> = (0..n)
             .map(|i| if is_coleader[i] { c.b + c.alpha } else { 0.0 })
             .collect();
-        let spring_diag = (0..n)
+        let spring_diag: Vec<f64> = (0..n)
             .map(|i| if is_coleader[i] { c.b * c.alpha } else { 0.0 })
             .collect();
+        let slots =
+            [0, 1].map(|a| AxisSlots::new(&chains[a], &mass, &damp_diag, &spring_diag, &goals, a));
         Model {
             n,
             inv_mass: mass.iter().map(|m| 1.0 / m).collect(),
@@ -299,6 +372,7 @@ impl Model {
             sides,
             damp_diag,
             spring_diag,
+            slots,
             max_substep: s.sim.max_substep,
             rtol: s.sim.rtol,
             atol: s.sim.atol,
@@ -352,6 +426,16 @@ impl Model {
         self.chains[a].add_forces(x, v, f);
     }
 
+    /// [`Model::linear_forces`] on arrays in chain order.
+    #[inline]
+    fn linear_forces_in_order(&self, a: usize, x: &[f64], v: &[f64], f: &mut [f64]) {
+        let sl = &self.slots[a];
+        for p in 0..self.n {
+            f[p] = control::attract(sl.damp[p], sl.spring[p], x[p], v[p], sl.goal[p]);
+        }
+        self.chains[a].add_forces_in_order(x, v, f);
+    }
+
     /// Formation-keeping force u_f alone on axis a.
     pub fn formation_forces(&self, a: usize, x: &[f64], v: &[f64], f: &mut [f64]) {
         f.iter_mut().for_each(|z| *z = 0.0);
@@ -366,11 +450,25 @@ impl Model {
         r: &Residual,
         out: &mut [Vec<f64>; 2],
     ) {
+        self.explicit_accel_in(&ByAgent, x, v, r, out);
+    }
+
+    /// [`Model::explicit_accel`] on arrays of layout `l`.
+    #[inline]
+    fn explicit_accel_in<L: Layout>(
+        &self,
+        l: &L,
+        x: &[Vec<f64>; 2],
+        v: &[Vec<f64>; 2],
+        r: &Residual,
+        out: &mut [Vec<f64>; 2],
+    ) {
         for &i in &self.explicit {
-            let q = [x[0][i], x[1][i]];
-            let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], self.nu(i, q), r);
-            out[0][i] = gx;
-            out[1][i] = gy;
+            let (jx, jy) = (l.at(0, i), l.at(1, i));
+            let q = [x[0][jx], x[1][jy]];
+            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], self.nu(i, q), r);
+            out[0][jx] = gx;
+            out[1][jy] = gy;
         }
     }
 
@@ -421,25 +519,38 @@ impl Model {
         r: &Residual,
         out: &mut [Vec<f64>; 2],
     ) -> (f64, bool) {
+        self.explicit_accel_and_rate_in(&ByAgent, x, v, r, out)
+    }
+
+    /// [`Model::explicit_accel_and_rate`] on arrays of layout `l`.
+    fn explicit_accel_and_rate_in<L: Layout>(
+        &self,
+        l: &L,
+        x: &[Vec<f64>; 2],
+        v: &[Vec<f64>; 2],
+        r: &Residual,
+        out: &mut [Vec<f64>; 2],
+    ) -> (f64, bool) {
         let mut rate: f64 = 0.0;
         let mut touching = false;
         let with_nu = self.nu_gain > 0.0 && !self.obstacles.is_empty();
         for &i in &self.explicit {
-            let q = [x[0][i], x[1][i]];
+            let (jx, jy) = (l.at(0, i), l.at(1, i));
+            let q = [x[0][jx], x[1][jy]];
             let (mut nu, mut bound, mut motion) = (0.0, 0.0, 0.0);
             if self.avoids[i] && with_nu {
                 let t = control::nu_terms(q, &self.obstacles, self.sides_of(i), self.nu_d_min);
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 touching |= t.touching;
-                motion = geometry::norm(v[0][i], v[1][i]) / t.nearest;
+                motion = geometry::norm(v[0][jx], v[1][jy]) / t.nearest;
             }
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
             }
-            let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], nu, r);
-            out[0][i] = gx;
-            out[1][i] = gy;
+            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], nu, r);
+            out[0][jx] = gx;
+            out[1][jy] = gy;
             rate = rate
                 .max(bound * self.inv_mass[i] / CONTACT_ROTATION_STEP)
                 .max(motion / CONTACT_MOTION);
@@ -467,9 +578,9 @@ struct Tridiag {
 }
 
 impl Tridiag {
-    /// Factorise M + γh C + γ²h² K of chain `ch` (with the diagonals) for substep h.
-    fn factor(&mut self, model: &Model, ch: &Chain, gh: f64) {
-        let n = model.n;
+    /// Factorise M + γh C + γ²h² K of chain `ch` (with the diagonals `sl`) for substep h.
+    fn factor(&mut self, sl: &AxisSlots, ch: &Chain, gh: f64) {
+        let n = sl.mass.len();
         let g2 = gh * gh;
         self.off.resize(n.saturating_sub(1), 0.0);
         self.cp.resize(n, 0.0);
@@ -478,8 +589,7 @@ impl Tridiag {
             self.off[k] = -(gh * ch.c[k] + g2 * ch.k[k]);
         }
         for pos in 0..n {
-            let i = ch.order[pos];
-            let mut d = model.mass[i] + gh * model.damp_diag[i] + g2 * model.spring_diag[i];
+            let mut d = sl.mass[pos] + gh * sl.damp[pos] + g2 * sl.spring[pos];
             if pos > 0 {
                 d -= self.off[pos - 1];
             }
@@ -493,19 +603,60 @@ impl Tridiag {
             self.cp[pos] = if pos + 1 < n { self.off[pos] / d } else { 0.0 };
         }
     }
+}
 
-    /// Solve in place: `rhs` in chain order in, solution in chain order out.
-    #[inline]
-    fn solve(&self, rhs: &mut [f64]) {
-        let n = rhs.len();
-        rhs[0] *= self.inv_denom[0];
-        for p in 1..n {
-            rhs[p] = (rhs[p] - self.off[p - 1] * rhs[p - 1]) * self.inv_denom[p];
-        }
-        for p in (0..n - 1).rev() {
-            rhs[p] -= self.cp[p] * rhs[p + 1];
-        }
+/// Solve both axes' systems in place (right-hand sides in chain order in, solutions in
+/// chain order out). The two Thomas sweeps are independent recurrences of the same length,
+/// so they run in one loop, where each one's latency hides the other's; each is the
+/// operations of the one-axis sweep in its order.
+fn solve_both(fac: &[Tridiag; 2], rhs: &mut [Vec<f64>; 2], n: usize) {
+    if n == 0 {
+        return;
     }
+    let [f0, f1] = fac;
+    let [r0, r1] = rhs;
+    let (r0, r1) = (&mut r0[..n], &mut r1[..n]);
+    let (off0, off1) = (&f0.off[..n - 1], &f1.off[..n - 1]);
+    let (inv0, inv1) = (&f0.inv_denom[..n], &f1.inv_denom[..n]);
+    let (cp0, cp1) = (&f0.cp[..n], &f1.cp[..n]);
+    let mut y0 = r0[0] * inv0[0];
+    let mut y1 = r1[0] * inv1[0];
+    r0[0] = y0;
+    r1[0] = y1;
+    for p in 1..n {
+        y0 = (r0[p] - off0[p - 1] * y0) * inv0[p];
+        y1 = (r1[p] - off1[p - 1] * y1) * inv1[p];
+        r0[p] = y0;
+        r1[p] = y1;
+    }
+    for p in (0..n - 1).rev() {
+        y0 = r0[p] - cp0[p] * y0;
+        y1 = r1[p] - cp1[p] * y1;
+        r0[p] = y0;
+        r1[p] = y1;
+    }
+}
+
+/// The right-hand side of an implicit stage of axis `a`, in chain order, into `rhs`:
+/// M v* + γh F_a(x*, 0), F_a(x, 0) = −bα(x − C) on co-leaders plus the chain's springs.
+fn stage_rhs(m: &Model, a: usize, gh: f64, xs: &[f64], vs: &[f64], rhs: &mut [f64]) {
+    let sl = &m.slots[a];
+    let n = m.n;
+    let rhs = &mut rhs[..n];
+    for p in 0..n {
+        rhs[p] = -sl.spring[p] * (xs[p] - sl.goal[p]);
+    }
+    m.chains[a].add_spring_forces_in_order(&xs[..n], rhs);
+    for p in 0..n {
+        rhs[p] = sl.mass[p] * vs[p] + gh * rhs[p];
+    }
+}
+
+/// Where an implicit stage writes its (X, V): the stage slots or the new state.
+#[derive(Clone, Copy)]
+enum StageOut {
+    Stage,
+    NewState,
 }
 
 /// The accepted substeps of the last control step: the state at its start and after every
@@ -554,7 +705,9 @@ impl Trace {
 
 /// The ARK3(2)4L[2]SA integrator with its workspace and step-size controller. Reuse one per
 /// model (its step size carries over between control steps); no allocation per step once
-/// the trace has grown to the longest control step.
+/// the trace has grown to the longest control step. Its per-axis arrays are in chain order
+/// (see [`AxisSlots`]); the state is gathered into that order at the start of a control
+/// step and written back to the agent-indexed [`State`] after every accepted substep.
 #[derive(Debug, Clone)]
 pub struct Integrator {
     fac: [Tridiag; 2],
@@ -565,13 +718,17 @@ pub struct Integrator {
     ki: [[Vec<f64>; 2]; 4],
     /// Stage explicit accelerations at Y_j.
     ke: [[Vec<f64>; 2]; 4],
+    /// The state y_n.
+    x0: [Vec<f64>; 2],
+    v0: [Vec<f64>; 2],
     xs: [Vec<f64>; 2],
     vs: [Vec<f64>; 2],
     xst: [Vec<f64>; 2],
     vst: [Vec<f64>; 2],
     xn: [Vec<f64>; 2],
     vn: [Vec<f64>; 2],
-    rhs: Vec<f64>,
+    /// Right-hand sides of the two axes' tridiagonal solves.
+    rhs: [Vec<f64>; 2],
     /// Step size proposed by the controller for the next substep (NaN before the first).
     h_next: f64,
     /// Error norm of the last accepted substep (PI controller memory).
@@ -590,79 +747,6 @@ pub struct Integrator {
 
 fn zeros2(n: usize) -> [Vec<f64>; 2] {
     [vec![0.0; n], vec![0.0; n]]
-}
-
-/// The system every implicit solve of axis `a` shares: `rhs` = (M v + γh f) in chain order,
-/// replaced by V = (M + γhC_a + γ²h²K_a)⁻¹ rhs (the factorisation `fac`).
-fn solve_chain(m: &Model, fac: &Tridiag, a: usize, gh: f64, v: &[f64], f: &[f64], rhs: &mut [f64]) {
-    for (p, &i) in m.chains[a].order.iter().enumerate() {
-        rhs[p] = m.mass[i] * v[i] + gh * f[i];
-    }
-    fac.solve(rhs);
-}
-
-/// Where an implicit stage writes its (X, V): the stage slots or the new state.
-#[derive(Clone, Copy)]
-enum StageOut {
-    Stage,
-    NewState,
-}
-
-/// Implicit stage on one axis: given the predictor (x*, v*) solve
-/// (M + γhC + γ²h²K) V = M v* + γh F(x*, 0), then X = x* + γh V.
-#[allow(clippy::too_many_arguments)]
-fn implicit_stage(
-    m: &Model,
-    fac: &Tridiag,
-    a: usize,
-    gh: f64,
-    xs: &[f64],
-    vs: &[f64],
-    rhs: &mut [f64],
-    xout: &mut [f64],
-    vout: &mut [f64],
-) {
-    let ch = &m.chains[a];
-    // F(x*, 0) into vout (as scratch), then the right-hand side in chain order.
-    for i in 0..m.n {
-        vout[i] = -m.spring_diag[i] * (xs[i] - m.goal[a][i]);
-    }
-    ch.add_spring_forces(xs, vout);
-    solve_chain(m, fac, a, gh, vs, vout, rhs);
-    for (p, &i) in ch.order.iter().enumerate() {
-        vout[i] = rhs[p];
-        xout[i] = xs[i] + gh * rhs[p];
-    }
-}
-
-/// The error estimate e = (e_x, e_v) of one axis, replaced by (I − γh J_I)⁻¹ e, J_I the
-/// Jacobian of the implicit part. The embedded solution is A- but not L-stable, so the raw
-/// difference y − ŷ keeps a share of the stiff chain modes (≈ −4C/m) that the L-stable
-/// solution itself damps; the filter (Shampine's, as in Hairer & Wanner's RADAU5) removes
-/// it and leaves the non-stiff error unchanged to leading order. With
-/// J_I = [[0, I], [−M⁻¹K_a, −M⁻¹C_a]] it is the same tridiagonal solve as a stage:
-/// (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x, ẽ_x = e_x + γh ẽ_v.
-#[allow(clippy::too_many_arguments)]
-fn filter_error(
-    m: &Model,
-    fac: &Tridiag,
-    a: usize,
-    gh: f64,
-    ex: &mut [f64],
-    ev: &mut [f64],
-    rhs: &mut [f64],
-    scratch: &mut [f64],
-) {
-    let ch = &m.chains[a];
-    for i in 0..m.n {
-        scratch[i] = -m.spring_diag[i] * ex[i];
-    }
-    ch.add_stiffness_forces(ex, scratch);
-    solve_chain(m, fac, a, gh, ev, scratch, rhs);
-    for (p, &i) in ch.order.iter().enumerate() {
-        ev[i] = rhs[p];
-        ex[i] += gh * rhs[p];
-    }
 }
 
 /// The next substep for a wanted size and the time `rem` left in the control step: the rest
@@ -688,13 +772,15 @@ impl Integrator {
             kv: st(),
             ki: st(),
             ke: st(),
+            x0: zeros2(n),
+            v0: zeros2(n),
             xs: zeros2(n),
             vs: zeros2(n),
             xst: zeros2(n),
             vst: zeros2(n),
             xn: zeros2(n),
             vn: zeros2(n),
-            rhs: vec![0.0; n],
+            rhs: zeros2(n),
             h_next: f64::NAN,
             err_prev: 1.0,
             last_substeps: 0,
@@ -705,83 +791,119 @@ impl Integrator {
         }
     }
 
-    /// Factorise M + γh C_a + γ²h² K_a for the product gh = γh (cached).
-    /// The implicit stage of axis `a` from the predictor (`xs`, `vs`), into `into`.
-    fn solve_stage(&mut self, m: &Model, a: usize, gh: f64, into: StageOut) {
+    /// The implicit stage of both axes from the predictor (`xs`, `vs`):
+    /// (M + γhC_a + γ²h²K_a) V = M v* + γh F_a(x*, 0), X = x* + γh V, into `into`.
+    fn solve_stage(&mut self, m: &Model, gh: f64, into: StageOut) {
+        let n = m.n;
+        for a in 0..2 {
+            stage_rhs(m, a, gh, &self.xs[a], &self.vs[a], &mut self.rhs[a]);
+        }
+        solve_both(&self.fac, &mut self.rhs, n);
         let (xout, vout) = match into {
-            StageOut::Stage => (&mut self.xst[a], &mut self.vst[a]),
-            StageOut::NewState => (&mut self.xn[a], &mut self.vn[a]),
+            StageOut::Stage => (&mut self.xst, &mut self.vst),
+            StageOut::NewState => (&mut self.xn, &mut self.vn),
         };
-        implicit_stage(
-            m,
-            &self.fac[a],
-            a,
-            gh,
-            &self.xs[a],
-            &self.vs[a],
-            &mut self.rhs,
-            xout,
-            vout,
-        );
+        for a in 0..2 {
+            let (rhs, xs) = (&self.rhs[a][..n], &self.xs[a][..n]);
+            let (xo, vo) = (&mut xout[a][..n], &mut vout[a][..n]);
+            for p in 0..n {
+                vo[p] = rhs[p];
+                xo[p] = xs[p] + gh * rhs[p];
+            }
+        }
     }
 
+    /// Factorise M + γh C_a + γ²h² K_a for the product gh = γh (cached).
     fn factor(&mut self, m: &Model, gh: f64) {
         if self.fac_h != gh {
             for a in 0..2 {
-                self.fac[a].factor(m, &m.chains[a], gh);
+                self.fac[a].factor(&m.slots[a], &m.chains[a], gh);
             }
             self.fac_h = gh;
+        }
+    }
+
+    /// The error estimate e = (e_x, e_v) in (xs, vs), both axes, replaced by
+    /// (I − γh J_I)⁻¹ e, J_I the Jacobian of the implicit part. The embedded solution is A-
+    /// but not L-stable, so the raw difference y − ŷ keeps a share of the stiff chain modes
+    /// (≈ −4C/m) that the L-stable solution itself damps; the filter (Shampine's, as in
+    /// Hairer & Wanner's RADAU5) removes it and leaves the non-stiff error unchanged to
+    /// leading order. With J_I = [[0, I], [−M⁻¹K_a, −M⁻¹C_a]] it is the same tridiagonal
+    /// solve as a stage: (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x, ẽ_x = e_x + γh ẽ_v.
+    fn filter_error(&mut self, m: &Model, gh: f64) {
+        let n = m.n;
+        for a in 0..2 {
+            let sl = &m.slots[a];
+            let (ex, ev, rhs) = (&self.xs[a][..n], &self.vs[a][..n], &mut self.rhs[a][..n]);
+            for p in 0..n {
+                rhs[p] = -sl.spring[p] * ex[p];
+            }
+            m.chains[a].add_stiffness_forces_in_order(ex, rhs);
+            for p in 0..n {
+                rhs[p] = sl.mass[p] * ev[p] + gh * rhs[p];
+            }
+        }
+        solve_both(&self.fac, &mut self.rhs, n);
+        for a in 0..2 {
+            let rhs = &self.rhs[a][..n];
+            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+            ev.copy_from_slice(rhs);
+            for p in 0..n {
+                ex[p] += gh * rhs[p];
+            }
         }
     }
 
     /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
     /// Spiteri 1997), used in contacts: its new state is its last implicit stage, so a large
     /// explicit acceleration (ν saturated at g/d_min) is always passed through the stiff
-    /// chain before it reaches the velocities. `self.ke[0]` holds the explicit term at `s`.
+    /// chain before it reaches the velocities. `self.ke[0]` holds the explicit term at y_n.
     /// The result goes to (xn, vn).
-    fn contact_substep(&mut self, m: &Model, s: &State, r: &Residual, h: f64) {
+    fn contact_substep(&mut self, m: &Model, r: &Residual, h: f64) {
         let n = m.n;
         let gh = ARS_GAMMA * h;
         self.factor(m, gh);
         for a in 0..2 {
-            for i in 0..n {
-                self.xs[a][i] = s.x[a][i];
-                self.vs[a][i] = s.v[a][i] + gh * self.ke[0][a][i];
+            for p in 0..n {
+                self.xs[a][p] = self.x0[a][p];
+                self.vs[a][p] = self.v0[a][p] + gh * self.ke[0][a][p];
             }
-            self.solve_stage(m, a, gh, StageOut::Stage);
         }
+        self.solve_stage(m, gh, StageOut::Stage);
         let mut g2 = std::mem::take(&mut self.ke[1]);
-        m.explicit_accel(&self.xst, &self.vst, r, &mut g2);
+        m.explicit_accel_in(&BySlot(&m.slots), &self.xst, &self.vst, r, &mut g2);
         self.ke[1] = g2;
         let w = h * (1.0 - ARS_GAMMA);
         for a in 0..2 {
-            m.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
-            for i in 0..n {
-                self.xs[a][i] = s.x[a][i] + w * self.vst[a][i];
-                self.vs[a][i] = s.v[a][i]
-                    + w * self.ki[1][a][i] * m.inv_mass[i]
-                    + h * (ARS_DELTA * self.ke[0][a][i] + (1.0 - ARS_DELTA) * self.ke[1][a][i]);
+            m.linear_forces_in_order(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
+            let inv_mass = &m.slots[a].inv_mass;
+            for p in 0..n {
+                self.xs[a][p] = self.x0[a][p] + w * self.vst[a][p];
+                self.vs[a][p] = self.v0[a][p]
+                    + w * self.ki[1][a][p] * inv_mass[p]
+                    + h * (ARS_DELTA * self.ke[0][a][p] + (1.0 - ARS_DELTA) * self.ke[1][a][p]);
             }
-            self.solve_stage(m, a, gh, StageOut::NewState);
         }
+        self.solve_stage(m, gh, StageOut::NewState);
     }
 
     /// Stage 1 (explicit) at y_n: V_1 = v_n, the linear accelerations, and the explicit
     /// term with the contact flag and the largest contact substep.
-    fn first_stage(&mut self, m: &Model, s: &State, r: &Residual) -> (f64, bool) {
+    fn first_stage(&mut self, m: &Model, r: &Residual) -> (f64, bool) {
         for a in 0..2 {
-            self.kv[0][a].copy_from_slice(&s.v[a]);
-            m.linear_forces(a, &s.x[a], &s.v[a], &mut self.ki[0][a]);
-            for i in 0..m.n {
-                self.ki[0][a][i] *= m.inv_mass[i];
+            self.kv[0][a].copy_from_slice(&self.v0[a]);
+            m.linear_forces_in_order(a, &self.x0[a], &self.v0[a], &mut self.ki[0][a]);
+            let inv_mass = &m.slots[a].inv_mass;
+            for p in 0..m.n {
+                self.ki[0][a][p] *= inv_mass[p];
             }
         }
-        m.explicit_accel_and_rate(&s.x, &s.v, r, &mut self.ke[0])
+        m.explicit_accel_and_rate_in(&BySlot(&m.slots), &self.x0, &self.v0, r, &mut self.ke[0])
     }
 
-    /// One attempted substep of length h from `s` (stage 1 already evaluated): writes the
+    /// One attempted substep of length h from y_n (stage 1 already evaluated): writes the
     /// candidate into (xn, vn) and returns the WRMS norm of its error estimate.
-    fn attempt(&mut self, m: &Model, s: &State, r: &Residual, h: f64) -> f64 {
+    fn attempt(&mut self, m: &Model, r: &Residual, h: f64) -> f64 {
         use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
         let gh = GAMMA * h;
         self.factor(m, gh);
@@ -804,13 +926,15 @@ impl Integrator {
                         vs[i] += ce * ke[i] + ci * ki[i];
                     }
                 }
-                let (x0, v0) = (&s.x[a][..n], &s.v[a][..n]);
+                let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
                 for i in 0..n {
                     xs[i] = x0[i] + h * xs[i];
                     vs[i] = v0[i] + h * vs[i];
                 }
-                self.solve_stage(m, a, gh, StageOut::Stage);
-                let inv_gh = 1.0 / gh;
+            }
+            self.solve_stage(m, gh, StageOut::Stage);
+            let inv_gh = 1.0 / gh;
+            for a in 0..2 {
                 let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
                 let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
                 for i in 0..n {
@@ -819,10 +943,9 @@ impl Integrator {
                 }
             }
             let mut ke = std::mem::take(&mut self.ke[st]);
-            m.explicit_accel(&self.xst, &self.vst, r, &mut ke);
+            m.explicit_accel_in(&BySlot(&m.slots), &self.xst, &self.vst, r, &mut ke);
             self.ke[st] = ke;
         }
-        let mut sum = 0.0;
         for a in 0..2 {
             // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
             let (xn, vn) = (&mut self.xn[a][..n], &mut self.vn[a][..n]);
@@ -846,28 +969,23 @@ impl Integrator {
                     ev[i] += d * acc;
                 }
             }
-            let (x0, v0) = (&s.x[a][..n], &s.v[a][..n]);
+            let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
             for i in 0..n {
                 xn[i] = x0[i] + h * xn[i];
                 vn[i] = v0[i] + h * vn[i];
                 ex[i] *= h;
                 ev[i] *= h;
             }
-            // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
-            filter_error(
-                m,
-                &self.fac[a],
-                a,
-                gh,
-                &mut self.xs[a],
-                &mut self.vs[a],
-                &mut self.rhs,
-                &mut self.xst[a],
-            );
-            for i in 0..n {
-                let wx = m.atol + m.rtol * s.x[a][i].abs().max(self.xn[a][i].abs());
-                let wv = m.atol + m.rtol * s.v[a][i].abs().max(self.vn[a][i].abs());
-                let (ex, ev) = (self.xs[a][i] / wx, self.vs[a][i] / wv);
+        }
+        // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
+        self.filter_error(m, gh);
+        // summed agent by agent, axis after axis
+        let mut sum = 0.0;
+        for a in 0..2 {
+            for &p in &m.slots[a].slot {
+                let wx = m.atol + m.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
+                let wv = m.atol + m.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
+                let (ex, ev) = (self.xs[a][p] / wx, self.vs[a][p] / wv);
                 sum += ex * ex + ev * ev;
             }
         }
@@ -897,19 +1015,25 @@ impl Integrator {
         }
         self.trace.clear(n);
         self.trace.push(s);
+        for a in 0..2 {
+            for (p, &i) in m.chains[a].order.iter().enumerate() {
+                self.x0[a][p] = s.x[a][i];
+                self.v0[a][p] = s.v[a][i];
+            }
+        }
         if self.h_next.is_nan() || self.h_next <= 0.0 {
             self.h_next = m.max_substep.min(dt);
         }
         let mut done = 0.0;
         let (mut accepted, mut rejected) = (0usize, 0usize);
         while done < dt {
-            let (h_contact, touching) = self.first_stage(m, s, r);
+            let (h_contact, touching) = self.first_stage(m, r);
             if touching {
                 // a contact: one ARS(2,2,2) substep, stability only, no error test
                 let rem = dt - done;
                 let (h, _) = land(h_contact.min(m.max_substep), rem);
-                self.contact_substep(m, s, r, h);
-                done = self.accept(s, t0, h, rem, done, dt);
+                self.contact_substep(m, r, h);
+                done = self.accept(m, s, t0, h, rem, done, dt);
                 accepted += 1;
                 if accepted + rejected >= MAX_SUBSTEPS {
                     self.finish_counts(accepted, rejected);
@@ -940,7 +1064,7 @@ impl Integrator {
                 }
                 let rem = dt - done;
                 let (h, clipped) = land(self.h_next.min(m.max_substep), rem);
-                let err = self.attempt(m, s, r, h);
+                let err = self.attempt(m, r, h);
                 if err <= 1.0 {
                     let e = err.max(1e-10);
                     let mut fac = (SAFETY * e.powf(-K_I) * self.err_prev.powf(K_P)).clamp(0.2, 5.0);
@@ -954,7 +1078,7 @@ impl Integrator {
                         proposal
                     };
                     self.err_prev = e;
-                    done = self.accept(s, t0, h, rem, done, dt);
+                    done = self.accept(m, s, t0, h, rem, done, dt);
                     accepted += 1;
                     break;
                 }
@@ -993,10 +1117,24 @@ impl Integrator {
 
     /// Take the candidate (xn, vn) of a substep of length h as the new state, record it in
     /// the trace, and return the time done in the control step (exactly dt on its last one).
-    fn accept(&mut self, s: &mut State, t0: f64, h: f64, rem: f64, done: f64, dt: f64) -> f64 {
+    #[allow(clippy::too_many_arguments)]
+    fn accept(
+        &mut self,
+        m: &Model,
+        s: &mut State,
+        t0: f64,
+        h: f64,
+        rem: f64,
+        done: f64,
+        dt: f64,
+    ) -> f64 {
         for a in 0..2 {
-            std::mem::swap(&mut s.x[a], &mut self.xn[a]);
-            std::mem::swap(&mut s.v[a], &mut self.vn[a]);
+            std::mem::swap(&mut self.x0[a], &mut self.xn[a]);
+            std::mem::swap(&mut self.v0[a], &mut self.vn[a]);
+            for (p, &i) in m.chains[a].order.iter().enumerate() {
+                s.x[a][i] = self.x0[a][p];
+                s.v[a][i] = self.v0[a][p];
+            }
         }
         let done = if h == rem { dt } else { done + h };
         s.t = t0 + done;

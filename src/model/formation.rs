@@ -42,6 +42,18 @@ impl Chain {
         }
     }
 
+    /// T_k of link k (index k − 1), from the differences of position and velocity across it.
+    #[inline(always)]
+    fn tension(&self, link: usize, dp: f64, dv: f64) -> f64 {
+        self.k[link] * (dp - self.rest[link]) + self.c[link] * dv
+    }
+
+    /// T_k with zero velocities.
+    #[inline(always)]
+    fn spring_tension(&self, link: usize, dp: f64) -> f64 {
+        self.k[link] * (dp - self.rest[link])
+    }
+
     /// Add the link forces of positions `p` and velocities `v` (agent-indexed, this axis)
     /// to `f` (agent-indexed).
     #[inline]
@@ -49,8 +61,7 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t =
-                self.k[k - 1] * ((p[b] - p[a]) - self.rest[k - 1]) + self.c[k - 1] * (v[b] - v[a]);
+            let t = self.tension(k - 1, p[b] - p[a], v[b] - v[a]);
             f[b] -= t;
             f[a] += t;
         }
@@ -75,11 +86,49 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t = self.k[k - 1] * ((p[b] - p[a]) - self.rest[k - 1]);
+            let t = self.spring_tension(k - 1, p[b] - p[a]);
             f[b] -= t;
             f[a] += t;
         }
     }
+
+    /// [`Chain::add_forces`] on arrays in chain order (entry k: chain position k).
+    #[inline(always)]
+    pub fn add_forces_in_order(&self, p: &[f64], v: &[f64], f: &mut [f64]) {
+        stencil(f, |k| self.tension(k, p[k + 1] - p[k], v[k + 1] - v[k]));
+    }
+
+    /// [`Chain::add_spring_forces`] on arrays in chain order.
+    #[inline(always)]
+    pub fn add_spring_forces_in_order(&self, p: &[f64], f: &mut [f64]) {
+        stencil(f, |k| self.spring_tension(k, p[k + 1] - p[k]));
+    }
+
+    /// [`Chain::add_stiffness_forces`] on arrays in chain order.
+    #[inline(always)]
+    pub fn add_stiffness_forces_in_order(&self, p: &[f64], f: &mut [f64]) {
+        stencil(f, |k| self.k[k] * (p[k + 1] - p[k]));
+    }
+}
+
+/// The link forces of a chain in chain order, as a stencil: f_k ← (f_k − t(k − 1)) + t(k),
+/// t(k) the tension of the link between positions k and k + 1. These are the operations of
+/// the agent-indexed loops (−T on the link's upper end, then +T on its lower end, link by
+/// link) in the same order, so the same bits, without their store-to-load chain through `f`.
+#[inline(always)]
+fn stencil(f: &mut [f64], t: impl Fn(usize) -> f64) {
+    let n = f.len();
+    if n < 2 {
+        return;
+    }
+    let mut below = t(0);
+    f[0] += below;
+    for k in 1..n - 1 {
+        let above = t(k);
+        f[k] = (f[k] - below) + above;
+        below = above;
+    }
+    f[n - 1] -= below;
 }
 
 /// Indices of the agents on the boundary of the convex hull of `pts` (vertices and points

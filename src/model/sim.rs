@@ -245,7 +245,13 @@ mod tests {
                 fnv(&mut h, v.iter().map(|z| z.to_bits()));
             }
             fnv(&mut h, r.substeps_per_step.iter().map(|&k| u64::from(k)));
-            fnv(&mut h, r.metrics.entries().iter().map(|(_, v)| v.as_f64().to_bits()));
+            fnv(
+                &mut h,
+                r.metrics
+                    .entries()
+                    .iter()
+                    .map(|(_, v)| v.as_f64().to_bits()),
+            );
             got.push(h);
         }
         let s = scenario("pentagon", None, "dense", 21);
@@ -270,7 +276,10 @@ mod tests {
                 fnv(&mut h, tr.x[a].iter().chain(&tr.v[a]).map(|z| z.to_bits()));
             }
         }
-        assert!(rejected > 0, "the residual run rejects no step: it tests less than it says");
+        assert!(
+            rejected > 0,
+            "the residual run rejects no step: it tests less than it says"
+        );
         got.push(h);
         let want: [u64; 6] = [
             0x74e973c417dd266d,
