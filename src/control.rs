@@ -12,20 +12,21 @@
 //! A learned residual Δν_j is added to ν_j: the term stays perpendicular to R_j, so it never
 //! adds to ‖R_j‖ and the Lyapunov decrease of the attract law is kept.
 
-use crate::geometry::{Obstacle, norm};
+use crate::geometry::Obstacle;
+use crate::simd::Real;
 
 /// The attract law on one axis, u_a = −(b+α) q̇ − bα (q − C), with `damp` = b + α and
 /// `spring` = bα precomputed (0 on agents that are not co-leaders). Linear in (q, q̇): the
 /// integrator treats it implicitly together with u_f.
 #[inline(always)]
-pub fn attract(damp: f64, spring: f64, q: f64, v: f64, goal: f64) -> f64 {
+pub fn attract<T: Real>(damp: T, spring: T, q: T, v: T, goal: T) -> T {
     -damp * v - spring * (q - goal)
 }
 
 /// R = q̇ + α (q − C), the combined error whose Lyapunov function V = ½‖R‖² the law
 /// decreases.
 #[inline(always)]
-pub fn combined_error(q: [f64; 2], v: [f64; 2], goal: [f64; 2], alpha: f64) -> [f64; 2] {
+pub fn combined_error<T: Real>(q: [T; 2], v: [T; 2], goal: [T; 2], alpha: T) -> [T; 2] {
     [
         v[0] + alpha * (q[0] - goal[0]),
         v[1] + alpha * (q[1] - goal[1]),
@@ -35,7 +36,7 @@ pub fn combined_error(q: [f64; 2], v: [f64; 2], goal: [f64; 2], alpha: f64) -> [
 /// The regulating force u_r = ν R^⊥ with R^⊥ = (−R_y, R_x): perpendicular to R, so it
 /// never changes ‖R‖.
 #[inline(always)]
-pub fn regulate(nu: f64, r: [f64; 2]) -> [f64; 2] {
+pub fn regulate<T: Real>(nu: T, r: [T; 2]) -> [T; 2] {
     [-nu * r[1], nu * r[0]]
 }
 
@@ -48,48 +49,103 @@ pub fn side(goal: [f64; 2], start: [f64; 2], obstacle: [f64; 2]) -> f64 {
     if c < 0.0 { -1.0 } else { 1.0 }
 }
 
+/// The explicit acceleration of an agent, ((ν + Δν) R^⊥)/m + a_res with R = q̇ + α(q − C):
+/// `residual` = (Δν, a_x, a_y) for a co-leader, `None` for an agent without one.
+#[inline(always)]
+pub fn explicit_accel<T: Real>(
+    nu: T,
+    residual: Option<(T, T, T)>,
+    q: [T; 2],
+    v: [T; 2],
+    goal: [T; 2],
+    alpha: T,
+    inv_mass: T,
+) -> (T, T) {
+    let (mut nu, mut ax, mut ay) = (nu, T::splat(0.0), T::splat(0.0));
+    if let Some((dnu, rx, ry)) = residual {
+        nu += dnu;
+        ax = rx;
+        ay = ry;
+    }
+    let u = regulate(nu, combined_error(q, v, goal, alpha));
+    (u[0] * inv_mass + ax, u[1] * inv_mass + ay)
+}
+
+/// √(dx² + dy²) (as [`crate::geometry::norm`]).
+#[inline(always)]
+fn norm<T: Real>(dx: T, dy: T) -> T {
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// d = |‖q − O‖ − r|: distance to the obstacle boundary (either side).
-#[inline]
+#[inline(always)]
 pub fn boundary_distance(q: [f64; 2], o: &Obstacle) -> f64 {
     (norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius).abs()
 }
 
 /// ν/g = Σ_k s_k / max(d_k, d_min) for one agent at q (s: this agent's sides, one per obstacle).
-#[inline]
+#[inline(always)]
 pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> f64 {
-    let mut acc = 0.0;
-    for (o, &s) in obstacles.iter().zip(sides) {
-        acc += s * (1.0 / boundary_distance(q, o).max(d_min));
+    nu_unit_of(
+        q,
+        obstacles
+            .iter()
+            .zip(sides)
+            .map(|(o, &s)| (o.center, o.radius, s)),
+        d_min,
+    )
+}
+
+/// [`nu_unit`] over obstacles given as (centre O_k, radius r_k, side s_k). An obstacle of
+/// radius −∞ adds exactly nothing (d = ∞, 1/d = 0): the padding of lane groups whose fields
+/// have fewer obstacles.
+#[inline(always)]
+pub fn nu_unit_of<T: Real>(
+    q: [T; 2],
+    obstacles: impl Iterator<Item = ([T; 2], T, T)>,
+    d_min: T,
+) -> T {
+    let mut acc = T::splat(0.0);
+    for (c, r, s) in obstacles {
+        let d = (norm(q[0] - c[0], q[1] - c[1]) - r).abs();
+        acc += s * (T::splat(1.0) / d.max(d_min));
     }
     acc
 }
 
 /// Everything the integrator needs from one pass over the obstacles for an agent at q.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct NuTerms {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NuTerms<T> {
     /// ν/g = Σ_k s_k / max(d_k, d_min).
-    pub signed: f64,
+    pub signed: T,
     /// Σ_k 1 / max(d_k, d_min) (a bound of |ν/g|).
-    pub abs: f64,
-    /// Inside an obstacle (or on its boundary): the trajectory is a contact.
-    pub touching: bool,
-    /// min_k max(d_k, d_min): the distance to the nearest boundary (+inf without obstacles).
-    pub nearest: f64,
+    pub abs: T,
+    /// min_k (‖q − O_k‖ − r_k): ≤ 0 inside an obstacle or on its boundary (a contact); +∞
+    /// without obstacles.
+    pub clearance: T,
+    /// min_k max(d_k, d_min): the distance to the nearest boundary (+∞ without obstacles).
+    pub nearest: T,
 }
 
-/// One pass over the obstacles (see [`NuTerms`]).
-#[inline]
-pub fn nu_terms(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> NuTerms {
+/// One pass over the obstacles (see [`NuTerms`] and [`nu_unit_of`]).
+#[inline(always)]
+pub fn nu_terms_of<T: Real>(
+    q: [T; 2],
+    obstacles: impl Iterator<Item = ([T; 2], T, T)>,
+    d_min: T,
+) -> NuTerms<T> {
     let mut t = NuTerms {
-        nearest: f64::INFINITY,
-        ..NuTerms::default()
+        signed: T::splat(0.0),
+        abs: T::splat(0.0),
+        clearance: T::splat(f64::INFINITY),
+        nearest: T::splat(f64::INFINITY),
     };
-    for (o, &s) in obstacles.iter().zip(sides) {
-        let c = norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius;
-        t.touching |= c <= 0.0;
+    for (o, r, s) in obstacles {
+        let c = norm(q[0] - o[0], q[1] - o[1]) - r;
+        t.clearance = t.clearance.min(c);
         let d = c.abs().max(d_min);
         t.nearest = t.nearest.min(d);
-        let inv = 1.0 / d;
+        let inv = T::splat(1.0) / d;
         t.signed += s * inv;
         t.abs += inv;
     }

@@ -36,6 +36,7 @@ mod presets;
 #[cfg(test)]
 mod proptests;
 mod scenario;
+mod simd;
 
 #[cfg(feature = "python")]
 mod python;
@@ -59,3 +60,4 @@ pub use presets::{
 };
 pub use scenario::value::Value;
 pub use scenario::{AvoidMode, CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};
+pub use simd::Simd;

@@ -5,10 +5,19 @@
 //! Sub-environment i reset with seed s gets seed s + i, like Gymnasium's SyncVectorEnv, so
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
+//!
+//! The sub-environments are stepped in lane groups of [`Simd::lanes`] consecutive ones (4 with
+//! AVX2, 8 with AVX-512, chosen at run time; [`crate::model::lanes`]): the environments of a
+//! group that step (not reset) and share one structure are integrated side by side in SIMD
+//! lanes, each lane bit-identical to its environment stepped alone, so the results depend
+//! neither on the lane count nor on the grouping.
 
 use crate::env::{Env, EnvConfig, REWARD_TERM_COUNT, StepOut};
 use crate::error::{Error, Result};
+use crate::model::dynamics::Model;
+use crate::model::lanes::{Lane, LaneModel, LaneWork, Runner, runner4, runner8};
 use crate::model::metrics::{METRIC_COUNT, metrics_vector};
+use crate::simd::Simd;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -44,6 +53,16 @@ pub struct Batch {
     max_steps: Option<usize>,
     pool: rayon::ThreadPool,
     cfg: Arc<EnvConfig>,
+    simd: Simd,
+    groups4: Vec<Option<Box<Group<4>>>>,
+    groups8: Vec<Option<Box<Group<8>>>>,
+}
+
+/// A lane group's packed models (repacked when a model changes) and its workspace.
+struct Group<const L: usize> {
+    ids: [u64; L],
+    lm: LaneModel<L>,
+    work: LaneWork<L>,
 }
 
 /// One sub-environment's share of a step: the env, its reset flag, its observation row, its
@@ -88,6 +107,9 @@ impl Batch {
             max_steps,
             pool,
             cfg,
+            simd: Simd::active(),
+            groups4: vec![],
+            groups8: vec![],
         })
     }
 
@@ -120,7 +142,21 @@ impl Batch {
             max_steps,
             pool,
             cfg,
+            simd: Simd::active(),
+            groups4: vec![],
+            groups8: vec![],
         })
+    }
+
+    /// Step in lane groups of `simd`'s width (at most the CPU's, [`Simd::active`] by
+    /// default); the results are the same bits on every level.
+    pub fn set_simd(&mut self, simd: Simd) {
+        self.simd = simd.min(Simd::detected());
+    }
+
+    /// The instruction set the batch steps its lane groups with.
+    pub fn simd(&self) -> Simd {
+        self.simd
     }
 
     /// Whether sub-environment i resets at the next step (its episode has ended).
@@ -223,45 +259,38 @@ impl Batch {
         }
         let mut obs = vec![0.0f32; n * od];
         let mut ones = vec![One::default(); n];
-        let max_steps = self.max_steps;
-        let envs = &mut self.envs;
-        let needs = &mut self.needs_reset;
-        let one_env = |((((e, need), o), one), a): EnvSlots<'_>| -> Result<()> {
-            if *need {
-                e.reset(None)?;
-                e.observe(o);
-                *need = false;
-                one.reset = true;
-                return Ok(());
-            }
-            one.out = e.step(a)?;
-            one.truncated = max_steps.is_some_and(|m| e.steps >= m);
-            one.ended = one.out.terminated || one.truncated;
-            if one.ended {
-                one.metrics = metrics_vector(&e.metrics());
-                *need = true;
-            }
-            e.observe(o);
-            Ok(())
+        let parts = Parts {
+            max_steps: self.max_steps,
+            dt: self.cfg.dt,
+            od,
+            ad,
+            single: n == 1 || self.pool.current_num_threads() == 1,
         };
-        if n == 1 || self.pool.current_num_threads() == 1 {
-            // one worker: the calling thread steps them (the same work, without handing it
-            // to the pool and waiting for it, several µs per call)
-            envs.iter_mut()
-                .zip(needs.iter_mut())
-                .zip(obs.chunks_mut(od))
-                .zip(ones.iter_mut())
-                .zip(actions.chunks(ad))
-                .try_for_each(one_env)?;
-        } else {
-            self.pool.install(|| {
-                envs.par_iter_mut()
-                    .zip(needs.par_iter_mut())
-                    .zip(obs.par_chunks_mut(od))
-                    .zip(ones.par_iter_mut())
-                    .zip(actions.par_chunks(ad))
-                    .try_for_each(one_env)
-            })?;
+        let (envs, needs, pool) = (&mut self.envs, &mut self.needs_reset, &self.pool);
+        match self.simd.lanes() {
+            8 => step_groups(
+                envs,
+                needs,
+                &mut obs,
+                &mut ones,
+                actions,
+                &mut self.groups8,
+                runner8(),
+                pool,
+                &parts,
+            )?,
+            4 => step_groups(
+                envs,
+                needs,
+                &mut obs,
+                &mut ones,
+                actions,
+                &mut self.groups4,
+                runner4(),
+                pool,
+                &parts,
+            )?,
+            _ => step_each(envs, needs, &mut obs, &mut ones, actions, pool, &parts)?,
         }
         let mut out = BatchOut {
             obs,
@@ -292,6 +321,204 @@ impl Batch {
         }
         Ok(out)
     }
+}
+
+/// What every sub-environment's share of a batch step needs besides its own data.
+struct Parts {
+    max_steps: Option<usize>,
+    dt: f64,
+    od: usize,
+    ad: usize,
+    /// Step on the calling thread (one worker, or one environment): the same work, without
+    /// handing it to the pool and waiting for it, several µs per call.
+    single: bool,
+}
+
+/// After an environment's integration: its step's outputs, its end of episode, its
+/// observation.
+fn finish_one(e: &mut Env, need: &mut bool, o: &mut [f32], one: &mut One, effort: f64, p: &Parts) {
+    one.out = e.end_step(effort);
+    one.truncated = p.max_steps.is_some_and(|m| e.steps >= m);
+    one.ended = one.out.terminated || one.truncated;
+    if one.ended {
+        one.metrics = metrics_vector(&e.metrics());
+        *need = true;
+    }
+    e.observe(o);
+}
+
+/// An environment whose episode ended at the last step: its reset and first observation.
+fn reset_one(e: &mut Env, need: &mut bool, o: &mut [f32], one: &mut One) -> Result<()> {
+    e.reset(None)?;
+    e.observe(o);
+    *need = false;
+    one.reset = true;
+    Ok(())
+}
+
+/// One environment at a time.
+fn step_each(
+    envs: &mut [Env],
+    needs: &mut [bool],
+    obs: &mut [f32],
+    ones: &mut [One],
+    actions: &[f32],
+    pool: &rayon::ThreadPool,
+    p: &Parts,
+) -> Result<()> {
+    let one_env = |((((e, need), o), one), a): EnvSlots<'_>| -> Result<()> {
+        if *need {
+            return reset_one(e, need, o, one);
+        }
+        let effort = e.begin_step(a)?;
+        e.integrate()?;
+        finish_one(e, need, o, one, effort, p);
+        Ok(())
+    };
+    if p.single {
+        envs.iter_mut()
+            .zip(needs.iter_mut())
+            .zip(obs.chunks_mut(p.od))
+            .zip(ones.iter_mut())
+            .zip(actions.chunks(p.ad))
+            .try_for_each(one_env)
+    } else {
+        pool.install(|| {
+            envs.par_iter_mut()
+                .zip(needs.par_iter_mut())
+                .zip(obs.par_chunks_mut(p.od))
+                .zip(ones.par_iter_mut())
+                .zip(actions.par_chunks(p.ad))
+                .try_for_each(one_env)
+        })
+    }
+}
+
+/// In lane groups of L consecutive environments, each group on one thread.
+#[allow(clippy::too_many_arguments)]
+fn step_groups<const L: usize>(
+    envs: &mut [Env],
+    needs: &mut [bool],
+    obs: &mut [f32],
+    ones: &mut [One],
+    actions: &[f32],
+    groups: &mut Vec<Option<Box<Group<L>>>>,
+    run: Runner<L>,
+    pool: &rayon::ThreadPool,
+    p: &Parts,
+) -> Result<()> {
+    groups.resize_with(envs.len().div_ceil(L), || None);
+    let one_group = |(((((envs, needs), obs), ones), acts), group): GroupSlots<'_, L>| {
+        step_group(envs, needs, obs, ones, acts, group, run, p)
+    };
+    if p.single {
+        envs.chunks_mut(L)
+            .zip(needs.chunks_mut(L))
+            .zip(obs.chunks_mut(p.od * L))
+            .zip(ones.chunks_mut(L))
+            .zip(actions.chunks(p.ad * L))
+            .zip(groups.iter_mut())
+            .try_for_each(one_group)
+    } else {
+        pool.install(|| {
+            envs.par_chunks_mut(L)
+                .zip(needs.par_chunks_mut(L))
+                .zip(obs.par_chunks_mut(p.od * L))
+                .zip(ones.par_chunks_mut(L))
+                .zip(actions.par_chunks(p.ad * L))
+                .zip(groups.par_iter_mut())
+                .try_for_each(one_group)
+        })
+    }
+}
+
+/// A lane group's share of a batch step, as the zipped iterators of [`step_groups`] yield it.
+type GroupSlots<'a, const L: usize> = (
+    (
+        (
+            ((&'a mut [Env], &'a mut [bool]), &'a mut [f32]),
+            &'a mut [One],
+        ),
+        &'a [f32],
+    ),
+    &'a mut Option<Box<Group<L>>>,
+);
+
+/// One lane group (up to L environments): resets, then the environments that step, side by
+/// side in lanes when they share one structure (else one at a time), then their outputs.
+#[allow(clippy::too_many_arguments)]
+fn step_group<const L: usize>(
+    envs: &mut [Env],
+    needs: &mut [bool],
+    obs: &mut [f32],
+    ones: &mut [One],
+    acts: &[f32],
+    group: &mut Option<Box<Group<L>>>,
+    run: Runner<L>,
+    p: &Parts,
+) -> Result<()> {
+    let mut effort = [0.0; L];
+    let mut stepping = [false; L];
+    for (j, e) in envs.iter_mut().enumerate() {
+        let o = &mut obs[j * p.od..(j + 1) * p.od];
+        if needs[j] {
+            reset_one(e, &mut needs[j], o, &mut ones[j])?;
+            continue;
+        }
+        effort[j] = e.begin_step(&acts[j * p.ad..(j + 1) * p.ad])?;
+        stepping[j] = true;
+    }
+    let idx: Vec<usize> = (0..envs.len()).filter(|&j| stepping[j]).collect();
+    let Some(&first) = idx.first() else {
+        return Ok(());
+    };
+    let same = idx
+        .iter()
+        .all(|&j| envs[j].model.same_structure(&envs[first].model));
+    if idx.len() == 1 || !same {
+        for &j in &idx {
+            envs[j].integrate()?;
+        }
+    } else {
+        let ids: [u64; L] =
+            std::array::from_fn(|l| idx.get(l).map_or(u64::MAX, |&j| envs[j].model_id()));
+        if group.as_ref().is_none_or(|g| g.ids != ids) {
+            let models: Vec<&Model> = idx.iter().map(|&j| &envs[j].model).collect();
+            let lm = LaneModel::new(&models);
+            match group {
+                Some(g) => {
+                    g.ids = ids;
+                    g.lm = lm;
+                }
+                None => {
+                    *group = Some(Box::new(Group {
+                        ids,
+                        lm,
+                        work: LaneWork::default(),
+                    }))
+                }
+            }
+        }
+        let g = group.as_mut().expect("the group was just packed");
+        let mut lanes: Vec<Lane<'_>> = envs
+            .iter_mut()
+            .enumerate()
+            .filter(|(j, _)| stepping[*j])
+            .map(|(_, e)| e.lane())
+            .collect();
+        // SAFETY: `run` is compiled for an instruction set the CPU has (runner4 / runner8
+        // check `Simd::detected`).
+        let results = unsafe { run(&mut g.work, &g.lm, &mut lanes, p.dt) };
+        drop(lanes);
+        for r in results.into_iter().take(idx.len()) {
+            r?;
+        }
+    }
+    for &j in &idx {
+        let o = &mut obs[j * p.od..(j + 1) * p.od];
+        finish_one(&mut envs[j], &mut needs[j], o, &mut ones[j], effort[j], p);
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -326,13 +553,22 @@ mod tests {
 
     #[test]
     fn batch_equals_single_envs_and_threads_do_not_matter() {
-        let n = 6;
-        let mut b1 = Batch::new(cfg(), n, 1, Some(50)).unwrap();
-        let mut b2 = Batch::new(cfg(), n, 2, Some(50)).unwrap();
+        // 11 environments: lane groups of 4 and of 8 with a partly filled last group, and
+        // resets scattering the environments that step within a group
+        let n = 11;
+        let mut batches = vec![];
+        for simd in Simd::ALL.into_iter().filter(|&s| s <= Simd::detected()) {
+            for threads in [1, 2] {
+                let mut b = Batch::new(cfg(), n, threads, Some(50)).unwrap();
+                b.set_simd(simd);
+                batches.push(b);
+            }
+        }
         let mut singles: Vec<Env> = (0..n).map(|_| Env::new(Arc::new(cfg())).unwrap()).collect();
-        let o1 = b1.reset(Some(100)).unwrap();
-        let o2 = b2.reset(Some(100)).unwrap();
-        assert_eq!(o1, o2);
+        let o1 = batches[0].reset(Some(100)).unwrap();
+        for b in &mut batches[1..] {
+            assert_eq!(b.reset(Some(100)).unwrap(), o1);
+        }
         let od = cfg().obs_dim();
         for (i, e) in singles.iter_mut().enumerate() {
             e.reset(Some(100 + i as u64)).unwrap();
@@ -346,10 +582,19 @@ mod tests {
             let acts: Vec<f32> = (0..n * ad)
                 .map(|k| (((k * 7 + t * 3) % 11) as f32 / 5.0) - 1.0)
                 .collect();
-            let r1 = b1.step(&acts).unwrap();
-            let r2 = b2.step(&acts).unwrap();
-            assert_eq!(r1.obs, r2.obs);
-            assert_eq!(r1.reward, r2.reward);
+            let r1 = batches[0].step(&acts).unwrap();
+            for b in &mut batches[1..] {
+                let r = b.step(&acts).unwrap();
+                assert_eq!(r.obs, r1.obs, "{:?} step {t}", b.simd());
+                assert_eq!(r.reward, r1.reward);
+                assert_eq!(r.reset, r1.reset);
+                let same_metrics = r
+                    .metrics
+                    .iter()
+                    .zip(&r1.metrics)
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same_metrics, "{:?} step {t}", b.simd());
+            }
             for (i, e) in singles.iter_mut().enumerate() {
                 let mut o = vec![0.0; od];
                 if done[i] {
@@ -364,6 +609,15 @@ mod tests {
                 e.observe(&mut o);
                 assert_eq!(&r1.obs[i * od..(i + 1) * od], &o[..], "env {i} step {t}");
             }
+        }
+        // the lane groups were used, not only the one-at-a-time path
+        for b in &batches {
+            let grouped = match b.simd() {
+                Simd::Scalar => true,
+                Simd::Avx2 => b.groups4.iter().any(Option::is_some),
+                Simd::Avx512 => b.groups8.iter().any(Option::is_some),
+            };
+            assert!(grouped, "{:?} never stepped a lane group", b.simd());
         }
     }
 

@@ -27,6 +27,7 @@ pub use config::{
 
 use crate::error::{Error, Result};
 use crate::model::dynamics::{Integrator, Model, Residual, State};
+use crate::model::lanes::Lane;
 use crate::model::metrics::{Accumulator, Metrics, Sample};
 use crate::presets::{self, FieldRng};
 use crate::scenario::Scenario;
@@ -102,6 +103,15 @@ pub struct Env {
     u: Vec<f64>,
     ws: [Vec<f64>; 2],
     last: Sample,
+    /// Identifies the model: a number no other model of this process has had (a copy of
+    /// the environment keeps it, with the same model), so lane groups know when to repack.
+    model_id: u64,
+}
+
+/// The next model identity.
+fn next_model_id() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl Env {
@@ -126,6 +136,7 @@ impl Env {
             seeds: presets::rng(0),
             scenario,
             cfg,
+            model_id: next_model_id(),
         };
         env.begin_episode();
         Ok(env)
@@ -166,6 +177,7 @@ impl Env {
     /// Build the model of the current scenario and begin its episode.
     fn start_episode(&mut self) -> Result<()> {
         self.model = Model::new(&self.scenario);
+        self.model_id = next_model_id();
         self.begin_episode();
         Ok(())
     }
@@ -327,6 +339,14 @@ impl Env {
 
     /// Advance one control step with `action` (checked, then clipped to [−1, 1]).
     pub fn step(&mut self, action: &[f32]) -> Result<StepOut> {
+        let effort = self.begin_step(action)?;
+        self.integrate()?;
+        Ok(self.end_step(effort))
+    }
+
+    /// The first part of [`Env::step`]: check the action and hold it as the residual;
+    /// returns its effort term.
+    pub(crate) fn begin_step(&mut self, action: &[f32]) -> Result<f64> {
         self.check_action(action)?;
         let cfg = &*self.cfg;
         let w = cfg.action_mode.act_per_slot();
@@ -354,9 +374,36 @@ impl Env {
             }
         }
         effort /= (active.max(1) * w) as f64;
-        let dt = cfg.dt;
+        Ok(effort)
+    }
+
+    /// The environment's share of a lane group's integration (see [`Env::begin_step`]).
+    pub(crate) fn lane(&mut self) -> Lane<'_> {
+        Lane {
+            state: &mut self.state,
+            res: &self.res,
+            integ: &mut self.integ,
+        }
+    }
+
+    /// The integration of [`Env::step`], alone (between [`Env::begin_step`] and
+    /// [`Env::end_step`]).
+    pub(crate) fn integrate(&mut self) -> Result<()> {
         self.integ
-            .step(&self.model, &mut self.state, &self.res, dt)?;
+            .step(&self.model, &mut self.state, &self.res, self.cfg.dt)
+    }
+
+    /// The identity of the current model (see `model_id`).
+    pub(crate) fn model_id(&self) -> u64 {
+        self.model_id
+    }
+
+    /// The last part of [`Env::step`], after the integration: the sample, its metrics and
+    /// the reward.
+    pub(crate) fn end_step(&mut self, effort: f64) -> StepOut {
+        let cfg = &*self.cfg;
+        let dt = cfg.dt;
+
         self.steps += 1;
         self.state.t = self.steps as f64 * dt;
         self.model
@@ -382,13 +429,13 @@ impl Env {
             terms[5] = wts.success;
         }
         self.potential = s.mean_goal_error;
-        Ok(StepOut {
+        StepOut {
             reward: terms.iter().sum(),
             terminated: reached || (cfg.terminate_on_collision && collided),
             success: reached && clean,
             collided,
             terms,
-        })
+        }
     }
 
     /// The episode's metrics so far.

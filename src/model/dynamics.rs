@@ -55,9 +55,10 @@
 //! silent truncation.
 
 use crate::control;
-use crate::error::{Error, Result};
-use crate::geometry::{self, Obstacle};
+use crate::error::Result;
+use crate::geometry::Obstacle;
 use crate::model::formation::{self, Chain};
+use crate::model::lanes::{Lane, LaneModel, LaneWork};
 use crate::scenario::{AvoidMode, Scenario};
 
 /// The ARK3(2)4L[2]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
@@ -119,20 +120,10 @@ pub const CONTACT_ROTATION_STEP: f64 = 0.5;
 /// Largest motion of an agent in a contact substep, in units of its distance to the nearest
 /// boundary.
 pub const CONTACT_MOTION: f64 = 5.0;
-/// γ of the ARS(2,2,2) scheme used for contact substeps.
-const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
-/// δ of ARS(2,2,2).
-const ARS_DELTA: f64 = 1.0 - 1.0 / (2.0 * ARS_GAMMA);
 /// Most step attempts (accepted + rejected) in one control step; more is an error.
 pub const MAX_SUBSTEPS: usize = 1_000_000;
 /// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
 pub const MIN_SUBSTEP: f64 = 1e-12;
-/// Safety factor of the step-size controller.
-const SAFETY: f64 = 0.9;
-/// PI controller exponents (Gustafsson): 0.7 and 0.4 over the embedded order + 1.
-const K_I: f64 = 0.7 / 3.0;
-const K_P: f64 = 0.4 / 3.0;
-
 /// The closed-loop model of one scenario, with everything precomputed.
 #[derive(Debug, Clone)]
 pub struct Model {
@@ -172,8 +163,8 @@ pub struct Model {
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
     spring_diag: Vec<f64>,
-    /// Both axes in their chain's order, for the integrator.
-    slots: [AxisSlots; 2],
+    /// The model in the integrator's layout (one lane).
+    lanes: LaneModel<1>,
     /// Largest substep h_max (s).
     pub max_substep: f64,
     /// Relative tolerance of the local error test.
@@ -240,75 +231,6 @@ impl Residual {
     }
 }
 
-/// One axis of the model in its chain's order: entry p belongs to chain position p, agent
-/// `Chain::order[p]`. The integrator keeps every per-axis array in this order, so that its
-/// link-force loops and tridiagonal sweeps read contiguous memory without a gather, and the
-/// sweeps of the two axes, of the same length, run side by side in one loop.
-#[derive(Debug, Clone)]
-struct AxisSlots {
-    /// `slot[i]`: the chain position of agent i (the inverse of `Chain::order`).
-    slot: Vec<usize>,
-    /// m per chain position.
-    mass: Vec<f64>,
-    /// 1/m.
-    inv_mass: Vec<f64>,
-    /// (b+α) on co-leaders, 0 elsewhere.
-    damp: Vec<f64>,
-    /// bα on co-leaders, 0 elsewhere.
-    spring: Vec<f64>,
-    /// The goal's coordinate on this axis.
-    goal: Vec<f64>,
-}
-
-impl AxisSlots {
-    fn new(
-        ch: &Chain,
-        mass: &[f64],
-        damp: &[f64],
-        spring: &[f64],
-        goals: &[[f64; 2]],
-        a: usize,
-    ) -> Self {
-        let o = &ch.order;
-        let mut slot = vec![0; o.len()];
-        for (p, &i) in o.iter().enumerate() {
-            slot[i] = p;
-        }
-        AxisSlots {
-            slot,
-            mass: o.iter().map(|&i| mass[i]).collect(),
-            inv_mass: o.iter().map(|&i| 1.0 / mass[i]).collect(),
-            damp: o.iter().map(|&i| damp[i]).collect(),
-            spring: o.iter().map(|&i| spring[i]).collect(),
-            goal: o.iter().map(|&i| goals[i][a]).collect(),
-        }
-    }
-}
-
-/// Where an axis array holds agent i's coordinate: agent-indexed ([`State`]) or in chain
-/// order (the integrator's arrays, [`AxisSlots`]).
-trait Layout {
-    fn at(&self, a: usize, i: usize) -> usize;
-}
-
-struct ByAgent;
-
-impl Layout for ByAgent {
-    #[inline(always)]
-    fn at(&self, _: usize, i: usize) -> usize {
-        i
-    }
-}
-
-struct BySlot<'m>(&'m [AxisSlots; 2]);
-
-impl Layout for BySlot<'_> {
-    #[inline(always)]
-    fn at(&self, a: usize, i: usize) -> usize {
-        self.0[a].slot[i]
-    }
-}
-
 impl Model {
     /// Build the model of a validated scenario (sides s_ik from its start positions).
     pub fn new(s: &Scenario) -> Self {
@@ -345,9 +267,7 @@ impl Model {
         let spring_diag: Vec<f64> = (0..n)
             .map(|i| if is_coleader[i] { c.b * c.alpha } else { 0.0 })
             .collect();
-        let slots =
-            [0, 1].map(|a| AxisSlots::new(&chains[a], &mass, &damp_diag, &spring_diag, &goals, a));
-        Model {
+        let mut model = Model {
             n,
             inv_mass: mass.iter().map(|m| 1.0 / m).collect(),
             mass,
@@ -372,11 +292,42 @@ impl Model {
             sides,
             damp_diag,
             spring_diag,
-            slots,
+            lanes: LaneModel::placeholder(),
             max_substep: s.sim.max_substep,
             rtol: s.sim.rtol,
             atol: s.sim.atol,
-        }
+        };
+        model.lanes = LaneModel::new(&[&model]);
+        model
+    }
+
+    /// True if `o` has this model's structure: the same agents, chain orders, co-leaders and
+    /// avoidance flags, and ν on or off alike; such models step together in lane groups
+    /// ([`crate::model::lanes`]). Every episode of a formation preset has one structure.
+    pub fn same_structure(&self, o: &Model) -> bool {
+        self.n == o.n
+            && self.chains[0].order == o.chains[0].order
+            && self.chains[1].order == o.chains[1].order
+            && self.is_coleader == o.is_coleader
+            && self.avoids == o.avoids
+            && (self.nu_gain == 0.0) == (o.nu_gain == 0.0)
+            && (self.nu_gain > 0.0 && !self.obstacles.is_empty())
+                == (o.nu_gain > 0.0 && !o.obstacles.is_empty())
+    }
+
+    /// (b+α) on co-leaders, 0 elsewhere.
+    pub(crate) fn damp_diag(&self, i: usize) -> f64 {
+        self.damp_diag[i]
+    }
+
+    /// bα on co-leaders, 0 elsewhere.
+    pub(crate) fn spring_diag(&self, i: usize) -> f64 {
+        self.spring_diag[i]
+    }
+
+    /// The model in the integrator's layout.
+    pub(crate) fn lanes(&self) -> &LaneModel<1> {
+        &self.lanes
     }
 
     /// The initial state of a scenario.
@@ -404,7 +355,7 @@ impl Model {
     }
 
     /// The analytic ν_i at position q (0 for an agent without avoidance).
-    #[inline]
+    #[inline(always)]
     pub fn nu(&self, i: usize, q: [f64; 2]) -> f64 {
         if !self.avoids[i] || self.nu_gain == 0.0 {
             return 0.0;
@@ -426,16 +377,6 @@ impl Model {
         self.chains[a].add_forces(x, v, f);
     }
 
-    /// [`Model::linear_forces`] on arrays in chain order.
-    #[inline]
-    fn linear_forces_in_order(&self, a: usize, x: &[f64], v: &[f64], f: &mut [f64]) {
-        let sl = &self.slots[a];
-        for p in 0..self.n {
-            f[p] = control::attract(sl.damp[p], sl.spring[p], x[p], v[p], sl.goal[p]);
-        }
-        self.chains[a].add_forces_in_order(x, v, f);
-    }
-
     /// Formation-keeping force u_f alone on axis a.
     pub fn formation_forces(&self, a: usize, x: &[f64], v: &[f64], f: &mut [f64]) {
         f.iter_mut().for_each(|z| *z = 0.0);
@@ -450,40 +391,20 @@ impl Model {
         r: &Residual,
         out: &mut [Vec<f64>; 2],
     ) {
-        self.explicit_accel_in(&ByAgent, x, v, r, out);
-    }
-
-    /// [`Model::explicit_accel`] on arrays of layout `l`.
-    #[inline]
-    fn explicit_accel_in<L: Layout>(
-        &self,
-        l: &L,
-        x: &[Vec<f64>; 2],
-        v: &[Vec<f64>; 2],
-        r: &Residual,
-        out: &mut [Vec<f64>; 2],
-    ) {
         for &i in &self.explicit {
-            let (jx, jy) = (l.at(0, i), l.at(1, i));
-            let q = [x[0][jx], x[1][jy]];
-            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], self.nu(i, q), r);
-            out[0][jx] = gx;
-            out[1][jy] = gy;
+            let q = [x[0][i], x[1][i]];
+            let (gx, gy) = self.explicit_of(i, q, [v[0][i], v[1][i]], self.nu(i, q), r);
+            out[0][i] = gx;
+            out[1][i] = gy;
         }
     }
 
     /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν.
     #[inline(always)]
     fn explicit_of(&self, i: usize, q: [f64; 2], v: [f64; 2], nu: f64, r: &Residual) -> (f64, f64) {
-        let (mut nu, mut ax, mut ay) = (nu, 0.0, 0.0);
-        if self.is_coleader[i] {
-            nu += r.dnu[i];
-            ax = r.accel[0][i];
-            ay = r.accel[1][i];
-        }
-        let r = control::combined_error(q, v, [self.goal[0][i], self.goal[1][i]], self.alpha);
-        let u = control::regulate(nu, r);
-        (u[0] * self.inv_mass[i] + ax, u[1] * self.inv_mass[i] + ay)
+        let residual = self.is_coleader[i].then(|| (r.dnu[i], r.accel[0][i], r.accel[1][i]));
+        let goal = [self.goal[0][i], self.goal[1][i]];
+        control::explicit_accel(nu, residual, q, v, goal, self.alpha, self.inv_mass[i])
     }
 
     /// Total control u_i (force) at a state, both axes, into `u` (n × 2 row-major).
@@ -504,159 +425,6 @@ impl Model {
             }
         }
     }
-
-    /// Explicit accelerations at (x, v) (as [`Model::explicit_accel`]) and, from the same pass
-    /// over the obstacles, whether any agent is in contact (inside an obstacle or on its
-    /// boundary) and the largest substep a contact allows: ω·h ≤
-    /// [`CONTACT_ROTATION_STEP`] with ω = max_i |ν_i + Δν_i| / m_i (bounded with Σ_k 1/d_k: the
-    /// rate at which the explicit term turns R_i), and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i (ν
-    /// changes as 1/d_i: this bounds its relative change over the substep). Returns
-    /// (that substep, touching).
-    pub fn explicit_accel_and_rate(
-        &self,
-        x: &[Vec<f64>; 2],
-        v: &[Vec<f64>; 2],
-        r: &Residual,
-        out: &mut [Vec<f64>; 2],
-    ) -> (f64, bool) {
-        self.explicit_accel_and_rate_in(&ByAgent, x, v, r, out)
-    }
-
-    /// [`Model::explicit_accel_and_rate`] on arrays of layout `l`.
-    fn explicit_accel_and_rate_in<L: Layout>(
-        &self,
-        l: &L,
-        x: &[Vec<f64>; 2],
-        v: &[Vec<f64>; 2],
-        r: &Residual,
-        out: &mut [Vec<f64>; 2],
-    ) -> (f64, bool) {
-        let mut rate: f64 = 0.0;
-        let mut touching = false;
-        let with_nu = self.nu_gain > 0.0 && !self.obstacles.is_empty();
-        for &i in &self.explicit {
-            let (jx, jy) = (l.at(0, i), l.at(1, i));
-            let q = [x[0][jx], x[1][jy]];
-            let (mut nu, mut bound, mut motion) = (0.0, 0.0, 0.0);
-            if self.avoids[i] && with_nu {
-                let t = control::nu_terms(q, &self.obstacles, self.sides_of(i), self.nu_d_min);
-                nu = self.nu_gain * t.signed;
-                bound = self.nu_gain * t.abs;
-                touching |= t.touching;
-                motion = geometry::norm(v[0][jx], v[1][jy]) / t.nearest;
-            }
-            if self.is_coleader[i] {
-                bound += r.dnu[i].abs();
-            }
-            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], nu, r);
-            out[0][jx] = gx;
-            out[1][jy] = gy;
-            rate = rate
-                .max(bound * self.inv_mass[i] / CONTACT_ROTATION_STEP)
-                .max(motion / CONTACT_MOTION);
-        }
-        (
-            if rate > 0.0 {
-                1.0 / rate
-            } else {
-                f64::INFINITY
-            },
-            touching,
-        )
-    }
-}
-
-/// A factorised tridiagonal matrix (Thomas algorithm), in chain order.
-#[derive(Debug, Clone, Default)]
-struct Tridiag {
-    /// Sub/super-diagonal: off[i] couples chain positions i and i+1.
-    off: Vec<f64>,
-    /// c'_i of the forward sweep.
-    cp: Vec<f64>,
-    /// 1 / (diag_i − off_{i−1} c'_{i−1}).
-    inv_denom: Vec<f64>,
-}
-
-impl Tridiag {
-    /// Factorise M + γh C + γ²h² K of chain `ch` (with the diagonals `sl`) for substep h.
-    fn factor(&mut self, sl: &AxisSlots, ch: &Chain, gh: f64) {
-        let n = sl.mass.len();
-        let g2 = gh * gh;
-        self.off.resize(n.saturating_sub(1), 0.0);
-        self.cp.resize(n, 0.0);
-        self.inv_denom.resize(n, 0.0);
-        for k in 0..n.saturating_sub(1) {
-            self.off[k] = -(gh * ch.c[k] + g2 * ch.k[k]);
-        }
-        for pos in 0..n {
-            let mut d = sl.mass[pos] + gh * sl.damp[pos] + g2 * sl.spring[pos];
-            if pos > 0 {
-                d -= self.off[pos - 1];
-            }
-            if pos + 1 < n {
-                d -= self.off[pos];
-            }
-            if pos > 0 {
-                d -= self.off[pos - 1] * self.cp[pos - 1];
-            }
-            self.inv_denom[pos] = 1.0 / d;
-            self.cp[pos] = if pos + 1 < n { self.off[pos] / d } else { 0.0 };
-        }
-    }
-}
-
-/// Solve both axes' systems in place (right-hand sides in chain order in, solutions in
-/// chain order out). The two Thomas sweeps are independent recurrences of the same length,
-/// so they run in one loop, where each one's latency hides the other's; each is the
-/// operations of the one-axis sweep in its order.
-fn solve_both(fac: &[Tridiag; 2], rhs: &mut [Vec<f64>; 2], n: usize) {
-    if n == 0 {
-        return;
-    }
-    let [f0, f1] = fac;
-    let [r0, r1] = rhs;
-    let (r0, r1) = (&mut r0[..n], &mut r1[..n]);
-    let (off0, off1) = (&f0.off[..n - 1], &f1.off[..n - 1]);
-    let (inv0, inv1) = (&f0.inv_denom[..n], &f1.inv_denom[..n]);
-    let (cp0, cp1) = (&f0.cp[..n], &f1.cp[..n]);
-    let mut y0 = r0[0] * inv0[0];
-    let mut y1 = r1[0] * inv1[0];
-    r0[0] = y0;
-    r1[0] = y1;
-    for p in 1..n {
-        y0 = (r0[p] - off0[p - 1] * y0) * inv0[p];
-        y1 = (r1[p] - off1[p - 1] * y1) * inv1[p];
-        r0[p] = y0;
-        r1[p] = y1;
-    }
-    for p in (0..n - 1).rev() {
-        y0 = r0[p] - cp0[p] * y0;
-        y1 = r1[p] - cp1[p] * y1;
-        r0[p] = y0;
-        r1[p] = y1;
-    }
-}
-
-/// The right-hand side of an implicit stage of axis `a`, in chain order, into `rhs`:
-/// M v* + γh F_a(x*, 0), F_a(x, 0) = −bα(x − C) on co-leaders plus the chain's springs.
-fn stage_rhs(m: &Model, a: usize, gh: f64, xs: &[f64], vs: &[f64], rhs: &mut [f64]) {
-    let sl = &m.slots[a];
-    let n = m.n;
-    let rhs = &mut rhs[..n];
-    for p in 0..n {
-        rhs[p] = -sl.spring[p] * (xs[p] - sl.goal[p]);
-    }
-    m.chains[a].add_spring_forces_in_order(&xs[..n], rhs);
-    for p in 0..n {
-        rhs[p] = sl.mass[p] * vs[p] + gh * rhs[p];
-    }
-}
-
-/// Where an implicit stage writes its (X, V): the stage slots or the new state.
-#[derive(Clone, Copy)]
-enum StageOut {
-    Stage,
-    NewState,
 }
 
 /// The accepted substeps of the last control step: the state at its start and after every
@@ -681,7 +449,7 @@ impl Trace {
     pub fn states(&self) -> usize {
         self.h.len() + usize::from(!self.x[0].is_empty())
     }
-    fn clear(&mut self, n: usize) {
+    pub(crate) fn clear(&mut self, n: usize) {
         self.n = n;
         self.h.clear();
         for a in 0..2 {
@@ -689,7 +457,7 @@ impl Trace {
             self.v[a].clear();
         }
     }
-    fn push(&mut self, s: &State) {
+    pub(crate) fn push(&mut self, s: &State) {
         for a in 0..2 {
             self.x[a].extend_from_slice(&s.x[a]);
             self.v[a].extend_from_slice(&s.v[a]);
@@ -703,36 +471,18 @@ impl Trace {
     }
 }
 
-/// The ARK3(2)4L[2]SA integrator with its workspace and step-size controller. Reuse one per
-/// model (its step size carries over between control steps); no allocation per step once
-/// the trace has grown to the longest control step. Its per-axis arrays are in chain order
-/// (see [`AxisSlots`]); the state is gathered into that order at the start of a control
-/// step and written back to the agent-indexed [`State`] after every accepted substep.
+/// The ARK3(2)4L[2]SA integrator of one model: its step-size controller, its counters, the
+/// trace of its last control step, and its workspace. Reuse one per model (its step size
+/// carries over between control steps); no allocation per step once the trace has grown to
+/// the longest control step. The arithmetic is that of a lane group of one
+/// ([`crate::model::lanes`]), so an environment stepped alone and the same environment
+/// stepped in a lane group of the native batch give the same bits.
 #[derive(Debug, Clone)]
 pub struct Integrator {
-    fac: [Tridiag; 2],
-    fac_h: f64,
-    /// Stage velocities V_j (the position part of f_I), per stage and axis.
-    kv: [[Vec<f64>; 2]; 4],
-    /// Stage implicit accelerations (u_f + u_a)/m at Y_j.
-    ki: [[Vec<f64>; 2]; 4],
-    /// Stage explicit accelerations at Y_j.
-    ke: [[Vec<f64>; 2]; 4],
-    /// The state y_n.
-    x0: [Vec<f64>; 2],
-    v0: [Vec<f64>; 2],
-    xs: [Vec<f64>; 2],
-    vs: [Vec<f64>; 2],
-    xst: [Vec<f64>; 2],
-    vst: [Vec<f64>; 2],
-    xn: [Vec<f64>; 2],
-    vn: [Vec<f64>; 2],
-    /// Right-hand sides of the two axes' tridiagonal solves.
-    rhs: [Vec<f64>; 2],
     /// Step size proposed by the controller for the next substep (NaN before the first).
-    h_next: f64,
+    pub(crate) h_next: f64,
     /// Error norm of the last accepted substep (PI controller memory).
-    err_prev: f64,
+    pub(crate) err_prev: f64,
     /// Substeps accepted in the last control step.
     pub last_substeps: usize,
     /// Substeps rejected in the last control step.
@@ -743,44 +493,14 @@ pub struct Integrator {
     pub total_rejected: u64,
     /// The last control step's accepted substeps.
     pub trace: Trace,
-}
-
-fn zeros2(n: usize) -> [Vec<f64>; 2] {
-    [vec![0.0; n], vec![0.0; n]]
-}
-
-/// The next substep for a wanted size and the time `rem` left in the control step: the rest
-/// if the wanted size reaches it, half the rest if it would leave a sliver, the wanted size
-/// otherwise. The flag says whether the wanted size was cut.
-fn land(want: f64, rem: f64) -> (f64, bool) {
-    if want >= rem * (1.0 - 1e-9) {
-        (rem, want > rem)
-    } else if want > 0.5 * rem {
-        (0.5 * rem, true)
-    } else {
-        (want, false)
-    }
+    work: LaneWork<1>,
 }
 
 impl Integrator {
     /// Workspace for a model of n agents.
     pub fn new(n: usize) -> Self {
-        let st = || [zeros2(n), zeros2(n), zeros2(n), zeros2(n)];
+        let _ = n;
         Integrator {
-            fac: [Tridiag::default(), Tridiag::default()],
-            fac_h: f64::NAN,
-            kv: st(),
-            ki: st(),
-            ke: st(),
-            x0: zeros2(n),
-            v0: zeros2(n),
-            xs: zeros2(n),
-            vs: zeros2(n),
-            xst: zeros2(n),
-            vst: zeros2(n),
-            xn: zeros2(n),
-            vn: zeros2(n),
-            rhs: zeros2(n),
             h_next: f64::NAN,
             err_prev: 1.0,
             last_substeps: 0,
@@ -788,208 +508,8 @@ impl Integrator {
             total_substeps: 0,
             total_rejected: 0,
             trace: Trace::default(),
+            work: LaneWork::default(),
         }
-    }
-
-    /// The implicit stage of both axes from the predictor (`xs`, `vs`):
-    /// (M + γhC_a + γ²h²K_a) V = M v* + γh F_a(x*, 0), X = x* + γh V, into `into`.
-    fn solve_stage(&mut self, m: &Model, gh: f64, into: StageOut) {
-        let n = m.n;
-        for a in 0..2 {
-            stage_rhs(m, a, gh, &self.xs[a], &self.vs[a], &mut self.rhs[a]);
-        }
-        solve_both(&self.fac, &mut self.rhs, n);
-        let (xout, vout) = match into {
-            StageOut::Stage => (&mut self.xst, &mut self.vst),
-            StageOut::NewState => (&mut self.xn, &mut self.vn),
-        };
-        for a in 0..2 {
-            let (rhs, xs) = (&self.rhs[a][..n], &self.xs[a][..n]);
-            let (xo, vo) = (&mut xout[a][..n], &mut vout[a][..n]);
-            for p in 0..n {
-                vo[p] = rhs[p];
-                xo[p] = xs[p] + gh * rhs[p];
-            }
-        }
-    }
-
-    /// Factorise M + γh C_a + γ²h² K_a for the product gh = γh (cached).
-    fn factor(&mut self, m: &Model, gh: f64) {
-        if self.fac_h != gh {
-            for a in 0..2 {
-                self.fac[a].factor(&m.slots[a], &m.chains[a], gh);
-            }
-            self.fac_h = gh;
-        }
-    }
-
-    /// The error estimate e = (e_x, e_v) in (xs, vs), both axes, replaced by
-    /// (I − γh J_I)⁻¹ e, J_I the Jacobian of the implicit part. The embedded solution is A-
-    /// but not L-stable, so the raw difference y − ŷ keeps a share of the stiff chain modes
-    /// (≈ −4C/m) that the L-stable solution itself damps; the filter (Shampine's, as in
-    /// Hairer & Wanner's RADAU5) removes it and leaves the non-stiff error unchanged to
-    /// leading order. With J_I = [[0, I], [−M⁻¹K_a, −M⁻¹C_a]] it is the same tridiagonal
-    /// solve as a stage: (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x, ẽ_x = e_x + γh ẽ_v.
-    fn filter_error(&mut self, m: &Model, gh: f64) {
-        let n = m.n;
-        for a in 0..2 {
-            let sl = &m.slots[a];
-            let (ex, ev, rhs) = (&self.xs[a][..n], &self.vs[a][..n], &mut self.rhs[a][..n]);
-            for p in 0..n {
-                rhs[p] = -sl.spring[p] * ex[p];
-            }
-            m.chains[a].add_stiffness_forces_in_order(ex, rhs);
-            for p in 0..n {
-                rhs[p] = sl.mass[p] * ev[p] + gh * rhs[p];
-            }
-        }
-        solve_both(&self.fac, &mut self.rhs, n);
-        for a in 0..2 {
-            let rhs = &self.rhs[a][..n];
-            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-            ev.copy_from_slice(rhs);
-            for p in 0..n {
-                ex[p] += gh * rhs[p];
-            }
-        }
-    }
-
-    /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
-    /// Spiteri 1997), used in contacts: its new state is its last implicit stage, so a large
-    /// explicit acceleration (ν saturated at g/d_min) is always passed through the stiff
-    /// chain before it reaches the velocities. `self.ke[0]` holds the explicit term at y_n.
-    /// The result goes to (xn, vn).
-    fn contact_substep(&mut self, m: &Model, r: &Residual, h: f64) {
-        let n = m.n;
-        let gh = ARS_GAMMA * h;
-        self.factor(m, gh);
-        for a in 0..2 {
-            for p in 0..n {
-                self.xs[a][p] = self.x0[a][p];
-                self.vs[a][p] = self.v0[a][p] + gh * self.ke[0][a][p];
-            }
-        }
-        self.solve_stage(m, gh, StageOut::Stage);
-        let mut g2 = std::mem::take(&mut self.ke[1]);
-        m.explicit_accel_in(&BySlot(&m.slots), &self.xst, &self.vst, r, &mut g2);
-        self.ke[1] = g2;
-        let w = h * (1.0 - ARS_GAMMA);
-        for a in 0..2 {
-            m.linear_forces_in_order(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
-            let inv_mass = &m.slots[a].inv_mass;
-            for p in 0..n {
-                self.xs[a][p] = self.x0[a][p] + w * self.vst[a][p];
-                self.vs[a][p] = self.v0[a][p]
-                    + w * self.ki[1][a][p] * inv_mass[p]
-                    + h * (ARS_DELTA * self.ke[0][a][p] + (1.0 - ARS_DELTA) * self.ke[1][a][p]);
-            }
-        }
-        self.solve_stage(m, gh, StageOut::NewState);
-    }
-
-    /// Stage 1 (explicit) at y_n: V_1 = v_n, the linear accelerations, and the explicit
-    /// term with the contact flag and the largest contact substep.
-    fn first_stage(&mut self, m: &Model, r: &Residual) -> (f64, bool) {
-        for a in 0..2 {
-            self.kv[0][a].copy_from_slice(&self.v0[a]);
-            m.linear_forces_in_order(a, &self.x0[a], &self.v0[a], &mut self.ki[0][a]);
-            let inv_mass = &m.slots[a].inv_mass;
-            for p in 0..m.n {
-                self.ki[0][a][p] *= inv_mass[p];
-            }
-        }
-        m.explicit_accel_and_rate_in(&BySlot(&m.slots), &self.x0, &self.v0, r, &mut self.ke[0])
-    }
-
-    /// One attempted substep of length h from y_n (stage 1 already evaluated): writes the
-    /// candidate into (xn, vn) and returns the WRMS norm of its error estimate.
-    fn attempt(&mut self, m: &Model, r: &Residual, h: f64) -> f64 {
-        use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
-        let gh = GAMMA * h;
-        self.factor(m, gh);
-        let n = m.n;
-        for st in 1..STAGES {
-            for a in 0..2 {
-                // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
-                let (xs, vs) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-                xs.fill(0.0);
-                vs.fill(0.0);
-                for j in 0..st {
-                    let (ci, ce) = (AI[st][j], AE[st][j]);
-                    let (kv, ke, ki) = (
-                        &self.kv[j][a][..n],
-                        &self.ke[j][a][..n],
-                        &self.ki[j][a][..n],
-                    );
-                    for i in 0..n {
-                        xs[i] += ci * kv[i];
-                        vs[i] += ce * ke[i] + ci * ki[i];
-                    }
-                }
-                let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
-                for i in 0..n {
-                    xs[i] = x0[i] + h * xs[i];
-                    vs[i] = v0[i] + h * vs[i];
-                }
-            }
-            self.solve_stage(m, gh, StageOut::Stage);
-            let inv_gh = 1.0 / gh;
-            for a in 0..2 {
-                let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
-                let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
-                for i in 0..n {
-                    kv[i] = vst[i];
-                    ki[i] = (vst[i] - vs[i]) * inv_gh;
-                }
-            }
-            let mut ke = std::mem::take(&mut self.ke[st]);
-            m.explicit_accel_in(&BySlot(&m.slots), &self.xst, &self.vst, r, &mut ke);
-            self.ke[st] = ke;
-        }
-        for a in 0..2 {
-            // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
-            let (xn, vn) = (&mut self.xn[a][..n], &mut self.vn[a][..n]);
-            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-            xn.fill(0.0);
-            vn.fill(0.0);
-            ex.fill(0.0);
-            ev.fill(0.0);
-            for j in 0..STAGES {
-                let (b, d) = (B[j], B[j] - BHAT[j]);
-                let (kv, ke, ki) = (
-                    &self.kv[j][a][..n],
-                    &self.ke[j][a][..n],
-                    &self.ki[j][a][..n],
-                );
-                for i in 0..n {
-                    let acc = ke[i] + ki[i];
-                    xn[i] += b * kv[i];
-                    vn[i] += b * acc;
-                    ex[i] += d * kv[i];
-                    ev[i] += d * acc;
-                }
-            }
-            let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
-            for i in 0..n {
-                xn[i] = x0[i] + h * xn[i];
-                vn[i] = v0[i] + h * vn[i];
-                ex[i] *= h;
-                ev[i] *= h;
-            }
-        }
-        // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
-        self.filter_error(m, gh);
-        // summed agent by agent, axis after axis
-        let mut sum = 0.0;
-        for a in 0..2 {
-            for &p in &m.slots[a].slot {
-                let wx = m.atol + m.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
-                let wv = m.atol + m.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
-                let (ex, ev) = (self.xs[a][p] / wx, self.vs[a][p] / wv);
-                sum += ex * ex + ev * ev;
-            }
-        }
-        (sum / (4 * n) as f64).sqrt()
     }
 
     /// Advance `s` by one control step dt with the residual held constant, under error
@@ -1000,150 +520,22 @@ impl Integrator {
     /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
     /// finite; the state is then left at the last accepted substep.
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
-        let t0 = s.t;
-        let n = m.n;
-        if dt / m.max_substep > MAX_SUBSTEPS as f64 {
-            return Err(Error::value(
-                "sim.max_substep",
-                format!(
-                    "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per control \
-                     step of {dt} s: raise it to at least {:e} s",
-                    m.max_substep,
-                    dt / MAX_SUBSTEPS as f64
-                ),
-            ));
-        }
-        self.trace.clear(n);
-        self.trace.push(s);
-        for a in 0..2 {
-            for (p, &i) in m.chains[a].order.iter().enumerate() {
-                self.x0[a][p] = s.x[a][i];
-                self.v0[a][p] = s.v[a][i];
-            }
-        }
-        if self.h_next.is_nan() || self.h_next <= 0.0 {
-            self.h_next = m.max_substep.min(dt);
-        }
-        let mut done = 0.0;
-        let (mut accepted, mut rejected) = (0usize, 0usize);
-        while done < dt {
-            let (h_contact, touching) = self.first_stage(m, r);
-            if touching {
-                // a contact: one ARS(2,2,2) substep, stability only, no error test
-                let rem = dt - done;
-                let (h, _) = land(h_contact.min(m.max_substep), rem);
-                self.contact_substep(m, r, h);
-                done = self.accept(m, s, t0, h, rem, done, dt);
-                accepted += 1;
-                if accepted + rejected >= MAX_SUBSTEPS {
-                    self.finish_counts(accepted, rejected);
-                    return Err(Error::value(
-                        "sim.max_substep",
-                        format!(
-                            "the control step from t = {t0} needed more than {MAX_SUBSTEPS} \
-                             integrator substeps in a contact (ν + Δν too large for dt = {dt} s)"
-                        ),
-                    ));
-                }
-                continue;
-            }
-            let mut retried = false;
-            loop {
-                if accepted + rejected >= MAX_SUBSTEPS {
-                    self.finish_counts(accepted, rejected);
-                    return Err(Error::value(
-                        "sim.max_substep",
-                        format!(
-                            "the control step from t = {t0} needed more than {MAX_SUBSTEPS} \
-                             integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = {:e}, \
-                             atol = {:e}): raise sim.max_substep, loosen sim.rtol / sim.atol, or \
-                             reduce the residual",
-                            m.max_substep, m.rtol, m.atol
-                        ),
-                    ));
-                }
-                let rem = dt - done;
-                let (h, clipped) = land(self.h_next.min(m.max_substep), rem);
-                let err = self.attempt(m, r, h);
-                if err <= 1.0 {
-                    let e = err.max(1e-10);
-                    let mut fac = (SAFETY * e.powf(-K_I) * self.err_prev.powf(K_P)).clamp(0.2, 5.0);
-                    if retried {
-                        fac = fac.min(1.0);
-                    }
-                    let proposal = h * fac;
-                    self.h_next = if clipped {
-                        proposal.max(self.h_next)
-                    } else {
-                        proposal
-                    };
-                    self.err_prev = e;
-                    done = self.accept(m, s, t0, h, rem, done, dt);
-                    accepted += 1;
-                    break;
-                }
-                rejected += 1;
-                retried = true;
-                let fac = if err.is_finite() {
-                    (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
-                } else {
-                    0.1
-                };
-                self.h_next = h * fac;
-                if self.h_next < MIN_SUBSTEP {
-                    self.finish_counts(accepted, rejected);
-                    return Err(Error::value(
-                        "sim.rtol",
-                        format!(
-                            "the integrator's step size fell below {MIN_SUBSTEP:e} s at t = {} \
-                             (rtol = {:e}, atol = {:e}): the tolerances cannot be met; the state \
-                             is probably diverging (error norm {err})",
-                            s.t, m.rtol, m.atol
-                        ),
-                    ));
-                }
-            }
-        }
-        s.t = t0 + dt;
-        self.finish_counts(accepted, rejected);
-        if !s.is_finite() {
-            return Err(Error::value(
-                "state",
-                format!("the simulation produced a non-finite state at t = {}", s.t),
-            ));
-        }
-        Ok(())
+        let mut work = std::mem::take(&mut self.work);
+        let [out] = work.step(
+            m.lanes(),
+            &mut [Lane {
+                state: s,
+                res: r,
+                integ: self,
+            }],
+            dt,
+        );
+        self.work = work;
+        out
     }
 
-    /// Take the candidate (xn, vn) of a substep of length h as the new state, record it in
-    /// the trace, and return the time done in the control step (exactly dt on its last one).
-    #[allow(clippy::too_many_arguments)]
-    fn accept(
-        &mut self,
-        m: &Model,
-        s: &mut State,
-        t0: f64,
-        h: f64,
-        rem: f64,
-        done: f64,
-        dt: f64,
-    ) -> f64 {
-        for a in 0..2 {
-            std::mem::swap(&mut self.x0[a], &mut self.xn[a]);
-            std::mem::swap(&mut self.v0[a], &mut self.vn[a]);
-            for (p, &i) in m.chains[a].order.iter().enumerate() {
-                s.x[a][i] = self.x0[a][p];
-                s.v[a][i] = self.v0[a][p];
-            }
-        }
-        let done = if h == rem { dt } else { done + h };
-        s.t = t0 + done;
-        self.trace.h.push(h);
-        self.trace.push(s);
-        done
-    }
-
-    fn finish_counts(&mut self, accepted: usize, rejected: usize) {
+    /// Record a control step's substep counts.
+    pub(crate) fn finish_counts(&mut self, accepted: usize, rejected: usize) {
         self.last_substeps = accepted;
         self.last_rejected = rejected;
         self.total_substeps += accepted as u64;
@@ -1245,11 +637,10 @@ mod tests {
         let mut integ = Integrator::new(m.n);
         let r = Residual::zeros(m.n);
         // the first control step (the agents move ≤ 5 cm: still inside)
-        let mut g1 = [vec![0.0; 2], vec![0.0; 2]];
-        let (h_contact, touching) = m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1);
+        let (h_contact, touching) = crate::model::lanes::contact_bound(&m, &st, &r);
         assert!(touching);
         integ.step(&m, &mut st, &r, 0.05).unwrap();
-        assert!(m.explicit_accel_and_rate(&st.x, &st.v, &r, &mut g1).1);
+        assert!(crate::model::lanes::contact_bound(&m, &st, &r).1);
         let bound = 2 * (0.05 / h_contact).ceil() as usize + 2;
         assert!(
             integ.last_substeps <= bound,

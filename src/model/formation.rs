@@ -10,6 +10,7 @@
 
 use crate::geometry::cmp_coord;
 use crate::scenario::{CoLeaders, PerLink};
+use crate::simd::Real;
 
 /// One axis' chain of spring-dampers, in chain order.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,18 +43,6 @@ impl Chain {
         }
     }
 
-    /// T_k of link k (index k − 1), from the differences of position and velocity across it.
-    #[inline(always)]
-    fn tension(&self, link: usize, dp: f64, dv: f64) -> f64 {
-        self.k[link] * (dp - self.rest[link]) + self.c[link] * dv
-    }
-
-    /// T_k with zero velocities.
-    #[inline(always)]
-    fn spring_tension(&self, link: usize, dp: f64) -> f64 {
-        self.k[link] * (dp - self.rest[link])
-    }
-
     /// Add the link forces of positions `p` and velocities `v` (agent-indexed, this axis)
     /// to `f` (agent-indexed).
     #[inline]
@@ -61,7 +50,13 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t = self.tension(k - 1, p[b] - p[a], v[b] - v[a]);
+            let t = tension(
+                self.k[k - 1],
+                self.c[k - 1],
+                self.rest[k - 1],
+                p[b] - p[a],
+                v[b] - v[a],
+            );
             f[b] -= t;
             f[a] += t;
         }
@@ -74,7 +69,7 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t = self.k[k - 1] * (p[b] - p[a]);
+            let t = stiffness_tension(self.k[k - 1], p[b] - p[a]);
             f[b] -= t;
             f[a] += t;
         }
@@ -86,29 +81,30 @@ impl Chain {
         let o = &self.order;
         for k in 1..o.len() {
             let (a, b) = (o[k - 1], o[k]);
-            let t = self.spring_tension(k - 1, p[b] - p[a]);
+            let t = spring_tension(self.k[k - 1], self.rest[k - 1], p[b] - p[a]);
             f[b] -= t;
             f[a] += t;
         }
     }
+}
 
-    /// [`Chain::add_forces`] on arrays in chain order (entry k: chain position k).
-    #[inline(always)]
-    pub fn add_forces_in_order(&self, p: &[f64], v: &[f64], f: &mut [f64]) {
-        stencil(f, |k| self.tension(k, p[k + 1] - p[k], v[k + 1] - v[k]));
-    }
+/// T_k = K_k (Δp − L_k) + C_k Δv of a link, from the differences of position and velocity
+/// across it (upper end minus lower end).
+#[inline(always)]
+pub fn tension<T: Real>(k: T, c: T, rest: T, dp: T, dv: T) -> T {
+    k * (dp - rest) + c * dv
+}
 
-    /// [`Chain::add_spring_forces`] on arrays in chain order.
-    #[inline(always)]
-    pub fn add_spring_forces_in_order(&self, p: &[f64], f: &mut [f64]) {
-        stencil(f, |k| self.spring_tension(k, p[k + 1] - p[k]));
-    }
+/// T_k with zero velocities.
+#[inline(always)]
+pub fn spring_tension<T: Real>(k: T, rest: T, dp: T) -> T {
+    k * (dp - rest)
+}
 
-    /// [`Chain::add_stiffness_forces`] on arrays in chain order.
-    #[inline(always)]
-    pub fn add_stiffness_forces_in_order(&self, p: &[f64], f: &mut [f64]) {
-        stencil(f, |k| self.k[k] * (p[k + 1] - p[k]));
-    }
+/// T_k with zero rest length and zero velocities (the stiffness Laplacian's term).
+#[inline(always)]
+pub fn stiffness_tension<T: Real>(k: T, dp: T) -> T {
+    k * dp
 }
 
 /// The link forces of a chain in chain order, as a stencil: f_k ← (f_k − t(k − 1)) + t(k),
@@ -116,7 +112,7 @@ impl Chain {
 /// the agent-indexed loops (−T on the link's upper end, then +T on its lower end, link by
 /// link) in the same order, so the same bits, without their store-to-load chain through `f`.
 #[inline(always)]
-fn stencil(f: &mut [f64], t: impl Fn(usize) -> f64) {
+pub fn stencil<T: Real>(f: &mut [T], t: impl Fn(usize) -> T) {
     let n = f.len();
     if n < 2 {
         return;

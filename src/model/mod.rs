@@ -3,5 +3,6 @@
 
 pub mod dynamics;
 pub mod formation;
+pub mod lanes;
 pub mod metrics;
 pub mod sim;

@@ -1,0 +1,1193 @@
+//! The integrator of [`crate::model::dynamics`] for L environments side by side in SIMD
+//! lanes: one lane per environment, each with its own state, parameters, obstacles, step
+//! size, accept/reject sequence and contact substeps.
+//!
+//! Environments of one *structure* ([`Model::same_structure`]: the same agents, chain orders,
+//! co-leaders and avoidance flags, as every episode of a formation preset has) share the
+//! control flow of the arithmetic, not their data: every per-agent, per-link and
+//! per-obstacle constant is a [`Lanes`] value, and every lane takes its own step size. A
+//! lane group runs substep attempts until each of its lanes has finished its control step;
+//! a lane that has finished, or that takes the other kind of substep (a contact substep
+//! while the others attempt an ARK step, or the reverse), computes along and drops the
+//! result. Obstacle lists of different lengths are padded with obstacles of radius −∞,
+//! which add exactly nothing to ν.
+//!
+//! Each lane does the operations of the one-environment integrator, in its order ([`Real`]
+//! is IEEE arithmetic lane by lane), so a lane's result is bit-identical to the same
+//! environment stepped alone: the one-environment integrator is this one with L = 1.
+//!
+//! Per-axis arrays are in chain order (entry p: chain position p, agent `order[p]`), so the
+//! link forces are stencils and the tridiagonal sweeps read contiguous memory; the two axes'
+//! sweeps run in one loop, where each one's latency hides the other's.
+
+use crate::control;
+use crate::error::{Error, Result};
+use crate::model::dynamics::{
+    CONTACT_MOTION, CONTACT_ROTATION_STEP, Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual,
+    State, tableau,
+};
+use crate::model::formation::{spring_tension, stencil, stiffness_tension, tension};
+use crate::simd::{Lanes, Real};
+
+/// γ of the ARS(2,2,2) scheme used for contact substeps.
+const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
+/// δ of ARS(2,2,2).
+const ARS_DELTA: f64 = 1.0 - 1.0 / (2.0 * ARS_GAMMA);
+/// Safety factor of the step-size controller.
+const SAFETY: f64 = 0.9;
+/// PI controller exponents (Gustafsson): 0.7 and 0.4 over the embedded order + 1.
+const K_I: f64 = 0.7 / 3.0;
+const K_P: f64 = 0.4 / 3.0;
+
+/// L models of one structure, lane by lane, in the integrator's layout.
+#[derive(Debug, Clone)]
+pub struct LaneModel<const L: usize> {
+    n: usize,
+    /// Chain order per axis: `order[a][p]` is the agent at chain position p.
+    order: [Vec<usize>; 2],
+    /// Its inverse: `slot[a][i]` is agent i's chain position.
+    slot: [Vec<usize>; 2],
+    is_coleader: Vec<bool>,
+    avoids: Vec<bool>,
+    explicit: Vec<usize>,
+    /// g ≠ 0 (the analytic ν is evaluated).
+    nu_on: bool,
+    /// g > 0 and at least one obstacle (ν bounds the contact substep).
+    with_nu: bool,
+    // per axis, in chain order
+    mass: [Vec<Lanes<L>>; 2],
+    inv_mass: [Vec<Lanes<L>>; 2],
+    damp: [Vec<Lanes<L>>; 2],
+    spring: [Vec<Lanes<L>>; 2],
+    goal: [Vec<Lanes<L>>; 2],
+    // per axis, per link
+    link_k: [Vec<Lanes<L>>; 2],
+    link_c: [Vec<Lanes<L>>; 2],
+    link_rest: [Vec<Lanes<L>>; 2],
+    // per agent
+    agent_inv_mass: Vec<Lanes<L>>,
+    agent_goal: [Vec<Lanes<L>>; 2],
+    alpha: Lanes<L>,
+    nu_gain: Lanes<L>,
+    nu_d_min: Lanes<L>,
+    // obstacles, padded to the longest list
+    n_obs: usize,
+    obs_center: Vec<[Lanes<L>; 2]>,
+    obs_radius: Vec<Lanes<L>>,
+    /// s_ik, n × n_obs row-major.
+    sides: Vec<Lanes<L>>,
+    max_substep: [f64; L],
+    rtol: Lanes<L>,
+    atol: Lanes<L>,
+}
+
+impl<const L: usize> LaneModel<L> {
+    /// The models `ms` (1 ≤ len ≤ L, all of one structure) side by side; lanes past the
+    /// last model repeat it.
+    pub fn new(ms: &[&Model]) -> Self {
+        assert!(
+            !ms.is_empty() && ms.len() <= L,
+            "1..={L} models per lane group"
+        );
+        let m0 = ms[0];
+        debug_assert!(ms.iter().all(|m| m.same_structure(m0)));
+        let lane = |l: usize| ms[l.min(ms.len() - 1)];
+        let pack = |f: &dyn Fn(&Model) -> f64| Lanes(std::array::from_fn(|l| f(lane(l))));
+        let n = m0.n;
+        let order = [m0.chains[0].order.clone(), m0.chains[1].order.clone()];
+        let slot = order.clone().map(|o| {
+            let mut s = vec![0; o.len()];
+            for (p, &i) in o.iter().enumerate() {
+                s[i] = p;
+            }
+            s
+        });
+        let per_slot = |a: usize, f: &dyn Fn(&Model, usize) -> f64| -> Vec<Lanes<L>> {
+            order[a].iter().map(|&i| pack(&|m| f(m, i))).collect()
+        };
+        let per_link = |f: &dyn Fn(&Model, usize) -> f64| -> Vec<Lanes<L>> {
+            (0..n.saturating_sub(1))
+                .map(|k| pack(&|m| f(m, k)))
+                .collect()
+        };
+        let n_obs = ms.iter().map(|m| m.obstacles.len()).max().unwrap_or(0);
+        fn obs(m: &Model, k: usize) -> Option<&crate::geometry::Obstacle> {
+            m.obstacles.get(k)
+        }
+        LaneModel {
+            n,
+            order: order.clone(),
+            slot,
+            is_coleader: m0.is_coleader.clone(),
+            avoids: m0.avoids.clone(),
+            explicit: m0.explicit.clone(),
+            nu_on: m0.nu_gain != 0.0,
+            with_nu: m0.nu_gain > 0.0 && !m0.obstacles.is_empty(),
+            mass: [0, 1].map(|a| per_slot(a, &|m, i| m.mass[i])),
+            inv_mass: [0, 1].map(|a| per_slot(a, &|m, i| 1.0 / m.mass[i])),
+            damp: [0, 1].map(|a| per_slot(a, &|m, i| m.damp_diag(i))),
+            spring: [0, 1].map(|a| per_slot(a, &|m, i| m.spring_diag(i))),
+            goal: [0, 1].map(|a| per_slot(a, &|m, i| m.goal[a][i])),
+            link_k: [0, 1].map(|a| per_link(&|m, k| m.chains[a].k[k])),
+            link_c: [0, 1].map(|a| per_link(&|m, k| m.chains[a].c[k])),
+            link_rest: [0, 1].map(|a| per_link(&|m, k| m.chains[a].rest[k])),
+            agent_inv_mass: (0..n).map(|i| pack(&|m| m.inv_mass[i])).collect(),
+            agent_goal: [0, 1].map(|a| (0..n).map(|i| pack(&|m| m.goal[a][i])).collect()),
+            alpha: pack(&|m| m.alpha),
+            nu_gain: pack(&|m| m.nu_gain),
+            nu_d_min: pack(&|m| m.nu_d_min),
+            n_obs,
+            obs_center: (0..n_obs)
+                .map(|k| [0, 1].map(|a| pack(&|m| obs(m, k).map_or(0.0, |o| o.center[a]))))
+                .collect(),
+            obs_radius: (0..n_obs)
+                .map(|k| pack(&|m| obs(m, k).map_or(f64::NEG_INFINITY, |o| o.radius)))
+                .collect(),
+            sides: (0..n)
+                .flat_map(|i| {
+                    (0..n_obs).map(move |k| {
+                        pack(&|m| {
+                            if k < m.obstacles.len() {
+                                m.sides_of(i)[k]
+                            } else {
+                                0.0
+                            }
+                        })
+                    })
+                })
+                .collect(),
+            max_substep: std::array::from_fn(|l| lane(l).max_substep),
+            rtol: pack(&|m| m.rtol),
+            atol: pack(&|m| m.atol),
+        }
+    }
+
+    /// A lane model of no agents, to be replaced.
+    pub(crate) fn placeholder() -> Self {
+        LaneModel {
+            n: 0,
+            order: Default::default(),
+            slot: Default::default(),
+            is_coleader: vec![],
+            avoids: vec![],
+            explicit: vec![],
+            nu_on: false,
+            with_nu: false,
+            mass: Default::default(),
+            inv_mass: Default::default(),
+            damp: Default::default(),
+            spring: Default::default(),
+            goal: Default::default(),
+            link_k: Default::default(),
+            link_c: Default::default(),
+            link_rest: Default::default(),
+            agent_inv_mass: vec![],
+            agent_goal: Default::default(),
+            alpha: Lanes::splat(0.0),
+            nu_gain: Lanes::splat(0.0),
+            nu_d_min: Lanes::splat(0.0),
+            n_obs: 0,
+            obs_center: vec![],
+            obs_radius: vec![],
+            sides: vec![],
+            max_substep: [0.0; L],
+            rtol: Lanes::splat(0.0),
+            atol: Lanes::splat(0.0),
+        }
+    }
+
+    /// Agent i's obstacles as (centre, radius, side).
+    #[inline(always)]
+    fn obstacles_of(&self, i: usize) -> impl Iterator<Item = ([Lanes<L>; 2], Lanes<L>, Lanes<L>)> {
+        let k = self.n_obs;
+        self.obs_center
+            .iter()
+            .zip(&self.obs_radius)
+            .zip(&self.sides[i * k..(i + 1) * k])
+            .map(|((&c, &r), &s)| (c, r, s))
+    }
+
+    /// F_a(x, v) (u_f + u_a) of axis a, in chain order.
+    #[inline(always)]
+    fn linear_forces(&self, a: usize, x: &[Lanes<L>], v: &[Lanes<L>], f: &mut [Lanes<L>]) {
+        let n = self.n;
+        let (x, v, f) = (&x[..n], &v[..n], &mut f[..n]);
+        for p in 0..n {
+            f[p] = control::attract(
+                self.damp[a][p],
+                self.spring[a][p],
+                x[p],
+                v[p],
+                self.goal[a][p],
+            );
+        }
+        let (k, c, rest) = (&self.link_k[a], &self.link_c[a], &self.link_rest[a]);
+        stencil(f, |j| {
+            tension(k[j], c[j], rest[j], x[j + 1] - x[j], v[j + 1] - v[j])
+        });
+    }
+
+    /// The analytic ν_i at q (0 for an agent without avoidance).
+    #[inline(always)]
+    fn nu(&self, i: usize, q: [Lanes<L>; 2]) -> Lanes<L> {
+        if !self.avoids[i] || !self.nu_on {
+            return Lanes::splat(0.0);
+        }
+        self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min)
+    }
+
+    /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν.
+    #[inline(always)]
+    fn explicit_of(
+        &self,
+        i: usize,
+        q: [Lanes<L>; 2],
+        v: [Lanes<L>; 2],
+        nu: Lanes<L>,
+        r: &LaneResidual<L>,
+    ) -> (Lanes<L>, Lanes<L>) {
+        let residual = self.is_coleader[i].then(|| (r.dnu[i], r.accel[0][i], r.accel[1][i]));
+        let goal = [self.agent_goal[0][i], self.agent_goal[1][i]];
+        control::explicit_accel(nu, residual, q, v, goal, self.alpha, self.agent_inv_mass[i])
+    }
+
+    /// Explicit accelerations g(x, v) = ((ν + Δν) R^⊥)/m + a_res on both axes (chain order).
+    #[inline(always)]
+    fn explicit_accel(
+        &self,
+        x: &[Vec<Lanes<L>>; 2],
+        v: &[Vec<Lanes<L>>; 2],
+        r: &LaneResidual<L>,
+        out: &mut [Vec<Lanes<L>>; 2],
+    ) {
+        for &i in &self.explicit {
+            let (jx, jy) = (self.slot[0][i], self.slot[1][i]);
+            let q = [x[0][jx], x[1][jy]];
+            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], self.nu(i, q), r);
+            out[0][jx] = gx;
+            out[1][jy] = gy;
+        }
+    }
+
+    /// Explicit accelerations and, from the same pass over the obstacles, per lane whether
+    /// any agent is in contact and the largest substep a contact allows: ω·h ≤
+    /// [`CONTACT_ROTATION_STEP`] with ω = max_i |ν_i + Δν_i| / m_i (bounded with Σ_k 1/d_k),
+    /// and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i.
+    #[inline(always)]
+    fn explicit_accel_and_rate(
+        &self,
+        x: &[Vec<Lanes<L>>; 2],
+        v: &[Vec<Lanes<L>>; 2],
+        r: &LaneResidual<L>,
+        out: &mut [Vec<Lanes<L>>; 2],
+    ) -> ([f64; L], [bool; L]) {
+        let zero = Lanes::<L>::splat(0.0);
+        let mut rate = zero;
+        let mut clearance = Lanes::<L>::splat(f64::INFINITY);
+        for &i in &self.explicit {
+            let (jx, jy) = (self.slot[0][i], self.slot[1][i]);
+            let q = [x[0][jx], x[1][jy]];
+            let vi = [v[0][jx], v[1][jy]];
+            let (mut nu, mut bound, mut motion) = (zero, zero, zero);
+            if self.avoids[i] && self.with_nu {
+                let t = control::nu_terms_of(q, self.obstacles_of(i), self.nu_d_min);
+                nu = self.nu_gain * t.signed;
+                bound = self.nu_gain * t.abs;
+                clearance = clearance.min(t.clearance);
+                motion = (vi[0] * vi[0] + vi[1] * vi[1]).sqrt() / t.nearest;
+            }
+            if self.is_coleader[i] {
+                bound += r.dnu[i].abs();
+            }
+            let (gx, gy) = self.explicit_of(i, q, vi, nu, r);
+            out[0][jx] = gx;
+            out[1][jy] = gy;
+            rate = rate
+                .max(bound * self.agent_inv_mass[i] / Lanes::splat(CONTACT_ROTATION_STEP))
+                .max(motion / Lanes::splat(CONTACT_MOTION));
+        }
+        let h = std::array::from_fn(|l| {
+            if rate.0[l] > 0.0 {
+                1.0 / rate.0[l]
+            } else {
+                f64::INFINITY
+            }
+        });
+        (h, std::array::from_fn(|l| clearance.0[l] <= 0.0))
+    }
+}
+
+/// The residuals of a lane group, agent-indexed.
+#[derive(Debug, Clone, Default)]
+struct LaneResidual<const L: usize> {
+    dnu: Vec<Lanes<L>>,
+    accel: [Vec<Lanes<L>>; 2],
+}
+
+/// A factorised tridiagonal matrix (Thomas algorithm) per lane, in chain order.
+#[derive(Debug, Clone, Default)]
+struct Tridiag<const L: usize> {
+    /// Sub/super-diagonal: off[i] couples chain positions i and i+1.
+    off: Vec<Lanes<L>>,
+    /// c'_i of the forward sweep.
+    cp: Vec<Lanes<L>>,
+    /// 1 / (diag_i − off_{i−1} c'_{i−1}).
+    inv_denom: Vec<Lanes<L>>,
+}
+
+impl<const L: usize> Tridiag<L> {
+    /// Factorise M + γh C + γ²h² K of axis a for substep h.
+    #[inline(always)]
+    fn factor(&mut self, lm: &LaneModel<L>, a: usize, gh: Lanes<L>) {
+        let n = lm.n;
+        let g2 = gh * gh;
+        let z = Lanes::splat(0.0);
+        self.off.resize(n.saturating_sub(1), z);
+        self.cp.resize(n, z);
+        self.inv_denom.resize(n, z);
+        for k in 0..n.saturating_sub(1) {
+            self.off[k] = -(gh * lm.link_c[a][k] + g2 * lm.link_k[a][k]);
+        }
+        for pos in 0..n {
+            let mut d = lm.mass[a][pos] + gh * lm.damp[a][pos] + g2 * lm.spring[a][pos];
+            if pos > 0 {
+                d -= self.off[pos - 1];
+            }
+            if pos + 1 < n {
+                d -= self.off[pos];
+            }
+            if pos > 0 {
+                d -= self.off[pos - 1] * self.cp[pos - 1];
+            }
+            self.inv_denom[pos] = 1.0 / d;
+            self.cp[pos] = if pos + 1 < n { self.off[pos] / d } else { z };
+        }
+    }
+}
+
+/// Solve both axes' systems in place (right-hand sides in chain order in, solutions out):
+/// two independent recurrences of one length, in one loop.
+#[inline(always)]
+fn solve_both<const L: usize>(fac: &[Tridiag<L>; 2], rhs: &mut [Vec<Lanes<L>>; 2], n: usize) {
+    if n == 0 {
+        return;
+    }
+    let [f0, f1] = fac;
+    let [r0, r1] = rhs;
+    let (r0, r1) = (&mut r0[..n], &mut r1[..n]);
+    let (off0, off1) = (&f0.off[..n - 1], &f1.off[..n - 1]);
+    let (inv0, inv1) = (&f0.inv_denom[..n], &f1.inv_denom[..n]);
+    let (cp0, cp1) = (&f0.cp[..n], &f1.cp[..n]);
+    let mut y0 = r0[0] * inv0[0];
+    let mut y1 = r1[0] * inv1[0];
+    r0[0] = y0;
+    r1[0] = y1;
+    for p in 1..n {
+        y0 = (r0[p] - off0[p - 1] * y0) * inv0[p];
+        y1 = (r1[p] - off1[p - 1] * y1) * inv1[p];
+        r0[p] = y0;
+        r1[p] = y1;
+    }
+    for p in (0..n - 1).rev() {
+        y0 = r0[p] - cp0[p] * y0;
+        y1 = r1[p] - cp1[p] * y1;
+        r0[p] = y0;
+        r1[p] = y1;
+    }
+}
+
+/// Where an implicit stage writes its (X, V): the stage slots or the new state.
+#[derive(Clone, Copy)]
+enum StageOut {
+    Stage,
+    NewState,
+}
+
+/// The kind of substep a lane takes in one round of its group.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// Finished, failed, or not a lane of this group.
+    Idle,
+    /// An attempted ARK3(2)4L[2]SA step under error control.
+    Ark,
+    /// An ARS(2,2,2) contact substep.
+    Contact,
+}
+
+/// One lane's place in its control step.
+#[derive(Clone, Copy)]
+struct Progress {
+    t0: f64,
+    done: f64,
+    accepted: usize,
+    rejected: usize,
+    retried: bool,
+    kind: Kind,
+    h: f64,
+    rem: f64,
+    clipped: bool,
+}
+
+impl Progress {
+    const IDLE: Progress = Progress {
+        t0: 0.0,
+        done: 0.0,
+        accepted: 0,
+        rejected: 0,
+        retried: false,
+        kind: Kind::Idle,
+        h: 0.0,
+        rem: 0.0,
+        clipped: false,
+    };
+}
+
+/// One environment's share of a lane group's step: its state (advanced in place), its
+/// residual and its integrator (step-size controller memory, counters, trace).
+pub struct Lane<'a> {
+    /// The state.
+    pub state: &'a mut State,
+    /// The residual held over the control step.
+    pub res: &'a Residual,
+    /// The environment's integrator.
+    pub integ: &'a mut Integrator,
+}
+
+/// The workspace of a lane group: stage values and solves, L lanes wide. No allocation per
+/// step once sized.
+#[derive(Debug, Clone, Default)]
+pub struct LaneWork<const L: usize> {
+    fac: [Tridiag<L>; 2],
+    fac_h: Option<Lanes<L>>,
+    /// Stage velocities V_j (the position part of f_I), per stage and axis.
+    kv: [[Vec<Lanes<L>>; 2]; 4],
+    /// Stage implicit accelerations (u_f + u_a)/m at Y_j.
+    ki: [[Vec<Lanes<L>>; 2]; 4],
+    /// Stage explicit accelerations at Y_j.
+    ke: [[Vec<Lanes<L>>; 2]; 4],
+    /// The state y_n.
+    x0: [Vec<Lanes<L>>; 2],
+    v0: [Vec<Lanes<L>>; 2],
+    xs: [Vec<Lanes<L>>; 2],
+    vs: [Vec<Lanes<L>>; 2],
+    xst: [Vec<Lanes<L>>; 2],
+    vst: [Vec<Lanes<L>>; 2],
+    xn: [Vec<Lanes<L>>; 2],
+    vn: [Vec<Lanes<L>>; 2],
+    /// Right-hand sides of the two axes' tridiagonal solves.
+    rhs: [Vec<Lanes<L>>; 2],
+    res: LaneResidual<L>,
+}
+
+impl<const L: usize> LaneWork<L> {
+    fn size(&mut self, n: usize) {
+        if self.x0[0].len() == n {
+            return;
+        }
+        let z = Lanes::splat(0.0);
+        let all = self
+            .kv
+            .iter_mut()
+            .chain(self.ki.iter_mut())
+            .chain(self.ke.iter_mut())
+            .chain([
+                &mut self.x0,
+                &mut self.v0,
+                &mut self.xs,
+                &mut self.vs,
+                &mut self.xst,
+                &mut self.vst,
+                &mut self.xn,
+                &mut self.vn,
+                &mut self.rhs,
+                &mut self.res.accel,
+            ]);
+        for pair in all {
+            for v in pair.iter_mut() {
+                v.clear();
+                v.resize(n, z);
+            }
+        }
+        self.res.dnu.clear();
+        self.res.dnu.resize(n, z);
+        self.fac_h = None;
+    }
+
+    /// The right-hand side of an implicit stage of axis a into `rhs`:
+    /// M v* + γh F_a(x*, 0), F_a(x, 0) = −bα(x − C) on co-leaders plus the chain's springs.
+    #[inline(always)]
+    fn stage_rhs(&mut self, lm: &LaneModel<L>, a: usize, gh: Lanes<L>) {
+        let n = lm.n;
+        let (xs, vs, rhs) = (&self.xs[a][..n], &self.vs[a][..n], &mut self.rhs[a][..n]);
+        for p in 0..n {
+            rhs[p] = -lm.spring[a][p] * (xs[p] - lm.goal[a][p]);
+        }
+        let (k, rest) = (&lm.link_k[a], &lm.link_rest[a]);
+        stencil(rhs, |j| spring_tension(k[j], rest[j], xs[j + 1] - xs[j]));
+        for p in 0..n {
+            rhs[p] = lm.mass[a][p] * vs[p] + gh * rhs[p];
+        }
+    }
+
+    /// The implicit stage of both axes from the predictor (xs, vs):
+    /// (M + γhC_a + γ²h²K_a) V = M v* + γh F_a(x*, 0), X = x* + γh V, into `into`.
+    #[inline(always)]
+    fn solve_stage(&mut self, lm: &LaneModel<L>, gh: Lanes<L>, into: StageOut) {
+        let n = lm.n;
+        for a in 0..2 {
+            self.stage_rhs(lm, a, gh);
+        }
+        solve_both(&self.fac, &mut self.rhs, n);
+        let (xout, vout) = match into {
+            StageOut::Stage => (&mut self.xst, &mut self.vst),
+            StageOut::NewState => (&mut self.xn, &mut self.vn),
+        };
+        for a in 0..2 {
+            let (rhs, xs) = (&self.rhs[a][..n], &self.xs[a][..n]);
+            let (xo, vo) = (&mut xout[a][..n], &mut vout[a][..n]);
+            vo.copy_from_slice(rhs);
+            for p in 0..n {
+                xo[p] = xs[p] + gh * rhs[p];
+            }
+        }
+    }
+
+    /// Factorise M + γh C_a + γ²h² K_a for the products gh = γh (cached).
+    #[inline(always)]
+    fn factor(&mut self, lm: &LaneModel<L>, gh: Lanes<L>) {
+        if self.fac_h != Some(gh) {
+            for a in 0..2 {
+                self.fac[a].factor(lm, a, gh);
+            }
+            self.fac_h = Some(gh);
+        }
+    }
+
+    /// The error estimate e = (e_x, e_v) in (xs, vs), both axes, replaced by
+    /// (I − γh J_I)⁻¹ e, J_I the Jacobian of the implicit part (see
+    /// [`crate::model::dynamics`]): (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x,
+    /// ẽ_x = e_x + γh ẽ_v.
+    #[inline(always)]
+    fn filter_error(&mut self, lm: &LaneModel<L>, gh: Lanes<L>) {
+        let n = lm.n;
+        for a in 0..2 {
+            let (ex, ev, rhs) = (&self.xs[a][..n], &self.vs[a][..n], &mut self.rhs[a][..n]);
+            for p in 0..n {
+                rhs[p] = -lm.spring[a][p] * ex[p];
+            }
+            let k = &lm.link_k[a];
+            stencil(rhs, |j| stiffness_tension(k[j], ex[j + 1] - ex[j]));
+            for p in 0..n {
+                rhs[p] = lm.mass[a][p] * ev[p] + gh * rhs[p];
+            }
+        }
+        solve_both(&self.fac, &mut self.rhs, n);
+        for a in 0..2 {
+            let rhs = &self.rhs[a][..n];
+            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+            ev.copy_from_slice(rhs);
+            for p in 0..n {
+                ex[p] += gh * rhs[p];
+            }
+        }
+    }
+
+    /// Stage 1 (explicit) at y_n: V_1 = v_n, the linear accelerations, and the explicit
+    /// term with, per lane, the largest contact substep and the contact flag.
+    #[inline(always)]
+    fn first_stage(&mut self, lm: &LaneModel<L>) -> ([f64; L], [bool; L]) {
+        for a in 0..2 {
+            self.kv[0][a].copy_from_slice(&self.v0[a]);
+            lm.linear_forces(a, &self.x0[a], &self.v0[a], &mut self.ki[0][a]);
+            for p in 0..lm.n {
+                self.ki[0][a][p] *= lm.inv_mass[a][p];
+            }
+        }
+        lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0])
+    }
+
+    /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
+    /// Spiteri 1997), used in contacts (see [`crate::model::dynamics`]). `ke[0]` holds the
+    /// explicit term at y_n. The result goes to (xn, vn).
+    #[inline(always)]
+    fn contact_substep(&mut self, lm: &LaneModel<L>, h: Lanes<L>) {
+        let n = lm.n;
+        let gh = ARS_GAMMA * h;
+        self.factor(lm, gh);
+        for a in 0..2 {
+            for p in 0..n {
+                self.xs[a][p] = self.x0[a][p];
+                self.vs[a][p] = self.v0[a][p] + gh * self.ke[0][a][p];
+            }
+        }
+        self.solve_stage(lm, gh, StageOut::Stage);
+        let mut g2 = std::mem::take(&mut self.ke[1]);
+        lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut g2);
+        self.ke[1] = g2;
+        let w = h * Lanes::splat(1.0 - ARS_GAMMA);
+        for a in 0..2 {
+            lm.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
+            for p in 0..n {
+                self.xs[a][p] = self.x0[a][p] + w * self.vst[a][p];
+                self.vs[a][p] = self.v0[a][p]
+                    + w * self.ki[1][a][p] * lm.inv_mass[a][p]
+                    + h * (ARS_DELTA * self.ke[0][a][p] + (1.0 - ARS_DELTA) * self.ke[1][a][p]);
+            }
+        }
+        self.solve_stage(lm, gh, StageOut::NewState);
+    }
+
+    /// One attempted substep of length h per lane from y_n (stage 1 already evaluated):
+    /// writes the candidate into (xn, vn) and returns the WRMS norm of its error estimate.
+    #[inline(always)]
+    fn attempt(&mut self, lm: &LaneModel<L>, h: Lanes<L>) -> Lanes<L> {
+        use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
+        let gh = GAMMA * h;
+        self.factor(lm, gh);
+        let n = lm.n;
+        let z = Lanes::splat(0.0);
+        for st in 1..STAGES {
+            for a in 0..2 {
+                // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
+                let (xs, vs) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+                xs.fill(z);
+                vs.fill(z);
+                for j in 0..st {
+                    let (ci, ce) = (AI[st][j], AE[st][j]);
+                    let (kv, ke, ki) = (
+                        &self.kv[j][a][..n],
+                        &self.ke[j][a][..n],
+                        &self.ki[j][a][..n],
+                    );
+                    for i in 0..n {
+                        xs[i] += ci * kv[i];
+                        vs[i] += ce * ke[i] + ci * ki[i];
+                    }
+                }
+                let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
+                for i in 0..n {
+                    xs[i] = x0[i] + h * xs[i];
+                    vs[i] = v0[i] + h * vs[i];
+                }
+            }
+            self.solve_stage(lm, gh, StageOut::Stage);
+            let inv_gh = 1.0 / gh;
+            for a in 0..2 {
+                let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
+                let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
+                kv.copy_from_slice(vst);
+                for i in 0..n {
+                    ki[i] = (vst[i] - vs[i]) * inv_gh;
+                }
+            }
+            let mut ke = std::mem::take(&mut self.ke[st]);
+            lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut ke);
+            self.ke[st] = ke;
+        }
+        for a in 0..2 {
+            // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
+            let (xn, vn) = (&mut self.xn[a][..n], &mut self.vn[a][..n]);
+            let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
+            xn.fill(z);
+            vn.fill(z);
+            ex.fill(z);
+            ev.fill(z);
+            for j in 0..STAGES {
+                let (b, d) = (B[j], B[j] - BHAT[j]);
+                let (kv, ke, ki) = (
+                    &self.kv[j][a][..n],
+                    &self.ke[j][a][..n],
+                    &self.ki[j][a][..n],
+                );
+                for i in 0..n {
+                    let acc = ke[i] + ki[i];
+                    xn[i] += b * kv[i];
+                    vn[i] += b * acc;
+                    ex[i] += d * kv[i];
+                    ev[i] += d * acc;
+                }
+            }
+            let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
+            for i in 0..n {
+                xn[i] = x0[i] + h * xn[i];
+                vn[i] = v0[i] + h * vn[i];
+                ex[i] *= h;
+                ev[i] *= h;
+            }
+        }
+        // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
+        self.filter_error(lm, gh);
+        // summed agent by agent, axis after axis
+        let mut sum = z;
+        for a in 0..2 {
+            for &p in &lm.slot[a] {
+                let wx = lm.atol + lm.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
+                let wv = lm.atol + lm.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
+                let (ex, ev) = (self.xs[a][p] / wx, self.vs[a][p] / wv);
+                sum += ex * ex + ev * ev;
+            }
+        }
+        (sum / Lanes::splat((4 * n) as f64)).sqrt()
+    }
+
+    /// Lane l takes its candidate (xn, vn) of a substep of length h as its new state,
+    /// writes it to its [`State`], records it in its trace, and moves its time on (exactly
+    /// dt on its last substep).
+    #[inline(always)]
+    fn accept(
+        &mut self,
+        lm: &LaneModel<L>,
+        l: usize,
+        lane: &mut Lane<'_>,
+        pr: &mut Progress,
+        dt: f64,
+    ) {
+        let s = &mut *lane.state;
+        for a in 0..2 {
+            for (p, &i) in lm.order[a].iter().enumerate() {
+                let (x, v) = (self.xn[a][p].0[l], self.vn[a][p].0[l]);
+                self.x0[a][p].0[l] = x;
+                self.v0[a][p].0[l] = v;
+                s.x[a][i] = x;
+                s.v[a][i] = v;
+            }
+        }
+        pr.done = if pr.h == pr.rem { dt } else { pr.done + pr.h };
+        s.t = pr.t0 + pr.done;
+        pr.accepted += 1;
+        let tr = &mut lane.integ.trace;
+        tr.h.push(pr.h);
+        tr.push(s);
+    }
+
+    /// Advance every lane by one control step dt with its residual held constant, under
+    /// error control (see [`crate::model::dynamics`]); `lanes` (1 ≤ len ≤ L) are the
+    /// environments of lanes 0, 1, …, all of `lm`'s structure and in its order. The result
+    /// of lane l is entry l; on an error the lane's state is left at its last accepted
+    /// substep.
+    #[inline(always)]
+    pub fn step(&mut self, lm: &LaneModel<L>, lanes: &mut [Lane<'_>], dt: f64) -> [Result<()>; L] {
+        let n = lm.n;
+        let nl = lanes.len();
+        assert!(nl >= 1 && nl <= L, "1..={L} lanes per group");
+        self.size(n);
+        let mut out: [Result<()>; L] = std::array::from_fn(|_| Ok(()));
+        let mut pr = [Progress::IDLE; L];
+        for l in 0..L {
+            // lanes past the last environment compute on a copy of its data
+            let ln = &lanes[l.min(nl - 1)];
+            for a in 0..2 {
+                for (p, &i) in lm.order[a].iter().enumerate() {
+                    self.x0[a][p].0[l] = ln.state.x[a][i];
+                    self.v0[a][p].0[l] = ln.state.v[a][i];
+                }
+                for i in 0..n {
+                    self.res.accel[a][i].0[l] = ln.res.accel[a][i];
+                }
+            }
+            for i in 0..n {
+                self.res.dnu[i].0[l] = ln.res.dnu[i];
+            }
+        }
+        for (l, ln) in lanes.iter_mut().enumerate() {
+            let max_substep = lm.max_substep[l];
+            if dt / max_substep > MAX_SUBSTEPS as f64 {
+                out[l] = Err(Error::value(
+                    "sim.max_substep",
+                    format!(
+                        "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per \
+                         control step of {dt} s: raise it to at least {:e} s",
+                        max_substep,
+                        dt / MAX_SUBSTEPS as f64
+                    ),
+                ));
+                continue;
+            }
+            ln.integ.trace.clear(n);
+            ln.integ.trace.push(ln.state);
+            if ln.integ.h_next.is_nan() || ln.integ.h_next <= 0.0 {
+                ln.integ.h_next = max_substep.min(dt);
+            }
+            pr[l] = Progress {
+                t0: ln.state.t,
+                kind: if 0.0 < dt { Kind::Ark } else { Kind::Idle },
+                ..Progress::IDLE
+            };
+        }
+        let mut fresh = false;
+        let (mut h_contact, mut touching) = ([0.0; L], [false; L]);
+        while pr.iter().any(|p| p.kind != Kind::Idle) {
+            if !fresh {
+                (h_contact, touching) = self.first_stage(lm);
+                fresh = true;
+            }
+            // each running lane's next substep: a contact substep, or an attempt
+            let mut h = Lanes::splat(dt);
+            let (mut any_ark, mut any_contact) = (false, false);
+            for l in 0..nl {
+                let p = &mut pr[l];
+                if p.kind == Kind::Idle {
+                    continue;
+                }
+                let max_substep = lm.max_substep[l];
+                p.rem = dt - p.done;
+                if touching[l] {
+                    p.kind = Kind::Contact;
+                    (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
+                    any_contact = true;
+                } else {
+                    if p.accepted + p.rejected >= MAX_SUBSTEPS {
+                        lanes[l].integ.finish_counts(p.accepted, p.rejected);
+                        out[l] = Err(Error::value(
+                            "sim.max_substep",
+                            format!(
+                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
+                                 integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
+                                 {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
+                                 sim.atol, or reduce the residual",
+                                p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
+                            ),
+                        ));
+                        p.kind = Kind::Idle;
+                        continue;
+                    }
+                    p.kind = Kind::Ark;
+                    (p.h, p.clipped) = land(lanes[l].integ.h_next.min(max_substep), p.rem);
+                    any_ark = true;
+                }
+                h.0[l] = p.h;
+            }
+            if any_ark {
+                let err = self.attempt(lm, h);
+                for l in 0..nl {
+                    let p = &mut pr[l];
+                    if p.kind != Kind::Ark {
+                        continue;
+                    }
+                    let lane = &mut lanes[l];
+                    let err = err.0[l];
+                    if err <= 1.0 {
+                        let ctl = &mut *lane.integ;
+                        let e = err.max(1e-10);
+                        let mut fac =
+                            (SAFETY * e.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
+                        if p.retried {
+                            fac = fac.min(1.0);
+                        }
+                        let proposal = p.h * fac;
+                        ctl.h_next = if p.clipped {
+                            proposal.max(ctl.h_next)
+                        } else {
+                            proposal
+                        };
+                        ctl.err_prev = e;
+                        self.accept(lm, l, lane, p, dt);
+                        p.retried = false;
+                        fresh = false;
+                        if p.done >= dt {
+                            p.kind = Kind::Idle;
+                            out[l] = finish(lane, p, dt);
+                        }
+                        continue;
+                    }
+                    p.rejected += 1;
+                    p.retried = true;
+                    let fac = if err.is_finite() {
+                        (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+                    } else {
+                        0.1
+                    };
+                    lane.integ.h_next = p.h * fac;
+                    if lane.integ.h_next < MIN_SUBSTEP {
+                        lane.integ.finish_counts(p.accepted, p.rejected);
+                        out[l] = Err(Error::value(
+                            "sim.rtol",
+                            format!(
+                                "the integrator's step size fell below {MIN_SUBSTEP:e} s at t = \
+                                 {} (rtol = {:e}, atol = {:e}): the tolerances cannot be met; \
+                                 the state is probably diverging (error norm {err})",
+                                lane.state.t, lm.rtol.0[l], lm.atol.0[l]
+                            ),
+                        ));
+                        p.kind = Kind::Idle;
+                    }
+                }
+            }
+            if any_contact {
+                self.contact_substep(lm, h);
+                for l in 0..nl {
+                    let p = &mut pr[l];
+                    if p.kind != Kind::Contact {
+                        continue;
+                    }
+                    let lane = &mut lanes[l];
+                    self.accept(lm, l, lane, p, dt);
+                    fresh = false;
+                    if p.accepted + p.rejected >= MAX_SUBSTEPS {
+                        lane.integ.finish_counts(p.accepted, p.rejected);
+                        out[l] = Err(Error::value(
+                            "sim.max_substep",
+                            format!(
+                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
+                                 integrator substeps in a contact (ν + Δν too large for dt = \
+                                 {dt} s)",
+                                p.t0
+                            ),
+                        ));
+                        p.kind = Kind::Idle;
+                    } else if p.done >= dt {
+                        p.kind = Kind::Idle;
+                        out[l] = finish(lane, p, dt);
+                    } else {
+                        p.kind = Kind::Ark;
+                    }
+                }
+            }
+        }
+        // a control step of dt ≤ 0 takes no substep
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            if out[l].is_ok() && pr[l].accepted == 0 && pr[l].rejected == 0 && dt <= 0.0 {
+                out[l] = finish(lane, &pr[l], dt);
+            }
+        }
+        out
+    }
+}
+
+/// A lane group's step ([`LaneWork::step`]) compiled for one instruction set.
+pub type Runner<const L: usize> =
+    unsafe fn(&mut LaneWork<L>, &LaneModel<L>, &mut [Lane<'_>], f64) -> [Result<()>; L];
+
+/// [`LaneWork::step`] compiled for the target's baseline.
+///
+/// # Safety
+/// None needed (the signature matches the other runners').
+unsafe fn run_baseline<const L: usize>(
+    w: &mut LaneWork<L>,
+    lm: &LaneModel<L>,
+    lanes: &mut [Lane<'_>],
+    dt: f64,
+) -> [Result<()>; L] {
+    w.step(lm, lanes, dt)
+}
+
+/// [`LaneWork::step`] compiled for AVX2 (four lanes in a 256-bit register).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn run_avx2(
+    w: &mut LaneWork<4>,
+    lm: &LaneModel<4>,
+    lanes: &mut [Lane<'_>],
+    dt: f64,
+) -> [Result<()>; 4] {
+    w.step(lm, lanes, dt)
+}
+
+/// [`LaneWork::step`] compiled for AVX-512F (eight lanes in a 512-bit register).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn run_avx512(
+    w: &mut LaneWork<8>,
+    lm: &LaneModel<8>,
+    lanes: &mut [Lane<'_>],
+    dt: f64,
+) -> [Result<()>; 8] {
+    w.step(lm, lanes, dt)
+}
+
+/// The four-lane runner: AVX2 when the CPU has it (`Simd::detected`), else the baseline.
+pub(crate) fn runner4() -> Runner<4> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx2 {
+        return run_avx2;
+    }
+    run_baseline::<4>
+}
+
+/// The eight-lane runner: AVX-512 when the CPU has it, else the baseline.
+pub(crate) fn runner8() -> Runner<8> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx512 {
+        return run_avx512;
+    }
+    run_baseline::<8>
+}
+
+/// The largest contact substep at a state and whether it is a contact (stage 1 of a
+/// control step from it).
+#[cfg(test)]
+pub(crate) fn contact_bound(m: &Model, s: &State, r: &Residual) -> (f64, bool) {
+    let lm = m.lanes();
+    let mut w = LaneWork::<1>::default();
+    w.size(lm.n);
+    for a in 0..2 {
+        for (p, &i) in lm.order[a].iter().enumerate() {
+            w.x0[a][p] = Lanes([s.x[a][i]]);
+            w.v0[a][p] = Lanes([s.v[a][i]]);
+        }
+        for i in 0..lm.n {
+            w.res.accel[a][i] = Lanes([r.accel[a][i]]);
+        }
+    }
+    for i in 0..lm.n {
+        w.res.dnu[i] = Lanes([r.dnu[i]]);
+    }
+    let (h, touching) = w.first_stage(lm);
+    (h[0], touching[0])
+}
+
+/// The end of a lane's control step: its time, counters, and the finiteness check.
+#[inline(always)]
+fn finish(lane: &mut Lane<'_>, p: &Progress, dt: f64) -> Result<()> {
+    lane.state.t = p.t0 + dt;
+    lane.integ.finish_counts(p.accepted, p.rejected);
+    if !lane.state.is_finite() {
+        return Err(Error::value(
+            "state",
+            format!(
+                "the simulation produced a non-finite state at t = {}",
+                lane.state.t
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The next substep for a wanted size and the time `rem` left in the control step: the rest
+/// if the wanted size reaches it, half the rest if it would leave a sliver, the wanted size
+/// otherwise. The flag says whether the wanted size was cut.
+#[inline(always)]
+fn land(want: f64, rem: f64) -> (f64, bool) {
+    if want >= rem * (1.0 - 1e-9) {
+        (rem, want > rem)
+    } else if want > 0.5 * rem {
+        (0.5 * rem, true)
+    } else {
+        (want, false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains};
+
+    fn models(formation: &str, n: Option<usize>, count: usize) -> Vec<(Model, State)> {
+        let fields = ["medium", "dense", "sparse", "gap"];
+        (0..count)
+            .map(|k| {
+                let mut f = FormationSpec::preset(formation);
+                f.n = n;
+                let field = fields[k % fields.len()];
+                let gains = tuned_gains(Some(formation), Some(field));
+                let fs = FieldSpec::preset(field).unwrap();
+                let s = random_scenario(500 + k as u64, &f, &fs, gains).unwrap();
+                (Model::new(&s), Model::initial_state(&s))
+            })
+            .collect()
+    }
+
+    /// Residuals that vary per environment and step; large on odd environments, so that
+    /// some lanes take contact substeps while others attempt ARK steps.
+    fn residual(m: &Model, k: usize, step: u32) -> Residual {
+        let mut r = Residual::zeros(m.n);
+        let big = if k % 2 == 1 { 60.0 } else { 2.0 };
+        for (j, &i) in m.coleaders.iter().enumerate() {
+            let w = f64::from(step * 3 + j as u32) + k as f64;
+            r.dnu[i] = big * (0.37 * w).sin();
+            r.accel[0][i] = 0.1 * big * (0.53 * w).cos();
+            r.accel[1][i] = 0.1 * big * (0.71 * w).sin();
+        }
+        r
+    }
+
+    fn bits(s: &State, it: &Integrator) -> Vec<u64> {
+        let mut b: Vec<u64> =
+            s.x.iter()
+                .chain(&s.v)
+                .flatten()
+                .map(|z| z.to_bits())
+                .collect();
+        b.push(s.t.to_bits());
+        b.extend(it.trace.h.iter().map(|z| z.to_bits()));
+        for a in 0..2 {
+            b.extend(
+                it.trace.x[a]
+                    .iter()
+                    .chain(&it.trace.v[a])
+                    .map(|z| z.to_bits()),
+            );
+        }
+        b.extend([it.h_next.to_bits(), it.err_prev.to_bits()]);
+        b.extend([it.last_substeps as u64, it.last_rejected as u64]);
+        b
+    }
+
+    /// `count` environments stepped in lane groups of L (the last group partly filled)
+    /// give the bits of each stepped alone, contacts and rejected steps included.
+    fn lanes_equal_single<const L: usize>(formation: &str, n: Option<usize>, count: usize) {
+        let ms = models(formation, n, count);
+        let mut alone: Vec<(State, Integrator)> = ms
+            .iter()
+            .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
+            .collect();
+        let mut grouped = alone.clone();
+        let mut work = LaneWork::<L>::default();
+        let (mut contacts, mut rejected) = (0, 0);
+        for step in 0..30u32 {
+            let res: Vec<Residual> = ms
+                .iter()
+                .enumerate()
+                .map(|(k, (m, _))| residual(m, k, step))
+                .collect();
+            for (k, (m, _)) in ms.iter().enumerate() {
+                let (s, it) = &mut alone[k];
+                contacts += usize::from(contact_bound(m, s, &res[k]).1);
+                it.step(m, s, &res[k], 0.05).unwrap();
+                rejected += it.last_rejected;
+            }
+            for (g, chunk) in grouped.chunks_mut(L).enumerate() {
+                let first = g * L;
+                let refs: Vec<&Model> = (0..chunk.len()).map(|j| &ms[first + j].0).collect();
+                let lm = LaneModel::<L>::new(&refs);
+                let mut lanes: Vec<Lane<'_>> = chunk
+                    .iter_mut()
+                    .enumerate()
+                    .map(|(j, (s, it))| Lane {
+                        state: s,
+                        res: &res[first + j],
+                        integ: it,
+                    })
+                    .collect();
+                for r in work.step(&lm, &mut lanes, 0.05).iter().take(chunk.len()) {
+                    assert!(r.is_ok(), "{r:?}");
+                }
+            }
+            for k in 0..count {
+                assert!(
+                    bits(&alone[k].0, &alone[k].1) == bits(&grouped[k].0, &grouped[k].1),
+                    "environment {k} of {count} in lanes of {L} differs at step {step}"
+                );
+            }
+        }
+        assert!(
+            contacts > 0 && rejected > 0,
+            "{contacts} contacts, {rejected} rejections"
+        );
+    }
+
+    #[test]
+    fn lane_groups_equal_single_environments() {
+        lanes_equal_single::<4>("ring", Some(10), 7);
+        lanes_equal_single::<8>("pentagon", None, 8);
+        lanes_equal_single::<8>("grid", Some(12), 11);
+    }
+
+    #[test]
+    fn structures_are_told_apart() {
+        let ring = models("ring", Some(10), 2);
+        let grid = models("grid", Some(9), 1);
+        assert!(ring[0].0.same_structure(&ring[1].0));
+        assert!(!ring[0].0.same_structure(&grid[0].0));
+    }
+}
