@@ -149,12 +149,13 @@ impl<const L: usize> Real for Lanes<L> {
     }
 }
 
-/// The instruction set the lane groups are compiled for, chosen once per process at run
-/// time from the CPU's features, so that one build (one wheel) runs on any x86-64 machine and
-/// uses the widest vectors it has: the native batch steps its environments in groups of
-/// [`Simd::lanes`]. The environment variable `FVSA_SIMD` (`scalar`, `avx2` or `avx512`)
-/// lowers the choice, for benchmarks; a level the CPU lacks falls back to the best one it
-/// has. Results are bit-identical on every level.
+/// The instruction set the native batch's lane groups are compiled for, chosen once per
+/// process at run time from the CPU's features, so that one build (one wheel) runs on any
+/// x86-64 machine: the batch integrates its environments [`Simd::lanes`] at a time. The
+/// default is [`Simd::Avx2`] wherever the CPU has AVX2 and FMA, also on AVX-512 machines,
+/// where 8 lanes measured slower than 4 (`benchmarks/throughput.py`, docs/performance.md);
+/// the environment variable `FVSA_SIMD` (`scalar`, `avx2` or `avx512`) chooses another
+/// level, capped at what the CPU has. Results are bit-identical on every level.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Simd {
     /// One environment at a time.
@@ -185,16 +186,19 @@ impl Simd {
         Simd::Scalar
     }
 
-    /// The level in use: [`Simd::detected`], lowered by `FVSA_SIMD` when it names a lower
-    /// one (read once).
-    pub fn active() -> Simd {
-        static ACTIVE: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
-        *ACTIVE.get_or_init(|| {
-            let wanted = std::env::var("FVSA_SIMD")
-                .ok()
-                .and_then(|v| Simd::from_name(v.trim()));
-            wanted.map_or(Simd::detected(), |w| w.min(Simd::detected()))
-        })
+    /// The level in use: `FVSA_SIMD`'s if it is set, else [`Simd::Avx2`], capped at
+    /// [`Simd::detected`]. An unknown `FVSA_SIMD` is an error naming it.
+    pub fn active() -> crate::error::Result<Simd> {
+        let wanted = match std::env::var("FVSA_SIMD") {
+            Ok(v) => Simd::from_name(v.trim()).ok_or_else(|| {
+                crate::error::Error::value(
+                    "FVSA_SIMD",
+                    format!("must be one of scalar, avx2, avx512, got {v:?}"),
+                )
+            })?,
+            Err(_) => Simd::Avx2,
+        };
+        Ok(wanted.min(Simd::detected()))
     }
 
     /// The level of a name (`scalar`, `avx2`, `avx512`).

@@ -6,15 +6,14 @@
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
 //!
-//! The sub-environments are stepped in lane groups of [`Simd::lanes`] consecutive ones (4 with
-//! AVX2, 8 with AVX-512, chosen at run time; [`crate::model::lanes`]): the environments of a
-//! group that step (not reset) and share one structure are integrated side by side in SIMD
-//! lanes, each lane bit-identical to its environment stepped alone, so the results depend
-//! neither on the lane count nor on the grouping.
+//! The sub-environments are integrated side by side in SIMD lanes ([`crate::model::lanes`]):
+//! pools of [`POOL`] consecutive ones, each pool on one thread through [`Simd::lanes`] lanes
+//! (4 with AVX2; chosen at run time), when the environments of the pool that step (not reset)
+//! share one structure. Each lane is bit-identical to its environment stepped alone, so the
+//! results depend neither on the lane count nor on the pooling.
 
 use crate::env::{Env, EnvConfig, REWARD_TERM_COUNT, StepOut};
 use crate::error::{Error, Result};
-use crate::model::dynamics::Model;
 use crate::model::lanes::{Lane, LaneModel, LaneWork, Runner, runner4, runner8};
 use crate::model::metrics::{METRIC_COUNT, metrics_vector};
 use crate::simd::Simd;
@@ -58,12 +57,17 @@ pub struct Batch {
     groups8: Vec<Option<Box<Group<8>>>>,
 }
 
-/// A lane group's packed models (repacked when a model changes) and its workspace.
+/// A pool's lane model (a lane repacked when its model changes) and its workspace.
 struct Group<const L: usize> {
-    ids: [u64; L],
     lm: LaneModel<L>,
     work: LaneWork<L>,
 }
+
+/// Environments per pool of a lane group: a rayon task steps a pool of this many consecutive
+/// environments through L lanes, a lane taking the pool's next environment when its own has
+/// finished its control step (so few lanes idle). 32 keeps 2 × 64 tasks for 4096
+/// environments on two threads, and a pool's data in L2.
+const POOL: usize = 32;
 
 /// One sub-environment's share of a step: the env, its reset flag, its observation row, its
 /// outputs and its action, as the zipped iterators of [`Batch::step`] yield them.
@@ -107,7 +111,7 @@ impl Batch {
             max_steps,
             pool,
             cfg,
-            simd: Simd::active(),
+            simd: Simd::active()?,
             groups4: vec![],
             groups8: vec![],
         })
@@ -142,7 +146,7 @@ impl Batch {
             max_steps,
             pool,
             cfg,
-            simd: Simd::active(),
+            simd: Simd::active()?,
             groups4: vec![],
             groups8: vec![],
         })
@@ -407,25 +411,25 @@ fn step_groups<const L: usize>(
     pool: &rayon::ThreadPool,
     p: &Parts,
 ) -> Result<()> {
-    groups.resize_with(envs.len().div_ceil(L), || None);
+    groups.resize_with(envs.len().div_ceil(POOL), || None);
     let one_group = |(((((envs, needs), obs), ones), acts), group): GroupSlots<'_, L>| {
         step_group(envs, needs, obs, ones, acts, group, run, p)
     };
     if p.single {
-        envs.chunks_mut(L)
-            .zip(needs.chunks_mut(L))
-            .zip(obs.chunks_mut(p.od * L))
-            .zip(ones.chunks_mut(L))
-            .zip(actions.chunks(p.ad * L))
+        envs.chunks_mut(POOL)
+            .zip(needs.chunks_mut(POOL))
+            .zip(obs.chunks_mut(p.od * POOL))
+            .zip(ones.chunks_mut(POOL))
+            .zip(actions.chunks(p.ad * POOL))
             .zip(groups.iter_mut())
             .try_for_each(one_group)
     } else {
         pool.install(|| {
-            envs.par_chunks_mut(L)
-                .zip(needs.par_chunks_mut(L))
-                .zip(obs.par_chunks_mut(p.od * L))
-                .zip(ones.par_chunks_mut(L))
-                .zip(actions.par_chunks(p.ad * L))
+            envs.par_chunks_mut(POOL)
+                .zip(needs.par_chunks_mut(POOL))
+                .zip(obs.par_chunks_mut(p.od * POOL))
+                .zip(ones.par_chunks_mut(POOL))
+                .zip(actions.par_chunks(p.ad * POOL))
                 .zip(groups.par_iter_mut())
                 .try_for_each(one_group)
         })
@@ -444,8 +448,8 @@ type GroupSlots<'a, const L: usize> = (
     &'a mut Option<Box<Group<L>>>,
 );
 
-/// One lane group (up to L environments): resets, then the environments that step, side by
-/// side in lanes when they share one structure (else one at a time), then their outputs.
+/// One pool (up to [`POOL`] environments): resets, then the environments that step, through
+/// L lanes when they fit one lane model (else one at a time), then their outputs.
 #[allow(clippy::too_many_arguments)]
 fn step_group<const L: usize>(
     envs: &mut [Env],
@@ -457,8 +461,8 @@ fn step_group<const L: usize>(
     run: Runner<L>,
     p: &Parts,
 ) -> Result<()> {
-    let mut effort = [0.0; L];
-    let mut stepping = [false; L];
+    let mut effort = [0.0; POOL];
+    let mut stepping = [false; POOL];
     for (j, e) in envs.iter_mut().enumerate() {
         let o = &mut obs[j * p.od..(j + 1) * p.od];
         if needs[j] {
@@ -468,55 +472,56 @@ fn step_group<const L: usize>(
         effort[j] = e.begin_step(&acts[j * p.ad..(j + 1) * p.ad])?;
         stepping[j] = true;
     }
-    let idx: Vec<usize> = (0..envs.len()).filter(|&j| stepping[j]).collect();
-    let Some(&first) = idx.first() else {
+    let models = || {
+        (0..envs.len())
+            .filter(|&j| stepping[j])
+            .map(|j| &envs[j].model)
+    };
+    let Some(first) = models().next() else {
         return Ok(());
     };
-    let same = idx
-        .iter()
-        .all(|&j| envs[j].model.same_structure(&envs[first].model));
-    if idx.len() == 1 || !same {
-        for &j in &idx {
-            envs[j].integrate()?;
-        }
-    } else {
-        let ids: [u64; L] =
-            std::array::from_fn(|l| idx.get(l).map_or(u64::MAX, |&j| envs[j].model_id()));
-        if group.as_ref().is_none_or(|g| g.ids != ids) {
-            let models: Vec<&Model> = idx.iter().map(|&j| &envs[j].model).collect();
-            let lm = LaneModel::new(&models);
-            match group {
-                Some(g) => {
-                    g.ids = ids;
-                    g.lm = lm;
-                }
-                None => {
-                    *group = Some(Box::new(Group {
-                        ids,
-                        lm,
-                        work: LaneWork::default(),
-                    }))
-                }
+    if group
+        .as_ref()
+        .is_none_or(|g| !models().all(|m| g.lm.fits(m)))
+    {
+        let n_obs = models().map(|m| m.obstacles.len()).max().unwrap_or(0);
+        let lm = LaneModel::new(first, n_obs);
+        match group {
+            Some(g) => g.lm = lm,
+            None => {
+                *group = Some(Box::new(Group {
+                    lm,
+                    work: LaneWork::default(),
+                }))
             }
         }
-        let g = group.as_mut().expect("the group was just packed");
+    }
+    let g = group.as_mut().expect("the group was just packed");
+    if models().count() == 1 || !models().all(|m| g.lm.fits(m)) {
+        for (j, e) in envs.iter_mut().enumerate() {
+            if stepping[j] {
+                e.integrate()?;
+            }
+        }
+    } else {
         let mut lanes: Vec<Lane<'_>> = envs
             .iter_mut()
             .enumerate()
             .filter(|(j, _)| stepping[*j])
             .map(|(_, e)| e.lane())
             .collect();
+        let mut out: Vec<Result<()>> = lanes.iter().map(|_| Ok(())).collect();
         // SAFETY: `run` is compiled for an instruction set the CPU has (runner4 / runner8
         // check `Simd::detected`).
-        let results = unsafe { run(&mut g.work, &g.lm, &mut lanes, p.dt) };
+        unsafe { run(&mut g.work, &mut g.lm, &mut lanes, &mut out, p.dt) };
         drop(lanes);
-        for r in results.into_iter().take(idx.len()) {
-            r?;
-        }
+        out.into_iter().collect::<Result<Vec<()>>>()?;
     }
-    for &j in &idx {
-        let o = &mut obs[j * p.od..(j + 1) * p.od];
-        finish_one(&mut envs[j], &mut needs[j], o, &mut ones[j], effort[j], p);
+    for (j, e) in envs.iter_mut().enumerate() {
+        if stepping[j] {
+            let o = &mut obs[j * p.od..(j + 1) * p.od];
+            finish_one(e, &mut needs[j], o, &mut ones[j], effort[j], p);
+        }
     }
     Ok(())
 }

@@ -103,15 +103,6 @@ pub struct Env {
     u: Vec<f64>,
     ws: [Vec<f64>; 2],
     last: Sample,
-    /// Identifies the model: a number no other model of this process has had (a copy of
-    /// the environment keeps it, with the same model), so lane groups know when to repack.
-    model_id: u64,
-}
-
-/// The next model identity.
-fn next_model_id() -> u64 {
-    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl Env {
@@ -136,7 +127,6 @@ impl Env {
             seeds: presets::rng(0),
             scenario,
             cfg,
-            model_id: next_model_id(),
         };
         env.begin_episode();
         Ok(env)
@@ -177,7 +167,6 @@ impl Env {
     /// Build the model of the current scenario and begin its episode.
     fn start_episode(&mut self) -> Result<()> {
         self.model = Model::new(&self.scenario);
-        self.model_id = next_model_id();
         self.begin_episode();
         Ok(())
     }
@@ -380,6 +369,7 @@ impl Env {
     /// The environment's share of a lane group's integration (see [`Env::begin_step`]).
     pub(crate) fn lane(&mut self) -> Lane<'_> {
         Lane {
+            model: &self.model,
             state: &mut self.state,
             res: &self.res,
             integ: &mut self.integ,
@@ -391,11 +381,6 @@ impl Env {
     pub(crate) fn integrate(&mut self) -> Result<()> {
         self.integ
             .step(&self.model, &mut self.state, &self.res, self.cfg.dt)
-    }
-
-    /// The identity of the current model (see `model_id`).
-    pub(crate) fn model_id(&self) -> u64 {
-        self.model_id
     }
 
     /// The last part of [`Env::step`], after the integration: the sample, its metrics and

@@ -163,8 +163,9 @@ pub struct Model {
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
     spring_diag: Vec<f64>,
-    /// The model in the integrator's layout (one lane).
-    lanes: LaneModel<1>,
+    /// A number no other model of this process has (a copy keeps it): lane groups repack a
+    /// lane when its model's identity changes.
+    id: u64,
     /// Largest substep h_max (s).
     pub max_substep: f64,
     /// Relative tolerance of the local error test.
@@ -267,7 +268,7 @@ impl Model {
         let spring_diag: Vec<f64> = (0..n)
             .map(|i| if is_coleader[i] { c.b * c.alpha } else { 0.0 })
             .collect();
-        let mut model = Model {
+        Model {
             n,
             inv_mass: mass.iter().map(|m| 1.0 / m).collect(),
             mass,
@@ -292,27 +293,19 @@ impl Model {
             sides,
             damp_diag,
             spring_diag,
-            lanes: LaneModel::placeholder(),
+            id: {
+                static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+                NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            },
             max_substep: s.sim.max_substep,
             rtol: s.sim.rtol,
             atol: s.sim.atol,
-        };
-        model.lanes = LaneModel::new(&[&model]);
-        model
+        }
     }
 
-    /// True if `o` has this model's structure: the same agents, chain orders, co-leaders and
-    /// avoidance flags, and ν on or off alike; such models step together in lane groups
-    /// ([`crate::model::lanes`]). Every episode of a formation preset has one structure.
-    pub fn same_structure(&self, o: &Model) -> bool {
-        self.n == o.n
-            && self.chains[0].order == o.chains[0].order
-            && self.chains[1].order == o.chains[1].order
-            && self.is_coleader == o.is_coleader
-            && self.avoids == o.avoids
-            && (self.nu_gain == 0.0) == (o.nu_gain == 0.0)
-            && (self.nu_gain > 0.0 && !self.obstacles.is_empty())
-                == (o.nu_gain > 0.0 && !o.obstacles.is_empty())
+    /// The model's identity (see `id`).
+    pub fn id(&self) -> u64 {
+        self.id
     }
 
     /// (b+α) on co-leaders, 0 elsewhere.
@@ -323,11 +316,6 @@ impl Model {
     /// bα on co-leaders, 0 elsewhere.
     pub(crate) fn spring_diag(&self, i: usize) -> f64 {
         self.spring_diag[i]
-    }
-
-    /// The model in the integrator's layout.
-    pub(crate) fn lanes(&self) -> &LaneModel<1> {
-        &self.lanes
     }
 
     /// The initial state of a scenario.
@@ -493,6 +481,7 @@ pub struct Integrator {
     pub total_rejected: u64,
     /// The last control step's accepted substeps.
     pub trace: Trace,
+    lm: Option<LaneModel<1>>,
     work: LaneWork<1>,
 }
 
@@ -508,6 +497,7 @@ impl Integrator {
             total_substeps: 0,
             total_rejected: 0,
             trace: Trace::default(),
+            lm: None,
             work: LaneWork::default(),
         }
     }
@@ -520,17 +510,26 @@ impl Integrator {
     /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
     /// finite; the state is then left at the last accepted substep.
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
+        let mut lm = match self.lm.take() {
+            Some(lm) if lm.fits(m) => lm,
+            _ => LaneModel::new(m, 0),
+        };
         let mut work = std::mem::take(&mut self.work);
-        let [out] = work.step(
-            m.lanes(),
+        let mut out = [Ok(())];
+        work.step(
+            &mut lm,
             &mut [Lane {
+                model: m,
                 state: s,
                 res: r,
                 integ: self,
             }],
+            &mut out,
             dt,
         );
         self.work = work;
+        self.lm = Some(lm);
+        let [out] = out;
         out
     }
 

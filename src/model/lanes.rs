@@ -20,6 +20,13 @@
 //! link forces are stencils and the tridiagonal sweeps read contiguous memory; the two axes'
 //! sweeps run in one loop, where each one's latency hides the other's.
 
+// Copies of a few hundred bytes stay in the loops that also compute (a call to memcpy per
+// copy costs more than the copy).
+#![allow(clippy::manual_memcpy)]
+// `!(done < dt)`: a control step runs while done < dt, and stops on a NaN as the
+// one-environment loop `while done < dt` does.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::control;
 use crate::error::{Error, Result};
 use crate::model::dynamics::{
@@ -79,22 +86,16 @@ pub struct LaneModel<const L: usize> {
     max_substep: [f64; L],
     rtol: Lanes<L>,
     atol: Lanes<L>,
+    /// The identity ([`Model::id`]) of the model in each lane.
+    ids: [u64; L],
 }
 
 impl<const L: usize> LaneModel<L> {
-    /// The models `ms` (1 ≤ len ≤ L, all of one structure) side by side; lanes past the
-    /// last model repeat it.
-    pub fn new(ms: &[&Model]) -> Self {
-        assert!(
-            !ms.is_empty() && ms.len() <= L,
-            "1..={L} models per lane group"
-        );
-        let m0 = ms[0];
-        debug_assert!(ms.iter().all(|m| m.same_structure(m0)));
-        let lane = |l: usize| ms[l.min(ms.len() - 1)];
-        let pack = |f: &dyn Fn(&Model) -> f64| Lanes(std::array::from_fn(|l| f(lane(l))));
-        let n = m0.n;
-        let order = [m0.chains[0].order.clone(), m0.chains[1].order.clone()];
+    /// A lane model of `m`'s structure with room for `n_obs` obstacles per lane, every lane
+    /// holding `m`.
+    pub fn new(m: &Model, n_obs: usize) -> Self {
+        let n = m.n;
+        let order = [m.chains[0].order.clone(), m.chains[1].order.clone()];
         let slot = order.clone().map(|o| {
             let mut s = vec![0; o.len()];
             for (p, &i) in o.iter().enumerate() {
@@ -102,98 +103,109 @@ impl<const L: usize> LaneModel<L> {
             }
             s
         });
-        let per_slot = |a: usize, f: &dyn Fn(&Model, usize) -> f64| -> Vec<Lanes<L>> {
-            order[a].iter().map(|&i| pack(&|m| f(m, i))).collect()
-        };
-        let per_link = |f: &dyn Fn(&Model, usize) -> f64| -> Vec<Lanes<L>> {
-            (0..n.saturating_sub(1))
-                .map(|k| pack(&|m| f(m, k)))
-                .collect()
-        };
-        let n_obs = ms.iter().map(|m| m.obstacles.len()).max().unwrap_or(0);
-        fn obs(m: &Model, k: usize) -> Option<&crate::geometry::Obstacle> {
-            m.obstacles.get(k)
-        }
-        LaneModel {
+        let z = Lanes::splat(0.0);
+        let per_axis = |len: usize| [vec![z; len], vec![z; len]];
+        let links = n.saturating_sub(1);
+        let n_obs = n_obs.max(m.obstacles.len());
+        let mut lm = LaneModel {
             n,
-            order: order.clone(),
+            order,
             slot,
-            is_coleader: m0.is_coleader.clone(),
-            avoids: m0.avoids.clone(),
-            explicit: m0.explicit.clone(),
-            nu_on: m0.nu_gain != 0.0,
-            with_nu: m0.nu_gain > 0.0 && !m0.obstacles.is_empty(),
-            mass: [0, 1].map(|a| per_slot(a, &|m, i| m.mass[i])),
-            inv_mass: [0, 1].map(|a| per_slot(a, &|m, i| 1.0 / m.mass[i])),
-            damp: [0, 1].map(|a| per_slot(a, &|m, i| m.damp_diag(i))),
-            spring: [0, 1].map(|a| per_slot(a, &|m, i| m.spring_diag(i))),
-            goal: [0, 1].map(|a| per_slot(a, &|m, i| m.goal[a][i])),
-            link_k: [0, 1].map(|a| per_link(&|m, k| m.chains[a].k[k])),
-            link_c: [0, 1].map(|a| per_link(&|m, k| m.chains[a].c[k])),
-            link_rest: [0, 1].map(|a| per_link(&|m, k| m.chains[a].rest[k])),
-            agent_inv_mass: (0..n).map(|i| pack(&|m| m.inv_mass[i])).collect(),
-            agent_goal: [0, 1].map(|a| (0..n).map(|i| pack(&|m| m.goal[a][i])).collect()),
-            alpha: pack(&|m| m.alpha),
-            nu_gain: pack(&|m| m.nu_gain),
-            nu_d_min: pack(&|m| m.nu_d_min),
+            is_coleader: m.is_coleader.clone(),
+            avoids: m.avoids.clone(),
+            explicit: m.explicit.clone(),
+            nu_on: m.nu_gain != 0.0,
+            with_nu: m.nu_gain > 0.0 && !m.obstacles.is_empty(),
+            mass: per_axis(n),
+            inv_mass: per_axis(n),
+            damp: per_axis(n),
+            spring: per_axis(n),
+            goal: per_axis(n),
+            link_k: per_axis(links),
+            link_c: per_axis(links),
+            link_rest: per_axis(links),
+            agent_inv_mass: vec![z; n],
+            agent_goal: per_axis(n),
+            alpha: z,
+            nu_gain: z,
+            nu_d_min: z,
             n_obs,
-            obs_center: (0..n_obs)
-                .map(|k| [0, 1].map(|a| pack(&|m| obs(m, k).map_or(0.0, |o| o.center[a]))))
-                .collect(),
-            obs_radius: (0..n_obs)
-                .map(|k| pack(&|m| obs(m, k).map_or(f64::NEG_INFINITY, |o| o.radius)))
-                .collect(),
-            sides: (0..n)
-                .flat_map(|i| {
-                    (0..n_obs).map(move |k| {
-                        pack(&|m| {
-                            if k < m.obstacles.len() {
-                                m.sides_of(i)[k]
-                            } else {
-                                0.0
-                            }
-                        })
-                    })
-                })
-                .collect(),
-            max_substep: std::array::from_fn(|l| lane(l).max_substep),
-            rtol: pack(&|m| m.rtol),
-            atol: pack(&|m| m.atol),
+            obs_center: vec![[z, z]; n_obs],
+            obs_radius: vec![z; n_obs],
+            sides: vec![z; n * n_obs],
+            max_substep: [0.0; L],
+            rtol: z,
+            atol: z,
+            ids: [u64::MAX; L],
+        };
+        for l in 0..L {
+            lm.set_lane(l, m);
         }
+        lm
     }
 
-    /// A lane model of no agents, to be replaced.
-    pub(crate) fn placeholder() -> Self {
-        LaneModel {
-            n: 0,
-            order: Default::default(),
-            slot: Default::default(),
-            is_coleader: vec![],
-            avoids: vec![],
-            explicit: vec![],
-            nu_on: false,
-            with_nu: false,
-            mass: Default::default(),
-            inv_mass: Default::default(),
-            damp: Default::default(),
-            spring: Default::default(),
-            goal: Default::default(),
-            link_k: Default::default(),
-            link_c: Default::default(),
-            link_rest: Default::default(),
-            agent_inv_mass: vec![],
-            agent_goal: Default::default(),
-            alpha: Lanes::splat(0.0),
-            nu_gain: Lanes::splat(0.0),
-            nu_d_min: Lanes::splat(0.0),
-            n_obs: 0,
-            obs_center: vec![],
-            obs_radius: vec![],
-            sides: vec![],
-            max_substep: [0.0; L],
-            rtol: Lanes::splat(0.0),
-            atol: Lanes::splat(0.0),
+    /// True if `m` can take a lane: the same agents, chain orders, co-leaders and avoidance
+    /// flags, ν on or off alike, and at most as many obstacles as there is room for. Every
+    /// episode of a formation preset in one field preset fits the lane model of another.
+    pub fn fits(&self, m: &Model) -> bool {
+        self.n == m.n
+            && self.order[0] == m.chains[0].order
+            && self.order[1] == m.chains[1].order
+            && self.is_coleader == m.is_coleader
+            && self.avoids == m.avoids
+            && self.nu_on == (m.nu_gain != 0.0)
+            && self.with_nu == (m.nu_gain > 0.0 && !m.obstacles.is_empty())
+            && m.obstacles.len() <= self.n_obs
+    }
+
+    /// Put `m` (which [`LaneModel::fits`]) in lane l; true if the lane held another model.
+    pub fn set_lane(&mut self, l: usize, m: &Model) -> bool {
+        if self.ids[l] == m.id() {
+            return false;
         }
+        debug_assert!(self.fits(m));
+        for a in 0..2 {
+            for (p, &i) in self.order[a].iter().enumerate() {
+                self.mass[a][p].0[l] = m.mass[i];
+                self.inv_mass[a][p].0[l] = 1.0 / m.mass[i];
+                self.damp[a][p].0[l] = m.damp_diag(i);
+                self.spring[a][p].0[l] = m.spring_diag(i);
+                self.goal[a][p].0[l] = m.goal[a][i];
+            }
+            let ch = &m.chains[a];
+            for k in 0..self.n.saturating_sub(1) {
+                self.link_k[a][k].0[l] = ch.k[k];
+                self.link_c[a][k].0[l] = ch.c[k];
+                self.link_rest[a][k].0[l] = ch.rest[k];
+            }
+            for i in 0..self.n {
+                self.agent_goal[a][i].0[l] = m.goal[a][i];
+            }
+        }
+        for i in 0..self.n {
+            self.agent_inv_mass[i].0[l] = m.inv_mass[i];
+        }
+        self.alpha.0[l] = m.alpha;
+        self.nu_gain.0[l] = m.nu_gain;
+        self.nu_d_min.0[l] = m.nu_d_min;
+        let real = m.obstacles.len();
+        for k in 0..self.n_obs {
+            let (c, r) = m
+                .obstacles
+                .get(k)
+                .map_or(([0.0, 0.0], f64::NEG_INFINITY), |o| (o.center, o.radius));
+            self.obs_center[k][0].0[l] = c[0];
+            self.obs_center[k][1].0[l] = c[1];
+            self.obs_radius[k].0[l] = r;
+            for i in 0..self.n {
+                self.sides[i * self.n_obs + k].0[l] = if k < real { m.sides_of(i)[k] } else { 0.0 };
+            }
+        }
+        self.max_substep[l] = m.max_substep;
+        self.rtol.0[l] = m.rtol;
+        self.atol.0[l] = m.atol;
+        self.ids[l] = m.id();
+        true
     }
 
     /// Agent i's obstacles as (centre, radius, side).
@@ -445,6 +457,8 @@ impl Progress {
 /// One environment's share of a lane group's step: its state (advanced in place), its
 /// residual and its integrator (step-size controller memory, counters, trace).
 pub struct Lane<'a> {
+    /// The model.
+    pub model: &'a Model,
     /// The state.
     pub state: &'a mut State,
     /// The residual held over the control step.
@@ -545,8 +559,8 @@ impl<const L: usize> LaneWork<L> {
         for a in 0..2 {
             let (rhs, xs) = (&self.rhs[a][..n], &self.xs[a][..n]);
             let (xo, vo) = (&mut xout[a][..n], &mut vout[a][..n]);
-            vo.copy_from_slice(rhs);
             for p in 0..n {
+                vo[p] = rhs[p];
                 xo[p] = xs[p] + gh * rhs[p];
             }
         }
@@ -585,8 +599,8 @@ impl<const L: usize> LaneWork<L> {
         for a in 0..2 {
             let rhs = &self.rhs[a][..n];
             let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-            ev.copy_from_slice(rhs);
             for p in 0..n {
+                ev[p] = rhs[p];
                 ex[p] += gh * rhs[p];
             }
         }
@@ -597,9 +611,9 @@ impl<const L: usize> LaneWork<L> {
     #[inline(always)]
     fn first_stage(&mut self, lm: &LaneModel<L>) -> ([f64; L], [bool; L]) {
         for a in 0..2 {
-            self.kv[0][a].copy_from_slice(&self.v0[a]);
             lm.linear_forces(a, &self.x0[a], &self.v0[a], &mut self.ki[0][a]);
             for p in 0..lm.n {
+                self.kv[0][a][p] = self.v0[a][p];
                 self.ki[0][a][p] *= lm.inv_mass[a][p];
             }
         }
@@ -649,25 +663,18 @@ impl<const L: usize> LaneWork<L> {
         for st in 1..STAGES {
             for a in 0..2 {
                 // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
-                let (xs, vs) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-                xs.fill(z);
-                vs.fill(z);
-                for j in 0..st {
-                    let (ci, ce) = (AI[st][j], AE[st][j]);
-                    let (kv, ke, ki) = (
-                        &self.kv[j][a][..n],
-                        &self.ke[j][a][..n],
-                        &self.ki[j][a][..n],
-                    );
-                    for i in 0..n {
-                        xs[i] += ci * kv[i];
-                        vs[i] += ce * ke[i] + ci * ki[i];
-                    }
-                }
+                let (kv, ke, ki) = (&self.kv, &self.ke, &self.ki);
                 let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
+                let (xs, vs) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
                 for i in 0..n {
-                    xs[i] = x0[i] + h * xs[i];
-                    vs[i] = v0[i] + h * vs[i];
+                    let (mut x, mut v) = (z, z);
+                    for j in 0..st {
+                        let (ci, ce) = (AI[st][j], AE[st][j]);
+                        x += ci * kv[j][a][i];
+                        v += ce * ke[j][a][i] + ci * ki[j][a][i];
+                    }
+                    xs[i] = x0[i] + h * x;
+                    vs[i] = v0[i] + h * v;
                 }
             }
             self.solve_stage(lm, gh, StageOut::Stage);
@@ -675,8 +682,8 @@ impl<const L: usize> LaneWork<L> {
             for a in 0..2 {
                 let (vst, vs) = (&self.vst[a][..n], &self.vs[a][..n]);
                 let (kv, ki) = (&mut self.kv[st][a][..n], &mut self.ki[st][a][..n]);
-                kv.copy_from_slice(vst);
                 for i in 0..n {
+                    kv[i] = vst[i];
                     ki[i] = (vst[i] - vs[i]) * inv_gh;
                 }
             }
@@ -686,33 +693,24 @@ impl<const L: usize> LaneWork<L> {
         }
         for a in 0..2 {
             // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
+            let (kv, ke, ki) = (&self.kv, &self.ke, &self.ki);
+            let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
             let (xn, vn) = (&mut self.xn[a][..n], &mut self.vn[a][..n]);
             let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
-            xn.fill(z);
-            vn.fill(z);
-            ex.fill(z);
-            ev.fill(z);
-            for j in 0..STAGES {
-                let (b, d) = (B[j], B[j] - BHAT[j]);
-                let (kv, ke, ki) = (
-                    &self.kv[j][a][..n],
-                    &self.ke[j][a][..n],
-                    &self.ki[j][a][..n],
-                );
-                for i in 0..n {
-                    let acc = ke[i] + ki[i];
-                    xn[i] += b * kv[i];
-                    vn[i] += b * acc;
-                    ex[i] += d * kv[i];
-                    ev[i] += d * acc;
-                }
-            }
-            let (x0, v0) = (&self.x0[a][..n], &self.v0[a][..n]);
             for i in 0..n {
-                xn[i] = x0[i] + h * xn[i];
-                vn[i] = v0[i] + h * vn[i];
-                ex[i] *= h;
-                ev[i] *= h;
+                let (mut x, mut v, mut e, mut f) = (z, z, z, z);
+                for j in 0..STAGES {
+                    let (b, d) = (B[j], B[j] - BHAT[j]);
+                    let acc = ke[j][a][i] + ki[j][a][i];
+                    x += b * kv[j][a][i];
+                    v += b * acc;
+                    e += d * kv[j][a][i];
+                    f += d * acc;
+                }
+                xn[i] = x0[i] + h * x;
+                vn[i] = v0[i] + h * v;
+                ex[i] = e * h;
+                ev[i] = f * h;
             }
         }
         // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
@@ -731,8 +729,8 @@ impl<const L: usize> LaneWork<L> {
     }
 
     /// Lane l takes its candidate (xn, vn) of a substep of length h as its new state,
-    /// writes it to its [`State`], records it in its trace, and moves its time on (exactly
-    /// dt on its last substep).
+    /// writes it to its environment's [`State`], records it in its trace, and moves its time
+    /// on (exactly dt on its last substep).
     #[inline(always)]
     fn accept(
         &mut self,
@@ -760,117 +758,149 @@ impl<const L: usize> LaneWork<L> {
         tr.push(s);
     }
 
-    /// Advance every lane by one control step dt with its residual held constant, under
-    /// error control (see [`crate::model::dynamics`]); `lanes` (1 ≤ len ≤ L) are the
-    /// environments of lanes 0, 1, …, all of `lm`'s structure and in its order. The result
-    /// of lane l is entry l; on an error the lane's state is left at its last accepted
-    /// substep.
+    /// Environment e's state, residual and model into lane l (the model repacked only if
+    /// the lane held another one).
     #[inline(always)]
-    pub fn step(&mut self, lm: &LaneModel<L>, lanes: &mut [Lane<'_>], dt: f64) -> [Result<()>; L] {
-        let n = lm.n;
-        let nl = lanes.len();
-        assert!(nl >= 1 && nl <= L, "1..={L} lanes per group");
-        self.size(n);
-        let mut out: [Result<()>; L] = std::array::from_fn(|_| Ok(()));
-        let mut pr = [Progress::IDLE; L];
-        for l in 0..L {
-            // lanes past the last environment compute on a copy of its data
-            let ln = &lanes[l.min(nl - 1)];
-            for a in 0..2 {
-                for (p, &i) in lm.order[a].iter().enumerate() {
-                    self.x0[a][p].0[l] = ln.state.x[a][i];
-                    self.v0[a][p].0[l] = ln.state.v[a][i];
-                }
-                for i in 0..n {
-                    self.res.accel[a][i].0[l] = ln.res.accel[a][i];
-                }
+    fn load(&mut self, lm: &mut LaneModel<L>, l: usize, lane: &Lane<'_>) {
+        if lm.set_lane(l, lane.model) {
+            // the lane's matrices changed: refactorise whatever the step sizes
+            self.fac_h = None;
+        }
+        for a in 0..2 {
+            for (p, &i) in lm.order[a].iter().enumerate() {
+                self.x0[a][p].0[l] = lane.state.x[a][i];
+                self.v0[a][p].0[l] = lane.state.v[a][i];
             }
-            for i in 0..n {
-                self.res.dnu[i].0[l] = ln.res.dnu[i];
+            for i in 0..lm.n {
+                self.res.accel[a][i].0[l] = lane.res.accel[a][i];
             }
         }
-        for (l, ln) in lanes.iter_mut().enumerate() {
-            let max_substep = lm.max_substep[l];
-            if dt / max_substep > MAX_SUBSTEPS as f64 {
-                out[l] = Err(Error::value(
-                    "sim.max_substep",
-                    format!(
-                        "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per \
-                         control step of {dt} s: raise it to at least {:e} s",
-                        max_substep,
-                        dt / MAX_SUBSTEPS as f64
-                    ),
-                ));
-                continue;
+        for i in 0..lm.n {
+            self.res.dnu[i].0[l] = lane.res.dnu[i];
+        }
+    }
+
+    /// The start of environment e's control step in lane l: its checks, its trace, its
+    /// first step size. None if it is already over (an error, or dt ≤ 0), with its result
+    /// in `out`.
+    #[inline(always)]
+    fn begin(lane: &mut Lane<'_>, out: &mut Result<()>, dt: f64) -> Option<Progress> {
+        let max_substep = lane.model.max_substep;
+        if dt / max_substep > MAX_SUBSTEPS as f64 {
+            *out = Err(Error::value(
+                "sim.max_substep",
+                format!(
+                    "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per \
+                     control step of {dt} s: raise it to at least {:e} s",
+                    max_substep,
+                    dt / MAX_SUBSTEPS as f64
+                ),
+            ));
+            return None;
+        }
+        lane.integ.trace.clear(lane.model.n);
+        lane.integ.trace.push(lane.state);
+        if lane.integ.h_next.is_nan() || lane.integ.h_next <= 0.0 {
+            lane.integ.h_next = max_substep.min(dt);
+        }
+        let p = Progress {
+            t0: lane.state.t,
+            kind: Kind::Ark,
+            ..Progress::IDLE
+        };
+        // a control step of dt ≤ 0 takes no substep
+        if !(0.0 < dt) {
+            *out = finish(lane, &p, dt);
+            return None;
+        }
+        Some(p)
+    }
+
+    /// Advance every environment of `lanes` by one control step dt, its residual held
+    /// constant, under error control (see [`crate::model::dynamics`]): L at a time, one per
+    /// lane, a lane taking the next environment as soon as its own has finished. Every
+    /// model must [`LaneModel::fits`] `lm`. The result of environment e is `out[e]`; on an
+    /// error its state is left at its last accepted substep.
+    #[inline(always)]
+    pub fn step(
+        &mut self,
+        lm: &mut LaneModel<L>,
+        lanes: &mut [Lane<'_>],
+        out: &mut [Result<()>],
+        dt: f64,
+    ) {
+        let n = lm.n;
+        assert!(!lanes.is_empty() && out.len() == lanes.len());
+        self.size(n);
+        // which environment each lane holds, and the next one to take
+        let mut env: [Option<usize>; L] = [None; L];
+        let mut pr = [Progress::IDLE; L];
+        let mut next = 0;
+        for l in 0..L {
+            while next < lanes.len() && env[l].is_none() {
+                self.load(lm, l, &lanes[next]);
+                if let Some(p) = Self::begin(&mut lanes[next], &mut out[next], dt) {
+                    env[l] = Some(next);
+                    pr[l] = p;
+                }
+                next += 1;
             }
-            ln.integ.trace.clear(n);
-            ln.integ.trace.push(ln.state);
-            if ln.integ.h_next.is_nan() || ln.integ.h_next <= 0.0 {
-                ln.integ.h_next = max_substep.min(dt);
-            }
-            pr[l] = Progress {
-                t0: ln.state.t,
-                kind: if 0.0 < dt { Kind::Ark } else { Kind::Idle },
-                ..Progress::IDLE
-            };
         }
         let mut fresh = false;
         let (mut h_contact, mut touching) = ([0.0; L], [false; L]);
-        while pr.iter().any(|p| p.kind != Kind::Idle) {
+        while env.iter().any(Option::is_some) {
             if !fresh {
                 (h_contact, touching) = self.first_stage(lm);
                 fresh = true;
             }
-            // each running lane's next substep: a contact substep, or an attempt
+            // each busy lane's next substep: a contact substep, or an attempt
             let mut h = Lanes::splat(dt);
             let (mut any_ark, mut any_contact) = (false, false);
-            for l in 0..nl {
-                let p = &mut pr[l];
-                if p.kind == Kind::Idle {
+            for l in 0..L {
+                let Some(e) = env[l] else {
                     continue;
-                }
+                };
+                let p = &mut pr[l];
                 let max_substep = lm.max_substep[l];
                 p.rem = dt - p.done;
                 if touching[l] {
                     p.kind = Kind::Contact;
                     (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
                     any_contact = true;
+                } else if p.accepted + p.rejected >= MAX_SUBSTEPS {
+                    let lane = &mut lanes[e];
+                    lane.integ.finish_counts(p.accepted, p.rejected);
+                    out[e] = Err(Error::value(
+                        "sim.max_substep",
+                        format!(
+                            "the control step from t = {} needed more than {MAX_SUBSTEPS} \
+                             integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
+                             {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
+                             sim.atol, or reduce the residual",
+                            p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
+                        ),
+                    ));
+                    p.kind = Kind::Idle;
                 } else {
-                    if p.accepted + p.rejected >= MAX_SUBSTEPS {
-                        lanes[l].integ.finish_counts(p.accepted, p.rejected);
-                        out[l] = Err(Error::value(
-                            "sim.max_substep",
-                            format!(
-                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
-                                 integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
-                                 {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
-                                 sim.atol, or reduce the residual",
-                                p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
-                            ),
-                        ));
-                        p.kind = Kind::Idle;
-                        continue;
-                    }
                     p.kind = Kind::Ark;
-                    (p.h, p.clipped) = land(lanes[l].integ.h_next.min(max_substep), p.rem);
+                    (p.h, p.clipped) = land(lanes[e].integ.h_next.min(max_substep), p.rem);
                     any_ark = true;
                 }
                 h.0[l] = p.h;
             }
             if any_ark {
                 let err = self.attempt(lm, h);
-                for l in 0..nl {
-                    let p = &mut pr[l];
-                    if p.kind != Kind::Ark {
+                for l in 0..L {
+                    let (Some(e), Kind::Ark) = (env[l], pr[l].kind) else {
                         continue;
-                    }
-                    let lane = &mut lanes[l];
+                    };
+                    let (p, lane) = (&mut pr[l], &mut lanes[e]);
                     let err = err.0[l];
                     if err <= 1.0 {
                         let ctl = &mut *lane.integ;
-                        let e = err.max(1e-10);
+                        let en = err.max(1e-10);
                         let mut fac =
-                            (SAFETY * e.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
+                            (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
                         if p.retried {
                             fac = fac.min(1.0);
                         }
@@ -880,13 +910,13 @@ impl<const L: usize> LaneWork<L> {
                         } else {
                             proposal
                         };
-                        ctl.err_prev = e;
+                        ctl.err_prev = en;
                         self.accept(lm, l, lane, p, dt);
                         p.retried = false;
                         fresh = false;
-                        if p.done >= dt {
+                        if !(p.done < dt) {
+                            out[e] = finish(lane, p, dt);
                             p.kind = Kind::Idle;
-                            out[l] = finish(lane, p, dt);
                         }
                         continue;
                     }
@@ -900,7 +930,7 @@ impl<const L: usize> LaneWork<L> {
                     lane.integ.h_next = p.h * fac;
                     if lane.integ.h_next < MIN_SUBSTEP {
                         lane.integ.finish_counts(p.accepted, p.rejected);
-                        out[l] = Err(Error::value(
+                        out[e] = Err(Error::value(
                             "sim.rtol",
                             format!(
                                 "the integrator's step size fell below {MIN_SUBSTEP:e} s at t = \
@@ -915,17 +945,16 @@ impl<const L: usize> LaneWork<L> {
             }
             if any_contact {
                 self.contact_substep(lm, h);
-                for l in 0..nl {
-                    let p = &mut pr[l];
-                    if p.kind != Kind::Contact {
+                for l in 0..L {
+                    let (Some(e), Kind::Contact) = (env[l], pr[l].kind) else {
                         continue;
-                    }
-                    let lane = &mut lanes[l];
+                    };
+                    let (p, lane) = (&mut pr[l], &mut lanes[e]);
                     self.accept(lm, l, lane, p, dt);
                     fresh = false;
                     if p.accepted + p.rejected >= MAX_SUBSTEPS {
                         lane.integ.finish_counts(p.accepted, p.rejected);
-                        out[l] = Err(Error::value(
+                        out[e] = Err(Error::value(
                             "sim.max_substep",
                             format!(
                                 "the control step from t = {} needed more than {MAX_SUBSTEPS} \
@@ -935,28 +964,35 @@ impl<const L: usize> LaneWork<L> {
                             ),
                         ));
                         p.kind = Kind::Idle;
-                    } else if p.done >= dt {
+                    } else if !(p.done < dt) {
+                        out[e] = finish(lane, p, dt);
                         p.kind = Kind::Idle;
-                        out[l] = finish(lane, p, dt);
-                    } else {
-                        p.kind = Kind::Ark;
                     }
                 }
             }
-        }
-        // a control step of dt ≤ 0 takes no substep
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            if out[l].is_ok() && pr[l].accepted == 0 && pr[l].rejected == 0 && dt <= 0.0 {
-                out[l] = finish(lane, &pr[l], dt);
+            // a lane whose environment has finished takes the next one
+            for l in 0..L {
+                if env[l].is_none() || pr[l].kind != Kind::Idle {
+                    continue;
+                }
+                env[l] = None;
+                while next < lanes.len() && env[l].is_none() {
+                    self.load(lm, l, &lanes[next]);
+                    if let Some(p) = Self::begin(&mut lanes[next], &mut out[next], dt) {
+                        env[l] = Some(next);
+                        pr[l] = p;
+                        fresh = false;
+                    }
+                    next += 1;
+                }
             }
         }
-        out
     }
 }
 
 /// A lane group's step ([`LaneWork::step`]) compiled for one instruction set.
 pub type Runner<const L: usize> =
-    unsafe fn(&mut LaneWork<L>, &LaneModel<L>, &mut [Lane<'_>], f64) -> [Result<()>; L];
+    unsafe fn(&mut LaneWork<L>, &mut LaneModel<L>, &mut [Lane<'_>], &mut [Result<()>], f64);
 
 /// [`LaneWork::step`] compiled for the target's baseline.
 ///
@@ -964,11 +1000,12 @@ pub type Runner<const L: usize> =
 /// None needed (the signature matches the other runners').
 unsafe fn run_baseline<const L: usize>(
     w: &mut LaneWork<L>,
-    lm: &LaneModel<L>,
+    lm: &mut LaneModel<L>,
     lanes: &mut [Lane<'_>],
+    out: &mut [Result<()>],
     dt: f64,
-) -> [Result<()>; L] {
-    w.step(lm, lanes, dt)
+) {
+    w.step(lm, lanes, out, dt)
 }
 
 /// [`LaneWork::step`] compiled for AVX2 (four lanes in a 256-bit register).
@@ -976,11 +1013,12 @@ unsafe fn run_baseline<const L: usize>(
 #[target_feature(enable = "avx2,fma")]
 fn run_avx2(
     w: &mut LaneWork<4>,
-    lm: &LaneModel<4>,
+    lm: &mut LaneModel<4>,
     lanes: &mut [Lane<'_>],
+    out: &mut [Result<()>],
     dt: f64,
-) -> [Result<()>; 4] {
-    w.step(lm, lanes, dt)
+) {
+    w.step(lm, lanes, out, dt)
 }
 
 /// [`LaneWork::step`] compiled for AVX-512F (eight lanes in a 512-bit register).
@@ -988,11 +1026,12 @@ fn run_avx2(
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn run_avx512(
     w: &mut LaneWork<8>,
-    lm: &LaneModel<8>,
+    lm: &mut LaneModel<8>,
     lanes: &mut [Lane<'_>],
+    out: &mut [Result<()>],
     dt: f64,
-) -> [Result<()>; 8] {
-    w.step(lm, lanes, dt)
+) {
+    w.step(lm, lanes, out, dt)
 }
 
 /// The four-lane runner: AVX2 when the CPU has it (`Simd::detected`), else the baseline.
@@ -1017,7 +1056,8 @@ pub(crate) fn runner8() -> Runner<8> {
 /// control step from it).
 #[cfg(test)]
 pub(crate) fn contact_bound(m: &Model, s: &State, r: &Residual) -> (f64, bool) {
-    let lm = m.lanes();
+    let lm = LaneModel::<1>::new(m, 0);
+    let lm = &lm;
     let mut w = LaneWork::<1>::default();
     w.size(lm.n);
     for a in 0..2 {
@@ -1123,9 +1163,14 @@ mod tests {
         b
     }
 
-    /// `count` environments stepped in lane groups of L (the last group partly filled)
-    /// give the bits of each stepped alone, contacts and rejected steps included.
-    fn lanes_equal_single<const L: usize>(formation: &str, n: Option<usize>, count: usize) {
+    /// `count` environments stepped through L lanes (more environments than lanes, so lanes
+    /// take new environments mid-step) give the bits of each stepped alone, contacts and
+    /// rejected steps included.
+    fn lanes_equal_single<const L: usize>(
+        formation: &str,
+        n: Option<usize>,
+        count: usize,
+    ) -> usize {
         let ms = models(formation, n, count);
         let mut alone: Vec<(State, Integrator)> = ms
             .iter()
@@ -1133,6 +1178,9 @@ mod tests {
             .collect();
         let mut grouped = alone.clone();
         let mut work = LaneWork::<L>::default();
+        let n_obs = ms.iter().map(|(m, _)| m.obstacles.len()).max().unwrap();
+        let mut lm = LaneModel::<L>::new(&ms[0].0, n_obs);
+        assert!(ms.iter().all(|(m, _)| lm.fits(m)));
         let (mut contacts, mut rejected) = (0, 0);
         for step in 0..30u32 {
             let res: Vec<Residual> = ms
@@ -1146,22 +1194,23 @@ mod tests {
                 it.step(m, s, &res[k], 0.05).unwrap();
                 rejected += it.last_rejected;
             }
-            for (g, chunk) in grouped.chunks_mut(L).enumerate() {
-                let first = g * L;
-                let refs: Vec<&Model> = (0..chunk.len()).map(|j| &ms[first + j].0).collect();
-                let lm = LaneModel::<L>::new(&refs);
-                let mut lanes: Vec<Lane<'_>> = chunk
-                    .iter_mut()
-                    .enumerate()
-                    .map(|(j, (s, it))| Lane {
-                        state: s,
-                        res: &res[first + j],
-                        integ: it,
-                    })
-                    .collect();
-                for r in work.step(&lm, &mut lanes, 0.05).iter().take(chunk.len()) {
-                    assert!(r.is_ok(), "{r:?}");
-                }
+            // all of them through L lanes, each lane taking the next environment when its
+            // own is done
+            let mut lanes: Vec<Lane<'_>> = grouped
+                .iter_mut()
+                .zip(&ms)
+                .zip(&res)
+                .map(|(((s, it), (m, _)), r)| Lane {
+                    model: m,
+                    state: s,
+                    res: r,
+                    integ: it,
+                })
+                .collect();
+            let mut out: Vec<Result<()>> = (0..count).map(|_| Ok(())).collect();
+            work.step(&mut lm, &mut lanes, &mut out, 0.05);
+            for r in &out {
+                assert!(r.is_ok(), "{r:?}");
             }
             for k in 0..count {
                 assert!(
@@ -1171,23 +1220,32 @@ mod tests {
             }
         }
         assert!(
-            contacts > 0 && rejected > 0,
-            "{contacts} contacts, {rejected} rejections"
+            rejected > 0,
+            "no rejected step: the run tests less than it says"
         );
+        contacts
     }
 
     #[test]
     fn lane_groups_equal_single_environments() {
-        lanes_equal_single::<4>("ring", Some(10), 7);
-        lanes_equal_single::<8>("pentagon", None, 8);
-        lanes_equal_single::<8>("grid", Some(12), 11);
+        let contacts = lanes_equal_single::<4>("ring", Some(10), 7)
+            + lanes_equal_single::<4>("ring", Some(10), 3)
+            + lanes_equal_single::<8>("pentagon", None, 19)
+            + lanes_equal_single::<8>("grid", Some(12), 11);
+        assert!(
+            contacts > 0,
+            "no contact substep: the runs test less than they say"
+        );
     }
 
     #[test]
     fn structures_are_told_apart() {
-        let ring = models("ring", Some(10), 2);
+        let ring = models("ring", Some(10), 3);
         let grid = models("grid", Some(9), 1);
-        assert!(ring[0].0.same_structure(&ring[1].0));
-        assert!(!ring[0].0.same_structure(&grid[0].0));
+        let lm = LaneModel::<4>::new(&ring[0].0, 8);
+        assert!(lm.fits(&ring[1].0) && lm.fits(&ring[2].0));
+        assert!(!lm.fits(&grid[0].0));
+        // room for fewer obstacles than the dense field's 8
+        assert!(!LaneModel::<4>::new(&ring[2].0, 0).fits(&ring[1].0));
     }
 }

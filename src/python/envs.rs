@@ -408,8 +408,10 @@ impl PyBatch {
         let envs = (0..b.len()).map(|i| b.env(i).clone()).collect();
         let needs = (0..b.len()).map(|i| b.needs_reset(i)).collect();
         let cfg = Arc::new(b.config().clone());
+        let mut batch = Batch::from_envs(cfg, envs, needs, self.threads, b.max_steps()).py()?;
+        batch.set_simd(b.simd());
         Ok(PyBatch {
-            batch: Batch::from_envs(cfg, envs, needs, self.threads, b.max_steps()).py()?,
+            batch,
             cfg: self.cfg.clone_ref(py),
             fixed: self.fixed.clone(),
             threads: self.threads,
@@ -597,6 +599,12 @@ impl PyBatch {
     #[getter]
     fn obs_dim(&self) -> usize {
         self.batch.config().obs_dim()
+    }
+    /// The instruction set the batch integrates with: "scalar" (one environment at a time),
+    /// "avx2" (4 SIMD lanes) or "avx512" (8), chosen at run time (`FVSA_SIMD` overrides).
+    #[getter]
+    fn simd(&self) -> &'static str {
+        self.batch.simd().name()
     }
     #[getter]
     fn obs_per_slot(&self) -> usize {
