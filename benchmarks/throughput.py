@@ -20,7 +20,9 @@ on the env defaults (tuned gains), one module of ``benchmarks/perf/`` per sectio
 4. ``scaling``: the env step per agent for grids of n = 10 … 10 000;
 5. ``roofline``: operations and bytes per agent-substep, from the structure of the substep
    and the engine's tableau, against this CPU's peaks, its memory bandwidth and the
-   latency of the substep's recurrences, beside the measured ns;
+   latency of the substep's recurrences, beside the measured ns; (5b) the share of SIMD
+   lanes that would work in lockstep groups; (5c) the native batch at every SIMD level the
+   CPU has, against its scalar level;
 
 and ``targets``: every throughput target read off those sections, with its verdict.
 
@@ -65,7 +67,14 @@ from perf.envs import (  # noqa: E402
     bench_vector,
     print_envs,
 )
-from perf.roofline import bench_lanes, bench_roofline, print_lanes, print_roofline  # noqa: E402
+from perf.roofline import (  # noqa: E402
+    bench_lanes,
+    bench_roofline,
+    bench_simd,
+    print_lanes,
+    print_roofline,
+    print_simd,
+)
 from perf.scaling import bench_scaling, print_scaling  # noqa: E402
 from perf.targets import print_targets, targets  # noqa: E402
 from perf.versus_numpy import bench_accuracy, bench_numpy, print_numpy  # noqa: E402
@@ -103,6 +112,8 @@ def print_report(res: dict) -> None:
         print_roofline(res["roofline"])
     if "lanes" in res:
         print_lanes(res["lanes"])
+    if "simd" in res:
+        print_simd(res["simd"])
     print_targets(res["targets"])
     secs = ", ".join(f"{k} {v:.1f}" for k, v in res.get("section_seconds", {}).items())
     print(f"wrote {res['out']}  ({res['seconds']:.1f} s: {secs})")
@@ -180,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     if "roofline" not in skip:
         res["roofline"] = section("roofline", bench_roofline, cfg, presets)
         res["lanes"] = section("lanes", bench_lanes, cfg, presets[0])
+        res["simd"] = section("simd", bench_simd, cfg, presets)
     res["targets"] = targets(res)
     res["section_seconds"] = timings
     res["machine"]["loadavg_end"] = _loadavg()

@@ -20,6 +20,7 @@ __all__ = [
     "REWARD_TERMS",
     "env_defaults",
     "random_scenario",
+    "simd_detected",
     "simulate",
     "tuned_gains",
     "tuned_presets",
@@ -79,6 +80,7 @@ def simulate(
     dt: float | None = None,
     dense: bool = False,
 ) -> dict[str, Any]: ...
+def simd_detected() -> str: ...
 def random_scenario(
     seed: int,
     formation: Any,

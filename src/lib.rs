@@ -19,7 +19,8 @@
 //! |---|---|---|
 //! | leaf | `geometry` | norm, coordinate order, [`Obstacle`] |
 //! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its parser and bounds |
-//! | model | `model::formation`, `model::dynamics`, `model::metrics`, `model::sim` | chains and co-leaders, the IMEX integrator, metrics, the analytic rollout |
+//! | leaf | `simd` | lane arithmetic ([`Simd`] levels chosen at run time) |
+//! | model | `model::formation`, `model::dynamics`, `model::lanes`, `model::metrics`, `model::sim` | chains and co-leaders, the model and its IMEX integrator, that integrator in SIMD lanes across environments, metrics, the analytic rollout |
 //! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
 //! | presets | `presets` | seeded random formations and obstacle fields |
 //! | env | `env` (+ `config`, `batch`) | one RL episode, its configuration, the batch |

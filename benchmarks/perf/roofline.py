@@ -353,3 +353,127 @@ def print_lanes(ln: dict) -> None:
     ]
     print(table(["actions", "mean substeps", "max", "4 lanes", "8 lanes"], body))
     print()
+
+
+def _batch_window(preset: str, envs: int, kind: str, cfg: dict) -> tuple[float, int, int, int]:
+    """CPU seconds of this thread for the window's control steps of a native batch of
+    ``envs`` environments (1 thread), its accepted substeps in them, its agents, and the
+    autoresets in the window."""
+    from fvsa_env.envs.common import make_batch
+
+    from .common import SEED, action_pool, env_kwargs
+
+    W, K = cfg["window"]
+    core = make_batch(envs, 1, None, env_kwargs(preset))
+    core.reset(SEED)
+    shape = (envs, core.act_dim)
+    rng = np.random.default_rng(7)
+    acts = (
+        np.zeros((W + K, *shape), np.float32) if kind == "zero" else action_pool(rng, shape, W + K)
+    )
+    for t in range(W):
+        core.step(acts[t])
+
+    def substeps() -> int:
+        return sum(int(core.metrics(i)["substeps_total"]) for i in range(envs))
+
+    s0 = substeps()
+    t0 = time.thread_time()
+    resets = 0
+    for t in range(W, W + K):
+        resets += int(np.sum(core.step(acts[t])["reset"]))
+    el = time.thread_time() - t0
+    # an autoreset restarts an environment's count: those windows are not counted exactly,
+    # so the window is short and the count below is a lower bound when resets happened
+    return el, substeps() - s0, n_agents_of(core), resets
+
+
+def n_agents_of(core) -> int:
+    return int(core.scenario(0).n)
+
+
+def bench_simd(cfg: dict, presets: list[str], envs: int = 256) -> dict:
+    """The native batch (one thread) at every SIMD level this CPU has, the same fields and
+    actions: CPU time per env-step and per agent-substep, against the scalar level measured
+    in the same run (levels alternate within each repetition, so load falls on all alike).
+    The level is read from ``FVSA_SIMD`` when a batch is built."""
+    from fvsa_env import _core
+
+    if not hasattr(_core, "simd_detected"):
+        return {"skipped": "this build of fvsa_env has no SIMD levels"}
+    levels = ["scalar", "avx2", "avx512"]
+    out: dict[str, Any] = {"envs": envs, "window": list(cfg["window"]), "rows": []}
+    old = os.environ.get("FVSA_SIMD")
+    try:
+        for preset in presets:
+            for kind in ("zero", "random"):
+                times: dict[str, list[float]] = {lv: [] for lv in levels}
+                subs: dict[str, int] = {}
+                got: dict[str, str] = {}
+                n = 0
+                for _ in range(cfg["reps"]):
+                    for lv in levels:
+                        os.environ["FVSA_SIMD"] = lv
+                        got[lv] = make_level_name(lv)
+                        el, s, n, _ = _batch_window(preset, envs, kind, cfg)
+                        times[lv].append(el)
+                        subs[lv] = s
+                base = median(times["scalar"])
+                for lv in levels:
+                    if got[lv] != lv:
+                        continue  # this CPU lacks the level
+                    el = median(times[lv])
+                    K = cfg["window"][1]
+                    out["rows"].append(
+                        {
+                            "preset": preset,
+                            "actions": kind,
+                            "level": lv,
+                            "lanes": {"scalar": 1, "avx2": 4, "avx512": 8}[lv],
+                            "us_per_env_step": el / (envs * K) * 1e6,
+                            "ns_per_agent_substep": el / (subs[lv] * n) * 1e9,
+                            "substeps_per_env_step": subs[lv] / (envs * K),
+                            "speedup_vs_scalar": base / el,
+                        }
+                    )
+    finally:
+        if old is None:
+            os.environ.pop("FVSA_SIMD", None)
+        else:
+            os.environ["FVSA_SIMD"] = old
+    out["detected"] = _core.simd_detected()
+    return out
+
+
+def make_level_name(level: str) -> str:
+    """The level a batch built now gets (``level`` capped at what the CPU has)."""
+    from fvsa_env.envs.common import make_batch
+
+    return make_batch(1, 1, None, {}).simd
+
+
+def print_simd(sm: dict) -> None:
+    if "skipped" in sm:
+        print(f"-- 5c. SIMD levels: skipped ({sm['skipped']})\n")
+        return
+    print(
+        f"-- 5c. SIMD levels of the native batch: {sm['envs']} envs, 1 thread, control steps "
+        f"[{sm['window'][0]}, {sm['window'][0] + sm['window'][1]}) after reset; CPU time of "
+        f"this thread; this CPU has up to {sm['detected']}"
+    )
+    body = [
+        [
+            r["preset"],
+            r["actions"],
+            f"{r['level']} ({r['lanes']} lane{'s' if r['lanes'] > 1 else ''})",
+            f"{r['us_per_env_step']:.2f}",
+            f"{r['ns_per_agent_substep']:.1f}",
+            f"{r['substeps_per_env_step']:.1f}",
+            f"{r['speedup_vs_scalar']:.2f}×",
+        ]
+        for r in sm["rows"]
+    ]
+    headers = ["preset", "actions", "level", "µs/env-step", "ns/agent-substep"]
+    headers += ["substeps/env-step", "vs scalar"]
+    print(table(headers, body))
+    print()

@@ -240,12 +240,20 @@ fn random_scenario(
     ))
 }
 
+/// The best SIMD level this CPU has for the native batch: "scalar", "avx2" or "avx512"
+/// (the batch uses "avx2" where available unless `FVSA_SIMD` says otherwise).
+#[pyfunction]
+fn simd_detected() -> &'static str {
+    crate::Simd::detected().name()
+}
+
 /// The extension module `fvsa_env._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(random_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(simd_detected, m)?)?;
     envs::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
