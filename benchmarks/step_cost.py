@@ -11,7 +11,8 @@ Every formation preset (pentagon, wedge, line, grid, ring, random) × every fiel
 ``Scenario.random``, ``simulate`` and ``Rollout.substeps``, so it measures an older build
 too: ``--compare-with DIR`` imports the ``fvsa_env`` package in DIR (a checkout of another
 commit, built with ``make build``) under another name and times both builds field by field,
-alternating, in the same process (the same load on the machine for both).
+alternating, in the same process (the same load on the machine for both), and checks that
+the two builds' rollouts (positions, velocities, controls, substeps) are the same bits.
 """
 
 from __future__ import annotations
@@ -107,7 +108,10 @@ def main() -> None:
     rows = []
     head = f"{'preset':18s} {'n':>3s} {'ms/episode':>11s} {'substeps/step':>14s} {'max':>6s}"
     if other is not None:
-        head += f" | {'other ms':>9s} {'substeps/step':>14s} {'max':>6s} {'speed-up':>8s} same bits"
+        head += (
+            f" | {'other ms':>9s} {'substeps/step':>14s} {'max':>6s} {'fewer substeps':>14s}"
+            f" {'speed-up':>8s} same bits"
+        )
     print(head)
     for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
         if wanted and f"{fo}/{fi}" not in wanted:
@@ -120,10 +124,12 @@ def main() -> None:
         )
         if other is not None:
             o = r["other"]
+            fewer = o["substeps_per_step_mean"] / r["substeps_per_step_mean"]
             ratio = o["ms_per_episode_median"] / r["ms_per_episode_median"]
             line += (
                 f" | {o['ms_per_episode_median']:9.2f} {o['substeps_per_step_mean']:14.1f} "
-                f"{o['substeps_per_step_max']:6.0f} {ratio:7.2f}x {r['bit_identical']!s:>9s}"
+                f"{o['substeps_per_step_max']:6.0f} {fewer:13.1f}x {ratio:7.2f}x "
+                f"{r['bit_identical']!s:>9s}"
             )
         print(line, flush=True)
     if args.json:

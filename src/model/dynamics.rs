@@ -53,6 +53,10 @@
 //! alone sets the step. A control step that would need more than
 //! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
 //! silent truncation.
+//!
+//! This module holds the model and the one-environment [`Integrator`]; the substep loop itself
+//! is written once, for L environments side by side in SIMD lanes, in [`crate::model::lanes`]
+//! (one environment is a lane group of one).
 
 use crate::control;
 use crate::error::Result;
