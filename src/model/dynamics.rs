@@ -128,7 +128,9 @@ pub const CONTACT_MOTION: f64 = 5.0;
 pub const MAX_SUBSTEPS: usize = 1_000_000;
 /// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
 pub const MIN_SUBSTEP: f64 = 1e-12;
-/// The closed-loop model of one scenario, with everything precomputed.
+/// The closed-loop model of one scenario, with everything precomputed. Treat it as read-only
+/// once built: integrators and lane groups keep its constants in their own layout, keyed by
+/// [`Model::id`]; for other parameters build another model ([`Model::new`]).
 #[derive(Debug, Clone)]
 pub struct Model {
     /// n agents.
