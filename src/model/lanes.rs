@@ -2,15 +2,16 @@
 //! lanes: one lane per environment, each with its own state, parameters, obstacles, step
 //! size, accept/reject sequence and contact substeps.
 //!
-//! Environments of one *structure* ([`Model::same_structure`]: the same agents, chain orders,
+//! Environments of one *structure* ([`LaneModel::fits`]: the same agents, chain orders,
 //! co-leaders and avoidance flags, as every episode of a formation preset has) share the
 //! control flow of the arithmetic, not their data: every per-agent, per-link and
-//! per-obstacle constant is a [`Lanes`] value, and every lane takes its own step size. A
-//! lane group runs substep attempts until each of its lanes has finished its control step;
-//! a lane that has finished, or that takes the other kind of substep (a contact substep
-//! while the others attempt an ARK step, or the reverse), computes along and drops the
-//! result. Obstacle lists of different lengths are padded with obstacles of radius −∞,
-//! which add exactly nothing to ν.
+//! per-obstacle constant is a [`Lanes`] value, and every lane takes its own step size.
+//! [`LaneWork::step`] takes any number of environments through its L lanes: each round, every
+//! busy lane attempts an ARK step or takes a contact substep; a lane that takes the other
+//! kind of substep than the one being computed, or that has no environment, computes along
+//! and drops the result; a lane whose environment has finished its control step takes the
+//! next environment at once. Obstacle lists of different lengths are padded with obstacles
+//! of radius −∞, which add exactly nothing to ν.
 //!
 //! Each lane does the operations of the one-environment integrator, in its order ([`Real`]
 //! is IEEE arithmetic lane by lane), so a lane's result is bit-identical to the same
