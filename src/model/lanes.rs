@@ -1239,6 +1239,71 @@ mod tests {
         );
     }
 
+    /// An environment whose tolerances cannot be met fails in its lane with the error it
+    /// gets alone (the same message, its state left at the same substep), and the others of
+    /// its group are not disturbed.
+    #[test]
+    fn a_failing_lane_fails_as_it_does_alone() {
+        let mut ms = models("ring", Some(10), 6);
+        let bad = 2;
+        {
+            let fields = ["medium", "dense", "sparse", "gap"];
+            let mut f = FormationSpec::preset("ring");
+            f.n = Some(10);
+            let gains = tuned_gains(Some("ring"), Some(fields[bad % 4]));
+            let fs = FieldSpec::preset(fields[bad % 4]).unwrap();
+            let mut s = random_scenario(500 + bad as u64, &f, &fs, gains).unwrap();
+            s.sim.rtol = 1e-300;
+            s.sim.atol = 1e-300;
+            ms[bad] = (Model::new(&s), Model::initial_state(&s));
+        }
+        let mut alone: Vec<(State, Integrator)> = ms
+            .iter()
+            .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
+            .collect();
+        let mut grouped = alone.clone();
+        let res: Vec<Residual> = ms.iter().map(|(m, _)| Residual::zeros(m.n)).collect();
+        let want: Vec<String> = ms
+            .iter()
+            .zip(&mut alone)
+            .zip(&res)
+            .map(|(((m, _), (s, it)), r)| match it.step(m, s, r, 0.05) {
+                Ok(()) => "ok".into(),
+                Err(e) => e.to_string(),
+            })
+            .collect();
+        assert!(want[bad].contains("sim.rtol"), "{}", want[bad]);
+        assert!(want.iter().enumerate().all(|(k, w)| k == bad || w == "ok"));
+        let mut lm = LaneModel::<4>::new(&ms[0].0, 8);
+        let mut lanes: Vec<Lane<'_>> = grouped
+            .iter_mut()
+            .zip(&ms)
+            .zip(&res)
+            .map(|(((s, it), (m, _)), r)| Lane {
+                model: m,
+                state: s,
+                res: r,
+                integ: it,
+            })
+            .collect();
+        let mut out: Vec<Result<()>> = (0..ms.len()).map(|_| Ok(())).collect();
+        LaneWork::<4>::default().step(&mut lm, &mut lanes, &mut out, 0.05);
+        let got: Vec<String> = out
+            .iter()
+            .map(|r| match r {
+                Ok(()) => "ok".into(),
+                Err(e) => e.to_string(),
+            })
+            .collect();
+        assert_eq!(got, want);
+        for k in 0..ms.len() {
+            assert!(
+                bits(&alone[k].0, &alone[k].1) == bits(&grouped[k].0, &grouped[k].1),
+                "env {k}"
+            );
+        }
+    }
+
     #[test]
     fn structures_are_told_apart() {
         let ring = models("ring", Some(10), 3);
