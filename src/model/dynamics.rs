@@ -469,7 +469,7 @@ impl Trace {
 /// trace of its last control step, and its workspace. Reuse one per model (its step size
 /// carries over between control steps); no allocation per step once the trace has grown to
 /// the longest control step. The arithmetic is that of a lane group of one
-/// ([`crate::model::lanes`]), so an environment stepped alone and the same environment
+/// (`model::lanes`, src/model/lanes.rs), so an environment stepped alone and the same environment
 /// stepped in a lane group of the native batch give the same bits.
 #[derive(Debug, Clone)]
 pub struct Integrator {
