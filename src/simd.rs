@@ -6,7 +6,7 @@
 //! the bits one environment computes alone, whatever the lane count and the vector width
 //! the compiler picks.
 
-use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
 /// The arithmetic the co-leader law, the link forces and the integrator are written in.
 pub trait Real:
@@ -115,8 +115,6 @@ lane_op!(Add, add, AddAssign, add_assign, +);
 lane_op!(Sub, sub, SubAssign, sub_assign, -);
 lane_op!(Mul, mul, MulAssign, mul_assign, *);
 lane_op!(Div, div, DivAssign, div_assign, /);
-
-use std::ops::DivAssign;
 
 impl<const L: usize> Neg for Lanes<L> {
     type Output = Self;

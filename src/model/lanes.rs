@@ -759,26 +759,52 @@ impl<const L: usize> LaneWork<L> {
         tr.push(s);
     }
 
-    /// Environment e's state, residual and model into lane l (the model repacked only if
-    /// the lane held another one).
+    /// A model, its state and its residual into lane l (the model repacked only if the lane
+    /// held another one).
     #[inline(always)]
-    fn load(&mut self, lm: &mut LaneModel<L>, l: usize, lane: &Lane<'_>) {
-        if lm.set_lane(l, lane.model) {
+    fn load(&mut self, lm: &mut LaneModel<L>, l: usize, m: &Model, s: &State, r: &Residual) {
+        if lm.set_lane(l, m) {
             // the lane's matrices changed: refactorise whatever the step sizes
             self.fac_h = None;
         }
         for a in 0..2 {
             for (p, &i) in lm.order[a].iter().enumerate() {
-                self.x0[a][p].0[l] = lane.state.x[a][i];
-                self.v0[a][p].0[l] = lane.state.v[a][i];
+                self.x0[a][p].0[l] = s.x[a][i];
+                self.v0[a][p].0[l] = s.v[a][i];
             }
             for i in 0..lm.n {
-                self.res.accel[a][i].0[l] = lane.res.accel[a][i];
+                self.res.accel[a][i].0[l] = r.accel[a][i];
             }
         }
         for i in 0..lm.n {
-            self.res.dnu[i].0[l] = lane.res.dnu[i];
+            self.res.dnu[i].0[l] = r.dnu[i];
         }
+    }
+
+    /// Lane l takes the next environment of `lanes` (from `*next` on) whose control step has
+    /// work to do: its index and its progress; None when none is left. An environment
+    /// whose step is over at once (an error, or dt ≤ 0) has its result in `out` and is
+    /// passed over.
+    #[inline(always)]
+    fn take_next(
+        &mut self,
+        lm: &mut LaneModel<L>,
+        l: usize,
+        lanes: &mut [Lane<'_>],
+        out: &mut [Result<()>],
+        next: &mut usize,
+        dt: f64,
+    ) -> Option<(usize, Progress)> {
+        while *next < lanes.len() {
+            let e = *next;
+            *next += 1;
+            let lane = &mut lanes[e];
+            self.load(lm, l, lane.model, lane.state, lane.res);
+            if let Some(p) = Self::begin(lane, &mut out[e], dt) {
+                return Some((e, p));
+            }
+        }
+        None
     }
 
     /// The start of environment e's control step in lane l: its checks, its trace, its
@@ -838,13 +864,9 @@ impl<const L: usize> LaneWork<L> {
         let mut pr = [Progress::IDLE; L];
         let mut next = 0;
         for l in 0..L {
-            while next < lanes.len() && env[l].is_none() {
-                self.load(lm, l, &lanes[next]);
-                if let Some(p) = Self::begin(&mut lanes[next], &mut out[next], dt) {
-                    env[l] = Some(next);
-                    pr[l] = p;
-                }
-                next += 1;
+            if let Some((e, p)) = self.take_next(lm, l, lanes, out, &mut next, dt) {
+                env[l] = Some(e);
+                pr[l] = p;
             }
         }
         let mut fresh = false;
@@ -977,14 +999,10 @@ impl<const L: usize> LaneWork<L> {
                     continue;
                 }
                 env[l] = None;
-                while next < lanes.len() && env[l].is_none() {
-                    self.load(lm, l, &lanes[next]);
-                    if let Some(p) = Self::begin(&mut lanes[next], &mut out[next], dt) {
-                        env[l] = Some(next);
-                        pr[l] = p;
-                        fresh = false;
-                    }
-                    next += 1;
+                if let Some((e, p)) = self.take_next(lm, l, lanes, out, &mut next, dt) {
+                    env[l] = Some(e);
+                    pr[l] = p;
+                    fresh = false;
                 }
             }
         }
@@ -1009,71 +1027,61 @@ unsafe fn run_baseline<const L: usize>(
     w.step(lm, lanes, out, dt)
 }
 
-/// [`LaneWork::step`] compiled for AVX2 (four lanes in a 256-bit register).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn run_avx2(
-    w: &mut LaneWork<4>,
-    lm: &mut LaneModel<4>,
-    lanes: &mut [Lane<'_>],
-    out: &mut [Result<()>],
-    dt: f64,
-) {
-    w.step(lm, lanes, out, dt)
+/// A runner of L lanes compiled for the target features `$features` (x86-64), and its
+/// selector: that runner when the CPU has the level `$level` (`Simd::detected`), else the
+/// baseline build.
+macro_rules! runner {
+    ($select:ident, $run:ident, $l:literal, $features:literal, $level:ident, $what:literal) => {
+        #[doc = concat!("[`LaneWork::step`] compiled for ", $what, ".")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        fn $run(
+            w: &mut LaneWork<$l>,
+            lm: &mut LaneModel<$l>,
+            lanes: &mut [Lane<'_>],
+            out: &mut [Result<()>],
+            dt: f64,
+        ) {
+            w.step(lm, lanes, out, dt)
+        }
+
+        #[doc = concat!("The ", stringify!($l), "-lane runner: ", $what, " when the CPU has it, else the baseline.")]
+        pub(crate) fn $select() -> Runner<$l> {
+            #[cfg(target_arch = "x86_64")]
+            if crate::simd::Simd::detected() >= crate::simd::Simd::$level {
+                return $run;
+            }
+            run_baseline::<$l>
+        }
+    };
 }
 
-/// [`LaneWork::step`] compiled for AVX-512F (eight lanes in a 512-bit register).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn run_avx512(
-    w: &mut LaneWork<8>,
-    lm: &mut LaneModel<8>,
-    lanes: &mut [Lane<'_>],
-    out: &mut [Result<()>],
-    dt: f64,
-) {
-    w.step(lm, lanes, out, dt)
-}
-
-/// The four-lane runner: AVX2 when the CPU has it (`Simd::detected`), else the baseline.
-pub(crate) fn runner4() -> Runner<4> {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx2 {
-        return run_avx2;
-    }
-    run_baseline::<4>
-}
-
-/// The eight-lane runner: AVX-512 when the CPU has it, else the baseline.
-pub(crate) fn runner8() -> Runner<8> {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx512 {
-        return run_avx512;
-    }
-    run_baseline::<8>
-}
+runner!(
+    runner4,
+    run_avx2,
+    4,
+    "avx2,fma",
+    Avx2,
+    "AVX2 (four lanes in a 256-bit register)"
+);
+runner!(
+    runner8,
+    run_avx512,
+    8,
+    "avx512f,avx2,fma",
+    Avx512,
+    "AVX-512F (eight lanes in a 512-bit register)"
+);
 
 /// The largest contact substep at a state and whether it is a contact (stage 1 of a
 /// control step from it).
 #[cfg(test)]
 pub(crate) fn contact_bound(m: &Model, s: &State, r: &Residual) -> (f64, bool) {
-    let lm = LaneModel::<1>::new(m, 0);
-    let lm = &lm;
+    let mut lm = LaneModel::<1>::new(m, 0);
     let mut w = LaneWork::<1>::default();
     w.size(lm.n);
-    for a in 0..2 {
-        for (p, &i) in lm.order[a].iter().enumerate() {
-            w.x0[a][p] = Lanes([s.x[a][i]]);
-            w.v0[a][p] = Lanes([s.v[a][i]]);
-        }
-        for i in 0..lm.n {
-            w.res.accel[a][i] = Lanes([r.accel[a][i]]);
-        }
-    }
-    for i in 0..lm.n {
-        w.res.dnu[i] = Lanes([r.dnu[i]]);
-    }
-    let (h, touching) = w.first_stage(lm);
+    w.load(&mut lm, 0, m, s, r);
+    let (h, touching) = w.first_stage(&lm);
     (h[0], touching[0])
 }
 
@@ -1113,19 +1121,47 @@ mod tests {
     use super::*;
     use crate::presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains};
 
+    /// Environment k of a test group: field preset k mod 4, seed 500 + k, tuned gains.
+    fn scenario(formation: &str, n: Option<usize>, k: usize) -> crate::scenario::Scenario {
+        let field = ["medium", "dense", "sparse", "gap"][k % 4];
+        let mut f = FormationSpec::preset(formation);
+        f.n = n;
+        let gains = tuned_gains(Some(formation), Some(field));
+        let fs = FieldSpec::preset(field).unwrap();
+        random_scenario(500 + k as u64, &f, &fs, gains).unwrap()
+    }
+
     fn models(formation: &str, n: Option<usize>, count: usize) -> Vec<(Model, State)> {
-        let fields = ["medium", "dense", "sparse", "gap"];
         (0..count)
             .map(|k| {
-                let mut f = FormationSpec::preset(formation);
-                f.n = n;
-                let field = fields[k % fields.len()];
-                let gains = tuned_gains(Some(formation), Some(field));
-                let fs = FieldSpec::preset(field).unwrap();
-                let s = random_scenario(500 + k as u64, &f, &fs, gains).unwrap();
+                let s = scenario(formation, n, k);
                 (Model::new(&s), Model::initial_state(&s))
             })
             .collect()
+    }
+
+    /// One control step of every environment through the L lanes of `work`.
+    fn through_lanes<const L: usize>(
+        lm: &mut LaneModel<L>,
+        work: &mut LaneWork<L>,
+        envs: &mut [(State, Integrator)],
+        ms: &[(Model, State)],
+        res: &[Residual],
+    ) -> Vec<Result<()>> {
+        let mut lanes: Vec<Lane<'_>> = envs
+            .iter_mut()
+            .zip(ms)
+            .zip(res)
+            .map(|(((s, it), (m, _)), r)| Lane {
+                model: m,
+                state: s,
+                res: r,
+                integ: it,
+            })
+            .collect();
+        let mut out: Vec<Result<()>> = (0..lanes.len()).map(|_| Ok(())).collect();
+        work.step(lm, &mut lanes, &mut out, 0.05);
+        out
     }
 
     /// Residuals that vary per environment and step; large on odd environments, so that
@@ -1197,20 +1233,7 @@ mod tests {
             }
             // all of them through L lanes, each lane taking the next environment when its
             // own is done
-            let mut lanes: Vec<Lane<'_>> = grouped
-                .iter_mut()
-                .zip(&ms)
-                .zip(&res)
-                .map(|(((s, it), (m, _)), r)| Lane {
-                    model: m,
-                    state: s,
-                    res: r,
-                    integ: it,
-                })
-                .collect();
-            let mut out: Vec<Result<()>> = (0..count).map(|_| Ok(())).collect();
-            work.step(&mut lm, &mut lanes, &mut out, 0.05);
-            for r in &out {
+            for r in &through_lanes(&mut lm, &mut work, &mut grouped, &ms, &res) {
                 assert!(r.is_ok(), "{r:?}");
             }
             for k in 0..count {
@@ -1246,17 +1269,10 @@ mod tests {
     fn a_failing_lane_fails_as_it_does_alone() {
         let mut ms = models("ring", Some(10), 6);
         let bad = 2;
-        {
-            let fields = ["medium", "dense", "sparse", "gap"];
-            let mut f = FormationSpec::preset("ring");
-            f.n = Some(10);
-            let gains = tuned_gains(Some("ring"), Some(fields[bad % 4]));
-            let fs = FieldSpec::preset(fields[bad % 4]).unwrap();
-            let mut s = random_scenario(500 + bad as u64, &f, &fs, gains).unwrap();
-            s.sim.rtol = 1e-300;
-            s.sim.atol = 1e-300;
-            ms[bad] = (Model::new(&s), Model::initial_state(&s));
-        }
+        let mut s = scenario("ring", Some(10), bad);
+        s.sim.rtol = 1e-300;
+        s.sim.atol = 1e-300;
+        ms[bad] = (Model::new(&s), Model::initial_state(&s));
         let mut alone: Vec<(State, Integrator)> = ms
             .iter()
             .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
@@ -1275,19 +1291,13 @@ mod tests {
         assert!(want[bad].contains("sim.rtol"), "{}", want[bad]);
         assert!(want.iter().enumerate().all(|(k, w)| k == bad || w == "ok"));
         let mut lm = LaneModel::<4>::new(&ms[0].0, 8);
-        let mut lanes: Vec<Lane<'_>> = grouped
-            .iter_mut()
-            .zip(&ms)
-            .zip(&res)
-            .map(|(((s, it), (m, _)), r)| Lane {
-                model: m,
-                state: s,
-                res: r,
-                integ: it,
-            })
-            .collect();
-        let mut out: Vec<Result<()>> = (0..ms.len()).map(|_| Ok(())).collect();
-        LaneWork::<4>::default().step(&mut lm, &mut lanes, &mut out, 0.05);
+        let out = through_lanes(
+            &mut lm,
+            &mut LaneWork::<4>::default(),
+            &mut grouped,
+            &ms,
+            &res,
+        );
         let got: Vec<String> = out
             .iter()
             .map(|r| match r {
