@@ -1,6 +1,6 @@
 """Section 5: a roofline of the integrator's substep beside its measured cost.
 
-The operation counts follow the structure of the substep in ``src/model/dynamics.rs``: the
+The operation counts follow the structure of the substep in ``src/model/lanes.rs``: the
 number of stages and of predictor terms comes from the engine's own tableau
 (``_core.ARK_TABLEAU``), the number of chain links per agent from the scenario (n − 1 links
 per chain), the explicit agents and obstacles from the scenario; what stays written here is
@@ -25,21 +25,22 @@ from .table import table
 #: flops of one element of each loop of the substep (add/sub/mul = 1; divisions and square
 #: roots are counted apart, in DIVS, since their throughput bounds them separately)
 PER_ELEMENT = {
-    # Model::linear_forces: −d v − s (x − C) on the diagonal
+    # LaneModel::linear_forces: −d v − s (x − C) on the diagonal
     "diagonal force": 4,
-    # Chain::add_forces: t = k((p_b − p_a) − rest) + c(v_b − v_a); f_b −= t; f_a += t
+    # its link stencil: t = k((p_k+1 − p_k) − rest) + c(v_k+1 − v_k); f_k+1 −= t; f_k += t
     "spring-damper link": 8,
-    # Chain::add_spring_forces (implicit stages): the same without the damper
+    # stage_rhs's stencil (implicit stages): the same without the damper
     "spring link": 5,
-    # Chain::add_stiffness_forces (error filter): t = k(p_b − p_a), two updates
+    # filter_error's stencil: t = k(p_k+1 − p_k), two updates
     "stiffness link": 4,
-    # Integrator::attempt, predictor: x* += a^I V_j; v* += a^E g_j + a^I f_j
+    # LaneWork::attempt, predictor: x* += a^I V_j; v* += a^E g_j + a^I f_j
     "predictor term": 6,
     # x* = x_n + h x*, v* = v_n + h v*
     "predictor close": 4,
-    # implicit_stage: −s(x* − C); rhs = m v* + γh F; X = x* + γh V; f_I = (V − v*)/(γh)
+    # stage_rhs and solve_stage: −s(x* − C); rhs = m v* + γh F; X = x* + γh V;
+    # f_I = (V − v*)/(γh)
     "stage rhs and update": 3 + 3 + 2 + 2,
-    # Tridiag::solve: forward (rhs − off·prev)·inv, back rhs −= c'·next
+    # solve_both, per axis: forward (rhs − off·prev)·inv, back rhs −= c'·next
     "thomas unknown": 5,
     # new state and y − ŷ: acc = g + f; 4 multiply-adds per stage
     "combine term": 9,
@@ -71,10 +72,8 @@ BYTES = {
     "other": 24 * 8,
     "nu obstacle": 4 * 8,
 }
-#: latency (cycles) of one dependent add or multiply on recent x86 cores, and the cycles a
-#: link's store-to-load chain costs (f_b −= t, the next link reads f_b)
+#: latency (cycles) of one dependent add or multiply on recent x86 cores
 OP_LATENCY = 4
-LINK_CHAIN = 9
 #: assumed throughput (cycles) of a scalar division or square root
 DIV_CYCLES = 4.0
 
@@ -116,11 +115,10 @@ def flop_model(n: int, n_explicit: int, n_obstacles: int, refactor_fraction: flo
     )
     bytes_ = 2 * bytes_axis + frac * stages * n_obstacles * b["nu obstacle"]
     # the recurrences: one Thomas solve per implicit stage and one in the filter (forward 3
-    # dependent ops, back 2), and one link chain per link-force loop (stage 1, the implicit
-    # stages, the filter), per axis
+    # dependent ops, back 2), per axis; the link forces are stencils, with no chain from one
+    # link to the next
     sweeps = stages
-    link_loops = stages + 1
-    lat_axis = sweeps * (3 + 2) * OP_LATENCY + link_loops * links * LINK_CHAIN
+    lat_axis = sweeps * (3 + 2) * OP_LATENCY
     return {
         "stages": stages,
         "flops_per_axis": per_axis,
@@ -287,8 +285,8 @@ def print_roofline(rl: dict) -> None:
     print(
         "   flops follow the substep's loops, with the stage count from the engine's tableau; "
         "'bytes from DRAM' = if the loops' bytes streamed from memory (they stay in cache); "
-        "the latency bound is the Thomas sweeps' and link forces' dependency chains, X and Y "
-        "chains overlapped or one after the other; the measured CPU time of this thread"
+        "the latency bound is the Thomas sweeps' dependency chains, X and Y overlapped (as the "
+        "engine runs them) or one after the other; the measured CPU time of this thread"
     )
     print()
 

@@ -61,31 +61,6 @@ impl Chain {
             f[a] += t;
         }
     }
-
-    /// Spring forces of displacements `p` with zero rest lengths and zero velocities: the
-    /// stiffness Laplacian applied to `p`, negated (−ξᵀKξ p), added to `f`.
-    #[inline]
-    pub fn add_stiffness_forces(&self, p: &[f64], f: &mut [f64]) {
-        let o = &self.order;
-        for k in 1..o.len() {
-            let (a, b) = (o[k - 1], o[k]);
-            let t = stiffness_tension(self.k[k - 1], p[b] - p[a]);
-            f[b] -= t;
-            f[a] += t;
-        }
-    }
-
-    /// Same as [`Chain::add_forces`], with zero velocities.
-    #[inline]
-    pub fn add_spring_forces(&self, p: &[f64], f: &mut [f64]) {
-        let o = &self.order;
-        for k in 1..o.len() {
-            let (a, b) = (o[k - 1], o[k]);
-            let t = spring_tension(self.k[k - 1], self.rest[k - 1], p[b] - p[a]);
-            f[b] -= t;
-            f[a] += t;
-        }
-    }
 }
 
 /// T_k = K_k (Δp − L_k) + C_k Δv of a link, from the differences of position and velocity
