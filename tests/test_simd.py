@@ -54,6 +54,7 @@ def test_default_level_is_avx2_where_the_cpu_has_it(monkeypatch):
     core = make_batch(2, 1, None, {})
     best = _core.simd_detected()
     assert core.simd == ("avx2" if RANK[best] >= RANK["avx2"] else "scalar")
+    assert core.lanes == (4 if core.simd == "avx2" else 1)
 
 
 def test_unknown_simd_level_is_a_clear_error(monkeypatch):

@@ -353,10 +353,10 @@ def print_lanes(ln: dict) -> None:
     print()
 
 
-def _batch_window(preset: str, envs: int, kind: str, cfg: dict) -> tuple[float, int, int, int]:
-    """CPU seconds of this thread for the window's control steps of a native batch of
-    ``envs`` environments (1 thread), its accepted substeps in them, its agents, and the
-    autoresets in the window."""
+def _batch_window(preset: str, envs: int, kind: str, cfg: dict) -> dict[str, Any]:
+    """A native batch of ``envs`` environments (1 thread) at the level ``FVSA_SIMD`` gives
+    it: CPU seconds of this thread for the window's control steps, its accepted substeps in
+    them, its agents, and the level and lane count it got (capped at what the CPU has)."""
     from fvsa_env.envs.common import make_batch
 
     from .common import SEED, action_pool, env_kwargs
@@ -377,17 +377,18 @@ def _batch_window(preset: str, envs: int, kind: str, cfg: dict) -> tuple[float, 
 
     s0 = substeps()
     t0 = time.thread_time()
-    resets = 0
     for t in range(W, W + K):
-        resets += int(np.sum(core.step(acts[t])["reset"]))
+        core.step(acts[t])
     el = time.thread_time() - t0
-    # an autoreset restarts an environment's count: those windows are not counted exactly,
-    # so the window is short and the count below is a lower bound when resets happened
-    return el, substeps() - s0, n_agents_of(core), resets
-
-
-def n_agents_of(core) -> int:
-    return int(core.scenario(0).n)
+    # an autoreset restarts an environment's count, so the count is a lower bound when
+    # resets happened: the window is short
+    return {
+        "seconds": el,
+        "substeps": substeps() - s0,
+        "agents": int(core.scenario(0).n),
+        "level": core.simd,
+        "lanes": core.lanes,
+    }
 
 
 def bench_simd(cfg: dict, presets: list[str], envs: int = 256) -> dict:
@@ -401,36 +402,31 @@ def bench_simd(cfg: dict, presets: list[str], envs: int = 256) -> dict:
         return {"skipped": "this build of fvsa_env has no SIMD levels"}
     levels = ["scalar", "avx2", "avx512"]
     out: dict[str, Any] = {"envs": envs, "window": list(cfg["window"]), "rows": []}
+    K = cfg["window"][1]
     old = os.environ.get("FVSA_SIMD")
     try:
         for preset in presets:
             for kind in ("zero", "random"):
-                times: dict[str, list[float]] = {lv: [] for lv in levels}
-                subs: dict[str, int] = {}
-                got: dict[str, str] = {}
-                n = 0
+                runs: dict[str, list[dict]] = {lv: [] for lv in levels}
                 for _ in range(cfg["reps"]):
                     for lv in levels:
                         os.environ["FVSA_SIMD"] = lv
-                        got[lv] = make_level_name(lv)
-                        el, s, n, _ = _batch_window(preset, envs, kind, cfg)
-                        times[lv].append(el)
-                        subs[lv] = s
-                base = median(times["scalar"])
-                for lv in levels:
-                    if got[lv] != lv:
+                        runs[lv].append(_batch_window(preset, envs, kind, cfg))
+                base = median([r["seconds"] for r in runs["scalar"]])
+                for lv, rs in runs.items():
+                    last = rs[-1]
+                    if last["level"] != lv:
                         continue  # this CPU lacks the level
-                    el = median(times[lv])
-                    K = cfg["window"][1]
+                    el = median([r["seconds"] for r in rs])
                     out["rows"].append(
                         {
                             "preset": preset,
                             "actions": kind,
                             "level": lv,
-                            "lanes": {"scalar": 1, "avx2": 4, "avx512": 8}[lv],
+                            "lanes": last["lanes"],
                             "us_per_env_step": el / (envs * K) * 1e6,
-                            "ns_per_agent_substep": el / (subs[lv] * n) * 1e9,
-                            "substeps_per_env_step": subs[lv] / (envs * K),
+                            "ns_per_agent_substep": el / (last["substeps"] * last["agents"]) * 1e9,
+                            "substeps_per_env_step": last["substeps"] / (envs * K),
                             "speedup_vs_scalar": base / el,
                         }
                     )
@@ -441,13 +437,6 @@ def bench_simd(cfg: dict, presets: list[str], envs: int = 256) -> dict:
             os.environ["FVSA_SIMD"] = old
     out["detected"] = _core.simd_detected()
     return out
-
-
-def make_level_name(level: str) -> str:
-    """The level a batch built now gets (``level`` capped at what the CPU has)."""
-    from fvsa_env.envs.common import make_batch
-
-    return make_batch(1, 1, None, {}).simd
 
 
 def print_simd(sm: dict) -> None:

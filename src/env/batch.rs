@@ -271,8 +271,8 @@ impl Batch {
             single: n == 1 || self.pool.current_num_threads() == 1,
         };
         let (envs, needs, pool) = (&mut self.envs, &mut self.needs_reset, &self.pool);
-        match self.simd.lanes() {
-            8 => step_groups(
+        match self.simd {
+            Simd::Avx512 => step_groups(
                 envs,
                 needs,
                 &mut obs,
@@ -283,7 +283,7 @@ impl Batch {
                 pool,
                 &parts,
             )?,
-            4 => step_groups(
+            Simd::Avx2 => step_groups(
                 envs,
                 needs,
                 &mut obs,
@@ -294,7 +294,7 @@ impl Batch {
                 pool,
                 &parts,
             )?,
-            _ => step_each(envs, needs, &mut obs, &mut ones, actions, pool, &parts)?,
+            Simd::Scalar => step_each(envs, needs, &mut obs, &mut ones, actions, pool, &parts)?,
         }
         let mut out = BatchOut {
             obs,
@@ -480,10 +480,11 @@ fn step_group<const L: usize>(
     let Some(first) = models().next() else {
         return Ok(());
     };
-    if group
-        .as_ref()
-        .is_none_or(|g| !models().all(|m| g.lm.fits(m)))
-    {
+    let fits_all = |g: &Group<L>| models().all(|m| g.lm.fits(m));
+    let several = models().nth(1).is_some();
+    let mut in_lanes = several && group.as_deref().is_some_and(fits_all);
+    if several && !in_lanes {
+        // repack from the first; still no fit when the pool mixes structures
         let n_obs = models().map(|m| m.obstacles.len()).max().unwrap_or(0);
         let lm = LaneModel::new(first, n_obs);
         match group {
@@ -495,15 +496,16 @@ fn step_group<const L: usize>(
                 }))
             }
         }
+        in_lanes = group.as_deref().is_some_and(fits_all);
     }
-    let g = group.as_mut().expect("the group was just packed");
-    if models().count() == 1 || !models().all(|m| g.lm.fits(m)) {
+    if !in_lanes {
         for (j, e) in envs.iter_mut().enumerate() {
             if stepping[j] {
                 e.integrate()?;
             }
         }
     } else {
+        let g = group.as_mut().expect("a lane group was packed above");
         let mut lanes: Vec<Lane<'_>> = envs
             .iter_mut()
             .enumerate()

@@ -606,6 +606,11 @@ impl PyBatch {
     fn simd(&self) -> &'static str {
         self.batch.simd().name()
     }
+    /// Environments integrated side by side at that level (1, 4 or 8).
+    #[getter]
+    fn lanes(&self) -> usize {
+        self.batch.simd().lanes()
+    }
     #[getter]
     fn obs_per_slot(&self) -> usize {
         self.batch.config().obs_per_slot()
