@@ -12,7 +12,7 @@
 //! A learned residual Δν_j is added to ν_j: the term stays perpendicular to R_j, so it never
 //! adds to ‖R_j‖ and the Lyapunov decrease of the attract law is kept.
 
-use crate::geometry::Obstacle;
+use crate::geometry::{Obstacle, norm};
 use crate::simd::Real;
 
 /// The attract law on one axis, u_a = −(b+α) q̇ − bα (q − C), with `damp` = b + α and
@@ -71,16 +71,11 @@ pub fn explicit_accel<T: Real>(
     (u[0] * inv_mass + ax, u[1] * inv_mass + ay)
 }
 
-/// √(dx² + dy²) (as [`crate::geometry::norm`]).
+/// d = |‖q − O‖ − r|: distance to the boundary of the obstacle of centre O and radius r
+/// (either side).
 #[inline(always)]
-fn norm<T: Real>(dx: T, dy: T) -> T {
-    (dx * dx + dy * dy).sqrt()
-}
-
-/// d = |‖q − O‖ − r|: distance to the obstacle boundary (either side).
-#[inline(always)]
-pub fn boundary_distance(q: [f64; 2], o: &Obstacle) -> f64 {
-    (norm(q[0] - o.center[0], q[1] - o.center[1]) - o.radius).abs()
+pub fn boundary_distance<T: Real>(q: [T; 2], center: [T; 2], radius: T) -> T {
+    (norm(q[0] - center[0], q[1] - center[1]) - radius).abs()
 }
 
 /// ν/g = Σ_k s_k / max(d_k, d_min) for one agent at q (s: this agent's sides, one per obstacle).
@@ -107,8 +102,7 @@ pub fn nu_unit_of<T: Real>(
 ) -> T {
     let mut acc = T::splat(0.0);
     for (c, r, s) in obstacles {
-        let d = (norm(q[0] - c[0], q[1] - c[1]) - r).abs();
-        acc += s * (T::splat(1.0) / d.max(d_min));
+        acc += s * (T::splat(1.0) / boundary_distance(q, c, r).max(d_min));
     }
     acc
 }

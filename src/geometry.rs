@@ -2,6 +2,7 @@
 //! −0.0 = +0.0, the circular obstacle, and a cell index of nearby pairs ([`Cells`]). A leaf
 //! module: it imports nothing of the crate.
 
+use crate::simd::Real;
 use std::cmp::Ordering;
 
 mod cells;
@@ -18,7 +19,7 @@ pub struct Obstacle {
 
 /// √(dx² + dy²): IEEE-exact (portable), and several times cheaper than libm's `hypot`.
 #[inline(always)]
-pub fn norm(dx: f64, dy: f64) -> f64 {
+pub fn norm<T: Real>(dx: T, dy: T) -> T {
     (dx * dx + dy * dy).sqrt()
 }
 

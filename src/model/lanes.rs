@@ -30,6 +30,7 @@
 
 use crate::control;
 use crate::error::{Error, Result};
+use crate::geometry;
 use crate::model::dynamics::{
     CONTACT_MOTION, CONTACT_ROTATION_STEP, Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual,
     State, tableau,
@@ -307,7 +308,7 @@ impl<const L: usize> LaneModel<L> {
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 clearance = clearance.min(t.clearance);
-                motion = (vi[0] * vi[0] + vi[1] * vi[1]).sqrt() / t.nearest;
+                motion = geometry::norm(vi[0], vi[1]) / t.nearest;
             }
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
