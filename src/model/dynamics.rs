@@ -492,9 +492,9 @@ pub struct Integrator {
 }
 
 impl Integrator {
-    /// Workspace for a model of n agents.
-    pub fn new(n: usize) -> Self {
-        let _ = n;
+    /// The integrator of a model of `_n` agents. Its workspace is sized at its first step,
+    /// so the integrator of an environment the native batch steps in lanes allocates none.
+    pub fn new(_n: usize) -> Self {
         Integrator {
             h_next: f64::NAN,
             err_prev: 1.0,
