@@ -1120,16 +1120,12 @@ fn land(want: f64, rem: f64) -> (f64, bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains};
+    use crate::presets::preset_scenario;
 
     /// Environment k of a test group: field preset k mod 4, seed 500 + k, tuned gains.
     fn scenario(formation: &str, n: Option<usize>, k: usize) -> crate::scenario::Scenario {
         let field = ["medium", "dense", "sparse", "gap"][k % 4];
-        let mut f = FormationSpec::preset(formation);
-        f.n = n;
-        let gains = tuned_gains(Some(formation), Some(field));
-        let fs = FieldSpec::preset(field).unwrap();
-        random_scenario(500 + k as u64, &f, &fs, gains).unwrap()
+        preset_scenario(formation, n, field, 500 + k as u64)
     }
 
     fn models(formation: &str, n: Option<usize>, count: usize) -> Vec<(Model, State)> {

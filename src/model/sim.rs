@@ -203,7 +203,7 @@ pub fn simulate_dense(
 mod tests {
     use super::*;
     use crate::model::dynamics::{Integrator, Model, Residual};
-    use crate::presets::{FieldSpec, FormationSpec, random_scenario, tuned_gains};
+    use crate::presets::preset_scenario as scenario;
 
     /// FNV-1a over the bits of every value.
     fn fnv(h: &mut u64, xs: impl IntoIterator<Item = u64>) {
@@ -213,13 +213,6 @@ mod tests {
                 *h = h.wrapping_mul(0x0100_0000_01b3);
             }
         }
-    }
-
-    fn scenario(formation: &str, n: Option<usize>, field: &str, seed: u64) -> Scenario {
-        let mut f = FormationSpec::preset(formation);
-        f.n = n;
-        let gains = tuned_gains(Some(formation), Some(field));
-        random_scenario(seed, &f, &FieldSpec::preset(field).unwrap(), gains).unwrap()
     }
 
     /// The engine's trajectories are pinned to the bit: rollouts of the analytic law (every

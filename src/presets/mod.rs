@@ -89,6 +89,21 @@ fn width_across(shape: &[[f64; 2]], dir: [f64; 2]) -> f64 {
     hi - lo
 }
 
+/// The random scenario of a formation preset (of `n` agents, or its default) in a field
+/// preset at the preset's tuned gains: what the tests step.
+#[cfg(test)]
+pub(crate) fn preset_scenario(
+    formation: &str,
+    n: Option<usize>,
+    field: &str,
+    seed: u64,
+) -> Scenario {
+    let mut f = FormationSpec::preset(formation);
+    f.n = n;
+    let gains = tuned_gains(Some(formation), Some(field));
+    random_scenario(seed, &f, &FieldSpec::preset(field).unwrap(), gains).unwrap()
+}
+
 /// Draw a random scenario: formation, start, goal, obstacles. Gains are `controller`.
 pub fn random_scenario(
     seed: u64,
