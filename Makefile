@@ -17,17 +17,28 @@ GYM_STAMP := $(GYM_VENV)/.deps-stamp
 # Extras of pyproject.toml that `make build` installs (their lists live there only).
 EXTRAS ?= rl,plot,test,ray
 
-# Create the virtualenv with maturin; the package's dependencies come from its extras.
+# Packages are installed by uv (maturin develop --uv), not pip: uv unpacks each wheel once
+# into its cache and hard-links it into the virtualenv, so the install needs about the
+# installed size on disk (6.5 GB, 5.2 GB of it torch with its CUDA libraries), where pip
+# holds every downloaded wheel besides (3.3 GB more at its peak), and it takes a fraction of
+# pip's time. The cache is kept in the repo (.uv-cache/, removed by `make clean`) so that it
+# is on the virtualenvs' file system: across file systems uv copies, and the cache and the
+# copy would need twice the installed size. uv reads the platform's certificate store as
+# pip does.
+export UV_CACHE_DIR ?= $(CURDIR)/.uv-cache
+export UV_SYSTEM_CERTS ?= 1
+UV_PATH := PATH="$(CURDIR)/$(VENV)/bin:$$PATH"
+
+# Create the virtualenv with maturin and uv; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q "maturin>=1.7,<2"
+	$(PY) -m pip install -q "maturin>=1.7,<2" "uv>=0.5"
 	touch $(STAMP)
 
 # Build the Rust engine (release) and install fvsa_env editable into .venv, with the
 # dependencies of the extras $(EXTRAS).
 build: $(STAMP)
-	$(VENV)/bin/maturin develop --release -q --extras $(EXTRAS)
+	$(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras $(EXTRAS)
 
 # The main job: analytic vs the shipped learned controller (and the no-avoid ablation) on
 # randomized obstacle fields, built-in defaults; prints the table, writes out/eval/.
@@ -46,8 +57,7 @@ test: build
 $(GYM_STAMP): pyproject.toml Makefile | build
 	rm -rf $(GYM_VENV)
 	$(PYTHON) -m venv $(GYM_VENV)
-	$(GYM_PY) -m pip install -q --upgrade pip
-	VIRTUAL_ENV=$(CURDIR)/$(GYM_VENV) $(VENV)/bin/maturin develop --release -q --extras test-gym
+	VIRTUAL_ENV=$(CURDIR)/$(GYM_VENV) $(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras test-gym
 	touch $(GYM_STAMP)
 
 test-gym-latest: build $(GYM_STAMP)
@@ -73,4 +83,4 @@ bench: build
 	$(PY) benchmarks/throughput.py --out out/bench/throughput.json
 
 clean:
-	rm -rf target $(VENV) $(GYM_VENV) out
+	rm -rf target $(VENV) $(GYM_VENV) .uv-cache out
