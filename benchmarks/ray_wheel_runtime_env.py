@@ -6,6 +6,7 @@ it on loopback, build the wheel, then run this from a directory without ``fvsa_e
 it (Ray puts the driver's working directory on the workers' path)::
 
     python3 -m venv /tmp/raynode && /tmp/raynode/bin/pip install "ray==2.61.0" virtualenv
+    /tmp/raynode/bin/ray get-auth-token --generate   # the node's and the driver's token
     RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 /tmp/raynode/bin/ray start --head --block \\
         --node-ip-address=127.0.0.1 --port=6392 --num-cpus=2 --include-dashboard=false &
     maturin build --release -o /tmp/fvsa-wheel

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -19,6 +20,10 @@ from fvsa_env.ray_eval import LOOPBACK_ENV
 
 # Every Ray process of these tests (the head, the local instances, the CLI's) on 127.0.0.1.
 os.environ[LOOPBACK_ENV] = "0"
+# Ray runs with token authentication by default and `ray start --head` refuses to start
+# without a token; every process of these tests (head, drivers, the CLI) shares this one,
+# as the nodes and drivers of a real cluster share theirs, and none is written to ~/.ray.
+os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
 
 import ray  # noqa: E402
 from ray.rllib.algorithms.ppo import PPOConfig
