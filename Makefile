@@ -64,12 +64,13 @@ test-gym-latest: build $(GYM_STAMP)
 	$(GYM_PY) -c "import gymnasium, pettingzoo; print('gymnasium', gymnasium.__version__, 'pettingzoo', pettingzoo.__version__)"
 	$(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
 
-# Linters: cargo fmt, clippy (deny warnings), ruff (lint and format), mypy on the package
+# Linters: cargo fmt, clippy and rustdoc (deny warnings), ruff (lint and format), mypy on the package
 # (configured in pyproject.toml).
 lint: build
 	cargo fmt --check
 	cargo clippy --all-targets -q -- -D warnings
 	cargo clippy --features python -q -- -D warnings
+	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps -q
 	$(VENV)/bin/ruff check fvsa_env examples tests benchmarks
 	$(VENV)/bin/ruff format --check fvsa_env examples tests benchmarks
 	$(VENV)/bin/mypy

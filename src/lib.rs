@@ -43,9 +43,9 @@ mod simd;
 mod python;
 
 pub use env::{
-    ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, Env, EnvConfig,
-    OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERM_COUNT, REWARD_TERMS, RewardWeights, Source,
-    StepOut, env_defaults,
+    AGENT_FEATURES, ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE,
+    Env, EnvConfig, OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERM_COUNT, REWARD_TERMS,
+    RewardWeights, Source, StepOut, env_defaults,
 };
 pub use error::{Error, Result};
 pub use geometry::Obstacle;
@@ -53,7 +53,9 @@ pub use model::dynamics::{
     Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual, State, Trace, tableau,
 };
 pub use model::formation::{Chain, coleaders};
-pub use model::metrics::{METRIC_COUNT, METRIC_INFO, METRIC_NAMES, Metrics, metrics_vector};
+pub use model::metrics::{
+    CONVERGE_TOL, METRIC_COUNT, METRIC_INFO, METRIC_NAMES, Metrics, metrics_vector,
+};
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{
     FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, random_scenario, tuned_gains,

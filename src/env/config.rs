@@ -27,7 +27,7 @@ impl ActionMode {
 }
 
 /// Reward weights: r = w_p (Φ_prev − Φ) − w_o·#agents in obstacles − w_a·#pairs in contact
-/// − w_f·formation error − w_e·mean a² + w_s·[success], Φ = mean_i ‖q_i − C_i‖.
+/// − w_f·formation error − w_e·mean a² + w_s·\[success\], Φ = mean_i ‖q_i − C_i‖.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RewardWeights {
     /// w_p (1/m).

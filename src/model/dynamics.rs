@@ -65,7 +65,7 @@ use crate::model::formation::{self, Chain};
 use crate::model::lanes::{Lane, LaneModel, LaneWork};
 use crate::scenario::{AvoidMode, Scenario};
 
-/// The ARK3(2)4L[2]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
+/// The ARK3(2)4L\[2\]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
 pub mod tableau {
     /// Number of stages.
     pub const STAGES: usize = 4;
@@ -465,7 +465,7 @@ impl Trace {
     }
 }
 
-/// The ARK3(2)4L[2]SA integrator of one model: its step-size controller, its counters, the
+/// The ARK3(2)4L\[2\]SA integrator of one model: its step-size controller, its counters, the
 /// trace of its last control step, and its workspace. Reuse one per model (its step size
 /// carries over between control steps); no allocation per step once the trace has grown to
 /// the longest control step. The arithmetic is that of a lane group of one

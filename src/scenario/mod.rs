@@ -167,7 +167,7 @@ pub struct Sim {
     pub max_substep: f64,
     /// Inter-agent contact distance (m) ≥ 0.
     pub contact_distance: f64,
-    /// Relative tolerance rtol > 0 of the local error test (see [`crate::model::dynamics`]).
+    /// Relative tolerance rtol > 0 of the local error test (see [`Integrator`](crate::Integrator)).
     pub rtol: f64,
     /// Absolute tolerance atol > 0 (m for positions, m/s for velocities).
     pub atol: f64,
