@@ -12,7 +12,7 @@
 //! A learned residual Δν_j is added to ν_j: the term stays perpendicular to R_j, so it never
 //! adds to ‖R_j‖ and the Lyapunov decrease of the attract law is kept.
 
-use crate::geometry::{Obstacle, norm};
+use crate::geometry::{Obstacle, clearance};
 use crate::simd::Real;
 
 /// The attract law on one axis, u_a = −(b+α) q̇ − bα (q − C), with `damp` = b + α and
@@ -71,13 +71,6 @@ pub fn explicit_accel<T: Real>(
     (u[0] * inv_mass + ax, u[1] * inv_mass + ay)
 }
 
-/// d = |‖q − O‖ − r|: distance to the boundary of the obstacle of centre O and radius r
-/// (either side).
-#[inline(always)]
-pub fn boundary_distance<T: Real>(q: [T; 2], center: [T; 2], radius: T) -> T {
-    (norm(q[0] - center[0], q[1] - center[1]) - radius).abs()
-}
-
 /// ν/g = Σ_k s_k / max(d_k, d_min) for one agent at q (s: this agent's sides, one per obstacle).
 #[inline(always)]
 pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -> f64 {
@@ -91,23 +84,21 @@ pub fn nu_unit(q: [f64; 2], obstacles: &[Obstacle], sides: &[f64], d_min: f64) -
     )
 }
 
-/// [`nu_unit`] over obstacles given as (centre O_k, radius r_k, side s_k). An obstacle of
-/// radius −∞ adds exactly nothing (d = ∞, 1/d = 0): the padding of lane groups whose fields
-/// have fewer obstacles.
+/// [`nu_unit`] over obstacles given as (centre O_k, radius r_k, side s_k): the
+/// [`NuTerms::signed`] of [`nu_terms_of`] (the other terms, unused, are compiled away). An
+/// obstacle of radius −∞ adds exactly nothing (d = ∞, 1/d = 0): the padding of lane groups
+/// whose fields have fewer obstacles.
 #[inline(always)]
 pub fn nu_unit_of<T: Real>(
     q: [T; 2],
     obstacles: impl Iterator<Item = ([T; 2], T, T)>,
     d_min: T,
 ) -> T {
-    let mut acc = T::splat(0.0);
-    for (c, r, s) in obstacles {
-        acc += s * (T::splat(1.0) / boundary_distance(q, c, r).max(d_min));
-    }
-    acc
+    nu_terms_of(q, obstacles, d_min).signed
 }
 
-/// Everything the integrator needs from one pass over the obstacles for an agent at q.
+/// Everything the integrator needs from one pass over the obstacles for an agent at q, with
+/// d_k = |‖q − O_k‖ − r_k| the distance to the boundary of obstacle k (either side).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NuTerms<T> {
     /// ν/g = Σ_k s_k / max(d_k, d_min).
@@ -135,7 +126,7 @@ pub fn nu_terms_of<T: Real>(
         nearest: T::splat(f64::INFINITY),
     };
     for (o, r, s) in obstacles {
-        let c = norm(q[0] - o[0], q[1] - o[1]) - r;
+        let c = clearance(q, o, r);
         t.clearance = t.clearance.min(c);
         let d = c.abs().max(d_min);
         t.nearest = t.nearest.min(d);

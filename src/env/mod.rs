@@ -262,7 +262,7 @@ impl Env {
             o[7] = 1.0;
             let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
-                let c = crate::geometry::norm(q[0] - ob.center[0], q[1] - ob.center[1]) - ob.radius;
+                let c = ob.clearance(q);
                 let mut pos = len;
                 while pos > 0 && c < best[pos - 1].0 {
                     pos -= 1;

@@ -840,10 +840,7 @@ mod tests {
             for _ in 0..600 {
                 integ.step(&m, &mut st, &r, 0.05).unwrap();
                 let o = &s.obstacles[0];
-                min_clear = min_clear.min(
-                    crate::geometry::norm(st.x[0][0] - o.center[0], st.x[1][0] - o.center[1])
-                        - o.radius,
-                );
+                min_clear = min_clear.min(o.clearance([st.x[0][0], st.x[1][0]]));
             }
             let err = crate::geometry::norm(st.x[0][0], st.x[1][0]);
             assert!(err < 1e-3, "start ({sx},{sy}): final error {err}");

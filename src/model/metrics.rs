@@ -312,7 +312,7 @@ impl Accumulator {
             for (j, o) in m.obstacles.iter().enumerate() {
                 let gmin = if co { self.clear_co } else { self.clear_in };
                 let (p0, _) = tr.at(0, i);
-                let c0 = dist(p0, o.center) - o.radius;
+                let c0 = o.clearance(p0);
                 let lb = c0 - self.reach[i];
                 let mut ins = self.in_obstacle[i * k + j];
                 if lb > 0.0 && lb >= gmin - MIN_RESOLUTION && !ins {
@@ -323,7 +323,7 @@ impl Accumulator {
                 for s in 0..states - 1 {
                     let (pa, va) = tr.at(s, i);
                     let (pb, vb) = tr.at(s + 1, i);
-                    let cb = dist(pb, o.center) - o.radius;
+                    let cb = o.clearance(pb);
                     let r = substep_reach(pa, va, pb, vb, tr.h[s]);
                     let g = lo.min(gmin) - MIN_RESOLUTION;
                     let low = if (ca - r > 0.0 && ca - r >= g) || !turns(pa, va, pb, vb, o.center) {
@@ -517,8 +517,7 @@ impl Accumulator {
         for i in 0..n {
             let mut inside = false;
             for (j, o) in m.obstacles.iter().enumerate() {
-                let c = crate::geometry::norm(s.x[0][i] - o.center[0], s.x[1][i] - o.center[1])
-                    - o.radius;
+                let c = o.clearance([s.x[0][i], s.x[1][i]]);
                 out.min_clearance = out.min_clearance.min(c);
                 if m.is_coleader[i] {
                     self.clear_co = self.clear_co.min(c);

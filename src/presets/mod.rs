@@ -155,11 +155,8 @@ pub fn random_scenario(
             .collect()
     };
     let pts: Vec<[f64; 2]> = place(start).into_iter().chain(place(goal)).collect();
-    let clear_of_formations = |o: &Obstacle, margin: f64| {
-        pts.iter().all(|p| {
-            crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius > margin
-        })
-    };
+    let clear_of_formations =
+        |o: &Obstacle, margin: f64| pts.iter().all(|p| o.clearance(*p) > margin);
     let mut obstacles: Vec<Obstacle> = Vec::new();
     let perp = [-dir[1], dir[0]];
     if field.gap {
@@ -282,10 +279,7 @@ mod tests {
             let pts: Vec<_> = s.start_positions().into_iter().chain(s.goals()).collect();
             for o in &s.obstacles {
                 for p in &pts {
-                    assert!(
-                        crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]) - o.radius
-                            > f.margin
-                    );
+                    assert!(o.clearance(*p) > f.margin);
                 }
             }
         }

@@ -183,8 +183,7 @@ impl Scenario {
         for (k, o) in self.obstacles.iter().enumerate() {
             for i in 0..self.n() {
                 for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
-                    let d = crate::geometry::norm(p[0] - o.center[0], p[1] - o.center[1]);
-                    if d <= o.radius {
+                    if o.clearance(p) <= 0.0 {
                         let key = match (what, &self.start) {
                             ("start", Start::Positions(_)) => format!("start.positions[{i}]"),
                             ("start", Start::Center(_)) => "start.center".to_string(),
