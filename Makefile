@@ -24,10 +24,24 @@ EXTRAS ?= rl,plot,test,ray
 # pip's time. The cache is kept in the repo (.uv-cache/, removed by `make clean`) so that it
 # is on the virtualenvs' file system: across file systems uv copies, and the cache and the
 # copy would need twice the installed size. uv reads the platform's certificate store as
-# pip does.
+# pip does, and is given the index and timeout that the environment gives pip (uv reads no
+# PIP_* setting). Where uv cannot install, `build` says so and installs with pip.
 export UV_CACHE_DIR ?= $(CURDIR)/.uv-cache
 export UV_SYSTEM_CERTS ?= 1
+ifneq ($(PIP_INDEX_URL),)
+export UV_DEFAULT_INDEX ?= $(PIP_INDEX_URL)
+endif
+ifneq ($(PIP_EXTRA_INDEX_URL),)
+export UV_INDEX ?= $(PIP_EXTRA_INDEX_URL)
+endif
+ifneq ($(PIP_DEFAULT_TIMEOUT),)
+export UV_HTTP_TIMEOUT ?= $(PIP_DEFAULT_TIMEOUT)
+endif
 UV_PATH := PATH="$(CURDIR)/$(VENV)/bin:$$PATH"
+# maturin develop with uv, or with pip where uv fails: $(call develop,EXTRAS)
+develop = $(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras $(1) || \
+	{ echo "uv could not install the extras $(1); installing them with pip" >&2; \
+	  $(VENV)/bin/maturin develop --release -q --extras $(1); }
 
 # Create the virtualenv with maturin and uv; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
@@ -38,7 +52,7 @@ $(STAMP): pyproject.toml
 # Build the Rust engine (release) and install fvsa_env editable into .venv, with the
 # dependencies of the extras $(EXTRAS).
 build: $(STAMP)
-	$(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras $(EXTRAS)
+	$(call develop,$(EXTRAS))
 
 # The main job: analytic vs the shipped learned controller (and the no-avoid ablation) on
 # randomized obstacle fields, built-in defaults; prints the table, writes out/eval/.
@@ -57,7 +71,7 @@ test: build
 $(GYM_STAMP): pyproject.toml Makefile | build
 	rm -rf $(GYM_VENV)
 	$(PYTHON) -m venv $(GYM_VENV)
-	VIRTUAL_ENV=$(CURDIR)/$(GYM_VENV) $(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras test-gym
+	export VIRTUAL_ENV=$(CURDIR)/$(GYM_VENV); $(call develop,test-gym)
 	touch $(GYM_STAMP)
 
 test-gym-latest: build $(GYM_STAMP)
