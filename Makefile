@@ -46,7 +46,7 @@ develop = $(UV_PATH) $(VENV)/bin/maturin develop --release -q --uv --extras $(1)
 # Create the virtualenv with maturin and uv; the package's dependencies come from its extras.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q "maturin>=1.7,<2" "uv>=0.5"
+	$(PY) -m pip install -q "maturin>=1.7,<2" "uv>=0.13"
 	touch $(STAMP)
 
 # Build the Rust engine (release) and install fvsa_env editable into .venv, with the
