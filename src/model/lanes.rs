@@ -73,9 +73,6 @@ pub struct LaneModel<const L: usize> {
     link_k: [Vec<Lanes<L>>; 2],
     link_c: [Vec<Lanes<L>>; 2],
     link_rest: [Vec<Lanes<L>>; 2],
-    // per agent
-    agent_inv_mass: Vec<Lanes<L>>,
-    agent_goal: [Vec<Lanes<L>>; 2],
     alpha: Lanes<L>,
     nu_gain: Lanes<L>,
     nu_d_min: Lanes<L>,
@@ -126,8 +123,6 @@ impl<const L: usize> LaneModel<L> {
             link_k: per_axis(links),
             link_c: per_axis(links),
             link_rest: per_axis(links),
-            agent_inv_mass: vec![z; n],
-            agent_goal: per_axis(n),
             alpha: z,
             nu_gain: z,
             nu_d_min: z,
@@ -169,7 +164,7 @@ impl<const L: usize> LaneModel<L> {
         for a in 0..2 {
             for (p, &i) in self.order[a].iter().enumerate() {
                 self.mass[a][p].0[l] = m.mass[i];
-                self.inv_mass[a][p].0[l] = 1.0 / m.mass[i];
+                self.inv_mass[a][p].0[l] = m.inv_mass[i];
                 self.damp[a][p].0[l] = m.damp_diag(i);
                 self.spring[a][p].0[l] = m.spring_diag(i);
                 self.goal[a][p].0[l] = m.goal[a][i];
@@ -180,12 +175,6 @@ impl<const L: usize> LaneModel<L> {
                 self.link_c[a][k].0[l] = ch.c[k];
                 self.link_rest[a][k].0[l] = ch.rest[k];
             }
-            for i in 0..self.n {
-                self.agent_goal[a][i].0[l] = m.goal[a][i];
-            }
-        }
-        for i in 0..self.n {
-            self.agent_inv_mass[i].0[l] = m.inv_mass[i];
         }
         self.alpha.0[l] = m.alpha;
         self.nu_gain.0[l] = m.nu_gain;
@@ -250,19 +239,21 @@ impl<const L: usize> LaneModel<L> {
         self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min)
     }
 
-    /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν.
+    /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν; i is
+    /// at chain positions (jx, jy).
     #[inline(always)]
     fn explicit_of(
         &self,
         i: usize,
+        (jx, jy): (usize, usize),
         q: [Lanes<L>; 2],
         v: [Lanes<L>; 2],
         nu: Lanes<L>,
         r: &LaneResidual<L>,
     ) -> (Lanes<L>, Lanes<L>) {
         let residual = self.is_coleader[i].then(|| (r.dnu[i], r.accel[0][i], r.accel[1][i]));
-        let goal = [self.agent_goal[0][i], self.agent_goal[1][i]];
-        control::explicit_accel(nu, residual, q, v, goal, self.alpha, self.agent_inv_mass[i])
+        let goal = [self.goal[0][jx], self.goal[1][jy]];
+        control::explicit_accel(nu, residual, q, v, goal, self.alpha, self.inv_mass[0][jx])
     }
 
     /// Explicit accelerations g(x, v) = ((ν + Δν) R^⊥)/m + a_res on both axes (chain order).
@@ -277,7 +268,7 @@ impl<const L: usize> LaneModel<L> {
         for &i in &self.explicit {
             let (jx, jy) = (self.slot[0][i], self.slot[1][i]);
             let q = [x[0][jx], x[1][jy]];
-            let (gx, gy) = self.explicit_of(i, q, [v[0][jx], v[1][jy]], self.nu(i, q), r);
+            let (gx, gy) = self.explicit_of(i, (jx, jy), q, [v[0][jx], v[1][jy]], self.nu(i, q), r);
             out[0][jx] = gx;
             out[1][jy] = gy;
         }
@@ -313,11 +304,11 @@ impl<const L: usize> LaneModel<L> {
             if self.is_coleader[i] {
                 bound += r.dnu[i].abs();
             }
-            let (gx, gy) = self.explicit_of(i, q, vi, nu, r);
+            let (gx, gy) = self.explicit_of(i, (jx, jy), q, vi, nu, r);
             out[0][jx] = gx;
             out[1][jy] = gy;
             rate = rate
-                .max(bound * self.agent_inv_mass[i] / Lanes::splat(CONTACT_ROTATION_STEP))
+                .max(bound * self.inv_mass[0][jx] / Lanes::splat(CONTACT_ROTATION_STEP))
                 .max(motion / Lanes::splat(CONTACT_MOTION));
         }
         let h = std::array::from_fn(|l| {
