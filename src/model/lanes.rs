@@ -822,14 +822,14 @@ impl<const L: usize> LaneWork<L> {
         if lane.integ.h_next.is_nan() || lane.integ.h_next <= 0.0 {
             lane.integ.h_next = max_substep.min(dt);
         }
-        let p = Progress {
+        let mut p = Progress {
             t0: lane.state.t,
             kind: Kind::Ark,
             ..Progress::IDLE
         };
         // a control step of dt ≤ 0 takes no substep
         if !(0.0 < dt) {
-            *out = finish(lane, &p, dt);
+            *out = finish(lane, &mut p, dt);
             return None;
         }
         Some(p)
@@ -883,19 +883,20 @@ impl<const L: usize> LaneWork<L> {
                     (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
                     any_contact = true;
                 } else if p.accepted + p.rejected >= MAX_SUBSTEPS {
-                    let lane = &mut lanes[e];
-                    lane.integ.finish_counts(p.accepted, p.rejected);
-                    out[e] = Err(Error::value(
-                        "sim.max_substep",
-                        format!(
-                            "the control step from t = {} needed more than {MAX_SUBSTEPS} \
-                             integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
-                             {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
-                             sim.atol, or reduce the residual",
-                            p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
+                    out[e] = fail(
+                        &mut lanes[e],
+                        p,
+                        Error::value(
+                            "sim.max_substep",
+                            format!(
+                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
+                                 integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
+                                 {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
+                                 sim.atol, or reduce the residual",
+                                p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
+                            ),
                         ),
-                    ));
-                    p.kind = Kind::Idle;
+                    );
                 } else {
                     p.kind = Kind::Ark;
                     (p.h, p.clipped) = land(lanes[e].integ.h_next.min(max_substep), p.rem);
@@ -931,7 +932,6 @@ impl<const L: usize> LaneWork<L> {
                         fresh = false;
                         if !(p.done < dt) {
                             out[e] = finish(lane, p, dt);
-                            p.kind = Kind::Idle;
                         }
                         continue;
                     }
@@ -944,17 +944,20 @@ impl<const L: usize> LaneWork<L> {
                     };
                     lane.integ.h_next = p.h * fac;
                     if lane.integ.h_next < MIN_SUBSTEP {
-                        lane.integ.finish_counts(p.accepted, p.rejected);
-                        out[e] = Err(Error::value(
-                            "sim.rtol",
-                            format!(
-                                "the integrator's step size fell below {MIN_SUBSTEP:e} s at t = \
-                                 {} (rtol = {:e}, atol = {:e}): the tolerances cannot be met; \
-                                 the state is probably diverging (error norm {err})",
-                                lane.state.t, lm.rtol.0[l], lm.atol.0[l]
+                        let t = lane.state.t;
+                        out[e] = fail(
+                            lane,
+                            p,
+                            Error::value(
+                                "sim.rtol",
+                                format!(
+                                    "the integrator's step size fell below {MIN_SUBSTEP:e} s at \
+                                     t = {t} (rtol = {:e}, atol = {:e}): the tolerances cannot \
+                                     be met; the state is probably diverging (error norm {err})",
+                                    lm.rtol.0[l], lm.atol.0[l]
+                                ),
                             ),
-                        ));
-                        p.kind = Kind::Idle;
+                        );
                     }
                 }
             }
@@ -968,20 +971,21 @@ impl<const L: usize> LaneWork<L> {
                     self.accept(lm, l, lane, p, dt);
                     fresh = false;
                     if p.accepted + p.rejected >= MAX_SUBSTEPS {
-                        lane.integ.finish_counts(p.accepted, p.rejected);
-                        out[e] = Err(Error::value(
-                            "sim.max_substep",
-                            format!(
-                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
-                                 integrator substeps in a contact (ν + Δν too large for dt = \
-                                 {dt} s)",
-                                p.t0
+                        let t0 = p.t0;
+                        out[e] = fail(
+                            lane,
+                            p,
+                            Error::value(
+                                "sim.max_substep",
+                                format!(
+                                    "the control step from t = {t0} needed more than \
+                                     {MAX_SUBSTEPS} integrator substeps in a contact (ν + Δν \
+                                     too large for dt = {dt} s)"
+                                ),
                             ),
-                        ));
-                        p.kind = Kind::Idle;
+                        );
                     } else if !(p.done < dt) {
                         out[e] = finish(lane, p, dt);
-                        p.kind = Kind::Idle;
                     }
                 }
             }
@@ -1077,11 +1081,13 @@ pub(crate) fn contact_bound(m: &Model, s: &State, r: &Residual) -> (f64, bool) {
     (h[0], touching[0])
 }
 
-/// The end of a lane's control step: its time, counters, and the finiteness check.
+/// The end of a lane's control step: its time, counters, and the finiteness check; the
+/// lane is idle after it.
 #[inline(always)]
-fn finish(lane: &mut Lane<'_>, p: &Progress, dt: f64) -> Result<()> {
+fn finish(lane: &mut Lane<'_>, p: &mut Progress, dt: f64) -> Result<()> {
     lane.state.t = p.t0 + dt;
     lane.integ.finish_counts(p.accepted, p.rejected);
+    p.kind = Kind::Idle;
     if !lane.state.is_finite() {
         return Err(Error::value(
             "state",
@@ -1092,6 +1098,15 @@ fn finish(lane: &mut Lane<'_>, p: &Progress, dt: f64) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// A lane's control step stopped by `error`: its counters so far; the lane is idle after it
+/// and its state is left at its last accepted substep.
+#[inline(always)]
+fn fail(lane: &mut Lane<'_>, p: &mut Progress, error: Error) -> Result<()> {
+    lane.integ.finish_counts(p.accepted, p.rejected);
+    p.kind = Kind::Idle;
+    Err(error)
 }
 
 /// The next substep for a wanted size and the time `rem` left in the control step: the rest
