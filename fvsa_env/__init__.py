@@ -3,7 +3,8 @@
 A Rust engine steps n planar robots chained by stiff virtual spring-dampers in X and Y
 order; the border robots (co-leaders) follow the paper's Lyapunov law with the regulating
 function ν that bends their path around obstacles. On top: Gymnasium (``FVSA-v0``),
-PettingZoo and vector environments for learning a residual on ν.
+PettingZoo and vector environments for learning a residual on ν, in process or served over
+dm_env_rpc (``fvsa_env.serve``, clients in ``fvsa_env.remote``).
 """
 
 from __future__ import annotations
@@ -12,8 +13,18 @@ from typing import Any
 
 from ._core import __version__
 from .scenario import Rollout, Scenario, simulate
+from .server import ServerHandle, serve
 
-__all__ = ["Rollout", "Scenario", "simulate", "parallel_env", "env", "__version__"]
+__all__ = [
+    "Rollout",
+    "Scenario",
+    "ServerHandle",
+    "simulate",
+    "serve",
+    "parallel_env",
+    "env",
+    "__version__",
+]
 
 
 def _register() -> None:
@@ -24,8 +35,8 @@ def _register() -> None:
     if "FVSA-v0" not in gymnasium.registry:
         gymnasium.register(
             id="FVSA-v0",
-            entry_point="fvsa_env.envs.single:FVSAEnv",
-            vector_entry_point="fvsa_env.envs.vector:FVSAVectorEnv",
+            entry_point="fvsa_env._entry:make_env",
+            vector_entry_point="fvsa_env._entry:make_vector_env",
             max_episode_steps=600,
         )
 

@@ -404,6 +404,22 @@ register(
 )
 
 
+def _register_serve() -> None:
+    from . import server
+
+    register(
+        Command(
+            "serve",
+            "serve FVSA environments over dm_env_rpc (gRPC) until Ctrl-C",
+            server.add_arguments,
+            server.run,
+        )
+    )
+
+
+_register_serve()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per registered command."""
     from . import __version__

@@ -11,13 +11,18 @@ __all__ = [
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
+    "DEFAULT_MAX_EPISODE_STEPS",
     "FIELD_PRESETS",
     "FORMATION_PRESETS",
     "METRIC_INFO",
+    "METRIC_KINDS",
     "METRIC_NAMES",
     "OBS_BOUND",
     "OBS_SCALES",
     "REWARD_TERMS",
+    "SERVE_OBSERVATIONS",
+    "SERVE_WORLD_SETTINGS",
+    "Server",
     "env_defaults",
     "random_scenario",
     "simd_detected",
@@ -31,6 +36,10 @@ __version__: str
 REWARD_TERMS: list[str]
 METRIC_NAMES: list[str]
 METRIC_INFO: list[tuple[str, str, str]]
+METRIC_KINDS: list[str]
+SERVE_OBSERVATIONS: list[str]
+SERVE_WORLD_SETTINGS: list[str]
+DEFAULT_MAX_EPISODE_STEPS: int
 OBS_BOUND: float
 OBS_SCALES: dict[str, float]
 FORMATION_PRESETS: list[str]
@@ -181,3 +190,27 @@ class CoreBatch:
     def slot_agents(self, i: int) -> list[int]: ...
     def metrics(self, i: int) -> dict[str, Any]: ...
     def metrics_all(self) -> npt.NDArray[np.float64]: ...
+
+@final
+class Server:
+    def __new__(
+        cls,
+        host: str = "127.0.0.1",
+        port: int = 50051,
+        max_worlds: int = 64,
+        threads: int = 0,
+        max_envs: int = 65536,
+        max_message_mb: int = 256,
+        idle_timeout: float = 600.0,
+        token: str | None = None,
+        tls_cert: bytes | None = None,
+        tls_key: bytes | None = None,
+    ) -> Server: ...
+    @property
+    def address(self) -> str: ...
+    @property
+    def port(self) -> int: ...
+    @property
+    def running(self) -> bool: ...
+    def worlds(self) -> int: ...
+    def stop(self) -> None: ...

@@ -2,8 +2,8 @@
 //!
 //! Every fallible entry point returns [`Result`]. The Python layer maps each variant to
 //! exactly one Python exception class in one place (`src/python/errors.rs`):
-//! [`Error::Type`] → `TypeError`, [`Error::Memory`] → `MemoryError`, every other variant →
-//! `ValueError`.
+//! [`Error::Type`] → `TypeError`, [`Error::Memory`] → `MemoryError`, [`Error::Io`] →
+//! `OSError`, every other variant → `ValueError`.
 
 use std::fmt;
 
@@ -46,6 +46,13 @@ pub enum Error {
         /// What needs it, e.g. `simulate` or `num_envs`.
         what: String,
         /// How much, and how much is available.
+        message: String,
+    },
+    /// The operating system refused (a port in use, a certificate file, a thread).
+    Io {
+        /// What was being done, e.g. `bind 127.0.0.1:50051`.
+        what: String,
+        /// The system's message.
         message: String,
     },
     /// A scenario text could not be parsed (TOML or JSON syntax).
@@ -91,7 +98,9 @@ impl fmt::Display for Error {
             }
             Error::MissingKey { key } => write!(f, "{key}: required key is missing"),
             Error::Parse { format, message } => write!(f, "cannot parse {format}: {message}"),
-            Error::Memory { what, message } => write!(f, "{what}: {message}"),
+            Error::Memory { what, message } | Error::Io { what, message } => {
+                write!(f, "{what}: {message}")
+            }
         }
     }
 }

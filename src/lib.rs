@@ -37,6 +37,8 @@ mod presets;
 #[cfg(test)]
 mod proptests;
 mod scenario;
+#[cfg(feature = "serve")]
+pub mod serve;
 mod simd;
 
 #[cfg(feature = "python")]
@@ -54,7 +56,7 @@ pub use model::dynamics::{
 };
 pub use model::formation::{Chain, coleaders};
 pub use model::metrics::{
-    CONVERGE_TOL, METRIC_COUNT, METRIC_INFO, METRIC_NAMES, Metrics, metrics_vector,
+    CONVERGE_TOL, METRIC_COUNT, METRIC_INFO, METRIC_KINDS, METRIC_NAMES, Metrics, metrics_vector,
 };
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{

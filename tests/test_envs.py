@@ -180,8 +180,8 @@ def test_random_formation_has_padded_slots_that_are_inert():
 # ---------------------------------------------------------------------------------------
 def test_registration():
     spec = gym.spec("FVSA-v0")
-    assert spec.entry_point == "fvsa_env.envs.single:FVSAEnv"
-    assert spec.vector_entry_point == "fvsa_env.envs.vector:FVSAVectorEnv"
+    assert spec.entry_point == "fvsa_env._entry:make_env"
+    assert spec.vector_entry_point == "fvsa_env._entry:make_vector_env"
     assert spec.max_episode_steps == EPISODE_STEPS
     env = gym.make("FVSA-v0", field="sparse")
     assert isinstance(env.unwrapped, FVSAEnv)

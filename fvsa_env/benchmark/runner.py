@@ -77,14 +77,17 @@ def run_episodes(
     threads: int = 0,
     max_episode_steps: int = 600,
     progress: Any = None,
+    server: str | None = None,
 ) -> list[dict]:
-    """Play one episode per seed with controller ``c``; one record per episode."""
-    from ..envs.vector import FVSAVectorEnv
+    """Play one episode per seed with controller ``c``; one record per episode. With
+    ``server`` ("host:port"), the episodes step on that environment server (same records)."""
+    from .._entry import make_vector_env
 
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
-    venv = FVSAVectorEnv(
+    venv = make_vector_env(
         num_envs=k,
+        server=server,
         threads=threads,
         max_episode_steps=max_episode_steps,
         **{**base_kwargs, **c.env_kwargs, "info_dicts": True},

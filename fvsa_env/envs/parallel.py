@@ -75,10 +75,17 @@ class FVSAParallelEnv(ParallelEnv):
     }
 
     def __init__(
-        self, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any
+        self,
+        max_cycles: int = 600,
+        render_mode: str | None = None,
+        _env: Any = None,
+        **kwargs: Any,
     ) -> None:
         max_cycles = check_count("max_cycles", max_cycles)
-        self._env = FVSAEnv(render_mode=render_mode, **kwargs)
+        # the single env underneath: FVSAEnv, or one with the same interface (the remote
+        # client): n_slots, n_agents, slot_agents, act_per_slot, obs_per_slot,
+        # agent_features(), metrics(), reward_terms(), info_dicts
+        self._env = _env if _env is not None else FVSAEnv(render_mode=render_mode, **kwargs)
         self.max_cycles = int(max_cycles)
         self.render_mode = render_mode
         self._act_per_slot = self._env.act_per_slot
@@ -89,11 +96,12 @@ class FVSAParallelEnv(ParallelEnv):
         # is an agent, and the robots that are not co-leaders this episode are inactive:
         # they observe the padding block (all zeros, "slot active" = 0) and their actions
         # are ignored.
-        core = self._env._core
-        if core.n_slots >= core.n:
-            candidates = list(range(core.n))
+        env = self._env
+        n_slots, n = env.n_slots, env.n_agents
+        if n_slots >= n:
+            candidates = list(range(n))
         else:
-            candidates = [a for a in core.slot_agents if a >= 0]
+            candidates = [a for a in env.slot_agents if a >= 0]
         self.possible_agents = [f"coleader_{i}" for i in candidates]
         self._possible_set = frozenset(self.possible_agents)
         self.agents: list[str] = []
@@ -103,11 +111,10 @@ class FVSAParallelEnv(ParallelEnv):
         self._act_space = spaces.Box(-1.0, 1.0, (self._act_per_slot,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
-        n = core.n
         self.state_space = spaces.Box(
             -float(_core.OBS_BOUND),
             float(_core.OBS_BOUND),
-            (core.obs_dim + _core.AGENT_FEATURES * n,),
+            (env.observation_space.shape[0] + _core.AGENT_FEATURES * n,),
             np.float32,
         )
         self._obs = None
@@ -115,7 +122,7 @@ class FVSAParallelEnv(ParallelEnv):
         # per episode: (agent, slot or None) in agent order, and (agent, active) pairs
         self._slots: list[tuple[str, int | None]] = []
         self._active: list[tuple[str, bool]] = []
-        self._zero_parts = [np.zeros(self._act_per_slot, np.float32)] * core.n_slots
+        self._zero_parts = [np.zeros(self._act_per_slot, np.float32)] * n_slots
         self._steps = 0
         self._np_random, _ = seeding.np_random(None)
 
@@ -126,7 +133,7 @@ class FVSAParallelEnv(ParallelEnv):
         return self._act_space
 
     @property
-    def unwrapped_env(self) -> FVSAEnv:
+    def unwrapped_env(self) -> Any:
         """The single-agent env underneath."""
         return self._env
 
@@ -217,7 +224,7 @@ class FVSAParallelEnv(ParallelEnv):
         if self._obs is None:
             raise RuntimeError("state() called before reset()")
         # every agent's goal error and velocity, scaled as in the observation (by the engine)
-        return np.concatenate([self._obs, self._env._core.agent_features()])
+        return np.concatenate([self._obs, self._env.agent_features()])
 
     def render(self):
         return self._env.render()

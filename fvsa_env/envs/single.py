@@ -172,6 +172,16 @@ class FVSAEnv(gym.Env, EzPickle):
         return self._core.slot_agents
 
     @property
+    def n_agents(self) -> int:
+        """Robots of the formation (the same every episode)."""
+        return int(self._core.n)
+
+    def agent_features(self) -> np.ndarray:
+        """Every robot's goal error (/10 m) and velocity (/2 m/s) now, agent order, flat:
+        the extra part of the PettingZoo env's ``state()``."""
+        return self._core.agent_features()
+
+    @property
     def nu(self) -> np.ndarray:
         """The analytic ν of every agent now."""
         return self._core.nu

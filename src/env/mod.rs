@@ -19,7 +19,7 @@
 mod batch;
 mod config;
 
-pub use batch::Batch;
+pub use batch::{Batch, BatchOut};
 pub use config::{
     ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, EnvConfig, RewardWeights,
     Source, env_defaults,

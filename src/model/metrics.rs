@@ -75,6 +75,21 @@ impl From<Option<f64>> for MetricValue {
     }
 }
 
+/// The kind name of a metric's type (see `METRIC_KINDS`).
+pub trait MetricKind {
+    /// "real", "count" or "maybe".
+    const KIND: &'static str;
+}
+impl MetricKind for f64 {
+    const KIND: &'static str = "real";
+}
+impl MetricKind for u64 {
+    const KIND: &'static str = "count";
+}
+impl MetricKind for Option<f64> {
+    const KIND: &'static str = "maybe";
+}
+
 /// The one list of metrics: the struct's fields, [`METRIC_NAMES`] and
 /// [`Metrics::entries`] all come from it, so their order and names cannot drift.
 macro_rules! metrics {
@@ -90,6 +105,11 @@ macro_rules! metrics {
 
         /// (name, unit, one-line meaning) of every metric, in [`METRIC_NAMES`] order.
         pub const METRIC_INFO: &[(&str, &str, &str)] = &[$((stringify!($name), $unit, $meaning)),*];
+
+        /// The kind of every metric, in [`METRIC_NAMES`] order: "real", "count" (an integer)
+        /// or "maybe" (a real number or None), so that a row of [`metrics_vector`] (counts
+        /// as exact floats, None as NaN) can be read back into the typed values.
+        pub const METRIC_KINDS: &[&str] = &[$(<$ty as MetricKind>::KIND),*];
 
         impl Metrics {
             /// (name, value) of every metric, in [`METRIC_NAMES`] order.

@@ -738,6 +738,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("REWARD_TERMS", REWARD_TERMS.to_vec())?;
     m.add("METRIC_NAMES", METRIC_NAMES.to_vec())?;
     m.add("METRIC_INFO", crate::model::metrics::METRIC_INFO.to_vec())?;
+    m.add("METRIC_KINDS", crate::model::metrics::METRIC_KINDS.to_vec())?;
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
     // the observation's scales (a feature is its quantity divided by the scale)
     let scales = pyo3::types::PyDict::new(m.py());

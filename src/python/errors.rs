@@ -3,7 +3,7 @@
 
 use crate::error::Error;
 use pyo3::PyErr;
-use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyOSError, PyTypeError, PyValueError};
 
 /// Convert a core error into the Python exception that names the key and the value.
 pub fn to_py(e: Error) -> PyErr {
@@ -11,6 +11,7 @@ pub fn to_py(e: Error) -> PyErr {
     match e {
         Error::Type { .. } => PyTypeError::new_err(msg),
         Error::Memory { .. } => PyMemoryError::new_err(msg),
+        Error::Io { .. } => PyOSError::new_err(msg),
         Error::Value { .. }
         | Error::UnknownKey { .. }
         | Error::MissingKey { .. }

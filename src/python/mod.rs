@@ -3,6 +3,7 @@
 mod convert;
 mod envs;
 mod errors;
+mod serve;
 
 use crate::model::formation::{Chain, coleaders};
 use crate::model::sim;
@@ -255,6 +256,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(random_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(simd_detected, m)?)?;
     envs::register(m)?;
+    serve::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,126 @@
+//! `_core.Server`: the dm_env_rpc environment server (`crate::serve`) started from Python.
+//! It serves on threads of its own, so Python keeps running (and the GIL is free) while it
+//! serves.
+
+use super::errors::IntoPy;
+use crate::serve::{ServeConfig, Server};
+use pyo3::exceptions::PyRuntimeError;
+use pyo3::prelude::*;
+use std::time::Duration;
+
+/// A running environment server. `stop()` closes every stream with UNAVAILABLE after the
+/// request it is serving, and waits for the connections to end.
+#[pyclass(name = "Server", module = "fvsa_env._core")]
+pub struct PyServer {
+    inner: Option<Server>,
+    address: String,
+}
+
+#[pymethods]
+impl PyServer {
+    #[new]
+    #[pyo3(signature = (host="127.0.0.1", port=50051, max_worlds=64, threads=0, max_envs=65536,
+        max_message_mb=256, idle_timeout=600.0, token=None, tls_cert=None, tls_key=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        host: &str,
+        port: u16,
+        max_worlds: usize,
+        threads: usize,
+        max_envs: usize,
+        max_message_mb: usize,
+        idle_timeout: f64,
+        token: Option<String>,
+        tls_cert: Option<Vec<u8>>,
+        tls_key: Option<Vec<u8>>,
+    ) -> PyResult<Self> {
+        if !(idle_timeout.is_finite() && idle_timeout > 0.0 && idle_timeout < 1e9) {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "idle_timeout: must be a number of seconds in (0, 1e9), got {idle_timeout}"
+            )));
+        }
+        let tls = match (tls_cert, tls_key) {
+            (Some(c), Some(k)) => Some((c, k)),
+            (None, None) => None,
+            _ => {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "tls_cert, tls_key: give both (PEM certificate chain and private key) or neither",
+                ));
+            }
+        };
+        let cfg = ServeConfig {
+            host: host.into(),
+            port,
+            max_worlds,
+            threads,
+            max_envs,
+            max_message_bytes: max_message_mb.saturating_mul(1 << 20),
+            idle_timeout: Duration::from_secs_f64(idle_timeout),
+            token,
+            tls,
+        };
+        let server = py.detach(|| Server::start(cfg)).py()?;
+        let a = server.address();
+        let address = if a.is_ipv6() {
+            format!("[{}]:{}", a.ip(), a.port())
+        } else {
+            a.to_string()
+        };
+        Ok(PyServer {
+            inner: Some(server),
+            address,
+        })
+    }
+
+    /// "host:port" the server is bound to (the port chosen, when 0 was asked for).
+    #[getter]
+    fn address(&self) -> &str {
+        &self.address
+    }
+
+    /// The bound port.
+    #[getter]
+    fn port(&self) -> u16 {
+        self.inner.as_ref().map_or(0, |s| s.address().port())
+    }
+
+    /// Worlds alive now (0 once stopped).
+    fn worlds(&self) -> usize {
+        self.inner.as_ref().map_or(0, Server::worlds)
+    }
+
+    /// Whether it is still serving.
+    #[getter]
+    fn running(&self) -> bool {
+        self.inner.as_ref().is_some_and(Server::is_running)
+    }
+
+    /// Stop serving (idempotent).
+    fn stop(&mut self, py: Python<'_>) -> PyResult<()> {
+        match self.inner.take() {
+            None => Ok(()),
+            Some(mut s) => py
+                .detach(move || s.stop())
+                .map_err(|e| PyRuntimeError::new_err(e.to_string())),
+        }
+    }
+}
+
+/// Add the server class to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyServer>()?;
+    m.add(
+        "SERVE_OBSERVATIONS",
+        crate::serve::world::OBSERVATIONS.to_vec(),
+    )?;
+    m.add(
+        "SERVE_WORLD_SETTINGS",
+        crate::serve::world::WORLD_SETTINGS.to_vec(),
+    )?;
+    m.add(
+        "DEFAULT_MAX_EPISODE_STEPS",
+        crate::serve::world::DEFAULT_MAX_EPISODE_STEPS,
+    )?;
+    Ok(())
+}
