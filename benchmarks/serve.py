@@ -8,7 +8,8 @@ The server is started as its own process (``python -m fvsa_env serve --port 0``)
 loopback address, as a user would run it; the clients are this process. Sections:
 
 1. one environment (pentagon/medium, zero actions, whole episodes): ``FVSAEnv.step`` in
-   process against ``RemoteEnv.step``, steps/s and the remote round trip's p50/p99;
+   process against ``RemoteEnv.step`` on both transports (the engine's Rust client and
+   dm_env_rpc's grpcio ``Connection``), steps/s and the round trip's p50/p99;
 2. the vector env on ring n = 10 (medium), 1024 and 4096 environments, zero and random
    actions: the native batch in process (``FVSAVectorEnv``) against ``RemoteVectorEnv`` on
    the server's batch, env-steps/s and their ratio (local and remote alternate, medians of
@@ -71,7 +72,12 @@ def rss_mb(pid: int) -> float:
 def single_env(addr: str, seconds: float) -> dict[str, Any]:
     """Steps/s over whole episodes (zero actions), in process and remote; remote latency."""
     out: dict[str, Any] = {}
-    for label, env in (("local", FVSAEnv()), ("remote", RemoteEnv(addr))):
+    envs = (
+        ("local", FVSAEnv()),
+        ("remote", RemoteEnv(addr)),
+        ("remote_grpcio", RemoteEnv(addr, transport="grpc")),
+    )
+    for label, env in envs:
         env.reset(seed=2_000_000)
         z = np.zeros(env.action_space.shape, np.float32)
         lat = []
@@ -231,23 +237,56 @@ def main(argv: list[str] | None = None) -> int:
 
     s, c, m = res["single"], res["concurrent"], res["memory"]
     v4096 = [v for v in res["vector"] if v["num_envs"] == 4096 and v["actions"] == "zero"]
-    print(f"server {addr}, {res['machine']['cpus']} cores, load {res['machine']['loadavg_start'][0]:.2f}")
+    print(
+        f"server {addr}, {res['machine']['cpus']} cores, load {res['machine']['loadavg_start'][0]:.2f}"
+    )
     print("\n1. one environment (pentagon/medium, zero actions, whole episodes)")
-    print(f"   in process {s['local']['steps_per_s']:9.0f} steps/s")
-    print(f"   remote     {s['remote']['steps_per_s']:9.0f} steps/s   round trip p50 {s['remote']['p50_us']:.0f} us, p99 {s['remote']['p99_us']:.0f} us")
+    print(f"   {'in process':26s} {s['local']['steps_per_s']:9.0f} steps/s")
+    for k, name in (
+        ("remote", "remote (native transport)"),
+        ("remote_grpcio", "remote (grpcio transport)"),
+    ):
+        r = s[k]
+        print(
+            f"   {name:26s} {r['steps_per_s']:9.0f} steps/s   round trip p50 {r['p50_us']:.0f} us, p99 {r['p99_us']:.0f} us"
+        )
     print("\n2. vector env, ring n=10, medium")
     print("   envs  actions   in process   remote       local/remote")
     for v in res["vector"]:
         print(
             f"   {v['num_envs']:5d} {v['actions']:7s} {v['local_env_steps_per_s']:10.0f} {v['remote_env_steps_per_s']:10.0f}   {v['ratio_local_over_remote']:.2f}x"
         )
-    print(f"\n3. {c['clients']} concurrent clients: {c['aggregate_steps_per_s']:.0f} steps/s in all (fewest steps of one client: {c['min_client_steps']}){'; errors: ' + str(c['errors']) if c['errors'] else ''}")
-    print(f"\n4. server memory: {m['rss_mb_before']:.1f} -> {m['rss_mb_after']:.1f} MB over {m['env_steps']} env-steps ({m['growth']:+.1%}); {m['rss_mb_before_worlds']:.1f} -> {m['rss_mb_after_worlds']:.1f} MB over {m['worlds_created']} worlds created and freed")
+    print(
+        f"\n3. {c['clients']} concurrent clients: {c['aggregate_steps_per_s']:.0f} steps/s in all (fewest steps of one client: {c['min_client_steps']}){'; errors: ' + str(c['errors']) if c['errors'] else ''}"
+    )
+    print(
+        f"\n4. server memory: {m['rss_mb_before']:.1f} -> {m['rss_mb_after']:.1f} MB over {m['env_steps']} env-steps ({m['growth']:+.1%}); {m['rss_mb_before_worlds']:.1f} -> {m['rss_mb_after_worlds']:.1f} MB over {m['worlds_created']} worlds created and freed"
+    )
     targets = [
-        ("remote batch, 4096 envs, within 1.25x of in process", "<= 1.25x", f"{v4096[0]['ratio_local_over_remote']:.2f}x" if v4096 else "n/a", bool(v4096) and v4096[0]["ratio_local_over_remote"] <= 1.25),
-        ("remote single env from Python", ">= 5000 steps/s", f"{s['remote']['steps_per_s']:.0f}", s["remote"]["steps_per_s"] >= 5000),
-        ("round trip p99 on loopback", "<= 1 ms", f"{s['remote']['p99_us'] / 1000:.2f} ms", s["remote"]["p99_us"] <= 1000),
-        ("server memory flat over 1e6 steps", "growth < 5%", f"{m['growth']:+.1%}", m["growth"] < 0.05),
+        (
+            "remote batch, 4096 envs, within 1.25x of in process",
+            "<= 1.25x",
+            f"{v4096[0]['ratio_local_over_remote']:.2f}x" if v4096 else "n/a",
+            bool(v4096) and v4096[0]["ratio_local_over_remote"] <= 1.25,
+        ),
+        (
+            "remote single env from Python",
+            ">= 5000 steps/s",
+            f"{s['remote']['steps_per_s']:.0f}",
+            s["remote"]["steps_per_s"] >= 5000,
+        ),
+        (
+            "round trip p99 on loopback",
+            "<= 1 ms",
+            f"{s['remote']['p99_us'] / 1000:.2f} ms",
+            s["remote"]["p99_us"] <= 1000,
+        ),
+        (
+            "server memory flat over 1e6 steps",
+            "growth < 5%",
+            f"{m['growth']:+.1%}",
+            m["growth"] < 0.05,
+        ),
     ]
     res["targets"] = [{"target": t, "goal": g, "measured": x, "met": ok} for t, g, x, ok in targets]
     print("\ntargets")

@@ -8,6 +8,7 @@ import numpy.typing as npt
 __all__ = [
     "AGENT_FEATURES",
     "ARK_TABLEAU",
+    "Client",
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
@@ -214,3 +215,16 @@ class Server:
     def running(self) -> bool: ...
     def worlds(self) -> int: ...
     def stop(self) -> None: ...
+
+@final
+class Client:
+    def __new__(
+        cls,
+        address: str,
+        token: str | None = None,
+        tls: bool = False,
+        tls_roots: bytes | None = None,
+        timeout: float = 10.0,
+    ) -> Client: ...
+    def send(self, request: bytes) -> bytes: ...
+    def close(self) -> None: ...

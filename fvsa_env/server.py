@@ -101,7 +101,11 @@ def serve(
     stream is closed and its worlds freed. ``threads``: threads each vector world steps
     with (0 = every core).
     """
-    for name, v in (("max_worlds", max_worlds), ("max_envs", max_envs), ("max_message_mb", max_message_mb)):
+    for name, v in (
+        ("max_worlds", max_worlds),
+        ("max_envs", max_envs),
+        ("max_message_mb", max_message_mb),
+    ):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name}: must be an int >= 1, got {v!r}")
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
@@ -129,15 +133,52 @@ def serve(
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``fvsa-env serve``."""
     d = DEFAULTS
-    p.add_argument("--host", default=d["host"], help="address to listen on (default %(default)s; any non-loopback address needs --token)")
-    p.add_argument("--port", type=int, default=d["port"], help="port (default %(default)s; 0 = any free port)")
-    p.add_argument("--max-worlds", type=int, default=d["max_worlds"], help="worlds alive at once (default %(default)s)")
-    p.add_argument("--threads", type=int, default=d["threads"], help="threads each vector world steps with (default 0 = every core)")
-    p.add_argument("--max-envs", type=int, default=d["max_envs"], help="environments per world (default %(default)s)")
-    p.add_argument("--max-message-mb", type=int, default=d["max_message_mb"], help="largest message in MiB (default %(default)s)")
-    p.add_argument("--idle-timeout", type=float, default=d["idle_timeout"], help="seconds of silence after which a stream is closed and its worlds freed (default %(default)s)")
-    p.add_argument("--token", default=None, help="shared secret every client must send (or set FVSA_SERVE_TOKEN)")
-    p.add_argument("--tls-cert", default=None, help="PEM certificate chain: serve TLS (with --tls-key)")
+    p.add_argument(
+        "--host",
+        default=d["host"],
+        help="address to listen on (default %(default)s; any non-loopback address needs --token)",
+    )
+    p.add_argument(
+        "--port", type=int, default=d["port"], help="port (default %(default)s; 0 = any free port)"
+    )
+    p.add_argument(
+        "--max-worlds",
+        type=int,
+        default=d["max_worlds"],
+        help="worlds alive at once (default %(default)s)",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=d["threads"],
+        help="threads each vector world steps with (default 0 = every core)",
+    )
+    p.add_argument(
+        "--max-envs",
+        type=int,
+        default=d["max_envs"],
+        help="environments per world (default %(default)s)",
+    )
+    p.add_argument(
+        "--max-message-mb",
+        type=int,
+        default=d["max_message_mb"],
+        help="largest message in MiB (default %(default)s)",
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=d["idle_timeout"],
+        help="seconds of silence after which a stream is closed and its worlds freed (default %(default)s)",
+    )
+    p.add_argument(
+        "--token",
+        default=None,
+        help="shared secret every client must send (or set FVSA_SERVE_TOKEN)",
+    )
+    p.add_argument(
+        "--tls-cert", default=None, help="PEM certificate chain: serve TLS (with --tls-key)"
+    )
     p.add_argument("--tls-key", default=None, help="PEM private key of --tls-cert")
 
 

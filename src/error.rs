@@ -3,7 +3,8 @@
 //! Every fallible entry point returns [`Result`]. The Python layer maps each variant to
 //! exactly one Python exception class in one place (`src/python/errors.rs`):
 //! [`Error::Type`] → `TypeError`, [`Error::Memory`] → `MemoryError`, [`Error::Io`] →
-//! `OSError`, every other variant → `ValueError`.
+//! `OSError`, [`Error::Connection`] → `ConnectionError`, [`Error::Unauthenticated`] →
+//! `PermissionError`, every other variant → `ValueError`.
 
 use std::fmt;
 
@@ -55,6 +56,20 @@ pub enum Error {
         /// The system's message.
         message: String,
     },
+    /// A client's stream to an environment server broke or could not open.
+    Connection {
+        /// Which server or connection.
+        what: String,
+        /// What happened, with the gRPC status.
+        message: String,
+    },
+    /// An environment server refused the client's token.
+    Unauthenticated {
+        /// Which server.
+        what: String,
+        /// The server's message.
+        message: String,
+    },
     /// A scenario text could not be parsed (TOML or JSON syntax).
     Parse {
         /// `"toml"` or `"json"`.
@@ -98,9 +113,10 @@ impl fmt::Display for Error {
             }
             Error::MissingKey { key } => write!(f, "{key}: required key is missing"),
             Error::Parse { format, message } => write!(f, "cannot parse {format}: {message}"),
-            Error::Memory { what, message } | Error::Io { what, message } => {
-                write!(f, "{what}: {message}")
-            }
+            Error::Memory { what, message }
+            | Error::Io { what, message }
+            | Error::Connection { what, message }
+            | Error::Unauthenticated { what, message } => write!(f, "{what}: {message}"),
         }
     }
 }

@@ -213,6 +213,14 @@ COVERED = {
     "python examples/benchmarl_task.py --frames 6000 --algorithm mappo": (
         "tests/test_toolchains.py::test_benchmarl_task_example_trains"
     ),
+    # servers that run until a signal: started, used and stopped by SIGINT/SIGTERM there
+    "fvsa-env serve --port 50051": "tests/test_serve.py::test_the_cli_server_stops_cleanly_on_a_signal",
+    "fvsa-env serve": "tests/test_serve.py::test_the_cli_server_stops_cleanly_on_a_signal",
+    "fvsa-env serve --port 0": "tests/test_serve.py::test_the_cli_server_stops_cleanly_on_a_signal",
+    # (its options on the loopback address there: tests bind nothing else)
+    'fvsa-env serve --host 0.0.0.0 --token "$TOKEN" --tls-cert cert.pem --tls-key key.pem': (
+        "tests/test_serve.py::test_tls_with_a_token"
+    ),
 }
 
 # Checkpoints that README commands evaluate, and the README text that makes each: the

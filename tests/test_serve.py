@@ -158,9 +158,7 @@ class TestJoinLeaveWorld(_WithWorld, join_leave_world.JoinLeaveWorld):
 
 class TestReset(_WithWorld, reset.Reset):
     def join_world(self):
-        return self._connection.send(
-            dm_env_rpc_pb2.JoinWorldRequest(world_name=self._world)
-        ).specs
+        return self._connection.send(dm_env_rpc_pb2.JoinWorldRequest(world_name=self._world)).specs
 
 
 class TestResetWorld(_WithWorld, reset_world.ResetWorld):
@@ -292,11 +290,15 @@ def _assert_same_info(a: dict, b: dict) -> None:
     [
         {"field": "medium"},
         {"formation": "ring", "n_agents": 8, "field": "dense", "action_mode": "accel"},
-        {"formation": [[0, 0], [1, 0], [0.5, 1], [0.5, 0.3]], "field": {"preset": "sparse", "n_obstacles": 3}},
+        {
+            "formation": [[0, 0], [1, 0], [0.5, 1], [0.5, 0.3]],
+            "field": {"preset": "sparse", "n_obstacles": 3},
+        },
     ],
 )
-def test_remote_episode_equals_the_local_episode(kwargs):
-    remote = gym.make("FVSA-v0", server=address(), info_dicts=True, **kwargs)
+@pytest.mark.parametrize("transport", ["native", "grpc"])
+def test_remote_episode_equals_the_local_episode(kwargs, transport):
+    remote = gym.make("FVSA-v0", server=address(), transport=transport, info_dicts=True, **kwargs)
     local = gym.make("FVSA-v0", info_dicts=True, **kwargs)
     try:
         rng = np.random.default_rng(5)
@@ -320,9 +322,10 @@ def test_remote_episode_equals_the_local_episode(kwargs):
         local.close()
 
 
-def test_remote_vector_env_equals_the_native_batch():
+@pytest.mark.parametrize("transport", ["native", "grpc"])
+def test_remote_vector_env_equals_the_native_batch(transport):
     kw = {"field": "medium", "info_dicts": True, "max_episode_steps": 30}
-    remote = gym.make_vec("FVSA-v0", num_envs=4, server=address(), **kw)
+    remote = gym.make_vec("FVSA-v0", num_envs=4, server=address(), transport=transport, **kw)
     local = FVSAVectorEnv(num_envs=4, **kw)
     try:
         assert isinstance(remote, RemoteVectorEnv)
@@ -348,7 +351,9 @@ def test_remote_vector_env_equals_the_native_batch():
 
 
 def test_remote_parallel_env_equals_the_local_one():
-    remote = RemoteParallelEnv(address(), formation="random", n_agents=6, field="sparse", max_cycles=50)
+    remote = RemoteParallelEnv(
+        address(), formation="random", n_agents=6, field="sparse", max_cycles=50
+    )
     local = fvsa_v0.parallel_env(formation="random", n_agents=6, field="sparse", max_cycles=50)
     try:
         assert remote.possible_agents == local.possible_agents
@@ -457,7 +462,9 @@ def test_bad_requests_are_refused_with_the_field_named_and_change_nothing():
         # none of them stepped the world: the next good step is the local first step
         a = np.full(n, 0.25, np.float32)
         r = conn.send(
-            dm_env_rpc_pb2.StepRequest(actions={1: pack(a)}, requested_observations=[UID["observation"]])
+            dm_env_rpc_pb2.StepRequest(
+                actions={1: pack(a)}, requested_observations=[UID["observation"]]
+            )
         )
         np.testing.assert_array_equal(
             tensor_utils.unpack_tensor(r.observations[UID["observation"]]), local.step(a)[0]
@@ -606,7 +613,10 @@ def test_a_client_killed_mid_stream_frees_its_world():
         other.reset(seed=4)
         ref.reset(seed=4)
         p = subprocess.Popen(
-            [sys.executable, "-c", _CLIENT, srv.address], stdout=subprocess.PIPE, text=True, cwd=ROOT
+            [sys.executable, "-c", _CLIENT, srv.address],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
         )
         try:
             assert p.stdout.readline().strip() == "stepping"
@@ -622,9 +632,10 @@ def test_a_client_killed_mid_stream_frees_its_world():
         other.close()
 
 
-def test_a_server_stopped_mid_stream_gives_a_connection_error():
+@pytest.mark.parametrize("transport", ["native", "grpc"])
+def test_a_server_stopped_mid_stream_gives_a_connection_error(transport):
     srv = fvsa_env.serve(port=0)
-    env = RemoteEnv(srv.address, field="sparse")
+    env = RemoteEnv(srv.address, field="sparse", transport=transport)
     env.reset(seed=1)
     env.step(np.zeros(env.action_space.shape, np.float32))
     srv.stop()
@@ -692,36 +703,89 @@ def test_an_idle_stream_is_closed_and_its_world_freed():
 # ---------------------------------------------------------------------------------------
 # Tokens and TLS
 # ---------------------------------------------------------------------------------------
-def test_a_token_is_checked_on_every_stream():
+@pytest.mark.parametrize("transport", ["native", "grpc"])
+def test_a_token_is_checked_on_every_stream(transport):
     with fvsa_env.serve(port=0, token="s3cret") as srv:
         for token in (None, "wrong", "s3cret-and-more"):
             with pytest.raises(PermissionError, match="token"):
-                RemoteEnv(srv.address, token=token, field="sparse")
-        env = RemoteEnv(srv.address, token="s3cret", field="sparse")
+                RemoteEnv(srv.address, token=token, field="sparse", transport=transport)
+        env = RemoteEnv(srv.address, token="s3cret", field="sparse", transport=transport)
         env.reset(seed=1)
         env.close()
 
 
+def make_certificates(d) -> tuple:
+    """A certificate authority and a server certificate for localhost signed by it (what
+    a deployment has; rustls takes no self-signed certificate as a server's)."""
+    ca_key, ca, key, csr, cert = (
+        d / n for n in ("ca.key", "ca.pem", "key.pem", "srv.csr", "cert.pem")
+    )
+    ext = d / "ext.cnf"
+    ext.write_text("basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    for cmd in (
+        [
+            "openssl",
+            "req",
+            "-x509",
+            *ec,
+            "-days",
+            "1",
+            "-subj",
+            "/CN=fvsa test CA",
+            "-keyout",
+            ca_key,
+            "-out",
+            ca,
+        ],
+        ["openssl", "req", *ec, "-subj", "/CN=localhost", "-keyout", key, "-out", csr],
+        [
+            "openssl",
+            "x509",
+            "-req",
+            "-in",
+            csr,
+            "-CA",
+            ca,
+            "-CAkey",
+            ca_key,
+            "-CAcreateserial",
+            "-days",
+            "1",
+            "-extfile",
+            ext,
+            "-out",
+            cert,
+        ],
+    ):
+        subprocess.run([str(c) for c in cmd], check=True, capture_output=True)
+    return ca, cert, key
+
+
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 def test_tls_with_a_token(tmp_path):
-    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
-    subprocess.run(
-        ["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
-         "-nodes", "-days", "1", "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(cert),
-         "-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1"],
-        check=True,
-        capture_output=True,
-    )
+    ca, cert, key = make_certificates(tmp_path)
     with fvsa_env.serve(port=0, token="t", tls_cert=cert, tls_key=key) as srv:
         addr = f"localhost:{srv.port}"
-        env = RemoteEnv(addr, token="t", tls=cert, field="sparse")
         local = FVSAEnv(field="sparse")
-        np.testing.assert_array_equal(env.reset(seed=3)[0], local.reset(seed=3)[0])
-        env.close()
-        with pytest.raises(ConnectionError):  # plain TCP to a TLS server
-            RemoteEnv(addr, token="t", connect_timeout=1.0)
+        for transport in ("native", "grpc"):
+            env = RemoteEnv(addr, token="t", tls=ca, field="sparse", transport=transport)
+            np.testing.assert_array_equal(env.reset(seed=3)[0], local.reset(seed=3)[0])
+            env.close()
+            with pytest.raises(ConnectionError):  # plain TCP to a TLS server
+                RemoteEnv(addr, token="t", connect_timeout=1.0, transport=transport)
     with pytest.raises(FileNotFoundError, match="tls_cert"):
         fvsa_env.serve(port=0, tls_cert=tmp_path / "none.pem", tls_key=key)
+    # the command line with the same options
+    p, addr = _serve_process("--token", "t", "--tls-cert", str(cert), "--tls-key", str(key))
+    try:
+        env = RemoteEnv(f"localhost:{addr.rsplit(':', 1)[1]}", token="t", tls=ca, field="sparse")
+        np.testing.assert_array_equal(env.reset(seed=3)[0], local.reset(seed=3)[0])
+        env.close()
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=20) == 0
+    finally:
+        p.kill()
 
 
 def test_docs_list_every_setting_and_observation():
@@ -734,10 +798,22 @@ def test_docs_list_every_setting_and_observation():
 
 def test_serve_help_lists_every_option():
     r = subprocess.run(
-        [sys.executable, "-m", "fvsa_env", "serve", "--help"], capture_output=True, text=True, cwd=ROOT
+        [sys.executable, "-m", "fvsa_env", "serve", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
     )
     assert r.returncode == 0
-    for opt in ("--host", "--port", "--max-worlds", "--threads", "--token", "--tls-cert", "--tls-key", "--idle-timeout"):
+    for opt in (
+        "--host",
+        "--port",
+        "--max-worlds",
+        "--threads",
+        "--token",
+        "--tls-cert",
+        "--tls-key",
+        "--idle-timeout",
+    ):
         assert opt in r.stdout, opt
 
 
@@ -752,5 +828,24 @@ def test_remote_clients_name_the_missing_server_keyword():
         gym.make("FVSA-v0", server="127.0.0.1:1", connect_timeout=0.2)
         """
     )
-    r = subprocess.run([sys.executable, "-c", env], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-c", env], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert r.returncode != 0 and "ConnectionError" in r.stderr
+
+
+@pytest.mark.parametrize("shape", [(5,), (3, 4), (1,)])
+def test_step_requests_assembled_from_bytes_are_the_protocol_message(shape):
+    from dm_env_rpc.v1 import message_utils
+
+    from fvsa_env.remote._client import StepCall, pack_f32
+
+    a = np.random.default_rng(0).uniform(-1, 1, shape).astype(np.float32)
+    for uids in ([], [1, 2, 13], [300]):
+        want = dm_env_rpc_pb2.StepRequest(actions={1: pack_f32(a)}, requested_observations=uids)
+        env_req, _ = message_utils.pack_environment_request(want)
+        assert StepCall(uids, shape).request_bytes(a) == env_req.SerializeToString()
+        bare, _ = message_utils.pack_environment_request(
+            dm_env_rpc_pb2.StepRequest(requested_observations=uids)
+        )
+        assert StepCall(uids, shape).request_bytes(None) == bare.SerializeToString()

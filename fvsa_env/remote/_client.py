@@ -19,7 +19,7 @@ from typing import Any
 import grpc
 import numpy as np
 from dm_env_rpc.v1 import connection as dm_connection
-from dm_env_rpc.v1 import dm_env_rpc_pb2, tensor_utils
+from dm_env_rpc.v1 import dm_env_rpc_pb2, message_utils, tensor_utils
 from dm_env_rpc.v1 import error as dm_error
 from dm_env_rpc.v1.extensions import properties_pb2
 from google.protobuf import any_pb2
@@ -64,7 +64,10 @@ class Client:
     ``token``: the server's shared secret (sent as ``authorization: Bearer <token>``).
     ``tls``: ``True`` for TLS with the system's roots, or the PEM bytes (or path) of the
     certificate to trust; ``None`` for plain TCP (loopback). ``timeout``: seconds to wait
-    for the server to answer the connection.
+    for the server to answer the connection. ``transport``: ``"native"`` (the engine's own
+    Rust client, the GIL released while a request travels: the fast one) or ``"grpc"``
+    (dm_env_rpc's ``Connection`` on grpcio). Both carry the same dm_env_rpc messages, built
+    and read with dm_env_rpc's Python modules.
     """
 
     def __init__(
@@ -74,40 +77,61 @@ class Client:
         token: str | None = None,
         tls: bool | bytes | str | Path | None = None,
         timeout: float = 10.0,
+        transport: str = "native",
     ) -> None:
         if not isinstance(server, str) or ":" not in server:
             raise ValueError(f"server: expected 'host:port', got {server!r}")
+        if transport not in ("native", "grpc"):
+            raise ValueError(f"transport: must be 'native' or 'grpc', got {transport!r}")
         self.server = server
+        self.transport = transport
+        roots = None
+        if isinstance(tls, (str, Path)):
+            path = Path(tls)
+            if not path.is_file():
+                raise FileNotFoundError(f"tls: no such certificate file: {str(path)!r}")
+            roots = path.read_bytes()
+        elif isinstance(tls, bytes):
+            roots = tls
+        use_tls = tls is not None and tls is not False
+        self._channel: Any = None
+        self._conn: Any = None
+        self._native: Any = None
+        if transport == "native":
+            self._native = _core.Client(
+                server, token=token or None, tls=use_tls, tls_roots=roots, timeout=float(timeout)
+            )
+            return
         options = [
             ("grpc.max_receive_message_length", -1),
             ("grpc.max_send_message_length", -1),
         ]
-        if tls is None or tls is False:
-            channel = grpc.insecure_channel(server, options=options)
+        if use_tls:
+            creds = grpc.ssl_channel_credentials(root_certificates=roots)
+            channel = grpc.secure_channel(server, creds, options=options)
         else:
-            roots = None
-            if isinstance(tls, (str, Path)):
-                roots = Path(tls).read_bytes()
-            elif isinstance(tls, bytes):
-                roots = tls
-            channel = grpc.secure_channel(
-                server, grpc.ssl_channel_credentials(root_certificates=roots), options=options
-            )
+            channel = grpc.insecure_channel(server, options=options)
         self._channel = channel
         try:
             grpc.channel_ready_future(channel).result(timeout=timeout)
         except grpc.FutureTimeoutError:
             channel.close()
             raise ConnectionError(
-                f"server: no FVSA environment server answered at {server} within {timeout} s"
+                f"server {server}: no FVSA environment server answered within {timeout} s"
             ) from None
         metadata = [("authorization", f"Bearer {token}")] if token else None
-        self._conn: dm_connection.Connection | None = dm_connection.Connection(
-            channel, metadata=metadata
-        )
+        self._conn = dm_connection.Connection(channel, metadata=metadata)
 
     def send(self, request: Any) -> Any:
         """Send one request and return its response (errors mapped, see the module)."""
+        if self._native is not None:
+            env_req, field = message_utils.pack_environment_request(request)
+            raw = self._native.send(env_req.SerializeToString())
+            resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(raw)
+            try:
+                return message_utils.unpack_environment_response(resp, field)
+            except dm_error.DmEnvRpcError as e:
+                raise _refusal(e) from None
         if self._conn is None:
             raise ConnectionError(f"the connection to {self.server} is closed")
         try:
@@ -122,11 +146,28 @@ class Client:
             code = e.code() if hasattr(e, "code") else None
             details = e.details() if hasattr(e, "details") else str(e)
             if code == grpc.StatusCode.UNAUTHENTICATED:
-                raise PermissionError(f"server {self.server}: {details}") from None
+                raise PermissionError(f"the FVSA server at {self.server}: {details}") from None
             name = code.name if code is not None else "UNKNOWN"
             raise ConnectionError(
-                f"the FVSA server at {self.server} closed the stream ({name}: {details})"
+                f"the FVSA server at {self.server}: closed the stream ({name}: {details})"
             ) from None
+
+    def step(self, call: StepCall, action: np.ndarray | None) -> Any:
+        """One ``StepRequest`` of ``call``'s shape with ``action`` (None: no action, as on
+        the first step of a sequence); returns the ``StepResponse``."""
+        if self._native is None:
+            req = dm_env_rpc_pb2.StepRequest(requested_observations=call.uids)
+            if action is not None:
+                req.actions[1].CopyFrom(pack_f32(action))
+            return self.send(req)
+        raw = self._native.send(call.request_bytes(action))
+        resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(raw)
+        if resp.WhichOneof("payload") != "step":
+            try:
+                return message_utils.unpack_environment_response(resp, "step")
+            except dm_error.DmEnvRpcError as e:
+                raise _refusal(e) from None
+        return resp.step
 
     def read_property(self, key: str) -> Any:
         """A property of the joined world (the protocol's properties extension)."""
@@ -141,7 +182,9 @@ class Client:
         return tensor_utils.unpack_tensor(resp.read_property.value)
 
     def close(self) -> None:
-        """Close the stream and the channel; the server frees what this client held."""
+        """Close the stream; the server frees what this client held."""
+        if self._native is not None:
+            self._native.close()
         self._conn = None
         if self._channel is not None:
             self._channel.close()
@@ -152,6 +195,88 @@ class Client:
             self.close()
         except Exception:  # interpreter shutdown: nothing left to close
             pass
+
+
+def _payload_bytes(sub: Any) -> memoryview:
+    """The packed bytes of a repeated fixed-width field (field 1 of FloatArray /
+    DoubleArray / BoolArray): the message serialized, past its tag and length varint. The
+    protobuf runtime copies them in C, where turning the field into Python numbers would
+    cost a Python object per element."""
+    raw = memoryview(sub.SerializeToString())
+    if len(raw) == 0:
+        return raw
+    i = 1
+    while raw[i] & 0x80:
+        i += 1
+    return raw[i + 1 :]
+
+
+def unpack(t: Any) -> Any:
+    """A tensor as a (writable) numpy array, as ``tensor_utils.unpack_tensor`` gives it,
+    with float32, float64 and bool payloads read from their packed bytes."""
+    kind = t.WhichOneof("payload")
+    if kind == "floats":
+        a = np.frombuffer(_payload_bytes(t.floats), "<f4").astype(np.float32)
+    elif kind == "doubles":
+        a = np.frombuffer(_payload_bytes(t.doubles), "<f8").astype(np.float64)
+    elif kind == "bools":
+        a = np.frombuffer(_payload_bytes(t.bools), np.uint8).astype(bool)
+    else:
+        return tensor_utils.unpack_tensor(t)
+    shape = list(t.shape)
+    if not shape:
+        return a[0] if a.size == 1 else a
+    return a.reshape(shape)
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+class StepCall:
+    """The bytes of an ``EnvironmentRequest`` carrying a ``StepRequest`` with one float32
+    ``action`` (uid 1) and the observations ``uids``, assembled from the action's bytes in
+    protobuf's wire format (the message ``dm_env_rpc_pb2`` would serialize, byte for byte:
+    tested), which spares building the message on every step of the native transport."""
+
+    def __init__(self, uids: list[int], action_shape: tuple[int, ...]) -> None:
+        self.uids = list(uids)
+        packed = b"".join(_varint(u) for u in self.uids)
+        self._tail = (b"\x12" + _varint(len(packed)) + packed) if self.uids else b""
+        dims = b"".join(_varint(d) for d in action_shape)
+        self._shape = b"\x7a" + _varint(len(dims)) + dims if action_shape else b""
+
+    def request_bytes(self, action: np.ndarray | None) -> bytes:
+        body = b""
+        if action is not None:
+            data = np.ascontiguousarray(action, "<f4").tobytes()
+            floats = b"\x0a" + _varint(len(data)) + data
+            tensor = b"\x0a" + _varint(len(floats)) + floats + self._shape
+            entry = b"\x08\x01\x12" + _varint(len(tensor)) + tensor
+            body = b"\x0a" + _varint(len(entry)) + entry
+        step = body + self._tail
+        return b"\x1a" + _varint(len(step)) + step
+
+
+def scalar(t: Any) -> Any:
+    """The one value of a scalar float64, bool or uint64 tensor."""
+    kind = t.WhichOneof("payload")
+    return getattr(t, kind).array[0]
+
+
+def pack_f32(a: np.ndarray) -> Any:
+    """A float32 array as a tensor, its payload built from the array's bytes."""
+    data = np.ascontiguousarray(a, "<f4").tobytes()
+    floats = dm_env_rpc_pb2.Tensor.FloatArray.FromString(b"\x0a" + _varint(len(data)) + data)
+    return dm_env_rpc_pb2.Tensor(floats=floats, shape=list(a.shape))
 
 
 def setting(key: str, value: Any) -> Any:

@@ -31,9 +31,12 @@ from ..scenario import Scenario
 from ._client import (
     UID,
     Client,
+    StepCall,
     create_and_join,
     metrics_dict,
+    scalar,
     seed_settings,
+    unpack,
     world_settings,
 )
 
@@ -44,7 +47,7 @@ _RUNNING = dm_env_rpc_pb2.EnvironmentStateType.RUNNING
 
 
 def _unpack(resp: Any, name: str) -> Any:
-    return tensor_utils.unpack_tensor(resp.observations[UID[name]])
+    return unpack(resp.observations[UID[name]])
 
 
 def _check_finite(a: np.ndarray, name: str) -> None:
@@ -61,6 +64,7 @@ def _connection_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
         "token": kwargs.pop("token", None),
         "tls": kwargs.pop("tls", None),
         "timeout": kwargs.pop("connect_timeout", 10.0),
+        "transport": kwargs.pop("transport", "native"),
     }
 
 
@@ -69,6 +73,22 @@ def _info_dicts(kwargs: dict[str, Any]) -> bool:
     if not isinstance(v, (bool, np.bool_)):
         raise TypeError(f"info_dicts: expected a bool, got {v!r}")
     return bool(v)
+
+
+def _free_world(env: Any) -> None:
+    """Leave and destroy the env's world, then close its stream (once; quiet when the
+    server is gone or has freed the world already)."""
+    client = getattr(env, "_client", None)
+    if client is None or getattr(env, "_closed", False):
+        return
+    env._closed = True
+    try:
+        client.send(dm_env_rpc_pb2.LeaveWorldRequest())
+        client.send(dm_env_rpc_pb2.DestroyWorldRequest(world_name=env.world_name))
+    except (ConnectionError, RuntimeError, KeyError):
+        pass  # the server is gone or already freed the world: nothing is left to free
+    finally:
+        client.close()
 
 
 class RemoteEnv(gym.Env):
@@ -82,14 +102,18 @@ class RemoteEnv(gym.Env):
     as locally (the world has none of its own).
 
     Connection keywords: ``token`` (the server's ``--token``), ``tls`` (True, or the PEM
-    certificate to trust), ``connect_timeout`` (s). ``close()`` frees the world.
+    certificate to trust), ``connect_timeout`` (s), ``transport`` ("native": the engine's
+    Rust client, or "grpc": dm_env_rpc's grpcio ``Connection``; the same messages).
+    ``close()`` frees the world.
     """
 
     metadata = {"render_modes": [], "render_fps": 20}
 
     def __init__(self, server: str, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None:
-            raise ValueError("render_mode: a remote env does not render (frames stay on the server)")
+            raise ValueError(
+                "render_mode: a remote env does not render (frames stay on the server)"
+            )
         conn = _connection_kwargs(kwargs)
         check_keywords(type(self).__name__, kwargs)
         self.info_dicts = _info_dicts(kwargs)
@@ -117,8 +141,14 @@ class RemoteEnv(gym.Env):
         self._terms: tuple[float, ...] = (0.0,) * len(REWARD_TERMS)
         self._features: np.ndarray | None = None
         self.track_agent_features = False
-        self._step_uids = [UID[k] for k in ("observation", "reward", "is_success", "collided")]
-        self._step_uids.append(UID["reward_terms"])
+        names = ("observation", "reward", "is_success", "collided", "reward_terms")
+        self._step_uids = [UID[k] for k in names]
+        self._calls = {
+            track: StepCall(
+                self._step_uids + ([UID["agent_features"]] if track else []), self._act_shape
+            )
+            for track in (False, True)
+        }
 
     # -- the local env's extras ----------------------------------------------------------
     @property
@@ -160,7 +190,7 @@ class RemoteEnv(gym.Env):
         uids = [UID["observation"], UID["episode_seed"], UID["slot_agents"]]
         if self.track_agent_features:
             uids.append(UID["agent_features"])
-        resp = self._client.send(dm_env_rpc_pb2.StepRequest(requested_observations=uids))
+        resp = self._client.step(StepCall(uids, self._act_shape), None)
         self._started = True
         self._ended = False
         self._steps = 0
@@ -184,25 +214,19 @@ class RemoteEnv(gym.Env):
         a = engine_action(action, self._act_shape)
         _check_finite(a, "action")
         a = np.clip(a, -1.0, 1.0)
-        uids = self._step_uids
-        if self.track_agent_features:
-            uids = [*uids, UID["agent_features"]]
-        resp = self._client.send(
-            dm_env_rpc_pb2.StepRequest(
-                actions={1: tensor_utils.pack_tensor(a)}, requested_observations=uids
-            )
-        )
+        resp = self._client.step(self._calls[self.track_agent_features], a)
         self._steps += 1
         terminated = resp.state == _TERMINATED
         self._ended = terminated
-        obs = np.asarray(_unpack(resp, "observation"), np.float32)
-        reward = float(_unpack(resp, "reward"))
-        self._terms = tuple(float(x) for x in _unpack(resp, "reward_terms"))
+        o = resp.observations
+        obs = unpack(o[UID["observation"]])
+        reward = float(scalar(o[UID["reward"]]))
+        self._terms = tuple(o[UID["reward_terms"]].doubles.array)
         if self.track_agent_features:
-            self._features = np.asarray(_unpack(resp, "agent_features"), np.float32).ravel()
+            self._features = unpack(o[UID["agent_features"]]).ravel()
         info: dict[str, Any] = {
-            "is_success": bool(_unpack(resp, "is_success")),
-            "collided": bool(_unpack(resp, "collided")),
+            "is_success": bool(scalar(o[UID["is_success"]])),
+            "collided": bool(scalar(o[UID["collided"]])),
         }
         if self.info_dicts:
             info["reward_terms"] = self.reward_terms()
@@ -211,20 +235,12 @@ class RemoteEnv(gym.Env):
         return obs, reward, terminated, False, info
 
     def close(self):
-        client = getattr(self, "_client", None)
-        if client is None:
-            return
-        try:
-            client.send(dm_env_rpc_pb2.LeaveWorldRequest())
-            client.send(dm_env_rpc_pb2.DestroyWorldRequest(world_name=self.world_name))
-        except (ConnectionError, RuntimeError, KeyError):
-            pass  # the server is gone or already freed the world: nothing is left to free
-        finally:
-            client.close()
-            self._client = None
+        _free_world(self)
 
     def __reduce__(self):
-        raise TypeError(f"{type(self).__name__} holds a network stream: it cannot be copied or pickled")
+        raise TypeError(
+            f"{type(self).__name__} holds a network stream: it cannot be copied or pickled"
+        )
 
 
 class RemoteVectorEnv(VectorEnv):
@@ -252,7 +268,9 @@ class RemoteVectorEnv(VectorEnv):
         if server is None:
             raise TypeError("RemoteVectorEnv() needs server='host:port'")
         if render_mode is not None:
-            raise ValueError("render_mode: a remote env does not render (frames stay on the server)")
+            raise ValueError(
+                "render_mode: a remote env does not render (frames stay on the server)"
+            )
         num_envs = check_count("num_envs", num_envs)
         conn = _connection_kwargs(kwargs)
         check_keywords(type(self).__name__, kwargs)
@@ -261,7 +279,9 @@ class RemoteVectorEnv(VectorEnv):
         settings = world_settings(kwargs)
         settings["num_envs"] = tensor_utils.pack_tensor(np.int64(num_envs))
         settings["vector"] = tensor_utils.pack_tensor(True)
-        limit = 0 if max_episode_steps is None else check_count("max_episode_steps", max_episode_steps)
+        limit = (
+            0 if max_episode_steps is None else check_count("max_episode_steps", max_episode_steps)
+        )
         settings["max_episode_steps"] = tensor_utils.pack_tensor(np.int64(limit))
         self._client = Client(server, **conn)
         self.world_name, self._specs = create_and_join(self._client, settings)
@@ -270,7 +290,9 @@ class RemoteVectorEnv(VectorEnv):
         obs_dim = int(self._specs.observations[UID["observation"]].shape[1])
         act_dim = int(self._specs.actions[1].shape[1])
         bound = float(_core.OBS_BOUND)
-        self.single_observation_space: spaces.Box = spaces.Box(-bound, bound, (obs_dim,), np.float32)
+        self.single_observation_space: spaces.Box = spaces.Box(
+            -bound, bound, (obs_dim,), np.float32
+        )
         self.single_action_space: spaces.Box = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -284,7 +306,7 @@ class RemoteVectorEnv(VectorEnv):
         names += ["collided", "reward_terms"]
         if self.info_dicts:
             names.append("metrics")
-        self._step_uids = [UID[k] for k in names]
+        self._step_call = StepCall([UID[k] for k in names], self._act_shape)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if isinstance(seed, (list, tuple, np.ndarray)):
@@ -293,11 +315,8 @@ class RemoteVectorEnv(VectorEnv):
         super().reset(seed=seed)
         s = engine_seed(seed, self._started, self.np_random)
         self._client.send(dm_env_rpc_pb2.ResetRequest(settings=seed_settings(s)))
-        resp = self._client.send(
-            dm_env_rpc_pb2.StepRequest(
-                requested_observations=[UID["observation"], UID["episode_seed"]]
-            )
-        )
+        first = StepCall([UID["observation"], UID["episode_seed"]], self._act_shape)
+        resp = self._client.step(first, None)
         self._started = True
         self._terms = None
         seeds = np.asarray(_unpack(resp, "episode_seed"), np.uint64)
@@ -310,11 +329,7 @@ class RemoteVectorEnv(VectorEnv):
         a = engine_action(actions, self._act_shape, "actions")
         _check_finite(a, "actions")
         a = np.clip(a, -1.0, 1.0)
-        resp = self._client.send(
-            dm_env_rpc_pb2.StepRequest(
-                actions={1: tensor_utils.pack_tensor(a)}, requested_observations=self._step_uids
-            )
-        )
+        resp = self._client.step(self._step_call, a)
         obs = np.asarray(_unpack(resp, "observation"), np.float32)
         reward = np.asarray(_unpack(resp, "reward"), np.float64)
         terminated = np.asarray(_unpack(resp, "terminated"), bool)
@@ -350,20 +365,12 @@ class RemoteVectorEnv(VectorEnv):
         return Scenario.from_text(str(np.asarray(texts).ravel()[i]), "json")
 
     def close_extras(self, **kwargs: Any) -> None:
-        client = getattr(self, "_client", None)
-        if client is None:
-            return
-        try:
-            client.send(dm_env_rpc_pb2.LeaveWorldRequest())
-            client.send(dm_env_rpc_pb2.DestroyWorldRequest(world_name=self.world_name))
-        except (ConnectionError, RuntimeError, KeyError):
-            pass  # the server is gone or already freed the world
-        finally:
-            client.close()
-            self._client = None
+        _free_world(self)
 
     def __reduce__(self):
-        raise TypeError(f"{type(self).__name__} holds a network stream: it cannot be copied or pickled")
+        raise TypeError(
+            f"{type(self).__name__} holds a network stream: it cannot be copied or pickled"
+        )
 
 
 class RemoteParallelEnv(FVSAParallelEnv):
@@ -371,7 +378,9 @@ class RemoteParallelEnv(FVSAParallelEnv):
     ``RemoteParallelEnv("host:port", **env_kwargs)``; agents, spaces, ``state()`` and infos
     as locally. ``max_cycles`` (600) truncates, as locally."""
 
-    def __init__(self, server: str, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, server: str, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any
+    ) -> None:
         env = RemoteEnv(server, render_mode=render_mode, **kwargs)
         env.track_agent_features = True
         super().__init__(max_cycles=max_cycles, render_mode=render_mode, _env=env)

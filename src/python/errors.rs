@@ -3,7 +3,9 @@
 
 use crate::error::Error;
 use pyo3::PyErr;
-use pyo3::exceptions::{PyMemoryError, PyOSError, PyTypeError, PyValueError};
+use pyo3::exceptions::{
+    PyConnectionError, PyMemoryError, PyOSError, PyPermissionError, PyTypeError, PyValueError,
+};
 
 /// Convert a core error into the Python exception that names the key and the value.
 pub fn to_py(e: Error) -> PyErr {
@@ -12,6 +14,8 @@ pub fn to_py(e: Error) -> PyErr {
         Error::Type { .. } => PyTypeError::new_err(msg),
         Error::Memory { .. } => PyMemoryError::new_err(msg),
         Error::Io { .. } => PyOSError::new_err(msg),
+        Error::Connection { .. } => PyConnectionError::new_err(msg),
+        Error::Unauthenticated { .. } => PyPermissionError::new_err(msg),
         Error::Value { .. }
         | Error::UnknownKey { .. }
         | Error::MissingKey { .. }

@@ -107,9 +107,74 @@ impl PyServer {
     }
 }
 
+/// A dm_env_rpc stream to a server, in Rust: `send(request_bytes) -> response_bytes`
+/// (serialized `EnvironmentRequest` / `EnvironmentResponse`), the GIL released while the
+/// request travels. The Python clients' fast transport.
+#[pyclass(name = "Client", module = "fvsa_env._core")]
+pub struct PyClient {
+    inner: std::sync::Mutex<crate::serve::Client>,
+}
+
+#[pymethods]
+impl PyClient {
+    #[new]
+    #[pyo3(signature = (address, token=None, tls=false, tls_roots=None, timeout=10.0))]
+    fn new(
+        py: Python<'_>,
+        address: String,
+        token: Option<String>,
+        tls: bool,
+        tls_roots: Option<Vec<u8>>,
+        timeout: f64,
+    ) -> PyResult<Self> {
+        if !(timeout.is_finite() && timeout > 0.0 && timeout < 1e9) {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "timeout: must be a number of seconds in (0, 1e9), got {timeout}"
+            )));
+        }
+        let cfg = crate::serve::ClientConfig {
+            address,
+            token,
+            tls: (tls || tls_roots.is_some()).then_some(tls_roots),
+            timeout: Duration::from_secs_f64(timeout),
+        };
+        let c = py.detach(|| crate::serve::Client::connect(&cfg)).py()?;
+        Ok(PyClient {
+            inner: std::sync::Mutex::new(c),
+        })
+    }
+
+    /// Send one serialized request; returns the serialized response.
+    fn send<'py>(
+        &self,
+        py: Python<'py>,
+        request: &[u8],
+    ) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        use prost::Message;
+        let req = crate::serve::proto::EnvironmentRequest::decode(request).map_err(|e| {
+            pyo3::exceptions::PyValueError::new_err(format!(
+                "request: not an EnvironmentRequest: {e}"
+            ))
+        })?;
+        let resp = py
+            .detach(|| {
+                let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+                c.send(req).map(|r| r.encode_to_vec())
+            })
+            .py()?;
+        Ok(pyo3::types::PyBytes::new(py, &resp))
+    }
+
+    /// Close the stream (idempotent).
+    fn close(&self, py: Python<'_>) {
+        py.detach(|| self.inner.lock().unwrap_or_else(|p| p.into_inner()).close());
+    }
+}
+
 /// Add the server class to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyServer>()?;
+    m.add_class::<PyClient>()?;
     m.add(
         "SERVE_OBSERVATIONS",
         crate::serve::world::OBSERVATIONS.to_vec(),

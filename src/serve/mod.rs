@@ -5,11 +5,13 @@
 //! steps, resets and destroys worlds ([`service`]). No PyO3 here: the Python layer starts
 //! and stops a [`Server`] like any other caller.
 
+pub mod client;
 pub mod proto;
 pub mod service;
 pub mod tensor;
 pub mod world;
 
+pub use client::{Client, ClientConfig};
 pub use service::{ServeConfig, Server};
 
 #[cfg(test)]

@@ -5,8 +5,8 @@
 //! A world lives while the stream that created it is open or a stream is joined to it:
 //! when neither holds it any more (the creator closed or vanished, and nobody is joined),
 //! it is freed. A stream with no request for `idle_timeout` is closed with
-//! DEADLINE_EXCEEDED, which frees what it held; HTTP/2 and TCP keepalives find peers that
-//! vanished without closing.
+//! DEADLINE_EXCEEDED, which frees what it held; TCP keepalive finds peers that vanished
+//! without closing.
 //!
 //! ## Errors
 //! A request that cannot be served gets an `error` response (google.rpc.Status, the
@@ -613,6 +613,9 @@ fn io(what: &str, e: std::io::Error) -> Error {
     }
 }
 
+/// How long a stop waits for clients to close their connections before it drops them.
+const STOP_GRACE: Duration = Duration::from_millis(1500);
+
 /// A running server: its address, and a clean stop.
 pub struct Server {
     addr: SocketAddr,
@@ -652,9 +655,10 @@ impl Server {
         })
         .max_decoding_message_size(cfg.max_message_bytes)
         .max_encoding_message_size(cfg.max_message_bytes);
-        let mut builder = tonic::transport::Server::builder()
-            .http2_keepalive_interval(Some(Duration::from_secs(30)))
-            .http2_keepalive_timeout(Some(Duration::from_secs(20)));
+        // Peers that vanish are found by TCP keepalive (below) and the idle timeout, not by
+        // HTTP/2 pings: a client that runs its connection only while it sends a request
+        // (the Rust client does) could not answer them in between.
+        let mut builder = tonic::transport::Server::builder();
         if let Some((cert, key)) = &cfg.tls {
             let identity = tonic::transport::Identity::from_pem(cert, key);
             builder = builder
@@ -669,10 +673,23 @@ impl Server {
         let thread = std::thread::Builder::new()
             .name("fvsa-serve-main".into())
             .spawn(move || {
-                let r = rt.block_on(router.serve_with_incoming_shutdown(incoming, async move {
+                let mut grace_wait = stop_wait.clone();
+                let serve = router.serve_with_incoming_shutdown(incoming, async move {
                     let _ = stop_wait.wait_for(|s| *s).await;
-                }));
-                rt.shutdown_timeout(Duration::from_secs(2));
+                });
+                // Graceful shutdown waits for every connection to close; a client that
+                // does not read (its stream has its UNAVAILABLE status already) is given
+                // STOP_GRACE, then its connection is dropped.
+                let r = rt.block_on(async move {
+                    tokio::select! {
+                        r = serve => r,
+                        _ = async move {
+                            let _ = grace_wait.wait_for(|s| *s).await;
+                            tokio::time::sleep(STOP_GRACE).await;
+                        } => Ok(()),
+                    }
+                });
+                rt.shutdown_timeout(Duration::from_secs(1));
                 r.map_err(|e| format!("the server stopped with an error: {e}"))
             })
             .map_err(|e| io("start the server thread", e))?;

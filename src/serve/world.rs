@@ -119,7 +119,9 @@ impl From<Error> for Refusal {
     fn from(e: Error) -> Self {
         let (code, exception) = match e {
             Error::Memory { .. } => (code::RESOURCE_EXHAUSTED, "MemoryError"),
-            Error::Io { .. } => (code::INTERNAL, "OSError"),
+            Error::Io { .. } | Error::Connection { .. } | Error::Unauthenticated { .. } => {
+                (code::INTERNAL, "OSError")
+            }
             Error::Type { .. } => (code::INVALID_ARGUMENT, "TypeError"),
             Error::Value { .. }
             | Error::UnknownKey { .. }
@@ -157,7 +159,7 @@ enum Next {
     /// Start a sequence with the episode already reset (by a `ResetRequest`).
     Start,
     /// Start a sequence with the stream's next episode (the last one ended).
-    NextEpisode,
+    FollowingEpisode,
     /// Step.
     Step,
 }
@@ -470,7 +472,7 @@ impl World {
                 self.next = Next::Step;
                 return Ok(EnvironmentStateType::Running);
             }
-            Next::NextEpisode => {
+            Next::FollowingEpisode => {
                 self.reset(None)?;
                 self.next = Next::Step;
                 return Ok(EnvironmentStateType::Running);
@@ -487,10 +489,10 @@ impl World {
                 self.last = Some(out);
                 let truncated = self.max_steps.is_some_and(|m| self.steps >= m);
                 if out.terminated {
-                    self.next = Next::NextEpisode;
+                    self.next = Next::FollowingEpisode;
                     Ok(EnvironmentStateType::Terminated)
                 } else if truncated {
-                    self.next = Next::NextEpisode;
+                    self.next = Next::FollowingEpisode;
                     Ok(EnvironmentStateType::Interrupted)
                 } else {
                     Ok(EnvironmentStateType::Running)
@@ -541,7 +543,7 @@ impl World {
     ) -> Tensor {
         use tensor::*;
         let last = self.last.unwrap_or_default();
-        let ended = matches!(self.next, Next::NextEpisode);
+        let ended = matches!(self.next, Next::FollowingEpisode);
         match name {
             "observation" => {
                 let mut o = vec![0.0f32; self.obs_dim];
