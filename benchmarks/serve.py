@@ -16,7 +16,8 @@ loopback address, as a user would run it; the clients are this process. Sections
    ``--reps``);
 3. 64 concurrent clients (threads of this process, each its own world of one environment):
    their aggregate steps/s;
-4. the server's memory (RSS) over 10^6 env-steps of a vector world, and over 200 worlds
+4. the server's memory (RSS) over 10^6 env-steps of a vector world after a warm-up longer
+   than an episode, beside the in-process batch's over the same steps, and over 200 worlds
    created and destroyed.
 
 Every target is printed beside its measured figure. Nothing here asserts a timing; on a
@@ -171,22 +172,44 @@ def concurrent(addr: str, clients: int, seconds: float) -> dict[str, Any]:
     }
 
 
-def memory(addr: str, pid: int, env_steps: int, worlds: int) -> dict[str, Any]:
+def _own_rss_mb() -> float:
+    return rss_mb(os.getpid())
+
+
+def memory(addr: str, pid: int, env_steps: int, worlds: int, warmup: int) -> dict[str, Any]:
+    """RSS over ``env_steps`` env-steps of a vector world of 1024 environments, after
+    ``warmup`` control steps (more than an episode's 600, so that every environment's
+    per-episode buffers, which grow with the episode, have reached their size), against the
+    in-process batch's own RSS over the same steps; then over ``worlds`` worlds created
+    and freed."""
     num_envs = 1024
-    venv = RemoteVectorEnv(num_envs=num_envs, server=addr, field="sparse")
-    venv.reset(seed=0)
-    z = np.zeros(venv.action_space.shape, np.float32)
-    for _ in range(20):
-        venv.step(z)
-    before = rss_mb(pid)
     steps = max(1, env_steps // num_envs)
-    samples = []
-    for k in range(steps):
-        venv.step(z)
-        if k % max(1, steps // 10) == 0:
-            samples.append(rss_mb(pid))
-    after = rss_mb(pid)
-    venv.close()
+    out: dict[str, Any] = {"env_steps": steps * num_envs, "warmup_steps": warmup}
+    for label in ("server", "in_process"):
+        if label == "server":
+            venv: Any = RemoteVectorEnv(num_envs=num_envs, server=addr, field="sparse")
+            probe = lambda: rss_mb(pid)  # noqa: E731
+        else:
+            venv = FVSAVectorEnv(num_envs=num_envs, field="sparse")
+            probe = _own_rss_mb
+        venv.reset(seed=0)
+        z = np.zeros(venv.action_space.shape, np.float32)
+        for _ in range(warmup):
+            venv.step(z)
+        before = probe()
+        samples = []
+        for k in range(steps):
+            venv.step(z)
+            if k % max(1, steps // 10) == 0:
+                samples.append(probe())
+        after = probe()
+        venv.close()
+        out[label] = {
+            "rss_mb_before": before,
+            "rss_mb_after": after,
+            "rss_mb_samples": samples,
+            "growth": after / before - 1,
+        }
     w0 = rss_mb(pid)
     for i in range(worlds):
         e = RemoteEnv(addr, field="sparse")
@@ -194,17 +217,16 @@ def memory(addr: str, pid: int, env_steps: int, worlds: int) -> dict[str, Any]:
         e.step(np.zeros(e.action_space.shape, np.float32))
         e.close()
     w1 = rss_mb(pid)
-    return {
-        "env_steps": steps * num_envs,
-        "rss_mb_before": before,
-        "rss_mb_after": after,
-        "rss_mb_samples": samples,
-        "growth": after / before - 1,
-        "worlds_created": worlds,
-        "rss_mb_before_worlds": w0,
-        "rss_mb_after_worlds": w1,
-        "worlds_growth": w1 / w0 - 1,
-    }
+    out.update(
+        {
+            "growth": out["server"]["growth"],
+            "worlds_created": worlds,
+            "rss_mb_before_worlds": w0,
+            "rss_mb_after_worlds": w1,
+            "worlds_growth": w1 / w0 - 1,
+        }
+    )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -229,7 +251,13 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 res["vector"].append(vector(addr, n, steps, reps, random))
         res["concurrent"] = concurrent(addr, 8 if quick else 64, 1.0 if quick else 5.0)
-        res["memory"] = memory(addr, proc.pid, 20_000 if quick else 1_000_000, 10 if quick else 200)
+        res["memory"] = memory(
+            addr,
+            proc.pid,
+            20_000 if quick else 1_000_000,
+            10 if quick else 200,
+            20 if quick else 700,
+        )
         res["machine"]["loadavg_end"] = list(os.getloadavg())
     finally:
         proc.terminate()
@@ -259,8 +287,18 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\n3. {c['clients']} concurrent clients: {c['aggregate_steps_per_s']:.0f} steps/s in all (fewest steps of one client: {c['min_client_steps']}){'; errors: ' + str(c['errors']) if c['errors'] else ''}"
     )
+    ms, mi = m["server"], m["in_process"]
     print(
-        f"\n4. server memory: {m['rss_mb_before']:.1f} -> {m['rss_mb_after']:.1f} MB over {m['env_steps']} env-steps ({m['growth']:+.1%}); {m['rss_mb_before_worlds']:.1f} -> {m['rss_mb_after_worlds']:.1f} MB over {m['worlds_created']} worlds created and freed"
+        f"\n4. memory over {m['env_steps']} env-steps after {m['warmup_steps']} warm-up steps (1024 envs):"
+    )
+    print(
+        f"   server     {ms['rss_mb_before']:.1f} -> {ms['rss_mb_after']:.1f} MB ({ms['growth']:+.1%})"
+    )
+    print(
+        f"   in process {mi['rss_mb_before']:.1f} -> {mi['rss_mb_after']:.1f} MB ({mi['growth']:+.1%}, the same batch here)"
+    )
+    print(
+        f"   server over {m['worlds_created']} worlds created and freed: {m['rss_mb_before_worlds']:.1f} -> {m['rss_mb_after_worlds']:.1f} MB"
     )
     targets = [
         (

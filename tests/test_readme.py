@@ -139,6 +139,8 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
                         ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
             args = _set(args, flag, v)
         return args
+    if script == "benchmarks/serve.py":
+        return [*args, "--quick"]
     if script == "benchmarks/render.py":
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)
