@@ -14,8 +14,10 @@ __all__ = [
     "FIELD_PRESETS",
     "FORMATION_PRESETS",
     "METRIC_INFO",
+    "MAX_EPISODE_STEPS",
     "METRIC_NAMES",
     "OBS_BOUND",
+    "OBS_LAYOUT",
     "OBS_SCALES",
     "REWARD_TERMS",
     "env_defaults",
@@ -33,9 +35,11 @@ METRIC_NAMES: list[str]
 METRIC_INFO: list[tuple[str, str, str]]
 OBS_BOUND: float
 OBS_SCALES: dict[str, float]
+OBS_LAYOUT: dict[str, Any]
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
 AGENT_FEATURES: int
+MAX_EPISODE_STEPS: int
 ARK_TABLEAU: dict[str, Any]
 
 def env_defaults() -> dict[str, Any]: ...

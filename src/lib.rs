@@ -15,15 +15,19 @@
 
 //! ## Layout
 //!
+//! Lowest first; a module uses only the modules of the rows above its own (and `error`,
+//! which every layer uses). A test (`tests/test_layers.py`) checks the `crate::` paths of
+//! every module outside its unit tests against this table.
+//!
 //! | layer | module | what it owns |
 //! |---|---|---|
-//! | leaf | `geometry` | norm, coordinate order, [`Obstacle`] |
-//! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its parser and bounds |
-//! | leaf | `simd` | lane arithmetic ([`Simd`] levels chosen at run time) |
-//! | model | `model::formation`, `model::dynamics`, `model::lanes`, `model::metrics`, `model::sim` | chains and co-leaders, the model and its IMEX integrator, that integrator in SIMD lanes across environments, metrics, the analytic rollout |
+//! | leaf | `error`, `simd` | the error type; lane arithmetic ([`Simd`] levels chosen at run time) |
+//! | geometry | `geometry` | norm, coordinate order, [`Obstacle`] |
+//! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its defaults, its parser and bounds |
 //! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
+//! | model | `model::formation`, `model::dynamics`, `model::integrator`, `model::metrics`, `model::sim` | chains and co-leaders; the model and its forces; its IMEX integrator (SIMD lanes across environments, one environment a group of one); metrics; the analytic rollout |
 //! | presets | `presets` | seeded random formations and obstacle fields |
-//! | env | `env` (+ `config`, `batch`) | one RL episode, its configuration, the batch |
+//! | env | `env` (+ `config`, `batch`) | one RL episode, its configuration and observation layout, the batch |
 //! | python | `python` (feature `python`) | the PyO3 binding, nothing else |
 //!
 //! The public API is what this page re-exports.
@@ -43,16 +47,16 @@ mod simd;
 mod python;
 
 pub use env::{
-    AGENT_FEATURES, ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE,
-    Env, EnvConfig, OBS_BASE, OBS_BOUND, OBS_PER_OBSTACLE, REWARD_TERM_COUNT, REWARD_TERMS,
-    RewardWeights, Source, StepOut, env_defaults,
+    AGENT_FEATURES, ActionMode, Batch, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_MAX_EPISODE_STEPS,
+    DEFAULT_NU_RESIDUAL_SCALE, Env, EnvConfig, OBS_BASE, OBS_BOUND, OBS_OBSTACLE_FEATURES,
+    OBS_PER_OBSTACLE, OBS_SLOT_FEATURES, REWARD_TERM_COUNT, REWARD_TERMS, RewardWeights, Source,
+    StepOut, env_defaults, obs,
 };
 pub use error::{Error, Result};
 pub use geometry::Obstacle;
-pub use model::dynamics::{
-    Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual, State, Trace, tableau,
-};
+pub use model::dynamics::{Model, Residual, State};
 pub use model::formation::{Chain, coleaders};
+pub use model::integrator::{Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Trace, tableau};
 pub use model::metrics::{
     CONVERGE_TOL, METRIC_COUNT, METRIC_INFO, METRIC_NAMES, Metrics, metrics_vector,
 };

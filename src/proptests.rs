@@ -2,7 +2,8 @@
 //! their public API only: no input makes them panic, and without co-leader terms the
 //! integrator moves the centre of mass uniformly (the link forces are internal).
 
-use crate::model::dynamics::{Integrator, Model, Residual};
+use crate::model::dynamics::{Model, Residual};
+use crate::model::integrator::Integrator;
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
 use crate::scenario::{Gains, Scenario};

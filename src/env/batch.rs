@@ -14,7 +14,7 @@
 
 use crate::env::{Env, EnvConfig, REWARD_TERM_COUNT, StepOut};
 use crate::error::{Error, Result};
-use crate::model::lanes::{Lane, LaneModel, LaneWork, Runner, runner4, runner8};
+use crate::model::integrator::{Lane, LaneModel, LaneWork, Runner, runner4, runner8};
 use crate::model::metrics::{METRIC_COUNT, metrics_vector};
 use crate::simd::Simd;
 use rayon::prelude::*;
@@ -96,7 +96,7 @@ impl Batch {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
-        crate::scenario::limits::check_batch(&cfg, num_envs)?;
+        check_batch(&cfg, num_envs)?;
         let cfg = Arc::new(cfg);
         let envs = (0..num_envs)
             .map(|_| Env::new(cfg.clone()))
@@ -526,6 +526,30 @@ fn step_group<const L: usize>(
         }
     }
     Ok(())
+}
+
+/// Check a batch of `num_envs` environments of `cfg` against
+/// [`MAX_ENVS`](crate::scenario::limits::MAX_ENVS) and the memory bound.
+fn check_batch(cfg: &EnvConfig, num_envs: usize) -> Result<()> {
+    use crate::env::Source;
+    use crate::scenario::limits::{MAX_ENVS, check_memory, env_bytes};
+    if num_envs > MAX_ENVS {
+        return Err(Error::value(
+            "num_envs",
+            format!("must be at most {MAX_ENVS}, got {num_envs}"),
+        ));
+    }
+    let (n, k) = match &cfg.source {
+        Source::Fixed(s) => (s.n(), s.obstacles.len()),
+        Source::Random { formation, field } => (
+            formation.n.unwrap_or(formation.shape.len().max(9)),
+            field.n_obstacles,
+        ),
+    };
+    check_memory(
+        &format!("num_envs={num_envs}"),
+        num_envs as f64 * env_bytes(n, k),
+    )
 }
 
 #[cfg(test)]

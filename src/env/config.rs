@@ -397,8 +397,11 @@ impl EnvConfig {
 pub const DEFAULT_FORMATION: &str = "pentagon";
 /// Default field preset of the environments.
 pub const DEFAULT_FIELD: &str = "medium";
+/// Default time limit of an episode, in control steps (30 s at the default dt): the
+/// Gymnasium registration's, the vector envs', the adapters' and the benchmark's.
+pub const DEFAULT_MAX_EPISODE_STEPS: usize = 600;
 /// Default control step dt (s).
-pub const DEFAULT_DT: f64 = 0.05;
+pub const DEFAULT_DT: f64 = crate::scenario::DEFAULT_DT;
 /// Default number of observed obstacles per co-leader.
 pub const DEFAULT_K_OBSTACLES: usize = 4;
 /// Default success tolerance on every agent's goal error (m).

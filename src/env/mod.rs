@@ -21,13 +21,14 @@ mod config;
 
 pub use batch::Batch;
 pub use config::{
-    ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_NU_RESIDUAL_SCALE, EnvConfig, RewardWeights,
-    Source, env_defaults,
+    ActionMode, DEFAULT_ACCEL_RESIDUAL_SCALE, DEFAULT_MAX_EPISODE_STEPS, DEFAULT_NU_RESIDUAL_SCALE,
+    EnvConfig, RewardWeights, Source, env_defaults,
 };
 
 use crate::error::{Error, Result};
-use crate::model::dynamics::{Integrator, Model, Residual, State};
-use crate::model::lanes::Lane;
+use crate::model::dynamics::{Model, Residual, State};
+use crate::model::integrator::Integrator;
+use crate::model::integrator::Lane;
 use crate::model::metrics::{Accumulator, Metrics, Sample};
 use crate::presets::{self, FieldRng};
 use crate::scenario::Scenario;
@@ -35,10 +36,54 @@ use rand::Rng;
 
 /// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
 pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
+/// The observation layout of one slot: its own block's features as (name, offset, width),
+/// offsets from the slot's start. [`Env::observe`] writes them at these offsets, and the
+/// Python package reads names and offsets from here (`_core.OBS_LAYOUT`).
+pub const OBS_SLOT_FEATURES: &[(&str, usize, usize)] = &[
+    ("goal_error", obs::GOAL_ERROR, 2),
+    ("velocity", obs::VELOCITY, 2),
+    ("combined_error", obs::COMBINED_ERROR, 2),
+    ("nu", obs::NU, 1),
+    ("active", obs::ACTIVE, 1),
+];
+/// The layout of one observed obstacle's block, as (name, offset, width), offsets from the
+/// block's start (block m starts at `OBS_BASE + OBS_PER_OBSTACLE·m`).
+pub const OBS_OBSTACLE_FEATURES: &[(&str, usize, usize)] = &[
+    ("offset", obs::OFFSET, 2),
+    ("radius", obs::RADIUS, 1),
+    ("clearance", obs::CLEARANCE, 1),
+    ("side", obs::SIDE, 1),
+    ("present", obs::PRESENT, 1),
+];
 /// Features per slot before the obstacles.
 pub const OBS_BASE: usize = 8;
 /// Features per observed obstacle.
 pub const OBS_PER_OBSTACLE: usize = 6;
+
+/// Offsets of the observation's features (see [`OBS_SLOT_FEATURES`] and
+/// [`OBS_OBSTACLE_FEATURES`]).
+pub mod obs {
+    /// Goal error e_j (2).
+    pub const GOAL_ERROR: usize = 0;
+    /// Velocity q̇_j (2).
+    pub const VELOCITY: usize = 2;
+    /// R_j = q̇_j + α e_j (2).
+    pub const COMBINED_ERROR: usize = 4;
+    /// The analytic ν_j (1).
+    pub const NU: usize = 6;
+    /// Slot active (1) or padding (0).
+    pub const ACTIVE: usize = 7;
+    /// Obstacle block: O − q_j (2).
+    pub const OFFSET: usize = 0;
+    /// Obstacle block: radius r (1).
+    pub const RADIUS: usize = 2;
+    /// Obstacle block: clearance ‖q_j − O‖ − r (1).
+    pub const CLEARANCE: usize = 3;
+    /// Obstacle block: side s_jm (1).
+    pub const SIDE: usize = 4;
+    /// Obstacle block: present (1) or empty (0).
+    pub const PRESENT: usize = 5;
+}
 /// Every feature is clipped to [−OBS_BOUND, OBS_BOUND].
 pub const OBS_BOUND: f32 = 10.0;
 /// Observation scale of lengths: goal errors and obstacle offsets (m).
@@ -251,15 +296,15 @@ impl Env {
             let q = st.pos(i);
             let v = st.vel(i);
             let e = [q[0] - m.goal[0][i], q[1] - m.goal[1][i]];
-            o[0] = clip(e[0] / OBS_LENGTH_SCALE);
-            o[1] = clip(e[1] / OBS_LENGTH_SCALE);
-            o[2] = clip(v[0] / OBS_SPEED_SCALE);
-            o[3] = clip(v[1] / OBS_SPEED_SCALE);
+            o[obs::GOAL_ERROR] = clip(e[0] / OBS_LENGTH_SCALE);
+            o[obs::GOAL_ERROR + 1] = clip(e[1] / OBS_LENGTH_SCALE);
+            o[obs::VELOCITY] = clip(v[0] / OBS_SPEED_SCALE);
+            o[obs::VELOCITY + 1] = clip(v[1] / OBS_SPEED_SCALE);
             let r = crate::control::combined_error(q, v, [m.goal[0][i], m.goal[1][i]], m.alpha);
-            o[4] = clip(r[0] / OBS_COMBINED_SCALE);
-            o[5] = clip(r[1] / OBS_COMBINED_SCALE);
-            o[6] = clip(m.nu(i, q).asinh() / OBS_NU_SCALE);
-            o[7] = 1.0;
+            o[obs::COMBINED_ERROR] = clip(r[0] / OBS_COMBINED_SCALE);
+            o[obs::COMBINED_ERROR + 1] = clip(r[1] / OBS_COMBINED_SCALE);
+            o[obs::NU] = clip(m.nu(i, q).asinh() / OBS_NU_SCALE);
+            o[obs::ACTIVE] = 1.0;
             let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
                 let c = ob.clearance(q);
@@ -281,12 +326,12 @@ impl Env {
                 match (slot_o < len).then(|| best[slot_o]) {
                     Some((c, j)) => {
                         let ob = &m.obstacles[j];
-                        f[0] = clip((ob.center[0] - q[0]) / OBS_LENGTH_SCALE);
-                        f[1] = clip((ob.center[1] - q[1]) / OBS_LENGTH_SCALE);
-                        f[2] = clip(ob.radius / OBS_SIZE_SCALE);
-                        f[3] = clip(c / OBS_SIZE_SCALE);
-                        f[4] = sides[j] as f32;
-                        f[5] = 1.0;
+                        f[obs::OFFSET] = clip((ob.center[0] - q[0]) / OBS_LENGTH_SCALE);
+                        f[obs::OFFSET + 1] = clip((ob.center[1] - q[1]) / OBS_LENGTH_SCALE);
+                        f[obs::RADIUS] = clip(ob.radius / OBS_SIZE_SCALE);
+                        f[obs::CLEARANCE] = clip(c / OBS_SIZE_SCALE);
+                        f[obs::SIDE] = sides[j] as f32;
+                        f[obs::PRESENT] = 1.0;
                     }
                     None => f.iter_mut().for_each(|z| *z = 0.0),
                 }
@@ -436,5 +481,28 @@ impl Env {
     /// Integrator substeps of the last control step.
     pub fn last_substeps(&self) -> usize {
         self.integ.last_substeps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The layout tables cover each block exactly: features in offset order, each starting
+    /// where the one before ends, the own block OBS_BASE wide and an obstacle block
+    /// OBS_PER_OBSTACLE wide.
+    #[test]
+    fn observation_layout_tiles_its_blocks() {
+        for (features, width) in [
+            (OBS_SLOT_FEATURES, OBS_BASE),
+            (OBS_OBSTACLE_FEATURES, OBS_PER_OBSTACLE),
+        ] {
+            let mut end = 0;
+            for &(name, offset, w) in features {
+                assert_eq!(offset, end, "{name} starts at {offset}, expected {end}");
+                end = offset + w;
+            }
+            assert_eq!(end, width);
+        }
     }
 }

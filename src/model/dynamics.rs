@@ -1,4 +1,5 @@
-//! The closed-loop system and its integrator.
+//! The closed-loop system: the model of one scenario, its state, the residual and the
+//! forces (agent order, one environment).
 //!
 //! For every agent i (double integrator, eq. 1-2): m_i q̈_i = u_i with
 //!
@@ -14,120 +15,21 @@
 //! K = 5500, C = 12000 — and treated implicitly, and the rotation term
 //! f_E = (0, (ν + Δν) R^⊥ / m + a) treated explicitly.
 //!
-//! The scheme is the additive Runge–Kutta pair ARK3(2)4L[2]SA of Kennedy & Carpenter (2003)
-//! (ARKODE's default third-order ARK): an explicit first stage and three implicit stages
-//! with the same diagonal γ ≈ 0.4359, L-stable and stiffly accurate, third order with an
-//! embedded second-order solution ŷ. Each implicit stage is one tridiagonal solve per axis,
-//! in chain order, of
+//! The integrator of this split, ARK3(2)4L\[2\]SA under error control with ARS(2,2,2)
+//! substeps in contacts, is [`crate::model::integrator`]. Its local error estimate y − ŷ is
+//! passed through the error filter (I − γh J_I)⁻¹, J_I the Jacobian of the implicit part
+//! above (`LaneWork::filter_error` there), before the weighted RMS norm judges it: the
+//! stiff chain modes, which the L-stable stages damp anyway, then do not shrink the step.
 //!
-//! ```text
-//! (M + γh C_a + γ²h² K_a) V = M v* + γh F_a(x*, 0),   X = x* + γh V
-//! ```
-//!
-//! where (x*, v*) is the stage predictor and C_a, K_a are the damping and stiffness
-//! Laplacians of the chain plus the co-leaders' diagonal (b+α) and bα. Cost O(n) per stage,
-//! no allocation in the loop.
-//!
-//! Step size: the local error estimate y − ŷ is measured in the weighted RMS norm
-//!
-//! ```text
-//! ‖err‖ = √( (1/4n) Σ_c (err_c / (atol + rtol · max(|y_n,c|, |y_n+1,c|)))² )
-//! ```
-//!
-//! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
-//! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
-//! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
-//! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
-//! carried from one control step to the next and bounded by `sim.max_substep`; steps land
-//! exactly on the control step.
-//!
-//! Inside an obstacle the trajectory is a contact, where accuracy has no meaning (and ν, with
-//! d floored at d_min = `controller.nu_d_min`, reaches g/d_min near the boundary): there the
-//! substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth & Spiteri
-//! 1997), without error test, of ω·h ≤ [`CONTACT_ROTATION_STEP`] (ω = max_i |ν_i + Δν_i|/m_i,
-//! the rate at which the explicit term turns R_i) and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i. Its new
-//! state is its last implicit stage, so the large explicit term is passed through the stiff
-//! chain before it reaches the velocities (the ARK pair's final explicit weights would apply
-//! it directly and kick one agent against the dampers). The cost of a contact stays bounded
-//! (≈ dt/h substeps per control step) and the scheme stable. Everywhere else the error test
-//! alone sets the step. A control step that would need more than
-//! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
-//! silent truncation.
-//!
-//! This module holds the model and the one-environment [`Integrator`]; the substep loop itself
-//! is written once, for L environments side by side in SIMD lanes, in [`crate::model::lanes`]
-//! (one environment is a lane group of one).
+//! The forces here, in agent order, are the scalar assembly; the integrator assembles the
+//! same forces in chain order for L environments in SIMD lanes, and a test there compares
+//! the two on random states.
 
 use crate::control;
-use crate::error::Result;
 use crate::geometry::Obstacle;
 use crate::model::formation::{self, Chain};
-use crate::model::lanes::{Lane, LaneModel, LaneWork};
 use crate::scenario::{AvoidMode, Scenario};
 
-/// The ARK3(2)4L\[2\]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
-pub mod tableau {
-    /// Number of stages.
-    pub const STAGES: usize = 4;
-    /// γ: the diagonal of the implicit tableau.
-    pub const GAMMA: f64 = 1767732205903.0 / 4055673282236.0;
-    /// Nodes c.
-    pub const C: [f64; 4] = [0.0, 1767732205903.0 / 2027836641118.0, 0.6, 1.0];
-    /// Explicit tableau A^E (strictly lower).
-    pub const AE: [[f64; 4]; 4] = [
-        [0.0; 4],
-        [1767732205903.0 / 2027836641118.0, 0.0, 0.0, 0.0],
-        [
-            5535828885825.0 / 10492691773637.0,
-            788022342437.0 / 10882634858940.0,
-            0.0,
-            0.0,
-        ],
-        [
-            6485989280629.0 / 16251701735622.0,
-            -4246266847089.0 / 9704473918619.0,
-            10755448449292.0 / 10357097424841.0,
-            0.0,
-        ],
-    ];
-    /// Implicit tableau A^I (lower triangular; the diagonal is γ from stage 2 on).
-    pub const AI: [[f64; 4]; 4] = [
-        [0.0; 4],
-        [GAMMA, GAMMA, 0.0, 0.0],
-        [
-            2746238789719.0 / 10658868560708.0,
-            -640167445237.0 / 6845629431997.0,
-            GAMMA,
-            0.0,
-        ],
-        [B[0], B[1], B[2], GAMMA],
-    ];
-    /// Weights b (both parts; the last row of A^I: stiffly accurate).
-    pub const B: [f64; 4] = [
-        1471266399579.0 / 7840856788654.0,
-        -4482444167858.0 / 7529755066697.0,
-        11266239266428.0 / 11593286722821.0,
-        GAMMA,
-    ];
-    /// Embedded second-order weights b̂ (both parts).
-    pub const BHAT: [f64; 4] = [
-        2756255671327.0 / 12835298489170.0,
-        -10771552573575.0 / 22201958757719.0,
-        9247589265047.0 / 10645013368117.0,
-        2193209047091.0 / 5459859503100.0,
-    ];
-}
-
-/// Largest rotation ω·h (rad) of a substep in a contact (an agent inside an obstacle), where
-/// only stability is kept.
-pub const CONTACT_ROTATION_STEP: f64 = 0.5;
-/// Largest motion of an agent in a contact substep, in units of its distance to the nearest
-/// boundary.
-pub const CONTACT_MOTION: f64 = 5.0;
-/// Most step attempts (accepted + rejected) in one control step; more is an error.
-pub const MAX_SUBSTEPS: usize = 1_000_000;
-/// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
-pub const MIN_SUBSTEP: f64 = 1e-12;
 /// The closed-loop model of one scenario, with everything precomputed. Treat it as read-only
 /// once built: integrators and lane groups keep its constants in their own layout, keyed by
 /// [`Model::id`]; for other parameters build another model ([`Model::new`]).
@@ -421,136 +323,10 @@ impl Model {
     }
 }
 
-/// The accepted substeps of the last control step: the state at its start and after every
-/// accepted substep, with the substep lengths. Positions and velocities are stored per axis,
-/// state k at `x[a][k*n .. (k+1)*n]`. Between two stored states the trajectory is the cubic
-/// Hermite interpolant of positions and velocities (the dense output used to find contacts
-/// between samples).
-#[derive(Debug, Clone, Default)]
-pub struct Trace {
-    /// Agents per state.
-    pub n: usize,
-    /// Substep lengths h_k (s), one per accepted substep.
-    pub h: Vec<f64>,
-    /// Positions per axis, states concatenated.
-    pub x: [Vec<f64>; 2],
-    /// Velocities per axis, states concatenated.
-    pub v: [Vec<f64>; 2],
-}
-
-impl Trace {
-    /// Number of stored states (accepted substeps + 1).
-    pub fn states(&self) -> usize {
-        self.h.len() + usize::from(!self.x[0].is_empty())
-    }
-    pub(crate) fn clear(&mut self, n: usize) {
-        self.n = n;
-        self.h.clear();
-        for a in 0..2 {
-            self.x[a].clear();
-            self.v[a].clear();
-        }
-    }
-    pub(crate) fn push(&mut self, s: &State) {
-        for a in 0..2 {
-            self.x[a].extend_from_slice(&s.x[a]);
-            self.v[a].extend_from_slice(&s.v[a]);
-        }
-    }
-    /// Agent i's position and velocity in stored state k.
-    #[inline]
-    pub fn at(&self, k: usize, i: usize) -> ([f64; 2], [f64; 2]) {
-        let j = k * self.n + i;
-        ([self.x[0][j], self.x[1][j]], [self.v[0][j], self.v[1][j]])
-    }
-}
-
-/// The ARK3(2)4L\[2\]SA integrator of one model: its step-size controller, its counters, the
-/// trace of its last control step, and its workspace. Reuse one per model (its step size
-/// carries over between control steps); no allocation per step once the trace has grown to
-/// the longest control step. The arithmetic is that of a lane group of one
-/// (`model::lanes`, src/model/lanes.rs), so an environment stepped alone and the same environment
-/// stepped in a lane group of the native batch give the same bits.
-#[derive(Debug, Clone)]
-pub struct Integrator {
-    /// Step size proposed by the controller for the next substep (NaN before the first).
-    pub(crate) h_next: f64,
-    /// Error norm of the last accepted substep (PI controller memory).
-    pub(crate) err_prev: f64,
-    /// Substeps accepted in the last control step.
-    pub last_substeps: usize,
-    /// Substeps rejected in the last control step.
-    pub last_rejected: usize,
-    /// Substeps accepted in total.
-    pub total_substeps: u64,
-    /// Substeps rejected in total.
-    pub total_rejected: u64,
-    /// The last control step's accepted substeps.
-    pub trace: Trace,
-    lm: Option<LaneModel<1>>,
-    work: LaneWork<1>,
-}
-
-impl Integrator {
-    /// The integrator of a model of `_n` agents. Its workspace is sized at its first step,
-    /// so the integrator of an environment the native batch steps in lanes allocates none.
-    pub fn new(_n: usize) -> Self {
-        Integrator {
-            h_next: f64::NAN,
-            err_prev: 1.0,
-            last_substeps: 0,
-            last_rejected: 0,
-            total_substeps: 0,
-            total_rejected: 0,
-            trace: Trace::default(),
-            lm: None,
-            work: LaneWork::default(),
-        }
-    }
-
-    /// Advance `s` by one control step dt with the residual held constant, under error
-    /// control (see the module documentation). The accepted substeps are left in
-    /// [`Integrator::trace`].
-    ///
-    /// Errors if a step size would fall below [`MIN_SUBSTEP`] outside a contact, if the
-    /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
-    /// finite; the state is then left at the last accepted substep.
-    pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
-        let mut lm = match self.lm.take() {
-            Some(lm) if lm.fits(m) => lm,
-            _ => LaneModel::new(m, 0),
-        };
-        let mut work = std::mem::take(&mut self.work);
-        let mut out = [Ok(())];
-        work.step(
-            &mut lm,
-            &mut [Lane {
-                model: m,
-                state: s,
-                res: r,
-                integ: self,
-            }],
-            &mut out,
-            dt,
-        );
-        self.work = work;
-        self.lm = Some(lm);
-        let [out] = out;
-        out
-    }
-
-    /// Record a control step's substep counts.
-    pub(crate) fn finish_counts(&mut self, accepted: usize, rejected: usize) {
-        self.last_substeps = accepted;
-        self.last_rejected = rejected;
-        self.total_substeps += accepted as u64;
-        self.total_rejected += rejected as u64;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::integrator::Integrator;
     use crate::scenario::*;
     use nalgebra::DMatrix;
 
@@ -563,7 +339,7 @@ mod tests {
 
     #[test]
     fn tableau_order_conditions() {
-        use tableau::*;
+        use crate::model::integrator::tableau::*;
         let close = |a: f64, b: f64| (a - b).abs() < 1e-11;
         for (name, a) in [("explicit", &AE), ("implicit", &AI)] {
             for i in 0..STAGES {
@@ -642,10 +418,10 @@ mod tests {
         let mut integ = Integrator::new(m.n);
         let r = Residual::zeros(m.n);
         // the first control step (the agents move ≤ 5 cm: still inside)
-        let (h_contact, touching) = crate::model::lanes::contact_bound(&m, &st, &r);
+        let (h_contact, touching) = crate::model::integrator::contact_bound(&m, &st, &r);
         assert!(touching);
         integ.step(&m, &mut st, &r, 0.05).unwrap();
-        assert!(crate::model::lanes::contact_bound(&m, &st, &r).1);
+        assert!(crate::model::integrator::contact_bound(&m, &st, &r).1);
         let bound = 2 * (0.05 / h_contact).ceil() as usize + 2;
         assert!(
             integ.last_substeps <= bound,

@@ -25,7 +25,8 @@
 //! event.
 
 use crate::geometry::{Cells, bounds, cmp_coord, dist, norm};
-use crate::model::dynamics::{Integrator, Model, State, Trace};
+use crate::model::dynamics::{Model, State};
+use crate::model::integrator::{Integrator, Trace};
 
 /// Resolution (m) of the minima between samples: a substep is searched only if it could lower
 /// a minimum by more than this (or reach a contact), so an agent hovering at the running

@@ -3,6 +3,6 @@
 
 pub mod dynamics;
 pub mod formation;
-pub mod lanes;
+pub mod integrator;
 pub mod metrics;
 pub mod sim;

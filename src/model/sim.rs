@@ -1,7 +1,8 @@
 //! Whole-episode simulation of the analytic closed loop (zero residual).
 
 use crate::error::{Error, Result};
-use crate::model::dynamics::{Integrator, Model, Residual, State};
+use crate::model::dynamics::{Model, Residual, State};
+use crate::model::integrator::Integrator;
 use crate::model::metrics::{Accumulator, Metrics};
 use crate::scenario::Scenario;
 
@@ -202,7 +203,8 @@ pub fn simulate_dense(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::dynamics::{Integrator, Model, Residual};
+    use crate::model::dynamics::{Model, Residual};
+    use crate::model::integrator::Integrator;
     use crate::presets::preset_scenario as scenario;
 
     /// FNV-1a over the bits of every value.

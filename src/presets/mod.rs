@@ -47,7 +47,10 @@ use crate::error::{Error, Result};
 use crate::geometry::Obstacle;
 use crate::model::formation;
 use crate::scenario::limits;
-use crate::scenario::{CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};
+use crate::scenario::{
+    CoLeaders, DEFAULT_DAMPING, DEFAULT_MASS, DEFAULT_STIFFNESS, Gains, PerAgent, PerLink,
+    Scenario, Sim, Start,
+};
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -215,13 +218,12 @@ pub fn random_scenario(
         formation.n.map(|n| format!(" n={n}")).unwrap_or_default(),
         field.preset
     );
-    let dt = 0.05;
     let scn = Scenario {
         name,
         shape,
-        mass: PerAgent::Scalar(1.0),
-        stiffness: PerLink::Scalar(5500.0),
-        damping: PerLink::Scalar(12000.0),
+        mass: PerAgent::Scalar(DEFAULT_MASS),
+        stiffness: PerLink::Scalar(DEFAULT_STIFFNESS),
+        damping: PerLink::Scalar(DEFAULT_DAMPING),
         coleaders: CoLeaders::Hull,
         start: Start::Center(start),
         velocities: None,
@@ -230,7 +232,6 @@ pub fn random_scenario(
         obstacles,
         sim: Sim {
             duration: field.duration,
-            dt,
             ..Sim::default()
         },
     };

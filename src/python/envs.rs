@@ -747,12 +747,28 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scales.set_item("nu", crate::env::OBS_NU_SCALE)?;
     scales.set_item("size", crate::env::OBS_SIZE_SCALE)?;
     m.add("OBS_SCALES", scales)?;
+    // the observation's layout: every feature's name, offset and width
+    let layout = PyDict::new(m.py());
+    for (part, features) in [
+        ("slot", crate::env::OBS_SLOT_FEATURES),
+        ("obstacle", crate::env::OBS_OBSTACLE_FEATURES),
+    ] {
+        let d = PyDict::new(m.py());
+        for &(name, offset, width) in features {
+            d.set_item(name, (offset, width))?;
+        }
+        layout.set_item(part, d)?;
+    }
+    layout.set_item("base", crate::env::OBS_BASE)?;
+    layout.set_item("per_obstacle", crate::env::OBS_PER_OBSTACLE)?;
+    m.add("OBS_LAYOUT", layout)?;
     m.add(
         "FORMATION_PRESETS",
         crate::presets::FORMATION_PRESETS.to_vec(),
     )?;
     m.add("FIELD_PRESETS", crate::presets::FIELD_PRESETS.to_vec())?;
     m.add("AGENT_FEATURES", AGENT_FEATURES)?;
+    m.add("MAX_EPISODE_STEPS", crate::env::DEFAULT_MAX_EPISODE_STEPS)?;
     // the integrator's tableau, for cost models that follow its structure
     let t = PyDict::new(m.py());
     t.set_item("stages", crate::tableau::STAGES)?;

@@ -46,6 +46,9 @@ pub const MAX_AGENTS: usize = 100_000;
 pub const MAX_OBSTACLES: usize = 10_000;
 /// Largest agents × obstacles (the cost of one step and of the placement checks).
 pub const MAX_AGENT_OBSTACLE_PAIRS: usize = 1_000_000;
+/// Most integrator step attempts (accepted + rejected) in one control step; more is an error
+/// (and `sim.max_substep` below dt / this is refused up front).
+pub const MAX_SUBSTEPS: usize = 1_000_000;
 /// Smallest distance between two desired points (m).
 pub const MIN_SEPARATION: f64 = 1e-9;
 /// Largest control / sampling step (s).
@@ -191,28 +194,6 @@ pub fn check_steps(key: &str, duration: f64, dt: f64) -> Result<usize> {
 /// tables; measured RSS is below this (README, "Trusting inputs").
 pub fn env_bytes(n: usize, k: usize) -> f64 {
     8192.0 + 1024.0 * n as f64 + 16.0 * (n as f64) * (k as f64)
-}
-
-/// Check a batch of `num_envs` environments of `cfg` against [`MAX_ENVS`] and the memory.
-pub fn check_batch(cfg: &crate::env::EnvConfig, num_envs: usize) -> Result<()> {
-    use crate::env::Source;
-    if num_envs > MAX_ENVS {
-        return Err(Error::value(
-            "num_envs",
-            format!("must be at most {MAX_ENVS}, got {num_envs}"),
-        ));
-    }
-    let (n, k) = match &cfg.source {
-        Source::Fixed(s) => (s.n(), s.obstacles.len()),
-        Source::Random { formation, field } => (
-            formation.n.unwrap_or(formation.shape.len().max(9)),
-            field.n_obstacles,
-        ),
-    };
-    check_memory(
-        &format!("num_envs={num_envs}"),
-        num_envs as f64 * env_bytes(n, k),
-    )
 }
 
 #[cfg(test)]

@@ -177,7 +177,7 @@ impl Default for Sim {
     fn default() -> Self {
         Sim {
             duration: 20.0,
-            dt: 0.05,
+            dt: DEFAULT_DT,
             max_substep: DEFAULT_MAX_SUBSTEP,
             contact_distance: 0.1,
             rtol: DEFAULT_RTOL,
@@ -185,6 +185,19 @@ impl Default for Sim {
         }
     }
 }
+
+/// Default control step Δt (s): a scenario's `sim.dt`, a random scenario's and an
+/// environment's `dt`.
+pub const DEFAULT_DT: f64 = 0.05;
+
+/// Default mass of every agent (kg), when `formation.mass` is not given.
+pub const DEFAULT_MASS: f64 = 1.0;
+
+/// Default link stiffness K (N/m, the paper's), when `formation.stiffness` is not given.
+pub const DEFAULT_STIFFNESS: f64 = 5500.0;
+
+/// Default link damping C (N·s/m, the paper's), when `formation.damping` is not given.
+pub const DEFAULT_DAMPING: f64 = 12000.0;
 
 /// Default relative tolerance of the integrator's local error test.
 pub const DEFAULT_RTOL: f64 = 1e-7;

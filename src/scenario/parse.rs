@@ -328,18 +328,18 @@ impl Scenario {
         check_coords(&shape, &sk)?;
         check_distinct(&shape, &sk)?;
         let mass = match sub(f, &fk, "mass") {
-            None => PerAgent::Scalar(1.0),
+            None => PerAgent::Scalar(DEFAULT_MASS),
             Some((m @ Value::List(_), k)) => {
                 PerAgent::List(positive_list(m, &k, n, "one per agent")?)
             }
             Some((m, k)) => PerAgent::Scalar(positive(m, &k)?),
         };
         let stiffness = match sub(f, &fk, "stiffness") {
-            None => PerLink::Scalar(5500.0),
+            None => PerLink::Scalar(DEFAULT_STIFFNESS),
             Some((x, k)) => per_link(x, &k, n)?,
         };
         let damping = match sub(f, &fk, "damping") {
-            None => PerLink::Scalar(12000.0),
+            None => PerLink::Scalar(DEFAULT_DAMPING),
             Some((x, k)) => per_link(x, &k, n)?,
         };
         let coleaders = match sub(f, &fk, "coleaders") {

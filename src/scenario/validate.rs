@@ -151,16 +151,16 @@ impl Scenario {
         within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
         limits::check_steps("sim.dt", sim.duration, sim.dt)?;
         within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
-        let min_h = sim.dt / crate::model::dynamics::MAX_SUBSTEPS as f64;
+        let min_h = sim.dt / limits::MAX_SUBSTEPS as f64;
         if sim.max_substep < min_h {
             return Err(Error::value(
                 "sim.max_substep",
                 format!(
                     "must be at least dt / {} = {} s (at most {} substeps per control step), \
                      got {}",
-                    crate::model::dynamics::MAX_SUBSTEPS,
+                    limits::MAX_SUBSTEPS,
                     limits::num(min_h),
-                    crate::model::dynamics::MAX_SUBSTEPS,
+                    limits::MAX_SUBSTEPS,
                     limits::num(sim.max_substep)
                 ),
             ));

@@ -1,5 +1,59 @@
-//! The integrator of [`crate::model::dynamics`] for L environments side by side in SIMD
-//! lanes: one lane per environment, each with its own state, parameters, obstacles, step
+//! The integrator of the closed-loop system of [`crate::model::dynamics`].
+//!
+//! The scheme is the additive Runge–Kutta pair ARK3(2)4L[2]SA of Kennedy & Carpenter (2003)
+//! (ARKODE's default third-order ARK): an explicit first stage and three implicit stages
+//! with the same diagonal γ ≈ 0.4359, L-stable and stiffly accurate, third order with an
+//! embedded second-order solution ŷ. Each implicit stage is one tridiagonal solve per axis,
+//! in chain order, of
+//!
+//! ```text
+//! (M + γh C_a + γ²h² K_a) V = M v* + γh F_a(x*, 0),   X = x* + γh V
+//! ```
+//!
+//! where (x*, v*) is the stage predictor and C_a, K_a are the damping and stiffness
+//! Laplacians of the chain plus the co-leaders' diagonal (b+α) and bα. Cost O(n) per stage,
+//! no allocation in the loop.
+//!
+//! Step size: the local error estimate y − ŷ is measured in the weighted RMS norm
+//!
+//! ```text
+//! ‖err‖ = √( (1/4n) Σ_c (err_c / (atol + rtol · max(|y_n,c|, |y_n+1,c|)))² )
+//! ```
+//!
+//! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
+//! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
+//! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
+//! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
+//! carried from one control step to the next and bounded by `sim.max_substep`; steps land
+//! exactly on the control step.
+//!
+//! Inside an obstacle the trajectory is a contact, where accuracy has no meaning (and ν, with
+//! d floored at d_min = `controller.nu_d_min`, reaches g/d_min near the boundary): there the
+//! substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth & Spiteri
+//! 1997), without error test, of ω·h ≤ [`CONTACT_ROTATION_STEP`] (ω = max_i |ν_i + Δν_i|/m_i,
+//! the rate at which the explicit term turns R_i) and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i. Its new
+//! state is its last implicit stage, so the large explicit term is passed through the stiff
+//! chain before it reaches the velocities (the ARK pair's final explicit weights would apply
+//! it directly and kick one agent against the dampers). The cost of a contact stays bounded
+//! (≈ dt/h substeps per control step) and the scheme stable. Everywhere else the error test
+//! alone sets the step. A control step that would need more than
+//! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
+//! silent truncation.
+//!
+//! The local error estimate is filtered before it is measured: the error filter
+//! (`LaneWork::filter_error`) replaces e = (e_x, e_v) by (I − γh J_I)⁻¹ e, J_I the Jacobian
+//! of the implicit part, that is (M + γh C_a + γ²h² K_a) ẽ_v = M e_v − γh K_a e_x and
+//! ẽ_x = e_x + γh ẽ_v, so the chain's stiff modes, damped by the L-stable stages, do not
+//! shrink the step.
+//!
+//! [`Integrator`] is the integrator of one environment: a lane group of one.
+//! [`LaneWork::step`] is its scheduling (which environment each lane holds, which kind of
+//! substep each takes, who is done); the step-size controller (`StepControl`) judges each
+//! attempt; the error text of the exits is in one place (`StepError`).
+//!
+//! ## Lanes
+//!
+//! The substep loop is written once, for L environments side by side in SIMD lanes: one lane per environment, each with its own state, parameters, obstacles, step
 //! size, accept/reject sequence and contact substeps.
 //!
 //! Environments of one *structure* ([`LaneModel::fits`]: the same agents, chain orders,
@@ -31,12 +85,199 @@
 use crate::control;
 use crate::error::{Error, Result};
 use crate::geometry;
-use crate::model::dynamics::{
-    CONTACT_MOTION, CONTACT_ROTATION_STEP, Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Model, Residual,
-    State, tableau,
-};
+use crate::model::dynamics::{Model, Residual, State};
 use crate::model::formation::{spring_tension, stencil, stiffness_tension, tension};
+pub use crate::scenario::limits::MAX_SUBSTEPS;
 use crate::simd::{Lanes, Real};
+
+/// The ARK3(2)4L\[2\]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
+pub mod tableau {
+    /// Number of stages.
+    pub const STAGES: usize = 4;
+    /// γ: the diagonal of the implicit tableau.
+    pub const GAMMA: f64 = 1767732205903.0 / 4055673282236.0;
+    /// Nodes c.
+    pub const C: [f64; 4] = [0.0, 1767732205903.0 / 2027836641118.0, 0.6, 1.0];
+    /// Explicit tableau A^E (strictly lower).
+    pub const AE: [[f64; 4]; 4] = [
+        [0.0; 4],
+        [1767732205903.0 / 2027836641118.0, 0.0, 0.0, 0.0],
+        [
+            5535828885825.0 / 10492691773637.0,
+            788022342437.0 / 10882634858940.0,
+            0.0,
+            0.0,
+        ],
+        [
+            6485989280629.0 / 16251701735622.0,
+            -4246266847089.0 / 9704473918619.0,
+            10755448449292.0 / 10357097424841.0,
+            0.0,
+        ],
+    ];
+    /// Implicit tableau A^I (lower triangular; the diagonal is γ from stage 2 on).
+    pub const AI: [[f64; 4]; 4] = [
+        [0.0; 4],
+        [GAMMA, GAMMA, 0.0, 0.0],
+        [
+            2746238789719.0 / 10658868560708.0,
+            -640167445237.0 / 6845629431997.0,
+            GAMMA,
+            0.0,
+        ],
+        [B[0], B[1], B[2], GAMMA],
+    ];
+    /// Weights b (both parts; the last row of A^I: stiffly accurate).
+    pub const B: [f64; 4] = [
+        1471266399579.0 / 7840856788654.0,
+        -4482444167858.0 / 7529755066697.0,
+        11266239266428.0 / 11593286722821.0,
+        GAMMA,
+    ];
+    /// Embedded second-order weights b̂ (both parts).
+    pub const BHAT: [f64; 4] = [
+        2756255671327.0 / 12835298489170.0,
+        -10771552573575.0 / 22201958757719.0,
+        9247589265047.0 / 10645013368117.0,
+        2193209047091.0 / 5459859503100.0,
+    ];
+}
+
+/// Largest rotation ω·h (rad) of a substep in a contact (an agent inside an obstacle), where
+/// only stability is kept.
+pub const CONTACT_ROTATION_STEP: f64 = 0.5;
+/// Largest motion of an agent in a contact substep, in units of its distance to the nearest
+/// boundary.
+pub const CONTACT_MOTION: f64 = 5.0;
+/// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
+pub const MIN_SUBSTEP: f64 = 1e-12;
+
+/// The accepted substeps of the last control step: the state at its start and after every
+/// accepted substep, with the substep lengths. Positions and velocities are stored per axis,
+/// state k at `x[a][k*n .. (k+1)*n]`. Between two stored states the trajectory is the cubic
+/// Hermite interpolant of positions and velocities (the dense output used to find contacts
+/// between samples).
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// Agents per state.
+    pub n: usize,
+    /// Substep lengths h_k (s), one per accepted substep.
+    pub h: Vec<f64>,
+    /// Positions per axis, states concatenated.
+    pub x: [Vec<f64>; 2],
+    /// Velocities per axis, states concatenated.
+    pub v: [Vec<f64>; 2],
+}
+
+impl Trace {
+    /// Number of stored states (accepted substeps + 1).
+    pub fn states(&self) -> usize {
+        self.h.len() + usize::from(!self.x[0].is_empty())
+    }
+    pub(crate) fn clear(&mut self, n: usize) {
+        self.n = n;
+        self.h.clear();
+        for a in 0..2 {
+            self.x[a].clear();
+            self.v[a].clear();
+        }
+    }
+    pub(crate) fn push(&mut self, s: &State) {
+        for a in 0..2 {
+            self.x[a].extend_from_slice(&s.x[a]);
+            self.v[a].extend_from_slice(&s.v[a]);
+        }
+    }
+    /// Agent i's position and velocity in stored state k.
+    #[inline]
+    pub fn at(&self, k: usize, i: usize) -> ([f64; 2], [f64; 2]) {
+        let j = k * self.n + i;
+        ([self.x[0][j], self.x[1][j]], [self.v[0][j], self.v[1][j]])
+    }
+}
+
+/// The ARK3(2)4L\[2\]SA integrator of one model: its step-size controller, its counters, the
+/// trace of its last control step, and its workspace. Reuse one per model (its step size
+/// carries over between control steps); no allocation per step once the trace has grown to
+/// the longest control step. The arithmetic is that of a lane group of one
+/// (`LaneWork` in `model::integrator`), so an environment stepped alone and the same environment
+/// stepped in a lane group of the native batch give the same bits.
+#[derive(Debug, Clone)]
+pub struct Integrator {
+    /// Step size proposed by the controller for the next substep (NaN before the first).
+    pub(crate) h_next: f64,
+    /// Error norm of the last accepted substep (PI controller memory).
+    pub(crate) err_prev: f64,
+    /// Substeps accepted in the last control step.
+    pub last_substeps: usize,
+    /// Substeps rejected in the last control step.
+    pub last_rejected: usize,
+    /// Substeps accepted in total.
+    pub total_substeps: u64,
+    /// Substeps rejected in total.
+    pub total_rejected: u64,
+    /// The last control step's accepted substeps.
+    pub trace: Trace,
+    lm: Option<LaneModel<1>>,
+    work: LaneWork<1>,
+}
+
+impl Integrator {
+    /// The integrator of a model of `_n` agents. Its workspace is sized at its first step,
+    /// so the integrator of an environment the native batch steps in lanes allocates none.
+    pub fn new(_n: usize) -> Self {
+        Integrator {
+            h_next: f64::NAN,
+            err_prev: 1.0,
+            last_substeps: 0,
+            last_rejected: 0,
+            total_substeps: 0,
+            total_rejected: 0,
+            trace: Trace::default(),
+            lm: None,
+            work: LaneWork::default(),
+        }
+    }
+
+    /// Advance `s` by one control step dt with the residual held constant, under error
+    /// control (see the module documentation). The accepted substeps are left in
+    /// [`Integrator::trace`].
+    ///
+    /// Errors if a step size would fall below [`MIN_SUBSTEP`] outside a contact, if the
+    /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
+    /// finite; the state is then left at the last accepted substep.
+    pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
+        let mut lm = match self.lm.take() {
+            Some(lm) if lm.fits(m) => lm,
+            _ => LaneModel::new(m, 0),
+        };
+        let mut work = std::mem::take(&mut self.work);
+        let mut out = [Ok(())];
+        work.step(
+            &mut lm,
+            &mut [Lane {
+                model: m,
+                state: s,
+                res: r,
+                integ: self,
+            }],
+            &mut out,
+            dt,
+        );
+        self.work = work;
+        self.lm = Some(lm);
+        let [out] = out;
+        out
+    }
+
+    /// Record a control step's substep counts.
+    pub(crate) fn finish_counts(&mut self, accepted: usize, rejected: usize) {
+        self.last_substeps = accepted;
+        self.last_rejected = rejected;
+        self.total_substeps += accepted as u64;
+        self.total_rejected += rejected as u64;
+    }
+}
 
 /// γ of the ARS(2,2,2) scheme used for contact substeps.
 const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
@@ -571,8 +812,8 @@ impl<const L: usize> LaneWork<L> {
     }
 
     /// The error estimate e = (e_x, e_v) in (xs, vs), both axes, replaced by
-    /// (I − γh J_I)⁻¹ e, J_I the Jacobian of the implicit part (see
-    /// [`crate::model::dynamics`]): (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x,
+    /// (I − γh J_I)⁻¹ e, J_I the Jacobian of the implicit part (see the module
+    /// documentation): (M + γhC_a + γ²h²K_a) ẽ_v = M e_v − γh K_a e_x,
     /// ẽ_x = e_x + γh ẽ_v.
     #[inline(always)]
     fn filter_error(&mut self, lm: &LaneModel<L>, gh: Lanes<L>) {
@@ -806,15 +1047,7 @@ impl<const L: usize> LaneWork<L> {
     fn begin(lane: &mut Lane<'_>, out: &mut Result<()>, dt: f64) -> Option<Progress> {
         let max_substep = lane.model.max_substep;
         if dt / max_substep > MAX_SUBSTEPS as f64 {
-            *out = Err(Error::value(
-                "sim.max_substep",
-                format!(
-                    "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per \
-                     control step of {dt} s: raise it to at least {:e} s",
-                    max_substep,
-                    dt / MAX_SUBSTEPS as f64
-                ),
-            ));
+            *out = Err(StepError::max_substep_too_small(max_substep, dt));
             return None;
         }
         lane.integ.trace.clear(lane.model.n);
@@ -836,10 +1069,15 @@ impl<const L: usize> LaneWork<L> {
     }
 
     /// Advance every environment of `lanes` by one control step dt, its residual held
-    /// constant, under error control (see [`crate::model::dynamics`]): L at a time, one per
+    /// constant, under error control (see the module documentation): L at a time, one per
     /// lane, a lane taking the next environment as soon as its own has finished. Every
     /// model must [`LaneModel::fits`] `lm`. The result of environment e is `out[e]`; on an
     /// error its state is left at its last accepted substep.
+    ///
+    /// This is the scheduling: each round, [`LaneWork::plan`] gives every busy lane its
+    /// next substep, the ARK attempts and the contact substeps are computed for all lanes
+    /// at once and each lane keeps its own ([`LaneWork::judge_attempts`],
+    /// [`LaneWork::take_contacts`]), and a lane whose environment is done takes the next.
     #[inline(always)]
     pub fn step(
         &mut self,
@@ -861,6 +1099,7 @@ impl<const L: usize> LaneWork<L> {
                 pr[l] = p;
             }
         }
+        // whether stage 1 (and the contact test) is that of the lanes' current states
         let mut fresh = false;
         let (mut h_contact, mut touching) = ([0.0; L], [false; L]);
         while env.iter().any(Option::is_some) {
@@ -868,126 +1107,15 @@ impl<const L: usize> LaneWork<L> {
                 (h_contact, touching) = self.first_stage(lm);
                 fresh = true;
             }
-            // each busy lane's next substep: a contact substep, or an attempt
-            let mut h = Lanes::splat(dt);
-            let (mut any_ark, mut any_contact) = (false, false);
-            for l in 0..L {
-                let Some(e) = env[l] else {
-                    continue;
-                };
-                let p = &mut pr[l];
-                let max_substep = lm.max_substep[l];
-                p.rem = dt - p.done;
-                if touching[l] {
-                    p.kind = Kind::Contact;
-                    (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
-                    any_contact = true;
-                } else if p.accepted + p.rejected >= MAX_SUBSTEPS {
-                    out[e] = fail(
-                        &mut lanes[e],
-                        p,
-                        Error::value(
-                            "sim.max_substep",
-                            format!(
-                                "the control step from t = {} needed more than {MAX_SUBSTEPS} \
-                                 integrator substeps (max_substep = {:e} s, dt = {dt} s, rtol = \
-                                 {:e}, atol = {:e}): raise sim.max_substep, loosen sim.rtol / \
-                                 sim.atol, or reduce the residual",
-                                p.t0, max_substep, lm.rtol.0[l], lm.atol.0[l]
-                            ),
-                        ),
-                    );
-                } else {
-                    p.kind = Kind::Ark;
-                    (p.h, p.clipped) = land(lanes[e].integ.h_next.min(max_substep), p.rem);
-                    any_ark = true;
-                }
-                h.0[l] = p.h;
-            }
+            let (h, any_ark, any_contact) =
+                Self::plan(lm, lanes, out, &env, &mut pr, (&h_contact, &touching), dt);
             if any_ark {
                 let err = self.attempt(lm, h);
-                for l in 0..L {
-                    let (Some(e), Kind::Ark) = (env[l], pr[l].kind) else {
-                        continue;
-                    };
-                    let (p, lane) = (&mut pr[l], &mut lanes[e]);
-                    let err = err.0[l];
-                    if err <= 1.0 {
-                        let ctl = &mut *lane.integ;
-                        let en = err.max(1e-10);
-                        let mut fac =
-                            (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
-                        if p.retried {
-                            fac = fac.min(1.0);
-                        }
-                        let proposal = p.h * fac;
-                        ctl.h_next = if p.clipped {
-                            proposal.max(ctl.h_next)
-                        } else {
-                            proposal
-                        };
-                        ctl.err_prev = en;
-                        self.accept(lm, l, lane, p, dt);
-                        p.retried = false;
-                        fresh = false;
-                        if !(p.done < dt) {
-                            out[e] = finish(lane, p, dt);
-                        }
-                        continue;
-                    }
-                    p.rejected += 1;
-                    p.retried = true;
-                    let fac = if err.is_finite() {
-                        (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
-                    } else {
-                        0.1
-                    };
-                    lane.integ.h_next = p.h * fac;
-                    if lane.integ.h_next < MIN_SUBSTEP {
-                        let t = lane.state.t;
-                        out[e] = fail(
-                            lane,
-                            p,
-                            Error::value(
-                                "sim.rtol",
-                                format!(
-                                    "the integrator's step size fell below {MIN_SUBSTEP:e} s at \
-                                     t = {t} (rtol = {:e}, atol = {:e}): the tolerances cannot \
-                                     be met; the state is probably diverging (error norm {err})",
-                                    lm.rtol.0[l], lm.atol.0[l]
-                                ),
-                            ),
-                        );
-                    }
-                }
+                fresh &= !self.judge_attempts(lm, lanes, out, &env, &mut pr, err, dt);
             }
             if any_contact {
                 self.contact_substep(lm, h);
-                for l in 0..L {
-                    let (Some(e), Kind::Contact) = (env[l], pr[l].kind) else {
-                        continue;
-                    };
-                    let (p, lane) = (&mut pr[l], &mut lanes[e]);
-                    self.accept(lm, l, lane, p, dt);
-                    fresh = false;
-                    if p.accepted + p.rejected >= MAX_SUBSTEPS {
-                        let t0 = p.t0;
-                        out[e] = fail(
-                            lane,
-                            p,
-                            Error::value(
-                                "sim.max_substep",
-                                format!(
-                                    "the control step from t = {t0} needed more than \
-                                     {MAX_SUBSTEPS} integrator substeps in a contact (ν + Δν \
-                                     too large for dt = {dt} s)"
-                                ),
-                            ),
-                        );
-                    } else if !(p.done < dt) {
-                        out[e] = finish(lane, p, dt);
-                    }
-                }
+                fresh &= !self.take_contacts(lm, lanes, out, &env, &mut pr, dt);
             }
             // a lane whose environment has finished takes the next one
             for l in 0..L {
@@ -1002,6 +1130,219 @@ impl<const L: usize> LaneWork<L> {
                 }
             }
         }
+    }
+
+    /// Each busy lane's next substep: a contact substep where its state touches an
+    /// obstacle (of at most its contact bound), else an ARK attempt of the size its
+    /// controller proposes; both land on the control step. A lane out of attempts fails.
+    /// Returns the substep sizes and whether any lane attempts and any takes a contact
+    /// substep.
+    #[inline(always)]
+    fn plan(
+        lm: &LaneModel<L>,
+        lanes: &mut [Lane<'_>],
+        out: &mut [Result<()>],
+        env: &[Option<usize>; L],
+        pr: &mut [Progress; L],
+        (h_contact, touching): (&[f64; L], &[bool; L]),
+        dt: f64,
+    ) -> (Lanes<L>, bool, bool) {
+        let mut h = Lanes::splat(dt);
+        let (mut any_ark, mut any_contact) = (false, false);
+        for l in 0..L {
+            let Some(e) = env[l] else {
+                continue;
+            };
+            let p = &mut pr[l];
+            let max_substep = lm.max_substep[l];
+            p.rem = dt - p.done;
+            if touching[l] {
+                p.kind = Kind::Contact;
+                (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
+                any_contact = true;
+            } else if p.accepted + p.rejected >= MAX_SUBSTEPS {
+                let error =
+                    StepError::too_many_attempts(p.t0, max_substep, dt, lm.rtol.0[l], lm.atol.0[l]);
+                out[e] = fail(&mut lanes[e], p, error);
+            } else {
+                p.kind = Kind::Ark;
+                (p.h, p.clipped) = land(lanes[e].integ.h_next.min(max_substep), p.rem);
+                any_ark = true;
+            }
+            h.0[l] = p.h;
+        }
+        (h, any_ark, any_contact)
+    }
+
+    /// The ARK lanes after an attempt of error norms `err`: an accepted attempt becomes the
+    /// lane's state and its controller proposes the next size ([`StepControl::accepted`]);
+    /// a rejected one is retried smaller ([`StepControl::rejected`]), or fails below
+    /// [`MIN_SUBSTEP`]. Returns whether any lane's state moved.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn judge_attempts(
+        &mut self,
+        lm: &LaneModel<L>,
+        lanes: &mut [Lane<'_>],
+        out: &mut [Result<()>],
+        env: &[Option<usize>; L],
+        pr: &mut [Progress; L],
+        err: Lanes<L>,
+        dt: f64,
+    ) -> bool {
+        let mut moved = false;
+        for l in 0..L {
+            let (Some(e), Kind::Ark) = (env[l], pr[l].kind) else {
+                continue;
+            };
+            let (p, lane) = (&mut pr[l], &mut lanes[e]);
+            let err = err.0[l];
+            if err <= 1.0 {
+                StepControl::accepted(lane.integ, p, err);
+                self.accept(lm, l, lane, p, dt);
+                p.retried = false;
+                moved = true;
+                if !(p.done < dt) {
+                    out[e] = finish(lane, p, dt);
+                }
+            } else if !StepControl::rejected(lane.integ, p, err) {
+                let error =
+                    StepError::step_too_small(lane.state.t, lm.rtol.0[l], lm.atol.0[l], err);
+                out[e] = fail(lane, p, error);
+            }
+        }
+        moved
+    }
+
+    /// The contact lanes after a contact substep: each takes it as its state (no error
+    /// test), and fails when out of attempts. Returns whether any lane's state moved.
+    #[inline(always)]
+    fn take_contacts(
+        &mut self,
+        lm: &LaneModel<L>,
+        lanes: &mut [Lane<'_>],
+        out: &mut [Result<()>],
+        env: &[Option<usize>; L],
+        pr: &mut [Progress; L],
+        dt: f64,
+    ) -> bool {
+        let mut moved = false;
+        for l in 0..L {
+            let (Some(e), Kind::Contact) = (env[l], pr[l].kind) else {
+                continue;
+            };
+            let (p, lane) = (&mut pr[l], &mut lanes[e]);
+            self.accept(lm, l, lane, p, dt);
+            moved = true;
+            if p.accepted + p.rejected >= MAX_SUBSTEPS {
+                let error = StepError::contact_too_long(p.t0, dt);
+                out[e] = fail(lane, p, error);
+            } else if !(p.done < dt) {
+                out[e] = finish(lane, p, dt);
+            }
+        }
+        moved
+    }
+}
+
+/// The step-size controller of the ARK attempts, on an environment's integrator memory
+/// (see the module documentation): Gustafsson's PI controller after an accepted attempt,
+/// a shrink after a rejected one.
+struct StepControl;
+
+impl StepControl {
+    /// After an accepted attempt of error norm `err`: the next step size (never larger
+    /// right after a rejection; never below the wanted size that landing on the control
+    /// step cut) and the controller's memory.
+    #[inline(always)]
+    fn accepted(ctl: &mut Integrator, p: &Progress, err: f64) {
+        let en = err.max(1e-10);
+        let mut fac = (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
+        if p.retried {
+            fac = fac.min(1.0);
+        }
+        let proposal = p.h * fac;
+        ctl.h_next = if p.clipped {
+            proposal.max(ctl.h_next)
+        } else {
+            proposal
+        };
+        ctl.err_prev = en;
+    }
+
+    /// After a rejected attempt of error norm `err`: the counters and the retry's step
+    /// size; false if that size fell below [`MIN_SUBSTEP`].
+    #[inline(always)]
+    fn rejected(ctl: &mut Integrator, p: &mut Progress, err: f64) -> bool {
+        p.rejected += 1;
+        p.retried = true;
+        let fac = if err.is_finite() {
+            (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+        } else {
+            0.1
+        };
+        ctl.h_next = p.h * fac;
+        !(ctl.h_next < MIN_SUBSTEP)
+    }
+}
+
+/// The errors that stop a control step, each naming the setting to change.
+struct StepError;
+
+impl StepError {
+    /// `sim.max_substep` so small that a control step would need more than
+    /// [`MAX_SUBSTEPS`] substeps.
+    #[cold]
+    fn max_substep_too_small(max_substep: f64, dt: f64) -> Error {
+        Error::value(
+            "sim.max_substep",
+            format!(
+                "{:e} s would need more than {MAX_SUBSTEPS} integrator substeps per \
+                 control step of {dt} s: raise it to at least {:e} s",
+                max_substep,
+                dt / MAX_SUBSTEPS as f64
+            ),
+        )
+    }
+
+    /// A control step from `t0` out of attempts under error control.
+    #[cold]
+    fn too_many_attempts(t0: f64, max_substep: f64, dt: f64, rtol: f64, atol: f64) -> Error {
+        Error::value(
+            "sim.max_substep",
+            format!(
+                "the control step from t = {t0} needed more than {MAX_SUBSTEPS} \
+                 integrator substeps (max_substep = {max_substep:e} s, dt = {dt} s, rtol = \
+                 {rtol:e}, atol = {atol:e}): raise sim.max_substep, loosen sim.rtol / \
+                 sim.atol, or reduce the residual"
+            ),
+        )
+    }
+
+    /// The step size fell below [`MIN_SUBSTEP`] at `t` after an error norm `err`.
+    #[cold]
+    fn step_too_small(t: f64, rtol: f64, atol: f64, err: f64) -> Error {
+        Error::value(
+            "sim.rtol",
+            format!(
+                "the integrator's step size fell below {MIN_SUBSTEP:e} s at \
+                 t = {t} (rtol = {rtol:e}, atol = {atol:e}): the tolerances cannot \
+                 be met; the state is probably diverging (error norm {err})"
+            ),
+        )
+    }
+
+    /// A control step from `t0` out of attempts in a contact.
+    #[cold]
+    fn contact_too_long(t0: f64, dt: f64) -> Error {
+        Error::value(
+            "sim.max_substep",
+            format!(
+                "the control step from t = {t0} needed more than \
+                 {MAX_SUBSTEPS} integrator substeps in a contact (ν + Δν \
+                 too large for dt = {dt} s)"
+            ),
+        )
     }
 }
 
@@ -1141,6 +1482,108 @@ mod tests {
                 (Model::new(&s), Model::initial_state(&s))
             })
             .collect()
+    }
+
+    /// A uniform number in [−1, 1) from a 64-bit LCG (Knuth's MMIX constants).
+    fn uniform(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+
+    /// The scalar force assembly of `dynamics` (agent order, one environment) and the lane
+    /// assembly here (chain order, L environments) give the same bits: the linear forces u_f + u_a
+    /// and the same explicit accelerations, on random states around the goals (ν near and
+    /// inside obstacles, any velocity) with random residuals, for every formation preset
+    /// of fixed structure and four environments of different fields in the lanes.
+    #[test]
+    fn scalar_and_lane_force_assemblies_agree_on_random_states() {
+        const L: usize = 4;
+        let mut rng = 0x5eed_u64;
+        let mut compared = 0usize;
+        for formation in ["pentagon", "wedge", "line", "grid", "ring"] {
+            let ms = models(formation, None, L);
+            let n_obs = ms.iter().map(|(m, _)| m.obstacles.len()).max().unwrap();
+            let mut lm = LaneModel::<L>::new(&ms[0].0, n_obs);
+            for (l, (m, _)) in ms.iter().enumerate() {
+                assert!(lm.fits(m));
+                lm.set_lane(l, m);
+            }
+            let n = lm.n;
+            for _trial in 0..20 {
+                let z = Lanes::<L>::splat(0.0);
+                let mut xl = [vec![z; n], vec![z; n]];
+                let mut vl = [vec![z; n], vec![z; n]];
+                let mut lr = LaneResidual::<L> {
+                    dnu: vec![z; n],
+                    accel: [vec![z; n], vec![z; n]],
+                };
+                let mut scalar = Vec::new();
+                for (l, (m, _)) in ms.iter().enumerate() {
+                    let mut x = [vec![0.0; n], vec![0.0; n]];
+                    let mut v = [vec![0.0; n], vec![0.0; n]];
+                    let mut r = Residual::zeros(n);
+                    for i in 0..n {
+                        for a in 0..2 {
+                            x[a][i] = m.goal[a][i] + 3.0 * uniform(&mut rng);
+                            v[a][i] = 2.0 * uniform(&mut rng);
+                            r.accel[a][i] = uniform(&mut rng);
+                            xl[a][lm.slot[a][i]].0[l] = x[a][i];
+                            vl[a][lm.slot[a][i]].0[l] = v[a][i];
+                            lr.accel[a][i].0[l] = r.accel[a][i];
+                        }
+                        r.dnu[i] = 20.0 * uniform(&mut rng);
+                        lr.dnu[i].0[l] = r.dnu[i];
+                    }
+                    let mut f = [vec![0.0; n], vec![0.0; n]];
+                    for a in 0..2 {
+                        m.linear_forces(a, &x[a], &v[a], &mut f[a]);
+                    }
+                    let mut g = [vec![0.0; n], vec![0.0; n]];
+                    m.explicit_accel(&x, &v, &r, &mut g);
+                    scalar.push((f, g));
+                }
+                let mut fl = [vec![z; n], vec![z; n]];
+                for a in 0..2 {
+                    lm.linear_forces(a, &xl[a], &vl[a], &mut fl[a]);
+                }
+                let mut gl = [vec![z; n], vec![z; n]];
+                lm.explicit_accel(&xl, &vl, &lr, &mut gl);
+                let mut gr = [vec![z; n], vec![z; n]];
+                let _ = lm.explicit_accel_and_rate(&xl, &vl, &lr, &mut gr);
+                for (l, (f, g)) in scalar.iter().enumerate() {
+                    for a in 0..2 {
+                        for i in 0..n {
+                            let p = lm.slot[a][i];
+                            let (fs, fv) = (f[a][i], fl[a][p].0[l]);
+                            assert_eq!(
+                                fs.to_bits(),
+                                fv.to_bits(),
+                                "{formation} lane {l} axis {a} agent {i}: linear force \
+                                 {fs} (scalar) against {fv} (lanes)"
+                            );
+                            compared += 1;
+                        }
+                        for &i in &lm.explicit {
+                            let p = lm.slot[a][i];
+                            let gs = g[a][i];
+                            for (what, gv) in
+                                [("explicit", gl[a][p].0[l]), ("with rate", gr[a][p].0[l])]
+                            {
+                                assert_eq!(
+                                    gs.to_bits(),
+                                    gv.to_bits(),
+                                    "{formation} lane {l} axis {a} agent {i}: explicit \
+                                     acceleration {gs} (scalar) against {gv} (lanes, {what})"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(compared > 1000, "compared {compared} forces");
     }
 
     /// One control step of every environment through the L lanes of `work`.
