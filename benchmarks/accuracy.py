@@ -26,12 +26,13 @@ from pathlib import Path
 import numpy as np
 
 import fvsa_env
+from fvsa_env import presets
 from fvsa_env.gains import tuned_gains
 from fvsa_env.testing.reference import JUDGE_STEP, dense_reference
 
 ROOT = Path(__file__).resolve().parent.parent
-FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
-FIELDS = ("sparse", "medium", "dense", "gap")
+FORMATIONS = presets.FORMATIONS
+FIELDS = presets.OBSTACLE_FIELDS
 #: The accuracy bound the defaults are chosen to meet (m).
 BOUND = 1e-3
 

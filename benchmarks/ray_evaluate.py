@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
 
-    from fvsa_env.ray_eval import use_loopback
+    from fvsa_env.benchmark.ray_eval import use_loopback
 
     use_loopback()  # the local Ray instances stay on 127.0.0.1
     import ray

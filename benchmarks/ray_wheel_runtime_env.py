@@ -25,7 +25,7 @@ import argparse
 import glob
 import time
 
-from fvsa_env.ray_eval import use_loopback
+from fvsa_env.benchmark.ray_eval import use_loopback
 
 
 def main(argv=None) -> int:

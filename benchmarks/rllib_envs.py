@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
 
-    from fvsa_env.ray_eval import use_loopback
+    from fvsa_env.benchmark.ray_eval import use_loopback
 
     use_loopback()  # the local Ray instances stay on 127.0.0.1
     import ray
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
 
     def make_pz(config=None):
         cfg = dict(config or {})
-        cycles = cfg.pop("max_episode_steps", 600)
+        cycles = cfg.pop("max_episode_steps", fvsa_env.MAX_EPISODE_STEPS)
         return ParallelPettingZooEnv(fvsa_env.parallel_env(max_cycles=cycles, **cfg))
 
     register_env("fvsa_multi_pettingzoo", make_pz)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+import fvsa_env
 from fvsa_env._io import write_text
 from fvsa_env.envs.vector import FVSAVectorEnv
 
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--field", default="medium")
     p.add_argument("--formation", default="pentagon")
-    p.add_argument("--max-episode-steps", type=int, default=600)
+    p.add_argument("--max-episode-steps", type=int, default=fvsa_env.MAX_EPISODE_STEPS)
     p.add_argument("--reset-every", type=int, default=5000, help="batch steps between resets")
     p.add_argument(
         "--pickle-every", type=int, default=0, help="batch steps between pickles (0: none)"

@@ -28,10 +28,11 @@ from types import ModuleType
 import numpy as np
 
 import fvsa_env
+from fvsa_env import presets
 from fvsa_env.gains import tuned_gains
 
-FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
-FIELDS = ("sparse", "medium", "dense", "gap")
+FORMATIONS = presets.FORMATIONS
+FIELDS = presets.OBSTACLE_FIELDS
 
 
 def load_other(path: Path) -> ModuleType:

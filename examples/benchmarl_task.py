@@ -55,7 +55,7 @@ class FVSAClass(TaskClass):
         return False
 
     def max_steps(self, env: EnvBase) -> int:
-        return int(self.config.get("max_cycles", 600))
+        return int(self.config.get("max_cycles", fvsa_env.MAX_EPISODE_STEPS))
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:
         return env.group_map

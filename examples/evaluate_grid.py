@@ -19,17 +19,17 @@ import sys
 import time
 from pathlib import Path
 
-from fvsa_env import preset_grid as pg
+from fvsa_env.benchmark import grid as pg
 
 
 def markdown(report: dict, learned: str = "learned") -> str:
     """One row per preset: success of analytic / ``learned`` / planner, the paired test of
     ``learned`` against analytic, and each contact rate as analytic / learned / planner
     ("—" where a controller did not run on the preset). The pentagon specialist
-    ``learned-pentagon`` gets a success column of its own where it ran."""
+    ``ppo-dnu-pentagon`` gets a success column of its own where it ran."""
     names = ("analytic", learned, "planner")
     lines = [
-        f"| preset | success: analytic | {learned} | planner | learned-pentagon "
+        f"| preset | success: analytic | {learned} | planner | ppo-dnu-pentagon "
         f"| {learned} vs analytic: won/lost, p "
         "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -48,7 +48,7 @@ def markdown(report: dict, learned: str = "learned") -> str:
             better = c[learned]["success_rate"] > c["analytic"]["success_rate"]
             p = f"{t['p_value']:.1e}"
             test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
-        cells = [rate(n, "success_rate") for n in (*names, "learned-pentagon")]
+        cells = [rate(n, "success_rate") for n in (*names, "ppo-dnu-pentagon")]
         for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):
             cells.append(" / ".join(rate(n, key) for n in names))
         lines.append(f"| {preset} | " + " | ".join(cells[:4] + [test] + cells[4:]) + " |")
@@ -65,11 +65,11 @@ def plot(report: dict, path: Path) -> None:
     import numpy as np
 
     presets = list(report["presets"])
-    order = ("analytic", "learned-pentagon", "learned", "planner")
+    order = ("analytic", "ppo-dnu-pentagon", "learned", "planner")
     names = [n for n in order if n in report["config"]["controllers"]]
     colors = {
         "analytic": "tab:gray",
-        "learned-pentagon": "tab:orange",
+        "ppo-dnu-pentagon": "tab:orange",
         "learned": "tab:blue",
         "planner": "tab:green",
     }

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+import fvsa_env
+
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -45,7 +47,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--hidden", default="64,64", help="hidden layer sizes")
     p.add_argument("--formation", default="pentagon")
     p.add_argument("--field", default="medium")
-    p.add_argument("--max-episode-steps", type=int, default=600)
+    p.add_argument("--max-episode-steps", type=int, default=fvsa_env.MAX_EPISODE_STEPS)
     p.add_argument("--val-episodes", type=int, default=64, help="validation fields (0: none)")
     p.add_argument("--val-every", type=int, default=0, help="validate every k iterations (0: end)")
     p.add_argument(
@@ -229,7 +231,7 @@ def _loop(args: argparse.Namespace, algo, env_kwargs: dict, ray) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     if not args.address:
-        from fvsa_env.ray_eval import use_loopback
+        from fvsa_env.benchmark.ray_eval import use_loopback
 
         use_loopback()  # a local instance stays on 127.0.0.1
     import ray

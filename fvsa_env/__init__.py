@@ -3,15 +3,19 @@
 A Rust engine steps n planar robots chained by stiff virtual spring-dampers in X and Y
 order; the border robots (co-leaders) follow the paper's Lyapunov law with the regulating
 function ν that bends their path around obstacles. On top: Gymnasium (``FVSA-v0``),
-PettingZoo and vector environments for learning a residual on ν.
+PettingZoo and vector environments for learning residual controllers (a Δν on ν, or an
+acceleration), the controllers themselves (:mod:`fvsa_env.controllers`: the analytic
+variants, the privileged planner, the planner's student, PPO residuals, SB3 checkpoints and
+your own callables) and the benchmark that compares them (:mod:`fvsa_env.benchmark`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from ._core import __version__
-from .scenario import Rollout, Scenario, simulate
+from ._core import MAX_EPISODE_STEPS, __version__
+from .scenario import Rollout, Scenario
+from .scenario import simulate as _simulate_analytic
 
 __all__ = ["Rollout", "Scenario", "simulate", "parallel_env", "env", "__version__"]
 
@@ -26,11 +30,35 @@ def _register() -> None:
             id="FVSA-v0",
             entry_point="fvsa_env.envs.single:FVSAEnv",
             vector_entry_point="fvsa_env.envs.vector:FVSAVectorEnv",
-            max_episode_steps=600,
+            max_episode_steps=MAX_EPISODE_STEPS,
         )
 
 
 _register()
+
+
+def simulate(
+    scenario: Any,
+    duration: float | None = None,
+    dt: float | None = None,
+    dense: bool = False,
+    controller: Any = None,
+) -> Rollout:
+    """Simulate a scenario (a :class:`Scenario`, a dict, or a path to a TOML/JSON file).
+
+    Without ``controller``: the analytic law (:func:`fvsa_env.scenario.simulate`; ``dense``
+    also returns every integrator substep). With ``controller`` (a name such as
+    ``"learned"``, ``"planner"`` or ``"module:callable"``, or a
+    :class:`~fvsa_env.controllers.Controller`): the scenario played by that controller as
+    one env episode (:func:`fvsa_env.controllers.rollout.simulate`).
+    """
+    if controller is None:
+        return _simulate_analytic(scenario, duration=duration, dt=dt, dense=dense)
+    if dense:
+        raise ValueError("dense: only for the analytic law (controller=None)")
+    from .controllers.rollout import simulate as simulate_with
+
+    return simulate_with(scenario, controller, duration=duration, dt=dt)
 
 
 def parallel_env(**kwargs: Any):

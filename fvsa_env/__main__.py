@@ -2,11 +2,16 @@
 
 Commands
 --------
-``simulate SCENARIO [--duration S] [--dt S] [--out rollout.npz] [--json metrics.json]
-[--plot figure.png]``
-    Simulate a scenario file (TOML or JSON) with the analytic law and print its metrics as
-    a table. ``--out`` writes the rollout (:meth:`fvsa_env.Rollout.save`), ``--json`` the
-    metrics, ``--plot`` the three-panel figure (needs matplotlib).
+``simulate SCENARIO [--controller NAME] [--duration S] [--dt S] [--out rollout.npz]
+[--json metrics.json] [--plot figure.png]``
+    Simulate a scenario file (TOML or JSON) with the analytic law, or with any controller
+    (``--controller learned``, see ``evaluate --help``), and print its metrics as a table.
+    ``--out`` writes the rollout (:meth:`fvsa_env.Rollout.save`), ``--json`` the metrics,
+    ``--plot`` the three-panel figure (needs matplotlib).
+
+``evaluate [--controllers A,B,...] [--scenario FILE ...] [--field F] [--formation F] ...``
+    Benchmark controllers on randomized obstacle fields of a preset (or on scenario files)
+    and print the table; ``--help`` lists every controller name.
 
 Exit codes: 0 success; 2 any failure — bad input (an invalid scenario: the message names the
 key), an unreadable or unwritable file, a full disk, bad arguments — printed as one line
@@ -175,6 +180,13 @@ def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="scenario file (.toml or .json)")
     p.add_argument(
+        "--controller",
+        metavar="NAME",
+        default=None,
+        help="play the scenario with this controller (any name of evaluate --controllers, "
+        "e.g. learned, planner, module:callable); default: the scenario's analytic law",
+    )
+    p.add_argument(
         "--duration", type=_positive_float, metavar="S", help="override sim.duration (s)"
     )
     p.add_argument("--dt", type=_positive_float, metavar="S", help="override sim.dt (s)")
@@ -197,7 +209,13 @@ def _simulate_run(args: argparse.Namespace) -> int:
     for flag in ("out", "json", "plot"):
         if getattr(args, flag):
             check_output(getattr(args, flag), f"--{flag}")
-    rollout = simulate(scenario, duration=args.duration, dt=args.dt)
+    if args.controller is None:
+        rollout = simulate(scenario, duration=args.duration, dt=args.dt)
+    else:
+        _require(EVALUATE_NEEDS, "rl", "simulate --controller")
+        from .controllers.rollout import simulate as simulate_with
+
+        rollout = simulate_with(scenario, args.controller, duration=args.duration, dt=args.dt)
 
     written = []
     if args.out:
@@ -230,6 +248,8 @@ def _simulate_run(args: argparse.Namespace) -> int:
             f"obstacles {len(d['obstacles'])}, nu_gain {d['controller']['nu_gain']:g}, "
             f"avoid {d['controller']['avoid']}"
         )
+        if args.controller is not None:
+            print(f"controller {printable(rollout.extra['description'])}")
         print(
             f"time       {rollout.t[-1]:g} s in {len(rollout.t) - 1} steps of {dt:g} s "
             f"({rollout.substeps} integrator substeps)"
@@ -246,12 +266,14 @@ def _simulate_run(args: argparse.Namespace) -> int:
 register(
     Command(
         "simulate",
-        "simulate a scenario file with the analytic law and print its metrics",
+        "simulate a scenario file (analytic law, or --controller) and print its metrics",
         _simulate_arguments,
         _simulate_run,
         description=(
-            "Simulate SCENARIO (TOML or JSON) with the analytic FVSA law and print the "
-            "metrics. In --json output non-finite numbers are null (a +inf clearance: no "
+            "Simulate SCENARIO (TOML or JSON) with the analytic FVSA law, or with "
+            "--controller NAME (any controller of evaluate), and print the metrics. A "
+            "controller plays the scenario as one env episode: it ends early when every "
+            "agent is at its goal, and its controls are not recorded. In --json output non-finite numbers are null (a +inf clearance: no "
             "obstacle; a null time_to_converge: never converged); 'null_means' says which."
         ),
     )
@@ -261,14 +283,47 @@ register(
 # ---------------------------------------------------------------------------- main
 
 
-def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
-    from .benchmark import DEFAULT_CONTROLLERS, EVALUATION_SEED
+def _preset(text: str):
+    """A preset argument: a name, or a JSON object of preset parameters."""
+    if text.lstrip().startswith("{"):
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise argparse.ArgumentTypeError(f"not a JSON object: {e}") from None
+        if not isinstance(value, dict):
+            raise argparse.ArgumentTypeError("expected a JSON object")
+        return value
+    return text
 
+
+def _controllers_epilog() -> str:
+    from .controllers import CONTROLLERS, DEPRECATED
+
+    width = max(len(k) for k in CONTROLLERS)
+    lines = [f"  {k:{width}s}  {v}" for k, v in CONTROLLERS.items()]
+    old = ", ".join(f"{k} (now {v})" for k, v in DEPRECATED.items())
+    return "controllers:\n" + "\n".join(lines) + f"\n\nold names, still accepted: {old}"
+
+
+def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    from .benchmark.runner import DEFAULT_CONTROLLERS, EVALUATION_SEED
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = _controllers_epilog()
     p.add_argument(
         "--controllers",
         default=",".join(DEFAULT_CONTROLLERS),
-        help="comma-separated: analytic, analytic-paper, no-avoid, all-avoid, learned, "
-        "learned=PATH, module:callable, NAME[key=value;...] (default: %(default)s)",
+        help="comma-separated controller names, listed below (default: %(default)s)",
+    )
+    p.add_argument(
+        "--scenario",
+        metavar="FILE",
+        nargs="+",
+        action="extend",
+        default=None,
+        help="play these scenario files (TOML or JSON) instead of random fields, each once "
+        "per controller at its own gains, dt and duration (--episodes, --seed, --field, "
+        "--formation and --n-agents then do not apply)",
     )
     p.add_argument(
         "--episodes",
@@ -282,9 +337,18 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         default=EVALUATION_SEED,
         help="first field seed (default: %(default)s)",
     )
-    p.add_argument("--field", default="medium", help="field preset (default: %(default)s)")
     p.add_argument(
-        "--formation", default="pentagon", help="formation preset (default: %(default)s)"
+        "--field",
+        type=_preset,
+        default="medium",
+        help="field preset, or a JSON object of its parameters, e.g. "
+        '\'{"preset": "dense", "n_obstacles": 9}\' (default: %(default)s)',
+    )
+    p.add_argument(
+        "--formation",
+        type=_preset,
+        default="pentagon",
+        help="formation preset, or a JSON object of its parameters (default: %(default)s)",
     )
     p.add_argument(
         "--n-agents",
@@ -304,8 +368,8 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-episode-steps",
         type=bounded_int(1, 10_000_000),
-        default=600,
-        help="time limit in steps (default: 600 = 30 s)",
+        default=None,
+        help="time limit in steps (default: 600 = 30 s; with --scenario, each scenario's duration)",
     )
     p.add_argument("--json", type=Path, default=None, help="write the summary JSON here")
     p.add_argument(
@@ -380,6 +444,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         ray=args.ray,
         ray_cpus=args.ray_cpus,
+        scenarios=args.scenario,
     )
     print(printable(ev.format_report(report), keep_newlines=True))
     if json_path:

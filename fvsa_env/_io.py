@@ -9,11 +9,14 @@
   replace anything but a regular file (renaming over ``/dev/full`` would replace the device).
 * :func:`check_output` checks, before a long run, that a path can be written.
 * :func:`printable` escapes control characters for the terminal.
+* :func:`read_sidecar` reads a checkpoint's sidecar JSON (``PATH.json``), the record of how
+  it was trained and which loader it needs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import stat
 import tempfile
@@ -25,8 +28,11 @@ __all__ = [
     "MAX_INPUT_BYTES",
     "atomic_write",
     "check_output",
+    "checkpoint_sidecar",
     "printable",
+    "read_sidecar",
     "read_text",
+    "sidecar_format",
     "save_figure",
     "write_text",
 ]
@@ -154,3 +160,37 @@ def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
     with atomic_write(p, "wb") as f:
         fig.savefig(f, format=fmt, **savefig_kwargs)
     return p
+
+
+def read_sidecar(path: str | Path) -> dict[str, Any]:
+    """The sidecar JSON of checkpoint ``path`` (``{}`` if it has none)."""
+    side = Path(path).with_suffix(".json")
+    if not side.exists():
+        return {}
+    try:
+        meta = json.loads(read_text(side, "policy sidecar"))
+    except json.JSONDecodeError as e:
+        raise ValueError(f"learned={path}: sidecar {side}: invalid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"learned={path}: sidecar {side}: expected a JSON object")
+    return meta
+
+
+def sidecar_format(path: str | Path) -> str | None:
+    """The ``format`` of checkpoint ``path``'s sidecar ``.json`` (None without a readable
+    one): which loader a checkpoint needs."""
+    try:
+        return read_sidecar(path).get("format")
+    except (OSError, ValueError):
+        return None
+
+
+def checkpoint_sidecar(path: str | Path, fmt: str, what: str) -> dict[str, Any]:
+    """The sidecar of checkpoint ``path``, which must be of format ``fmt`` (else a
+    ``ValueError``: not a ``what`` checkpoint)."""
+    meta = read_sidecar(path)
+    if meta.get("format") != fmt:
+        raise ValueError(
+            f"{Path(path)}: not a {what} checkpoint (sidecar format {meta.get('format')})"
+        )
+    return meta

@@ -13,3 +13,5 @@ from . import _core
 FORMATIONS: tuple[str, ...] = tuple(_core.FORMATION_PRESETS)
 #: Field preset names (the engine's list).
 FIELDS: tuple[str, ...] = tuple(_core.FIELD_PRESETS)
+#: The fields with obstacles to avoid (every one but ``empty``): the benchmark's fields.
+OBSTACLE_FIELDS: tuple[str, ...] = tuple(f for f in FIELDS if f != "empty")

@@ -51,7 +51,9 @@ ENV_IDS = ("FVSA-v0", "fvsa_multi")
 
 def _split_config(config: Any) -> tuple[dict[str, Any], int, int, int | None]:
     kw = dict(config or {})
-    max_steps = check_count("max_episode_steps", kw.pop("max_episode_steps", 600))
+    max_steps = check_count(
+        "max_episode_steps", kw.pop("max_episode_steps", _core.MAX_EPISODE_STEPS)
+    )
     threads = kw.pop("threads", 1)
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
         raise ValueError(f"threads: must be an int >= 0 (0 = all cores), got {threads!r}")
@@ -137,7 +139,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, max_episode_steps: int = 600, **kwargs: Any) -> None:
+    def __init__(self, max_episode_steps: int = _core.MAX_EPISODE_STEPS, **kwargs: Any) -> None:
         super().__init__()
         self.max_episode_steps = check_count("max_episode_steps", max_episode_steps)
         self._kwargs = {**ENV_DEFAULTS, **kwargs}

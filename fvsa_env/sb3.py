@@ -35,6 +35,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
+from ._io import read_sidecar
 from .envs.common import (
     ENV_DEFAULTS,
     as_action,
@@ -81,7 +82,7 @@ class SB3VecEnv(OneObjectVecEnv):
         num_envs: int = 8,
         shared: bool = False,
         threads: int = 0,
-        max_episode_steps: int | None = 600,
+        max_episode_steps: int | None = _core.MAX_EPISODE_STEPS,
         seed: int | None = None,
         **env_kwargs: Any,
     ) -> None:
@@ -237,6 +238,87 @@ POLICY_KWARGS = (
 )
 CHECKPOINT_FORMAT = "fvsa-env checkpoint 1"
 ALGORITHMS = ("ppo", "sac", "td3", "a2c", "ddpg")
+
+
+class MixedPresetVecEnv(OneObjectVecEnv):
+    """One SB3 VecEnv over several :class:`SB3VecEnv` batches (central
+    mode), each with its own formation, field and size; every observation is padded to
+    ``max_slots`` co-leader slots (padding slots read as inactive) and every action is cut
+    back to the batch's own slots.
+
+    ``specs``: a list of ``(num_envs, env_kwargs)``; ``seed``: batch i's first episodes
+    play fields ``seed + 10**6 · i`` on (later episodes come from the engine's stream).
+    """
+
+    def __init__(
+        self,
+        specs: Sequence[tuple[int, dict[str, Any]]],
+        max_slots: int,
+        seed: int,
+        max_episode_steps: int = _core.MAX_EPISODE_STEPS,
+        **common: Any,
+    ) -> None:
+
+        self.subs = []
+        for i, (n, kw) in enumerate(specs):
+            sub = SB3VecEnv(
+                n,
+                max_episode_steps=max_episode_steps,
+                seed=int(seed) + 10**6 * i,
+                threads=1,
+                **{**common, **kw},
+            )
+            if sub.slots > max_slots:
+                raise ValueError(
+                    f"max_slots: {kw} has {sub.slots} co-leader slots, more than {max_slots}"
+                )
+            self.subs.append(sub)
+        self.specs = [dict(kw) for _, kw in specs]
+        per = {s.per for s in self.subs}
+        if len(per) != 1:
+            raise ValueError("every batch must observe the same number of obstacles")
+        self.per = per.pop()
+        self.max_slots = int(max_slots)
+        self.counts = [s.num_envs for s in self.subs]
+        self.offsets = np.cumsum([0, *self.counts])
+        bound = float(_core.OBS_BOUND)
+        obs_space = spaces.Box(-bound, bound, (self.max_slots * self.per,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (self.max_slots,), np.float32)
+        super().__init__(int(self.offsets[-1]), obs_space, act_space)
+        self._actions: np.ndarray | None = None
+
+    def _pad(self, obs: np.ndarray) -> np.ndarray:
+        out = np.zeros((obs.shape[0], self.max_slots * self.per), dtype=np.float32)
+        out[:, : obs.shape[1]] = obs
+        return out
+
+    def reset(self):
+        obs = [self._pad(s.reset()) for s in self.subs]
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return np.concatenate(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+
+    def step_wait(self):
+        a = self._actions
+        if a is None:
+            raise RuntimeError("step_wait() without step_async()")
+        obs, rew, done, infos = [], [], [], []
+        for s, lo, hi in zip(self.subs, self.offsets[:-1], self.offsets[1:], strict=True):
+            s.step_async(a[lo:hi, : s.slots])
+            o, r, d, inf = s.step_wait()
+            obs.append(self._pad(o))
+            rew.append(r)
+            done.append(d)
+            for info in inf:
+                if "terminal_observation" in info:
+                    info["terminal_observation"] = self._pad(info["terminal_observation"][None])[0]
+            infos.extend(inf)
+        return np.concatenate(obs), np.concatenate(rew), np.concatenate(done), infos
+
+    def seed(self, seed: int | None = None):
+        return [None for _ in range(self.num_envs)]
 
 
 def zero_action_head(model: Any) -> Any:
@@ -407,22 +489,6 @@ def _plain_json(x: Any) -> Any:
     return x
 
 
-def read_sidecar(path: str | Path) -> dict[str, Any]:
-    """The sidecar JSON of checkpoint ``path`` (``{}`` if it has none)."""
-    from ._io import read_text
-
-    side = _sidecar(path)
-    if not side.exists():
-        return {}
-    try:
-        meta = json.loads(read_text(side, "policy sidecar"))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"learned={path}: sidecar {side}: invalid JSON ({e})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"learned={path}: sidecar {side}: expected a JSON object")
-    return meta
-
-
 def normalizer(meta: dict[str, Any]):
     """The observation transform of a sidecar's VecNormalize statistics (identity if none)."""
     vn = meta.get("vecnormalize")
@@ -441,9 +507,37 @@ def normalizer(meta: dict[str, Any]):
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
     """``(model, sidecar)`` of a checkpoint written by :func:`save_checkpoint` (or any SB3
     zip: then the sidecar is ``{}`` and the algorithm is read from the zip)."""
-    from .benchmark.controllers import algorithm_of
-
     p = Path(path)
     meta = read_sidecar(p)
     model = algorithm_of(p, meta.get("algo")).load(p, device=device)
     return model, meta
+
+
+def algorithm_of(path: str | Path, hint: str | None = None):
+    """The SB3 algorithm class that saved ``path``: the sidecar's ``algo`` if given, else
+    read from the zip's ``data`` (the policy's module, then algorithm-specific fields)."""
+    import zipfile
+
+    import stable_baselines3 as sb3
+
+    names = ("ppo", "sac", "td3", "a2c", "ddpg", "dqn")
+    if hint:
+        if hint.lower() not in names:
+            raise ValueError(f"learned={path}: unknown algorithm {hint!r} (use one of {names})")
+        return getattr(sb3, hint.upper())
+    with zipfile.ZipFile(path) as z:
+        data = json.loads(z.read("data"))
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for name in names:
+        if f".{name}." in module:
+            return getattr(sb3, name.upper())
+    for key, name in (("clip_range", "ppo"), ("target_entropy", "sac"), ("policy_delay", "td3")):
+        if key in data:
+            return getattr(sb3, name.upper())
+    if "normalize_advantage" in data:
+        return sb3.A2C
+    raise ValueError(
+        f"learned={path}: cannot tell which SB3 algorithm saved it; save it with "
+        'fvsa_env.sb3.save_checkpoint (or add "algo" to '
+        f"{Path(path).with_suffix('.json')})"
+    )

@@ -23,7 +23,11 @@ import pytest
 
 pytest.importorskip("scipy")
 
-from fvsa_env import Scenario, simulate  # noqa: E402
+from fvsa_env import (  # noqa: E402
+    Scenario,
+    presets,  # noqa: E402
+    simulate,
+)
 from fvsa_env.gains import tuned_gains  # noqa: E402
 from fvsa_env.testing.reference import (  # noqa: E402
     CONTACT_MARGIN,
@@ -37,8 +41,8 @@ from tests.helpers.common import SCENARIOS  # noqa: E402
 
 DURATION = 20.0
 TOL = 1e-3  # m: the accuracy the defaults are chosen to meet
-FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
-FIELDS = ("sparse", "medium", "dense", "gap")
+FORMATIONS = presets.FORMATIONS
+FIELDS = presets.OBSTACLE_FIELDS
 
 #: gain used for example.toml, whose nu_gain = 1 lets agents cross its obstacle
 EXAMPLE_SAFE_GAIN = 20.0

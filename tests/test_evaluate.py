@@ -158,9 +158,9 @@ def test_learned_checkpoint_roundtrip(tmp_path):
 
 
 def test_shipped_policy_loads():
-    if not ev.SHIPPED_POLICY.exists():
-        pytest.fail(f"the shipped policy {ev.SHIPPED_POLICY} is missing")
-    c = ev.resolve("learned-pentagon", "pentagon", "medium")
+    if not ev.SHIPPED_PPO_DNU_PENTAGON.exists():
+        pytest.fail(f"the shipped policy {ev.SHIPPED_PPO_DNU_PENTAGON} is missing")
+    c = ev.resolve("ppo-dnu-pentagon", "pentagon", "medium")
     (width,) = obs_shape(formation="pentagon", field="medium")
     shape = (3, width) if not c.shared else (3 * width // OBS_PER_SLOT, OBS_PER_SLOT)
     obs = np.zeros(shape, dtype=np.float32)
@@ -204,11 +204,12 @@ def test_cli_module_entry_point():
     assert r.returncode == 0 and "--controllers" in r.stdout
 
 
+@pytest.mark.slow
 def test_shipped_specialist_beats_the_tuned_analytic_law_on_validation_fields():
     """A regression test of the shipped pentagon specialist, on 48 validation fields (never
     the evaluation seeds): the learned residual must win clearly and paired."""
     r = ev.evaluate(
-        ["analytic", "learned-pentagon"],
+        ["analytic", "ppo-dnu-pentagon"],
         episodes=48,
         seed=ev.VALIDATION_SEEDS[0] + 500,
         field="medium",
@@ -217,7 +218,7 @@ def test_shipped_specialist_beats_the_tuned_analytic_law_on_validation_fields():
         progress=False,
     )
     a = r["controllers"]["analytic"]
-    b = r["controllers"]["learned-pentagon"]
+    b = r["controllers"]["ppo-dnu-pentagon"]
     assert b["success_rate"] >= a["success_rate"] + 0.2, (a["success_rate"], b["success_rate"])
     assert b["obstacle_collision_rate"] < a["obstacle_collision_rate"]
     assert b["agent_collision_rate"] <= a["agent_collision_rate"]

@@ -14,13 +14,13 @@ import math
 import numpy as np
 import pytest
 
-from fvsa_env import Scenario, simulate
+from fvsa_env import Scenario, presets, simulate
 from fvsa_env.envs.single import FVSAEnv
 from tests.helpers.common import assert_saved_scenario_replays
 
-FORMATIONS = ["pentagon", "wedge", "line", "grid", "ring", "random"]
+FORMATIONS = list(presets.FORMATIONS)
 SIZED = ["wedge", "line", "grid", "ring", "random"]
-FIELDS = ["empty", "sparse", "medium", "dense", "gap"]
+FIELDS = list(presets.FIELDS)
 DEFAULT_N = {"pentagon": 5, "wedge": 5, "line": 4, "grid": 9, "ring": 8, "random": 6}
 
 #: Documented field parameters: (obstacles, radius range, lateral w, margin, min_gap).

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fvsa_env.ray_eval import LOOPBACK_ENV
+from fvsa_env.benchmark.ray_eval import LOOPBACK_ENV
 
 # Every Ray process of these tests (the head, the local instances, the CLI's) on 127.0.0.1.
 os.environ[LOOPBACK_ENV] = "0"

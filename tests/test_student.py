@@ -1,4 +1,5 @@
-"""The planner student: its expert, the action it builds, its network and its checkpoints."""
+"""``student-waypoint``, the planner's student: its expert, the action it builds, its
+network and its checkpoints, and the shipped one."""
 
 from __future__ import annotations
 
@@ -9,10 +10,12 @@ torch = pytest.importorskip("torch")
 
 from fvsa_env import _core  # noqa: E402
 from fvsa_env import benchmark as ev  # noqa: E402
-from fvsa_env import planner as pl  # noqa: E402
-from fvsa_env import student as st  # noqa: E402
+from fvsa_env.controllers import planner as pl  # noqa: E402
+from fvsa_env.controllers import student as st  # noqa: E402
 from fvsa_env.envs.vector import FVSAVectorEnv  # noqa: E402
-from fvsa_env.generalist import ACTIVE, per_slot  # noqa: E402
+from fvsa_env.observation import per_slot, slot_feature, slot_index  # noqa: E402
+
+ACTIVE = slot_index("active")
 
 
 def _venv(formation: str, field: str, k: int, n: int = 3, **kw) -> FVSAVectorEnv:
@@ -40,22 +43,23 @@ def test_observation_scales_are_the_engines():
     blocks = obs.reshape(-1, per_slot(4))
     agents = np.asarray(u.slot_agents)
     e = (np.asarray(u.positions) - np.asarray(u.goals))[agents]
-    np.testing.assert_allclose(blocks[:, 0:2] * _core.OBS_SCALES["length"], e, rtol=1e-6, atol=1e-5)
+    ge, vel = slot_feature("goal_error"), slot_feature("velocity")
+    np.testing.assert_allclose(blocks[:, ge] * _core.OBS_SCALES["length"], e, rtol=1e-6, atol=1e-5)
     v = np.asarray(u.velocities)[agents]
-    np.testing.assert_allclose(blocks[:, 2:4] * _core.OBS_SCALES["speed"], v, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(blocks[:, vel] * _core.OBS_SCALES["speed"], v, rtol=1e-6, atol=1e-5)
     assert np.abs(v).max() > 1e-3
 
 
 @pytest.mark.parametrize("formation,field", [("pentagon", "medium"), ("grid", "dense")])
 def test_fewer_observed_obstacles_are_the_first_blocks_of_more(formation, field):
-    """The expert reads k = 32 obstacles, the student k = 4: the student's observation must
-    be the first blocks of the expert's, state by state."""
-    a, b = _venv(formation, field, pl.K_OBSTACLES), _venv(formation, field, 4)
+    """An observation of k obstacles is the first blocks of one of more, state by state, so
+    the student (k = 4) sees what any env of the planner's law with more obstacles sees."""
+    a, b = _venv(formation, field, 12), _venv(formation, field, 4)
     oa, _ = a.reset(seed=1_000_003)
     ob, _ = b.reset(seed=1_000_003)
     rng = np.random.default_rng(0)
     for _ in range(40):
-        sl = oa.reshape(len(oa), -1, per_slot(pl.K_OBSTACLES))[..., : per_slot(4)]
+        sl = oa.reshape(len(oa), -1, per_slot(12))[..., : per_slot(4)]
         np.testing.assert_array_equal(sl.reshape(len(oa), -1), ob)
         act = rng.uniform(-0.05, 0.05, a.action_space.shape).astype(np.float32)
         oa, *_ = a.step(act)
@@ -82,38 +86,14 @@ def test_exact_targets_give_the_experts_waypoint_law():
     assert np.all(zero == 0)
 
 
-def test_cost_to_go_leads_every_cell_to_the_goal_in_sight_and_plan_is_unchanged():
-    obs = FVSAVectorEnv(num_envs=2, formation="grid", field="dense", **pl.ENV_KWARGS).reset(
-        seed=1_000_004
-    )[0]
-    field = pl.read_field(obs[0])
-    ctg = pl.CostToGo(field)
-    g = ctg.grid
-    rng = np.random.default_rng(3)
-    free = np.flatnonzero(~g.blocked)
-    for v in rng.choice(free, 50, replace=False):
-        x = g.cells[v] + rng.uniform(-0.05, 0.05, 2)
-        p = ctg.lookahead(x, 1.6)
-        assert np.hypot(*(p - x)) <= 1.6 + 1e-9
-        assert np.all(p == 0) or g.visible(x, p)
-        # following the lookahead from a free cell reaches the goal without a blocked cell
-        for _ in range(400):
-            if np.hypot(*x) < 1e-9:
-                break
-            x = ctg.lookahead(x, 1.6)
-            assert not g.blocked[g.node(x)]
-        assert np.hypot(*x) < 1e-9
-    # the planner's path is the cheapest way from the start, on the same grid
-    path = pl.plan(field)
-    assert np.allclose(path[0], field["shift"]) and np.allclose(path[-1], 0.0)
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("formation,field", [("pentagon", "medium"), ("ring", "dense")])
 def test_the_expert_reaches_the_goal_without_contact(formation, field):
     """The expert the student imitates is as good as the planner on validation fields."""
     v = FVSAVectorEnv(num_envs=8, formation=formation, field=field, **pl.ENV_KWARGS)
     obs, _ = v.reset(seed=ev.VALIDATION_SEEDS[0])
     ex = st.Expert()
+    ex.reset(None, [v.scenario(i) for i in range(8)])
     live, ok = np.ones(8, bool), np.zeros(8, bool)
     while live.any():
         full = obs.reshape(8, -1, per_slot(pl.K_OBSTACLES))
@@ -141,9 +121,10 @@ def test_network_is_order_equivariant_masks_padding_and_round_trips(tmp_path):
     assert np.all(b[:, a.shape[1] :] == 0)
     path = st.save(net, tmp_path / "s", seed=3)
     assert st.is_student(path) and not st.is_student(tmp_path / "nothing.pt")
-    pol2, meta = st.load_policy(path)
-    assert meta["env_kwargs"] == st.env_kwargs(4) and meta["seed"] == 3
-    np.testing.assert_array_equal(pol2(obs), a)
+    c2 = st.load("s", path)
+    assert c2.meta["env_kwargs"] == st.env_kwargs(4) and c2.meta["seed"] == 3
+    assert c2.policy is not None
+    np.testing.assert_array_equal(c2.policy(obs), a)
     c = ev.resolve(f"learned={path}", "grid", "gap")
     assert c.env_kwargs["action_mode"] == "accel" and c.env_kwargs["avoid"] == "none"
     r = ev.run_episodes(c, range(2_000_000, 2_000_002), {"formation": "grid", "field": "gap"})
@@ -152,14 +133,15 @@ def test_network_is_order_equivariant_masks_padding_and_round_trips(tmp_path):
         net(torch.zeros(1, 3, net.width + 1))
 
 
-def test_shipped_generalist_beats_the_tuned_law_on_validation_fields_of_several_presets():
+@pytest.mark.slow
+def test_shipped_student_beats_the_tuned_law_on_validation_fields_of_several_presets():
     """A regression test of the shipped result, on validation fields the checkpoint was not
     chosen on (never the evaluation seeds): one formation of every kind and every field,
     each preset on its own tuned analytic law, paired."""
     from fvsa_env.benchmark.summary import mcnemar_test
 
-    if not ev.SHIPPED_GENERALIST.exists():
-        pytest.fail(f"the shipped generalist {ev.SHIPPED_GENERALIST} is missing")
+    if not ev.SHIPPED_STUDENT_WAYPOINT.exists():
+        pytest.fail(f"the shipped student {ev.SHIPPED_STUDENT_WAYPOINT} is missing")
     ours: list[bool] = []
     theirs: list[bool] = []
     for formation, field in (

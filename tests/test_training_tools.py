@@ -196,7 +196,7 @@ def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, 
         [
             "evaluate",
             "--controllers",
-            "analytic,all-avoid,learned-pentagon",
+            "analytic,all-avoid,ppo-dnu-pentagon",
             "--formation",
             "ring",
             "--episodes",
@@ -208,7 +208,7 @@ def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, 
     )
     err = capsys.readouterr().err
     assert code == 2
-    assert err.startswith("error: controller learned-pentagon:")
+    assert err.startswith("error: controller ppo-dnu-pentagon:")
     assert str(obs_shape(formation="pentagon")) in err and str(obs_shape(formation="ring")) in err
     assert "--formation pentagon" in err
     out = tmp_path / "out"

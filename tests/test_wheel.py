@@ -10,7 +10,6 @@ job (which needs torch, ~5 GB) it then sees the development venv's third-party p
 
 from __future__ import annotations
 
-import ast
 import email
 import importlib.metadata as md
 import json
@@ -25,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.common import ROOT
+from tests.helpers.common import ROOT, top_level_imports
 
 
 def _no_rust_env() -> dict[str, str]:
@@ -85,10 +84,10 @@ def test_wheel_is_abi3_and_carries_the_models(wheel):
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
     for f in (
-        "fvsa_env/models/residual_ppo.zip",
-        "fvsa_env/models/residual_ppo.json",
-        "fvsa_env/models/generalist.pt",
-        "fvsa_env/models/generalist.json",
+        "fvsa_env/models/ppo_dnu_pentagon.zip",
+        "fvsa_env/models/ppo_dnu_pentagon.json",
+        "fvsa_env/models/student_waypoint.pt",
+        "fvsa_env/models/student_waypoint.json",
         "fvsa_env/models/tuned_gains.json",
         "fvsa_env/py.typed",
         "fvsa_env/_core.pyi",
@@ -145,22 +144,10 @@ def _closure(dist: str, extras: set[str]) -> set[str]:
 RAY_FILES = {"rllib.py", "ray_eval.py"}
 
 
-def _imports(path: Path) -> set[str]:
-    """Top-level names of every module ``path`` imports (also inside functions)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            out.add(node.module.split(".")[0])
-    return out
-
-
 def test_rl_extra_covers_everything_evaluation_and_training_import():
     files = [p for p in (ROOT / "fvsa_env").rglob("*.py") if p.name not in RAY_FILES]
     files.append(ROOT / "examples" / "train_residual.py")
-    modules = set().union(*(_imports(p) for p in files))
+    modules = set().union(*(top_level_imports(p) for p in files))
     stdlib = set(sys.stdlib_module_names) | set(sys.builtin_module_names)
     dists = md.packages_distributions()
     needed = set()

@@ -31,7 +31,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 #: the presets a run measures unless told otherwise
 DEFAULT_PRESETS = ["ring10", "n5", "grid_dense"]
 SEED = 0
-MAX_EPISODE_STEPS = 600
+MAX_EPISODE_STEPS = fvsa_env.MAX_EPISODE_STEPS
 
 
 def settings(quick: bool, reps: int | None) -> dict[str, Any]:

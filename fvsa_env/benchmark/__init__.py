@@ -1,40 +1,34 @@
-"""The benchmark: analytic ν against learned residuals on randomized obstacle fields.
+"""The benchmark: every controller on the same randomized obstacle fields (or scenario files).
 
 ``python -m fvsa_env evaluate`` runs it. The package is the analysis side of the project,
-apart from the runtime (scenario, envs):
+above the runtime (scenario, envs), the adapters and the controllers
+(:mod:`fvsa_env.controllers`, which owns the names and their resolution):
 
 | module | what it owns |
 |---|---|
-| :mod:`.controllers` | controller names, their resolution into env overrides and a policy, the checks |
-| :mod:`.runner` | seed ranges, the episode runner, :func:`evaluate` |
+| :mod:`.episodes` | the episode runner and its records, the validation rates |
+| :mod:`.runner` | the evaluation seeds, :func:`evaluate` |
+| :mod:`.ray_eval` | the same episodes sharded over Ray tasks |
+| :mod:`.grid` | every formation × field preset, paired by field |
 | :mod:`.summary` | aggregates with intervals and the paired tests (scipy.stats) |
 | :mod:`.report` | the terminal table, JSON and CSV |
 | :mod:`.plots` | the figures |
 """
 
-from ..gains import TUNED_GAINS, tuned_gains
-from .controllers import (
+from ..controllers import (
     DEFAULT_CONTROLLERS,
-    SHIPPED_GENERALIST,
-    SHIPPED_POLICY,
+    SHIPPED_PPO_DNU_PENTAGON,
+    SHIPPED_STUDENT_WAYPOINT,
     Controller,
-    act,
-    algorithm_of,
     check_controller,
-    load_policy,
     resolve,
     split_controllers,
 )
+from ..gains import TUNED_GAINS, tuned_gains
+from .episodes import VALIDATION_SEEDS, preset_rates, record, run_episodes
 from .plots import make_plots, trajectory
 from .report import format_report, write_csv, write_json
-from .runner import (
-    EVALUATION_SEED,
-    VALIDATION_SEEDS,
-    evaluate,
-    preset_rates,
-    record,
-    run_episodes,
-)
+from .runner import EVALUATION_SEED, evaluate
 from .summary import (
     MEAN_KEYS,
     MEDIAN_KEYS,
@@ -54,18 +48,15 @@ __all__ = [
     "MEAN_KEYS",
     "MEDIAN_KEYS",
     "RATE_KEYS",
-    "SHIPPED_GENERALIST",
-    "SHIPPED_POLICY",
+    "SHIPPED_PPO_DNU_PENTAGON",
+    "SHIPPED_STUDENT_WAYPOINT",
     "TUNED_GAINS",
     "VALIDATION_SEEDS",
     "Controller",
-    "act",
-    "algorithm_of",
     "bootstrap_mean_ci",
     "check_controller",
     "evaluate",
     "format_report",
-    "load_policy",
     "make_plots",
     "mcnemar_test",
     "paired_bootstrap_diff",

@@ -9,22 +9,28 @@ from typing import Any
 
 import numpy as np
 
+from .._core import MAX_EPISODE_STEPS
 from .._io import save_figure
-from .controllers import Controller, act, resolve
+from ..controllers import Controller, resolve
 
 
 def trajectory(
-    c: Controller, seed: int, base_kwargs: dict[str, Any], max_episode_steps: int = 600
+    c: Controller,
+    seed: int,
+    base_kwargs: dict[str, Any],
+    max_episode_steps: int = MAX_EPISODE_STEPS,
 ) -> tuple[Any, np.ndarray, bool]:
     """Replay field ``seed`` under ``c`` in a single env: (scenario, positions (T+1, n, 2), success)."""
     from ..envs.single import FVSAEnv
 
     env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
     obs, _ = env.reset(seed=seed)
+    c.bind(env.n_slots, env.action_space.shape[0])
+    c.reset([0], [env.scenario] if c.needs_scenarios else None)
     pos = [env.positions]
     success = False
     for _ in range(max_episode_steps):
-        a = act(c, obs[None], env.n_slots, env.action_space.shape[0])[0]
+        a = c.act(obs[None])[0]
         obs, _r, term, _t, info = env.step(a)
         pos.append(env.positions)
         if term:
@@ -141,7 +147,10 @@ def make_plots(
     save_figure(fig, files[-1], dpi=120)
     plt.close(fig)
 
-    # 3. the same fields under each controller
+    # 3. the same fields under each controller (random fields only: a scenario run's
+    # episodes are its scenario files, each already one field)
+    if cfg.get("scenarios"):
+        return files
     succ = {n: {e["seed"]: e["success"] for e in eps if e["controller"] == n} for n in names}
     seeds = sorted(succ[names[0]])
     differ = [s for s in seeds if len({succ[n].get(s) for n in names}) > 1]
@@ -149,7 +158,7 @@ def make_plots(
     base = dict(base_kwargs or {"formation": cfg["formation"], "field": cfg["field"]})
     if cfg.get("n_agents") is not None:
         base["n_agents"] = cfg["n_agents"]
-    ctrls = [resolve(n, cfg["formation"], cfg["field"]) for n in names]
+    ctrls = [resolve(spec, cfg["formation"], cfg["field"]) for spec in cfg["controllers"]]
     runs = [[trajectory(c, s, base, cfg["max_episode_steps"]) for c in ctrls] for s in chosen]
     # one scale for every panel: the largest extent of any field (paths and obstacles)
     centers, span = [], 1.0

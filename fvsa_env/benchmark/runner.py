@@ -1,9 +1,5 @@
 """Running the benchmark: every controller on the same fields, through the native vector env.
 
-Field k is ``Scenario.random(k, formation, field)`` (with the controller's gains), the
-episode an env reset with ``seed=k`` plays. Episodes run in waves of ``num_envs``
-consecutive seeds.
-
 Seed ranges (disjoint; never tune on the evaluation seeds):
 
 | use | seeds |
@@ -12,143 +8,54 @@ Seed ranges (disjoint; never tune on the evaluation seeds):
 | validation (gain sweep, checkpoint selection) | 1 000 000 … 1 009 999 |
 | evaluation (this benchmark's default) | 2 000 000 … |
 
-Per episode: success (every agent within ``goal_tolerance`` of its goal and slow before the
-time limit, with no obstacle contact), obstacle contact (any agent; co-leaders and interior
-agents apart), inter-agent contact, min clearance, min pair distance, time to converge,
-control effort, formation error, path length (:func:`record`).
+The episodes themselves are played by :mod:`.episodes`; with ``scenarios`` (files or
+:class:`~fvsa_env.Scenario` objects) every controller plays each scenario once instead of
+the preset's random fields.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from .._core import MAX_EPISODE_STEPS
+from ..controllers import DEFAULT_CONTROLLERS, Controller, check_controller, resolve
+from ..controllers import split_controllers as split_controllers
 from ..gains import gains_source, is_tuned
-from .controllers import (
-    DEFAULT_CONTROLLERS,
-    Controller,
-    act,
-    check_controller,
-    resolve,
-    split_controllers,
-)
+from ..scenario import Scenario
+from .episodes import run_episodes
 from .summary import paired_tests, summarize
-
-VALIDATION_SEEDS = (1_000_000, 1_010_000)
 
 EVALUATION_SEED = 2_000_000
 
 
-def record(controller: str, seed: int, success: bool, m: dict[str, float], steps: int) -> dict:
-    """One episode's row of the benchmark from its end-of-episode metrics."""
-    ttc = m["time_to_converge"]
-    return {
-        "controller": controller,
-        "seed": int(seed),
-        "success": bool(success),
-        "obstacle_collision": m["obstacle_contacts"] > 0,
-        "coleader_collision": m["obstacle_contacts_coleaders"] > 0,
-        "interior_collision": m["obstacle_contacts_interior"] > 0,
-        "agent_collision": m["agent_contacts"] > 0,
-        "obstacle_contacts": int(m["obstacle_contacts"]),
-        "agent_contacts": int(m["agent_contacts"]),
-        "min_obstacle_clearance": float(m["min_obstacle_clearance"]),
-        "min_clearance_coleaders": float(m["min_clearance_coleaders"]),
-        "min_clearance_interior": float(m["min_clearance_interior"]),
-        "min_pair_distance": float(m["min_pair_distance"]),
-        "time_to_converge": None if ttc is None or math.isnan(ttc) else float(ttc),
-        "control_effort": float(m["control_effort"]),
-        "formation_error": float(m["formation_error"]),
-        "path_length": float(m["path_length"]),
-        "final_goal_error": float(m["final_goal_error"]),
-        "steps": int(steps),
-    }
-
-
-def run_episodes(
-    c: Controller,
-    seeds: Sequence[int],
-    base_kwargs: dict[str, Any],
-    num_envs: int = 64,
-    threads: int = 0,
-    max_episode_steps: int = 600,
-    progress: Any = None,
-) -> list[dict]:
-    """Play one episode per seed with controller ``c``; one record per episode."""
-    from ..envs.vector import FVSAVectorEnv
-
-    seeds = list(seeds)
-    k = max(1, min(num_envs, len(seeds)))
-    venv = FVSAVectorEnv(
-        num_envs=k,
-        threads=threads,
-        max_episode_steps=max_episode_steps,
-        **{**base_kwargs, **c.env_kwargs, "info_dicts": True},
-    )
-    n_slots, act_dim = venv.n_slots, venv.single_action_space.shape[0]
-    records: list[dict] = []
-    for start in range(0, len(seeds), k):
-        wave = seeds[start : start + k]
-        if wave != list(range(wave[0], wave[0] + len(wave))):
-            raise ValueError("seeds must be consecutive integers")
-        obs, _ = venv.reset(seed=wave[0])
-        live = np.zeros(k, dtype=bool)
-        live[: len(wave)] = True
-        steps = np.zeros(k, dtype=int)
-        while live.any():
-            obs, _r, term, trunc, info = venv.step(act(c, obs, n_slots, act_dim))
-            steps += live
-            ended = (term | trunc) & live
-            for i in np.flatnonzero(ended):
-                m = {key: float(v[i]) for key, v in info["metrics"].items()}
-                records.append(
-                    record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
-                )
-                if progress is not None:
-                    progress.update(1)
-            live &= ~ended
-    venv.close()
-    return records
-
-
-def preset_rates(
-    c: Controller,
-    presets: Sequence[str],
-    episodes: int,
-    seed: int = VALIDATION_SEEDS[0],
-    threads: int = 1,
-) -> list[dict]:
-    """Play ``episodes`` consecutive fields from ``seed`` of every preset with ``c``: one
-    row per preset, its name and its rates of success and of obstacle, interior and agent
-    contact (the training scripts' validation curves). A preset is ``"formation/field"``,
-    or ``"formation/field/nN"`` for N agents."""
-    seeds = range(seed, seed + episodes)
-    rows = []
-    for preset in presets:
-        formation, field, *size = preset.split("/")
-        base: dict[str, Any] = {"formation": formation, "field": field}
-        if size:
-            base["n_agents"] = int(size[0].removeprefix("n"))
-        recs = run_episodes(c, seeds, base, threads=threads)
-        rows.append(
-            {
-                "preset": preset,
-                **{
-                    f"{key}_rate": float(np.mean([r[key] for r in recs]))
-                    for key in (
-                        "success",
-                        "obstacle_collision",
-                        "interior_collision",
-                        "agent_collision",
-                    )
-                },
-            }
-        )
-    return rows
+def _scenario_runs(
+    resolved_by_file: list[list[Controller]],
+    files: list[tuple[str, Scenario]],
+    seed: int,
+    base: dict[str, Any],
+    threads: int,
+    max_episode_steps: int | None,
+    bar: Any,
+) -> tuple[dict[str, list[dict]], dict[str, float]]:
+    """Each controller on each scenario once, at the scenario's dt for its duration (or
+    ``max_episode_steps``, if given); scenario k's record has seed ``seed + k`` (the
+    pairing key of the tests) and the scenario's name."""
+    by: dict[str, list[dict]] = {}
+    timing: dict[str, float] = {}
+    for k, ((label, scn), ctrls) in enumerate(zip(files, resolved_by_file, strict=True)):
+        steps = max_episode_steps or int(round(scn.duration / scn.dt))
+        for c in ctrls:
+            t0 = time.perf_counter()
+            kw = base | {"scenario": scn, "dt": scn.dt}
+            recs = run_episodes(c, [seed + k], kw, 1, threads, steps, bar)
+            for r in recs:
+                r["scenario"] = label
+            by.setdefault(c.name, []).extend(recs)
+            timing[c.name] = timing.get(c.name, 0.0) + time.perf_counter() - t0
+    return by, timing
 
 
 def evaluate(
@@ -160,29 +67,54 @@ def evaluate(
     n_agents: int | None = None,
     num_envs: int = 64,
     threads: int = 0,
-    max_episode_steps: int = 600,
+    max_episode_steps: int | None = None,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
     ray: str | None = None,
     ray_cpus: int | None = None,
+    scenarios: Sequence[str | Path | Scenario] | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``.
 
-    ``ray``: shard the fields over Ray tasks (``fvsa_env.ray_eval``): ``"local"`` (a local
-    instance of ``ray_cpus`` CPUs), ``"auto"`` or ``"host:port"``. Same results; the
-    timings are then each controller's summed task seconds."""
+    ``controllers``: names of :func:`fvsa_env.controllers.resolve`. ``field`` and
+    ``formation``: preset names or parameter dicts (``{"preset": "dense", "n_obstacles":
+    9}``), as the env takes them. ``scenarios``: scenario files (or objects) to play instead
+    of random fields, each once per controller (``episodes`` is then their number; each
+    controller runs on the scenario's own gains, at its dt, for its duration unless
+    ``max_episode_steps`` is given; without scenarios it defaults to
+    ``_core.MAX_EPISODE_STEPS``). ``ray``: shard the fields over Ray tasks
+    (:mod:`fvsa_env.benchmark.ray_eval`): ``"local"`` (a local instance of ``ray_cpus``
+    CPUs), ``"auto"`` or ``"host:port"``. Same results; the timings are then each
+    controller's summed task seconds."""
     if isinstance(controllers, str):
         controllers = split_controllers(controllers)
-    if episodes < 1:
-        raise ValueError(f"episodes: must be >= 1, got {episodes}")
     if len(set(controllers)) != len(controllers):
         raise ValueError(f"controllers: listed twice in {list(controllers)}")
-    resolved = [resolve(c, formation, field) for c in controllers]
     base = {"formation": formation, "field": field, **(env_kwargs or {})}
     if n_agents is not None:
         base["n_agents"] = n_agents
-    for c in resolved:  # every controller fits the formation before any episode runs
-        check_controller(c, base)
+    files: list[tuple[str, Scenario]] = []
+    if scenarios is not None:
+        if ray is not None:
+            raise ValueError("scenarios: not with ray (each scenario is one episode)")
+        files = [(str(f), f if isinstance(f, Scenario) else Scenario.load(f)) for f in scenarios]
+        if not files:
+            raise ValueError("scenarios: expected at least one scenario file")
+        episodes = len(files)
+        base = {k: v for k, v in base.items() if k not in ("formation", "field", "n_agents")}
+    if episodes < 1:
+        raise ValueError(f"episodes: must be >= 1, got {episodes}")
+    steps = MAX_EPISODE_STEPS if max_episode_steps is None else int(max_episode_steps)
+    if files:
+        resolved_by_file = [[resolve(c, scenario=scn) for c in controllers] for _, scn in files]
+        for (_, scn), ctrls in zip(files, resolved_by_file, strict=True):
+            for c in ctrls:  # every controller fits every scenario before any episode runs
+                check_controller(c, base | {"scenario": scn, "dt": scn.dt})
+        resolved = resolved_by_file[0]
+    else:
+        resolved = [resolve(c, formation, field) for c in controllers]
+        for c in resolved:  # every controller fits the formation before any episode runs
+            check_controller(c, base)
     seeds = list(range(seed, seed + episodes))
     bar = None
     if progress:
@@ -194,16 +126,20 @@ def evaluate(
             bar = None
     by: dict[str, list[dict]] = {}
     timing: dict[str, float] = {}
-    if ray is not None:
-        from ..ray_eval import run_controllers
+    if files:
+        by, timing = _scenario_runs(
+            resolved_by_file, files, seed, base, threads, max_episode_steps, bar
+        )
+    elif ray is not None:
+        from .ray_eval import run_controllers
 
         by, timing = run_controllers(
-            ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, ray_cpus
+            ray, resolved, seeds, base, formation, field, num_envs, steps, bar, ray_cpus
         )
     else:
         for c in resolved:
             t0 = time.perf_counter()
-            by[c.name] = run_episodes(c, seeds, base, num_envs, threads, max_episode_steps, bar)
+            by[c.name] = run_episodes(c, seeds, base, num_envs, threads, steps, bar)
             by[c.name].sort(key=lambda r: r["seed"])
             timing[c.name] = time.perf_counter() - t0
     if bar is not None:
@@ -216,13 +152,14 @@ def evaluate(
             "episodes": episodes,
             "seed": seed,
             "seeds": [seed, seed + episodes - 1],
-            "field": field,
-            "formation": formation,
-            "n_agents": n_agents,
-            "gains_tuned_for_preset": is_tuned(formation, field),
-            "gains_source": gains_source(formation, field),
+            "field": None if files else field,
+            "formation": None if files else formation,
+            "n_agents": None if files else n_agents,
+            "scenarios": [label for label, _ in files] or None,
+            "gains_tuned_for_preset": False if files else is_tuned(formation, field),
+            "gains_source": "each scenario's own" if files else gains_source(formation, field),
             "num_envs": num_envs,
-            "max_episode_steps": max_episode_steps,
+            "max_episode_steps": max_episode_steps if files else steps,
             "success": "every agent within goal_tolerance (0.05 m) of its goal and slower than "
             "0.1 m/s before the time limit, and no obstacle contact in the episode",
             "seconds": timing,

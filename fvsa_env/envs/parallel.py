@@ -75,7 +75,10 @@ class FVSAParallelEnv(ParallelEnv):
     }
 
     def __init__(
-        self, max_cycles: int = 600, render_mode: str | None = None, **kwargs: Any
+        self,
+        max_cycles: int = _core.MAX_EPISODE_STEPS,
+        render_mode: str | None = None,
+        **kwargs: Any,
     ) -> None:
         max_cycles = check_count("max_cycles", max_cycles)
         self._env = FVSAEnv(render_mode=render_mode, **kwargs)

@@ -57,7 +57,7 @@ class FVSAVectorEnv(VectorEnv):
         self,
         num_envs: int = 1,
         threads: int = 0,
-        max_episode_steps: int | None = 600,
+        max_episode_steps: int | None = _core.MAX_EPISODE_STEPS,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:

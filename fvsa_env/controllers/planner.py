@@ -1,9 +1,9 @@
-"""A privileged planner: a global path for the whole formation, tracked by the analytic law.
+"""The privileged planner: a global path for the whole formation, tracked by the attract law.
 
-The ceiling of the benchmark, not a controller a robot could run: at the first step of an
-episode it reads every obstacle of the field (the env observes up to ``K_OBSTACLES`` per
-co-leader, all of them on the presets) and plans, then drives the co-leaders' goals along
-the path as moving waypoints.
+The ceiling of the benchmark (``planner``), not a controller a robot could run: at the start
+of an episode it reads every obstacle of the field from the episode's scenario (it is
+privileged: :meth:`Planner.reset` is given the scenarios) and plans, then drives the
+co-leaders' goals along the path as moving waypoints.
 
 Planning happens in the frame of the formation's *shift*: the formation at shift D puts
 co-leader j at C_j + D, so a robot at p (a point of the desired shape, relative to the
@@ -26,14 +26,15 @@ The formation term u_f and the interior robots are untouched.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from . import _core
-from .generalist import ACTIVE, OBSTACLE, OWN
+from ..observation import SCALES, slot_feature, slot_index, slots
+from .base import Controller
 
-K_OBSTACLES = 32
+K_OBSTACLES = 4
 GAIN = 2.0
 SPEED = 1.6
 LEASH = 0.6
@@ -52,58 +53,36 @@ ENV_KWARGS: dict[str, Any] = {
     "k_obstacles": K_OBSTACLES,
 }
 
-
-def _slots(obs_row: np.ndarray) -> np.ndarray:
-    per = OWN + OBSTACLE * K_OBSTACLES
-    return obs_row.reshape(-1, per)
+_ACTIVE = slot_index("active")
+_GOAL_ERROR = slot_feature("goal_error")
 
 
-def read_field(obs_row: np.ndarray) -> dict[str, np.ndarray]:
-    """The field seen from one environment's observation, in the frame of the co-leaders'
-    goal centroid: ``obstacles`` (m, 3: x, y, r), ``offsets`` (co-leader goals, c, 2),
-    ``shift`` (the formation's mean goal error, 2), ``velocity`` (mean, 2)."""
-    s = _slots(obs_row)
-    s = s[s[:, ACTIVE] > 0.5]
-    scales = _core.OBS_SCALES
-    e = s[:, 0:2].astype(np.float64) * scales["length"]
-    v = s[:, 2:4].astype(np.float64) * scales["speed"]
-    blocks = s[:, OWN:].reshape(len(s), K_OBSTACLES, OBSTACLE).astype(np.float64)
-    # obstacle m seen by co-leader j: O − q_j; plus e_j = q_j − C_j gives O − C_j
-    present = blocks[..., 5] > 0.5
-    rel = blocks[..., 0:2] * scales["length"] + e[:, None, :]
-    radius = blocks[..., 2] * scales["size"]
-    ref = np.flatnonzero(present[0])
-    if len(ref) == 0:
-        offsets = np.zeros((len(s), 2))
-        obstacles = np.zeros((0, 3))
-    else:
-        # C_j − C_0 from one obstacle both see (obstacles are told apart by their radius)
-        r0 = radius[0, ref[0]]
-        p0 = rel[0, ref[0]]
-        offsets = np.zeros((len(s), 2))
-        for j in range(len(s)):
-            k = np.flatnonzero(present[j] & (np.abs(radius[j] - r0) < 1e-5))
-            offsets[j] = p0 - rel[j, k[0]] if len(k) else 0.0
-        offsets -= offsets.mean(axis=0)
-        # rel[0] is O − C_0, and O − C̄ = (O − C_0) + (C_0 − C̄) = rel[0] + offsets[0]
-        obstacles = np.column_stack([rel[0, ref] + offsets[0], radius[0, ref]])
-    return {
-        "obstacles": obstacles,
-        "offsets": offsets,
-        "shift": e.mean(axis=0),
-        "velocity": v.mean(axis=0),
-    }
+def read_field(scenario: Any) -> dict[str, np.ndarray]:
+    """The field of a scenario in the frame of the co-leaders' goal centroid C̄:
+    ``obstacles`` (m, 3: x, y, r, centres relative to C̄) and ``offsets`` (each co-leader's
+    goal C_j − C̄, c × 2)."""
+    goals = np.asarray(scenario.goals, dtype=np.float64)[np.asarray(scenario.coleaders)]
+    centre = goals.mean(axis=0)
+    obst = np.asarray(scenario.obstacles, dtype=np.float64).reshape(-1, 3)
+    obstacles = np.column_stack([obst[:, 0:2] - centre, obst[:, 2]])
+    return {"obstacles": obstacles, "offsets": goals - centre}
 
 
-def episode_start(coleaders: np.ndarray) -> bool:
-    """Whether the active co-leader slots ``coleaders`` (c, width) are those of an episode's
-    first step (every co-leader at rest), when a controller reads the field and plans."""
-    return bool(np.all(coleaders[:, 2:4] == 0.0))
+def start_shift(scenario: Any) -> np.ndarray:
+    """The formation's shift at the start of a scenario: the co-leaders' mean goal error."""
+    cl = np.asarray(scenario.coleaders)
+    start = np.asarray(scenario.start_positions, dtype=np.float64)[cl]
+    return (start - np.asarray(scenario.goals, dtype=np.float64)[cl]).mean(axis=0)
 
 
 def formation_shift(coleaders: np.ndarray) -> np.ndarray:
     """The formation's shift (m): the mean goal error of the active co-leader slots."""
-    return coleaders[:, 0:2].astype(np.float64).mean(axis=0) * _core.OBS_SCALES["length"]
+    return coleaders[:, _GOAL_ERROR].astype(np.float64).mean(axis=0) * SCALES["length"]
+
+
+def active_slots(obs_row_slots: np.ndarray) -> np.ndarray:
+    """The active co-leader slots (c, width) of one environment's (slots, width) block."""
+    return obs_row_slots[obs_row_slots[:, _ACTIVE] > 0.5]
 
 
 def shape_points(offsets: np.ndarray) -> np.ndarray:
@@ -263,36 +242,51 @@ class _Track:
         return self.path[k] + t * (self.path[k + 1] - self.path[k]), tangent
 
 
-class Planner:
-    """The planner as a controller function of raw observation batches (accel mode,
-    ``ENV_KWARGS``): returns (num_envs, 2 · slots) actions. Keeps one plan per environment
-    row and plans again at the first step of each episode (every co-leader at rest)."""
+class Planner(Controller):
+    """The planner as a controller (accel mode, ``ENV_KWARGS``): one plan per environment
+    row, made at the first step after :meth:`reset` from the row's scenario and the
+    formation's shift, then tracked."""
 
-    def __init__(self, dt: float = 0.05) -> None:
+    needs_scenarios = True
+
+    def __init__(self, name: str = "planner", dt: float = 0.05, **kwargs: Any) -> None:
+        # the planner's law over the run's gains (``env_kwargs``: the preset's tuned ones)
+        super().__init__(name, {**kwargs.pop("env_kwargs", {}), **ENV_KWARGS}, **kwargs)
+        self.policy = self._residual
         self.dt = float(dt)
         self.tracks: dict[int, _Track] = {}
+        self.fields: dict[int, dict[str, np.ndarray]] = {}
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        n = obs.shape[0]
-        per = OWN + OBSTACLE * K_OBSTACLES
-        if obs.ndim != 2 or obs.shape[1] % per:
+    def reset(self, rows: Sequence[int] | None = None, scenarios: Sequence[Any] | None = None):
+        if scenarios is None:
             raise ValueError(
-                f"planner: observations of shape {obs.shape}; expected (num_envs, slots x {per}) "
-                f"(the planner runs with k_obstacles = {K_OBSTACLES})"
+                f"controller {self.name}: reset() needs the episodes' scenarios (the planner "
+                "reads the field from them)"
             )
-        slots = obs.shape[1] // per
-        blocks = obs.reshape(n, slots, per)
-        active = blocks[:, :, ACTIVE] > 0.5
+        rows = range(len(scenarios)) if rows is None else rows
+        for i, scn in zip(rows, scenarios, strict=True):
+            self.fields[int(i)] = read_field(scn)
+            self.tracks.pop(int(i), None)
+
+    def _residual(self, obs: np.ndarray) -> np.ndarray:
+        k = int(self.env_kwargs.get("k_obstacles", K_OBSTACLES))
+        blocks = slots(np.asarray(obs, dtype=np.float32), k)
+        n, n_slots = blocks.shape[0], blocks.shape[1]
+        active = blocks[:, :, _ACTIVE] > 0.5
         out = np.zeros((n, 2), dtype=np.float64)
         k_p, k_d = GAIN * GAIN, 2.0 * GAIN
         for i in range(n):
             act = blocks[i][active[i]]
             tr = self.tracks.get(i)
-            if tr is None or episode_start(act):
-                tr = _Track(plan(read_field(obs[i])))
-                self.tracks[i] = tr
             shift = formation_shift(act)
+            if tr is None:
+                if i not in self.fields:
+                    raise ValueError(
+                        f"controller {self.name}: no scenario for environment row {i}; call "
+                        "reset(scenarios=...) at the start of its episode"
+                    )
+                tr = _Track(plan({**self.fields[i], "shift": shift}))
+                self.tracks[i] = tr
             d, tangent = tr.point(tr.s)
             ddot = np.zeros(2)
             if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
@@ -301,5 +295,5 @@ class Planner:
                 if tr.s < tr.cum[-1]:
                     ddot = SPEED * tangent
             out[i] = k_p * d + k_d * ddot
-        res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], slots, axis=1) * active[..., None]
-        return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * slots)
+        res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], n_slots, axis=1) * active[..., None]
+        return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * n_slots)

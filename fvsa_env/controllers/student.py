@@ -1,12 +1,13 @@
-"""A generalist residual distilled from the planner: one co-leader policy for every formation.
+"""``student-waypoint``: the planner's student, one co-leader policy for every formation.
 
-The privileged planner (:mod:`fvsa_env.planner`) reads the whole field, plans one path for
+The shipped best policy (the benchmark's ``learned``). The privileged planner
+(:mod:`fvsa_env.controllers.planner`) reads the whole field, plans one path for
 the formation and tracks it with the attract law through a moving waypoint: its residual is
 the acceleration bα d + (b + α) ḋ on top of u_a = −(b + α) q̇_j − bα e_j (no ν), d being the
 waypoint's shift from the goal. The *student* sees only what the environment observes for
 each co-leader: its own block (goal error, velocity, R, ν, active flag) and its k nearest
 obstacles, plus a pooled summary of the formation (the set network of
-:mod:`fvsa_env.generalist`: shared by every co-leader, invariant to their order, any number of
+:mod:`fvsa_env.controllers.setnet`: shared by every co-leader, invariant to their order, any number of
 slots). For every co-leader j it predicts where the waypoint is, relative to itself,
 c_j = d − e_j, and how it moves, ḋ_j, and acts with the planner's residual built from them:
 
@@ -19,7 +20,7 @@ the goal, a waypoint speed below ``DEADBAND_SPEED`` is rest, so that near the go
 residual is exactly 0 and the attract law converges exactly); what it has to learn is the
 planner's path from a local view of the field.
 
-It is trained by DAgger (Ross, Gordon & Bagnell 2011; ``examples/distill_planner.py``): at
+It is trained by DAgger (Ross, Gordon & Bagnell 2011; :mod:`fvsa_env.training.dagger`): at
 first the planner drives and labels its own states; then the student drives and the planner
 labels every state the student visits (the planner's waypoint follows the formation the
 student moves), and the network is fit to all the labels so far. The loss is the Huber loss
@@ -29,15 +30,32 @@ student moves), and the network is fit to all the labels so far. The loss is the
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
-from . import _core, planner
-from .generalist import ACTIVE, _mlp, _Tower, checkpoint_sidecar, per_slot, sidecar_format
+from .._io import checkpoint_sidecar, sidecar_format
+from ..observation import SCALES, slot_feature, slot_index
+from . import planner
+from .base import Controller
+from .setnet import WaypointNet
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "Expert",
+    "WaypointNet",
+    "env_kwargs",
+    "is_student",
+    "load",
+    "load_net",
+    "policy_function",
+    "residual",
+    "save",
+    "targets",
+]
 
 CHECKPOINT_FORMAT = "fvsa-env planner student 1"
 #: the network's offset output is c_j / OFFSET_SCALE (m)
@@ -57,66 +75,50 @@ DEADBAND_SPEED = 0.2
 K_P = planner.GAIN * planner.GAIN
 K_D = 2.0 * planner.GAIN
 
+_ACTIVE = slot_index("active")
+_GOAL_ERROR = slot_feature("goal_error")
+
 
 def env_kwargs(k_obstacles: int) -> dict[str, Any]:
     """The env keywords of the student: the planner's law, ``k_obstacles`` observed."""
     return {**planner.ENV_KWARGS, "k_obstacles": int(k_obstacles)}
 
 
-class WaypointNet(nn.Module):
-    """(batch, slots, width) observations → (batch, slots, 4): c_j / OFFSET_SCALE and
-    ḋ_j / SPEED_SCALE per co-leader; permutation-equivariant in the slots, padding slots
-    (active flag 0) masked out of the pooling and zeroed in the output."""
-
-    def __init__(self, k_obstacles: int = 4, hidden: int = 128) -> None:
-        super().__init__()
-        self.k = int(k_obstacles)
-        self.hidden = int(hidden)
-        self.width = per_slot(self.k)
-        h = self.hidden
-        self.tower = _Tower(self.width, h)
-        self.head = nn.Sequential(_mlp([3 * h, h]), nn.Linear(h, 4))
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``x`` (B, S, width) → (outputs (B, S, 4), active mask (B, S))."""
-        if x.shape[-1] != self.width:
-            raise ValueError(
-                f"observations: expected {self.width} features per co-leader slot "
-                f"(k_obstacles {self.k}), got {x.shape[-1]}"
-            )
-        mask = (x[..., ACTIVE] > 0.5).to(x.dtype)
-        b, s, _ = x.shape
-        h, c = self.tower(x, mask)
-        out = self.head(torch.cat([h, c.unsqueeze(1).expand(b, s, -1)], dim=-1))
-        return out * mask.unsqueeze(-1), mask
-
-
 class Expert:
-    """The expert the student imitates: the planner's costs, as feedback. At the first step
-    of each episode (every co-leader at rest) it reads the whole field and builds the
-    cheapest way to the goal from every cell (:class:`fvsa_env.planner.CostToGo`); at every
-    step its waypoint is the point ``LOOKAHEAD`` m along that way from where the formation
-    is, still in its sight (pure pursuit: d = that point, ḋ = 0, so the formation moves at
-    about bα/(b + α) · LOOKAHEAD m/s), and the goal itself once it is nearer than that.
-    Unlike the planner's waypoint, which waits on its leash along one fixed path, this one
-    depends on the current state alone, also in the states the student drives to off any
-    plan: the labels DAgger needs, and labels a policy of the state can fit."""
+    """The expert the student imitates: the planner's costs, as feedback. At the start of
+    each episode (:meth:`reset`, given the episode's scenario: the expert is privileged) it
+    builds the cheapest way to the goal from every cell
+    (:class:`fvsa_env.controllers.planner.CostToGo`); at every step its waypoint is the
+    point ``LOOKAHEAD`` m along that way from where the formation is, still in its sight
+    (pure pursuit: d = that point, ḋ = 0, so the formation moves at about bα/(b + α) ·
+    LOOKAHEAD m/s), and the goal itself once it is nearer than that. Unlike the planner's
+    waypoint, which waits on its leash along one fixed path, this one depends on the
+    current state alone, also in the states the student drives to off any plan: the labels
+    DAgger needs, and labels a policy of the state can fit."""
 
     LOOKAHEAD = planner.SPEED
 
-    def __init__(self) -> None:
+    def __init__(self, k_obstacles: int = planner.K_OBSTACLES) -> None:
+        self.k = int(k_obstacles)
         self.maps: dict[int, planner.CostToGo] = {}
 
+    def reset(self, rows: Sequence[int] | None, scenarios: Sequence[Any]) -> None:
+        """Episodes start in ``rows`` (None: every row) on ``scenarios``."""
+        rows = range(len(scenarios)) if rows is None else rows
+        for i, scn in zip(rows, scenarios, strict=True):
+            field = {**planner.read_field(scn), "shift": planner.start_shift(scn)}
+            self.maps[int(i)] = planner.CostToGo(field)
+
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Raw observations (num_envs, slots · width of the planner's k) → (d, ḋ), each
-        (num_envs, 2)."""
-        n = len(obs)
-        blocks = np.asarray(obs).reshape(n, -1, per_slot(planner.K_OBSTACLES))
+        """Raw observations (num_envs, slots · width of k observed obstacles) → (d, ḋ),
+        each (num_envs, 2)."""
+        from ..observation import slots
+
+        blocks = slots(obs, self.k)
+        n = len(blocks)
         d = np.zeros((n, 2))
         for i in range(n):
-            act = blocks[i][blocks[i][:, ACTIVE] > 0.5]
-            if i not in self.maps or planner.episode_start(act):
-                self.maps[i] = planner.CostToGo(planner.read_field(np.asarray(obs[i])))
+            act = planner.active_slots(blocks[i])
             d[i] = self.maps[i].lookahead(planner.formation_shift(act), self.LOOKAHEAD)
         return d, np.zeros((n, 2))
 
@@ -124,22 +126,22 @@ class Expert:
 def targets(obs_slots: np.ndarray, waypoint: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """The network's targets from the planner's waypoint: ``obs_slots`` (B, S, width) raw
     observations, ``waypoint`` d and ``velocity`` ḋ (B, 2) → (B, S, 4)."""
-    e = obs_slots[..., 0:2].astype(np.float64) * _core.OBS_SCALES["length"]
+    e = obs_slots[..., _GOAL_ERROR].astype(np.float64) * SCALES["length"]
     c = (waypoint[:, None, :] - e) / OFFSET_SCALE
     v = np.broadcast_to(velocity[:, None, :] / SPEED_SCALE, c.shape)
-    active = obs_slots[..., ACTIVE : ACTIVE + 1] > 0.5
+    active = obs_slots[..., _ACTIVE : _ACTIVE + 1] > 0.5
     return (np.concatenate([c, v], axis=-1) * active).astype(np.float32)
 
 
 def residual(obs_slots: np.ndarray, out: np.ndarray) -> np.ndarray:
     """The acceleration residual (B, 2 · S), in actions of the planner's scale, from raw
     observations (B, S, width) and network outputs (B, S, 4)."""
-    e = obs_slots[..., 0:2].astype(np.float64) * _core.OBS_SCALES["length"]
+    e = obs_slots[..., _GOAL_ERROR].astype(np.float64) * SCALES["length"]
     d = e + out[..., 0:2].astype(np.float64) * OFFSET_SCALE
     v = out[..., 2:4].astype(np.float64) * SPEED_SCALE
     d *= np.hypot(d[..., 0:1], d[..., 1:2]) > DEADBAND_SHIFT
     v *= np.hypot(v[..., 0:1], v[..., 1:2]) > DEADBAND_SPEED
-    active = obs_slots[..., ACTIVE : ACTIVE + 1] > 0.5
+    active = obs_slots[..., _ACTIVE : _ACTIVE + 1] > 0.5
     res = (K_P * d + K_D * v) / planner.RESIDUAL_SCALE * active
     return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(len(res), -1)
 
@@ -167,7 +169,7 @@ def save(net: WaypointNet, path: str | Path, **extra: Any) -> Path:
     keywords the student acts with, the network's size and ``extra``)."""
     import io
 
-    from ._io import atomic_write, write_text
+    from .._io import atomic_write, write_text
 
     p = Path(path)
     if p.suffix != ".pt":
@@ -202,8 +204,15 @@ def load_net(path: str | Path) -> tuple[WaypointNet, dict[str, Any]]:
     return net, meta
 
 
-def load_policy(path: str | Path):
-    """``(policy, sidecar)`` of a student checkpoint."""
+def load(name: str, path: str | Path, gains: dict[str, Any] | None = None) -> Controller:
+    """The student of checkpoint ``path`` as a controller named ``name``: the planner's
+    attract law (its sidecar's env keywords) over the run's ``gains``."""
     net, meta = load_net(path)
     torch.set_num_threads(1)
-    return policy_function(net), meta
+    return Controller(
+        name,
+        {**(gains or {}), **meta.get("env_kwargs", {})},
+        policy_function(net),
+        description=f"planner student (student-waypoint), every formation ({Path(path).name})",
+        meta=meta,
+    )

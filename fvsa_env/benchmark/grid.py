@@ -13,33 +13,33 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from . import benchmark as ev
-from .gains import gains_source
+from .. import presets
+from ..controllers import Controller, check_controller, resolve
+from ..gains import gains_source
+from .episodes import run_episodes
+from .runner import EVALUATION_SEED
+from .summary import paired_tests, summarize
 
-FORMATIONS = ("pentagon", "wedge", "line", "grid", "ring", "random")
-FIELDS = ("sparse", "medium", "dense", "gap")
+#: the engine's presets, in its order (no empty field: it has nothing to avoid)
+FORMATIONS = presets.FORMATIONS
+FIELDS = presets.OBSTACLE_FIELDS
 PRESETS = tuple(f"{f}/{fl}" for f in FORMATIONS for fl in FIELDS)
 #: the controllers of the grid; ``all-avoid`` only where there are interior robots
-CONTROLLERS = ("analytic", "learned", "learned-pentagon", "planner")
+CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner")
 INTERIOR = ("grid", "ring")
 
 
-def controller(name: str, formation: str, field: str) -> ev.Controller:
-    """A grid controller, by its benchmark name, or ``LABEL=NAME`` for a controller shown
-    as LABEL (``seed1=learned=runs/.../best.zip``)."""
-    label, _, rest = name.partition("=")
-    if rest and label != "learned":
-        c = controller(rest, formation, field)
-        c.name = label
-        return c
-    return ev.resolve(name, formation, field)
+def controller(name: str, formation: str, field: str) -> Controller:
+    """A grid controller, by its name (``LABEL=NAME`` for one shown as LABEL,
+    ``seed1=learned=runs/.../best.pt``)."""
+    return resolve(name, formation, field)
 
 
 def run_grid(
     presets: Sequence[str] = PRESETS,
     controllers: Sequence[str] = CONTROLLERS,
     episodes: int = 300,
-    seed: int = ev.EVALUATION_SEED,
+    seed: int = EVALUATION_SEED,
     all_avoid_where_interior: bool = True,
     num_envs: int = 64,
     threads: int = 0,
@@ -69,13 +69,13 @@ def run_grid(
         for name in names:
             c = controller(name, formation, field)
             try:  # a policy for other formations (the pentagon specialist) sits this one out
-                ev.check_controller(c, base)
+                check_controller(c, base)
             except ValueError as e:
                 skipped[c.name] = str(e)
                 continue
             t0 = time.perf_counter()
             by[c.name] = sorted(
-                ev.run_episodes(c, seeds, base, num_envs=num_envs, threads=threads),
+                run_episodes(c, seeds, base, num_envs=num_envs, threads=threads),
                 key=lambda r: r["seed"],
             )
             seconds[c.name] = round(time.perf_counter() - t0, 1)
@@ -83,7 +83,7 @@ def run_grid(
         out["presets"][preset] = {
             "gains_source": gains_source(formation, field),
             "seconds": seconds,
-            "controllers": {n: ev.summarize(r, n_boot=200) for n, r in by.items()},
+            "controllers": {n: summarize(r, n_boot=200) for n, r in by.items()},
             "paired": _paired(outcomes),
             "outcomes": outcomes,
             "skipped": skipped,
@@ -119,7 +119,7 @@ def _paired(outcomes: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     if "analytic" not in outcomes:
         return []
     by = {n: _records(o) for n, o in outcomes.items()}
-    return [t for t in ev.paired_tests(by) if "analytic" in (t["a"], t["b"])]
+    return [t for t in paired_tests(by) if "analytic" in (t["a"], t["b"])]
 
 
 def merge(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:

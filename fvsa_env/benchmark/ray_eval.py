@@ -1,5 +1,9 @@
 """``evaluate --ray ADDRESS``: the benchmark's fields sharded over Ray tasks.
 
+Every controller of :func:`fvsa_env.controllers.resolve` runs here (each task resolves it by
+name: a ``module:callable`` must be importable on the workers, a checkpoint path readable
+there).
+
 Each task plays one wave of ``num_envs`` consecutive field seeds for one controller, in its
 own native vector env (one engine thread, one CPU), exactly as the local run plays that
 wave: the same seeds, the same vector size (the last wave is padded with the following
@@ -101,7 +105,8 @@ def _shard(
 ) -> tuple[list[dict], float]:
     """One wave: the first ``n_real`` of ``seeds`` are the shard's fields, the rest pad the
     vector env to the local run's size (their records are dropped)."""
-    from .benchmark import resolve, run_episodes
+    from ..controllers import resolve
+    from .episodes import run_episodes
 
     key = (name, repr(formation), repr(field))
     if key not in _RESOLVED:

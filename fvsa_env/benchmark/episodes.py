@@ -1,0 +1,136 @@
+"""Playing episodes: one record per episode from the native vector env.
+
+Field k is ``Scenario.random(k, formation, field)`` (with the controller's gains), the
+episode an env reset with ``seed=k`` plays; episodes run in waves of ``num_envs``
+consecutive seeds. A fixed scenario (``scenario`` in the env keywords) plays the same field
+whatever the seed. Per episode: success (every agent within ``goal_tolerance`` of its goal
+and slow before the time limit, with no obstacle contact), obstacle contact (any agent;
+co-leaders and interior agents apart), inter-agent contact, min clearance, min pair
+distance, time to converge, control effort, formation error, path length (:func:`record`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._core import MAX_EPISODE_STEPS
+from ..controllers import Controller
+
+#: the validation seeds (gain sweep, checkpoint selection): [first, end)
+VALIDATION_SEEDS = (1_000_000, 1_010_000)
+
+
+def record(controller: str, seed: int, success: bool, m: dict[str, float], steps: int) -> dict:
+    """One episode's row of the benchmark from its end-of-episode metrics."""
+    ttc = m["time_to_converge"]
+    return {
+        "controller": controller,
+        "seed": int(seed),
+        "success": bool(success),
+        "obstacle_collision": m["obstacle_contacts"] > 0,
+        "coleader_collision": m["obstacle_contacts_coleaders"] > 0,
+        "interior_collision": m["obstacle_contacts_interior"] > 0,
+        "agent_collision": m["agent_contacts"] > 0,
+        "obstacle_contacts": int(m["obstacle_contacts"]),
+        "agent_contacts": int(m["agent_contacts"]),
+        "min_obstacle_clearance": float(m["min_obstacle_clearance"]),
+        "min_clearance_coleaders": float(m["min_clearance_coleaders"]),
+        "min_clearance_interior": float(m["min_clearance_interior"]),
+        "min_pair_distance": float(m["min_pair_distance"]),
+        "time_to_converge": None if ttc is None or math.isnan(ttc) else float(ttc),
+        "control_effort": float(m["control_effort"]),
+        "formation_error": float(m["formation_error"]),
+        "path_length": float(m["path_length"]),
+        "final_goal_error": float(m["final_goal_error"]),
+        "steps": int(steps),
+    }
+
+
+def run_episodes(
+    c: Controller,
+    seeds: Sequence[int],
+    base_kwargs: dict[str, Any],
+    num_envs: int = 64,
+    threads: int = 0,
+    max_episode_steps: int = MAX_EPISODE_STEPS,
+    progress: Any = None,
+) -> list[dict]:
+    """Play one episode per seed with controller ``c``; one record per episode."""
+    from ..envs.vector import FVSAVectorEnv
+
+    seeds = list(seeds)
+    k = max(1, min(num_envs, len(seeds)))
+    venv = FVSAVectorEnv(
+        num_envs=k,
+        threads=threads,
+        max_episode_steps=max_episode_steps,
+        **{**base_kwargs, **c.env_kwargs, "info_dicts": True},
+    )
+    c.bind(venv.n_slots, venv.single_action_space.shape[0])
+    records: list[dict] = []
+
+    for start in range(0, len(seeds), k):
+        wave = seeds[start : start + k]
+        if wave != list(range(wave[0], wave[0] + len(wave))):
+            raise ValueError("seeds must be consecutive integers")
+        obs, _ = venv.reset(seed=wave[0])
+        c.reset(None, [venv.scenario(i) for i in range(k)] if c.needs_scenarios else None)
+        live = np.zeros(k, dtype=bool)
+        live[: len(wave)] = True
+        steps = np.zeros(k, dtype=int)
+        while live.any():
+            # a row that has ended plays on unrecorded (autoreset) until the wave is over;
+            # its controller is not reset, so its actions there are the old episode's
+            obs, _r, term, trunc, info = venv.step(c.act(obs))
+            steps += live
+            ended = (term | trunc) & live
+            for i in np.flatnonzero(ended):
+                m = {key: float(v[i]) for key, v in info["metrics"].items()}
+                records.append(
+                    record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
+                )
+                if progress is not None:
+                    progress.update(1)
+            live &= ~ended
+    venv.close()
+    return records
+
+
+def preset_rates(
+    c: Controller,
+    presets: Sequence[str],
+    episodes: int,
+    seed: int = VALIDATION_SEEDS[0],
+    threads: int = 1,
+) -> list[dict]:
+    """Play ``episodes`` consecutive fields from ``seed`` of every preset with ``c``: one
+    row per preset, its name and its rates of success and of obstacle, interior and agent
+    contact (the training scripts' validation curves). A preset is ``"formation/field"``,
+    or ``"formation/field/nN"`` for N agents."""
+    seeds = range(seed, seed + episodes)
+    rows = []
+    for preset in presets:
+        formation, field, *size = preset.split("/")
+        base: dict[str, Any] = {"formation": formation, "field": field}
+        if size:
+            base["n_agents"] = int(size[0].removeprefix("n"))
+        recs = run_episodes(c, seeds, base, threads=threads)
+        rows.append(
+            {
+                "preset": preset,
+                **{
+                    f"{key}_rate": float(np.mean([r[key] for r in recs]))
+                    for key in (
+                        "success",
+                        "obstacle_collision",
+                        "interior_collision",
+                        "agent_collision",
+                    )
+                },
+            }
+        )
+    return rows

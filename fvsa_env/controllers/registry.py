@@ -1,0 +1,295 @@
+"""Controller names and their resolution: :func:`resolve`, :data:`CONTROLLERS`, the checks.
+
+The names are listed in :mod:`fvsa_env.controllers` (and by ``fvsa-env evaluate --help``).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+from ..gains import gains_source, tuned_gains
+from .base import Controller
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_CONTROLLERS",
+    "DEPRECATED",
+    "SHIPPED_PPO_DNU_PENTAGON",
+    "SHIPPED_STUDENT_WAYPOINT",
+    "check_controller",
+    "resolve",
+    "split_controllers",
+]
+
+MODELS = Path(__file__).parent.parent / "models"
+#: the shipped planner student (``student-waypoint``, the benchmark's ``learned``)
+SHIPPED_STUDENT_WAYPOINT = MODELS / "student_waypoint.pt"
+#: the shipped pentagon specialist (``ppo-dnu-pentagon``)
+SHIPPED_PPO_DNU_PENTAGON = MODELS / "ppo_dnu_pentagon.zip"
+
+#: the benchmark's default controllers
+DEFAULT_CONTROLLERS = ("analytic", "learned", "no-avoid")
+
+#: Every name, with one line on what it is (``evaluate --help`` lists these).
+CONTROLLERS: dict[str, str] = {
+    "analytic": "the analytic law (zero residual) at the preset's tuned gains "
+    "(models/tuned_gains.json)",
+    "analytic-paper": "the analytic law at the paper's g = 1",
+    "no-avoid": "nu = 0: the attract law and the formation springs only (ablation)",
+    "all-avoid": "nu on every agent, tuned gain",
+    "planner": "the privileged planner: a global path through the whole field (read from "
+    "the scenario), tracked by the attract law through moving waypoints",
+    "student-waypoint": "the planner's student (models/student_waypoint.pt): one "
+    "co-leader policy for every formation and n, distilled by DAgger, acting on the attract "
+    "law (nu off) from each co-leader's local view",
+    "learned": "the benchmark's name for the shipped best policy: student-waypoint",
+    "ppo-dnu-pentagon": "the pentagon specialist (models/ppo_dnu_pentagon.zip): central "
+    "PPO on pentagon/medium, a delta-nu residual on the tuned analytic law",
+    "student-waypoint=PATH": "a planner-student checkpoint (fvsa_env.training.dagger)",
+    "ppo-dnu=PATH": "a delta-nu set-network checkpoint (fvsa_env.training.ppo), any formation",
+    "sb3=PATH": "any SB3 checkpoint (sidecar PATH.json of fvsa_env.sb3.save_checkpoint, or "
+    "a bare zip)",
+    "learned=PATH": "a checkpoint of any of the three kinds above, told by its sidecar",
+    "module:callable": "a user's controller: observations (num_envs, obs_dim) -> actions "
+    "(num_envs, act_dim), imported with the current directory first on sys.path",
+    "LABEL=NAME": "any of the above, shown as LABEL (e.g. seed1=learned=runs/s1/best.pt)",
+    "NAME[key=value;...]": "any of the above with env keyword overrides, e.g. analytic[nu_gain=40]",
+}
+
+#: Old names and the names that replace them.
+DEPRECATED: dict[str, str] = {"learned-pentagon": "ppo-dnu-pentagon"}
+
+#: Checkpoint kinds of ``KIND=PATH``.
+CHECKPOINT_KINDS = ("learned", "student-waypoint", "ppo-dnu", "sb3")
+
+
+def split_controllers(text: str) -> list[str]:
+    """Split ``a,b[k=1,j=2],c`` at the commas outside brackets."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            out.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    if cur.strip():
+        out.append(cur.strip())
+    return out
+
+
+def _parse_overrides(text: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(";"))):
+        if "=" not in item:
+            raise ValueError(f"controller override {item!r}: expected key=value")
+        k, v = (s.strip() for s in item.split("=", 1))
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+    return out
+
+
+def _checkpoint_kind(path: Path) -> str:
+    """Which loader checkpoint ``path`` needs, from its sidecar: ``student-waypoint``,
+    ``ppo-dnu`` or ``sb3`` (anything else, a bare zip included)."""
+    from .._io import sidecar_format
+    from . import ppo_dnu, student
+
+    fmt = sidecar_format(path)
+    if fmt == student.CHECKPOINT_FORMAT:
+        return "student-waypoint"
+    if fmt == ppo_dnu.CHECKPOINT_FORMAT:
+        return "ppo-dnu"
+    return "sb3"
+
+
+def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source: str):
+    """A checkpoint controller and where its law comes from."""
+    if not path.exists():
+        raise ValueError(f"{name}: no policy at {path}")
+    if kind == "learned":
+        kind = _checkpoint_kind(path)
+    if kind == "student-waypoint":
+        from . import student
+
+        return student.load(name, path, gains), "the planner's attract law"
+    if kind == "ppo-dnu":
+        from . import ppo_dnu
+
+        return ppo_dnu.load(name, path, gains), source
+    from . import checkpoint
+
+    c = checkpoint.load(name, path, gains)
+    return c, "the checkpoint's" if "nu_gain" in c.meta.get("env_kwargs", {}) else source
+
+
+def resolve(
+    name: str, formation: Any = "pentagon", field: Any = "medium", scenario: Any = None
+) -> Controller:
+    """Turn a controller name (see the module table) into a :class:`Controller` for the
+    preset ``formation/field`` (its tuned gains), or for a fixed ``scenario`` (its own
+    gains: nothing is added to them)."""
+    overrides: dict[str, Any] = {}
+    base = name
+    if name.endswith("]") and "[" in name:
+        base, rest = name.split("[", 1)
+        overrides = _parse_overrides(rest[:-1])
+    head, eq, rest = base.partition("=")
+    if eq and head not in CHECKPOINT_KINDS:
+        if not head or not rest:
+            raise ValueError(f"controller {name!r}: expected LABEL=NAME")
+        c = resolve(rest, formation, field, scenario)
+        c.name = head
+        c.env_kwargs.update(overrides)
+        return c
+    if base in DEPRECATED:
+        warnings.warn(
+            f"controller {base!r} is now called {DEPRECATED[base]!r}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        base = DEPRECATED[base]
+    if scenario is not None:
+        gains: dict[str, Any] = {}
+        source = "the scenario's own"
+    else:
+        gains = tuned_gains(formation, field)
+        source = gains_source(formation, field)
+    if base in ("analytic", "analytic-paper", "no-avoid", "all-avoid"):
+        from .analytic import analytic
+
+        c = analytic(name, base, gains)
+    elif base == "planner":
+        from .planner import Planner
+
+        c = Planner(
+            name,
+            env_kwargs=gains,
+            description="privileged planner (global path for the formation, attract law "
+            "tracking it through moving waypoints)",
+        )
+        source = "the planner's own"
+    elif base in ("learned", "student-waypoint"):
+        c, source = _checkpoint(name, "student-waypoint", SHIPPED_STUDENT_WAYPOINT, gains, source)
+    elif base == "ppo-dnu-pentagon":
+        c, source = _checkpoint(name, "sb3", SHIPPED_PPO_DNU_PENTAGON, gains, source)
+    elif eq:
+        c, source = _checkpoint(name, head, Path(rest), gains, source)
+    elif ":" in base:
+        from .user import load
+
+        c = load(name, base, gains)
+    else:
+        raise ValueError(
+            f"unknown controller {name!r} (use one of: "
+            + ", ".join(k for k in CONTROLLERS if k.isidentifier() or "-" in k)
+            + ", KIND=PATH, module:callable)"
+        )
+    c.env_kwargs.update(overrides)
+    law: dict[str, Any] = {
+        k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs
+    }
+    given = [k for k in ("nu_gain", "alpha", "b") if k in overrides]
+    if base == "analytic-paper":
+        given.append("nu_gain")
+    note = source if not given else f"{source}; {', '.join(sorted(set(given)))} set here"
+    c.description = (
+        f"{c.description}: {_fmt_law(law)} ({note})" if law else (f"{c.description} ({note})")
+    )
+    return c
+
+
+def _fmt_law(law: dict[str, Any]) -> str:
+    names = {"nu_gain": "g", "alpha": "alpha", "b": "b", "avoid": "avoid"}
+    return ", ".join(
+        f"{names[k]} = {v:g}" if not isinstance(v, str) else f"{names[k]} = {v}"
+        for k, v in law.items()
+    )
+
+
+def _trained_formation(c: Controller) -> tuple[Any, Any]:
+    """(formation, n_agents) a checkpoint was trained with, from its sidecar (None if unknown)."""
+    for section in ("env_kwargs", "train_kwargs"):
+        kw = c.meta.get(section, {})
+        if "formation" in kw:
+            return kw["formation"], kw.get("n_agents")
+    return None, None
+
+
+def _plain_value(x: Any) -> Any:
+    import numpy as np
+
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (tuple, list)):
+        return [_plain_value(v) for v in x]
+    return x
+
+
+def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) -> None:
+    """Check that ``c`` fits the formation before anything runs: a checkpoint's
+    observation shape, and a policy's output shape on a probe batch of ``rows`` real
+    observations. The error names the controller and the expected shape. Binds ``c`` to
+    the env's slot layout."""
+    import numpy as np
+
+    from ..envs.single import FVSAEnv
+
+    env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
+    obs, _ = env.reset(seed=0)
+    n_slots, act_dim = env.n_slots, env.action_space.shape[0]
+    per = env.obs_per_slot
+    scenario = env.scenario
+    form = base_kwargs.get("formation", "pentagon")
+    if base_kwargs.get("scenario") is not None:
+        where = f"scenario {base_kwargs['scenario']} ({n_slots} co-leader slots, {per} " + (
+            "observations each)"
+        )
+    else:
+        where = f"formation {form!r} ({n_slots} co-leader slots, {per} observations each)"
+    env.close()
+    c.bind(n_slots, act_dim)
+    if c.policy is None:
+        return
+    trained, trained_n = _trained_formation(c)
+    n_eval = base_kwargs.get("n_agents")
+    if (
+        trained is not None
+        and base_kwargs.get("scenario") is None
+        and (
+            _plain_value(trained) != _plain_value(form)
+            or (trained_n is not None and n_eval is not None and trained_n != n_eval)
+        )
+    ):
+        sized = f" with n_agents {trained_n}" if trained_n is not None else ""
+        raise ValueError(
+            f"controller {c.name}: the policy was trained on formation {trained!r}{sized}"
+            + (f" and takes observations of shape {c.obs_shape}" if c.obs_shape else "")
+            + f"; {where} gives {(per,) if c.shared else obs.shape}"
+            + ("" if c.shared else " per environment")
+            + f"; pass --formation {trained}"
+            + (f" --n-agents {trained_n}" if trained_n is not None else "")
+            + " or a checkpoint trained on this formation"
+        )
+    if c.obs_shape is not None:
+        if c.obs_shape == (per,) and (per,) != obs.shape and not c.shared:
+            c.shared = True  # a parameter-sharing policy without a sidecar that says so
+        want = (per,) if c.shared else obs.shape
+        if c.obs_shape != want:
+            raise ValueError(
+                f"controller {c.name}: the policy takes observations of shape {c.obs_shape}, "
+                f"but {where} gives {want}"
+                + (" per co-leader" if c.shared else "")
+                + "; evaluate it on the formation it was trained on"
+            )
+    batch = np.repeat(obs[None], rows, axis=0)
+    c.reset(None, [scenario] * rows if c.needs_scenarios else None)
+    c.act(batch)
