@@ -12,7 +12,7 @@ GYM_VENV  := .venv-gym
 GYM_PY    := $(GYM_VENV)/bin/python
 GYM_STAMP := $(GYM_VENV)/.deps-stamp
 
-.PHONY: demo test test-gym-latest build lint paper sweep train bench clean
+.PHONY: demo test test-fast test-gym-latest build lint paper bench clean
 
 # Extras of pyproject.toml that `make build` installs (their lists live there only).
 EXTRAS ?= rl,plot,test,ray
@@ -64,6 +64,11 @@ test: build
 	cargo test -q
 	$(PY) -m pytest -q
 	$(MAKE) test-gym-latest
+
+# The fast tier: every test not marked slow (a few minutes; `make test` runs them all).
+test-fast: build
+	cargo test -q
+	$(PY) -m pytest -q -m "not slow"
 
 # The env/API tests on the newest gymnasium and PettingZoo (no Ray, no SB3 there). The
 # virtualenv is made afresh (so it has the newest versions), and maturin installs the

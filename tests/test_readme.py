@@ -5,7 +5,8 @@ and every inline command that starts with ``python``. Each runs from a scratch d
 laid out like the repository (``examples/`` and ``benchmarks/`` linked in), in this
 process, with its *size* scaled down (fewer episodes, timesteps, gains; quick benchmark
 modes) and the few writes that would land inside the package (``--write`` of the gain
-sweep, ``--ship`` of training) redirected into the scratch directory. Everything else —
+sweep) redirected into the scratch directory, and ``--ship`` of training left out (it
+copies into the checkout's ``fvsa_env/models``). Everything else —
 the program, its options, relative paths, the controllers — is the README's text.
 
 A command this file does not know fails the test: add its scaling below.
@@ -77,6 +78,7 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         args = _set(args, "--alphas", "1")
         return _set(args, "--write", str(work / "tuned_gains.json"))
     if script == "examples/train_residual.py":
+        args = [a for a in args if a != "--ship"]  # it would write into the package's models
         for flag, v in (("--timesteps", "256"), ("--num-envs", "2"), ("--eval-every", "256")):
             args = _set(args, flag, v)
         return _set(args, "--val-episodes", "2")
@@ -152,11 +154,7 @@ def work(tmp_path_factory) -> Path:
     w = tmp_path_factory.mktemp("readme")
     (w / "examples").mkdir()
     for p in (ROOT / "examples").iterdir():
-        if p.name == "train_residual.py":
-            # copied, not linked: its --ship writes next to the script's parent directory
-            shutil.copy(p, w / "examples" / p.name)
-        else:
-            (w / "examples" / p.name).symlink_to(p)
+        (w / "examples" / p.name).symlink_to(p)
     (w / "benchmarks").symlink_to(ROOT / "benchmarks")
     (w / "fvsa_env" / "models").mkdir(parents=True)
     return w
@@ -191,6 +189,26 @@ def _make_targets() -> set[str]:
 def _extras() -> set[str]:
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     return set(meta["project"]["optional-dependencies"])
+
+
+def test_makefile_phony_names_only_real_targets_and_ci_runs_lint():
+    text = (ROOT / "Makefile").read_text()
+    (phony,) = re.findall(r"^\.PHONY:(.*)$", text, re.M)
+    assert set(phony.split()) <= _make_targets(), set(phony.split()) - _make_targets()
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(r"^make lint$", ci, re.M) and re.search(r"^make test$", ci, re.M)
+
+
+def test_benchmark_doc_lists_every_evaluate_option():
+    from fvsa_env.__main__ import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    evaluate = sub.choices["evaluate"]  # type: ignore[attr-defined]
+    options = [o for a in evaluate._actions for o in a.option_strings if o.startswith("--")]
+    doc = (ROOT / "docs" / "benchmark.md").read_text(encoding="utf-8")
+    missing = [o for o in options if o != "--help" and f"`{o}" not in doc]
+    assert len(options) > 10 and missing == []
 
 
 def test_readme_has_examples():

@@ -1,6 +1,6 @@
 """Section 5: a roofline of the integrator's substep beside its measured cost.
 
-The operation counts follow the structure of the substep in ``src/model/lanes.rs``: the
+The operation counts follow the structure of the substep in ``src/model/integrator.rs``: the
 number of stages and of predictor terms comes from the engine's own tableau
 (``_core.ARK_TABLEAU``), the number of chain links per agent from the scenario (n − 1 links
 per chain), the explicit agents and obstacles from the scenario; what stays written here is

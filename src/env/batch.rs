@@ -6,7 +6,7 @@
 //! the batch equals N single environments step for step. Results do not depend on the
 //! number of threads: each sub-environment is stepped by exactly one thread, deterministically.
 //!
-//! The sub-environments are integrated side by side in SIMD lanes ([`crate::model::lanes`]):
+//! The sub-environments are integrated side by side in SIMD lanes ([`crate::model::integrator`]):
 //! pools of [`POOL`] consecutive ones, each pool on one thread through [`Simd::lanes`] lanes
 //! (4 with AVX2; chosen at run time), when the environments of the pool that step (not reset)
 //! share one structure. Each lane is bit-identical to its environment stepped alone, so the
