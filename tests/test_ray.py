@@ -40,6 +40,9 @@ from tests.helpers.common import EPISODE_STEPS, run_cli
 
 RAY = Path(sys.executable).parent / "ray"
 
+#: the whole file is of the slow tier (it starts Ray, or builds and installs the wheel)
+pytestmark = pytest.mark.slow
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -99,7 +102,7 @@ EVAL = ["--field", "sparse", "--num-envs", "8", "--seed", "2000000", "--no-progr
 def test_evaluate_ray_on_a_running_cluster_equals_the_local_run(head, tmp_path):
     # 20 fields in waves of 8: the last wave is padded, as in the local run; the learned
     # policy sees the same batches, so its records are bit-identical too.
-    controllers = "analytic,learned,analytic[nu_gain=40]"
+    controllers = "analytic,mine=learned,analytic[nu_gain=40]"
     local = ev.evaluate(
         controllers, episodes=20, seed=2_000_000, field="sparse", num_envs=8, progress=False
     )

@@ -245,7 +245,13 @@ NEEDS = {
 }
 
 
-@pytest.mark.parametrize("cmd", commands())
+#: Commands of the slow tier: they start Ray, train, or time a benchmark section.
+SLOW = re.compile(r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper")
+
+
+@pytest.mark.parametrize(
+    "cmd", [pytest.param(c, marks=pytest.mark.slow) if SLOW.search(c) else c for c in commands()]
+)
 def test_command_runs(cmd, work, monkeypatch):
     argv = shlex.split(cmd)
     if argv[0] == "make":

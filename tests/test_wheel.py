@@ -26,6 +26,9 @@ import pytest
 
 from tests.helpers.common import ROOT, top_level_imports
 
+#: the whole file is of the slow tier (it starts Ray, or builds and installs the wheel)
+pytestmark = pytest.mark.slow
+
 
 def _no_rust_env() -> dict[str, str]:
     """The environment without cargo/rustc on PATH (and no Python path leaking in)."""

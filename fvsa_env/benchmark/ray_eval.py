@@ -185,7 +185,7 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
             wave = seeds[start : start + k]
             padded = list(range(wave[0], wave[0] + k))
             ref = task.remote(
-                c.name, formation, field, padded, len(wave), base, max_episode_steps, progress
+                c.spec, formation, field, padded, len(wave), base, max_episode_steps, progress
             )
             refs[ref] = c.name
     by: dict[str, list[dict]] = {c.name: [] for c in resolved}

@@ -51,6 +51,8 @@ class Controller:
         meta: dict[str, Any] | None = None,
     ) -> None:
         self.name = name
+        #: the name it was resolved from (``LABEL=NAME`` included): what resolves it again
+        self.spec = name
         self.env_kwargs: dict[str, Any] = dict(env_kwargs or {})
         self.policy = policy
         self.shared = bool(shared)

@@ -34,6 +34,8 @@ import numpy as np
 from ..observation import SCALES, slot_feature, slot_index, slots
 from .base import Controller
 
+#: obstacles the planner's env observes: the field comes from the scenario, the observation
+#: gives the formation's state alone
 K_OBSTACLES = 4
 GAIN = 2.0
 SPEED = 1.6

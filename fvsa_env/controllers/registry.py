@@ -147,7 +147,7 @@ def resolve(
         if not head or not rest:
             raise ValueError(f"controller {name!r}: expected LABEL=NAME")
         c = resolve(rest, formation, field, scenario)
-        c.name = head
+        c.name, c.spec = head, name
         c.env_kwargs.update(overrides)
         return c
     if base in DEPRECATED:
@@ -194,6 +194,7 @@ def resolve(
             + ", KIND=PATH, module:callable)"
         )
     c.env_kwargs.update(overrides)
+    c.spec = name
     law: dict[str, Any] = {
         k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs
     }
