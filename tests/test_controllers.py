@@ -165,3 +165,11 @@ def test_observation_layout_is_the_engines():
     agents = np.asarray(env.slot_agents)
     np.testing.assert_allclose(np.sinh(nu), np.asarray(env.nu)[agents], rtol=1e-5, atol=1e-6)
     assert observation.per_slot(4) == env.obs_per_slot
+
+
+def test_the_planners_waypoint_moves_by_the_envs_dt():
+    scn = fvsa_env.Scenario.load(SCENARIOS / "fig3_one_obstacle.toml").replace(sim={"dt": 0.1})
+    assert resolve("planner", scenario=scn).dt == 0.1
+    assert resolve("planner", **PRESET).dt == _core.env_defaults()["dt"]
+    env = ControlledEnv("planner", formation="pentagon", field="medium", dt=0.025)
+    assert env.controller.dt == 0.025

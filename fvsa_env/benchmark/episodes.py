@@ -70,7 +70,8 @@ def run_episodes(
         max_episode_steps=max_episode_steps,
         **{**base_kwargs, **c.env_kwargs, "info_dicts": True},
     )
-    c.bind(venv.n_slots, venv.single_action_space.shape[0])
+    kw = {**base_kwargs, **c.env_kwargs}
+    c.bind(venv.n_slots, venv.single_action_space.shape[0], kw.get("dt"))
     records: list[dict] = []
 
     for start in range(0, len(seeds), k):

@@ -25,7 +25,7 @@ def trajectory(
 
     env = FVSAEnv(**{**base_kwargs, **c.env_kwargs})
     obs, _ = env.reset(seed=seed)
-    c.bind(env.n_slots, env.action_space.shape[0])
+    c.bind(env.n_slots, env.action_space.shape[0], env.dt)
     c.reset([0], [env.scenario] if c.needs_scenarios else None)
     pos = [env.positions]
     success = False

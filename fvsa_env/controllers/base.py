@@ -60,6 +60,8 @@ class Controller:
         self.obs_shape = obs_shape
         self.meta: dict[str, Any] = dict(meta or {})
         self._layout: tuple[int, int] | None = None
+        #: the env's control step (s)
+        self.dt = float(_core.env_defaults()["dt"])
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
@@ -81,9 +83,13 @@ class Controller:
         n_slots, act_dim = self.layout(obs)
         return self._checked(obs, n_slots, act_dim)
 
-    def bind(self, n_slots: int, act_dim: int) -> Controller:
-        """Fix the slot layout of the env this controller acts in. Returns ``self``."""
+    def bind(self, n_slots: int, act_dim: int, dt: float | None = None) -> Controller:
+        """Fix the slot layout of the env this controller acts in, and its control step
+        ``dt`` (None: left as it is; a controller that moves a waypoint needs it). Returns
+        ``self``."""
         self._layout = (int(n_slots), int(act_dim))
+        if dt is not None:
+            self.dt = float(dt)
         return self
 
     def layout(self, obs: np.ndarray) -> tuple[int, int]:

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..envs.common import ENV_DEFAULTS
 from ..envs.single import FVSAEnv
+from ..scenario import Scenario
 from .base import Controller
 
 __all__ = ["ControlledEnv"]
@@ -40,18 +41,22 @@ class ControlledEnv(gym.Wrapper):
         max_episode_steps: int | None = None,
         **env_kwargs: Any,
     ) -> None:
+        scn = env_kwargs.get("scenario")
+        if scn is not None and not isinstance(scn, Scenario):
+            scn = Scenario.from_dict(scn) if isinstance(scn, dict) else Scenario.load(scn)
+            env_kwargs = {**env_kwargs, "scenario": scn}
         if isinstance(controller, str):
             from .registry import resolve
 
             kw = {**ENV_DEFAULTS, **env_kwargs}
-            controller = resolve(controller, kw["formation"], kw["field"], kw["scenario"])
+            controller = resolve(controller, kw["formation"], kw["field"], scn)
         self.controller = controller
         env: gym.Env = FVSAEnv(**{**env_kwargs, **controller.env_kwargs})
         if max_episode_steps is not None:
             env = gym.wrappers.TimeLimit(env, max_episode_steps)
         super().__init__(env)
         inner: Any = env.unwrapped
-        controller.bind(inner.n_slots, inner.action_space.shape[0])
+        controller.bind(inner.n_slots, inner.action_space.shape[0], inner.dt)
         self._obs: np.ndarray | None = None
 
     def reset(self, **kwargs: Any):

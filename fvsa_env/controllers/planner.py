@@ -251,11 +251,12 @@ class Planner(Controller):
 
     needs_scenarios = True
 
-    def __init__(self, name: str = "planner", dt: float = 0.05, **kwargs: Any) -> None:
+    def __init__(self, name: str = "planner", dt: float | None = None, **kwargs: Any) -> None:
         # the planner's law over the run's gains (``env_kwargs``: the preset's tuned ones)
         super().__init__(name, {**kwargs.pop("env_kwargs", {}), **ENV_KWARGS}, **kwargs)
         self.policy = self._residual
-        self.dt = float(dt)
+        if dt is not None:  # the control step its waypoint moves by (else the env default)
+            self.dt = float(dt)
         self.tracks: dict[int, _Track] = {}
         self.fields: dict[int, dict[str, np.ndarray]] = {}
 

@@ -172,6 +172,7 @@ def resolve(
 
         c = Planner(
             name,
+            dt=None if scenario is None else scenario.dt,
             env_kwargs=gains,
             description="privileged planner (global path for the formation, attract law "
             "tracking it through moving waypoints)",
@@ -257,7 +258,7 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
     else:
         where = f"formation {form!r} ({n_slots} co-leader slots, {per} observations each)"
     env.close()
-    c.bind(n_slots, act_dim)
+    c.bind(n_slots, act_dim, env.dt)
     if c.policy is None:
         return
     trained, trained_n = _trained_formation(c)
