@@ -148,6 +148,20 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def package_models_untouched():
+    """No README command writes into the checkout's shipped models or figures."""
+    import hashlib
+
+    def digests() -> dict[str, str]:
+        files = [*(ROOT / "fvsa_env" / "models").iterdir(), *(ROOT / "docs" / "figures").rglob("*")]
+        return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in files if p.is_file()}
+
+    before = digests()
+    yield
+    assert digests() == before
+
+
 @pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
     """A scratch directory laid out like the repository root."""
