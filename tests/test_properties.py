@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from fvsa_env import Scenario, simulate
+from fvsa_env import Scenario, presets, simulate
 from fvsa_env.envs.single import FVSAEnv
 
 SETTINGS = settings(
@@ -171,13 +171,12 @@ def test_arbitrary_text_never_crashes_the_parser(text, fmt):
 env_kwargs = st.fixed_dictionaries(
     {},
     optional={
-        "formation": st.sampled_from(
-            ["pentagon", "wedge", "line", "grid", "ring", "random", "hexagon"]
-        ),
+        # every preset, and one name that is none
+        "formation": st.sampled_from([*presets.FORMATIONS, "hexagon"]),
         "n_agents": st.one_of(st.integers(-3, 12), st.sampled_from([2**31, 2**64, 10**6])),
         "formation_size": st.one_of(st.floats(0.3, 3.0), nasty_numbers),
         "field": st.one_of(
-            st.sampled_from(["empty", "sparse", "medium", "dense", "gap", "nope"]),
+            st.sampled_from([*presets.FIELDS, "nope"]),
             st.fixed_dictionaries(
                 {"preset": st.sampled_from(["sparse", "gap"])},
                 optional={
