@@ -12,13 +12,14 @@ __all__ = [
     "CoreBatch",
     "CoreEnv",
     "CoreScenario",
-    "DEFAULT_MAX_EPISODE_STEPS",
     "FIELD_PRESETS",
     "FORMATION_PRESETS",
     "METRIC_INFO",
+    "MAX_EPISODE_STEPS",
     "METRIC_KINDS",
     "METRIC_NAMES",
     "OBS_BOUND",
+    "OBS_LAYOUT",
     "OBS_SCALES",
     "REWARD_TERMS",
     "SERVE_OBSERVATIONS",
@@ -40,12 +41,13 @@ METRIC_INFO: list[tuple[str, str, str]]
 METRIC_KINDS: list[str]
 SERVE_OBSERVATIONS: list[str]
 SERVE_WORLD_SETTINGS: list[str]
-DEFAULT_MAX_EPISODE_STEPS: int
 OBS_BOUND: float
 OBS_SCALES: dict[str, float]
+OBS_LAYOUT: dict[str, Any]
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
 AGENT_FEATURES: int
+MAX_EPISODE_STEPS: int
 ARK_TABLEAU: dict[str, Any]
 
 def env_defaults() -> dict[str, Any]: ...

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fvsa_env.ray_eval import LOOPBACK_ENV
+from fvsa_env.benchmark.ray_eval import LOOPBACK_ENV
 
 # Every Ray process of these tests (the head, the local instances, the CLI's) on 127.0.0.1.
 os.environ[LOOPBACK_ENV] = "0"
@@ -39,6 +39,9 @@ from fvsa_env.envs.vector import FVSAVectorEnv
 from tests.helpers.common import EPISODE_STEPS, run_cli
 
 RAY = Path(sys.executable).parent / "ray"
+
+#: the whole file is of the slow tier (it starts Ray, or builds and installs the wheel)
+pytestmark = pytest.mark.slow
 
 
 def _free_port() -> int:
@@ -99,7 +102,7 @@ EVAL = ["--field", "sparse", "--num-envs", "8", "--seed", "2000000", "--no-progr
 def test_evaluate_ray_on_a_running_cluster_equals_the_local_run(head, tmp_path):
     # 20 fields in waves of 8: the last wave is padded, as in the local run; the learned
     # policy sees the same batches, so its records are bit-identical too.
-    controllers = "analytic,learned,analytic[nu_gain=40]"
+    controllers = "analytic,mine=learned,analytic[nu_gain=40]"
     local = ev.evaluate(
         controllers, episodes=20, seed=2_000_000, field="sparse", num_envs=8, progress=False
     )

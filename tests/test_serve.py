@@ -380,8 +380,9 @@ def test_remote_parallel_env_equals_the_local_one():
 
 
 def test_a_remote_run_reproduces_the_demo_first_field():
-    from fvsa_env.benchmark.controllers import resolve
-    from fvsa_env.benchmark.runner import EVALUATION_SEED, run_episodes
+    from fvsa_env.benchmark.episodes import run_episodes
+    from fvsa_env.benchmark.runner import EVALUATION_SEED
+    from fvsa_env.controllers import resolve
 
     base = {"formation": "pentagon", "field": "medium"}
     for name in ("analytic", "learned"):

@@ -76,7 +76,7 @@ class FVSAParallelEnv(ParallelEnv):
 
     def __init__(
         self,
-        max_cycles: int = 600,
+        max_cycles: int = _core.MAX_EPISODE_STEPS,
         render_mode: str | None = None,
         _env: Any = None,
         **kwargs: Any,

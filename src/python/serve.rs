@@ -183,9 +183,5 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "SERVE_WORLD_SETTINGS",
         crate::serve::world::WORLD_SETTINGS.to_vec(),
     )?;
-    m.add(
-        "DEFAULT_MAX_EPISODE_STEPS",
-        crate::serve::world::DEFAULT_MAX_EPISODE_STEPS,
-    )?;
     Ok(())
 }

@@ -16,7 +16,9 @@
 
 use super::proto::{ActionObservationSpecs, DataType, EnvironmentStateType, Tensor, TensorSpec};
 use super::tensor::{self, TensorResult};
-use crate::env::{Batch, Env, EnvConfig, REWARD_TERM_COUNT, StepOut, env_defaults};
+use crate::env::{
+    Batch, DEFAULT_MAX_EPISODE_STEPS, Env, EnvConfig, REWARD_TERM_COUNT, StepOut, env_defaults,
+};
 use crate::error::Error;
 use crate::model::metrics::{METRIC_COUNT, metrics_vector};
 use crate::scenario::Scenario;
@@ -24,9 +26,6 @@ use crate::scenario::value::Value;
 use crate::{AGENT_FEATURES, OBS_BOUND};
 use std::collections::HashMap;
 use std::sync::Arc;
-
-/// The default time limit of a world, in control steps: the registered `FVSA-v0`'s.
-pub const DEFAULT_MAX_EPISODE_STEPS: usize = 600;
 
 /// Settings of `CreateWorld` besides the environment's keyword arguments.
 pub const WORLD_SETTINGS: [&str; 4] = ["num_envs", "vector", "seed", "max_episode_steps"];
