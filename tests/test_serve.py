@@ -242,6 +242,7 @@ def test_gym_make_with_server_passes_check_env():
         env.close()
 
 
+@pytest.mark.slow
 def test_remote_env_passes_sb3_check_env():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env
@@ -566,6 +567,7 @@ def _run(env, seed: int, steps: int) -> list:
     return out
 
 
+@pytest.mark.slow
 def test_32_concurrent_clients_each_get_the_run_alone():
     clients, steps = 32, 1000
     results: dict[int, list] = {}
@@ -607,6 +609,7 @@ while True:
 """
 
 
+@pytest.mark.slow
 def test_a_client_killed_mid_stream_frees_its_world():
     with fvsa_env.serve(port=0) as srv:
         other = RemoteEnv(srv.address, field="sparse")
@@ -660,6 +663,7 @@ def _serve_process(*args: str) -> tuple[subprocess.Popen, str]:
     return p, m.group(1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_the_cli_server_stops_cleanly_on_a_signal(sig):
     p, addr = _serve_process()
@@ -676,6 +680,7 @@ def test_the_cli_server_stops_cleanly_on_a_signal(sig):
         p.kill()
 
 
+@pytest.mark.slow
 def test_a_killed_server_gives_a_connection_error():
     p, addr = _serve_process()
     try:
@@ -763,6 +768,7 @@ def make_certificates(d) -> tuple:
     return ca, cert, key
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 def test_tls_with_a_token(tmp_path):
     ca, cert, key = make_certificates(tmp_path)
