@@ -491,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog="fvsa-env",
-        description="Flexible virtual structure (FVSA) formation control: simulate scenarios.",
+        description="Flexible virtual structure (FVSA) formation control: simulate scenarios, evaluate controllers, serve environments.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -588,8 +588,9 @@ def test_32_concurrent_clients_each_get_the_run_alone():
         t.join(timeout=300)
     assert not errors, errors
     assert sorted(results) == list(range(clients))
-    for i in (0, 13, 31):  # each equals the same run alone, in process
-        assert results[i] == _run(FVSAEnv(field="sparse"), 50 + i, steps), i
+    local = FVSAEnv(field="sparse")
+    for i in range(clients):  # each equals the same run alone, in process
+        assert results[i] == _run(local, 50 + i, steps), i
     assert wait_for(lambda: _SERVER.worlds() == 0)
 
 

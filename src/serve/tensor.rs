@@ -337,38 +337,33 @@ pub fn spec(name: &str, dtype: DataType, shape: &[usize]) -> TensorSpec {
     }
 }
 
+/// A spec with scalar bounds: `lo` and `hi` are one-element payloads of its dtype.
+fn bounded(
+    name: &str,
+    dtype: DataType,
+    shape: &[usize],
+    lo: super::proto::tensor_spec::value::Payload,
+    hi: super::proto::tensor_spec::value::Payload,
+) -> TensorSpec {
+    TensorSpec {
+        min: Some(SpecValue { payload: Some(lo) }),
+        max: Some(SpecValue { payload: Some(hi) }),
+        ..spec(name, dtype, shape)
+    }
+}
+
 /// A float32 spec with scalar bounds [lo, hi].
 pub fn bounded_f32(name: &str, shape: &[usize], lo: f32, hi: f32) -> TensorSpec {
-    TensorSpec {
-        min: Some(SpecValue {
-            payload: Some(super::proto::tensor_spec::value::Payload::Floats(
-                FloatArray { array: vec![lo] },
-            )),
-        }),
-        max: Some(SpecValue {
-            payload: Some(super::proto::tensor_spec::value::Payload::Floats(
-                FloatArray { array: vec![hi] },
-            )),
-        }),
-        ..spec(name, DataType::Float, shape)
-    }
+    use super::proto::tensor_spec::value::Payload::Floats;
+    let v = |x: f32| Floats(FloatArray { array: vec![x] });
+    bounded(name, DataType::Float, shape, v(lo), v(hi))
 }
 
 /// A float64 spec with scalar bounds [lo, hi].
 pub fn bounded_f64(name: &str, shape: &[usize], lo: f64, hi: f64) -> TensorSpec {
-    TensorSpec {
-        min: Some(SpecValue {
-            payload: Some(super::proto::tensor_spec::value::Payload::Doubles(
-                DoubleArray { array: vec![lo] },
-            )),
-        }),
-        max: Some(SpecValue {
-            payload: Some(super::proto::tensor_spec::value::Payload::Doubles(
-                DoubleArray { array: vec![hi] },
-            )),
-        }),
-        ..spec(name, DataType::Double, shape)
-    }
+    use super::proto::tensor_spec::value::Payload::Doubles;
+    let v = |x: f64| Doubles(DoubleArray { array: vec![x] });
+    bounded(name, DataType::Double, shape, v(lo), v(hi))
 }
 
 #[cfg(test)]
