@@ -141,16 +141,13 @@ fn an_episode_over_the_wire_is_the_local_episode() {
         };
         local.observe(&mut want);
         assert_eq!(floats(&first.observations[&uid("observation")]), want);
-        let mut times = vec![];
         for k in 0..40 {
             let a: Vec<f32> = (0..ad)
                 .map(|j| ((k * 7 + j) % 5) as f32 * 0.4 - 0.8)
                 .collect();
-            let t0 = std::time::Instant::now();
             let Resp::Step(r) = s.send(req(a.clone())).await else {
                 panic!("step")
             };
-            times.push(t0.elapsed());
             let out = local.step(&a).unwrap();
             local.observe(&mut want);
             assert_eq!(
@@ -246,22 +243,4 @@ fn a_refused_step_changes_nothing_and_names_the_field() {
         "the closed stream's worlds are still alive: {}",
         server.worlds()
     );
-}
-
-#[test]
-fn ping() {
-    let server = server();
-    let addr = server.address();
-    runtime().block_on(async {
-        let mut s = Stream::open(addr).await;
-        let mut times = vec![];
-        for _ in 0..2000 {
-            let t0 = std::time::Instant::now();
-            s.send(Req::LeaveWorld(super::proto::LeaveWorldRequest {}))
-                .await;
-            times.push(t0.elapsed());
-        }
-        times.sort();
-        eprintln!("leave ping median {:?}", times[times.len() / 2]);
-    });
 }
