@@ -168,11 +168,6 @@ fn an_episode_over_the_wire_is_the_local_episode() {
                 break;
             }
         }
-        times.sort();
-        eprintln!(
-            "Rust client round trip, median {:?}",
-            times[times.len() / 2]
-        );
     });
 }
 
