@@ -145,11 +145,12 @@ def _closure(dist: str, extras: set[str]) -> set[str]:
 
 #: What the [ray] extra covers instead (RLlib).
 RAY_FILES = {"rllib.py", "ray_eval.py"}
+#: What the [remote] extra covers instead (the clients of the environment server).
+REMOTE_DIR = ROOT / "fvsa_env" / "remote"
 
 
-def test_rl_extra_covers_everything_evaluation_and_training_import():
-    files = [p for p in (ROOT / "fvsa_env").rglob("*.py") if p.name not in RAY_FILES]
-    files.append(ROOT / "examples" / "train_residual.py")
+def _needed(files: list[Path]) -> set[str]:
+    """The distributions that the imports of ``files`` need (each must be installed)."""
     modules = set().union(*(top_level_imports(p) for p in files))
     stdlib = set(sys.stdlib_module_names) | set(sys.builtin_module_names)
     dists = md.packages_distributions()
@@ -157,10 +158,29 @@ def test_rl_extra_covers_everything_evaluation_and_training_import():
     for m in sorted(modules - stdlib - {"fvsa_env"}):
         assert m in dists, f"{m}: imported by the package but not installed"
         needed |= {d.lower().replace("_", "-") for d in dists[m]}
+    return needed
+
+
+def test_rl_extra_covers_everything_evaluation_and_training_import():
+    files = [
+        p
+        for p in (ROOT / "fvsa_env").rglob("*.py")
+        if p.name not in RAY_FILES and REMOTE_DIR not in p.parents
+    ]
+    files.append(ROOT / "examples" / "train_residual.py")
+    needed = _needed(files)
     have = _closure("fvsa-env", {"rl"})
     missing = needed - have - {"fvsa-env"}
     assert not missing, f"imported by evaluation/training but not brought by [rl]: {missing}"
     assert {"scipy", "stable-baselines3", "torch", "gymnasium", "matplotlib"} <= needed
+
+
+def test_remote_extra_covers_what_the_server_clients_import():
+    needed = _needed(sorted(REMOTE_DIR.rglob("*.py")))
+    have = _closure("fvsa-env", {"remote"})
+    missing = needed - have - {"fvsa-env"}
+    assert not missing, f"imported by fvsa_env.remote but not brought by [remote]: {missing}"
+    assert {"dm-env-rpc", "grpcio", "gymnasium"} <= needed
 
 
 def test_wheel_runs_in_a_fresh_venv_without_rust(fresh_venv, tmp_path):
