@@ -150,16 +150,12 @@ impl PyClient {
         py: Python<'py>,
         request: &[u8],
     ) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
-        use prost::Message;
-        let req = crate::serve::proto::EnvironmentRequest::decode(request).map_err(|e| {
-            pyo3::exceptions::PyValueError::new_err(format!(
-                "request: not an EnvironmentRequest: {e}"
-            ))
-        })?;
+        // the bytes go as they are: the server decodes and checks them
+        let req = bytes::Bytes::copy_from_slice(request);
         let resp = py
             .detach(|| {
                 let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
-                c.send(req).map(|r| r.encode_to_vec())
+                c.send_bytes(req)
             })
             .py()?;
         Ok(pyo3::types::PyBytes::new(py, &resp))

@@ -2,12 +2,13 @@
 //! transport (`transport="native"`), and what Rust programs can use as they are. One
 //! request, one response, in order, as the protocol's `Process` stream has it.
 
-use super::proto::environment_client::EnvironmentClient;
 use super::proto::{EnvironmentRequest, EnvironmentResponse};
 use crate::error::{Error, Result};
+use bytes::{Buf, BufMut, Bytes};
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
 /// How a client reaches its server.
@@ -89,12 +90,60 @@ fn chain(e: &dyn std::error::Error) -> String {
     out
 }
 
+/// Messages carried as their serialized bytes: a caller that has them serialized already
+/// (the Python clients) sends and receives them with no decoding and re-encoding here.
+#[derive(Debug, Clone, Copy, Default)]
+struct RawCodec;
+
+impl Codec for RawCodec {
+    type Encode = Bytes;
+    type Decode = Bytes;
+    type Encoder = RawCodec;
+    type Decoder = RawCodec;
+    fn encoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+    fn decoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+}
+
+impl Encoder for RawCodec {
+    type Item = Bytes;
+    type Error = tonic::Status;
+    fn encode(
+        &mut self,
+        item: Bytes,
+        dst: &mut EncodeBuf<'_>,
+    ) -> std::result::Result<(), tonic::Status> {
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl Decoder for RawCodec {
+    type Item = Bytes;
+    type Error = tonic::Status;
+    fn decode(
+        &mut self,
+        src: &mut DecodeBuf<'_>,
+    ) -> std::result::Result<Option<Bytes>, tonic::Status> {
+        Ok(Some(src.copy_to_bytes(src.remaining())))
+    }
+}
+
+/// HTTP/2 flow-control windows of a client's connection and streams: a vector world's
+/// observations (MB per step) then cross in a few frames instead of waiting on window
+/// updates every 64 KiB.
+const STREAM_WINDOW: u32 = 16 << 20;
+const CONNECTION_WINDOW: u32 = 32 << 20;
+
 /// One open `Process` stream.
 pub struct Client {
     rt: tokio::runtime::Runtime,
     address: String,
-    tx: Option<mpsc::Sender<EnvironmentRequest>>,
-    rx: Option<tonic::Streaming<EnvironmentResponse>>,
+    tx: Option<mpsc::Sender<Bytes>>,
+    rx: Option<tonic::Streaming<Bytes>>,
 }
 
 impl Client {
@@ -109,6 +158,8 @@ impl Client {
         let mut ep = Endpoint::from_shared(format!("{scheme}://{}", cfg.address))
             .map_err(|e| Error::value("server", format!("{:?}: {e}", cfg.address)))?
             .connect_timeout(cfg.timeout)
+            .initial_stream_window_size(STREAM_WINDOW)
+            .initial_connection_window_size(CONNECTION_WINDOW)
             .tcp_nodelay(true);
         if let Some(roots) = &cfg.tls {
             let host = cfg
@@ -144,10 +195,10 @@ impl Client {
                         chain(&e)
                     ))
                 })?;
-            let mut client = EnvironmentClient::new(channel)
+            let mut client = tonic::client::Grpc::new(channel)
                 .max_decoding_message_size(usize::MAX)
                 .max_encoding_message_size(usize::MAX);
-            let (tx, rx) = mpsc::channel(2);
+            let (tx, rx) = mpsc::channel::<Bytes>(2);
             let mut req = tonic::Request::new(ReceiverStream::new(rx));
             if let Some(t) = token {
                 let v = format!("Bearer {t}")
@@ -155,8 +206,17 @@ impl Client {
                     .map_err(|_| Error::value("token", "must be printable ASCII"))?;
                 req.metadata_mut().insert("authorization", v);
             }
+            client.ready().await.map_err(|e| {
+                conn_err(format!(
+                    "no FVSA environment server answered ({})",
+                    chain(&e)
+                ))
+            })?;
+            let path = tonic::codegen::http::uri::PathAndQuery::from_static(
+                "/dm_env_rpc.v1.Environment/Process",
+            );
             let rx = client
-                .process(req)
+                .streaming(req, path, RawCodec)
                 .await
                 .map_err(|s| broken(&address, &s))?
                 .into_inner();
@@ -172,6 +232,16 @@ impl Client {
 
     /// Send one request and wait for its response.
     pub fn send(&mut self, req: EnvironmentRequest) -> Result<EnvironmentResponse> {
+        use prost::Message;
+        let raw = self.send_bytes(Bytes::from(req.encode_to_vec()))?;
+        EnvironmentResponse::decode(raw).map_err(|e| Error::Connection {
+            what: format!("the FVSA server at {}", self.address),
+            message: format!("sent a response that is no EnvironmentResponse: {e}"),
+        })
+    }
+
+    /// Send one serialized `EnvironmentRequest` and return the serialized response.
+    pub fn send_bytes(&mut self, req: Bytes) -> Result<Bytes> {
         let closed = || Error::Connection {
             what: format!("the connection to {}", self.address),
             message: "is closed".into(),

@@ -658,7 +658,11 @@ impl Server {
         // Peers that vanish are found by TCP keepalive (below) and the idle timeout, not by
         // HTTP/2 pings: a client that runs its connection only while it sends a request
         // (the Rust client does) could not answer them in between.
-        let mut builder = tonic::transport::Server::builder();
+        // Large flow-control windows: a vector world's observations (MB per step) cross in
+        // a few frames instead of waiting on a window update every 64 KiB.
+        let mut builder = tonic::transport::Server::builder()
+            .initial_stream_window_size(16 << 20)
+            .initial_connection_window_size(32 << 20);
         if let Some((cert, key)) = &cfg.tls {
             let identity = tonic::transport::Identity::from_pem(cert, key);
             builder = builder
