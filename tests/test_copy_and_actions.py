@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import threading
 
 import gymnasium as gym
 import numpy as np
@@ -245,3 +246,65 @@ def test_pettingzoo_action_checks():
         env.step({agent: np.array([0.0, np.nan])})
     obs, *_ = env.step({agent: np.array([1e300, -1e300])})  # clipped
     assert all(np.isfinite(o).all() for o in obs.values())
+
+
+def _busy_calls(core):
+    """Every way to reach a core batch from Python: pickling, copying and its accessors."""
+    i = 0
+    return {
+        "pickle": lambda: pickle.dumps(core),
+        "copy": lambda: copy.copy(core),
+        "deepcopy": lambda: copy.deepcopy(core),
+        "len": lambda: len(core),
+        "obs_dim": lambda: core.obs_dim,
+        "simd": lambda: core.simd,
+        "episode_seeds": lambda: core.episode_seeds(),
+        "scenario": lambda: core.scenario(i),
+        "positions": lambda: core.positions(i),
+        "metrics_all": lambda: core.metrics_all(),
+        "reset": lambda: core.reset(None),
+    }
+
+
+def test_a_batch_busy_on_another_thread_is_a_runtime_error_naming_it():
+    # A step releases the GIL while it runs: another thread's call on the same batch finds
+    # it in use. That is a RuntimeError naming the class (not a PanicException, which
+    # `except Exception` does not catch), and the object stays usable afterwards.
+    env = FVSAVectorEnv(num_envs=8, formation="grid", field="dense", threads=1)
+    env.reset(seed=0)
+    core = env._core
+    acts = np.zeros(env._act_shape, np.float32)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def stepper():
+        try:
+            while not stop.is_set():
+                try:
+                    core.step(acts)
+                except RuntimeError as e:  # the main thread's reset holds it
+                    assert "CoreBatch: in use by another thread" in str(e), e
+        except BaseException as e:  # noqa: BLE001 - the test reports whatever escaped
+            errors.append(e)
+
+    t = threading.Thread(target=stepper)
+    t.start()
+    busy: dict[str, int] = dict.fromkeys(_busy_calls(core), 0)
+    try:
+        for _ in range(200_000):
+            for name, call in _busy_calls(core).items():
+                try:
+                    call()
+                except RuntimeError as e:
+                    assert "CoreBatch: in use by another thread" in str(e), (name, e)
+                    busy[name] += 1
+            if all(busy.values()):
+                break
+    finally:
+        stop.set()
+        t.join()
+    assert not errors, errors
+    assert all(busy.values()), busy
+    # usable once the other thread is done
+    c = pickle.loads(pickle.dumps(core))
+    np.testing.assert_array_equal(c.step(acts)["obs"], core.step(acts)["obs"])

@@ -2,7 +2,7 @@
 
 use super::PyScenario;
 use super::convert;
-use super::errors::IntoPy;
+use super::errors::{IntoPy, borrow, borrow_mut};
 use crate::env::Batch;
 use crate::env::{AGENT_FEATURES, Env, EnvConfig, REWARD_TERM_COUNT, REWARD_TERMS};
 use crate::model::metrics::{METRIC_COUNT, METRIC_NAMES, metrics_vector};
@@ -153,23 +153,28 @@ impl PyEnv {
     }
 
     /// An exact, independent copy (the episode continues identically in both).
-    fn __copy__(&self, py: Python<'_>) -> Self {
-        PyEnv {
-            env: self.env.clone(),
-            cfg: self.cfg.clone_ref(py),
-            fixed: self.fixed.clone(),
-            hist: self.hist.clone(),
-        }
+    fn __copy__(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<Self> {
+        let me = borrow(slf)?;
+        Ok(PyEnv {
+            env: me.env.clone(),
+            cfg: me.cfg.clone_ref(py),
+            fixed: me.fixed.clone(),
+            hist: me.hist.clone(),
+        })
     }
 
-    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> Self {
-        self.__copy__(py)
+    fn __deepcopy__(
+        slf: &Bound<'_, Self>,
+        py: Python<'_>,
+        _memo: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        Self::__copy__(slf, py)
     }
 
     /// Pickle as (config, scenario, history): unpickling replays the history.
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         let py = slf.py();
-        let me = slf.borrow();
+        let me = borrow(slf)?;
         let restore = py.get_type::<PyEnv>().getattr("_restore")?;
         let args = (me.cfg.clone_ref(py), me.fixed.clone(), me.hist.to_py(py)?);
         (restore, args).into_pyobject(py).map(|t| t.into_any())
@@ -194,22 +199,23 @@ impl PyEnv {
     /// Start an episode; returns the observation.
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mut me = borrow_mut(slf)?;
         let seed = seed_arg(seed)?;
-        self.env.reset(seed).py()?;
-        self.hist.reset(seed);
-        let mut o = vec![0.0f32; self.env.config().obs_dim()];
-        self.env.observe(&mut o);
+        me.env.reset(seed).py()?;
+        me.hist.reset(seed);
+        let mut o = vec![0.0f32; me.env.config().obs_dim()];
+        me.env.observe(&mut o);
         Ok(o.into_pyarray(py))
     }
 
     /// One control step: (obs, reward, terminated, success, collided, terms).
     #[allow(clippy::type_complexity)]
     fn step<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f32>,
     ) -> PyResult<(
@@ -220,18 +226,19 @@ impl PyEnv {
         bool,
         [f64; REWARD_TERM_COUNT],
     )> {
+        let mut me = borrow_mut(slf)?;
         let a = action.as_slice()?;
-        self.env.check_action(a).py()?;
-        let out = match self.env.step(a) {
+        me.env.check_action(a).py()?;
+        let out = match me.env.step(a) {
             Ok(out) => out,
             Err(e) => {
-                self.hist.unreplayable = Some(format!("a step failed: {e}"));
+                me.hist.unreplayable = Some(format!("a step failed: {e}"));
                 return Err(super::errors::to_py(e));
             }
         };
-        self.hist.record(a);
-        let mut o = vec![0.0f32; self.env.config().obs_dim()];
-        self.env.observe(&mut o);
+        me.hist.record(a);
+        let mut o = vec![0.0f32; me.env.config().obs_dim()];
+        me.env.observe(&mut o);
         Ok((
             o.into_pyarray(py),
             out.reward,
@@ -244,111 +251,144 @@ impl PyEnv {
 
     /// Every agent's goal error and velocity, scaled and clipped like the observation:
     /// (e_x, e_y, v_x, v_y) per agent, agent order, flat.
-    fn agent_features<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let mut o = vec![0.0f32; self.env.model.n * AGENT_FEATURES];
-        self.env.agent_features(&mut o);
-        o.into_pyarray(py)
+    fn agent_features<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let me = borrow(slf)?;
+        let mut o = vec![0.0f32; me.env.model.n * AGENT_FEATURES];
+        me.env.agent_features(&mut o);
+        Ok(o.into_pyarray(py))
     }
 
     /// The current observation.
-    fn observe<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let mut o = vec![0.0f32; self.env.config().obs_dim()];
-        self.env.observe(&mut o);
-        o.into_pyarray(py)
+    fn observe<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let me = borrow(slf)?;
+        let mut o = vec![0.0f32; me.env.config().obs_dim()];
+        me.env.observe(&mut o);
+        Ok(o.into_pyarray(py))
     }
 
     /// The episode's metrics so far.
-    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        metrics_py(py, &self.env.metrics())
+    fn metrics<'py>(slf: &Bound<'py, Self>, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let me = borrow(slf)?;
+        metrics_py(py, &me.env.metrics())
     }
 
     /// Last sample: (agents in obstacle, pairs in contact, formation error, max goal error, max speed, min clearance).
-    fn last_sample(&self) -> (u32, u32, f64, f64, f64, f64) {
-        let s = self.env.last_sample();
-        (
+    fn last_sample(slf: &Bound<'_, Self>) -> PyResult<(u32, u32, f64, f64, f64, f64)> {
+        let me = borrow(slf)?;
+        let s = me.env.last_sample();
+        Ok((
             s.agents_in_obstacle,
             s.pairs_in_contact,
             s.formation_error,
             s.max_goal_error,
             s.max_speed,
             s.min_clearance,
-        )
+        ))
     }
 
     #[getter]
-    fn obs_dim(&self) -> usize {
-        self.env.config().obs_dim()
+    fn obs_dim(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.config().obs_dim())
     }
     #[getter]
-    fn obs_per_slot(&self) -> usize {
-        self.env.config().obs_per_slot()
+    fn obs_per_slot(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.config().obs_per_slot())
     }
     #[getter]
-    fn act_dim(&self) -> usize {
-        self.env.config().act_dim()
+    fn act_dim(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.config().act_dim())
     }
     #[getter]
-    fn n_slots(&self) -> usize {
-        self.env.config().slots
+    fn n_slots(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.config().slots)
     }
     /// Agent index per slot (-1 for padding).
     #[getter]
-    fn slot_agents(&self) -> Vec<i64> {
-        self.env
+    fn slot_agents(slf: &Bound<'_, Self>) -> PyResult<Vec<i64>> {
+        let me = borrow(slf)?;
+        Ok(me
+            .env
             .slots
             .iter()
             .map(|&i| i.map_or(-1, |i| i as i64))
-            .collect()
+            .collect())
     }
     #[getter]
-    fn n(&self) -> usize {
-        self.env.model.n
+    fn n(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.model.n)
     }
     #[getter]
-    fn steps(&self) -> usize {
-        self.env.steps
+    fn steps(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.steps)
     }
     #[getter]
-    fn time(&self) -> f64 {
-        self.env.state.t
+    fn time(slf: &Bound<'_, Self>) -> PyResult<f64> {
+        let me = borrow(slf)?;
+        Ok(me.env.state.t)
     }
     /// Steps in the scenario's duration (round(duration/dt)).
     #[getter]
-    fn horizon(&self) -> usize {
-        self.env.scenario.steps()
+    fn horizon(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.scenario.steps())
     }
     #[getter]
-    fn episode_seed(&self) -> u64 {
-        self.env.episode_seed
+    fn episode_seed(slf: &Bound<'_, Self>) -> PyResult<u64> {
+        let me = borrow(slf)?;
+        Ok(me.env.episode_seed)
     }
     #[getter]
-    fn last_substeps(&self) -> usize {
-        self.env.last_substeps()
+    fn last_substeps(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.env.last_substeps())
     }
     #[getter]
-    fn scenario(&self) -> PyScenario {
-        PyScenario::of_episode(&self.env)
+    fn scenario(slf: &Bound<'_, Self>) -> PyResult<PyScenario> {
+        let me = borrow(slf)?;
+        Ok(PyScenario::of_episode(&me.env))
     }
     #[getter]
-    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        xy(py, &self.env.state.x)
+    fn positions<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        xy(py, &me.env.state.x)
     }
     #[getter]
-    fn velocities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        xy(py, &self.env.state.v)
+    fn velocities<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        xy(py, &me.env.state.v)
     }
     #[getter]
-    fn goals<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        xy(py, &self.env.model.goal)
+    fn goals<'py>(slf: &Bound<'py, Self>, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        xy(py, &me.env.model.goal)
     }
     /// The analytic ν per agent now (0 for agents without avoidance).
     #[getter]
-    fn nu<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let m = &self.env.model;
-        (0..m.n)
-            .map(|i| m.nu(i, self.env.state.pos(i)))
+    fn nu<'py>(slf: &Bound<'py, Self>, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let me = borrow(slf)?;
+        let m = &me.env.model;
+        Ok((0..m.n)
+            .map(|i| m.nu(i, me.env.state.pos(i)))
             .collect::<Vec<_>>()
-            .into_pyarray(py)
+            .into_pyarray(py))
     }
 }
 
@@ -403,30 +443,35 @@ impl PyBatch {
     }
 
     /// An exact, independent copy (every sub-environment continues identically).
-    fn __copy__(&self, py: Python<'_>) -> PyResult<Self> {
-        let b = &self.batch;
+    fn __copy__(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<Self> {
+        let me = borrow(slf)?;
+        let b = &me.batch;
         let envs = (0..b.len()).map(|i| b.env(i).clone()).collect();
         let needs = (0..b.len()).map(|i| b.needs_reset(i)).collect();
         let cfg = Arc::new(b.config().clone());
-        let mut batch = Batch::from_envs(cfg, envs, needs, self.threads, b.max_steps()).py()?;
+        let mut batch = Batch::from_envs(cfg, envs, needs, me.threads, b.max_steps()).py()?;
         batch.set_simd(b.simd());
         Ok(PyBatch {
             batch,
-            cfg: self.cfg.clone_ref(py),
-            fixed: self.fixed.clone(),
-            threads: self.threads,
-            hist: self.hist.clone(),
+            cfg: me.cfg.clone_ref(py),
+            fixed: me.fixed.clone(),
+            threads: me.threads,
+            hist: me.hist.clone(),
         })
     }
 
-    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> PyResult<Self> {
-        self.__copy__(py)
+    fn __deepcopy__(
+        slf: &Bound<'_, Self>,
+        py: Python<'_>,
+        _memo: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        Self::__copy__(slf, py)
     }
 
     /// Pickle as (config, scenario, threads, time limit, histories, pending resets).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         let py = slf.py();
-        let me = slf.borrow();
+        let me = borrow(slf)?;
         let restore = py.get_type::<PyBatch>().getattr("_restore")?;
         let hist = me
             .hist
@@ -490,26 +535,31 @@ impl PyBatch {
     }
 
     /// The episode seed of every sub-environment's current episode.
-    fn episode_seeds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        (0..self.batch.len())
-            .map(|i| self.batch.env(i).episode_seed)
+    fn episode_seeds<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<u64>>> {
+        let me = borrow(slf)?;
+        Ok((0..me.batch.len())
+            .map(|i| me.batch.env(i).episode_seed)
             .collect::<Vec<_>>()
-            .into_pyarray(py)
+            .into_pyarray(py))
     }
 
     /// Reset all: sub-env i gets seed + i. Returns obs (N, obs_dim).
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let mut me = borrow_mut(slf)?;
         let seed = seed_arg(seed)?;
-        let n = self.batch.len();
-        let od = self.batch.config().obs_dim();
-        let b = &mut self.batch;
+        let n = me.batch.len();
+        let od = me.batch.config().obs_dim();
+        let b = &mut me.batch;
         let obs = py.detach(|| b.reset(seed)).py()?;
-        for (i, h) in self.hist.iter_mut().enumerate() {
+        for (i, h) in me.hist.iter_mut().enumerate() {
             h.reset(seed.map(|s| s.wrapping_add(i as u64)));
         }
         obs.into_pyarray(py).reshape([n, od])
@@ -518,13 +568,14 @@ impl PyBatch {
     /// Step all. Returns a dict of arrays: obs, reward, terminated, truncated, success,
     /// reset, ended, terms (N, 6), metrics (N, METRIC_COUNT; NaN rows where no episode ended).
     fn step<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         actions: PyReadonlyArray2<'py, f32>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.batch.len();
-        let od = self.batch.config().obs_dim();
-        let ad = self.batch.config().act_dim();
+        let mut me = borrow_mut(slf)?;
+        let n = me.batch.len();
+        let od = me.batch.config().obs_dim();
+        let ad = me.batch.config().act_dim();
         let shape = actions.shape();
         if shape != [n, ad] {
             return Err(pyo3::exceptions::PyValueError::new_err(format!(
@@ -532,22 +583,22 @@ impl PyBatch {
             )));
         }
         let a = actions.as_slice()?;
-        let needs_before: Vec<bool> = (0..n).map(|i| self.batch.needs_reset(i)).collect();
-        let b = &mut self.batch;
+        let needs_before: Vec<bool> = (0..n).map(|i| me.batch.needs_reset(i)).collect();
+        let b = &mut me.batch;
         let out = match py.detach(|| b.step(a)) {
             Ok(out) => out,
             Err(e) => {
                 // Some sub-environments may have advanced before one failed: put every one
                 // back where it was (replaying its history), so a failed step changes nothing.
-                if let Err(why) = self.rebuild(py, needs_before) {
-                    for h in &mut self.hist {
+                if let Err(why) = me.rebuild(py, needs_before) {
+                    for h in &mut me.hist {
                         h.unreplayable = Some(format!("a step failed: {e}; {why}"));
                     }
                 }
                 return Err(super::errors::to_py(e));
             }
         };
-        for (i, h) in self.hist.iter_mut().enumerate() {
+        for (i, h) in me.hist.iter_mut().enumerate() {
             if out.reset[i] {
                 h.reset(None);
             } else {
@@ -576,16 +627,17 @@ impl PyBatch {
 
     /// Reset now where `mask` is true; returns every sub-env's observation (N, obs_dim).
     fn reset_where<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         mask: PyReadonlyArray1<'py, bool>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let n = self.batch.len();
-        let od = self.batch.config().obs_dim();
+        let mut me = borrow_mut(slf)?;
+        let n = me.batch.len();
+        let od = me.batch.config().obs_dim();
         let m = mask.as_slice()?;
-        let b = &mut self.batch;
+        let b = &mut me.batch;
         let obs = py.detach(|| b.reset_where(m)).py()?;
-        for (h, &reset) in self.hist.iter_mut().zip(m) {
+        for (h, &reset) in me.hist.iter_mut().zip(m) {
             if reset {
                 h.reset(None);
             }
@@ -593,55 +645,74 @@ impl PyBatch {
         obs.into_pyarray(py).reshape([n, od])
     }
 
-    fn __len__(&self) -> usize {
-        self.batch.len()
+    fn __len__(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.len())
     }
     #[getter]
-    fn obs_dim(&self) -> usize {
-        self.batch.config().obs_dim()
+    fn obs_dim(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.config().obs_dim())
     }
     /// The instruction set the batch integrates with: "scalar" (one environment at a time),
     /// "avx2" (4 SIMD lanes) or "avx512" (8), chosen at run time (`FVSA_SIMD` overrides).
     #[getter]
-    fn simd(&self) -> &'static str {
-        self.batch.simd().name()
+    fn simd(slf: &Bound<'_, Self>) -> PyResult<&'static str> {
+        let me = borrow(slf)?;
+        Ok(me.batch.simd().name())
     }
     /// Environments integrated side by side at that level (1, 4 or 8).
     #[getter]
-    fn lanes(&self) -> usize {
-        self.batch.simd().lanes()
+    fn lanes(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.simd().lanes())
     }
     #[getter]
-    fn obs_per_slot(&self) -> usize {
-        self.batch.config().obs_per_slot()
+    fn obs_per_slot(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.config().obs_per_slot())
     }
     #[getter]
-    fn act_dim(&self) -> usize {
-        self.batch.config().act_dim()
+    fn act_dim(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.config().act_dim())
     }
     #[getter]
-    fn n_slots(&self) -> usize {
-        self.batch.config().slots
+    fn n_slots(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.batch.config().slots)
     }
     /// Scenario of sub-env i.
-    fn scenario(&self, i: usize) -> PyResult<PyScenario> {
-        self.check(i)?;
-        Ok(PyScenario::of_episode(self.batch.env(i)))
+    fn scenario(slf: &Bound<'_, Self>, i: usize) -> PyResult<PyScenario> {
+        let me = borrow(slf)?;
+        me.check(i)?;
+        Ok(PyScenario::of_episode(me.batch.env(i)))
     }
     /// Positions of sub-env i, (n, 2).
-    fn positions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.check(i)?;
-        xy(py, &self.batch.env(i).state.x)
+    fn positions<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+        i: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        me.check(i)?;
+        xy(py, &me.batch.env(i).state.x)
     }
     /// Velocities of sub-env i, (n, 2).
-    fn velocities<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.check(i)?;
-        xy(py, &self.batch.env(i).state.v)
+    fn velocities<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+        i: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        me.check(i)?;
+        xy(py, &me.batch.env(i).state.v)
     }
     /// Slot → agent of sub-env i (-1 for padding).
-    fn slot_agents(&self, i: usize) -> PyResult<Vec<i64>> {
-        self.check(i)?;
-        Ok(self
+    fn slot_agents(slf: &Bound<'_, Self>, i: usize) -> PyResult<Vec<i64>> {
+        let me = borrow(slf)?;
+        me.check(i)?;
+        Ok(me
             .batch
             .env(i)
             .slots
@@ -650,15 +721,24 @@ impl PyBatch {
             .collect())
     }
     /// Current metrics of sub-env i.
-    fn metrics<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
-        self.check(i)?;
-        metrics_py(py, &self.batch.env(i).metrics())
+    fn metrics<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+        i: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let me = borrow(slf)?;
+        me.check(i)?;
+        metrics_py(py, &me.batch.env(i).metrics())
     }
     /// Current metrics of every sub-env as (N, METRIC_COUNT).
-    fn metrics_all<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let n = self.batch.len();
+    fn metrics_all<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let me = borrow(slf)?;
+        let n = me.batch.len();
         let v: Vec<f64> = (0..n)
-            .flat_map(|i| metrics_vector(&self.batch.env(i).metrics()))
+            .flat_map(|i| metrics_vector(&me.batch.env(i).metrics()))
             .collect();
         v.into_pyarray(py).reshape([n, METRIC_COUNT])
     }

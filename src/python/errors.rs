@@ -2,10 +2,12 @@
 //! a new variant does not compile until it is mapped here.
 
 use crate::error::Error;
-use pyo3::PyErr;
 use pyo3::exceptions::{
-    PyConnectionError, PyMemoryError, PyOSError, PyPermissionError, PyTypeError, PyValueError,
+    PyConnectionError, PyMemoryError, PyOSError, PyPermissionError, PyRuntimeError, PyTypeError,
+    PyValueError,
 };
+use pyo3::prelude::*;
+use pyo3::{PyClass, PyErr};
 
 /// Convert a core error into the Python exception that names the key and the value.
 pub fn to_py(e: Error) -> PyErr {
@@ -33,4 +35,27 @@ impl<T> IntoPy<T> for Result<T, Error> {
     fn py(self) -> pyo3::PyResult<T> {
         self.map_err(to_py)
     }
+}
+
+/// Borrow a Python object of one of the engine's classes for a call. Another thread's call
+/// may hold it (a step or reset releases the GIL while it runs): that is a `RuntimeError`
+/// naming the class, never a panic. Every method of the classes borrows through here or
+/// [`borrow_mut`].
+pub fn borrow<'py, T: PyClass>(slf: &Bound<'py, T>) -> PyResult<PyRef<'py, T>> {
+    slf.try_borrow().map_err(|_| busy::<T>())
+}
+
+/// [`borrow`] for a call that changes the object.
+pub fn borrow_mut<'py, T: PyClass<Frozen = pyo3::pyclass::boolean_struct::False>>(
+    slf: &Bound<'py, T>,
+) -> PyResult<PyRefMut<'py, T>> {
+    slf.try_borrow_mut().map_err(|_| busy::<T>())
+}
+
+fn busy<T: PyClass>() -> PyErr {
+    PyRuntimeError::new_err(format!(
+        "{}: in use by another thread (a call on this object is running); call it from one \
+         thread at a time",
+        T::NAME
+    ))
 }

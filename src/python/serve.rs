@@ -2,7 +2,7 @@
 //! It serves on threads of its own, so Python keeps running (and the GIL is free) while it
 //! serves.
 
-use super::errors::IntoPy;
+use super::errors::{IntoPy, borrow, borrow_mut};
 use crate::serve::{ServeConfig, Server};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
@@ -75,30 +75,35 @@ impl PyServer {
 
     /// "host:port" the server is bound to (the port chosen, when 0 was asked for).
     #[getter]
-    fn address(&self) -> &str {
-        &self.address
+    fn address(slf: &Bound<'_, Self>) -> PyResult<String> {
+        let me = borrow(slf)?;
+        Ok(me.address.clone())
     }
 
     /// The bound port.
     #[getter]
-    fn port(&self) -> u16 {
-        self.inner.as_ref().map_or(0, |s| s.address().port())
+    fn port(slf: &Bound<'_, Self>) -> PyResult<u16> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().map_or(0, |s| s.address().port()))
     }
 
     /// Worlds alive now (0 once stopped).
-    fn worlds(&self) -> usize {
-        self.inner.as_ref().map_or(0, Server::worlds)
+    fn worlds(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().map_or(0, Server::worlds))
     }
 
     /// Whether it is still serving.
     #[getter]
-    fn running(&self) -> bool {
-        self.inner.as_ref().is_some_and(Server::is_running)
+    fn running(slf: &Bound<'_, Self>) -> PyResult<bool> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().is_some_and(Server::is_running))
     }
 
     /// Stop serving (idempotent).
-    fn stop(&mut self, py: Python<'_>) -> PyResult<()> {
-        match self.inner.take() {
+    fn stop(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<()> {
+        let mut me = borrow_mut(slf)?;
+        match me.inner.take() {
             None => Ok(()),
             Some(mut s) => py
                 .detach(move || s.stop())
@@ -146,11 +151,13 @@ impl PyClient {
 
     /// Send one serialized request; returns the serialized response.
     fn send<'py>(
-        &self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         request: &[u8],
     ) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
         use prost::Message;
+        let me = borrow(slf)?;
+        let inner = &me.inner;
         let req = crate::serve::proto::EnvironmentRequest::decode(request).map_err(|e| {
             pyo3::exceptions::PyValueError::new_err(format!(
                 "request: not an EnvironmentRequest: {e}"
@@ -158,7 +165,7 @@ impl PyClient {
         })?;
         let resp = py
             .detach(|| {
-                let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+                let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
                 c.send(req).map(|r| r.encode_to_vec())
             })
             .py()?;
@@ -166,8 +173,11 @@ impl PyClient {
     }
 
     /// Close the stream (idempotent).
-    fn close(&self, py: Python<'_>) {
-        py.detach(|| self.inner.lock().unwrap_or_else(|p| p.into_inner()).close());
+    fn close(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<()> {
+        let me = borrow(slf)?;
+        let inner = &me.inner;
+        py.detach(|| inner.lock().unwrap_or_else(|p| p.into_inner()).close());
+        Ok(())
     }
 }
 
