@@ -102,63 +102,117 @@ pub fn stencil<T: Real>(f: &mut [T], t: impl Fn(usize) -> T) {
     f[n - 1] -= below;
 }
 
+/// Distance from an edge, relative to the shape's half-extent, within which an agent counts
+/// as on it (the tolerance is the shape's own: shifting or scaling a shape keeps its
+/// co-leaders).
+pub const HULL_TOLERANCE: f64 = 1e-9;
+
 /// Indices of the agents on the boundary of the convex hull of `pts` (vertices and points
 /// on hull edges), sorted. With n ≤ 3 or all points collinear, every agent.
+///
+/// "On" is within δ of an edge: δ = [`HULL_TOLERANCE`] × h, h the larger half-side of the
+/// shape's bounding box (its scale about its own centre), plus the coordinates' own
+/// rounding (64 ulps of the largest |coordinate|), below which points far from the origin
+/// cannot be told apart from the edge. The coordinates are taken about the box's centre
+/// in units of h, so the arithmetic neither overflows nor depends on where the shape is.
 pub fn hull_boundary(pts: &[[f64; 2]]) -> Vec<usize> {
     let n = pts.len();
     if n <= 3 {
         return (0..n).collect();
     }
-    let scale = pts
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    let mut big = 0.0f64;
+    for p in pts {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+            big = big.max(p[a].abs());
+        }
+    }
+    let centre = [0.5 * lo[0] + 0.5 * hi[0], 0.5 * lo[1] + 0.5 * hi[1]];
+    let h = (0.5 * hi[0] - 0.5 * lo[0]).max(0.5 * hi[1] - 0.5 * lo[1]);
+    if h <= 0.0 {
+        return (0..n).collect(); // every agent at one point
+    }
+    let q: Vec<[f64; 2]> = pts
         .iter()
-        .flat_map(|p| p.iter())
-        .fold(0.0f64, |a, &x| a.max(x.abs()))
-        .max(1e-300);
-    let eps = 1e-9 * scale * scale;
+        .map(|p| [(p[0] - centre[0]) / h, (p[1] - centre[1]) / h])
+        .collect();
+    let delta = HULL_TOLERANCE + 64.0 * f64::EPSILON * (big / h);
     let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
         (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
     };
-    // Andrew's monotone chain, strict hull vertices.
+    let dist = |a: [f64; 2], b: [f64; 2]| crate::geometry::norm(b[0] - a[0], b[1] - a[1]);
+    // Andrew's monotone chain: hull vertices, dropping a vertex within δ of the segment
+    // that skips it (or inside it). `lower` runs left to right, `upper` right to left.
     let mut idx: Vec<usize> = (0..n).collect();
     idx.sort_by(|&a, &b| cmp_coord(pts[a][0], pts[b][0]).then(cmp_coord(pts[a][1], pts[b][1])));
-    let mut hull: Vec<usize> = Vec::with_capacity(2 * n);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &usize>> = if pass == 0 {
-            Box::new(idx.iter())
-        } else {
-            Box::new(idx.iter().rev())
-        };
-        for &i in iter {
-            while hull.len() >= start + 2
-                && cross(pts[hull[hull.len() - 2]], pts[hull[hull.len() - 1]], pts[i]) <= eps
-            {
-                hull.pop();
-            }
-            hull.push(i);
-        }
-        hull.pop();
-    }
-    if hull.len() < 3 {
-        return (0..n).collect(); // collinear
-    }
-    let m = hull.len();
-    let mut on = vec![false; n];
-    for (i, p) in pts.iter().enumerate() {
-        for e in 0..m {
-            let a = pts[hull[e]];
-            let b = pts[hull[(e + 1) % m]];
-            if cross(a, b, *p).abs() <= eps {
-                let dot = (p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1]);
-                let len2 = (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2);
-                if dot >= -eps && dot <= len2 + eps {
-                    on[i] = true;
+    let chain = |order: &mut dyn Iterator<Item = usize>| {
+        let mut c: Vec<usize> = Vec::new();
+        for i in order {
+            while c.len() >= 2 {
+                let (o, a) = (q[c[c.len() - 2]], q[c[c.len() - 1]]);
+                if cross(o, a, q[i]) <= delta * dist(o, q[i]) {
+                    c.pop();
+                } else {
                     break;
                 }
             }
+            c.push(i);
+        }
+        c
+    };
+    let lower = chain(&mut idx.iter().copied());
+    let upper = chain(&mut idx.iter().rev().copied());
+    if lower.len() + upper.len() < 5 {
+        return (0..n).collect(); // collinear (within δ)
+    }
+    // An agent is on an edge when within δ of its line and its projection within δ of the
+    // segment; the edges it can be on are those whose x-range comes within 2δ of its x (a
+    // contiguous run of each chain, which is monotone in x).
+    let on_edge = |p: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        let len = dist(a, b);
+        let dot = (p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1]);
+        cross(a, b, p).abs() <= delta * len && dot >= -delta * len && dot <= len * len + delta * len
+    };
+    let near = |c: &[usize], p: [f64; 2], rising: bool| {
+        // edge j joins c[j] and c[j + 1]; its far end's x passes p.x − 2δ (rising chain) or
+        // falls below p.x + 2δ (falling chain) from the first edge that can reach p
+        let x = |j: usize| q[c[j]][0];
+        let first = first_false(c.len() - 1, |j| {
+            if rising {
+                x(j + 1) < p[0] - 2.0 * delta
+            } else {
+                x(j + 1) > p[0] + 2.0 * delta
+            }
+        });
+        (first..c.len() - 1)
+            .take_while(|&j| {
+                if rising {
+                    x(j) <= p[0] + 2.0 * delta
+                } else {
+                    x(j) >= p[0] - 2.0 * delta
+                }
+            })
+            .any(|j| on_edge(p, q[c[j]], q[c[j + 1]]))
+    };
+    (0..n)
+        .filter(|&i| near(&lower, q[i], true) || near(&upper, q[i], false))
+        .collect()
+}
+
+/// The first j in 0..len where `pred` is false, `pred` true on a prefix and false after.
+fn first_false(len: usize, pred: impl Fn(usize) -> bool) -> usize {
+    let (mut a, mut b) = (0, len);
+    while a < b {
+        let m = a + (b - a) / 2;
+        if pred(m) {
+            a = m + 1;
+        } else {
+            b = m;
         }
     }
-    (0..n).filter(|&i| on[i]).collect()
+    a
 }
 
 /// Resolve the co-leader choice to sorted agent indices.
@@ -189,6 +243,25 @@ mod tests {
             [2.0, 1.0], // on an edge
         ];
         assert_eq!(hull_boundary(&pts), vec![0, 1, 2, 3, 4, 6]);
+    }
+
+    #[test]
+    fn hull_is_the_same_moved_and_scaled() {
+        let grid: Vec<[f64; 2]> = (0..9).map(|k| [(k % 3) as f64, (k / 3) as f64]).collect();
+        let edge = vec![0, 1, 2, 3, 5, 6, 7, 8];
+        for (scale, shift) in [
+            (1.0, 0.0),
+            (1.0, 1e5),
+            (1e-3, -3e5),
+            (2e5, 5e5),
+            (0.1, 999_990.0),
+        ] {
+            let moved: Vec<[f64; 2]> = grid
+                .iter()
+                .map(|p| [p[0] * scale + shift, p[1] * scale + shift])
+                .collect();
+            assert_eq!(hull_boundary(&moved), edge, "scale {scale}, shift {shift}");
+        }
     }
 
     #[test]
