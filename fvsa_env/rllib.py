@@ -174,7 +174,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         return {a: obs[s * per : (s + 1) * per] for a, s in self._slot_of.items()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        engine_seed(seed, True, self.np_random)  # validate before touching any state
+        seed = engine_seed(seed, True, self.np_random)  # validate before touching any state
         super().reset(seed=seed, options=options)
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True

@@ -164,8 +164,13 @@ class Scenario:
         ``overrides`` are sections merged into the drawn scenario, e.g.
         ``controller={"nu_gain": 10.0}``. Same seed, same scenario, on every platform.
         """
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed: must be a non-negative int, got {seed!r}")
+        if (
+            isinstance(seed, bool)
+            or not isinstance(seed, (int, np.integer))
+            or not 0 <= seed < 2**64
+        ):
+            raise ValueError(f"seed: must be an int in [0, 2**64), got {seed!r}")
+        seed = int(seed)
         controller = overrides.pop("controller", None)
         core = _core.random_scenario(
             seed,
@@ -300,11 +305,21 @@ class Rollout:
     def interpolate(self, times: np.ndarray) -> np.ndarray:
         """Positions (len(times), n, 2) at arbitrary times from the dense output (cubic
         Hermite interpolation between accepted substeps). Needs ``simulate(..., dense=True)``.
+        Every time must lie within the rollout, [0, T] (up to 16 ulps of T, the rounding of a
+        time grid such as ``np.arange(k + 1) * step``): there is no extrapolation.
         """
         if self.dense_t is None or self.dense_positions is None or self.dense_velocities is None:
             raise ValueError("interpolate: the rollout has no dense output; simulate(dense=True)")
         tt = np.asarray(times, dtype=float)
         td = self.dense_t
+        slack = 16 * np.finfo(float).eps * max(abs(float(td[-1])), 1.0)
+        outside = ~((tt >= td[0] - slack) & (tt <= td[-1] + slack))  # NaN is outside too
+        if np.any(outside):
+            bad = float(tt[outside].flat[0])
+            raise ValueError(
+                f"times: must lie within the rollout, [{td[0]:g}, {td[-1]:g}] s, got {bad!r}"
+            )
+        tt = np.clip(tt, td[0], td[-1])
         k = np.clip(np.searchsorted(td, tt, side="right") - 1, 0, len(td) - 2)
         h = (td[k + 1] - td[k])[:, None, None]
         s = ((tt - td[k])[:, None, None]) / h

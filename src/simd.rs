@@ -185,9 +185,11 @@ impl Simd {
     }
 
     /// The level in use: `FVSA_SIMD`'s if it is set, else [`Simd::Avx2`], capped at
-    /// [`Simd::detected`]. An unknown `FVSA_SIMD` is an error naming it.
+    /// [`Simd::detected`]. An unknown `FVSA_SIMD` is an error naming it; set but empty (or
+    /// blank) is the default, as unset.
     pub fn active() -> crate::error::Result<Simd> {
         let wanted = match std::env::var("FVSA_SIMD") {
+            Ok(v) if v.trim().is_empty() => Simd::Avx2,
             Ok(v) => Simd::from_name(v.trim()).ok_or_else(|| {
                 crate::error::Error::value(
                     "FVSA_SIMD",

@@ -1053,3 +1053,51 @@ def test_human_render_with_agg_backend_returns_none():
 def test_package_exports():
     assert callable(fvsa_env.parallel_env) and callable(fvsa_env.env)
     assert fvsa_env.Scenario is Scenario and fvsa_env.simulate is simulate
+
+
+def test_numpy_integer_seeds_are_seeds():
+    for seed in (np.int64(5), np.uint64(5), np.int32(5)):
+        e, ref = gym.make("FVSA-v0"), gym.make("FVSA-v0")
+        o, info = e.reset(seed=seed)
+        o_ref, info_ref = ref.reset(seed=5)
+        assert np.array_equal(o, o_ref) and info["episode_seed"] == info_ref["episode_seed"]
+        v, v_ref = FVSAVectorEnv(num_envs=2), FVSAVectorEnv(num_envs=2)
+        assert np.array_equal(v.reset(seed=seed)[0], v_ref.reset(seed=5)[0])
+    with pytest.raises(ValueError, match="seed"):
+        gym.make("FVSA-v0").reset(seed=np.int64(-1))
+
+
+def test_vector_seeds_that_would_pass_2_64_are_refused():
+    # sub-env i gets seed + i: a seed within num_envs - 1 of 2**64 - 1 would wrap to 0, 1, ...
+    v = FVSAVectorEnv(num_envs=3)
+    top = 2**64 - 1
+    for seed in (top, top - 1):
+        with pytest.raises(ValueError, match=f"seed: .*seed {seed} with num_envs 3") as info:
+            v.reset(seed=seed)
+        assert str(top - 2) in str(info.value)
+    _, info = v.reset(seed=top - 2)
+    assert info["episode_seed"].tolist() == [top - 2, top - 1, top]
+    assert FVSAVectorEnv(num_envs=1).reset(seed=top)[1]["episode_seed"].tolist() == [top]
+
+
+def test_env_dt_has_the_scenario_files_lower_bound(tmp_path):
+    # the env's dt becomes its scenarios' sim.dt: it is refused where a scenario file's
+    # sim.dt is, with the same message, instead of giving scenarios that load refuses
+    duration = FVSAEnv().unwrapped.scenario.duration
+    for dt in (1e-7, 2e-7):
+        with pytest.raises(ValueError) as env_error:
+            FVSAEnv(dt=dt)
+        with pytest.raises(ValueError) as file_error:
+            Scenario.random(0).replace(sim={"dt": dt, "duration": duration})
+        assert str(env_error.value).startswith("dt: duration")
+        assert str(env_error.value).removeprefix("dt") in str(file_error.value)
+    # the bound is the scenario's own: a longer fixed scenario has a higher one
+    long = Scenario.random(0).replace(sim={"duration": 100.0})
+    FVSAEnv(dt=4e-7)
+    with pytest.raises(ValueError, match="dt: duration 100 s"):
+        FVSAEnv(scenario=long, dt=4e-7)
+    # just above the bound, the env's scenario saves and loads
+    e = FVSAEnv(dt=3.1e-7)
+    e.reset(seed=0)
+    e.unwrapped.scenario.save(tmp_path / "s.toml")
+    assert Scenario.load(tmp_path / "s.toml") == e.unwrapped.scenario

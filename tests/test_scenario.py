@@ -683,3 +683,63 @@ def test_shared_abscissa_and_ordinate_simulate():
     assert abs(q[0, 0] - q[1, 0]) < 0.05  # same abscissa at rest
     assert abs(q[2, 1] - q[3, 1]) < 0.05  # same ordinate at rest
     assert math.isfinite(r.metrics["min_pair_distance"]) and r.metrics["min_pair_distance"] > 0.3
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ('{"name": "a", "name": "b", "formation": {"shape": [[0, 0], [1, 1]]}}', '"name"'),
+        ('{"formation": {"shape": [[0, 0], [1, 1]], "mass": 1.0, "mass": 2.0}}', '"mass"'),
+        (
+            '{"formation": {"shape": [[0, 0], [1, 1]]}, "formation": {"shape": [[0, 0]]}}',
+            '"formation"',
+        ),
+    ],
+)
+def test_json_duplicate_keys_are_refused_naming_the_key(tmp_path, text, key):
+    # as TOML refuses them, rather than the last one silently winning
+    with pytest.raises(ValueError, match=f"duplicate key {key}"):
+        Scenario.from_text(text, "json")
+    p = tmp_path / "dup.json"
+    p.write_text(text)
+    with pytest.raises(ValueError, match=f"duplicate key {key}"):
+        Scenario.load(p)
+    t = tmp_path / "dup.toml"
+    t.write_text("[formation]\nshape = [[0.0, 0.0], [1.0, 1.0]]\nmass = 1.0\nmass = 2.0\n")
+    with pytest.raises(ValueError):
+        Scenario.load(t)
+
+
+def test_a_byte_order_mark_is_skipped_in_json_as_in_toml(tmp_path):
+    s = Scenario.from_dict(base())
+    for fmt in ("toml", "json"):
+        p = tmp_path / f"bom.{fmt}"
+        p.write_bytes(b"\xef\xbb\xbf" + s.to_text(fmt).encode())
+        assert Scenario.load(p) == s, fmt
+        assert Scenario.from_text("\ufeff" + s.to_text(fmt), fmt) == s, fmt
+
+
+def test_random_takes_numpy_integer_seeds():
+    for seed in (np.int64(5), np.uint64(5), np.int32(5)):
+        assert Scenario.random(seed) == Scenario.random(5)
+    assert Scenario.random(np.uint64(2**64 - 1)) == Scenario.random(2**64 - 1)
+    for bad in (-1, 2**64, 1.0, True, "5"):
+        with pytest.raises(ValueError, match="seed"):
+            Scenario.random(bad)
+
+
+def test_interpolate_refuses_times_outside_the_rollout():
+    s = Scenario.from_dict(with_("sim", {"duration": 1.0, "dt": 0.05}))
+    r = simulate(s, dense=True)
+    end = float(r.dense_t[-1])
+    assert end == pytest.approx(1.0)
+    inside = np.array([0.0, 0.37, end])
+    assert np.allclose(r.interpolate(inside)[[0, 2]], r.positions[[0, -1]], rtol=0, atol=1e-12)
+    # a time grid's rounding past T is T
+    grid = np.arange(100_001) * 1e-5
+    assert grid[-1] >= end
+    assert np.isfinite(r.interpolate(grid)).all()
+    for bad in (1e6, end + 1e-6, -1e-9, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="times: must lie within the rollout") as info:
+            r.interpolate(np.array([0.5, bad]))
+        assert str(info.value).endswith(f"got {bad!r}"), info.value

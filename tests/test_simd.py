@@ -61,3 +61,11 @@ def test_unknown_simd_level_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("FVSA_SIMD", "avx9")
     with pytest.raises(ValueError, match=r"FVSA_SIMD.*avx9"):
         make_batch(2, 1, None, {})
+
+
+def test_empty_simd_level_is_the_default(monkeypatch):
+    monkeypatch.delenv("FVSA_SIMD", raising=False)
+    default = make_batch(2, 1, None, {}).simd
+    for blank in ("", "  "):
+        monkeypatch.setenv("FVSA_SIMD", blank)
+        assert make_batch(2, 1, None, {}).simd == default

@@ -196,7 +196,7 @@ class FVSAEnv(gym.Env, EzPickle):
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        engine_seed(seed, True, self.np_random)  # validate before touching any state
+        seed = engine_seed(seed, True, self.np_random)  # validate before touching any state
         super().reset(seed=seed)
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True

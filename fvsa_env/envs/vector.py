@@ -86,7 +86,7 @@ class FVSAVectorEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if isinstance(seed, (list, tuple, np.ndarray)):
             raise TypeError("seed: FVSAVectorEnv takes one int seed s (sub-env i gets s + i)")
-        engine_seed(seed, True, self.np_random)
+        seed = engine_seed(seed, True, self.np_random)
         super().reset(seed=seed)
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True

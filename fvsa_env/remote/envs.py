@@ -183,7 +183,7 @@ class RemoteEnv(gym.Env):
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        engine_seed(seed, True, self.np_random)  # validate before touching any state
+        seed = engine_seed(seed, True, self.np_random)  # validate before touching any state
         super().reset(seed=seed)
         s = engine_seed(seed, self._started, self.np_random)
         self._client.send(dm_env_rpc_pb2.ResetRequest(settings=seed_settings(s)))
@@ -311,7 +311,7 @@ class RemoteVectorEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if isinstance(seed, (list, tuple, np.ndarray)):
             raise TypeError("seed: RemoteVectorEnv takes one int seed s (sub-env i gets s + i)")
-        engine_seed(seed, True, self.np_random)
+        seed = engine_seed(seed, True, self.np_random)
         super().reset(seed=seed)
         s = engine_seed(seed, self._started, self.np_random)
         self._client.send(dm_env_rpc_pb2.ResetRequest(settings=seed_settings(s)))

@@ -196,6 +196,20 @@ impl Batch {
     /// Reset every sub-environment (seed s → s + i; None → next in each stream); returns the
     /// observations, N × obs_dim.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>> {
+        if let Some(s) = seed {
+            let last = self.envs.len() as u64 - 1;
+            if s.checked_add(last).is_none() {
+                return Err(Error::value(
+                    "seed",
+                    format!(
+                        "sub-environment i gets seed + i: seed {s} with num_envs {} passes \
+                         2**64 - 1 (use a seed of at most {})",
+                        self.envs.len(),
+                        u64::MAX - last
+                    ),
+                ));
+            }
+        }
         let od = self.cfg.obs_dim();
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
@@ -204,7 +218,7 @@ impl Batch {
                 .zip(obs.par_chunks_mut(od))
                 .enumerate()
                 .try_for_each(|(i, (e, o))| -> Result<()> {
-                    e.reset(seed.map(|s| s.wrapping_add(i as u64)))?;
+                    e.reset(seed.map(|s| s + i as u64))?;
                     e.observe(o);
                     Ok(())
                 })

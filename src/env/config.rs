@@ -127,6 +127,12 @@ impl EnvConfig {
         pos("speed_tolerance", self.speed_tolerance)?;
         use crate::scenario::limits::{self, within};
         within("dt", self.dt, 0.0, limits::MAX_DT, "s")?;
+        // the episodes' scenarios get this dt: the same bound as a scenario file's sim.dt
+        let duration = match &self.source {
+            Source::Fixed(s) => s.sim.duration,
+            Source::Random { field, .. } => field.duration,
+        };
+        limits::check_steps("dt", duration, self.dt)?;
         within(
             "goal_tolerance",
             self.goal_tolerance,

@@ -560,7 +560,7 @@ impl PyBatch {
         let b = &mut me.batch;
         let obs = py.detach(|| b.reset(seed)).py()?;
         for (i, h) in me.hist.iter_mut().enumerate() {
-            h.reset(seed.map(|s| s.wrapping_add(i as u64)));
+            h.reset(seed.map(|s| s + i as u64));
         }
         obs.into_pyarray(py).reshape([n, od])
     }
