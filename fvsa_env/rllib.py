@@ -41,7 +41,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.rllib.utils.typing import AgentID, MultiAgentDict
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, build_config, check_count, engine_seed
+from .envs.common import ENV_DEFAULTS, as_action, build_config, check_count, engine_seed
 
 __all__ = ["FVSAMultiAgentEnv", "make_single", "make_multi", "register", "ENV_IDS"]
 
@@ -195,19 +195,8 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
                 if agent in self.possible_agents:
                     continue  # not a co-leader this episode
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
-            if np.ndim(act) > 1 or (np.ndim(act) == 0 and w != 1):
-                raise ValueError(f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}")
-            try:
-                full[s * w : (s + 1) * w] = act
-            except (ValueError, TypeError):
-                raise ValueError(
-                    f"actions[{agent!r}]: expected shape ({w},), got {np.shape(act)}"
-                ) from None
-        if not np.isfinite(full).all():
-            bad = next(
-                a for a, s in slot_of.items() if not np.isfinite(full[s * w : (s + 1) * w]).all()
-            )
-            raise ValueError(f"actions[{bad!r}]: must be finite")
+            # the other envs' check: real numbers of the agent's width, finite, clipped
+            full[s * w : (s + 1) * w] = as_action(act, (w,), f"actions[{agent!r}]")
         obs, reward, terminated, success, collided, _terms = self._core.step(full)
         self._steps += 1
         truncated = not terminated and self._steps >= self.max_episode_steps

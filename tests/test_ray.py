@@ -232,8 +232,16 @@ def test_multi_agent_env_seeds_truncation_and_bad_actions():
         b.step({"robot_9": np.zeros(1, np.float32)})
     with pytest.raises(ValueError, match=rf"actions\['{agent}'\]: expected shape \(1,\)"):
         b.step({agent: np.zeros(3, np.float32)})
-    with pytest.raises(ValueError, match=rf"actions\['{agent}'\]: must be finite"):
+    with pytest.raises(ValueError, match=rf"actions\['{agent}'\]\[0\]: must be finite"):
         b.step({agent: np.array([np.nan], np.float32)})
+    # actions are checked as every other env checks them: real numbers only, clipped
+    for bad in ("0.5", None, np.array([1 + 1j]), [0.5j]):
+        with pytest.raises(TypeError, match=rf"actions\['{agent}'\]"):
+            b.step({agent: bad})
+    c = fr.make_multi(KW)
+    c.reset(seed=7)
+    big, one = b.step({agent: np.array([1e300])}), c.step({agent: np.ones(1, np.float32)})
+    assert all(np.array_equal(big[0][k], one[0][k]) for k in one[0])
     with pytest.raises(ValueError, match="max_episode_steps"):
         fr.make_multi({"max_episode_steps": 0})
 
