@@ -1091,6 +1091,8 @@ def test_env_dt_has_the_scenario_files_lower_bound(tmp_path):
             Scenario.random(0).replace(sim={"dt": dt, "duration": duration})
         assert str(env_error.value).startswith("dt: duration")
         assert str(env_error.value).removeprefix("dt") in str(file_error.value)
+    with pytest.raises(ValueError, match=r"^dt: must be within \[1e-12, 1\] s, got 5e-324"):
+        FVSAEnv(dt=5e-324)
     # the bound is the scenario's own: a longer fixed scenario has a higher one
     long = Scenario.random(0).replace(sim={"duration": 100.0})
     FVSAEnv(dt=4e-7)

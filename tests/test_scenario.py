@@ -743,3 +743,14 @@ def test_interpolate_refuses_times_outside_the_rollout():
         with pytest.raises(ValueError, match="times: must lie within the rollout") as info:
             r.interpolate(np.array([0.5, bad]))
         assert str(info.value).endswith(f"got {bad!r}"), info.value
+
+
+def test_dt_has_a_lower_bound_the_integrator_can_step():
+    # a subnormal dt used to load and then fail inside the integrator (a NaN error norm
+    # blamed on sim.rtol); now the file is refused naming sim.dt and its bound
+    for dt in (5e-324, 1e-300, 9e-13):
+        with pytest.raises(ValueError, match=r"sim\.dt: must be within \[1e-12, 1\] s"):
+            Scenario.from_dict(with_("sim", {"dt": dt, "duration": 10 * dt}))
+    s = Scenario.from_dict(with_("sim", {"dt": 1e-12, "duration": 1e-11}))
+    r = simulate(s)
+    assert len(r.t) == 11 and np.isfinite(r.positions).all()

@@ -126,7 +126,7 @@ impl EnvConfig {
         pos("goal_tolerance", self.goal_tolerance)?;
         pos("speed_tolerance", self.speed_tolerance)?;
         use crate::scenario::limits::{self, within};
-        within("dt", self.dt, 0.0, limits::MAX_DT, "s")?;
+        limits::within_incl("dt", self.dt, limits::MIN_DT, limits::MAX_DT, "s")?;
         // the episodes' scenarios get this dt: the same bound as a scenario file's sim.dt
         let duration = match &self.source {
             Source::Fixed(s) => s.sim.duration,

@@ -150,7 +150,7 @@ pub const CONTACT_ROTATION_STEP: f64 = 0.5;
 /// boundary.
 pub const CONTACT_MOTION: f64 = 5.0;
 /// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
-pub const MIN_SUBSTEP: f64 = 1e-12;
+pub const MIN_SUBSTEP: f64 = crate::scenario::limits::MIN_DT;
 
 /// The accepted substeps of the last control step: the state at its start and after every
 /// accepted substep, with the substep lengths. Positions and velocities are stored per axis,

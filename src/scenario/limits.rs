@@ -17,7 +17,7 @@
 //! | agents | 2 … 100 000 |
 //! | obstacles | ≤ 10 000, agents × obstacles ≤ 1e6 |
 //! | desired points | pairwise ≥ 1e-9 m apart |
-//! | dt | ≤ 1 s |
+//! | dt | 1e-12 … 1 s |
 //! | max_substep | dt / 1e6 … 1 s |
 //! | rtol, atol | 1e-14 … 1 |
 //! | duration | ≤ 1e6 s, duration / dt ≤ 1e8 steps |
@@ -53,6 +53,10 @@ pub const MAX_SUBSTEPS: usize = 1_000_000;
 pub const MIN_SEPARATION: f64 = 1e-9;
 /// Largest control / sampling step (s).
 pub const MAX_DT: f64 = 1.0;
+/// Smallest control step dt (s): the integrator's smallest substep
+/// ([`crate::model::integrator::MIN_SUBSTEP`]). Below it the arithmetic reaches subnormal
+/// numbers (dt = 5e-324 gave a NaN error norm) and no step has a physical meaning.
+pub const MIN_DT: f64 = 1e-12;
 /// Smallest integrator tolerance (rtol, atol): below it the error test asks for more than
 /// double precision can give.
 pub const MIN_TOL: f64 = 1e-14;

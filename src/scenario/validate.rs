@@ -148,7 +148,7 @@ impl Scenario {
         }
         let sim = &self.sim;
         within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
-        within("sim.dt", sim.dt, 0.0, limits::MAX_DT, "s")?;
+        limits::within_incl("sim.dt", sim.dt, limits::MIN_DT, limits::MAX_DT, "s")?;
         limits::check_steps("sim.dt", sim.duration, sim.dt)?;
         within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
         let min_h = sim.dt / limits::MAX_SUBSTEPS as f64;
