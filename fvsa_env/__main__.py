@@ -201,11 +201,19 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _simulate_run(args: argparse.Namespace) -> int:
-    from ._io import check_output, printable, write_text
+    from ._io import check_distinct, check_output, printable, write_text
     from .report import format_metrics
     from .scenario import simulate
 
     scenario = load_scenario(args.scenario)
+    outputs = []
+    if args.out:  # Rollout.save appends .npz to any other name
+        out = Path(args.out)
+        outputs.append(("--out", out if out.suffix == ".npz" else out.with_name(out.name + ".npz")))
+    outputs += [
+        (f"--{flag}", getattr(args, flag)) for flag in ("json", "plot") if getattr(args, flag)
+    ]
+    check_distinct(outputs, [("the scenario", args.scenario)])
     for flag in ("out", "json", "plot"):
         if getattr(args, flag):
             check_output(getattr(args, flag), f"--{flag}")
@@ -417,7 +425,7 @@ def _require(modules: Sequence[str], extra: str, command: str) -> None:
 def _evaluate_run(args: argparse.Namespace) -> int:
     _require(EVALUATE_NEEDS, "rl", "evaluate")
     from . import benchmark as ev
-    from ._io import check_output, printable
+    from ._io import check_distinct, check_output, printable
 
     json_path, csv_path, plots = args.json, args.csv, args.plots
     if args.out is not None:
@@ -425,6 +433,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         csv_path = csv_path or args.out / "episodes.csv"
         plots = plots or args.out
     # every output is checked before the run, so a bad path does not cost the results
+    check_distinct([(f, p) for f, p in (("--json", json_path), ("--csv", csv_path)) if p])
     if json_path:
         check_output(json_path, "--json")
     if csv_path:

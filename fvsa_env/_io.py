@@ -20,13 +20,14 @@ import json
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 __all__ = [
     "MAX_INPUT_BYTES",
     "atomic_write",
+    "check_distinct",
     "check_output",
     "checkpoint_sidecar",
     "printable",
@@ -104,6 +105,36 @@ def check_output(path: str | Path, what: str = "output") -> Path:
     except OSError as e:
         raise ValueError(f"{what} {str(p)!r}: cannot write there ({e.strerror or e})") from None
     return p
+
+
+def check_distinct(
+    outputs: Sequence[tuple[str, str | Path]], inputs: Sequence[tuple[str, str | Path]] = ()
+) -> None:
+    """Refuse, before any work, an output that is an input or another output.
+
+    ``outputs`` and ``inputs`` are (flag, path) pairs, the paths the final names written or
+    read. Two paths are the same file when they resolve to the same path or, where both
+    exist, are the same file (a hard link or a symlink). Raises ``ValueError`` naming both
+    flags and the path.
+    """
+
+    def same(a: Path, b: Path) -> bool:
+        try:
+            if a.exists() and b.exists():
+                return os.path.samefile(a, b)
+        except OSError:
+            pass
+        return a.resolve() == b.resolve()
+
+    seen: list[tuple[str, Path]] = [(f, Path(q)) for f, q in inputs]
+    for flag, path in outputs:
+        p = Path(path)
+        for other, q in seen:
+            if same(p, q):
+                raise ValueError(
+                    f"{flag} {str(p)!r}: is also {other}; give every output a file of its own"
+                )
+        seen.append((flag, p))
 
 
 @contextlib.contextmanager

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from fvsa_env import Scenario
 from fvsa_env import __main__ as cli
 from tests.helpers.common import SCENARIOS, run_cli
 
@@ -172,3 +173,31 @@ def test_python_dash_m(tmp_path):
     ko = run_cli("simulate", bad)
     assert ko.returncode == 2
     assert "formation.stifness" in ko.stderr and "Traceback" not in ko.stderr
+
+
+def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path, capsys):
+    scen = tmp_path / "s.json"
+    Scenario.load(FIG3).save(scen)
+    before = scen.read_bytes()
+    (tmp_path / "link.json").symlink_to(scen)
+    x = tmp_path / "x.npz"
+    for args, flags in [
+        (["--json", scen], ("--json", "the scenario")),
+        (["--json", tmp_path / "link.json"], ("--json", "the scenario")),
+        (["--out", x, "--json", x], ("--json", "--out")),
+        (["--out", tmp_path / "x", "--plot", x], ("--plot", "--out")),  # --out writes x.npz
+        (
+            ["--json", tmp_path / "m.json", "--plot", tmp_path / "." / "m.json"],
+            ("--plot", "--json"),
+        ),
+    ]:
+        code = cli.main(["simulate", str(scen), *map(str, args), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert all(f in err for f in flags), err
+    assert scen.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.json", "s.json"]
+    code = cli.main(["evaluate", "--episodes", "1", "--json", str(x), "--csv", str(x)])
+    err = capsys.readouterr().err
+    assert code == 2 and "--csv" in err and "--json" in err, err
+    assert not x.exists()
