@@ -142,7 +142,8 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
     """Open a temporary file next to ``path``; on success rename it over ``path``.
 
     ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. On any
-    exception the temporary file is removed and ``path`` is left as it was.
+    exception the temporary file is removed and ``path`` is left as it was; an ``OSError``
+    (a full disk, say) is raised naming ``path``.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
@@ -162,6 +163,12 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, p)
+    except OSError as e:  # a full disk, a quota, an I/O error: name the file being written
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if str(p) in str(e):
+            raise
+        raise OSError(e.errno, f"cannot write {str(p)!r}: {e.strerror or e}") from e
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -105,8 +105,10 @@ def test_failed_save_keeps_the_old_file(tmp_path, monkeypatch, suffix):
     old.save(p)
     before = p.read_bytes()
     _disk_full(monkeypatch)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OSError, match="No space") as info:
         Scenario.from_dict(SMALL).save(p)
+    assert str(p) in str(info.value)  # the error names the file
+    assert info.value.errno == errno.ENOSPC
     assert p.read_bytes() == before
     assert sorted(x.name for x in tmp_path.iterdir()) == [p.name], "a temporary file was left"
 
@@ -126,8 +128,9 @@ def test_rollout_save_never_leaves_a_partial_zip(tmp_path, monkeypatch):
     r = simulate(SMALL)
     p = tmp_path / "r.npz"
     _disk_full(monkeypatch)
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="No space") as info:
         r.save(p)
+    assert str(p) in str(info.value)
     assert list(tmp_path.iterdir()) == []
     monkeypatch.undo()
     r.save(p)
@@ -180,7 +183,8 @@ def test_simulate_json_failed_write_keeps_the_old_file(tmp_path, capsys, monkeyp
     js.write_text("old")
     _disk_full(monkeypatch)
     code, _, err = _run(["simulate", FIG3, "--json", js, "-q"], capsys)
-    assert code == 2 and "No space left" in _one_error_line(err)
+    line = _one_error_line(err)
+    assert code == 2 and "No space left" in line and str(js) in line
     assert js.read_text() == "old"
 
 
