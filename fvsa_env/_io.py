@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import stat
@@ -87,6 +88,8 @@ def _check_target(p: Path) -> None:
         raise IsADirectoryError(f"cannot write {str(p)!r}: it is a directory")
     if not stat.S_ISREG(st.st_mode):
         raise OSError(f"cannot write {str(p)!r}: not a regular file")
+    if not st.st_mode & 0o222:  # marked read-only (even for a user who may write it)
+        raise PermissionError(errno.EACCES, f"cannot write {str(p)!r}: the file is read-only")
 
 
 def check_output(path: str | Path, what: str = "output") -> Path:
@@ -143,13 +146,20 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
 
     ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. On any
     exception the temporary file is removed and ``path`` is left as it was; an ``OSError``
-    (a full disk, say) is raised naming ``path``.
+    (a full disk, say) is raised naming ``path``. A replaced file keeps its permissions; a
+    read-only one is refused (``PermissionError``), and a symlink is written through (the file
+    it names is replaced, the link stays).
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
-    p = Path(path)
+    # through a symlink to the file it names: the link stays a link
+    p = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
     _check_target(p)
     p.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        perm: int | None = stat.S_IMODE(os.stat(p).st_mode)  # a replaced file keeps them
+    except FileNotFoundError:
+        perm = None
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     try:
         if mode == "w":
@@ -158,10 +168,13 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
             yield f
             f.flush()
             os.fsync(f.fileno())
-        # mkstemp creates the file 0600; give it the permissions a plain open would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        # mkstemp creates the file 0600; give it the replaced file's permissions, or those a
+        # plain open would give a new one.
+        if perm is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            perm = 0o666 & ~umask
+        os.chmod(tmp, perm)
         os.replace(tmp, p)
     except OSError as e:  # a full disk, a quota, an I/O error: name the file being written
         with contextlib.suppress(OSError):

@@ -249,3 +249,34 @@ def test_python_dash_m_error_has_no_traceback(tmp_path):
     r = run_cli("simulate", FIG3, "--json", "/dev/full")
     assert r.returncode == 2
     assert _one_error_line(r.stderr)
+
+
+def test_a_replaced_file_keeps_its_mode_links_and_read_only_files(tmp_path):
+    s = Scenario.from_dict(SMALL)
+    private = tmp_path / "private.toml"
+    private.write_text("old")
+    private.chmod(0o600)
+    s.save(private)
+    assert Scenario.load(private) == s
+    assert private.stat().st_mode & 0o777 == 0o600  # not widened to the umask's default
+    # a symlink is written through: the link stays, the file it names is replaced
+    target = tmp_path / "target.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    s.save(link)
+    assert link.is_symlink() and Scenario.load(target) == s
+    # a file marked read-only is refused (even for root), and left as it was
+    ro = tmp_path / "ro.json"
+    ro.write_text("old")
+    ro.chmod(0o444)
+    with pytest.raises(PermissionError, match="read-only") as info:
+        s.save(ro)
+    assert str(ro) in str(info.value)
+    assert ro.read_text() == "old"
+    assert sorted(x.name for x in tmp_path.iterdir()) == [
+        "link.json",
+        "private.toml",
+        "ro.json",
+        "target.json",
+    ]
