@@ -92,6 +92,40 @@ def _check_target(p: Path) -> None:
         raise PermissionError(errno.EACCES, f"cannot write {str(p)!r}: the file is read-only")
 
 
+def _temp_prefix(p: Path) -> str:
+    """The name of a temporary file for ``p`` starts with this: the writer's process id is in
+    it, so a later write can tell the temporaries of a killed process from live ones."""
+    return f".{p.name}.{os.getpid()}."
+
+
+def _remove_stale_temps(p: Path) -> None:
+    """Remove the temporaries next to ``p`` (``.NAME.PID.XXXX.tmp`` / ``.check``) that a
+    process which no longer runs left behind (killed mid-write: SIGKILL runs no cleanup)."""
+    head = f".{p.name}."
+    try:
+        names = os.listdir(p.parent)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(head) and name.endswith((".tmp", ".check"))):
+            continue
+        pid = name[len(head) :].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(p.parent / name)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # another user's process, or a number that is no pid: leave it
+    return True
+
+
 def check_output(path: str | Path, what: str = "output") -> Path:
     """Check that ``path`` can be written (creating its folder), before any work is done.
 
@@ -102,7 +136,7 @@ def check_output(path: str | Path, what: str = "output") -> Path:
     try:
         _check_target(p)
         p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".check")
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".check")
         os.close(fd)
         os.unlink(tmp)
     except OSError as e:
@@ -160,7 +194,8 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
         perm: int | None = stat.S_IMODE(os.stat(p).st_mode)  # a replaced file keeps them
     except FileNotFoundError:
         perm = None
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    _remove_stale_temps(p)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".tmp")
     try:
         if mode == "w":
             open_kwargs.setdefault("encoding", "utf-8")

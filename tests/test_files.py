@@ -280,3 +280,26 @@ def test_a_replaced_file_keeps_its_mode_links_and_read_only_files(tmp_path):
         "ro.json",
         "target.json",
     ]
+
+
+def test_temporaries_of_a_killed_writer_are_removed(tmp_path):
+    # a writer killed mid-write (SIGKILL: no cleanup) leaves .NAME.PID.XXXX.tmp; the next
+    # write of NAME removes it once that process is gone, and leaves live writers' alone
+    import subprocess
+    import sys
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    p = tmp_path / "r.npz"
+    stale = [tmp_path / f".r.npz.{dead.pid}.abc123.tmp", tmp_path / f".r.npz.{dead.pid}.x.check"]
+    live = [
+        tmp_path / f".r.npz.{os.getpid()}.mine.tmp",  # this process (another thread's write)
+        tmp_path / ".r.npz.1.init.tmp",  # a running process
+        tmp_path / ".other.npz.999999999.x.tmp",  # another target's
+        tmp_path / ".r.npz.notapid.tmp",  # not of this naming
+    ]
+    for f in stale + live:
+        f.write_bytes(b"partial")
+    simulate(SMALL).save(p)
+    left = {x.name for x in tmp_path.iterdir()}
+    assert left == {"r.npz", *(f.name for f in live)}
