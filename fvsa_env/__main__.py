@@ -214,9 +214,8 @@ def _simulate_run(args: argparse.Namespace) -> int:
         (f"--{flag}", getattr(args, flag)) for flag in ("json", "plot") if getattr(args, flag)
     ]
     check_distinct(outputs, [("the scenario", args.scenario)])
-    for flag in ("out", "json", "plot"):
-        if getattr(args, flag):
-            check_output(getattr(args, flag), f"--{flag}")
+    for flag, path in outputs:  # the names written, so --out's with its .npz
+        check_output(path, flag)
     if args.controller is None:
         rollout = simulate(scenario, duration=args.duration, dt=args.dt)
     else:
@@ -433,13 +432,12 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         csv_path = csv_path or args.out / "episodes.csv"
         plots = plots or args.out
     # every output is checked before the run, so a bad path does not cost the results
-    check_distinct([(f, p) for f, p in (("--json", json_path), ("--csv", csv_path)) if p])
-    if json_path:
-        check_output(json_path, "--json")
-    if csv_path:
-        check_output(csv_path, "--csv")
-    if plots:
-        check_output(Path(plots) / "rates.png", "--plots")
+    outputs = [(f, p) for f, p in (("--json", json_path), ("--csv", csv_path)) if p]
+    if plots:  # every file the plots write, not only the folder
+        outputs += [("--plots", Path(plots) / name) for name in ev.PLOT_FILES]
+    check_distinct(outputs)
+    for flag, path in outputs:
+        check_output(path, flag)
     report = ev.evaluate(
         controllers=ev.split_controllers(args.controllers),
         episodes=args.episodes,

@@ -174,7 +174,10 @@ def test_simulate_unwritable_output_is_found_before_the_run(tmp_path, capsys, mo
     line = _one_error_line(err)
     assert flag in line and "cannot write" in line
     assert not ran
-    code, _, err = _run(["simulate", FIG3, flag, "/dev/full"], capsys)
+    # a device under the name written (--out x writes x.npz, so not /dev/full itself)
+    device = tmp_path / "device.npz"
+    device.symlink_to("/dev/full")
+    code, _, err = _run(["simulate", FIG3, flag, device], capsys)
     assert code == 2 and "not a regular file" in _one_error_line(err)
 
 
@@ -217,6 +220,25 @@ def test_evaluate_bad_output_path_before_the_run(tmp_path, capsys, monkeypatch):
         code, _, err = _run(["evaluate", flag, blocker / "x", "--episodes", "1"], capsys)
         assert code == 2, flag
         assert "cannot write" in _one_error_line(err)
+
+
+def test_every_final_output_name_is_checked_before_the_run(tmp_path, capsys, monkeypatch):
+    import fvsa_env.benchmark as ev
+
+    # evaluate --out D writes D/results.json, D/episodes.csv and the plots: a plot's name
+    # taken by a folder is found before the run, before anything is written
+    monkeypatch.setattr(ev, "evaluate", lambda **k: pytest.fail("the run started"))
+    d = tmp_path / "d"
+    (d / "fields_grid.png").mkdir(parents=True)
+    code, _, err = _run(["evaluate", "--out", d, "--episodes", "1"], capsys)
+    assert code == 2 and "fields_grid.png" in _one_error_line(err)
+    assert sorted(x.name for x in d.iterdir()) == ["fields_grid.png"]
+    # simulate --out x writes x.npz: that is the name checked
+    (tmp_path / "x.npz").mkdir()
+    js = tmp_path / "m.json"
+    code, _, err = _run(["simulate", FIG3, "--out", tmp_path / "x", "--json", js, "-q"], capsys)
+    assert code == 2 and "x.npz" in _one_error_line(err)
+    assert not js.exists()
 
 
 def test_evaluate_bad_checkpoint_is_one_line(tmp_path, capsys):

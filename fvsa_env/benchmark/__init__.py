@@ -26,7 +26,7 @@ from ..controllers import (
 )
 from ..gains import TUNED_GAINS, tuned_gains
 from .episodes import VALIDATION_SEEDS, preset_rates, record, run_episodes
-from .plots import make_plots, trajectory
+from .plots import PLOT_FILES, make_plots, trajectory
 from .report import format_report, write_csv, write_json
 from .runner import EVALUATION_SEED, evaluate
 from .summary import (
@@ -57,6 +57,7 @@ __all__ = [
     "check_controller",
     "evaluate",
     "format_report",
+    "PLOT_FILES",
     "make_plots",
     "mcnemar_test",
     "paired_bootstrap_diff",

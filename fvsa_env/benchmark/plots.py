@@ -46,6 +46,10 @@ def _scale_bar_length(span: float) -> float:
     return min((m * 10.0**k for m in (1, 2, 5, 10)), key=lambda x: abs(x - target))
 
 
+#: The files make_plots writes into its folder (the fields grid only for random fields).
+PLOT_FILES = ("rates.png", "clearance_hist.png", "fields_grid.png")
+
+
 def make_plots(
     report: dict[str, Any],
     out_dir: str | Path,
@@ -91,7 +95,7 @@ def make_plots(
     ax.set_title(f"{cfg['episodes']} fields: {where}")
     ax.legend()
     fig.tight_layout()
-    files.append(out / "rates.png")
+    files.append(out / PLOT_FILES[0])
     save_figure(fig, files[-1], dpi=120)
     plt.close(fig)
 
@@ -143,7 +147,7 @@ def make_plots(
     )
     axes[0][0].set_title(f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}")
     fig.tight_layout()
-    files.append(out / "clearance_hist.png")
+    files.append(out / PLOT_FILES[1])
     save_figure(fig, files[-1], dpi=120)
     plt.close(fig)
 
@@ -221,7 +225,7 @@ def make_plots(
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle(f"The same fields under each controller: {where}", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
-    files.append(out / "fields_grid.png")
+    files.append(out / PLOT_FILES[2])
     save_figure(fig, files[-1], dpi=110)
     plt.close(fig)
     return files
