@@ -16,17 +16,19 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 __all__ = [
     "MAX_INPUT_BYTES",
     "atomic_write",
+    "check_distinct",
     "check_output",
     "checkpoint_sidecar",
     "printable",
@@ -86,6 +88,42 @@ def _check_target(p: Path) -> None:
         raise IsADirectoryError(f"cannot write {str(p)!r}: it is a directory")
     if not stat.S_ISREG(st.st_mode):
         raise OSError(f"cannot write {str(p)!r}: not a regular file")
+    if not st.st_mode & 0o222:  # marked read-only (even for a user who may write it)
+        raise PermissionError(errno.EACCES, f"cannot write {str(p)!r}: the file is read-only")
+
+
+def _temp_prefix(p: Path) -> str:
+    """The name of a temporary file for ``p`` starts with this: the writer's process id is in
+    it, so a later write can tell the temporaries of a killed process from live ones."""
+    return f".{p.name}.{os.getpid()}."
+
+
+def _remove_stale_temps(p: Path) -> None:
+    """Remove the temporaries next to ``p`` (``.NAME.PID.XXXX.tmp`` / ``.check``) that a
+    process which no longer runs left behind (killed mid-write: SIGKILL runs no cleanup)."""
+    head = f".{p.name}."
+    try:
+        names = os.listdir(p.parent)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(head) and name.endswith((".tmp", ".check"))):
+            continue
+        pid = name[len(head) :].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(p.parent / name)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # another user's process, or a number that is no pid: leave it
+    return True
 
 
 def check_output(path: str | Path, what: str = "output") -> Path:
@@ -98,7 +136,7 @@ def check_output(path: str | Path, what: str = "output") -> Path:
     try:
         _check_target(p)
         p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".check")
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".check")
         os.close(fd)
         os.unlink(tmp)
     except OSError as e:
@@ -106,19 +144,58 @@ def check_output(path: str | Path, what: str = "output") -> Path:
     return p
 
 
+def check_distinct(
+    outputs: Sequence[tuple[str, str | Path]], inputs: Sequence[tuple[str, str | Path]] = ()
+) -> None:
+    """Refuse, before any work, an output that is an input or another output.
+
+    ``outputs`` and ``inputs`` are (flag, path) pairs, the paths the final names written or
+    read. Two paths are the same file when they resolve to the same path or, where both
+    exist, are the same file (a hard link or a symlink). Raises ``ValueError`` naming both
+    flags and the path.
+    """
+
+    def same(a: Path, b: Path) -> bool:
+        try:
+            if a.exists() and b.exists():
+                return os.path.samefile(a, b)
+        except OSError:
+            pass
+        return a.resolve() == b.resolve()
+
+    seen: list[tuple[str, Path]] = [(f, Path(q)) for f, q in inputs]
+    for flag, path in outputs:
+        p = Path(path)
+        for other, q in seen:
+            if same(p, q):
+                raise ValueError(
+                    f"{flag} {str(p)!r}: is also {other}; give every output a file of its own"
+                )
+        seen.append((flag, p))
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; on success rename it over ``path``.
 
     ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. On any
-    exception the temporary file is removed and ``path`` is left as it was.
+    exception the temporary file is removed and ``path`` is left as it was; an ``OSError``
+    (a full disk, say) is raised naming ``path``. A replaced file keeps its permissions; a
+    read-only one is refused (``PermissionError``), and a symlink is written through (the file
+    it names is replaced, the link stays).
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
-    p = Path(path)
+    # through a symlink to the file it names: the link stays a link
+    p = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
     _check_target(p)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        perm: int | None = stat.S_IMODE(os.stat(p).st_mode)  # a replaced file keeps them
+    except FileNotFoundError:
+        perm = None
+    _remove_stale_temps(p)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".tmp")
     try:
         if mode == "w":
             open_kwargs.setdefault("encoding", "utf-8")
@@ -126,11 +203,20 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
             yield f
             f.flush()
             os.fsync(f.fileno())
-        # mkstemp creates the file 0600; give it the permissions a plain open would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        # mkstemp creates the file 0600; give it the replaced file's permissions, or those a
+        # plain open would give a new one.
+        if perm is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            perm = 0o666 & ~umask
+        os.chmod(tmp, perm)
         os.replace(tmp, p)
+    except OSError as e:  # a full disk, a quota, an I/O error: name the file being written
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if str(p) in str(e):
+            raise
+        raise OSError(e.errno, f"cannot write {str(p)!r}: {e.strerror or e}") from e
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -105,8 +105,10 @@ def test_failed_save_keeps_the_old_file(tmp_path, monkeypatch, suffix):
     old.save(p)
     before = p.read_bytes()
     _disk_full(monkeypatch)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OSError, match="No space") as info:
         Scenario.from_dict(SMALL).save(p)
+    assert str(p) in str(info.value)  # the error names the file
+    assert info.value.errno == errno.ENOSPC
     assert p.read_bytes() == before
     assert sorted(x.name for x in tmp_path.iterdir()) == [p.name], "a temporary file was left"
 
@@ -126,8 +128,9 @@ def test_rollout_save_never_leaves_a_partial_zip(tmp_path, monkeypatch):
     r = simulate(SMALL)
     p = tmp_path / "r.npz"
     _disk_full(monkeypatch)
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="No space") as info:
         r.save(p)
+    assert str(p) in str(info.value)
     assert list(tmp_path.iterdir()) == []
     monkeypatch.undo()
     r.save(p)
@@ -171,7 +174,10 @@ def test_simulate_unwritable_output_is_found_before_the_run(tmp_path, capsys, mo
     line = _one_error_line(err)
     assert flag in line and "cannot write" in line
     assert not ran
-    code, _, err = _run(["simulate", FIG3, flag, "/dev/full"], capsys)
+    # a device under the name written (--out x writes x.npz, so not /dev/full itself)
+    device = tmp_path / "device.npz"
+    device.symlink_to("/dev/full")
+    code, _, err = _run(["simulate", FIG3, flag, device], capsys)
     assert code == 2 and "not a regular file" in _one_error_line(err)
 
 
@@ -180,7 +186,8 @@ def test_simulate_json_failed_write_keeps_the_old_file(tmp_path, capsys, monkeyp
     js.write_text("old")
     _disk_full(monkeypatch)
     code, _, err = _run(["simulate", FIG3, "--json", js, "-q"], capsys)
-    assert code == 2 and "No space left" in _one_error_line(err)
+    line = _one_error_line(err)
+    assert code == 2 and "No space left" in line and str(js) in line
     assert js.read_text() == "old"
 
 
@@ -215,6 +222,25 @@ def test_evaluate_bad_output_path_before_the_run(tmp_path, capsys, monkeypatch):
         assert "cannot write" in _one_error_line(err)
 
 
+def test_every_final_output_name_is_checked_before_the_run(tmp_path, capsys, monkeypatch):
+    import fvsa_env.benchmark as ev
+
+    # evaluate --out D writes D/results.json, D/episodes.csv and the plots: a plot's name
+    # taken by a folder is found before the run, before anything is written
+    monkeypatch.setattr(ev, "evaluate", lambda **k: pytest.fail("the run started"))
+    d = tmp_path / "d"
+    (d / "fields_grid.png").mkdir(parents=True)
+    code, _, err = _run(["evaluate", "--out", d, "--episodes", "1"], capsys)
+    assert code == 2 and "fields_grid.png" in _one_error_line(err)
+    assert sorted(x.name for x in d.iterdir()) == ["fields_grid.png"]
+    # simulate --out x writes x.npz: that is the name checked
+    (tmp_path / "x.npz").mkdir()
+    js = tmp_path / "m.json"
+    code, _, err = _run(["simulate", FIG3, "--out", tmp_path / "x", "--json", js, "-q"], capsys)
+    assert code == 2 and "x.npz" in _one_error_line(err)
+    assert not js.exists()
+
+
 def test_evaluate_bad_checkpoint_is_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.zip"
     bad.write_bytes(b"not a zip at all")
@@ -245,3 +271,57 @@ def test_python_dash_m_error_has_no_traceback(tmp_path):
     r = run_cli("simulate", FIG3, "--json", "/dev/full")
     assert r.returncode == 2
     assert _one_error_line(r.stderr)
+
+
+def test_a_replaced_file_keeps_its_mode_links_and_read_only_files(tmp_path):
+    s = Scenario.from_dict(SMALL)
+    private = tmp_path / "private.toml"
+    private.write_text("old")
+    private.chmod(0o600)
+    s.save(private)
+    assert Scenario.load(private) == s
+    assert private.stat().st_mode & 0o777 == 0o600  # not widened to the umask's default
+    # a symlink is written through: the link stays, the file it names is replaced
+    target = tmp_path / "target.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    s.save(link)
+    assert link.is_symlink() and Scenario.load(target) == s
+    # a file marked read-only is refused (even for root), and left as it was
+    ro = tmp_path / "ro.json"
+    ro.write_text("old")
+    ro.chmod(0o444)
+    with pytest.raises(PermissionError, match="read-only") as info:
+        s.save(ro)
+    assert str(ro) in str(info.value)
+    assert ro.read_text() == "old"
+    assert sorted(x.name for x in tmp_path.iterdir()) == [
+        "link.json",
+        "private.toml",
+        "ro.json",
+        "target.json",
+    ]
+
+
+def test_temporaries_of_a_killed_writer_are_removed(tmp_path):
+    # a writer killed mid-write (SIGKILL: no cleanup) leaves .NAME.PID.XXXX.tmp; the next
+    # write of NAME removes it once that process is gone, and leaves live writers' alone
+    import subprocess
+    import sys
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    p = tmp_path / "r.npz"
+    stale = [tmp_path / f".r.npz.{dead.pid}.abc123.tmp", tmp_path / f".r.npz.{dead.pid}.x.check"]
+    live = [
+        tmp_path / f".r.npz.{os.getpid()}.mine.tmp",  # this process (another thread's write)
+        tmp_path / ".r.npz.1.init.tmp",  # a running process
+        tmp_path / ".other.npz.999999999.x.tmp",  # another target's
+        tmp_path / ".r.npz.notapid.tmp",  # not of this naming
+    ]
+    for f in stale + live:
+        f.write_bytes(b"partial")
+    simulate(SMALL).save(p)
+    left = {x.name for x in tmp_path.iterdir()}
+    assert left == {"r.npz", *(f.name for f in live)}

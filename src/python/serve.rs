@@ -2,7 +2,7 @@
 //! It serves on threads of its own, so Python keeps running (and the GIL is free) while it
 //! serves.
 
-use super::errors::IntoPy;
+use super::errors::{IntoPy, borrow, borrow_mut};
 use crate::serve::{ServeConfig, Server};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
@@ -75,30 +75,35 @@ impl PyServer {
 
     /// "host:port" the server is bound to (the port chosen, when 0 was asked for).
     #[getter]
-    fn address(&self) -> &str {
-        &self.address
+    fn address(slf: &Bound<'_, Self>) -> PyResult<String> {
+        let me = borrow(slf)?;
+        Ok(me.address.clone())
     }
 
     /// The bound port.
     #[getter]
-    fn port(&self) -> u16 {
-        self.inner.as_ref().map_or(0, |s| s.address().port())
+    fn port(slf: &Bound<'_, Self>) -> PyResult<u16> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().map_or(0, |s| s.address().port()))
     }
 
     /// Worlds alive now (0 once stopped).
-    fn worlds(&self) -> usize {
-        self.inner.as_ref().map_or(0, Server::worlds)
+    fn worlds(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().map_or(0, Server::worlds))
     }
 
     /// Whether it is still serving.
     #[getter]
-    fn running(&self) -> bool {
-        self.inner.as_ref().is_some_and(Server::is_running)
+    fn running(slf: &Bound<'_, Self>) -> PyResult<bool> {
+        let me = borrow(slf)?;
+        Ok(me.inner.as_ref().is_some_and(Server::is_running))
     }
 
     /// Stop serving (idempotent).
-    fn stop(&mut self, py: Python<'_>) -> PyResult<()> {
-        match self.inner.take() {
+    fn stop(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<()> {
+        let mut me = borrow_mut(slf)?;
+        match me.inner.take() {
             None => Ok(()),
             Some(mut s) => py
                 .detach(move || s.stop())
@@ -146,15 +151,17 @@ impl PyClient {
 
     /// Send one serialized request; returns the serialized response.
     fn send<'py>(
-        &self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         request: &[u8],
     ) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        let me = borrow(slf)?;
+        let inner = &me.inner;
         // the bytes go as they are: the server decodes and checks them
         let req = bytes::Bytes::copy_from_slice(request);
         let resp = py
             .detach(|| {
-                let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+                let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
                 c.send_bytes(req)
             })
             .py()?;
@@ -162,8 +169,11 @@ impl PyClient {
     }
 
     /// Close the stream (idempotent).
-    fn close(&self, py: Python<'_>) {
-        py.detach(|| self.inner.lock().unwrap_or_else(|p| p.into_inner()).close());
+    fn close(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<()> {
+        let me = borrow(slf)?;
+        let inner = &me.inner;
+        py.detach(|| inner.lock().unwrap_or_else(|p| p.into_inner()).close());
+        Ok(())
     }
 }
 
