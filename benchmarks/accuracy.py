@@ -3,7 +3,7 @@
     python benchmarks/accuracy.py                     # 5 fields per preset (120) + paper; ~10 min
     python benchmarks/accuracy.py --per-preset 1 --json out/bench/accuracy.json
 
-Cases: every scenario in examples/scenarios/ (the paper's figures), and random fields of
+Cases: every shipped scenario (fvsa_env/scenarios: the paper's figures), and random fields of
 every formation preset (pentagon, wedge, line, grid, ring, random) × every field preset
 (sparse, medium, dense, gap) at the preset's tuned gains, seeds 3 000 000 + 1000·p + k.
 
@@ -30,7 +30,6 @@ from fvsa_env import presets
 from fvsa_env.gains import tuned_gains
 from fvsa_env.testing.reference import JUDGE_STEP, dense_reference
 
-ROOT = Path(__file__).resolve().parent.parent
 FORMATIONS = presets.FORMATIONS
 FIELDS = presets.OBSTACLE_FIELDS
 #: The accuracy bound the defaults are chosen to meet (m).
@@ -39,8 +38,7 @@ BOUND = 1e-3
 
 def paper_cases() -> list[tuple[str, fvsa_env.Scenario]]:
     return [
-        (p.stem, fvsa_env.Scenario.load(p))
-        for p in sorted((ROOT / "examples" / "scenarios").glob("*.toml"))
+        (p.stem, fvsa_env.Scenario.load(p)) for p in sorted(fvsa_env.scenarios.DIR.glob("*.toml"))
     ]
 
 
@@ -103,7 +101,7 @@ def summary(rows: list[dict]) -> dict:
 
 def stability() -> list[dict]:
     out = []
-    s = fvsa_env.Scenario.load(ROOT / "examples" / "scenarios" / "fig3_one_obstacle.toml")
+    s = fvsa_env.Scenario.load("fig3")
     for dt in (0.01, 0.05, 0.1, 0.25):
         r = fvsa_env.simulate(s, dt=dt)
         out.append(

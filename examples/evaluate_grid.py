@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from fvsa_env.benchmark import grid as pg
+from fvsa_env.report import format_p
 
 
 def markdown(report: dict, learned: str = "learned") -> str:
@@ -46,7 +47,7 @@ def markdown(report: dict, learned: str = "learned") -> str:
             won = t["only_b_succeeds"] if t["b"] == learned else t["only_a_succeeds"]
             lost = t["only_a_succeeds"] if t["b"] == learned else t["only_b_succeeds"]
             better = c[learned]["success_rate"] > c["analytic"]["success_rate"]
-            p = f"{t['p_value']:.1e}"
+            p = format_p(t["p_value"], ".1e")
             test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
         cells = [rate(n, "success_rate") for n in (*names, "ppo-dnu-pentagon")]
         for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):

@@ -1,8 +1,9 @@
 """Reproduce the paper's Figs. 2-5 (El Kamel et al., FVSA formation control, Section 6).
 
-    python examples/reproduce_paper.py [--out out/paper] [--scenarios examples/scenarios]
+    python examples/reproduce_paper.py [--out out/paper] [--scenarios fvsa_env/scenarios]
 
-For each figure this simulates the scenario file in ``examples/scenarios/`` (positions,
+For each figure this simulates the shipped scenario file (``fvsa_env/scenarios/``, linked
+from ``examples/scenarios/``; positions,
 obstacles and gains are our choices — the paper gives none; each file says what was chosen
 and why), draws it as the paper does — (a) the paths in the plane with the obstacles,
 (b) x_i(t), (c) y_i(t) — into ``<out>/<figure>.png``, and, for the obstacle figures, runs
@@ -19,11 +20,10 @@ import sys
 import time
 from pathlib import Path
 
+import fvsa_env
 from fvsa_env import Scenario, simulate
 from fvsa_env.plotting import plot_rollout
 from fvsa_env.report import format_table, format_value, json_safe
-
-HERE = Path(__file__).resolve().parent
 
 #: (file stem, title, run again at g = 1?)
 FIGURES = [
@@ -90,7 +90,12 @@ def run_all(scenario_dir: Path, out_dir: Path, plots: bool = True) -> list[dict]
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/paper"), help="output directory")
-    ap.add_argument("--scenarios", type=Path, default=HERE / "scenarios", help="scenario directory")
+    ap.add_argument(
+        "--scenarios",
+        type=Path,
+        default=fvsa_env.scenarios.DIR,
+        help="scenario directory (default: the package's, fvsa_env/scenarios)",
+    )
     ap.add_argument("--no-plots", action="store_true", help="only print the metrics")
     args = ap.parse_args(argv)
 

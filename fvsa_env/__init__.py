@@ -8,13 +8,15 @@ acceleration), the controllers themselves (:mod:`fvsa_env.controllers`: the anal
 variants, the privileged planner, the planner's student, PPO residuals, SB3 checkpoints and
 your own callables) and the benchmark that compares them (:mod:`fvsa_env.benchmark`).
 Every environment can also be served over dm_env_rpc (``fvsa_env.serve``, clients in
-``fvsa_env.remote``).
+``fvsa_env.remote``). The paper's example scenarios ship as :mod:`fvsa_env.scenarios`
+(``Scenario.load("fig3")``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from . import scenarios
 from ._core import MAX_EPISODE_STEPS, __version__
 from .scenario import Rollout, Scenario
 from .scenario import simulate as _simulate_analytic
@@ -26,6 +28,7 @@ __all__ = [
     "ServerHandle",
     "simulate",
     "serve",
+    "scenarios",
     "parallel_env",
     "env",
     "__version__",

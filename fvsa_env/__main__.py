@@ -45,7 +45,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 __all__ = [
     "CLIError",
@@ -68,6 +68,15 @@ class CLIError(Exception):
     def __init__(self, message: str, code: int = 2) -> None:
         super().__init__(message)
         self.code = code
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C raises ``KeyboardInterrupt``, so the same cleanup runs
+    (partial results kept, temporary files removed); the exit code is then 143."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated()
 
 
 @dataclass(frozen=True)
@@ -146,13 +155,24 @@ def _positive_float(text: str) -> float:
 
 
 def load_scenario(path: str | Path):
-    """Load a scenario file; a missing or unreadable file is a :class:`CLIError` (code 2)."""
+    """Load a scenario file, or a shipped scenario by name (``fig3``); a missing or
+    unreadable file is a :class:`CLIError` (code 2) naming it."""
     from .scenario import Scenario
 
-    p = Path(path)
-    if not p.exists():
-        raise CLIError(f"{p}: no such scenario file")
-    return Scenario.load(p)
+    try:
+        return Scenario.load(path)
+    except FileNotFoundError as e:
+        raise CLIError(str(e)) from None
+
+
+def scenario_file(path: str | Path) -> Path:
+    """The file a SCENARIO argument names (a shipped scenario's for a bare name)."""
+    from .scenario import _scenario_path
+
+    try:
+        return _scenario_path(path)
+    except FileNotFoundError:
+        return Path(path)
 
 
 def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
@@ -177,8 +197,21 @@ def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
 # ---------------------------------------------------------------------------- simulate
 
 
+def _shipped_scenarios() -> str:
+    """The shipped scenarios' names, short ones where they have one (``fig3``)."""
+    from . import scenarios
+
+    short = {v: k for k, v in scenarios.aliases().items()}
+    return ", ".join(short.get(s, s) for s in scenarios.names())
+
+
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file (.toml or .json)")
+    p.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help="scenario file (.toml or .json), or a shipped scenario by name "
+        f"(fvsa_env.scenarios: {_shipped_scenarios()})",
+    )
     p.add_argument(
         "--controller",
         metavar="NAME",
@@ -197,6 +230,12 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
         help="write the metrics as JSON (non-finite numbers as null, see null_means)",
     )
     p.add_argument("--plot", metavar="FIGURE.png", help="draw the rollout (needs matplotlib)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write outputs that are symlinks (through them), hard links (in place) or "
+        "read-only files (refused otherwise)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="do not print the table")
 
 
@@ -213,9 +252,9 @@ def _simulate_run(args: argparse.Namespace) -> int:
     outputs += [
         (f"--{flag}", getattr(args, flag)) for flag in ("json", "plot") if getattr(args, flag)
     ]
-    check_distinct(outputs, [("the scenario", args.scenario)])
+    check_distinct(outputs, [("the scenario", scenario_file(args.scenario))])
     for flag, path in outputs:  # the names written, so --out's with its .npz
-        check_output(path, flag)
+        check_output(path, flag, args.overwrite)
     if args.controller is None:
         rollout = simulate(scenario, duration=args.duration, dt=args.dt)
     else:
@@ -227,19 +266,19 @@ def _simulate_run(args: argparse.Namespace) -> int:
     written = []
     if args.out:
         out = Path(args.out)
-        rollout.save(out)
+        rollout.save(out, overwrite=args.overwrite)
         written.append(f"rollout  {out}")
     if args.json:
         jp = Path(args.json)
         doc = metrics_document(rollout, args.scenario)
-        write_text(jp, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        write_text(jp, json.dumps(doc, indent=2, allow_nan=False) + "\n", args.overwrite)
         written.append(f"metrics  {jp}")
     if args.plot:
         try:
             from .plotting import plot_rollout
         except ImportError as e:  # pragma: no cover - matplotlib missing
             raise CLIError(f"--plot needs matplotlib (pip install 'fvsa-env[plot]'): {e}") from None
-        plot_rollout(rollout, args.plot)
+        plot_rollout(rollout, args.plot, overwrite=args.overwrite)
         written.append(f"figure   {args.plot}")
 
     if not args.quiet:
@@ -394,7 +433,21 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="OUT",
-        help="shorthand: OUT/results.json, OUT/episodes.csv and the plots in OUT/ itself",
+        help="the run's directory: OUT/results.json, OUT/episodes.csv (streamed: a row per "
+        "episode as it ends) and the plots; a directory that is not empty is refused unless "
+        "--resume or --overwrite",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out OUT (the same command): its episodes are "
+        "kept, the others played; the final files are those of an uninterrupted run",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier run in --out OUT, and outputs that are symlinks, hard links "
+        "or read-only files (refused otherwise)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -421,11 +474,59 @@ def _require(modules: Sequence[str], extra: str, command: str) -> None:
         raise CLIError(f"{command} needs {', '.join(missing)}: pip install 'fvsa-env[{extra}]'")
 
 
+def _run_dir(args: argparse.Namespace, plot_files: Sequence[str]):
+    """The :class:`~fvsa_env.benchmark.rundir.RunDir` of ``--out`` (None without it)."""
+    from .benchmark.rundir import EPISODES, RESULTS, RunDir, scenario_digest
+    from .scenario import Scenario
+
+    if args.out is None:
+        if args.resume:
+            raise CLIError("--resume: needs --out DIR, the directory of the run to continue")
+        return None
+    files = args.scenario or []
+    arguments = {
+        "controllers": args.controllers,
+        "scenario": [str(f) for f in files] or None,
+        "scenario_digests": [scenario_digest(Scenario.load(f).to_text("json")) for f in files]
+        or None,
+        "episodes": None if files else args.episodes,
+        "seed": args.seed,
+        "field": None if files else args.field,
+        "formation": None if files else args.formation,
+        "n_agents": None if files else args.n_agents,
+        "num_envs": args.num_envs,
+        "max_episode_steps": args.max_episode_steps,
+    }
+    names = [RESULTS, EPISODES, *plot_files]
+    return RunDir(args.out, arguments, names, resume=args.resume, overwrite=args.overwrite)
+
+
+def _interrupted(e: KeyboardInterrupt, run: Any, total: int) -> CLIError:
+    """The one line an interrupted evaluate ends with, and its exit code (128 + signal)."""
+    from ._io import printable
+
+    code = 143 if isinstance(e, _Terminated) else 130
+    what = "interrupted" + (" (SIGTERM)" if code == 143 else "")
+    if run is None:
+        return CLIError(what, code)
+    kept = run.episodes
+    if kept == 0:
+        gone = f" ({printable(str(run.path))} removed)" if not run.path.exists() else ""
+        return CLIError(f"{what} before any episode ended: nothing kept{gone}", code)
+    return CLIError(
+        f"{what}: kept {kept} of {total} episodes in "
+        f"{printable(str(run.path / 'episodes.csv'))}; the same command with --resume "
+        "continues the run",
+        code,
+    )
+
+
 def _evaluate_run(args: argparse.Namespace) -> int:
     _require(EVALUATE_NEEDS, "rl", "evaluate")
     from . import benchmark as ev
     from ._io import check_distinct, check_output, printable
 
+    run = _run_dir(args, ev.PLOT_FILES)
     json_path, csv_path, plots = args.json, args.csv, args.plots
     if args.out is not None:
         json_path = json_path or args.out / "results.json"
@@ -437,32 +538,61 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         outputs += [("--plots", Path(plots) / name) for name in ev.PLOT_FILES]
     check_distinct(outputs)
     for flag, path in outputs:
-        check_output(path, flag)
-    report = ev.evaluate(
-        controllers=ev.split_controllers(args.controllers),
-        episodes=args.episodes,
-        seed=args.seed,
-        field=args.field,
-        formation=args.formation,
-        n_agents=args.n_agents,
-        num_envs=args.num_envs,
-        threads=args.threads,
-        max_episode_steps=args.max_episode_steps,
-        progress=not args.no_progress,
-        ray=args.ray,
-        ray_cpus=args.ray_cpus,
-        scenarios=args.scenario,
-    )
-    print(printable(ev.format_report(report), keep_newlines=True))
-    if json_path:
-        ev.write_json(report, json_path)
-        print(f"wrote {printable(str(json_path))}")
-    if csv_path:
-        ev.write_csv(report, csv_path)
-        print(f"wrote {printable(str(csv_path))}")
-    if plots:
-        for f in ev.make_plots(report, plots):
-            print(f"wrote {printable(str(f))}")
+        check_output(path, flag, args.overwrite)
+    controllers = ev.split_controllers(args.controllers)
+    total = (len(args.scenario) if args.scenario else args.episodes) * len(controllers)
+    try:
+        if run is not None:
+            run.check()
+            if run.resumed:
+                print(
+                    f"resuming the run in {printable(str(run.path))}: {len(run.kept)} of {total} "
+                    "episodes kept",
+                    file=sys.stderr,
+                )
+        report = ev.evaluate(
+            controllers=controllers,
+            episodes=args.episodes,
+            seed=args.seed,
+            field=args.field,
+            formation=args.formation,
+            n_agents=args.n_agents,
+            num_envs=args.num_envs,
+            threads=args.threads,
+            max_episode_steps=args.max_episode_steps,
+            progress=not args.no_progress,
+            ray=args.ray,
+            ray_cpus=args.ray_cpus,
+            scenarios=args.scenario,
+            kept=run.kept if run is not None else (),
+            on_record=run.write if run is not None else None,
+        )
+        if run is not None:
+            run.close()
+        print(printable(ev.format_report(report), keep_newlines=True))
+        played = ", ".join(f"{printable(k)} {v:.1f} s" for k, v in report["seconds"].items())
+        print(f"\ntime: {played}")
+        if json_path:
+            ev.write_json(report, json_path, args.overwrite)
+            print(f"wrote {printable(str(json_path))}")
+        if csv_path:
+            ev.write_csv(report, csv_path, args.overwrite)
+            print(f"wrote {printable(str(csv_path))}")
+        if run is not None and Path(csv_path) != run.path / "episodes.csv":
+            ev.write_csv(report, run.path / "episodes.csv")  # the run's own, in order too
+        if plots:
+            for f in ev.make_plots(report, plots, overwrite=args.overwrite):
+                print(f"wrote {printable(str(f))}")
+    except KeyboardInterrupt as e:
+        if run is not None:
+            run.abandon()
+        raise _interrupted(e, run, total) from None
+    except BaseException:
+        if run is not None:
+            run.abandon()
+        raise
+    if run is not None:
+        run.finish()
     return 0
 
 
@@ -511,22 +641,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 2 bad input)."""
+    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 Ctrl-C, 143
+    SIGTERM)."""
+    import signal
+    import threading
+
     parser = build_parser()
+    # SIGTERM stops a command as Ctrl-C does (the default would end the process at once,
+    # with no cleanup); only the main thread may set a handler
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         args = parser.parse_args(argv)
         return int(args._run(args))
     except SystemExit as e:  # argparse: --help, --version
         return int(e.code) if isinstance(e.code, int) else 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print("error: interrupted" + (" (SIGTERM)" * isinstance(e, _Terminated)), file=sys.stderr)
+        return 143 if isinstance(e, _Terminated) else 130
     except CLIError as e:
         print(error_line(e), file=sys.stderr)
         return e.code
     except Exception as e:  # bad input, an unwritable file, a full disk, ...: never a traceback
         print(error_line(e), file=sys.stderr)
         return 2
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,15 @@
 """Safe file input and output, shared by the scenario loader, the CLI and the benchmark.
 
 * :func:`read_text` reads only regular files, at most :data:`MAX_INPUT_BYTES`, and names
-  the file in every error (a FIFO would block forever, ``/dev/zero`` never ends, a non-UTF-8
-  file would otherwise raise a ``UnicodeDecodeError`` without its path).
+  the file in every error, a ``FileNotFoundError`` for a missing one, else a ``ValueError``
+  (a FIFO would block forever, ``/dev/zero`` never ends, a non-UTF-8 file would otherwise
+  raise a ``UnicodeDecodeError`` without its path).
 * :func:`atomic_write` writes a temporary file in the target's folder and renames it over
   the target only once everything is written and flushed: a failed write (disk full, a
   killed process) leaves the old file untouched and no partial file behind. It refuses to
-  replace anything but a regular file (renaming over ``/dev/full`` would replace the device).
+  replace anything but a regular file (renaming over ``/dev/full`` would replace the device),
+  and, unless told ``overwrite``, what a rename would lose: a symlink, a file's other names
+  (hard links), a read-only mark.
 * :func:`check_output` checks, before a long run, that a path can be written.
 * :func:`printable` escapes control characters for the terminal.
 * :func:`read_sidecar` reads a checkpoint's sidecar JSON (``PATH.json``), the record of how
@@ -44,14 +47,21 @@ __all__ = [
 MAX_INPUT_BYTES = 64 * 2**20
 
 
+def _missing(p: Path, what: str) -> FileNotFoundError:
+    """A ``FileNotFoundError`` whose message names ``what`` and the file."""
+    return FileNotFoundError(f"{what} {str(p)!r}: no such file")
+
+
 def read_text(path: str | Path, what: str = "file", limit: int = MAX_INPUT_BYTES) -> str:
-    """The UTF-8 text of the regular file ``path`` (ValueError naming it otherwise)."""
+    """The UTF-8 text of the regular file ``path``: a missing one is a ``FileNotFoundError``,
+    anything else that cannot be read (a folder, a FIFO, too large, not UTF-8) a
+    ``ValueError``, each naming the file."""
     p = Path(path)
     try:
         # O_NONBLOCK: opening a FIFO must not wait for a writer; the fstat below rejects it.
         fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
-        raise ValueError(f"{what} {str(p)!r}: no such file") from None
+        raise _missing(p, what) from None
     except OSError as e:
         raise ValueError(f"{what} {str(p)!r}: cannot open: {e.strerror or e}") from None
     st = os.fstat(fd)
@@ -77,10 +87,25 @@ def read_text(path: str | Path, what: str = "file", limit: int = MAX_INPUT_BYTES
         ) from None
 
 
-def _check_target(p: Path) -> None:
+#: How a refusal says to go past it: the keyword of the Python functions (the command line
+#: says ``--overwrite``, see :func:`check_output`).
+OVERWRITE_HINT = "overwrite=True"
+
+
+def _check_target(p: Path, overwrite: bool = False, hint: str = OVERWRITE_HINT) -> None:
+    """Refuse to write ``p`` if it is not a regular file (a folder, a device: always), or,
+    unless ``overwrite``, if replacing it would lose something: a symlink (the link would
+    become a file), a file with other names (hard links: they would keep the old text) or a
+    file marked read-only."""
     try:
         st = os.stat(p)
     except FileNotFoundError:
+        if os.path.islink(p):  # a dangling link: writing would create the file it names
+            if not overwrite:
+                raise FileExistsError(
+                    f"cannot write {str(p)!r}: it is a symbolic link to {os.readlink(p)!r}, "
+                    f"which does not exist; pass {hint} to write the file it names"
+                ) from None
         return
     except OSError as e:
         raise OSError(e.errno, f"cannot write {str(p)!r}: {e.strerror}") from None
@@ -88,8 +113,23 @@ def _check_target(p: Path) -> None:
         raise IsADirectoryError(f"cannot write {str(p)!r}: it is a directory")
     if not stat.S_ISREG(st.st_mode):
         raise OSError(f"cannot write {str(p)!r}: not a regular file")
+    if overwrite:
+        return
+    if os.path.islink(p):
+        raise FileExistsError(
+            f"cannot write {str(p)!r}: it is a symbolic link (to {os.readlink(p)!r}); pass "
+            f"{hint} to write through it to the file it names"
+        )
+    if st.st_nlink > 1:
+        raise FileExistsError(
+            f"cannot write {str(p)!r}: the file has {st.st_nlink} names (hard links), which "
+            f"would keep the old content if it were replaced; pass {hint} to write it in "
+            "place, under every name"
+        )
     if not st.st_mode & 0o222:  # marked read-only (even for a user who may write it)
-        raise PermissionError(errno.EACCES, f"cannot write {str(p)!r}: the file is read-only")
+        raise PermissionError(
+            errno.EACCES, f"cannot write {str(p)!r}: the file is read-only; pass {hint} to replace it"
+        )
 
 
 def _temp_prefix(p: Path) -> str:
@@ -126,15 +166,20 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def check_output(path: str | Path, what: str = "output") -> Path:
+def check_output(path: str | Path, what: str = "output", overwrite: bool = False) -> Path:
     """Check that ``path`` can be written (creating its folder), before any work is done.
 
     Raises ``ValueError`` naming ``what`` and the path. A temporary file is created and
     removed in the target's folder, so permission problems show up now, not after a run.
+    A symlink, a hard-linked file and a read-only file are refused unless ``overwrite``
+    (the message says ``--overwrite``: this is the command line's check), as
+    :func:`atomic_write` refuses them.
     """
     p = Path(path)
     try:
-        _check_target(p)
+        _check_target(p, overwrite, "--overwrite")
+        if overwrite and os.path.islink(p):
+            p = Path(os.path.realpath(p))
         p.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".check")
         os.close(fd)
@@ -175,25 +220,36 @@ def check_distinct(
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO[Any]]:
+def atomic_write(
+    path: str | Path, mode: str = "w", overwrite: bool = False, **open_kwargs: Any
+) -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; on success rename it over ``path``.
 
     ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. On any
     exception the temporary file is removed and ``path`` is left as it was; an ``OSError``
-    (a full disk, say) is raised naming ``path``. A replaced file keeps its permissions; a
-    read-only one is refused (``PermissionError``), and a symlink is written through (the file
-    it names is replaced, the link stays).
+    (a full disk, say) is raised naming ``path``. A replaced file keeps its permissions.
+
+    What a rename would lose is refused unless ``overwrite`` (before anything is written,
+    naming the file and the reason): a symlink (``FileExistsError``; with ``overwrite``
+    written through, the file it names replaced and the link kept), a file with other names
+    (hard links, ``FileExistsError``; with ``overwrite`` its content is replaced in place,
+    so every name sees the new one: the new content is complete in the temporary file
+    first, but a failure while it is copied in leaves the file part-written), and a file
+    marked read-only (``PermissionError``; with ``overwrite`` replaced, and read-only again).
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
+    _check_target(Path(path), overwrite)
     # through a symlink to the file it names: the link stays a link
     p = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
-    _check_target(p)
+    _check_target(p, overwrite)
     p.parent.mkdir(parents=True, exist_ok=True)
     try:
-        perm: int | None = stat.S_IMODE(os.stat(p).st_mode)  # a replaced file keeps them
+        st: os.stat_result | None = os.stat(p)
     except FileNotFoundError:
-        perm = None
+        st = None
+    perm = None if st is None else stat.S_IMODE(st.st_mode)  # a replaced file keeps them
+    in_place = st is not None and st.st_nlink > 1  # (only with overwrite: checked above)
     _remove_stale_temps(p)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".tmp")
     try:
@@ -203,6 +259,10 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
             yield f
             f.flush()
             os.fsync(f.fileno())
+        if in_place:
+            _copy_in_place(tmp, p, perm or 0)
+            os.unlink(tmp)
+            return
         # mkstemp creates the file 0600; give it the replaced file's permissions, or those a
         # plain open would give a new one.
         if perm is None:
@@ -223,9 +283,27 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Itera
         raise
 
 
-def write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_write(path, "w") as f:
+def _copy_in_place(src: str, dst: Path, perm: int) -> None:
+    """Copy the file ``src`` over the content of ``dst`` (same inode: its hard links see it),
+    through a read-only mode if need be (restored after)."""
+    writable = perm & stat.S_IWUSR
+    if not writable:
+        os.chmod(dst, perm | stat.S_IWUSR)
+    try:
+        with open(src, "rb") as fin, open(dst, "r+b") as fout:
+            while chunk := fin.read(1 << 20):
+                fout.write(chunk)
+            fout.truncate()
+            fout.flush()
+            os.fsync(fout.fileno())
+    finally:
+        if not writable:
+            os.chmod(dst, perm)
+
+
+def write_text(path: str | Path, text: str, overwrite: bool = False) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (``overwrite``: see :func:`atomic_write`)."""
+    with atomic_write(path, "w", overwrite=overwrite) as f:
         f.write(text)
 
 
@@ -239,11 +317,14 @@ def printable(text: str, keep_newlines: bool = False) -> str:
     )
 
 
-def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
-    """``fig.savefig`` into ``path`` atomically (the format from the suffix, PNG if none)."""
+def save_figure(
+    fig: Any, path: str | Path, overwrite: bool = False, **savefig_kwargs: Any
+) -> Path:
+    """``fig.savefig`` into ``path`` atomically (the format from the suffix, PNG if none;
+    ``overwrite``: see :func:`atomic_write`)."""
     p = Path(path)
     fmt = p.suffix[1:].lower() or "png"
-    with atomic_write(p, "wb") as f:
+    with atomic_write(p, "wb", overwrite=overwrite) as f:
         fig.savefig(f, format=fmt, **savefig_kwargs)
     return p
 

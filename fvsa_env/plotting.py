@@ -67,6 +67,7 @@ def plot_rollout(
     title: str | None = None,
     snapshots: int = 5,
     dpi: int = 120,
+    overwrite: bool = False,
 ) -> Figure:
     """Draw ``rollout`` in three panels (plane, x_i(t), y_i(t)); save a PNG if ``path``.
 
@@ -83,6 +84,8 @@ def plot_rollout(
         How many chain snapshots to draw in panel (a), spaced along the centroid's path.
     dpi:
         Resolution of the saved file.
+    overwrite:
+        Replace a symlink's file, a hard-linked or a read-only file (refused otherwise).
 
     Returns the :class:`matplotlib.figure.Figure` (on an Agg canvas).
     """
@@ -168,5 +171,5 @@ def plot_rollout(
     if path is not None:
         from ._io import save_figure
 
-        save_figure(fig, path, dpi=dpi)
+        save_figure(fig, path, overwrite=overwrite, dpi=dpi)
     return fig

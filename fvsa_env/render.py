@@ -657,6 +657,29 @@ class Renderer:
 # --------------------------------------------------------------------- human window
 
 
+#: Modules whose render calls are an API check, not a person waiting for a window:
+#: Gymnasium's and SB3's env checkers, PettingZoo's API tests.
+CHECKER_MODULES = (
+    "gymnasium.utils.env_checker",
+    "gymnasium.utils.passive_env_checker",
+    "stable_baselines3.common.env_checker",
+    "pettingzoo.test",
+)
+
+
+def _called_by_a_checker() -> bool:
+    """Whether a function of :data:`CHECKER_MODULES` is on the call stack."""
+    import sys
+
+    frame: Any = sys._getframe(1)
+    while frame is not None:
+        name = str(frame.f_globals.get("__name__", ""))
+        if any(name == m or name.startswith(m + ".") for m in CHECKER_MODULES):
+            return True
+        frame = frame.f_back
+    return False
+
+
 class HumanWindow:
     """Show RGB frames in a matplotlib window (``render_mode="human"``).
 
@@ -672,6 +695,8 @@ class HumanWindow:
         self._im: Any = None
         self._closed_by_user = False
         self._headless = False
+        self._said = False
+        self._backend = ""
 
     @property
     def is_open(self) -> bool:
@@ -692,20 +717,8 @@ class HumanWindow:
 
         backend = str(plt.get_backend()).lower()
         if backend in self.NON_INTERACTIVE or backend.startswith("module://matplotlib_inline"):
-            # said on stderr, once per window, not as a warning: Gymnasium's env checker
-            # (and any warnings-as-errors run) must not fail on a machine without a screen
-            import sys
-
             self._headless = True
-            print(
-                f"fvsa-env: render_mode='human' has no display to show frames on "
-                f"(matplotlib backend {backend!r} is non-interactive; "
-                f"DISPLAY={os.environ.get('DISPLAY')!r}): nothing is shown and render() "
-                "does not wait. Run with a display, or use render_mode='rgb_array' for the "
-                "frames.",
-                file=sys.stderr,
-                flush=True,
-            )
+            self._backend = backend
             return
         self._plt = plt
         plt.ion()
@@ -717,13 +730,37 @@ class HumanWindow:
         self._im = ax.imshow(frame, interpolation="nearest")
         self._fig.show()
 
+    def _say_headless(self) -> None:
+        """Tell the person waiting for a window that there is none: on stderr, once per
+        window, not as a warning (Gymnasium's env checker and any warnings-as-errors run must
+        not fail on a machine without a screen), and not while a checker renders (its frames
+        are an API test: nobody waits for them), so the first frame asked for outside one."""
+        if self._said or _called_by_a_checker():
+            return
+        import sys
+
+        self._said = True
+        print(
+            f"fvsa-env: render_mode='human' has no display to show frames on "
+            f"(matplotlib backend {self._backend!r} is non-interactive; "
+            f"DISPLAY={os.environ.get('DISPLAY')!r}): nothing is shown and render() "
+            "does not wait. Run with a display, or use render_mode='rgb_array' for the "
+            "frames.",
+            file=sys.stderr,
+            flush=True,
+        )
+
     def show(self, frame: np.ndarray) -> None:
         """Display ``frame`` (``(H, W, 3)`` uint8) and wait ``1 / fps`` seconds."""
-        if self._closed_by_user or self._headless:
+        if self._closed_by_user:
+            return
+        if self._headless:
+            self._say_headless()
             return
         if self._fig is None:
             self._open(frame)
             if self._headless:
+                self._say_headless()
                 return
         elif not self._plt.fignum_exists(self._fig.number):
             self._closed_by_user = True

@@ -17,6 +17,7 @@ from . import _core
 __all__ = [
     "METRICS",
     "format_metrics",
+    "format_p",
     "format_table",
     "format_value",
     "json_safe",
@@ -31,6 +32,19 @@ METRICS: dict[str, tuple[str, str]] = {
 _NULL_MEANING = {
     "time_to_converge": "never converged (no time after which all agents stay within 5 cm)",
 }
+
+
+#: The smallest p-value printed as a number: below it (scipy's exact tests give 0.0 once p
+#: underflows the float range, about 1e-308) a p-value prints as ``< 1e-300``.
+P_FLOOR = 1e-300
+
+
+def format_p(p: float, spec: str = ".3g") -> str:
+    """A p-value in the format ``spec``; ``< 1e-300`` below :data:`P_FLOOR` (a p of 0.0 is
+    one too small for a float, not an impossible outcome)."""
+    if p < P_FLOOR:
+        return f"< {P_FLOOR:.0e}"
+    return format(p, spec)
 
 
 def format_value(value: Any, digits: int = 4) -> str:

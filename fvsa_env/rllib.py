@@ -129,7 +129,8 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
 
     ``terminateds["__all__"]`` when every agent is at its goal and slow, or on contact with
     ``terminate_on_collision``; ``truncateds["__all__"]`` after ``max_episode_steps`` steps.
-    The last step's infos hold ``is_success`` and ``collided`` for every agent;
+    The last step's infos hold ``is_success``, ``collided`` (that step's contact),
+    ``episode_collided`` and ``contacts_so_far`` (the episode's) for every agent;
     ``metrics()`` gives the engine's episode metrics.
 
     ## Arguments
@@ -197,7 +198,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
             # the other envs' check: real numbers of the agent's width, finite, clipped
             full[s * w : (s + 1) * w] = as_action(act, (w,), f"actions[{agent!r}]")
-        obs, reward, terminated, success, collided, _terms = self._core.step(full)
+        obs, reward, terminated, success, collided, _terms, contacts = self._core.step(full)
         self._steps += 1
         truncated = not terminated and self._steps >= self.max_episode_steps
         live = self.agents
@@ -209,7 +210,12 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         truncateds["__all__"] = bool(truncated)
         infos: MultiAgentDict = {}
         if terminated or truncated:
-            end = {"is_success": bool(success), "collided": bool(collided)}
+            end = {
+                "is_success": bool(success),
+                "collided": bool(collided),
+                "episode_collided": contacts > 0,
+                "contacts_so_far": contacts,
+            }
             infos = {a: end for a in live}
             self.agents = []
         return observations, rewards, terminateds, truncateds, infos

@@ -4,7 +4,8 @@
 in the same step, its last observation is in ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]`` tells a time-limit end from a real one.
 
-Infos hold ``is_success`` and ``collided`` (plus, with ``info_dicts=True``, the dicts
+Infos hold ``is_success``, ``collided`` (this step's contact), ``episode_collided`` and
+``contacts_so_far`` (the episode's, as in ``FVSA-v0``) (plus, with ``info_dicts=True``, the dicts
 ``reward_terms`` and, when an episode ends, ``metrics``). Each episode's return and length
 are reported SB3's way, ``infos[i]["episode"] = {"r",
 "l", "t"}`` when it ends (in shared mode on the environment's first row only), so SB3 logs
@@ -163,8 +164,13 @@ class SB3VecEnv(OneObjectVecEnv):
         # one dict per env from Python lists (indexing numpy arrays element by element costs
         # more than the engine's step at small n); the ended envs are few
         per_env: list[dict[str, Any]] = [
-            {"is_success": s, "collided": c}
-            for s, c in zip(out["success"].tolist(), out["collided"].tolist(), strict=True)
+            {"is_success": s, "collided": c, "episode_collided": k > 0, "contacts_so_far": k}
+            for s, c, k in zip(
+                out["success"].tolist(),
+                out["collided"].tolist(),
+                out["contacts"].tolist(),
+                strict=True,
+            )
         ]
         if self.info_dicts:
             for info, t in zip(per_env, terms.tolist(), strict=True):

@@ -102,6 +102,16 @@ def _merge(base: dict, over: Mapping) -> dict:
     return out
 
 
+def _scenario_path(path: str | Path) -> Path:
+    """The file ``path`` names: a bare name without a suffix or a folder (``"fig3"``) is a
+    shipped scenario (:func:`fvsa_env.scenarios.path`), anything else a file path."""
+    if isinstance(path, str) and path and not Path(path).suffix and Path(path).name == path:
+        from . import scenarios
+
+        return scenarios.path(path)
+    return Path(path)
+
+
 def _format_of(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix == ".toml":
@@ -136,8 +146,13 @@ class Scenario:
 
     @classmethod
     def load(cls, path: str | Path) -> Scenario:
-        """Read a ``.toml`` or ``.json`` scenario file."""
-        p = Path(path)
+        """Read a ``.toml`` or ``.json`` scenario file, or a shipped one by its name
+        (``"fig3"``, ``"fig3_one_obstacle"``: :mod:`fvsa_env.scenarios`).
+
+        A missing file is a ``FileNotFoundError`` naming it; a file that is not a valid
+        scenario a ``ValueError`` (``TypeError`` for a wrong type) naming the file and the key.
+        """
+        p = _scenario_path(path)
         fmt = _format_of(p)
         text = read_text(p, "scenario file")
         try:
@@ -193,11 +208,12 @@ class Scenario:
         """TOML or JSON text."""
         return self._core.to_text(fmt)
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, overwrite: bool = False) -> None:
         """Write a ``.toml`` or ``.json`` file (format from the suffix), atomically: a failed
-        write leaves an existing file as it was."""
+        write leaves an existing file as it was. A symlink, a hard-linked or a read-only
+        file is refused unless ``overwrite`` (:func:`fvsa_env._io.atomic_write`)."""
         p = Path(path)
-        write_text(p, self._core.to_text(_format_of(p)))
+        write_text(p, self._core.to_text(_format_of(p)), overwrite=overwrite)
 
     def replace(self, **sections: Any) -> Scenario:
         """A copy with sections deep-merged, e.g. ``s.replace(controller={"nu_gain": 10})``."""
@@ -333,16 +349,17 @@ class Rollout:
             + (s3 - s2) * h * v1
         )
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, overwrite: bool = False) -> None:
         """Write an ``.npz`` with the arrays, the metrics (strict JSON: non-finite values are
-        ``null``) and the scenario (JSON)."""
+        ``null``) and the scenario (JSON), atomically (``overwrite``: as
+        :meth:`Scenario.save`)."""
         from .report import json_safe
 
         metrics = json.dumps(json_safe(self.metrics), allow_nan=False)
         p = Path(path)
         if p.suffix != ".npz":  # np.savez appends .npz to a path; keep that behaviour
             p = p.with_name(p.name + ".npz")
-        with atomic_write(p, "wb") as f:
+        with atomic_write(p, "wb", overwrite=overwrite) as f:
             self._savez(f, metrics)
 
     def _savez(self, f: Any, metrics: str) -> None:

@@ -126,9 +126,22 @@ def test_bad_scenario_exit_code_2(tmp_path, capsys, text, key):
     assert not out_npz.exists()
 
 
+def test_simulate_takes_a_shipped_scenario_by_name(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # an empty directory: the name is the package's file
+    assert cli.main(["simulate", "fig3", "--json", "m.json", "-q"]) == 0
+    by_name = json.loads((tmp_path / "m.json").read_text())
+    assert cli.main(["simulate", str(FIG3), "--json", "f.json", "-q"]) == 0
+    by_path = json.loads((tmp_path / "f.json").read_text())
+    assert by_name["metrics"] == by_path["metrics"] and by_name["name"] == "fig3-one-obstacle"
+    assert cli.main(["simulate", "fig7"]) == 2
+    assert "'fig7': no such file, and no shipped scenario" in capsys.readouterr().err
+    assert cli.main(["simulate", "--help"]) == 0
+    assert "fig2, fig3, fig4, fig5" in " ".join(capsys.readouterr().out.split())
+
+
 def test_missing_file_and_bad_arguments(tmp_path, capsys):
     assert cli.main(["simulate", str(tmp_path / "nope.toml")]) == 2
-    assert "no such scenario file" in capsys.readouterr().err
+    assert "nope.toml': no such file" in capsys.readouterr().err
     assert cli.main(["simulate", str(FIG3), "--dt", "-1"]) == 2
     assert "--dt" in capsys.readouterr().err
     assert cli.main(["simulate", str(FIG3), "--dt", "50"]) == 2  # dt > duration: the engine says

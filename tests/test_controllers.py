@@ -5,6 +5,7 @@ on scenario files and on a field given as parameters; the env wrapper."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,6 +96,22 @@ def test_cli_simulate_takes_a_controller(tmp_path):
     assert doc["metrics"]["final_goal_error"] < 0.05
     r = run_cli("simulate", "--controller", "bogus", path)
     assert r.returncode == 2 and r.stderr.startswith("error: unknown controller 'bogus'")
+
+
+def test_the_shipped_example_controller_and_scenarios_by_name(tmp_path, monkeypatch):
+    # from any directory: the package's example controller and scenarios, by name
+    monkeypatch.chdir(tmp_path)
+    spec = "fvsa_env.examples.my_controller:same_turn"
+    c = resolve(spec, **PRESET)
+    assert c.name == spec
+    r = fvsa_env.simulate("fig4", controller=spec)
+    ref = fvsa_env.simulate(SCENARIOS / "fig4_two_distant_obstacles.toml", controller=spec)
+    np.testing.assert_array_equal(r.positions, ref.positions)
+    # the same module as examples/my_controller.py in a clone (a link to it)
+    from fvsa_env.examples import my_controller
+
+    link = SCENARIOS.parents[1] / "examples" / "my_controller.py"
+    assert link.is_symlink() and link.resolve() == Path(my_controller.__file__).resolve()
 
 
 def test_evaluate_on_scenario_files(tmp_path):

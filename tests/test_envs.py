@@ -751,6 +751,39 @@ def test_vector_env_reports_collisions_like_the_single_env():
     assert seen
 
 
+def test_episode_collided_and_contacts_so_far_are_the_episodes():
+    # the formation runs through the obstacle: `collided` is true while it is in contact
+    # and false again once through; `episode_collided` stays true, and `contacts_so_far` is
+    # the metrics' contact events at every step, in every env
+    kw = {"scenario": collision_scenario()}
+    s = FVSAEnv(**kw)
+    v = FVSAVectorEnv(num_envs=2, max_episode_steps=120, **kw)
+    p = fvsa_env.parallel_env(max_cycles=120, **kw)
+    s.reset(seed=0)
+    v.reset(seed=0)
+    p.reset(seed=0)
+    during, after = False, False
+    for _ in range(120):
+        *_, si = s.step(_zeros(s))
+        *_, vi = v.step(np.zeros(v.action_space.shape, np.float32))
+        *_, pi = p.step({a: np.zeros(1, np.float32) for a in p.agents})
+        m = s.metrics()
+        assert type(si["episode_collided"]) is bool and type(si["contacts_so_far"]) is int
+        assert si["contacts_so_far"] == m["obstacle_contacts"] + m["agent_contacts"]
+        assert si["episode_collided"] is (si["contacts_so_far"] > 0)
+        assert not si["collided"] or si["episode_collided"]
+        during |= si["collided"]
+        after |= during and not si["collided"] and si["episode_collided"]
+        assert vi["contacts_so_far"].dtype == np.int64
+        assert vi["contacts_so_far"][0] == si["contacts_so_far"]
+        assert bool(vi["episode_collided"][0]) is si["episode_collided"]
+        for info in pi.values():
+            assert info["contacts_so_far"] == si["contacts_so_far"]
+            assert info["episode_collided"] is si["episode_collided"]
+    assert during and after, "the episode must have steps in contact and steps after it"
+    assert si["contacts_so_far"] >= 1 and not si["collided"]
+
+
 def test_vector_threads_do_not_change_results():
     kw = {"field": "dense", "formation": "ring", "n_agents": 10}
     outs = []
@@ -1048,6 +1081,34 @@ def test_human_render_with_agg_backend_returns_none():
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "agg"
+
+
+def test_the_no_display_note_is_for_a_person_not_for_checkers():
+    # checkers render every mode, "human" included, as an API test: no note; a person who
+    # steps a human-mode env is told once that no window will show
+    res = run_python(
+        """
+        import sys
+        import numpy as np
+        import gymnasium as gym
+        from gymnasium.utils.env_checker import check_env
+        from pettingzoo.test import render_test
+        import fvsa_env
+        check_env(gym.make("FVSA-v0", field="sparse").unwrapped)
+        render_test(lambda render_mode=None: fvsa_env.env(render_mode=render_mode))
+        print("checked", file=sys.stderr, flush=True)
+        env = gym.make("FVSA-v0", field="sparse", render_mode="human")
+        env.reset(seed=0)
+        for _ in range(3):
+            env.step(np.zeros(env.action_space.shape, np.float32))
+        env.close()
+        """,
+        env={"MPLBACKEND": "Agg"},
+    )
+    assert res.returncode == 0, res.stderr
+    checking, _, human = res.stderr.partition("checked")
+    assert "no display" not in checking, checking
+    assert human.count("has no display to show frames on") == 1, human
 
 
 def test_package_exports():

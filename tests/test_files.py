@@ -76,8 +76,10 @@ def test_every_load_error_names_the_file(tmp_path, content, match):
 
 
 def test_missing_and_directory(tmp_path):
-    with pytest.raises(ValueError, match="no such file"):
+    with pytest.raises(FileNotFoundError, match="nope.toml'?: no such file"):
         Scenario.load(tmp_path / "nope.toml")
+    with pytest.raises(FileNotFoundError, match="nope.toml'?: no such file"):
+        Scenario.load(str(tmp_path / "nope.toml"))
     d = tmp_path / "dir.toml"
     d.mkdir()
     with pytest.raises(ValueError, match="not a regular file|cannot open"):

@@ -32,6 +32,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "_io",
             "observation",
             "scenario",
+            "scenarios",
             "gains",
             "presets",
             "report",
@@ -45,7 +46,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     # the adapters to other libraries and processes: SB3, RLlib, the environment server and
     # its dm_env_rpc clients, and FVSA-v0's entry points (in process, or on a server)
     ("adapters", ("sb3", "rllib", "server", "remote", "_entry")),
-    ("controllers", ("controllers",)),
+    # the controllers, and the package's example of a user controller
+    ("controllers", ("controllers", "examples")),
     ("benchmark", ("benchmark",)),
     ("training", ("training",)),
     ("cli", ("__main__", "__init__")),

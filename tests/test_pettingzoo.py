@@ -181,17 +181,33 @@ def test_per_agent_spaces_are_slices_of_the_single_env(name):
                 break
 
 
-def test_missing_agents_act_as_the_analytic_law():
+def test_missing_and_extra_agents_are_refused_naming_them():
     par = fvsa_env.parallel_env(field="sparse")
-    single = FVSAEnv(field="sparse")
+    twin = fvsa_env.parallel_env(field="sparse")
     par.reset(seed=1)
-    single.reset(seed=1)
+    twin.reset(seed=1)
+    zero = np.zeros(1, np.float32)
     act = {"coleader_2": np.array([0.7], np.float32)}
-    full = np.zeros(5, np.float32)
-    full[2] = 0.7
-    for _ in range(10):
-        obs, rew, *_ = par.step(act)
-        sobs, sr, *_ = single.step(full)
+    others = ", ".join(f"'coleader_{i}'" for i in (0, 1, 3, 4))
+    with pytest.raises(ValueError, match=f"no action for {others} "):
+        par.step(act)
+    full = {a: zero for a in par.agents} | act
+    with pytest.raises(ValueError, match="unknown agents 'coleader_9', 'robot'"):
+        par.step({**full, "coleader_9": zero, "robot": zero})
+    with pytest.raises(ValueError, match="no action for 'coleader_4'; unknown agent 'x'"):
+        par.step({**{a: zero for a in par.agents[:-1]}, "x": zero})
+    # nothing stepped: the refused calls left the episode where it was
+    for _ in range(3):
+        obs, rew, *_ = par.step(full)
+        tobs, trew, *_ = twin.step(full)
+    assert rew == trew and all(np.array_equal(obs[a], tobs[a]) for a in obs)
+    # the action of an agent is its slot's in the single env
+    single = FVSAEnv(field="sparse")
+    single.reset(seed=1)
+    flat = np.zeros(5, np.float32)
+    flat[2] = 0.7
+    for _ in range(3):
+        sobs, sr, *_ = single.step(flat)
     assert np.array_equal(obs["coleader_0"], sobs[: single.obs_per_slot])
     assert rew["coleader_0"] == sr
 

@@ -90,12 +90,6 @@ def head(tmp_path_factory):
         proc.wait()
 
 
-def _without_timings(doc: dict) -> dict:
-    doc = json.loads(json.dumps(doc))
-    del doc["config"]["seconds"]
-    return doc
-
-
 EVAL = ["--field", "sparse", "--num-envs", "8", "--seed", "2000000", "--no-progress"]
 
 
@@ -113,8 +107,8 @@ def test_evaluate_ray_on_a_running_cluster_equals_the_local_run(head, tmp_path):
     assert r.returncode == 0, r.stderr
     got = json.loads(out.read_text())
     want = json.loads((tmp_path / "local.json").read_text())
-    assert _without_timings(got) == _without_timings(want)
-    assert set(got["config"]["seconds"]) == set(want["config"]["seconds"])
+    assert got == want  # the JSON holds no timing: the same file, byte for byte
+    assert out.read_bytes() == (tmp_path / "local.json").read_bytes()
 
 
 def test_evaluate_ray_local_starts_and_stops_its_own_instance(tmp_path):
@@ -127,7 +121,7 @@ def test_evaluate_ray_local_starts_and_stops_its_own_instance(tmp_path):
     )
     ev.write_json(local, tmp_path / "local.json")
     want = json.loads((tmp_path / "local.json").read_text())
-    assert _without_timings(json.loads(out.read_text())) == _without_timings(want)
+    assert json.loads(out.read_text()) == want
 
 
 def test_evaluate_ray_bad_arguments_fail_cleanly(capsys):

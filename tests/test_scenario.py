@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from fvsa_env import Scenario, simulate
-from tests.helpers.common import PENTAGON, SCENARIOS
+from tests.helpers.common import PENTAGON, ROOT, SCENARIOS
 
 EXAMPLES = sorted(SCENARIOS.glob("*.toml"))
 NAN = float("nan")
@@ -91,6 +91,42 @@ ROUND_TRIP = [(k, v) for k, v in VARIANTS.items()] + [(p.stem, p) for p in EXAMP
 
 def _make(spec) -> Scenario:
     return Scenario.load(spec) if isinstance(spec, Path) else Scenario.from_dict(spec)
+
+
+def test_the_examples_are_package_data_named_and_linked_from_examples():
+    import fvsa_env
+
+    names = fvsa_env.scenarios.names()
+    assert names == [p.stem for p in EXAMPLES]
+    short = fvsa_env.scenarios.aliases()
+    assert short == {
+        "fig2": "fig2_recovery",
+        "fig3": "fig3_one_obstacle",
+        "fig4": "fig4_two_distant_obstacles",
+        "fig5": "fig5_two_close_obstacles",
+    }
+    for name in names:
+        p = SCENARIOS / f"{name}.toml"
+        assert fvsa_env.scenarios.path(f"{name}.toml") == p
+        for given in (name, *(k for k, v in short.items() if v == name)):
+            assert fvsa_env.scenarios.path(given) == p
+            assert Scenario.load(given) == Scenario.load(p)
+        # examples/scenarios/ holds a link to each file, not a copy (one source of truth)
+        link = ROOT / "examples" / "scenarios" / f"{name}.toml"
+        assert link.is_symlink() and link.resolve() == p.resolve()
+    assert sorted(p.name for p in (ROOT / "examples" / "scenarios").iterdir()) == [
+        f"{n}.toml" for n in names
+    ]
+    assert Scenario.load("fig3").to_dict()["controller"]["nu_gain"] == 20.0
+    with pytest.raises(
+        FileNotFoundError, match="'fig9'.*shipped: example, fig2_recovery \\(fig2\\)"
+    ):
+        Scenario.load("fig9")
+    with pytest.raises(FileNotFoundError, match="fig9"):
+        fvsa_env.scenarios.path("fig9")
+    # a name with a suffix or a folder is a path, never a shipped scenario
+    with pytest.raises(FileNotFoundError, match="fig3.toml'?: no such file"):
+        Scenario.load("./fig3.toml")
 
 
 def test_examples_exist():

@@ -14,6 +14,7 @@ import pytest
 pytest.importorskip("scipy.stats")
 
 from fvsa_env.benchmark import summary as st  # noqa: E402
+from fvsa_env.report import format_p  # noqa: E402
 
 
 def _pairs(b01: int, b10: int, both: int = 0, neither: int = 0):
@@ -110,6 +111,31 @@ def test_mcnemar_matches_exact_enumeration():
             continue
         exact = min(1.0, 2 * sum(math.comb(nd, i) for i in range(m + 1)) / 2**nd)
         assert r["p_value"] == pytest.approx(exact, rel=1e-9)
+
+
+def test_p_values_below_the_float_range_print_as_a_bound():
+    from fvsa_env.benchmark.report import format_report
+
+    tiny = st.mcnemar_test(*_pairs(0, 1100))  # 2 * 2**-1100: below the smallest float
+    assert tiny["p_value"] == 0.0
+    some = st.mcnemar_test(*_pairs(0, 900))  # 2 * 2**-900 = 2.37e-271: a float
+    assert some["p_value"] > 0.0
+    assert format_p(tiny["p_value"]) == "< 1e-300"
+    assert format_p(some["p_value"]) == f"{some['p_value']:.3g}" == "2.37e-271"
+    assert format_p(0.0123, ".1e") == "1.2e-02"
+    by = {
+        "a": [{"seed": s, "success": False, "obstacle_collision": True} for s in range(1100)],
+        "b": [{"seed": s, "success": True, "obstacle_collision": False} for s in range(1100)],
+    }
+    table = format_report(
+        {
+            "config": {"episodes": 1100, "formation": "f", "field": "g", "seeds": [0, 1099]},
+            "controllers": {},
+            "paired": st.paired_tests(by),
+        }
+    )
+    row = next(line for line in table.splitlines() if line.startswith("a vs b"))
+    assert row.split()[-4:] == ["<", "1e-300", "<", "1e-300"]
 
 
 def test_mcnemar_input_validation():

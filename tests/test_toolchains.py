@@ -49,7 +49,7 @@ def test_single_env_infos_are_flat_and_the_dicts_are_opt_in():
         *_, info = env.step(a)
         *_, rinfo = rich.step(a)
         _flat(info)
-        assert set(info) == {"is_success", "collided"}
+        assert set(info) == {"is_success", "collided", "episode_collided", "contacts_so_far"}
         # the nested dicts: with info_dicts=True, or from the env at any time
         assert rinfo["reward_terms"] == env.unwrapped.reward_terms()
         assert set(env.unwrapped.reward_terms()) == set(REWARD_TERMS)
@@ -64,7 +64,16 @@ def test_vector_and_sb3_infos_are_flat_by_default():
     for _ in range(6):
         *_, info = v.step(np.zeros(v.action_space.shape, np.float32))
         _flat(info)
-        assert set(info) == {"is_success", "_is_success", "collided", "_collided"}
+        assert set(info) == {
+            "is_success",
+            "_is_success",
+            "collided",
+            "_collided",
+            "episode_collided",
+            "_episode_collided",
+            "contacts_so_far",
+            "_contacts_so_far",
+        }
     terms = v.reward_terms()
     assert set(terms) == set(REWARD_TERMS) and all(x.shape == (2,) for x in terms.values())
     s = SB3VecEnv(2, field="sparse", max_episode_steps=5, seed=0)
@@ -170,7 +179,13 @@ def test_torchrl_pettingzoo_wrapper_rolls_out(name):
     group = env.group_map["coleader"]
     assert td["coleader", "observation"].shape == (50, len(group), OBS_PER_SLOT)
     info = td["next", "coleader", "info"]
-    assert set(info.keys()) == {"is_success", "collided", "active"}
+    assert set(info.keys()) == {
+        "is_success",
+        "collided",
+        "episode_collided",
+        "contacts_so_far",
+        "active",
+    }
     if name == "random6":
         # inactive agents are masked: their observation is the padding block
         active = info["active"].bool()

@@ -12,7 +12,7 @@ distance, time to converge, control effort, formation error, path length (:func:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -50,6 +50,66 @@ def record(controller: str, seed: int, success: bool, m: dict[str, float], steps
     }
 
 
+#: The columns of an episode record (:func:`record`), in order, with their types: what
+#: :func:`parse_record` reads back from a CSV row.
+RECORD_TYPES: dict[str, type] = {
+    "controller": str,
+    "seed": int,
+    "success": bool,
+    "obstacle_collision": bool,
+    "coleader_collision": bool,
+    "interior_collision": bool,
+    "agent_collision": bool,
+    "obstacle_contacts": int,
+    "agent_contacts": int,
+    "min_obstacle_clearance": float,
+    "min_clearance_coleaders": float,
+    "min_clearance_interior": float,
+    "min_pair_distance": float,
+    "time_to_converge": float,  # empty: never converged (None)
+    "control_effort": float,
+    "formation_error": float,
+    "path_length": float,
+    "final_goal_error": float,
+    "steps": int,
+    "scenario": str,  # with scenario files only: the file played
+}
+
+
+def parse_record(row: dict[str, str]) -> dict[str, Any]:
+    """An episode record from a CSV row as :func:`fvsa_env.benchmark.write_csv` writes it:
+    the same values, bit for bit (floats are written in their shortest exact form). A key
+    or a value that is not a record's is a ``ValueError`` naming it."""
+    out: dict[str, Any] = {}
+    for key, text in row.items():
+        kind = RECORD_TYPES.get(key)
+        if kind is None:
+            raise ValueError(f"column {key!r}: not a column of the episode records")
+        if text is None:
+            raise ValueError(f"column {key!r}: missing in a row")
+        try:
+            if kind is bool:
+                if text not in ("True", "False"):
+                    raise ValueError(text)
+                out[key] = text == "True"
+            elif kind is float and text == "" and key == "time_to_converge":
+                out[key] = None
+            else:
+                out[key] = kind(text)
+        except ValueError:
+            raise ValueError(f"column {key!r}: {text!r} is not a {kind.__name__}") from None
+    return out
+
+
+def waves(seeds: Sequence[int], num_envs: int) -> Iterator[list[int]]:
+    """The waves in which :func:`run_episodes` plays ``seeds``: runs of ``num_envs``
+    consecutive seeds (the last one shorter), each in one vector env of
+    ``min(num_envs, len(seeds))`` environments."""
+    k = max(1, min(num_envs, len(seeds)))
+    for start in range(0, len(seeds), k):
+        yield list(seeds[start : start + k])
+
+
 def run_episodes(
     c: Controller,
     seeds: Sequence[int],
@@ -59,13 +119,24 @@ def run_episodes(
     max_episode_steps: int = MAX_EPISODE_STEPS,
     progress: Any = None,
     server: str | None = None,
+    done: Collection[int] = (),
+    on_record: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Play one episode per seed with controller ``c``; one record per episode. With
-    ``server`` ("host:port"), the episodes step on that environment server (same records)."""
+    ``server`` ("host:port"), the episodes step on that environment server (same records).
+
+    ``done``: seeds already played (an interrupted run's): a wave of them all is skipped,
+    and a wave with some of them is played whole, as it was, so that every batch the
+    controller sees is the one of an uninterrupted run, but their records are left out.
+    ``on_record`` is called with each record as its episode ends (the streamed CSV)."""
     from .._entry import make_vector_env
 
     seeds = list(seeds)
+    done = set(done)
     k = max(1, min(num_envs, len(seeds)))
+    todo = [w for w in waves(seeds, num_envs) if not done.issuperset(w)]
+    if not todo:
+        return []
     venv = make_vector_env(
         num_envs=k,
         server=server,
@@ -77,30 +148,34 @@ def run_episodes(
     c.bind(venv.n_slots, venv.single_action_space.shape[0], kw.get("dt"))
     records: list[dict] = []
 
-    for start in range(0, len(seeds), k):
-        wave = seeds[start : start + k]
-        if wave != list(range(wave[0], wave[0] + len(wave))):
-            raise ValueError("seeds must be consecutive integers")
-        obs, _ = venv.reset(seed=wave[0])
-        c.reset(None, [venv.scenario(i) for i in range(k)] if c.needs_scenarios else None)
-        live = np.zeros(k, dtype=bool)
-        live[: len(wave)] = True
-        steps = np.zeros(k, dtype=int)
-        while live.any():
-            # a row that has ended plays on unrecorded (autoreset) until the wave is over;
-            # its controller is not reset, so its actions there are the old episode's
-            obs, _r, term, trunc, info = venv.step(c.act(obs))
-            steps += live
-            ended = (term | trunc) & live
-            for i in np.flatnonzero(ended):
-                m = {key: float(v[i]) for key, v in info["metrics"].items()}
-                records.append(
-                    record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
-                )
-                if progress is not None:
-                    progress.update(1)
-            live &= ~ended
-    venv.close()
+    try:
+        for wave in todo:
+            if wave != list(range(wave[0], wave[0] + len(wave))):
+                raise ValueError("seeds must be consecutive integers")
+            obs, _ = venv.reset(seed=wave[0])
+            c.reset(None, [venv.scenario(i) for i in range(k)] if c.needs_scenarios else None)
+            live = np.zeros(k, dtype=bool)
+            live[: len(wave)] = True
+            steps = np.zeros(k, dtype=int)
+            while live.any():
+                # a row that has ended plays on unrecorded (autoreset) until the wave is over;
+                # its controller is not reset, so its actions there are the old episode's
+                obs, _r, term, trunc, info = venv.step(c.act(obs))
+                steps += live
+                ended = (term | trunc) & live
+                for i in np.flatnonzero(ended):
+                    if wave[i] in done:
+                        continue
+                    m = {key: float(v[i]) for key, v in info["metrics"].items()}
+                    rec = record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
+                    records.append(rec)
+                    if on_record is not None:
+                        on_record(rec)
+                    if progress is not None:
+                        progress.update(1)
+                live &= ~ended
+    finally:
+        venv.close()
     return records
 
 

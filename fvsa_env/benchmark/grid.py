@@ -16,6 +16,7 @@ from typing import Any
 from .. import presets
 from ..controllers import Controller, check_controller, resolve
 from ..gains import gains_source
+from ..report import format_p
 from .episodes import run_episodes
 from .runner import EVALUATION_SEED
 from .summary import paired_tests, summarize
@@ -171,7 +172,7 @@ def format_grid(report: dict[str, Any], presets: Sequence[str] | None = None) ->
             else:
                 won = t["only_b_succeeds"] if t["b"] == name else t["only_a_succeeds"]
                 lost = t["only_a_succeeds"] if t["b"] == name else t["only_b_succeeds"]
-                wl, p = f"{won}/{lost}", f"{t['p_value']:.2g}"
+                wl, p = f"{won}/{lost}", format_p(t["p_value"], ".2g")
             lines.append(
                 f"{preset:16s} {name:11s} {100 * s['success_rate']:7.1f}% "
                 f"{100 * s['obstacle_collision_rate']:8.1f}% "

@@ -55,6 +55,7 @@ def make_plots(
     out_dir: str | Path,
     base_kwargs: dict[str, Any] | None = None,
     n_fields: int = 4,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Rates with intervals, a clearance histogram, and a grid of the same fields under each
     controller (fields where the controllers' outcomes differ first)."""
@@ -96,7 +97,7 @@ def make_plots(
     ax.legend()
     fig.tight_layout()
     files.append(out / PLOT_FILES[0])
-    save_figure(fig, files[-1], dpi=120)
+    save_figure(fig, files[-1], overwrite=overwrite, dpi=120)
     plt.close(fig)
 
     # 2. clearance distributions: one panel per controller (small multiples, shared axes)
@@ -148,7 +149,7 @@ def make_plots(
     axes[0][0].set_title(f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}")
     fig.tight_layout()
     files.append(out / PLOT_FILES[1])
-    save_figure(fig, files[-1], dpi=120)
+    save_figure(fig, files[-1], overwrite=overwrite, dpi=120)
     plt.close(fig)
 
     # 3. the same fields under each controller (random fields only: a scenario run's
@@ -226,6 +227,6 @@ def make_plots(
     fig.suptitle(f"The same fields under each controller: {where}", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
     files.append(out / PLOT_FILES[2])
-    save_figure(fig, files[-1], dpi=110)
+    save_figure(fig, files[-1], overwrite=overwrite, dpi=110)
     plt.close(fig)
     return files

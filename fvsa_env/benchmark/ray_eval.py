@@ -148,22 +148,40 @@ def run_controllers(
     max_episode_steps: int,
     bar: Any = None,
     num_cpus: int | None = None,
+    done: dict[str, set[int]] | None = None,
+    on_record: Any = None,
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Play every (controller, wave) as a Ray task; returns the records by controller (sorted
-    by seed, as the local run) and each controller's summed task seconds."""
+    by seed, as the local run) and each controller's summed task seconds. ``done``: the
+    seeds already played, by controller name (their waves are skipped when whole, and
+    their records left out); ``on_record`` is called with each record as its task returns."""
     if address == "local":
         use_loopback()
     ray = _ray()
     already = ray.is_initialized()
     connect(address, num_cpus)
     try:
-        return _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar)
+        return _run(
+            ray,
+            resolved,
+            seeds,
+            base,
+            formation,
+            field,
+            num_envs,
+            max_episode_steps,
+            bar,
+            done or {},
+            on_record,
+        )
     finally:
         if not already:
             ray.shutdown()
 
 
-def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar):
+def _run(
+    ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, done, on_record
+):
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
 
@@ -183,6 +201,8 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
     for c in resolved:
         for start in range(0, len(seeds), k):
             wave = seeds[start : start + k]
+            if done.get(c.name, set()).issuperset(wave):
+                continue
             padded = list(range(wave[0], wave[0] + k))
             ref = task.remote(
                 c.spec, formation, field, padded, len(wave), base, max_episode_steps, progress
@@ -201,8 +221,13 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
                 if isinstance(cause, (ValueError, TypeError)):
                     raise cause from None
                 raise
-            by[refs[ref]].extend(recs)
-            timing[refs[ref]] += seconds
+            name = refs[ref]
+            recs = [r for r in recs if r["seed"] not in done.get(name, ())]
+            by[name].extend(recs)
+            timing[name] += seconds
+            if on_record is not None:
+                for r in recs:
+                    on_record(r)
         if progress is not None:
             n = ray.get(progress.count.remote())
             if n > bar.n:

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write, write_text
-from ..report import format_table, format_value, json_safe
+from ..report import format_p, format_table, format_value, json_safe
 
 
 def _rate(r: dict, key: str) -> str:
@@ -64,8 +64,8 @@ def format_report(report: dict[str, Any]) -> str:
                 "n": str(p["episodes"]),
                 "only_a": str(p["only_a_succeeds"]),
                 "only_b": str(p["only_b_succeeds"]),
-                "p": f"{p['p_value']:.3g}",
-                "pc": f"{p['obstacle_collision_p_value']:.3g}",
+                "p": format_p(p["p_value"]),
+                "pc": format_p(p["obstacle_collision_p_value"]),
             }
             for p in report["paired"]
         ]
@@ -81,19 +81,26 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict[str, Any], path: str | Path) -> None:
-    """``{"config", "controllers", "paired"}`` (strict JSON; non-finite values are null)."""
+def write_json(report: dict[str, Any], path: str | Path, overwrite: bool = False) -> None:
+    """``{"config", "controllers", "paired"}`` (strict JSON; non-finite values are null): the
+    results, a function of the run's inputs alone (no timing: the same run gives the same
+    bytes). ``overwrite``: see :func:`fvsa_env._io.atomic_write`."""
     doc = {k: report[k] for k in ("config", "controllers", "paired")}
-    write_text(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+    write_text(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n", overwrite)
 
 
-def write_csv(report: dict[str, Any], path: str | Path) -> None:
-    """One row per episode and controller."""
+def csv_row(record: dict[str, Any]) -> dict[str, Any]:
+    """An episode record as a CSV row (None, a never-converged time, as an empty cell)."""
+    return {k: ("" if v is None else v) for k, v in record.items()}
+
+
+def write_csv(report: dict[str, Any], path: str | Path, overwrite: bool = False) -> None:
+    """One row per episode and controller, the controllers in order, each by seed."""
     rows = report["episodes"]
-    with atomic_write(path, "w", newline="") as f:
+    with atomic_write(path, "w", overwrite=overwrite, newline="") as f:
         if not rows:
             return
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         for r in rows:
-            w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+            w.writerow(csv_row(r))

@@ -16,7 +16,7 @@ the preset's random fields.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,22 +39,31 @@ def _scenario_runs(
     threads: int,
     max_episode_steps: int | None,
     bar: Any,
+    done: dict[str, set[int]],
+    on_record: Callable[[dict], None] | None,
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Each controller on each scenario once, at the scenario's dt for its duration (or
     ``max_episode_steps``, if given); scenario k's record has seed ``seed + k`` (the
-    pairing key of the tests) and the scenario's name."""
-    by: dict[str, list[dict]] = {}
-    timing: dict[str, float] = {}
+    pairing key of the tests) and the scenario's name. Episodes in ``done`` are not
+    played again."""
+    by: dict[str, list[dict]] = {c.name: [] for c in resolved_by_file[0]}
+    timing: dict[str, float] = dict.fromkeys(by, 0.0)
     for k, ((label, scn), ctrls) in enumerate(zip(files, resolved_by_file, strict=True)):
         steps = max_episode_steps or int(round(scn.duration / scn.dt))
+
+        def named(r: dict, label: str = label) -> None:
+            r["scenario"] = label
+            if on_record is not None:
+                on_record(r)
+
         for c in ctrls:
             t0 = time.perf_counter()
             kw = base | {"scenario": scn, "dt": scn.dt}
-            recs = run_episodes(c, [seed + k], kw, 1, threads, steps, bar)
-            for r in recs:
-                r["scenario"] = label
-            by.setdefault(c.name, []).extend(recs)
-            timing[c.name] = timing.get(c.name, 0.0) + time.perf_counter() - t0
+            recs = run_episodes(
+                c, [seed + k], kw, 1, threads, steps, bar, done=done.get(c.name, ()), on_record=named
+            )
+            by[c.name].extend(recs)
+            timing[c.name] += time.perf_counter() - t0
     return by, timing
 
 
@@ -73,8 +82,11 @@ def evaluate(
     ray: str | None = None,
     ray_cpus: int | None = None,
     scenarios: Sequence[str | Path | Scenario] | None = None,
+    kept: Sequence[dict] = (),
+    on_record: Callable[[dict], None] | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``.
+    """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes",
+    "seconds"}``.
 
     ``controllers``: names of :func:`fvsa_env.controllers.resolve`. ``field`` and
     ``formation``: preset names or parameter dicts (``{"preset": "dense", "n_obstacles":
@@ -85,7 +97,14 @@ def evaluate(
     ``_core.MAX_EPISODE_STEPS``). ``ray``: shard the fields over Ray tasks
     (:mod:`fvsa_env.benchmark.ray_eval`): ``"local"`` (a local instance of ``ray_cpus``
     CPUs), ``"auto"`` or ``"host:port"``. Same results; the timings are then each
-    controller's summed task seconds."""
+    controller's summed task seconds.
+
+    ``kept``: episode records already played by this same run (an interrupted one's, read
+    back from its CSV): they are not played again, and the report is the one an
+    uninterrupted run gives, record for record. ``on_record`` is called with each new
+    record as its episode ends. ``seconds`` (each controller's wall time, of this call's
+    episodes only) is not part of the results: ``write_json`` leaves it out, so the file
+    depends on the inputs alone."""
     if isinstance(controllers, str):
         controllers = split_controllers(controllers)
     if len(set(controllers)) != len(controllers):
@@ -116,34 +135,61 @@ def evaluate(
         for c in resolved:  # every controller fits the formation before any episode runs
             check_controller(c, base)
     seeds = list(range(seed, seed + episodes))
+    done = _kept_by_controller(kept, [c.name for c in resolved], seeds)
     bar = None
     if progress:
         try:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=episodes * len(resolved), desc="episodes", unit="ep", leave=False)
+            left = episodes * len(resolved) - sum(len(d) for d in done.values())
+            bar = tqdm(total=left, desc="episodes", unit="ep", leave=False)
         except ImportError:
             bar = None
     by: dict[str, list[dict]] = {}
     timing: dict[str, float] = {}
-    if files:
-        by, timing = _scenario_runs(
-            resolved_by_file, files, seed, base, threads, max_episode_steps, bar
-        )
-    elif ray is not None:
-        from .ray_eval import run_controllers
+    try:
+        if files:
+            by, timing = _scenario_runs(
+                resolved_by_file,
+                files,
+                seed,
+                base,
+                threads,
+                max_episode_steps,
+                bar,
+                {n: set(d) for n, d in done.items()},
+                on_record,
+            )
+        elif ray is not None:
+            from .ray_eval import run_controllers
 
-        by, timing = run_controllers(
-            ray, resolved, seeds, base, formation, field, num_envs, steps, bar, ray_cpus
-        )
-    else:
-        for c in resolved:
-            t0 = time.perf_counter()
-            by[c.name] = run_episodes(c, seeds, base, num_envs, threads, steps, bar)
-            by[c.name].sort(key=lambda r: r["seed"])
-            timing[c.name] = time.perf_counter() - t0
-    if bar is not None:
-        bar.close()
+            by, timing = run_controllers(
+                ray,
+                resolved,
+                seeds,
+                base,
+                formation,
+                field,
+                num_envs,
+                steps,
+                bar,
+                ray_cpus,
+                done={n: set(d) for n, d in done.items()},
+                on_record=on_record,
+            )
+        else:
+            for c in resolved:
+                t0 = time.perf_counter()
+                by[c.name] = run_episodes(
+                    c, seeds, base, num_envs, threads, steps, bar, done=done[c.name], on_record=on_record
+                )
+                timing[c.name] = time.perf_counter() - t0
+    finally:
+        if bar is not None:
+            bar.close()  # (a bar left on the terminal line would take the next message)
+    for name, recs in by.items():  # the kept episodes and the new ones, in seed order
+        recs.extend(done[name].values())
+        recs.sort(key=lambda r: r["seed"])
     report = {
         "config": {
             "controllers": list(controllers),
@@ -162,10 +208,29 @@ def evaluate(
             "max_episode_steps": max_episode_steps if files else steps,
             "success": "every agent within goal_tolerance (0.05 m) of its goal and slower than "
             "0.1 m/s before the time limit, and no obstacle contact in the episode",
-            "seconds": timing,
         },
         "controllers": {name: summarize(recs) for name, recs in by.items()},
         "paired": paired_tests(by),
         "episodes": [r for recs in by.values() for r in recs],
+        "seconds": timing,
     }
     return report
+
+
+def _kept_by_controller(
+    kept: Sequence[dict], names: list[str], seeds: list[int]
+) -> dict[str, dict[int, dict]]:
+    """The kept records by controller and seed; one of another run (a controller or a seed
+    this run does not play, or an episode twice) is a ``ValueError`` naming it."""
+    out: dict[str, dict[int, dict]] = {n: {} for n in names}
+    first, last = seeds[0], seeds[-1]
+    for r in kept:
+        name, s = r.get("controller"), r.get("seed")
+        if name not in out:
+            raise ValueError(f"kept episodes: controller {name!r} is not one of this run's {names}")
+        if not isinstance(s, int) or not first <= s <= last:
+            raise ValueError(f"kept episodes: seed {s!r} is not in this run's [{first}, {last}]")
+        if s in out[name]:
+            raise ValueError(f"kept episodes: {name} on seed {s} twice")
+        out[name][s] = r
+    return out

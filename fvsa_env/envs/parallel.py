@@ -35,8 +35,10 @@ class FVSAParallelEnv(ParallelEnv):
     ## Action Space
 
     Per agent ``Box(-1, 1, (w,), float32)``, w = 1 (``nu``) or 2 (``accel``): the agent's slice
-    of the single env's action. A missing agent's action counts as zero (the analytic law).
-    ``step`` takes a dict (anything else is a ``TypeError``); each action must hold exactly w
+    of the single env's action (zero: the analytic law). ``step`` takes a dict (anything else
+    is a ``TypeError``) with an action for every active agent (``active_agents``; an inactive
+    agent's may be left out, it is ignored): a missing agent, or one that is not an agent of
+    the env, is a ``ValueError`` naming them all. Each action must hold exactly w
     numbers (no broadcast), finite ones are clipped to [-1, 1], NaN or ±inf is a
     ``ValueError`` naming the agent and the index.
 
@@ -54,7 +56,9 @@ class FVSAParallelEnv(ParallelEnv):
     ## Info
 
     Per agent, with the same keys at reset and at every step (TorchRL builds its specs
-    from the reset): ``is_success``, ``collided`` (the team's) and ``active``. With
+    from the reset): ``is_success``, ``collided`` (the team's contact during this step),
+    ``episode_collided`` (any contact so far in the episode), ``contacts_so_far`` (its
+    contact events) and ``active``. With
     ``info_dicts=True`` also ``reward_terms``, ``episode_seed`` at reset and ``metrics`` at
     the end; otherwise ``unwrapped_env.metrics()`` and ``unwrapped_env.reward_terms()``.
 
@@ -156,7 +160,12 @@ class FVSAParallelEnv(ParallelEnv):
         self._active = [(a, s is not None) for a, s in self._slots]
         self._steps = 0
         # the same info keys at reset as at every step (TorchRL builds its specs from these)
-        first: dict[str, Any] = {"is_success": False, "collided": False}
+        first: dict[str, Any] = {
+            "is_success": False,
+            "collided": False,
+            "episode_collided": False,
+            "contacts_so_far": 0,
+        }
         if self._env.info_dicts:
             first["reward_terms"] = self._env.reward_terms()
             first["episode_seed"] = info["episode_seed"]
@@ -177,12 +186,11 @@ class FVSAParallelEnv(ParallelEnv):
         w = self._act_per_slot
         shape = (w,)
         slot_of = self._slot_of
-        possible = self._possible_set
-        parts = list(self._zero_parts)  # one (w,) array per slot: zeros unless given
+        if not (slot_of.keys() <= actions.keys() <= self._possible_set):
+            self._raise_agents(actions)
+        parts = list(self._zero_parts)  # one (w,) array per slot: zeros for padding
         ignored = []  # inactive agents' float32 actions: checked, then ignored
         for agent, act in actions.items():
-            if agent not in possible:
-                raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
             if not (type(act) is np.ndarray and act.dtype == np.float32 and act.shape == shape):
                 # exactly w values (a scalar only when w = 1): a short action is not broadcast
                 act = as_action(act, shape, f"actions[{agent!r}]")
@@ -214,6 +222,20 @@ class FVSAParallelEnv(ParallelEnv):
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
+
+    def _raise_agents(self, actions: Mapping[str, Any]) -> None:
+        """The ValueError naming the agents ``actions`` lacks and the ones it has too many."""
+        missing = [a for a in self.agents if a in self._slot_of and a not in actions]
+        unknown = [a for a in actions if a not in self._possible_set]
+        what = []
+        if missing:
+            what.append(f"no action for {', '.join(map(repr, missing))}")
+        if unknown:
+            what.append(f"unknown agent{'s' * (len(unknown) > 1)} {', '.join(map(repr, unknown))}")
+        raise ValueError(
+            f"actions: {'; '.join(what)} (every active agent needs an action: "
+            f"env.active_agents is {self.active_agents}; the agents are {self.agents})"
+        )
 
     def _raise_non_finite(self, actions: dict[str, Any]) -> None:
         """The ValueError naming the agent and the index of the first non-finite action."""

@@ -83,7 +83,13 @@ class FVSAEnv(gym.Env, EzPickle):
     ## Info
 
     Flat and numeric, so every toolchain can batch it: ``reset`` gives ``episode_seed``;
-    ``step`` gives ``is_success`` and ``collided`` (bools). With ``info_dicts=True`` a step
+    ``step`` gives ``is_success``, ``collided``, ``episode_collided`` (bools) and
+    ``contacts_so_far`` (an int). ``collided`` is *this step's*: any contact (an agent in an
+    obstacle, two agents closer than the contact distance) during the step, between the
+    samples included, so an episode with contacts can end on a step with ``collided``
+    False. ``episode_collided`` is the episode's: any contact so far, and
+    ``contacts_so_far`` counts the contact events (entries into contact, obstacle and
+    inter-agent: the metrics' ``obstacle_contacts + agent_contacts``). With ``info_dicts=True`` a step
     also gives the nested dicts ``reward_terms`` and, at termination and on the step that
     reaches the scenario's duration (the registered TimeLimit), ``metrics``.
 
@@ -211,11 +217,16 @@ class FVSAEnv(gym.Env, EzPickle):
         return obs, {"episode_seed": self._core.episode_seed}
 
     def step(self, action):
-        obs, reward, terminated, success, collided, terms = self._core.step(
+        obs, reward, terminated, success, collided, terms, contacts = self._core.step(
             engine_action(action, self._act_shape)
         )
         self._terms = terms  # the dict is built only when asked for (reward_terms())
-        info: dict[str, Any] = {"is_success": success, "collided": collided}
+        info: dict[str, Any] = {
+            "is_success": success,
+            "collided": collided,
+            "episode_collided": contacts > 0,
+            "contacts_so_far": contacts,
+        }
         if self.info_dicts:
             info["reward_terms"] = self.reward_terms()
             if terminated or self._core.steps >= self._horizon:

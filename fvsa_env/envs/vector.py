@@ -32,7 +32,9 @@ class FVSAVectorEnv(VectorEnv):
     and ignores that sub-environment's action); truncation after ``max_episode_steps``;
     ``reset(seed=s)`` seeds sub-environment i with s + i, so the batch equals N single
     ``FVSA-v0`` environments reset with those seeds, step for step. Infos are batched with
-    ``_key`` masks: ``is_success`` and ``collided`` at every step; with ``info_dicts=True``
+    ``_key`` masks: ``is_success``, ``collided`` (this step's contact),
+    ``episode_collided`` (any contact so far in the episode) and ``contacts_so_far`` (its
+    contact events, int64) at every step; with ``info_dicts=True``
     also ``reward_terms`` (a dict of arrays) at every step and ``metrics`` (a dict of
     arrays, mask ``_metrics``) where an episode ended. ``reward_terms()`` gives the last
     step's terms as a dict of arrays. ``reset`` returns ``{"episode_seed": (N,) uint64,
@@ -104,6 +106,10 @@ class FVSAVectorEnv(VectorEnv):
             "_is_success": live,
             "collided": out["collided"],
             "_collided": live,
+            "episode_collided": out["contacts"] > 0,
+            "_episode_collided": live,
+            "contacts_so_far": out["contacts"].astype(np.int64),
+            "_contacts_so_far": live,
         }
         self._terms = terms
         if not self.info_dicts:

@@ -96,7 +96,8 @@ class RemoteEnv(gym.Env):
     ``gym.make("FVSA-v0", server="host:port", ...)``.
 
     Spaces, observations, rewards, infos (``episode_seed`` at reset; ``is_success``,
-    ``collided`` and, with ``info_dicts=True``, ``reward_terms`` and ``metrics`` at a step)
+    ``collided``, ``episode_collided``, ``contacts_so_far`` and, with ``info_dicts=True``,
+    ``reward_terms`` and ``metrics`` at a step)
     and the extras ``metrics()``, ``reward_terms()``, ``scenario``, ``slot_agents`` are those
     of :class:`~fvsa_env.envs.single.FVSAEnv`. The time limit is ``gym.make``'s TimeLimit,
     as locally (the world has none of its own).
@@ -141,7 +142,14 @@ class RemoteEnv(gym.Env):
         self._terms: tuple[float, ...] = (0.0,) * len(REWARD_TERMS)
         self._features: np.ndarray | None = None
         self.track_agent_features = False
-        names = ("observation", "reward", "is_success", "collided", "reward_terms")
+        names = (
+            "observation",
+            "reward",
+            "is_success",
+            "collided",
+            "reward_terms",
+            "contacts_so_far",
+        )
         self._step_uids = [UID[k] for k in names]
         self._calls = {
             track: StepCall(
@@ -228,6 +236,9 @@ class RemoteEnv(gym.Env):
             "is_success": bool(scalar(o[UID["is_success"]])),
             "collided": bool(scalar(o[UID["collided"]])),
         }
+        contacts = int(scalar(o[UID["contacts_so_far"]]))
+        info["episode_collided"] = contacts > 0
+        info["contacts_so_far"] = contacts
         if self.info_dicts:
             info["reward_terms"] = self.reward_terms()
             if terminated or self._steps >= self._horizon:
@@ -248,8 +259,9 @@ class RemoteVectorEnv(VectorEnv):
     ``gym.make_vec("FVSA-v0", num_envs=N, server="host:port")``.
 
     The batch steps on the server (its threads, its SIMD lanes) with NEXT_STEP autoreset;
-    observations, rewards, ``terminated``, ``truncated`` and the infos (``is_success`` and
-    ``collided`` with their ``_key`` masks; ``reward_terms`` and ``metrics`` with
+    observations, rewards, ``terminated``, ``truncated`` and the infos (``is_success``,
+    ``collided``, ``episode_collided`` and ``contacts_so_far`` with their ``_key`` masks;
+    ``reward_terms`` and ``metrics`` with
     ``info_dicts=True``) are those of the in-process batch. Connection keywords as
     :class:`RemoteEnv`.
     """
@@ -303,7 +315,7 @@ class RemoteVectorEnv(VectorEnv):
         self._started = False
         self._terms: np.ndarray | None = None
         names = ["observation", "reward", "terminated", "truncated", "reset", "is_success"]
-        names += ["collided", "reward_terms"]
+        names += ["collided", "reward_terms", "contacts_so_far"]
         if self.info_dicts:
             names.append("metrics")
         self._step_call = StepCall([UID[k] for k in names], self._act_shape)
@@ -343,6 +355,11 @@ class RemoteVectorEnv(VectorEnv):
             "collided": np.asarray(_unpack(resp, "collided"), bool),
             "_collided": live,
         }
+        contacts = np.asarray(_unpack(resp, "contacts_so_far")).astype(np.int64)
+        infos["episode_collided"] = contacts > 0
+        infos["_episode_collided"] = live
+        infos["contacts_so_far"] = contacts
+        infos["_contacts_so_far"] = live
         if self.info_dicts:
             infos["reward_terms"] = {k: terms[:, j] for j, k in enumerate(REWARD_TERMS)}
             infos["_reward_terms"] = live

@@ -35,6 +35,8 @@ pub struct BatchOut {
     pub success: Vec<bool>,
     /// N: any contact at this step.
     pub collided: Vec<bool>,
+    /// N: contact events in the episode so far (0 where `reset`).
+    pub contacts: Vec<u64>,
     /// N: this entry is the first observation of a new episode (autoreset happened).
     pub reset: Vec<bool>,
     /// N: the episode ended at this step (terminated or truncated).
@@ -317,6 +319,7 @@ impl Batch {
             truncated: Vec::with_capacity(n),
             success: Vec::with_capacity(n),
             collided: Vec::with_capacity(n),
+            contacts: Vec::with_capacity(n),
             reset: Vec::with_capacity(n),
             ended: Vec::with_capacity(n),
             terms: Vec::with_capacity(n * REWARD_TERM_COUNT),
@@ -328,6 +331,7 @@ impl Batch {
             out.truncated.push(one.truncated);
             out.success.push(one.out.success);
             out.collided.push(one.out.collided);
+            out.contacts.push(one.out.contacts);
             out.reset.push(one.reset);
             out.ended.push(one.ended);
             out.terms.extend_from_slice(&one.out.terms);

@@ -120,6 +120,8 @@ pub struct StepOut {
     pub success: bool,
     /// Any contact (obstacle or inter-agent) at this step.
     pub collided: bool,
+    /// Contact events (entries into contact, obstacle and inter-agent) in the episode so far.
+    pub contacts: u64,
     /// Reward terms, [`REWARD_TERMS`] order.
     pub terms: [f64; REWARD_TERM_COUNT],
 }
@@ -464,6 +466,7 @@ impl Env {
             terminated: reached || (cfg.terminate_on_collision && collided),
             success: reached && clean,
             collided,
+            contacts: self.acc.contacts(),
             terms,
         }
     }

@@ -276,6 +276,12 @@ impl Accumulator {
         self.obs_events
     }
 
+    /// Contact events so far, obstacle and inter-agent (`finish()`'s `obstacle_contacts +
+    /// agent_contacts`).
+    pub fn contacts(&self) -> u64 {
+        self.obs_events + self.agent_events
+    }
+
     /// Record the sample at time `s.t` alone (the initial sample, or a state reached without
     /// the integrator); `u2` is Σ_i ‖u_i‖² at that sample.
     pub fn observe(&mut self, m: &Model, s: &State, u2: f64) -> Sample {

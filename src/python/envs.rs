@@ -212,7 +212,8 @@ impl PyEnv {
         Ok(o.into_pyarray(py))
     }
 
-    /// One control step: (obs, reward, terminated, success, collided, terms).
+    /// One control step: (obs, reward, terminated, success, collided, terms, contacts), contacts
+    /// the contact events of the episode so far.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         slf: &Bound<'py, Self>,
@@ -225,6 +226,7 @@ impl PyEnv {
         bool,
         bool,
         [f64; REWARD_TERM_COUNT],
+        u64,
     )> {
         let mut me = borrow_mut(slf)?;
         let a = action.as_slice()?;
@@ -246,6 +248,7 @@ impl PyEnv {
             out.success,
             out.collided,
             out.terms,
+            out.contacts,
         ))
     }
 
@@ -612,6 +615,7 @@ impl PyBatch {
         d.set_item("truncated", out.truncated.into_pyarray(py))?;
         d.set_item("success", out.success.into_pyarray(py))?;
         d.set_item("collided", out.collided.into_pyarray(py))?;
+        d.set_item("contacts", out.contacts.into_pyarray(py))?;
         d.set_item("reset", out.reset.into_pyarray(py))?;
         d.set_item("ended", out.ended.into_pyarray(py))?;
         d.set_item(

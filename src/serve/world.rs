@@ -38,7 +38,7 @@ const GAIN_KEYS: [&str; 4] = ["nu_gain", "alpha", "b", "avoid"];
 const RANDOM_ONLY: [&str; 4] = ["formation", "field", "n_agents", "formation_size"];
 
 /// The observation tensors of a world, in uid order (uid = index + 1).
-pub const OBSERVATIONS: [&str; 13] = [
+pub const OBSERVATIONS: [&str; 15] = [
     "observation",
     "reward",
     "discount",
@@ -52,6 +52,8 @@ pub const OBSERVATIONS: [&str; 13] = [
     "metrics",
     "slot_agents",
     "agent_features",
+    "episode_collided",
+    "contacts_so_far",
 ];
 
 /// The uid of the one action tensor, `action`.
@@ -398,7 +400,7 @@ impl World {
     fn build_specs(&self) -> ActionObservationSpecs {
         use tensor::{bounded_f32, bounded_f64, spec};
         let b = |s: &[usize]| self.batched(s);
-        let obs: [TensorSpec; 13] = [
+        let obs: [TensorSpec; 15] = [
             bounded_f32("observation", &b(&[self.obs_dim]), -OBS_BOUND, OBS_BOUND),
             spec("reward", DataType::Double, &b(&[])),
             bounded_f64("discount", &b(&[]), 0.0, 1.0),
@@ -417,6 +419,8 @@ impl World {
                 -OBS_BOUND,
                 OBS_BOUND,
             ),
+            spec("episode_collided", DataType::Bool, &b(&[])),
+            spec("contacts_so_far", DataType::Uint64, &b(&[])),
         ];
         ActionObservationSpecs {
             actions: HashMap::from([(
@@ -560,6 +564,8 @@ impl World {
             "reward_terms" => f64_tensor(last.terms.to_vec(), &[REWARD_TERM_COUNT]),
             "metrics" => f64_tensor(metrics_vector(&e.metrics()).to_vec(), &[METRIC_COUNT]),
             "slot_agents" => i64_tensor(slot_agents(e), &[self.slots]),
+            "episode_collided" => bool_tensor(vec![last.contacts > 0], &[]),
+            "contacts_so_far" => u64_tensor(vec![last.contacts], &[]),
             _ => {
                 let mut f = vec![0.0f32; self.n_agents * AGENT_FEATURES];
                 e.agent_features(&mut f);
@@ -621,6 +627,13 @@ impl World {
                 &[n, METRIC_COUNT],
             ),
             "slot_agents" => i64_tensor(envs().flat_map(slot_agents).collect(), &[n, self.slots]),
+            "episode_collided" => bool_tensor(
+                out.map_or(vec![false; n], |o| {
+                    o.contacts.iter().map(|&c| c > 0).collect()
+                }),
+                &[n],
+            ),
+            "contacts_so_far" => u64_tensor(out.map_or(vec![0; n], |o| o.contacts.clone()), &[n]),
             _ => {
                 let per = self.n_agents * AGENT_FEATURES;
                 let mut f = vec![0.0f32; n * per];

@@ -15,7 +15,9 @@ from fvsa_env import Scenario, _core, simulate
 from fvsa_env.envs.single import FVSAEnv
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ROOT / "examples" / "scenarios"
+#: The example scenario files: package data (fvsa_env.scenarios), which examples/scenarios/
+#: links to.
+SCENARIOS = ROOT / "fvsa_env" / "scenarios"
 
 #: The env keywords' defaults, as the engine owns them.
 ENV_DEFAULTS = _core.env_defaults()
