@@ -233,8 +233,8 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="write outputs that are symlinks (through them), hard links (in place) or "
-        "read-only files (refused otherwise)",
+        help="write outputs that are symlinks (through them, to the file they name) or "
+        "read-only files (replaced), refused otherwise",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="do not print the table")
 
@@ -312,7 +312,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
 register(
     Command(
         "simulate",
-        "simulate a scenario file (analytic law, or --controller) and print its metrics",
+        "simulate a scenario (analytic law or --controller), print its metrics",
         _simulate_arguments,
         _simulate_run,
         description=(
@@ -345,10 +345,13 @@ def _preset(text: str):
 def _controllers_epilog() -> str:
     from .controllers import CONTROLLERS, DEPRECATED
 
-    width = max(len(k) for k in CONTROLLERS)
+    width = max(len(k) for k in [*CONTROLLERS, *DEPRECATED])
     lines = [f"  {k:{width}s}  {v}" for k, v in CONTROLLERS.items()]
-    old = ", ".join(f"{k} (now {v})" for k, v in DEPRECATED.items())
-    return "controllers:\n" + "\n".join(lines) + f"\n\nold names, still accepted: {old}"
+    old = [
+        f"  {k:{width}s}  the old name of {v}, still accepted (a DeprecationWarning)"
+        for k, v in DEPRECATED.items()
+    ]
+    return "controllers (one line each):\n" + "\n".join(lines + old)
 
 
 def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
@@ -446,8 +449,9 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="replace an earlier run in --out OUT, and outputs that are symlinks, hard links "
-        "or read-only files (refused otherwise)",
+        help="replace an earlier run in --out OUT (its files only: others stay), and write "
+        "outputs that are symlinks (through them) or read-only files (replaced), refused "
+        "otherwise",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -599,7 +603,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 register(
     Command(
         "evaluate",
-        "benchmark controllers (analytic, learned, ...) on randomized obstacle fields",
+        "benchmark controllers on random obstacle fields or scenario files",
         _evaluate_arguments,
         _evaluate_run,
     )
@@ -628,7 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog="fvsa-env",
-        description="Flexible virtual structure (FVSA) formation control: simulate scenarios, evaluate controllers, serve environments.",
+        description="Flexible virtual structure (FVSA) formation control. Commands: "
+        + "; ".join(f"{c.name}: {c.help}" for c in COMMANDS.values())
+        + ". `fvsa-env COMMAND --help` for a command's options.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

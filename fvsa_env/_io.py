@@ -7,9 +7,9 @@
 * :func:`atomic_write` writes a temporary file in the target's folder and renames it over
   the target only once everything is written and flushed: a failed write (disk full, a
   killed process) leaves the old file untouched and no partial file behind. It refuses to
-  replace anything but a regular file (renaming over ``/dev/full`` would replace the device),
-  and, unless told ``overwrite``, what a rename would lose: a symlink, a file's other names
-  (hard links), a read-only mark.
+  replace anything but a regular file (renaming over ``/dev/full`` would replace the device)
+  and, unless told ``overwrite``, a read-only file; it keeps what a rename would lose: a
+  symlink is written through, a hard-linked file in place, a replaced file keeps its mode.
 * :func:`check_output` checks, before a long run, that a path can be written.
 * :func:`printable` escapes control characters for the terminal.
 * :func:`read_sidecar` reads a checkpoint's sidecar JSON (``PATH.json``), the record of how
@@ -92,20 +92,22 @@ def read_text(path: str | Path, what: str = "file", limit: int = MAX_INPUT_BYTES
 OVERWRITE_HINT = "overwrite=True"
 
 
-def _check_target(p: Path, overwrite: bool = False, hint: str = OVERWRITE_HINT) -> None:
+def _check_target(
+    p: Path, overwrite: bool = False, hint: str = OVERWRITE_HINT, symlinks: bool = True
+) -> None:
     """Refuse to write ``p`` if it is not a regular file (a folder, a device: always), or,
-    unless ``overwrite``, if replacing it would lose something: a symlink (the link would
-    become a file), a file with other names (hard links: they would keep the old text) or a
-    file marked read-only."""
+    unless ``overwrite``, if it is marked read-only, and, with ``symlinks=False`` (the
+    command line's outputs), a symbolic link (its file may be anywhere). A file with other
+    names (hard links) is never refused: :func:`atomic_write` writes it in place."""
     try:
         st = os.stat(p)
     except FileNotFoundError:
-        if os.path.islink(p):  # a dangling link: writing would create the file it names
-            if not overwrite:
-                raise FileExistsError(
-                    f"cannot write {str(p)!r}: it is a symbolic link to {os.readlink(p)!r}, "
-                    f"which does not exist; pass {hint} to write the file it names"
-                ) from None
+        if os.path.islink(p) and not symlinks and not overwrite:
+            # a dangling link: writing would create the file it names
+            raise FileExistsError(
+                f"cannot write {str(p)!r}: it is a symbolic link to {os.readlink(p)!r}, "
+                f"which does not exist; pass {hint} to write the file it names"
+            ) from None
         return
     except OSError as e:
         raise OSError(e.errno, f"cannot write {str(p)!r}: {e.strerror}") from None
@@ -115,20 +117,15 @@ def _check_target(p: Path, overwrite: bool = False, hint: str = OVERWRITE_HINT) 
         raise OSError(f"cannot write {str(p)!r}: not a regular file")
     if overwrite:
         return
-    if os.path.islink(p):
+    if not symlinks and os.path.islink(p):
         raise FileExistsError(
             f"cannot write {str(p)!r}: it is a symbolic link (to {os.readlink(p)!r}); pass "
             f"{hint} to write through it to the file it names"
         )
-    if st.st_nlink > 1:
-        raise FileExistsError(
-            f"cannot write {str(p)!r}: the file has {st.st_nlink} names (hard links), which "
-            f"would keep the old content if it were replaced; pass {hint} to write it in "
-            "place, under every name"
-        )
     if not st.st_mode & 0o222:  # marked read-only (even for a user who may write it)
         raise PermissionError(
-            errno.EACCES, f"cannot write {str(p)!r}: the file is read-only; pass {hint} to replace it"
+            errno.EACCES,
+            f"cannot write {str(p)!r}: the file is read-only; pass {hint} to replace it",
         )
 
 
@@ -171,13 +168,13 @@ def check_output(path: str | Path, what: str = "output", overwrite: bool = False
 
     Raises ``ValueError`` naming ``what`` and the path. A temporary file is created and
     removed in the target's folder, so permission problems show up now, not after a run.
-    A symlink, a hard-linked file and a read-only file are refused unless ``overwrite``
-    (the message says ``--overwrite``: this is the command line's check), as
-    :func:`atomic_write` refuses them.
+    A read-only file and a symlink are refused unless ``overwrite`` (the message says
+    ``--overwrite``: this is the command line's check; :func:`atomic_write` refuses the
+    first and writes through the second).
     """
     p = Path(path)
     try:
-        _check_target(p, overwrite, "--overwrite")
+        _check_target(p, overwrite, "--overwrite", symlinks=False)
         if overwrite and os.path.islink(p):
             p = Path(os.path.realpath(p))
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -229,17 +226,15 @@ def atomic_write(
     exception the temporary file is removed and ``path`` is left as it was; an ``OSError``
     (a full disk, say) is raised naming ``path``. A replaced file keeps its permissions.
 
-    What a rename would lose is refused unless ``overwrite`` (before anything is written,
-    naming the file and the reason): a symlink (``FileExistsError``; with ``overwrite``
-    written through, the file it names replaced and the link kept), a file with other names
-    (hard links, ``FileExistsError``; with ``overwrite`` its content is replaced in place,
-    so every name sees the new one: the new content is complete in the temporary file
-    first, but a failure while it is copied in leaves the file part-written), and a file
-    marked read-only (``PermissionError``; with ``overwrite`` replaced, and read-only again).
+    Nothing a rename would lose is lost: a symlink is written through (the file it names
+    is replaced, the link stays); a file with other names (hard links, ``st_nlink > 1``) is
+    written in place, so every name sees the new content (which is complete in the
+    temporary file first; a failure while it is copied in leaves the file part-written). A
+    file marked read-only is refused (``PermissionError`` naming it) unless ``overwrite``:
+    then it is replaced, and read-only again.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: must be 'w' or 'wb', got {mode!r}")
-    _check_target(Path(path), overwrite)
     # through a symlink to the file it names: the link stays a link
     p = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
     _check_target(p, overwrite)
@@ -249,7 +244,7 @@ def atomic_write(
     except FileNotFoundError:
         st = None
     perm = None if st is None else stat.S_IMODE(st.st_mode)  # a replaced file keeps them
-    in_place = st is not None and st.st_nlink > 1  # (only with overwrite: checked above)
+    in_place = st is not None and st.st_nlink > 1  # hard links: every name sees the new text
     _remove_stale_temps(p)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=_temp_prefix(p), suffix=".tmp")
     try:

@@ -85,7 +85,7 @@ def plot_rollout(
     dpi:
         Resolution of the saved file.
     overwrite:
-        Replace a symlink's file, a hard-linked or a read-only file (refused otherwise).
+        Replace a read-only file (refused otherwise).
 
     Returns the :class:`matplotlib.figure.Figure` (on an Agg canvas).
     """

@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLORS", "Renderer", "HumanWindow", "fit_view"]
+__all__ = ["COLORS", "Renderer", "HumanWindow", "draw_text", "fit_view", "nice_length", "text_mask"]
 
 View = tuple[float, float, float, float]
 
@@ -79,6 +79,74 @@ COLORS: dict[str, tuple[int, int, int]] = {
 
 # Segments longer than this many pixels are split into pieces of at most this length.
 _MAX_PIECE_PX = 8.0
+
+
+# --------------------------------------------------------------------------- text
+
+#: The characters of the built-in 5×7 pixel font (lower case: labels are drawn lower case).
+_FONT_CHARS = "0123456789abcdefghijklmnopqrstuvwxyz .-=:+/()"
+#: Each glyph's 35 pixels, row-major from the top left, as the bits of one int.
+_FONT_BITS = (
+    15623448110, 4701950094, 15603929375, 33357366830, 2359917634, 33854359086, 6728664622,
+    33321787656, 15621113390, 15621129292, 14728751, 17748772414, 15221294, 1123599919,
+    15269390, 6753755400, 521714734, 17740645937, 4307685518, 2153843276, 17736295058,
+    13023449230, 27973169, 23905841, 15255086, 32045584, 16301089, 23904784, 16267326,
+    8888000806, 18400877, 18400580, 18405034, 18157905, 18398254, 32575775, 0, 396, 1015808,
+    32537600, 415248768, 139432064, 1109533200, 2290360450, 8726317192,
+)
+_GLYPHS = {
+    c: np.array([(b >> (34 - i)) & 1 for i in range(35)], dtype=bool).reshape(7, 5)
+    for c, b in zip(_FONT_CHARS, _FONT_BITS, strict=True)
+}
+
+
+def text_mask(text: str, scale: int = 1) -> np.ndarray:
+    """The pixels of ``text`` in the built-in 5×7 font, ``scale`` × ``scale`` pixels a font
+    pixel: a ``(7 s, 6 s · len - s)`` boolean array (a character the font lacks, upper case
+    aside, is drawn as a space)."""
+    scale = max(1, int(scale))
+    chars = [_GLYPHS.get(c, _GLYPHS[" "]) for c in text.lower()] or [_GLYPHS[" "]]
+    gap = np.zeros((7, 1), dtype=bool)
+    row = np.concatenate([part for g in chars for part in (g, gap)][:-1], axis=1)
+    return np.kron(row, np.ones((scale, scale), dtype=bool))
+
+
+def _blend_box(img: np.ndarray, r0: int, c0: int, r1: int, c1: int, color, alpha: float) -> None:
+    """Blend a rectangle (clipped to the image) with ``color``."""
+    h, w = img.shape[:2]
+    r0, r1, c0, c1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+    if r0 >= r1 or c0 >= c1:
+        return
+    sub = img[r0:r1, c0:c1].astype(np.float32)
+    sub += alpha * (np.asarray(color, dtype=np.float32) - sub)
+    img[r0:r1, c0:c1] = np.round(sub).astype(np.uint8)
+
+
+def draw_text(img: np.ndarray, text: str, col: int, row: int, color, scale: int = 1) -> tuple:
+    """Draw ``text`` with its top left corner at pixel ``(row, col)`` (clipped to the
+    image); returns its ``(height, width)`` in pixels."""
+    m = text_mask(text, scale)
+    h, w = img.shape[:2]
+    r0, c0 = max(row, 0), max(col, 0)
+    r1, c1 = min(row + m.shape[0], h), min(col + m.shape[1], w)
+    if r0 < r1 and c0 < c1:
+        sub = m[r0 - row : r1 - row, c0 - col : c1 - col]
+        img[r0:r1, c0:c1][sub] = np.asarray(color, dtype=np.uint8)
+    return m.shape
+
+
+def nice_length(span: float) -> float:
+    """A round length (1, 2 or 5 × 10^k) near a fifth of ``span``, at most half of it."""
+    target = max(span / 5.0, 1e-12)
+    k = math.floor(math.log10(target))
+    options = [m * 10.0**j for j in (k - 1, k, k + 1) for m in (1.0, 2.0, 5.0)]
+    fits = [x for x in options if x <= span / 2.0] or [min(options)]
+    return min(fits, key=lambda x: abs(math.log(x / target)))
+
+
+def _format_length(x: float) -> str:
+    """``2 m``, ``0.5 m``, ``20 m``: a scale bar's label."""
+    return f"{x:g} m"
 
 
 # --------------------------------------------------------------------------- views
@@ -571,6 +639,10 @@ class Renderer:
         y_order: Any = None,
         trails: Any = None,
         view: View | None = None,
+        *,
+        time: float | None = None,
+        legend: bool = False,
+        scale_bar: bool = False,
     ) -> np.ndarray:
         """Rasterize one frame.
 
@@ -594,6 +666,17 @@ class Renderer:
         view:
             ``(xmin, xmax, ymin, ymax)``; default :meth:`fit_view` of everything
             given (so the camera follows the formation).
+        time:
+            Seconds into the episode, written at the top left (``t = 12.3 s``).
+        legend:
+            A small legend at the top right: the colours of co-leaders, interior
+            robots, goals, obstacles, chains and trails (those drawn).
+        scale_bar:
+            A bar of a round length (1, 2 or 5 × 10^k m) at the bottom left, labelled.
+
+        The environments' ``rgb_array`` frames have all three; the annotations are
+        drawn over the scene on a light box, in a built-in 5×7 pixel font (twice as
+        large from 720 px on).
 
         Returns
         -------
@@ -649,7 +732,86 @@ class Renderer:
             co[_index_array(coleaders, n, "coleaders")] = True
             fill_discs(img, pp[~co], r_agent, self.colors["agent"])
             fill_discs(img, pp[co], r_agent, self.colors["coleader"])
+        if time is not None:
+            self._draw_time(img, float(time))
+        if scale_bar:
+            self._draw_scale_bar(img, s)
+        if legend:
+            co = np.zeros(n, dtype=bool)
+            if n:
+                co[_index_array(coleaders, n, "coleaders")] = True
+            entries = [("disc", "coleader", "co-leader")] * bool(co.any())
+            entries += [("disc", "agent", "interior robot")] * bool((~co).any())
+            entries += [("square", "goal", "goal")] * bool(gl.shape[0])
+            entries += [("disc", "obstacle", "obstacle")] * bool(obs.shape[0])
+            entries += [("line", "x_chain", "x chain")] * (x_order is not None and n > 1)
+            entries += [("line", "y_chain", "y chain")] * (y_order is not None and n > 1)
+            entries += [("line", "trail", "trail")] * (tr is not None and tr.shape[0] >= 2)
+            self._draw_legend(img, entries)
         return img
+
+    # -- annotations --------------------------------------------------------------
+
+    @property
+    def _text_scale(self) -> int:
+        return 2 if min(self.width, self.height) >= 720 else 1
+
+    def _draw_time(self, img: np.ndarray, t: float) -> None:
+        k = self._text_scale
+        text = f"t = {t:.1f} s" if math.isfinite(t) else "t = nan s"
+        th, tw = text_mask(text, k).shape
+        pad = 3 * k
+        _blend_box(img, 0, 0, th + 2 * pad, tw + 2 * pad, self.colors["background"], 0.8)
+        draw_text(img, text, pad, pad, (0, 0, 0), k)
+
+    def _draw_scale_bar(self, img: np.ndarray, s: float) -> None:
+        """A bar of a round world length (``s`` pixels a metre), labelled, bottom left."""
+        if not (math.isfinite(s) and s > 0):
+            return
+        k = self._text_scale
+        length = nice_length(self.width / s)
+        px_len = length * s
+        label = _format_length(length)
+        th, tw = text_mask(label, k).shape
+        pad = 3 * k
+        box_w = int(max(px_len, tw) + 2 * pad)
+        box_h = th + 2 * pad + 4 * k
+        top = self.height - box_h
+        _blend_box(img, top, 0, self.height, box_w, self.colors["background"], 0.8)
+        x0 = pad
+        y_bar = self.height - pad - k  # the bar's centre row
+        black = (0, 0, 0)
+        draw_segments(img, np.array([[x0, y_bar]]), np.array([[x0 + px_len, y_bar]]), 2.0 * k, black)
+        for x in (x0, x0 + px_len):  # end ticks
+            draw_segments(img, np.array([[x, y_bar - 3 * k]]), np.array([[x, y_bar]]), 1.0 * k, black)
+        draw_text(img, label, int(x0 + (px_len - tw) / 2), top + pad, black, k)
+
+    def _draw_legend(self, img: np.ndarray, entries: list[tuple[str, str, str]]) -> None:
+        """One row per ``(kind, colour key, label)``, top right, on a light box."""
+        if not entries:
+            return
+        k = self._text_scale
+        pad, swatch, gap, line_h = 3 * k, 8 * k, 4 * k, 10 * k
+        tw = max(text_mask(label, k).shape[1] for _, _, label in entries)
+        box_w = pad + swatch + gap + tw + pad
+        box_h = pad + line_h * len(entries) + pad - 3 * k
+        left = self.width - box_w
+        _blend_box(img, 0, left, box_h, self.width, self.colors["background"], 0.8)
+        for i, (kind, key, label) in enumerate(entries):
+            top = pad + i * line_h
+            cu, cv = left + pad + swatch / 2.0, top + 3.5 * k
+            color = self.colors[key]
+            if kind == "disc":
+                fill_discs(img, np.array([[cu, cv]]), 3.2 * k, color)
+                if key == "obstacle":
+                    draw_rings(img, np.array([[cu, cv]]), 3.2 * k, 1.0, self.colors["obstacle_edge"])
+            elif kind == "square":
+                draw_squares(img, np.array([[cu, cv]]), 3.0 * k, 1.0 * k, color)
+            else:
+                a = np.array([[cu - swatch / 2.0, cv]])
+                b = np.array([[cu + swatch / 2.0, cv]])
+                draw_segments(img, a, b, 1.5 * k, color)
+            draw_text(img, label, int(left + pad + swatch + gap), top, (0, 0, 0), k)
 
     __call__ = draw
 

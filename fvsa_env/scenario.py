@@ -210,8 +210,9 @@ class Scenario:
 
     def save(self, path: str | Path, overwrite: bool = False) -> None:
         """Write a ``.toml`` or ``.json`` file (format from the suffix), atomically: a failed
-        write leaves an existing file as it was. A symlink, a hard-linked or a read-only
-        file is refused unless ``overwrite`` (:func:`fvsa_env._io.atomic_write`)."""
+        write leaves an existing file as it was. A symlink is written through, a
+        hard-linked file in place; a read-only file is refused unless ``overwrite``
+        (:func:`fvsa_env._io.atomic_write`)."""
         p = Path(path)
         write_text(p, self._core.to_text(_format_of(p)), overwrite=overwrite)
 

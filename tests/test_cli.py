@@ -214,3 +214,24 @@ def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path, capsy
     err = capsys.readouterr().err
     assert code == 2 and "--csv" in err and "--json" in err, err
     assert not x.exists()
+
+
+def test_help_lists_every_command_and_every_controller_one_line_each(capsys, monkeypatch):
+    from fvsa_env.controllers import CONTROLLERS, DEPRECATED
+
+    monkeypatch.setenv("COLUMNS", "100")
+    assert cli.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    for name, cmd in cli.COMMANDS.items():
+        (line,) = [ln for ln in lines if ln.split()[:1] == [name]]
+        assert " ".join(line.split()[1:]) == cmd.help, line
+        assert name in out.split("\n\n", 2)[1], "named in the description too"
+    assert cli.main(["evaluate", "--help"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    for name, what in CONTROLLERS.items():
+        (line,) = [ln for ln in lines if ln.split()[:1] == [name]]
+        assert " ".join(line.split()[1:]) == " ".join(what.split()), name
+    for old, new in DEPRECATED.items():
+        (line,) = [ln for ln in lines if ln.split()[:1] == [old]]
+        assert new in line, line

@@ -225,6 +225,17 @@ def test_benchmark_doc_lists_every_evaluate_option():
     doc = (ROOT / "docs" / "benchmark.md").read_text(encoding="utf-8")
     missing = [o for o in options if o != "--help" and f"`{o}" not in doc]
     assert len(options) > 10 and missing == []
+    # the options table has one row per option of --help, no more, no fewer
+    rows = re.findall(r"^\| `(--[\w-]+)[^`]*` \|", doc, re.M)
+    assert sorted(rows) == sorted(o for o in options if o != "--help")
+    # and the controllers table one row per controller name of --help's list
+    from fvsa_env.controllers import CONTROLLERS, DEPRECATED
+
+    section = doc.split("## Controllers", 1)[1]
+    names = re.findall(r"^\| `([^`]+)` \|", section, re.M)
+    assert names == list(CONTROLLERS)
+    for old in DEPRECATED:
+        assert f"`{old}`" in section, old
 
 
 def test_readme_has_examples():

@@ -261,3 +261,63 @@ def test_huge_obstacle_rim_is_precise():
     edge = np.flatnonzero((row == rd.COLORS["obstacle_edge"]).all(axis=1))
     assert edge.tolist() == [mid - 2, mid - 1]
     assert (row[: mid - 2] == rd.COLORS["obstacle"]).all() and (row[mid:] == BG).all()
+
+
+def test_text_mask_and_nice_lengths():
+    m = rd.text_mask("t = 1.5 s")
+    assert m.shape == (7, 9 * 6 - 1) and m.any()
+    assert rd.text_mask("ab", 2).shape == (14, 22)
+    assert not rd.text_mask(" ").any()
+    for span, want in [(10.0, 2.0), (48.0, 10.0), (3.0, 0.5), (0.7, 0.1), (1e4, 2000.0)]:
+        assert rd.nice_length(span) == pytest.approx(want), span
+        assert rd.nice_length(span) <= span / 2
+
+
+def test_annotations_are_opt_in_and_drawn_in_their_corners():
+    r = rd.Renderer(SIZE, SIZE)
+    pos, goals, obstacles, co, xo, yo, trails = _scene()
+    plain = r.draw(pos, goals, obstacles, co, xo, yo, trails, view=VIEW)
+    rich = r.draw(
+        pos, goals, obstacles, co, xo, yo, trails, view=VIEW, time=12.3, legend=True, scale_bar=True
+    )
+    changed = np.any(plain != rich, axis=2)
+    h = w = SIZE
+    # the legend top right, the time top left, the scale bar bottom left; nothing else
+    assert changed[:40, -60:].any() and changed[:20, :60].any() and changed[-30:, :80].any()
+    assert not changed[h // 3 : 2 * h // 3, w // 3 : 2 * w // 3].any()
+    # the scale bar: a black run of a round length (2 m at 48 px/m)
+    rows = np.flatnonzero(np.all(rich[-30:, :, :] == 0, axis=2).sum(axis=1) > 50)
+    assert len(rows)
+    run = np.all(rich[-30 + rows[-1], :, :] == 0, axis=1)
+    assert abs(run.sum() - 2.0 * PX_PER_UNIT) <= 2
+    # the time changes the top left only
+    later = r.draw(
+        pos, goals, obstacles, co, xo, yo, trails, view=VIEW, time=13.4, legend=True, scale_bar=True
+    )
+    diff = np.any(later != rich, axis=2)
+    assert diff.any() and not diff[20:].any()
+
+
+def test_env_frames_carry_a_legend_the_time_and_a_scale_bar():
+    from fvsa_env.envs.single import FVSAEnv
+    from fvsa_env.envs.vector import FVSAVectorEnv
+
+    env = FVSAEnv(render_mode="rgb_array", field="sparse")
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(20):
+        env.step(np.zeros(env.action_space.shape, np.float32))
+    later = env.render()
+    bare = rd.Renderer(480, 480)
+    assert first.shape == (480, 480, 3)
+    # the time stamp differs between the frames (t = 0.0 s and t = 1.0 s)
+    assert np.any(first[:14, :60] != later[:14, :60])
+    # a legend box: dark text pixels at the top right
+    assert (first[:60, -110:].sum(axis=2) < 100).sum() > 40
+    assert bare.width == 480
+    v = FVSAVectorEnv(num_envs=2, render_mode="rgb_array", field="sparse")
+    v.reset(seed=0)
+    f0 = v.render()[0]
+    v.step(np.zeros(v.action_space.shape, np.float32))
+    f1 = v.render()[0]
+    assert np.any(f0[:14, :60] != f1[:14, :60])

@@ -190,6 +190,21 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
         ev.evaluate([f"learned={wpath}"], episodes=2, **KW)
 
 
+def test_the_n_agents_hint_is_given_whether_or_not_n_agents_was(tmp_path):
+    # a central policy trained on the ring of 7: the ring's own n (6) or another one given,
+    # the error is the same kind and says --n-agents 7 either way
+    venv = SB3VecEnv(1, field="sparse", formation="ring", n_agents=7, seed=0)
+    path = save_checkpoint(residual_model("ppo", venv), tmp_path / "ring7.zip")
+    name = f"learned={path}"
+    base = {**KW, "formation": "ring", "episodes": 1}
+    for extra in ({}, {"n_agents": 5}):
+        with pytest.raises(ValueError, match="trained on formation 'ring' with n_agents 7") as e:
+            ev.evaluate([name], **base, **extra)
+        assert "--formation ring --n-agents 7" in str(e.value)
+    ok = ev.evaluate([name], **base, n_agents=7)
+    assert ok["controllers"][name]["episodes"] == 1
+
+
 def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, capsys):
     t0 = time.perf_counter()
     code = main(

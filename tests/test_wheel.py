@@ -10,11 +10,13 @@ job (which needs torch, ~5 GB) it then sees the development venv's third-party p
 
 from __future__ import annotations
 
+import contextlib
 import email
 import importlib.metadata as md
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -222,9 +224,10 @@ def test_wheel_runs_in_a_fresh_venv_without_rust(fresh_venv, tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_console_script_runs_the_main_job_from_any_directory(fresh_venv, tmp_path):
-    # third-party packages (torch, SB3, ...) from the development venv, after the fresh
-    # venv's own site-packages: fvsa_env stays the wheel's
+@contextlib.contextmanager
+def _dev_packages(fresh_venv: Path):
+    """Third-party packages (torch, SB3, matplotlib, ...) from the development venv, after
+    the fresh venv's own site-packages: ``fvsa_env`` stays the wheel's."""
     site = Path(
         subprocess.run(
             [
@@ -240,9 +243,85 @@ def test_console_script_runs_the_main_job_from_any_directory(fresh_venv, tmp_pat
     pth = site / "zz_dev_packages.pth"
     pth.write_text(sysconfig.get_paths()["purelib"] + "\n")
     try:
-        _main_job(fresh_venv, tmp_path)
+        yield
     finally:
         pth.unlink()
+
+
+def test_console_script_runs_the_main_job_from_any_directory(fresh_venv, tmp_path):
+    with _dev_packages(fresh_venv):
+        _main_job(fresh_venv, tmp_path)
+
+
+def _quick_start() -> tuple[str, list[str]]:
+    """The README's quick start: its Python block and its shell commands, as written."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("\n## Quick start\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"^```(\w*)\n(.*?)^```", section, re.S | re.M)
+    (code,) = [body for lang, body in blocks if lang == "python"]
+    (sh,) = [body for lang, body in blocks if lang == "sh"]
+    return code, [line for line in sh.splitlines() if line.strip()]
+
+
+def test_the_wheel_carries_the_examples_the_readme_uses(wheel):
+    from fvsa_env import scenarios
+
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+    for stem in scenarios.names():
+        assert f"fvsa_env/scenarios/{stem}.toml" in names, stem
+    assert "fvsa_env/scenarios/__init__.py" in names
+    assert "fvsa_env/examples/my_controller.py" in names
+
+
+def test_readme_quick_start_runs_from_the_wheel_in_an_empty_directory(fresh_venv, tmp_path):
+    code, commands = _quick_start()
+    assert "Scenario.load(" in code and commands
+    work = tmp_path / "empty"  # no clone, no examples/: what the wheel installed alone
+    work.mkdir()
+    py = str(fresh_venv / "bin" / "python")
+    env = _no_rust_env()
+    with _dev_packages(fresh_venv):
+        r = subprocess.run(
+            [py, "-c", code + "\nprint(fvsa_env.__file__)"],
+            cwd=work,
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert r.stdout.strip().splitlines()[-1].startswith(str(fresh_venv)), r.stdout
+        for line in commands:
+            argv = shlex.split(line)
+            assert argv[0] == "python", line  # the README's commands, run by the wheel's python
+            r = subprocess.run(
+                [py, *argv[1:]], cwd=work, capture_output=True, text=True, env=env, timeout=600
+            )
+            assert r.returncode == 0, (line, r.stderr[-3000:])
+        # the outputs the quick start names, written into the empty directory
+        for f in ("fig3.png", "m.json", "rollout.npz"):
+            assert (work / f).is_file(), f
+        # the shipped example controller, by the name the docs give it
+        r = subprocess.run(
+            [
+                py,
+                "-m",
+                "fvsa_env",
+                "evaluate",
+                "--controllers",
+                "fvsa_env.examples.my_controller:same_turn",
+                "--scenario",
+                "fig3",
+                "--no-progress",
+            ],
+            cwd=work,
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr[-3000:]
 
 
 def _main_job(fresh_venv: Path, tmp_path: Path) -> None:

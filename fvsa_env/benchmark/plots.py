@@ -12,6 +12,7 @@ import numpy as np
 from .._core import MAX_EPISODE_STEPS
 from .._io import save_figure
 from ..controllers import Controller, resolve
+from ..render import nice_length
 
 
 def trajectory(
@@ -39,15 +40,17 @@ def trajectory(
     return env.scenario, np.array(pos), success
 
 
-def _scale_bar_length(span: float) -> float:
-    """A round length (1, 2 or 5 × 10^k m) near a fifth of ``span``."""
-    target = max(span / 5.0, 1e-9)
-    k = math.floor(math.log10(target))
-    return min((m * 10.0**k for m in (1, 2, 5, 10)), key=lambda x: abs(x - target))
-
-
 #: The files make_plots writes into its folder (the fields grid only for random fields).
 PLOT_FILES = ("rates.png", "clearance_hist.png", "fields_grid.png")
+
+#: The rates of rates.png: every rate of the terminal table (``format_report``), by the
+#: key of the summary and the label drawn.
+RATE_PANELS = (
+    ("success", "success"),
+    ("obstacle_collision", "obstacle contact"),
+    ("interior_collision", "interior contact"),
+    ("agent_collision", "agent contact"),
+)
 
 
 def make_plots(
@@ -75,27 +78,36 @@ def make_plots(
     where = f"{cfg['formation']} formation, {cfg['field']} field"
     colors = [f"C{j % 10}" for j in range(len(names))]
 
-    # 1. rates
-    fig, ax = plt.subplots(figsize=(8, 4))
-    keys = [
-        ("success", "success"),
-        ("obstacle_collision", "obstacle contact"),
-        ("agent_collision", "agent contact"),
-    ]
-    width = 0.8 / len(names)
+    # 1. rates: every rate of the terminal table, a bar per controller, its 95% interval,
+    # the value written above it (a zero-height bar is drawn as a line at 0, and labelled)
+    keys = RATE_PANELS
+    n = len(names)
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 + 0.55 * n * len(keys)), 4.2), layout="constrained")
+    width = 0.8 / n
+    label_size = 8 if n <= 3 else 7 if n <= 4 else 6
     for j, name in enumerate(names):
         r = report["controllers"][name]
-        vals = [r[f"{k}_rate"] for k, _ in keys]
-        lo = [r[f"{k}_rate"] - r[f"{k}_ci"][0] for k, _ in keys]
-        hi = [r[f"{k}_ci"][1] - r[f"{k}_rate"] for k, _ in keys]
-        x = np.arange(len(keys)) + (j - (len(names) - 1) / 2) * width
-        ax.bar(x, vals, width, yerr=[lo, hi], capsize=3, label=name, color=colors[j])
+        vals = np.array([r[f"{k}_rate"] for k, _ in keys], dtype=float)
+        lo = [v - r[f"{k}_ci"][0] for v, (k, _) in zip(vals, keys, strict=True)]
+        hi = [r[f"{k}_ci"][1] - v for v, (k, _) in zip(vals, keys, strict=True)]
+        x = np.arange(len(keys)) + (j - (n - 1) / 2) * width
+        ax.bar(
+            x, vals, width * 0.92, yerr=[lo, hi], capsize=3, label=name, color=colors[j],
+            error_kw={"lw": 1, "ecolor": "0.25"},
+        )
+        for xi, v, (k, _) in zip(x, vals, keys, strict=True):
+            if v == 0:  # no bar to see: a line at 0 in the controller's colour
+                ax.plot([xi - 0.46 * width, xi + 0.46 * width], [0, 0], color=colors[j], lw=3,
+                        solid_capstyle="butt", zorder=3)
+            top = r[f"{k}_ci"][1]
+            ax.text(xi, top + 0.015, f"{100 * v:.0f}%", ha="center", va="bottom",
+                    fontsize=label_size, rotation=90 if n > 3 else 0)
     ax.set_xticks(np.arange(len(keys)), [k for _, k in keys])
-    ax.set_ylim(0, 1)
-    ax.set_ylabel("rate (95% Wilson CI)")
-    ax.set_title(f"{cfg['episodes']} fields: {where}")
-    ax.legend()
-    fig.tight_layout()
+    ax.set_ylim(0, 1.18)
+    ax.set_yticks(np.linspace(0, 1, 6), [f"{int(100 * t)}%" for t in np.linspace(0, 1, 6)])
+    ax.set_ylabel("episodes (%), bars: 95% Wilson interval")
+    ax.set_title(f"Rates over {cfg['episodes']} fields: {where}", fontsize=10)
+    fig.legend(loc="outside lower center", ncol=min(n, 6), fontsize=9, frameon=False)
     files.append(out / PLOT_FILES[0])
     save_figure(fig, files[-1], overwrite=overwrite, dpi=120)
     plt.close(fig)
@@ -114,7 +126,12 @@ def make_plots(
     }
     allc = np.concatenate([v for v in per.values() if len(v)] or [np.zeros(0)])
     fig, axes = plt.subplots(
-        len(names), 1, figsize=(8, 1.1 + 1.25 * len(names)), sharex=True, squeeze=False
+        len(names),
+        1,
+        figsize=(8, 1.6 + 1.25 * len(names)),
+        sharex=True,
+        squeeze=False,
+        layout="constrained",
     )
     bins = np.linspace(allc.min(), allc.max(), 41) if len(allc) else 10
     if len(allc) and allc.min() == allc.max():
@@ -146,8 +163,9 @@ def make_plots(
     axes[-1][0].set_xlabel(
         "closest approach to an obstacle over the episode (m); < 0: inside one; dashed: median"
     )
-    axes[0][0].set_title(f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}")
-    fig.tight_layout()
+    axes[0][0].set_title(
+        f"Minimum obstacle clearance, {cfg['episodes']} fields: {where}", fontsize=10
+    )
     files.append(out / PLOT_FILES[1])
     save_figure(fig, files[-1], overwrite=overwrite, dpi=120)
     plt.close(fig)
@@ -179,12 +197,17 @@ def make_plots(
         centers.append((lo + hi) / 2)
         span = max(span, float(np.max(hi - lo)))
     half = 0.55 * span
-    bar = _scale_bar_length(span)
+    bar = nice_length(span)
+    # panels of 2.6 in (2.2 from 5 controllers on), the figure at least 6.4 in wide so
+    # that the title and the legend fit with one controller
+    panel = 2.6 if len(ctrls) <= 4 else 2.2
+    fig_w = max(panel * len(ctrls), 6.4)
     fig, axes = plt.subplots(
         len(chosen),
         len(ctrls),
-        figsize=(3.0 * len(ctrls), 3.0 * len(chosen) + 0.9),
+        figsize=(fig_w, panel * len(chosen) + 1.3),
         squeeze=False,
+        layout="constrained",
     )
     for i, (s, row) in enumerate(zip(chosen, runs, strict=True)):
         cx, cy = centers[i]
@@ -196,10 +219,14 @@ def make_plots(
             for a in range(pos.shape[1]):
                 color = "tab:red" if a in co else "tab:blue"
                 ax.plot(pos[:, a, 0], pos[:, a, 1], lw=0.8, color=color, zorder=2)
-            ax.plot(pos[0, :, 0], pos[0, :, 1], "o", mfc="none", mec="k", ms=3.5, mew=0.8, zorder=3)
-            ax.plot(pos[-1, :, 0], pos[-1, :, 1], "o", color="k", ms=1.8, zorder=4)
+            # start: open circles; goal: a thin cross larger than the end dot, which is drawn
+            # over it (a robot that reached its goal shows both)
+            ax.plot(pos[0, :, 0], pos[0, :, 1], "o", mfc="none", mec="k", ms=4.5, mew=0.8, zorder=3)
             g = scn.goals
-            ax.plot(g[:, 0], g[:, 1], "+", color="tab:green", ms=6, mew=1.2, zorder=5)
+            ax.plot(g[:, 0], g[:, 1], "+", color="tab:green", ms=9, mew=1.0, zorder=4)
+            ax.plot(
+                pos[-1, :, 0], pos[-1, :, 1], "o", color="k", mec="w", mew=0.4, ms=3.2, zorder=6
+            )
             ax.set_xlim(cx - half, cx + half)
             ax.set_ylim(cy - half, cy + half)
             ax.set_aspect("equal")
@@ -218,14 +245,17 @@ def make_plots(
     handles = [
         Line2D([], [], color="tab:red", lw=1.2, label="co-leader path"),
         *([Line2D([], [], color="tab:blue", lw=1.2, label="interior robot path")] * interior),
-        Line2D([], [], ls="none", marker="o", mfc="none", mec="k", label="start"),
-        Line2D([], [], ls="none", marker="o", color="k", ms=3, label="end"),
-        Line2D([], [], ls="none", marker="+", color="tab:green", ms=8, mew=1.5, label="goal"),
+        Line2D([], [], ls="none", marker="o", mfc="none", mec="k", ms=4.5, label="start"),
+        Line2D([], [], ls="none", marker="o", color="k", mec="w", ms=4, label="end"),
+        Line2D([], [], ls="none", marker="+", color="tab:green", ms=9, mew=1.0, label="goal"),
         Circle((0, 0), 1, color="0.65", label="obstacle"),
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
-    fig.suptitle(f"The same fields under each controller: {where}", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+    ncol = len(handles) if fig_w >= 7.5 else (len(handles) + 1) // 2
+    fig.legend(
+        handles=handles, loc="outside lower center", ncol=ncol, fontsize=8, frameon=False
+    )
+    title = "The same fields under each controller"
+    fig.suptitle(f"{title}:{' ' if fig_w >= 7.5 else chr(10)}{where}", fontsize=10)
     files.append(out / PLOT_FILES[2])
     save_figure(fig, files[-1], overwrite=overwrite, dpi=110)
     plt.close(fig)

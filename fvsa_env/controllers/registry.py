@@ -262,7 +262,12 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
     if c.policy is None:
         return
     trained, trained_n = _trained_formation(c)
+    # the n evaluated: the one given, else the preset's own (so the hint below is the same
+    # whether --n-agents was given or left to the preset; a parameter-sharing policy takes
+    # any n, unless one is given that is not its own)
     n_eval = base_kwargs.get("n_agents")
+    if n_eval is None and not c.shared:
+        n_eval = scenario.n
     if (
         trained is not None
         and base_kwargs.get("scenario") is None

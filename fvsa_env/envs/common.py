@@ -91,9 +91,15 @@ def fit_scenario_view(renderer: Any, scn: Scenario) -> Any:
 
 
 def draw_scenario(
-    renderer: Any, scn: Scenario, positions: np.ndarray, view: Any, trails: Any = None
+    renderer: Any,
+    scn: Scenario,
+    positions: np.ndarray,
+    view: Any,
+    trails: Any = None,
+    time: float | None = None,
 ) -> np.ndarray:
-    """One rgb_array frame: the scenario's obstacles, goals, chains and co-leaders."""
+    """One rgb_array frame: the scenario's obstacles, goals, chains and co-leaders, with a
+    legend, a scale bar and (given ``time``, seconds into the episode) the time."""
     xo, yo = scn.chain_orders
     return renderer.draw(
         positions,
@@ -104,6 +110,9 @@ def draw_scenario(
         y_order=yo,
         trails=trails,
         view=view,
+        time=time,
+        legend=True,
+        scale_bar=True,
     )
 
 

@@ -272,7 +272,9 @@ class FVSAEnv(gym.Env, EzPickle):
         if self._renderer is None:
             self._renderer = Renderer(width=480, height=480)
             self._view = fit_scenario_view(self._renderer, scn)
-        return draw_scenario(self._renderer, scn, self._core.positions, self._view, trails)
+        return draw_scenario(
+            self._renderer, scn, self._core.positions, self._view, trails, self._core.time
+        )
 
     def close(self):
         if self._window is not None:

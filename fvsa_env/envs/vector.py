@@ -93,6 +93,7 @@ class FVSAVectorEnv(VectorEnv):
         obs = self._core.reset(engine_seed(seed, self._started, self.np_random))
         self._started = True
         self._terms = None
+        self._episode_steps = np.zeros(self.num_envs, dtype=np.int64)  # the frames' time
         seeds = self._core.episode_seeds()
         return obs, {"episode_seed": seeds, "_episode_seed": np.ones(self.num_envs, dtype=bool)}
 
@@ -100,6 +101,9 @@ class FVSAVectorEnv(VectorEnv):
         # every action is checked before any sub-environment steps: a bad one changes nothing
         out = self._core.step(engine_action(actions, self._act_shape, "actions"))
         live = ~out["reset"]
+        steps = getattr(self, "_episode_steps", None)
+        if steps is not None:
+            self._episode_steps = np.where(live, steps + 1, 0)
         terms = out["terms"]
         infos: dict[str, Any] = {
             "is_success": out["success"],
@@ -156,5 +160,7 @@ class FVSAVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             scn = self.scenario(i)
             r = Renderer(width=320, height=320)
-            frames.append(draw_scenario(r, scn, self.positions(i), fit_scenario_view(r, scn)))
+            steps = getattr(self, "_episode_steps", None)
+            t = None if steps is None else float(steps[i]) * scn.dt
+            frames.append(draw_scenario(r, scn, self.positions(i), fit_scenario_view(r, scn), None, t))
         return tuple(frames)
