@@ -312,7 +312,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
 register(
     Command(
         "simulate",
-        "simulate a scenario (analytic law or --controller), print its metrics",
+        "simulate one scenario file and print its metrics",
         _simulate_arguments,
         _simulate_run,
         description=(
@@ -603,7 +603,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 register(
     Command(
         "evaluate",
-        "benchmark controllers on random obstacle fields or scenario files",
+        "benchmark controllers on random fields or scenario files",
         _evaluate_arguments,
         _evaluate_run,
     )

@@ -219,10 +219,10 @@ def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path, capsy
 def test_help_lists_every_command_and_every_controller_one_line_each(capsys, monkeypatch):
     from fvsa_env.controllers import CONTROLLERS, DEPRECATED
 
-    monkeypatch.setenv("COLUMNS", "100")
+    monkeypatch.setenv("COLUMNS", "80")  # a plain terminal
     assert cli.main(["--help"]) == 0
     out = capsys.readouterr().out
-    lines = out.splitlines()
+    lines = out.split("positional arguments:", 1)[1].split("\n\n", 1)[0].splitlines()
     for name, cmd in cli.COMMANDS.items():
         (line,) = [ln for ln in lines if ln.split()[:1] == [name]]
         assert " ".join(line.split()[1:]) == cmd.help, line

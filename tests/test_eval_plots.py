@@ -86,9 +86,11 @@ def test_clearance_distributions_are_one_panel_per_controller(figures):
 
 
 def test_rates_title_names_formation_and_field(figures):
-    ax = figures["rates.png"].axes[0]
+    fig = figures["rates.png"]
+    ax = fig.axes[0]
     assert "ring formation" in ax.get_title() and "sparse field" in ax.get_title()
-    assert len(ax.get_legend().get_texts()) == 4
+    (legend,) = fig.legends  # the figure's, below the axes: it never covers a bar
+    assert len(legend.get_texts()) == 4
 
 
 def test_human_render_without_a_display_says_so_once_and_does_not_wait(monkeypatch, capsys):

@@ -61,9 +61,18 @@ def _figures(report: dict, out: Path) -> dict:
     return captured
 
 
+def _tight(fig):
+    """The tight bounding box (inches) of ``fig`` as drawn (make_plots closed it: a new
+    Agg canvas draws it again, with its layout)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return fig.get_tightbbox(canvas.get_renderer())
+
+
 def _assert_inside(fig, name: str) -> None:
-    fig.canvas.draw()
-    tight = fig.get_tightbbox(fig.canvas.get_renderer())  # inches
+    tight = _tight(fig)
     w, h = fig.get_size_inches()
     tol = 0.01
     assert tight.x0 >= -tol and tight.y0 >= -tol, (name, tight, (w, h))
@@ -124,8 +133,7 @@ def test_rollout_figure_fits_its_canvas(tmp_path):
     from fvsa_env.plotting import plot_rollout
 
     fig = plot_rollout(simulate(Scenario.load("fig3"), duration=5.0), tmp_path / "r.png")
-    fig.canvas.draw()
-    tight = fig.get_tightbbox(fig.canvas.get_renderer())
+    tight = _tight(fig)
     w, h = fig.get_size_inches()
     assert tight.x0 >= -0.01 and tight.y0 >= -0.01
     assert tight.x1 <= w + 0.01 and tight.y1 <= h + 0.01

@@ -297,13 +297,45 @@ def test_a_replaced_file_keeps_its_mode_links_and_read_only_files(tmp_path):
     with pytest.raises(PermissionError, match="read-only") as info:
         s.save(ro)
     assert str(ro) in str(info.value)
+    assert "overwrite=True" in str(info.value)
     assert ro.read_text() == "old"
+    # with overwrite=True it is replaced, and read-only again
+    s.save(ro, overwrite=True)
+    assert Scenario.load(ro) == s and ro.stat().st_mode & 0o777 == 0o444
+    # a file with two names (a hard link) is written in place: both names see the new text
+    first = tmp_path / "first.json"
+    first.write_text("old")
+    second = tmp_path / "second.json"
+    os.link(first, second)
+    s.save(first)
+    assert Scenario.load(second) == s and first.stat().st_ino == second.stat().st_ino
+    assert first.stat().st_nlink == 2
     assert sorted(x.name for x in tmp_path.iterdir()) == [
+        "first.json",
         "link.json",
         "private.toml",
         "ro.json",
+        "second.json",
         "target.json",
     ]
+
+
+def test_the_command_line_refuses_symlink_and_read_only_outputs_unless_overwrite(tmp_path):
+    target = tmp_path / "elsewhere.json"
+    target.write_text("old")
+    link = tmp_path / "m.json"
+    link.symlink_to(target)
+    ro = tmp_path / "ro.json"
+    ro.write_text("old")
+    ro.chmod(0o444)
+    for out, why in ((link, "symbolic link"), (ro, "read-only")):
+        r = run_cli("simulate", FIG3, "--json", str(out), "-q")
+        assert r.returncode == 2 and why in r.stderr and str(out) in r.stderr, r.stderr
+        assert "--overwrite" in r.stderr
+        r = run_cli("simulate", FIG3, "--json", str(out), "-q", "--overwrite")
+        assert r.returncode == 0, r.stderr
+    assert link.is_symlink() and '"metrics"' in target.read_text()
+    assert '"metrics"' in ro.read_text() and ro.stat().st_mode & 0o777 == 0o444
 
 
 def test_temporaries_of_a_killed_writer_are_removed(tmp_path):

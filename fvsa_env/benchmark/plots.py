@@ -68,6 +68,7 @@ def make_plots(
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
+    from matplotlib.ticker import MaxNLocator
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -103,9 +104,10 @@ def make_plots(
             ax.text(xi, top + 0.015, f"{100 * v:.0f}%", ha="center", va="bottom",
                     fontsize=label_size, rotation=90 if n > 3 else 0)
     ax.set_xticks(np.arange(len(keys)), [k for _, k in keys])
-    ax.set_ylim(0, 1.18)
+    ax.set_ylim(-0.03, 1.18)  # below 0: a zero bar's line shows above the axis
+    ax.axhline(0, color="0.5", lw=0.6, zorder=0)
     ax.set_yticks(np.linspace(0, 1, 6), [f"{int(100 * t)}%" for t in np.linspace(0, 1, 6)])
-    ax.set_ylabel("episodes (%), bars: 95% Wilson interval")
+    ax.set_ylabel("rate (% of episodes); whiskers: 95% Wilson CI")
     ax.set_title(f"Rates over {cfg['episodes']} fields: {where}", fontsize=10)
     fig.legend(loc="outside lower center", ncol=min(n, 6), fontsize=9, frameon=False)
     files.append(out / PLOT_FILES[0])
@@ -147,19 +149,22 @@ def make_plots(
             inside = float(np.mean(c < 0.0))
             ax.text(
                 0.99,
-                0.9,
+                0.93,
                 f"{name}: median {np.median(c):.2f} m, inside an obstacle in {100 * inside:.0f}%",
                 transform=ax.transAxes,
                 ha="right",
                 va="top",
                 fontsize=9,
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+                zorder=5,
             )
         else:
             ax.text(0.5, 0.5, f"{name}: no obstacle", transform=ax.transAxes, ha="center")
         ax.axvline(0.0, color="k", lw=1.2)
         ax.set_ylabel("episodes", fontsize=8)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     for j in range(len(names)):
-        axes[j][0].set_ylim(0, max(top, 1) * 1.25)
+        axes[j][0].set_ylim(0, max(top, 1) * 1.45)
     axes[-1][0].set_xlabel(
         "closest approach to an obstacle over the episode (m); < 0: inside one; dashed: median"
     )
@@ -201,18 +206,23 @@ def make_plots(
     # panels of 2.6 in (2.2 from 5 controllers on), the figure at least 6.4 in wide so
     # that the title and the legend fit with one controller
     panel = 2.6 if len(ctrls) <= 4 else 2.2
-    fig_w = max(panel * len(ctrls), 6.4)
+    # a row per field, a column per controller; one controller's fields two by two
+    cols = len(ctrls) if len(ctrls) > 1 else min(2, len(chosen))
+    rows = len(chosen) if len(ctrls) > 1 else math.ceil(len(chosen) / cols)
+    fig_w = max(panel * cols, 6.4)
     fig, axes = plt.subplots(
-        len(chosen),
-        len(ctrls),
-        figsize=(fig_w, panel * len(chosen) + 1.3),
+        rows,
+        cols,
+        figsize=(fig_w, panel * rows + 1.3),
         squeeze=False,
         layout="constrained",
     )
+    for ax in axes.flat[len(chosen) * len(ctrls) :]:  # an odd number of fields
+        ax.set_visible(False)
     for i, (s, row) in enumerate(zip(chosen, runs, strict=True)):
         cx, cy = centers[i]
         for j, (ctrl, (scn, pos, ok)) in enumerate(zip(ctrls, row, strict=True)):
-            ax = axes[i][j]
+            ax = axes[i][j] if len(ctrls) > 1 else axes.flat[i]
             for ox, oy, r in scn.obstacles:
                 ax.add_patch(Circle((ox, oy), r, color="0.65", zorder=1))
             co = set(scn.coleaders.tolist())
