@@ -312,9 +312,7 @@ def printable(text: str, keep_newlines: bool = False) -> str:
     )
 
 
-def save_figure(
-    fig: Any, path: str | Path, overwrite: bool = False, **savefig_kwargs: Any
-) -> Path:
+def save_figure(fig: Any, path: str | Path, overwrite: bool = False, **savefig_kwargs: Any) -> Path:
     """``fig.savefig`` into ``path`` atomically (the format from the suffix, PNG if none;
     ``overwrite``: see :func:`atomic_write`)."""
     p = Path(path)

@@ -87,12 +87,51 @@ _MAX_PIECE_PX = 8.0
 _FONT_CHARS = "0123456789abcdefghijklmnopqrstuvwxyz .-=:+/()"
 #: Each glyph's 35 pixels, row-major from the top left, as the bits of one int.
 _FONT_BITS = (
-    15623448110, 4701950094, 15603929375, 33357366830, 2359917634, 33854359086, 6728664622,
-    33321787656, 15621113390, 15621129292, 14728751, 17748772414, 15221294, 1123599919,
-    15269390, 6753755400, 521714734, 17740645937, 4307685518, 2153843276, 17736295058,
-    13023449230, 27973169, 23905841, 15255086, 32045584, 16301089, 23904784, 16267326,
-    8888000806, 18400877, 18400580, 18405034, 18157905, 18393240, 32575775, 0, 396, 1015808,
-    32537600, 415248768, 139432064, 1109533200, 2290360450, 8726317192,
+    15623448110,
+    4701950094,
+    15603929375,
+    33357366830,
+    2359917634,
+    33854359086,
+    6728664622,
+    33321787656,
+    15621113390,
+    15621129292,
+    14728751,
+    17748772414,
+    15221294,
+    1123599919,
+    15269390,
+    6753755400,
+    521714734,
+    17740645937,
+    4307685518,
+    2153843276,
+    17736295058,
+    13023449230,
+    27973169,
+    23905841,
+    15255086,
+    32045584,
+    16301089,
+    23904784,
+    16267326,
+    8888000806,
+    18400877,
+    18400580,
+    18405034,
+    18157905,
+    18393240,
+    32575775,
+    0,
+    396,
+    1015808,
+    32537600,
+    415248768,
+    139432064,
+    1109533200,
+    2290360450,
+    8726317192,
 )
 _GLYPHS = {
     c: np.array([(b >> (34 - i)) & 1 for i in range(35)], dtype=bool).reshape(7, 5)
@@ -781,9 +820,13 @@ class Renderer:
         x0 = pad
         y_bar = self.height - pad - k  # the bar's centre row
         black = (0, 0, 0)
-        draw_segments(img, np.array([[x0, y_bar]]), np.array([[x0 + px_len, y_bar]]), 2.0 * k, black)
+        draw_segments(
+            img, np.array([[x0, y_bar]]), np.array([[x0 + px_len, y_bar]]), 2.0 * k, black
+        )
         for x in (x0, x0 + px_len):  # end ticks
-            draw_segments(img, np.array([[x, y_bar - 3 * k]]), np.array([[x, y_bar]]), 1.0 * k, black)
+            draw_segments(
+                img, np.array([[x, y_bar - 3 * k]]), np.array([[x, y_bar]]), 1.0 * k, black
+            )
         draw_text(img, label, int(x0 + (px_len - tw) / 2), top + pad, black, k)
 
     def _draw_legend(self, img: np.ndarray, entries: list[tuple[str, str, str]]) -> None:
@@ -804,7 +847,9 @@ class Renderer:
             if kind == "disc":
                 fill_discs(img, np.array([[cu, cv]]), 3.2 * k, color)
                 if key == "obstacle":
-                    draw_rings(img, np.array([[cu, cv]]), 3.2 * k, 1.0, self.colors["obstacle_edge"])
+                    draw_rings(
+                        img, np.array([[cu, cv]]), 3.2 * k, 1.0, self.colors["obstacle_edge"]
+                    )
             elif kind == "square":
                 draw_squares(img, np.array([[cu, cv]]), 3.0 * k, 1.0 * k, color)
             else:

@@ -151,7 +151,8 @@ def test_evaluate_help_lists_every_controller_on_one_line():
     lines = r.stdout.splitlines()
     for name in CONTROLLERS:
         assert sum(ln.strip().startswith(name + " ") for ln in lines) == 1, name
-    assert "learned-pentagon (now ppo-dnu-pentagon)" in r.stdout
+    (old,) = [ln for ln in lines if ln.strip().startswith("learned-pentagon ")]
+    assert "the old name of ppo-dnu-pentagon" in old
 
 
 @pytest.mark.parametrize("name", ["learned", "planner"])

@@ -49,7 +49,9 @@ def _rows(csv: Path) -> int:
     return max(text[: text.rfind("\n") + 1].count("\n") - 1, 0)
 
 
-def _interrupt(out: Path, sig: int, rows: int, *extra: str) -> tuple[subprocess.CompletedProcess, float]:
+def _interrupt(
+    out: Path, sig: int, rows: int, *extra: str
+) -> tuple[subprocess.CompletedProcess, float]:
     """Run ``RUN --out out`` in a subprocess, send ``sig`` once ``rows`` episodes are in its
     CSV; returns the finished process and the seconds from the signal to its exit."""
     p = subprocess.Popen(

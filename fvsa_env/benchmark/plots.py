@@ -83,7 +83,9 @@ def make_plots(
     # the value written above it (a zero-height bar is drawn as a line at 0, and labelled)
     keys = RATE_PANELS
     n = len(names)
-    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 + 0.55 * n * len(keys)), 4.2), layout="constrained")
+    fig, ax = plt.subplots(
+        figsize=(max(6.4, 1.2 + 0.55 * n * len(keys)), 4.2), layout="constrained"
+    )
     width = 0.8 / n
     label_size = 8 if n <= 3 else 7 if n <= 4 else 6
     for j, name in enumerate(names):
@@ -93,16 +95,35 @@ def make_plots(
         hi = [r[f"{k}_ci"][1] - v for v, (k, _) in zip(vals, keys, strict=True)]
         x = np.arange(len(keys)) + (j - (n - 1) / 2) * width
         ax.bar(
-            x, vals, width * 0.92, yerr=[lo, hi], capsize=3, label=name, color=colors[j],
+            x,
+            vals,
+            width * 0.92,
+            yerr=[lo, hi],
+            capsize=3,
+            label=name,
+            color=colors[j],
             error_kw={"lw": 1, "ecolor": "0.25"},
         )
         for xi, v, (k, _) in zip(x, vals, keys, strict=True):
             if v == 0:  # no bar to see: a line at 0 in the controller's colour
-                ax.plot([xi - 0.46 * width, xi + 0.46 * width], [0, 0], color=colors[j], lw=3,
-                        solid_capstyle="butt", zorder=3)
+                ax.plot(
+                    [xi - 0.46 * width, xi + 0.46 * width],
+                    [0, 0],
+                    color=colors[j],
+                    lw=3,
+                    solid_capstyle="butt",
+                    zorder=3,
+                )
             top = r[f"{k}_ci"][1]
-            ax.text(xi, top + 0.015, f"{100 * v:.0f}%", ha="center", va="bottom",
-                    fontsize=label_size, rotation=90 if n > 3 else 0)
+            ax.text(
+                xi,
+                top + 0.015,
+                f"{100 * v:.0f}%",
+                ha="center",
+                va="bottom",
+                fontsize=label_size,
+                rotation=90 if n > 3 else 0,
+            )
     ax.set_xticks(np.arange(len(keys)), [k for _, k in keys])
     ax.set_ylim(-0.03, 1.18)  # below 0: a zero bar's line shows above the axis
     ax.axhline(0, color="0.5", lw=0.6, zorder=0)
@@ -261,9 +282,7 @@ def make_plots(
         Circle((0, 0), 1, color="0.65", label="obstacle"),
     ]
     ncol = len(handles) if fig_w >= 7.5 else (len(handles) + 1) // 2
-    fig.legend(
-        handles=handles, loc="outside lower center", ncol=ncol, fontsize=8, frameon=False
-    )
+    fig.legend(handles=handles, loc="outside lower center", ncol=ncol, fontsize=8, frameon=False)
     title = "The same fields under each controller"
     fig.suptitle(f"{title}:{' ' if fig_w >= 7.5 else chr(10)}{where}", fontsize=10)
     files.append(out / PLOT_FILES[2])

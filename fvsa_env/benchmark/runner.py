@@ -60,7 +60,15 @@ def _scenario_runs(
             t0 = time.perf_counter()
             kw = base | {"scenario": scn, "dt": scn.dt}
             recs = run_episodes(
-                c, [seed + k], kw, 1, threads, steps, bar, done=done.get(c.name, ()), on_record=named
+                c,
+                [seed + k],
+                kw,
+                1,
+                threads,
+                steps,
+                bar,
+                done=done.get(c.name, ()),
+                on_record=named,
             )
             by[c.name].extend(recs)
             timing[c.name] += time.perf_counter() - t0
@@ -181,7 +189,15 @@ def evaluate(
             for c in resolved:
                 t0 = time.perf_counter()
                 by[c.name] = run_episodes(
-                    c, seeds, base, num_envs, threads, steps, bar, done=done[c.name], on_record=on_record
+                    c,
+                    seeds,
+                    base,
+                    num_envs,
+                    threads,
+                    steps,
+                    bar,
+                    done=done[c.name],
+                    on_record=on_record,
                 )
                 timing[c.name] = time.perf_counter() - t0
     finally:

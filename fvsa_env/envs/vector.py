@@ -162,5 +162,7 @@ class FVSAVectorEnv(VectorEnv):
             r = Renderer(width=320, height=320)
             steps = getattr(self, "_episode_steps", None)
             t = None if steps is None else float(steps[i]) * scn.dt
-            frames.append(draw_scenario(r, scn, self.positions(i), fit_scenario_view(r, scn), None, t))
+            frames.append(
+                draw_scenario(r, scn, self.positions(i), fit_scenario_view(r, scn), None, t)
+            )
         return tuple(frames)
