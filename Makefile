@@ -55,9 +55,11 @@ build: $(STAMP)
 	$(call develop,$(EXTRAS))
 
 # The main job: analytic vs the shipped learned controller (and the no-avoid ablation) on
-# randomized obstacle fields, built-in defaults; prints the table, writes out/eval/.
+# randomized obstacle fields, built-in defaults; prints the table, writes out/eval/. The
+# directory is this target's own: --overwrite, so that a second `make demo` replaces the
+# first one's files (evaluate refuses a directory that is not empty otherwise).
 demo: build
-	$(PY) -m fvsa_env evaluate --out out/eval
+	$(PY) -m fvsa_env evaluate --out out/eval --overwrite
 
 # Every test: Rust unit tests (no Python needed), then the Python suite.
 test: build

@@ -118,7 +118,7 @@ def make_plots(
             ax.text(
                 xi,
                 top + 0.015,
-                f"{100 * v:.0f}%",
+                f"{100 * v:.1f}%",
                 ha="center",
                 va="bottom",
                 fontsize=label_size,
