@@ -57,7 +57,7 @@ def test_labels_and_overrides():
     assert c.name == "mine" and c.env_kwargs["nu_gain"] == 40
     with pytest.raises(ValueError, match="unknown controller 'nothing'"):
         resolve("nothing", **PRESET)
-    with pytest.raises(ValueError, match="no policy at"):
+    with pytest.raises(FileNotFoundError, match="no policy at /no/such/file.pt: no such file"):
         resolve("learned=/no/such/file.pt", **PRESET)
 
 

@@ -114,7 +114,7 @@ def _checkpoint_kind(path: Path) -> str:
 def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source: str):
     """A checkpoint controller and where its law comes from."""
     if not path.exists():
-        raise ValueError(f"{name}: no policy at {path}")
+        raise FileNotFoundError(f"{name}: no policy at {path}: no such file")
     if kind == "learned":
         kind = _checkpoint_kind(path)
     if kind == "student-waypoint":
