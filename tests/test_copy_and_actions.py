@@ -233,18 +233,19 @@ def test_pettingzoo_action_checks():
     env = fvsa_env.parallel_env(action_mode="accel")
     env.reset(seed=0)
     agent = env.agents[0]
+    rest = {a: np.zeros(2, np.float32) for a in env.agents}  # every agent needs an action
     for bad in ([0.1, 0.2], None, "x"):
         with pytest.raises(TypeError, match="actions"):
             env.step(bad)
     with pytest.raises(TypeError, match=f"actions\\[{agent!r}\\]"):
-        env.step({agent: None})
+        env.step({**rest, agent: None})
     with pytest.raises(ValueError, match=f"actions\\[{agent!r}\\]: expected shape \\(2,\\)"):
-        env.step({agent: np.array([0.5])})  # width 1 in accel mode: not broadcast
+        env.step({**rest, agent: np.array([0.5])})  # width 1 in accel mode: not broadcast
     with pytest.raises(ValueError, match=f"actions\\[{agent!r}\\]: expected shape"):
-        env.step({agent: np.zeros(3)})
+        env.step({**rest, agent: np.zeros(3)})
     with pytest.raises(ValueError, match=f"actions\\[{agent!r}\\]\\[1\\]: must be finite"):
-        env.step({agent: np.array([0.0, np.nan])})
-    obs, *_ = env.step({agent: np.array([1e300, -1e300])})  # clipped
+        env.step({**rest, agent: np.array([0.0, np.nan])})
+    obs, *_ = env.step({**rest, agent: np.array([1e300, -1e300])})  # clipped
     assert all(np.isfinite(o).all() for o in obs.values())
 
 

@@ -132,7 +132,7 @@ def test_overrides_and_bad_names():
     ]
     with pytest.raises(ValueError, match="unknown controller"):
         ev.resolve("bogus", "pentagon", "medium")
-    with pytest.raises(ValueError, match="no such file|no policy"):
+    with pytest.raises(FileNotFoundError, match="no policy at .*: no such file"):
         ev.resolve("learned=/nonexistent/model.zip", "pentagon", "medium")
     with pytest.raises(ValueError, match="listed twice"):
         ev.evaluate(["analytic", "analytic"], episodes=2, **KW)
