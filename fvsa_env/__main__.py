@@ -177,6 +177,14 @@ def metrics_document(rollout, scenario_path: str | Path | None = None) -> dict:
 # ---------------------------------------------------------------------------- simulate
 
 
+#: The help of --trust-checkpoint (evaluate and simulate).
+TRUST_HELP = (
+    "load SB3 checkpoints that need their pickles (a custom policy class) with pickle, which "
+    "runs any code the file holds: only for checkpoints you trust (without it, checkpoints "
+    "are rebuilt from their description and read as tensors only)"
+)
+
+
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="scenario file (.toml or .json)")
     p.add_argument(
@@ -198,6 +206,7 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--plot", metavar="FIGURE.png", help="draw the rollout (needs matplotlib)")
     p.add_argument("-q", "--quiet", action="store_true", help="do not print the table")
+    p.add_argument("--trust-checkpoint", action="store_true", help=TRUST_HELP)
 
 
 def _simulate_run(args: argparse.Namespace) -> int:
@@ -222,7 +231,13 @@ def _simulate_run(args: argparse.Namespace) -> int:
         _require(EVALUATE_NEEDS, "rl", "simulate --controller")
         from .controllers.rollout import simulate as simulate_with
 
-        rollout = simulate_with(scenario, args.controller, duration=args.duration, dt=args.dt)
+        rollout = simulate_with(
+            scenario,
+            args.controller,
+            duration=args.duration,
+            dt=args.dt,
+            trust=args.trust_checkpoint,
+        )
 
     written = []
     if args.out:
@@ -406,6 +421,7 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ray-cpus", type=int, default=None, help="CPUs of the --ray local instance (all)"
     )
+    p.add_argument("--trust-checkpoint", action="store_true", help=TRUST_HELP)
 
 
 #: What ``evaluate`` imports beyond numpy (all in the ``rl`` extra).
@@ -452,6 +468,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         ray=args.ray,
         ray_cpus=args.ray_cpus,
         scenarios=args.scenario,
+        trust_checkpoints=args.trust_checkpoint,
     )
     print(printable(ev.format_report(report), keep_newlines=True))
     if json_path:
@@ -461,7 +478,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         ev.write_csv(report, csv_path)
         print(f"wrote {printable(str(csv_path))}")
     if plots:
-        for f in ev.make_plots(report, plots):
+        for f in ev.make_plots(report, plots, trust_checkpoints=args.trust_checkpoint):
             print(f"wrote {printable(str(f))}")
     return 0
 
@@ -510,8 +527,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the CLI prints it: one line, ``warning: <message>``, on stderr."""
+    from ._io import printable
+
+    print(f"warning: {printable(str(message))}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 2 bad input)."""
+    """Run the command line; returns the exit code (0 ok, 2 bad input). Warnings print as
+    one line each, ``warning: <message>``."""
+    import warnings
+
+    with warnings.catch_warnings():  # restored on return (main runs inside tests too)
+        warnings.showwarning = _warning_line
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

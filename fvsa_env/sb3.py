@@ -504,13 +504,237 @@ def normalizer(meta: dict[str, Any]):
     return apply
 
 
-def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+def load_checkpoint(
+    path: str | Path, device: str = "cpu", trust: bool = False
+) -> tuple[Any, dict[str, Any]]:
     """``(model, sidecar)`` of a checkpoint written by :func:`save_checkpoint` (or any SB3
-    zip: then the sidecar is ``{}`` and the algorithm is read from the zip)."""
+    zip: then the sidecar is ``{}`` and the algorithm is read from the zip).
+
+    Nothing in the file is unpickled: the model is rebuilt from its description (the
+    sidecar's algorithm, the zip's JSON ``data``: the policy's architecture, the spaces, the
+    hyper-parameters written as JSON) and its weights are read with
+    ``torch.load(..., weights_only=True)``. The model predicts exactly as the saved one; what
+    SB3 keeps only as a pickle (schedules, the replay buffer's class, the last observations)
+    takes its default or its written value, so continue training from it with care. A
+    checkpoint whose policy needs code (a custom policy class, a custom activation) is a
+    :class:`UntrustedCheckpoint` error; ``trust=True`` loads it with SB3's own loader, which
+    unpickles the file and so runs any code its author put in it (a ``UserWarning`` says
+    so)."""
     p = Path(path)
     meta = read_sidecar(p)
-    model = algorithm_of(p, meta.get("algo")).load(p, device=device)
-    return model, meta
+    cls = algorithm_of(p, meta.get("algo"))
+    if trust:
+        import warnings
+
+        warnings.warn(
+            f"{p}: loaded with pickle (trust): this runs any code the checkpoint holds",
+            UserWarning,
+            stacklevel=2,
+        )
+        return cls.load(p, device=device), meta
+    return _load_weights_only(p, cls, meta, device), meta
+
+
+class UntrustedCheckpoint(ValueError):
+    """An SB3 checkpoint that cannot be rebuilt without unpickling (running code from it)."""
+
+
+#: Classes an SB3 zip names (as text) that the weights-only loader rebuilds, by the text.
+_SAFE_CLASSES = {
+    **{
+        f"torch.nn.modules.activation.{n}": ("torch.nn", n)
+        for n in ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus")
+    },
+    **{
+        f"torch.optim.{m}.{n}": ("torch.optim", n)
+        for m, n in (("adam", "Adam"), ("adamw", "AdamW"), ("rmsprop", "RMSprop"), ("sgd", "SGD"))
+    },
+    "stable_baselines3.common.torch_layers.FlattenExtractor": (
+        "stable_baselines3.common.torch_layers",
+        "FlattenExtractor",
+    ),
+}
+
+#: Entries of an SB3 zip's ``data`` that only a pickle holds and prediction does not use:
+#: left out (SB3 recreates them when training starts).
+_UNUSED = (
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+    "action_noise",
+)
+
+
+def _class_text(text: Any) -> str | None:
+    """``"a.b.C"`` of a class's text ``"<class 'a.b.C'>"``; None for other text."""
+    import re
+
+    m = re.fullmatch(r"<class '([\w.]+)'>", str(text))
+    return m.group(1) if m else None
+
+
+def _safe_class(text: Any, what: str) -> Any:
+    import importlib
+
+    name = _class_text(text)
+    if name not in _SAFE_CLASSES:
+        raise UntrustedCheckpoint(f"{what} is {text!r}, which only its pickle can rebuild")
+    module, attr = _SAFE_CLASSES[name]
+    return getattr(importlib.import_module(module), attr)
+
+
+def _plain_kwargs(entry: Any) -> dict[str, Any]:
+    """The policy's keyword arguments of a ``data`` entry, from its JSON text alone."""
+    if not isinstance(entry, dict):
+        return {}
+    if ":serialized:" not in entry:
+        return dict(entry)
+    out: dict[str, Any] = {}
+    for k, v in entry.items():
+        if k in (":type:", ":serialized:"):
+            continue
+        if k.endswith("_class") or k.endswith("_fn"):
+            out[k] = _safe_class(v, f"policy_kwargs[{k!r}]")
+        elif isinstance(v, str) and v.startswith("<"):
+            raise UntrustedCheckpoint(f"policy_kwargs[{k!r}] is {v!r}, which only its pickle holds")
+        else:
+            out[k] = v
+    return out
+
+
+def _numbers(text: Any, size: int) -> np.ndarray | None:
+    """A numpy array's printed text (``"[-1. -1.]"``) as ``size`` floats; None if it was
+    summarised (``...``) with unequal values or does not parse."""
+    words = str(text).replace("[", " ").replace("]", " ").split()
+    try:
+        vals = [float(w) for w in words if w != "..."]
+    except ValueError:
+        return None
+    if len(vals) == size:
+        return np.asarray(vals)
+    if "..." in words and vals and len(set(vals)) == 1:
+        return np.full(size, vals[0])
+    return None
+
+
+def _box(entry: Any, what: str, shape: Sequence[int] | None) -> spaces.Box:
+    """A Box space from its JSON text in ``data`` (shape, dtype, bounds)."""
+    import re
+
+    if not isinstance(entry, dict) or "Box" not in str(entry.get(":type:", "")):
+        raise UntrustedCheckpoint(f"{what} is not a Box space ({entry.get(':type:')!r})")
+    written = entry.get("_shape", shape)
+    dims = tuple(int(x) for x in re.findall(r"\d+", str(written)))
+    if not dims or (shape is not None and tuple(shape) != dims):
+        raise ValueError(f"{what}: shape {written!r} does not match the sidecar's {shape}")
+    size = int(np.prod(dims))
+    dtype = np.dtype(str(entry.get("dtype", "float32")))
+    bounds = []
+    for key in ("low", "high"):
+        text = entry.get(f"{key}_repr")
+        vals = None
+        if text is not None:
+            vals = _numbers(text, 1)
+            vals = None if vals is None else np.full(size, vals[0])
+        if vals is None:
+            vals = _numbers(entry.get(key), size)
+        if vals is None:
+            raise UntrustedCheckpoint(f"{what}: its {key} bound cannot be read from its text")
+        bounds.append(vals.reshape(dims).astype(dtype))
+    return spaces.Box(bounds[0], bounds[1], dims, dtype.type)
+
+
+def _schedule(entry: Any, default: float) -> Any:
+    """A constant schedule of the value written in a schedule's text (else ``default``)."""
+    import re
+
+    from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
+
+    m = re.search(r"ConstantSchedule\(val=([-+0-9.eE]+)\)", str(entry))
+    return FloatSchedule(ConstantSchedule(float(m.group(1)) if m else default))
+
+
+def _load_weights_only(path: Path, cls: Any, meta: dict[str, Any], device: str) -> Any:
+    """The SB3 model of ``path`` rebuilt without unpickling (see :func:`load_checkpoint`)."""
+    import io
+    import pickle
+    import zipfile
+
+    import torch
+    from stable_baselines3.common.save_util import recursive_setattr
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            raw = json.loads(z.read("data"))
+            weights = {
+                name[: -len(".pth")]: torch.load(
+                    io.BytesIO(z.read(name)), map_location=device, weights_only=True
+                )
+                for name in z.namelist()
+                if name.endswith(".pth")
+            }
+    except (pickle.UnpicklingError, RuntimeError) as e:
+        raise ValueError(f"its weights cannot be read as tensors alone ({e})") from None
+    if not isinstance(raw, dict):
+        raise ValueError("its data is not a JSON object")
+    policy = cls.policy_aliases["MlpPolicy"]
+    data: dict[str, Any] = {}
+    for key, entry in raw.items():
+        pickled = isinstance(entry, dict) and ":serialized:" in entry
+        if key == "policy_class":
+            module = entry.get("__module__") if isinstance(entry, dict) else None
+            init = str(entry.get("__init__", "")) if isinstance(entry, dict) else ""
+            if module != policy.__module__ or f"{policy.__qualname__}.__init__" not in init:
+                raise UntrustedCheckpoint(
+                    f"its policy is not {cls.__name__}'s MlpPolicy ({policy.__qualname__}) but "
+                    f"a class of {module!r}, which only its pickle can rebuild"
+                )
+            data[key] = policy
+        elif key == "policy_kwargs":
+            kw = _plain_kwargs(entry)
+            kw.pop("device", None)
+            arch = kw.get("net_arch")
+            if isinstance(arch, list) and arch and isinstance(arch[0], dict):
+                kw["net_arch"] = arch[0]  # SB3 < 1.8's layout, as SB3's loader converts it
+            data[key] = kw
+        elif key == "observation_space":
+            data[key] = _box(entry, key, meta.get("observation_shape"))
+        elif key == "action_space":
+            data[key] = _box(entry, key, meta.get("action_shape"))
+        elif key in ("rollout_buffer_class", "replay_buffer_class"):
+            base = "RolloutBuffer" if key.startswith("rollout") else "ReplayBuffer"
+            init = str(entry.get("__init__", "")) if isinstance(entry, dict) else str(entry)
+            if pickled and f"{base}.__init__" not in init:
+                raise UntrustedCheckpoint(f"its {key} is a class only its pickle can rebuild")
+            data[key] = None  # the algorithm's default, RolloutBuffer / ReplayBuffer
+        elif key in ("lr_schedule", "clip_range", "clip_range_vf") and pickled:
+            data[key] = _schedule(entry, float(raw.get("learning_rate", 3e-4)))
+        elif key == "train_freq" and pickled:
+            data[key] = 1  # SB3's default; used only to train
+        elif key in _UNUSED:
+            data[key] = None
+        elif pickled:
+            raise UntrustedCheckpoint(
+                f"its entry {key!r} ({entry.get(':type:')}) is a pickle, which loading would run"
+            )
+        else:
+            data[key] = entry
+    for key in ("observation_space", "action_space"):
+        if key not in data:
+            raise ValueError(f"its data has no {key}")
+    model = cls(policy=policy, env=None, device=device, _init_setup_model=False)
+    model.__dict__.update(data)
+    model._setup_model()
+    variables = weights.pop("pytorch_variables", None) or weights.pop("tensors", None) or {}
+    try:
+        model.set_parameters(weights, exact_match=True, device=device)
+        for name, value in dict(variables).items():
+            recursive_setattr(model, f"{name}.data", value.data)
+    except (RuntimeError, ValueError, KeyError, AttributeError) as e:
+        raise ValueError(f"its weights do not fit its {policy.__qualname__} ({e})") from None
+    return model
 
 
 def algorithm_of(path: str | Path, hint: str | None = None):

@@ -190,6 +190,35 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
         ev.evaluate([f"learned={wpath}"], episodes=2, **KW)
 
 
+def test_mismatch_messages_name_the_property_and_the_fix(tmp_path):
+    ring = save_checkpoint(
+        residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", seed=0)),
+        tmp_path / "ring.zip",
+    )
+    ring7 = save_checkpoint(
+        residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", n_agents=7, seed=0)),
+        tmp_path / "ring7.zip",
+    )
+    cases = [
+        # (checkpoint, run, what must be said)
+        (ring, {"formation": "ring", "n_agents": 7}, ["agent count differs (8 against 7)",
+                                                      "no --n-agents"]),
+        (ring7, {"formation": "ring"}, ["agent count differs (7 against 8)", "--n-agents 7"]),
+        (ring7, {"formation": "ring", "n_agents": 10}, ["(7 against 10)", "--n-agents 7"]),
+        (ring7, {}, ["formation differs", "--formation ring and --n-agents 7"]),
+    ]  # fmt: skip
+    for path, run, said in cases:
+        with pytest.raises(ValueError) as e:
+            ev.evaluate([f"learned={path}"], episodes=2, **{**KW, **run})
+        msg = str(e.value)
+        for text in said:
+            assert text in msg, (run, msg)
+    # a different field is no error, but it is said
+    with pytest.warns(UserWarning, match=r"trained on field 'sparse', run on field 'dense'"):
+        ev.evaluate([f"learned={ring7}"], episodes=2, **{**KW, "formation": "ring",
+                                                          "n_agents": 7, "field": "dense"})  # fmt: skip
+
+
 def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, capsys):
     t0 = time.perf_counter()
     code = main(

@@ -55,9 +55,12 @@ def make_plots(
     out_dir: str | Path,
     base_kwargs: dict[str, Any] | None = None,
     n_fields: int = 4,
+    trust_checkpoints: bool = False,
 ) -> list[Path]:
     """Rates with intervals, a clearance histogram, and a grid of the same fields under each
-    controller (fields where the controllers' outcomes differ first)."""
+    controller (fields where the controllers' outcomes differ first). The grid plays the
+    report's controllers again (``trust_checkpoints`` as :func:`fvsa_env.controllers.resolve`
+    takes it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -162,7 +165,10 @@ def make_plots(
     base = dict(base_kwargs or {"formation": cfg["formation"], "field": cfg["field"]})
     if cfg.get("n_agents") is not None:
         base["n_agents"] = cfg["n_agents"]
-    ctrls = [resolve(spec, cfg["formation"], cfg["field"]) for spec in cfg["controllers"]]
+    ctrls = [
+        resolve(spec, cfg["formation"], cfg["field"], trust=trust_checkpoints)
+        for spec in cfg["controllers"]
+    ]
     runs = [[trajectory(c, s, base, cfg["max_episode_steps"]) for c in ctrls] for s in chosen]
     # one scale for every panel: the largest extent of any field (paths and obstacles)
     centers, span = [], 1.0

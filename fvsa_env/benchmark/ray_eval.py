@@ -44,7 +44,7 @@ def use_loopback() -> None:
 
 #: Controllers resolved in this worker process, by (name, formation, field): a worker that
 #: plays several waves of the learned policy loads the checkpoint once.
-_RESOLVED: dict[tuple[str, str, str], Any] = {}
+_RESOLVED: dict[tuple[str, str, str, bool], Any] = {}
 
 
 def _ray():
@@ -102,15 +102,16 @@ def _shard(
     base: dict[str, Any],
     max_episode_steps: int,
     progress: Any,
+    trust: bool = False,
 ) -> tuple[list[dict], float]:
     """One wave: the first ``n_real`` of ``seeds`` are the shard's fields, the rest pad the
     vector env to the local run's size (their records are dropped)."""
     from ..controllers import resolve
     from .episodes import run_episodes
 
-    key = (name, repr(formation), repr(field))
+    key = (name, repr(formation), repr(field), trust)
     if key not in _RESOLVED:
-        _RESOLVED[key] = resolve(name, formation, field)
+        _RESOLVED[key] = resolve(name, formation, field, trust=trust)
     c = _RESOLVED[key]
     real = set(seeds[:n_real])
     t0 = time.perf_counter()
@@ -148,6 +149,7 @@ def run_controllers(
     max_episode_steps: int,
     bar: Any = None,
     num_cpus: int | None = None,
+    trust: bool = False,
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Play every (controller, wave) as a Ray task; returns the records by controller (sorted
     by seed, as the local run) and each controller's summed task seconds."""
@@ -157,13 +159,15 @@ def run_controllers(
     already = ray.is_initialized()
     connect(address, num_cpus)
     try:
-        return _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar)
+        return _run(
+            ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, trust
+        )
     finally:
         if not already:
             ray.shutdown()
 
 
-def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar):
+def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, trust):
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
 
@@ -185,7 +189,15 @@ def _run(ray, resolved, seeds, base, formation, field, num_envs, max_episode_ste
             wave = seeds[start : start + k]
             padded = list(range(wave[0], wave[0] + k))
             ref = task.remote(
-                c.spec, formation, field, padded, len(wave), base, max_episode_steps, progress
+                c.spec,
+                formation,
+                field,
+                padded,
+                len(wave),
+                base,
+                max_episode_steps,
+                progress,
+                trust,
             )
             refs[ref] = c.name
     by: dict[str, list[dict]] = {c.name: [] for c in resolved}

@@ -73,6 +73,7 @@ def evaluate(
     ray: str | None = None,
     ray_cpus: int | None = None,
     scenarios: Sequence[str | Path | Scenario] | None = None,
+    trust_checkpoints: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes"}``.
 
@@ -85,7 +86,8 @@ def evaluate(
     ``_core.MAX_EPISODE_STEPS``). ``ray``: shard the fields over Ray tasks
     (:mod:`fvsa_env.benchmark.ray_eval`): ``"local"`` (a local instance of ``ray_cpus``
     CPUs), ``"auto"`` or ``"host:port"``. Same results; the timings are then each
-    controller's summed task seconds."""
+    controller's summed task seconds. ``trust_checkpoints``: SB3 checkpoints may be
+    unpickled (see :func:`fvsa_env.controllers.resolve`); off, nothing is."""
     if isinstance(controllers, str):
         controllers = split_controllers(controllers)
     if len(set(controllers)) != len(controllers):
@@ -106,13 +108,16 @@ def evaluate(
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
     steps = MAX_EPISODE_STEPS if max_episode_steps is None else int(max_episode_steps)
     if files:
-        resolved_by_file = [[resolve(c, scenario=scn) for c in controllers] for _, scn in files]
+        resolved_by_file = [
+            [resolve(c, scenario=scn, trust=trust_checkpoints) for c in controllers]
+            for _, scn in files
+        ]
         for (_, scn), ctrls in zip(files, resolved_by_file, strict=True):
             for c in ctrls:  # every controller fits every scenario before any episode runs
                 check_controller(c, base | {"scenario": scn, "dt": scn.dt})
         resolved = resolved_by_file[0]
     else:
-        resolved = [resolve(c, formation, field) for c in controllers]
+        resolved = [resolve(c, formation, field, trust=trust_checkpoints) for c in controllers]
         for c in resolved:  # every controller fits the formation before any episode runs
             check_controller(c, base)
     seeds = list(range(seed, seed + episodes))
@@ -134,7 +139,17 @@ def evaluate(
         from .ray_eval import run_controllers
 
         by, timing = run_controllers(
-            ray, resolved, seeds, base, formation, field, num_envs, steps, bar, ray_cpus
+            ray,
+            resolved,
+            seeds,
+            base,
+            formation,
+            field,
+            num_envs,
+            steps,
+            bar,
+            ray_cpus,
+            trust_checkpoints,
         )
     else:
         for c in resolved:

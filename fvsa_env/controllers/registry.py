@@ -111,8 +111,12 @@ def _checkpoint_kind(path: Path) -> str:
     return "sb3"
 
 
-def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source: str):
-    """A checkpoint controller and where its law comes from."""
+def _checkpoint(
+    name: str, kind: str, path: Path, gains: dict[str, Any], source: str, trust: bool = False
+):
+    """A checkpoint controller and where its law comes from (``trust``: SB3 zips may be
+    unpickled, see :mod:`fvsa_env.controllers.checkpoint`; the other kinds hold tensors
+    only)."""
     if not path.exists():
         raise ValueError(f"{name}: no policy at {path}")
     if kind == "learned":
@@ -127,16 +131,22 @@ def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source:
         return ppo_dnu.load(name, path, gains), source
     from . import checkpoint
 
-    c = checkpoint.load(name, path, gains)
+    c = checkpoint.load(name, path, gains, trust)
     return c, "the checkpoint's" if "nu_gain" in c.meta.get("env_kwargs", {}) else source
 
 
 def resolve(
-    name: str, formation: Any = "pentagon", field: Any = "medium", scenario: Any = None
+    name: str,
+    formation: Any = "pentagon",
+    field: Any = "medium",
+    scenario: Any = None,
+    trust: bool = False,
 ) -> Controller:
     """Turn a controller name (see the module table) into a :class:`Controller` for the
     preset ``formation/field`` (its tuned gains), or for a fixed ``scenario`` (its own
-    gains: nothing is added to them)."""
+    gains: nothing is added to them). A checkpoint is loaded without unpickling anything;
+    ``trust=True`` lets an SB3 zip that needs its pickles (a custom policy class) load them,
+    which runs any code in the file (the CLI's ``--trust-checkpoint``)."""
     overrides: dict[str, Any] = {}
     base = name
     if name.endswith("]") and "[" in name:
@@ -146,7 +156,7 @@ def resolve(
     if eq and head not in CHECKPOINT_KINDS:
         if not head or not rest:
             raise ValueError(f"controller {name!r}: expected LABEL=NAME")
-        c = resolve(rest, formation, field, scenario)
+        c = resolve(rest, formation, field, scenario, trust)
         c.name, c.spec = head, name
         c.env_kwargs.update(overrides)
         return c
@@ -183,7 +193,7 @@ def resolve(
     elif base == "ppo-dnu-pentagon":
         c, source = _checkpoint(name, "sb3", SHIPPED_PPO_DNU_PENTAGON, gains, source)
     elif eq:
-        c, source = _checkpoint(name, head, Path(rest), gains, source)
+        c, source = _checkpoint(name, head, Path(rest), gains, source, trust)
     elif ":" in base:
         from .user import load
 
@@ -217,13 +227,14 @@ def _fmt_law(law: dict[str, Any]) -> str:
     )
 
 
-def _trained_formation(c: Controller) -> tuple[Any, Any]:
-    """(formation, n_agents) a checkpoint was trained with, from its sidecar (None if unknown)."""
+def _trained(c: Controller, key: str) -> Any:
+    """What a checkpoint was trained with under env keyword ``key``, from its sidecar (its
+    policy keywords, then its training keywords; None if it does not say)."""
     for section in ("env_kwargs", "train_kwargs"):
         kw = c.meta.get(section, {})
-        if "formation" in kw:
-            return kw["formation"], kw.get("n_agents")
-    return None, None
+        if key in kw:
+            return kw[key]
+    return None
 
 
 def _plain_value(x: Any) -> Any:
@@ -236,11 +247,28 @@ def _plain_value(x: Any) -> Any:
     return x
 
 
+def _cli_value(x: Any) -> str:
+    """A formation or field as the CLI takes it: a preset name, or a JSON object."""
+    return x if isinstance(x, str) else "'" + json.dumps(_plain_value(x)) + "'"
+
+
+def _agents_of(formation: Any, n_agents: Any) -> int | None:
+    """Agents of a formation preset at ``n_agents`` (None: its default); None if unknown."""
+    from ..scenario import Scenario
+
+    try:
+        return Scenario.random(0, formation=formation, field="empty", n_agents=n_agents).n
+    except (ValueError, TypeError):
+        return None
+
+
 def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) -> None:
-    """Check that ``c`` fits the formation before anything runs: a checkpoint's
-    observation shape, and a policy's output shape on a probe batch of ``rows`` real
-    observations. The error names the controller and the expected shape. Binds ``c`` to
-    the env's slot layout."""
+    """Check that ``c`` fits the run before anything runs: a checkpoint's formation, agent
+    count and co-leader slots (from its sidecar, else its observation shape), and a
+    policy's output shape on a probe batch of ``rows`` real observations. An error names the
+    controller, the property that differs with both values, and the options that fix it; a
+    checkpoint trained on another field than the run's gets a ``UserWarning`` (it runs).
+    Binds ``c`` to the env's slot layout."""
     import numpy as np
 
     from ..envs.single import FVSAEnv
@@ -251,47 +279,79 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
     per = env.obs_per_slot
     scenario = env.scenario
     form = base_kwargs.get("formation", "pentagon")
-    if base_kwargs.get("scenario") is not None:
-        where = f"scenario {base_kwargs['scenario']} ({n_slots} co-leader slots, {per} " + (
-            "observations each)"
-        )
-    else:
-        where = f"formation {form!r} ({n_slots} co-leader slots, {per} observations each)"
+    fixed = base_kwargs.get("scenario") is not None
+    where = f"scenario {base_kwargs['scenario']}" if fixed else f"formation {form!r}"
+    where += f" ({scenario.n} agents, {n_slots} co-leader slots of {per} observations)"
     env.close()
     c.bind(n_slots, act_dim, env.dt)
     if c.policy is None:
         return
-    trained, trained_n = _trained_formation(c)
-    n_eval = base_kwargs.get("n_agents")
-    if (
-        trained is not None
-        and base_kwargs.get("scenario") is None
-        and (
-            _plain_value(trained) != _plain_value(form)
-            or (trained_n is not None and n_eval is not None and trained_n != n_eval)
-        )
-    ):
-        sized = f" with n_agents {trained_n}" if trained_n is not None else ""
-        raise ValueError(
-            f"controller {c.name}: the policy was trained on formation {trained!r}{sized}"
-            + (f" and takes observations of shape {c.obs_shape}" if c.obs_shape else "")
-            + f"; {where} gives {(per,) if c.shared else obs.shape}"
-            + ("" if c.shared else " per environment")
-            + f"; pass --formation {trained}"
-            + (f" --n-agents {trained_n}" if trained_n is not None else "")
-            + " or a checkpoint trained on this formation"
-        )
+    head = f"controller {c.name}: "
+    trained, trained_n = _trained(c, "formation"), _trained(c, "n_agents")
+    if trained is not None and not fixed:
+        n_eval = base_kwargs.get("n_agents")
+        same_form = _plain_value(trained) == _plain_value(form)
+        agents_t = _agents_of(trained, trained_n)
+        agents_r = scenario.n
+        if not same_form or (agents_t is not None and agents_t != agents_r):
+            fix = []
+            if not same_form:
+                fix.append(f"--formation {_cli_value(trained)}")
+            if trained_n is not None:
+                fix.append(f"--n-agents {trained_n}")
+            elif n_eval is not None:
+                fix.append(f"no --n-agents (the preset's default, {agents_t} agents)")
+            run = (per,) if c.shared else obs.shape
+            slots_t = (
+                f"{c.obs_shape[-1] // per} co-leader slots, "
+                if c.obs_shape and not c.shared and c.obs_shape[-1] % per == 0
+                else ""
+            )
+            if not same_form:
+                differs = "the formation differs"
+                if c.obs_shape == run:
+                    differs += " (the same observation shape, other agents in its slots)"
+            else:
+                differs = f"the agent count differs ({agents_t} against {agents_r})"
+            raise ValueError(
+                head
+                + f"trained on formation {trained!r} with "
+                + (f"{agents_t} agents" if agents_t is not None else "its agents")
+                + (f" ({slots_t}observations {c.obs_shape})" if c.obs_shape else "")
+                + f"; this run has formation {form!r} with {agents_r} agents ({n_slots} "
+                + f"co-leader slots, observations {run}"
+                + ("" if c.shared else " per environment")
+                + f"): {differs}; run it with {' and '.join(fix)}, or use a checkpoint "
+                + f"trained on formation {form!r}"
+                + (f" with {agents_r} agents" if same_form else "")
+            )
     if c.obs_shape is not None:
         if c.obs_shape == (per,) and (per,) != obs.shape and not c.shared:
             c.shared = True  # a parameter-sharing policy without a sidecar that says so
         want = (per,) if c.shared else obs.shape
         if c.obs_shape != want:
+            if c.shared or c.obs_shape[-1] % per:
+                what = f"the width per co-leader differs ({c.obs_shape[-1]} against {per})"
+            else:
+                what = f"the co-leader slots differ ({c.obs_shape[-1] // per} against {n_slots})"
             raise ValueError(
-                f"controller {c.name}: the policy takes observations of shape {c.obs_shape}, "
-                f"but {where} gives {want}"
-                + (" per co-leader" if c.shared else "")
-                + "; evaluate it on the formation it was trained on"
+                head
+                + f"the policy takes observations of shape {c.obs_shape}, but {where} gives "
+                + f"{want}"
+                + (" per co-leader" if c.shared else " per environment")
+                + f": {what}; evaluate it on a formation with as many co-leaders as it was "
+                "trained on"
+                + (f" (--formation {_cli_value(trained)})" if trained is not None else "")
             )
+    field = _trained(c, "field")
+    run_field = base_kwargs.get("field", "medium")
+    if field is not None and not fixed and _plain_value(field) != _plain_value(run_field):
+        warnings.warn(
+            head + f"trained on field {field!r}, run on field {run_field!r} (it may do worse "
+            "off the field it was trained on)",
+            UserWarning,
+            stacklevel=2,
+        )
     batch = np.repeat(obs[None], rows, axis=0)
     c.reset(None, [scenario] * rows if c.needs_scenarios else None)
     c.act(batch)

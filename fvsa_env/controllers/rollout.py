@@ -37,10 +37,11 @@ def simulate(
     controller: Controller | str,
     duration: float | None = None,
     dt: float | None = None,
+    trust: bool = False,
 ) -> Rollout:
     """Play ``scenario`` with ``controller`` (a :class:`Controller` or a name of
-    :func:`fvsa_env.controllers.resolve`); ``duration`` and ``dt`` override the scenario's
-    ``[sim]`` values."""
+    :func:`fvsa_env.controllers.resolve`, which takes ``trust``); ``duration`` and ``dt``
+    override the scenario's ``[sim]`` values."""
     scn = _scenario(scenario)
     sim = {k: float(v) for k, v in (("duration", duration), ("dt", dt)) if v is not None}
     if sim:
@@ -48,7 +49,7 @@ def simulate(
     if isinstance(controller, str):
         from .registry import resolve
 
-        controller = resolve(controller, scenario=scn)
+        controller = resolve(controller, scenario=scn, trust=trust)
     from .registry import check_controller
 
     base = {"scenario": scn, "dt": scn.dt}
