@@ -515,28 +515,147 @@ def load_checkpoint(
     hyper-parameters written as JSON) and its weights are read with
     ``torch.load(..., weights_only=True)``. The model predicts exactly as the saved one; what
     SB3 keeps only as a pickle (schedules, the replay buffer's class, the last observations)
-    takes its default or its written value, so continue training from it with care. A
-    checkpoint whose policy needs code (a custom policy class, a custom activation) is a
-    :class:`UntrustedCheckpoint` error; ``trust=True`` loads it with SB3's own loader, which
-    unpickles the file and so runs any code its author put in it (a ``UserWarning`` says
-    so)."""
+    takes its default or its written value, so continue training from it with care.
+
+    The pickles SB3 writes into ``data`` are read as opcodes only (:func:`pickle_names`):
+    one that refers to anything SB3's own pickles do not (``builtins.exec``, a custom policy
+    class, a custom activation) makes the checkpoint an :class:`UntrustedCheckpoint` error
+    naming the file, the entry and ``--trust-checkpoint``. ``trust=True`` loads such a
+    checkpoint with SB3's own loader, which unpickles the file and so runs any code its
+    author put in it (a ``UserWarning`` says so); a checkpoint that needs no pickle loads as
+    without ``trust``. Weights are read with ``weights_only=True`` either way."""
     p = Path(path)
     meta = read_sidecar(p)
     cls = algorithm_of(p, meta.get("algo"))
-    if trust:
+    try:
+        return _load_weights_only(p, cls, meta, device), meta
+    except UntrustedCheckpoint as e:
+        if not trust:
+            raise UntrustedCheckpoint(
+                f"checkpoint {p}: {e}; it is not loaded (nothing in it ran): loading it would "
+                "run code from the file. Only if you trust the file, pass --trust-checkpoint "
+                "(trust=True in the Python API)"
+            ) from None
         import warnings
 
         warnings.warn(
-            f"{p}: loaded with pickle (trust): this runs any code the checkpoint holds",
+            f"checkpoint {p}: {e}; loading it with pickle as --trust-checkpoint (trust=True) "
+            "asks: this runs any code the file holds",
             UserWarning,
             stacklevel=2,
         )
-        return cls.load(p, device=device), meta
-    return _load_weights_only(p, cls, meta, device), meta
+    return cls.load(p, device=device), meta
 
 
 class UntrustedCheckpoint(ValueError):
     """An SB3 checkpoint that cannot be rebuilt without unpickling (running code from it)."""
+
+
+#: The names a pickle in an SB3 zip's ``data`` may refer to, as SB3 writes them (module
+#: prefixes ending in ``.``, else exact modules, each with the names allowed, ``*``: any):
+#: its classes, schedules, buffers, spaces, NumPy arrays and torch's layers and optimizers.
+#: A pickle that names anything else (``builtins.exec``, ``os.system``, a custom class) is
+#: not what SB3 writes: the checkpoint is refused without ``trust``. Nothing is unpickled
+#: either way; this only tells an ordinary zip from a crafted or custom one.
+_PICKLE_NAMES: dict[str, tuple[str, ...]] = {
+    "stable_baselines3.": ("*",),
+    "gymnasium.spaces.": ("*",),
+    "torch.nn.modules.activation": ("*",),
+    "torch.optim.": ("*",),
+    "collections": ("deque", "OrderedDict"),
+    "copyreg": ("_reconstructor",),
+    "builtins": ("object", "dict", "list", "tuple", "set", "frozenset", "float", "int"),
+    "numpy": ("dtype", "ndarray", "float32", "float64", "int64", "bool_"),
+    "numpy._core.numeric": ("_frombuffer",),
+    "numpy.core.numeric": ("_frombuffer",),
+    "numpy._core.multiarray": ("_reconstruct", "scalar"),
+    "numpy.core.multiarray": ("_reconstruct", "scalar"),
+    "numpy.random._pickle": (
+        "__generator_ctor",
+        "__bit_generator_ctor",
+        "__randomstate_ctor",
+    ),
+    "numpy.random._pcg64": ("PCG64",),
+    "numpy.random._mt19937": ("MT19937",),
+    "numpy.random._generator": ("Generator",),
+    "numpy.random.bit_generator": ("*",),
+}
+
+
+def _allowed_name(module: str, name: str) -> bool:
+    for key, names in _PICKLE_NAMES.items():
+        if module == key or (key.endswith(".") and module.startswith(key)):
+            if "*" in names or name in names:
+                return True
+    return False
+
+
+def pickle_names(raw: bytes) -> list[str]:
+    """The globals (``module.name``) that pickle ``raw`` would import, read from its opcodes
+    without running them (:mod:`pickletools` parses; nothing is unpickled). A name that the
+    opcodes do not spell out (``STACK_GLOBAL`` of computed strings) is ``"?"``; a pickle
+    that does not parse is a ``ValueError``."""
+    import pickletools
+
+    mark = object()
+    stack: list[Any] = []
+    memo: dict[Any, Any] = {}
+    names: list[str] = []
+    strings = {"STRING", "BINSTRING", "SHORT_BINSTRING", "UNICODE", "BINUNICODE"}
+    strings |= {"SHORT_BINUNICODE", "BINUNICODE8"}
+    try:
+        for op, arg, _pos in pickletools.genops(raw):
+            before, after = op.stack_before, op.stack_after
+            if op.name in ("GLOBAL", "INST"):
+                module, _, name = str(arg).partition(" ")
+                names.append(f"{module}.{name}")
+            if op.name == "STACK_GLOBAL":
+                name, module = (stack.pop() if stack else None), (stack.pop() if stack else None)
+                ok = isinstance(module, str) and isinstance(name, str)
+                names.append(f"{module}.{name}" if ok else "?")
+                stack.append(None)
+                continue
+            if op.name in ("PUT", "BINPUT", "LONG_BINPUT"):
+                memo[arg] = stack[-1] if stack else None
+                continue
+            if op.name == "MEMOIZE":
+                memo[len(memo)] = stack[-1] if stack else None
+                continue
+            if op.name in ("GET", "BINGET", "LONG_BINGET"):
+                stack.append(memo.get(arg))
+                continue
+            if op.name == "DUP":
+                stack.append(stack[-1] if stack else None)
+                continue
+            popped_mark = op.name == "POP" and bool(stack) and stack[-1] is mark
+            if pickletools.markobject in before or popped_mark:
+                while stack and stack.pop() is not mark:
+                    pass  # the slice above the mark, then the mark
+                # what lies under the mark (SETITEMS' dict, APPENDS' list), popped too
+                cut = before.index(pickletools.markobject) if not popped_mark else 0
+                before = before[:cut]
+            n = len(before)
+            if n:
+                del stack[-n:]
+            for a in after:
+                if a is pickletools.markobject:
+                    stack.append(mark)
+                else:
+                    stack.append(arg if op.name in strings else None)
+    except Exception as e:  # noqa: BLE001 - any parse failure: not a pickle SB3 wrote
+        raise ValueError(f"a pickle that does not parse ({e})") from None
+    return names
+
+
+def _foreign_names(raw: bytes) -> list[str]:
+    """The names pickle ``raw`` refers to that SB3's own pickles do not (see
+    :data:`_PICKLE_NAMES`)."""
+    out = []
+    for full in pickle_names(raw):
+        module, _, name = full.rpartition(".")
+        if full == "?" or not _allowed_name(module, name):
+            out.append(full)
+    return out
 
 
 #: Classes an SB3 zip names (as text) that the weights-only loader rebuilds, by the text.
@@ -656,6 +775,21 @@ def _schedule(entry: Any, default: float) -> Any:
     return FloatSchedule(ConstantSchedule(float(m.group(1)) if m else default))
 
 
+def _pickles(raw: dict[str, Any]) -> dict[str, bytes]:
+    """The pickles of an SB3 zip's ``data``, by entry, as bytes (not unpickled)."""
+    import base64
+    import binascii
+
+    out = {}
+    for key, entry in raw.items():
+        if isinstance(entry, dict) and ":serialized:" in entry:
+            try:
+                out[key] = base64.b64decode(str(entry[":serialized:"]), validate=True)
+            except (binascii.Error, ValueError):
+                raise ValueError(f"its data entry {key!r} is not base64") from None
+    return out
+
+
 def _load_weights_only(path: Path, cls: Any, meta: dict[str, Any], device: str) -> Any:
     """The SB3 model of ``path`` rebuilt without unpickling (see :func:`load_checkpoint`)."""
     import io
@@ -680,16 +814,24 @@ def _load_weights_only(path: Path, cls: Any, meta: dict[str, Any], device: str) 
     if not isinstance(raw, dict):
         raise ValueError("its data is not a JSON object")
     policy = cls.policy_aliases["MlpPolicy"]
+    pickles = _pickles(raw)
+    for key, blob in pickles.items():
+        foreign = _foreign_names(blob)
+        if foreign:
+            raise UntrustedCheckpoint(
+                f"its data entry {key!r} is a pickle that refers to "
+                f"{', '.join(dict.fromkeys(foreign))}, which SB3 does not write"
+            )
     data: dict[str, Any] = {}
     for key, entry in raw.items():
-        pickled = isinstance(entry, dict) and ":serialized:" in entry
+        pickled = key in pickles
         if key == "policy_class":
-            module = entry.get("__module__") if isinstance(entry, dict) else None
-            init = str(entry.get("__init__", "")) if isinstance(entry, dict) else ""
-            if module != policy.__module__ or f"{policy.__qualname__}.__init__" not in init:
+            named = pickle_names(pickles[key]) if pickled else []
+            own = f"{policy.__module__}.{policy.__qualname__}"
+            if named != [own]:
                 raise UntrustedCheckpoint(
-                    f"its policy is not {cls.__name__}'s MlpPolicy ({policy.__qualname__}) but "
-                    f"a class of {module!r}, which only its pickle can rebuild"
+                    f"its policy class is {', '.join(named) or repr(entry)}, not "
+                    f"{cls.__name__}'s MlpPolicy ({own}), which this loader rebuilds"
                 )
             data[key] = policy
         elif key == "policy_kwargs":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -25,7 +26,7 @@ from fvsa_env.sb3 import (
     residual_model,
     save_checkpoint,
 )
-from tests.helpers.common import OBS_PER_SLOT, obs_shape
+from tests.helpers.common import OBS_PER_SLOT, SCENARIOS, obs_shape
 
 KW = {"field": "sparse", "formation": "pentagon", "num_envs": 4, "progress": False}
 
@@ -191,32 +192,71 @@ def test_mismatched_formation_fails_before_anything_runs(tmp_path):
 
 
 def test_mismatch_messages_name_the_property_and_the_fix(tmp_path):
-    ring = save_checkpoint(
-        residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", seed=0)),
-        tmp_path / "ring.zip",
-    )
-    ring7 = save_checkpoint(
-        residual_model("ppo", SB3VecEnv(1, field="sparse", formation="ring", n_agents=7, seed=0)),
-        tmp_path / "ring7.zip",
-    )
+    def ckpt(name, **kw):
+        venv = SB3VecEnv(1, field="sparse", seed=0, **kw)
+        return save_checkpoint(residual_model("ppo", venv), tmp_path / f"{name}.zip")
+
+    ring, ring7 = ckpt("ring", formation="ring"), ckpt("ring7", formation="ring", n_agents=7)
+    wedge = ckpt("wedge", formation="wedge")
     cases = [
         # (checkpoint, run, what must be said)
-        (ring, {"formation": "ring", "n_agents": 7}, ["agent count differs (8 against 7)",
-                                                      "no --n-agents"]),
-        (ring7, {"formation": "ring"}, ["agent count differs (7 against 8)", "--n-agents 7"]),
-        (ring7, {"formation": "ring", "n_agents": 10}, ["(7 against 10)", "--n-agents 7"]),
-        (ring7, {}, ["formation differs", "--formation ring and --n-agents 7"]),
+        (ring, {"formation": "ring", "n_agents": 7},
+         ["the agent count differs (8 agents against 7)",
+          "run it with no --n-agents (the preset's default, 8 agents)"]),
+        (ring7, {"formation": "ring"},
+         ["the agent count differs (7 agents against 8)", "run it with --n-agents 7,"]),
+        (ring7, {"formation": "ring", "n_agents": 10},
+         ["(7 agents against 10)", "run it with --n-agents 7,"]),
+        (ring7, {},
+         ["the formation differs ('ring' against 'pentagon')",
+          "run it with --formation ring --n-agents 7,"]),
+        (ring, {},
+         ["the formation differs ('ring' against 'pentagon')", "run it with --formation ring,"]),
+        (wedge, {},
+         ["the formation differs ('wedge' against 'pentagon'): the same observation shape, "
+          "but other agents in its slots", "run it with --formation wedge,"]),
     ]  # fmt: skip
     for path, run, said in cases:
         with pytest.raises(ValueError) as e:
             ev.evaluate([f"learned={path}"], episodes=2, **{**KW, **run})
         msg = str(e.value)
+        assert msg.startswith(f"controller learned={path}: "), msg
         for text in said:
             assert text in msg, (run, msg)
+        # never the old contradiction: both shapes the same, given as the difference
+        assert "takes observations of shape" not in msg, msg
+    # a bare zip (no sidecar) tells its co-leader slots by its observation shape alone; the
+    # fix names the options that give a formation that many co-leaders
+    bare = tmp_path / "bare.zip"
+    shutil.copy(ring, bare)
+    with pytest.raises(ValueError) as e:
+        ev.evaluate([f"learned={bare}"], episodes=2, **KW)
+    msg = str(e.value)
+    assert "the co-leader slots differ (6 against 5)" in msg, msg
+    assert "run it with --formation ring" in msg and "a checkpoint trained with 5" in msg, msg
+    # on a scenario file the fix is a scenario (there is no --formation to give)
+    from fvsa_env.controllers.rollout import simulate
+
+    with pytest.raises(ValueError) as e:
+        simulate(SCENARIOS / "fig3_one_obstacle.toml", f"learned={ring}")
+    msg = str(e.value)
+    assert "the co-leader slots differ (6 against" in msg, msg
+    assert "trained on formation 'ring' with 8 agents" in msg and "a scenario with 6" in msg
     # a different field is no error, but it is said
     with pytest.warns(UserWarning, match=r"trained on field 'sparse', run on field 'dense'"):
         ev.evaluate([f"learned={ring7}"], episodes=2, **{**KW, "formation": "ring",
                                                           "n_agents": 7, "field": "dense"})  # fmt: skip
+
+
+def test_the_field_note_is_a_cli_warning_line(tmp_path, capsys):
+    venv = SB3VecEnv(1, field="sparse", seed=0)
+    path = save_checkpoint(residual_model("ppo", venv), tmp_path / "sparse.zip")
+    args = ["evaluate", "--controllers", f"learned={path}", "--episodes", "2", "--no-progress"]
+    assert main([*args, "--field", "dense"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: controller learned={path}: trained on field 'sparse', run on field " in err
+    assert main([*args, "--field", "sparse"]) == 0
+    assert "warning" not in capsys.readouterr().err
 
 
 def test_shipped_specialist_on_another_formation_is_a_clear_cli_error(tmp_path, capsys):

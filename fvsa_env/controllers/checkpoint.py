@@ -39,11 +39,8 @@ def _policy(
         raise ValueError(f"learned={path}: no such file")
     try:
         model, meta = load_checkpoint(p, trust=trust)
-    except UntrustedCheckpoint as e:
-        raise UntrustedCheckpoint(
-            f"learned={path}: {e}; loading it would run code from the file: only if you "
-            "trust it, pass --trust-checkpoint (trust=True in the API)"
-        ) from None
+    except UntrustedCheckpoint:
+        raise  # it names the file and --trust-checkpoint
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, EOFError, UnicodeError) as e:
         raise ValueError(f"learned={path}: not a readable SB3 checkpoint ({e})") from None
     except ValueError as e:

@@ -252,14 +252,53 @@ def _cli_value(x: Any) -> str:
     return x if isinstance(x, str) else "'" + json.dumps(_plain_value(x)) + "'"
 
 
-def _agents_of(formation: Any, n_agents: Any) -> int | None:
-    """Agents of a formation preset at ``n_agents`` (None: its default); None if unknown."""
+def _layout(formation: Any, n_agents: Any) -> tuple[int, int] | None:
+    """(agents, co-leader slots) of a formation preset at ``n_agents`` (None: its default);
+    None if it cannot be built."""
     from ..scenario import Scenario
 
     try:
-        return Scenario.random(0, formation=formation, field="empty", n_agents=n_agents).n
+        s = Scenario.random(0, formation=formation, field="empty", n_agents=n_agents)
     except (ValueError, TypeError):
         return None
+    return s.n, len(s.coleaders)
+
+
+def _run_with(
+    formation: Any, trained_n: Any, run_n: Any, layout: tuple[int, int] | None
+) -> str:
+    """The options that give a checkpoint its training formation: ``--formation`` (when
+    ``formation`` is not None: it differs) and ``--n-agents`` as it was trained."""
+    opts = [] if formation is None else [f"--formation {_cli_value(formation)}"]
+    if trained_n is not None:
+        opts.append(f"--n-agents {trained_n}")
+    elif run_n is not None:
+        agents = f", {layout[0]} agents" if layout is not None else ""
+        opts.append(f"no --n-agents (the preset's default{agents})")
+    return " ".join(opts) if opts else "the formation it was trained on"
+
+
+def _presets_with(slots: int, form: Any) -> str:
+    """The options of formation presets with ``slots`` co-leaders (this run's formation at
+    another n first), as a fix: ``run it with --n-agents 7 (or --formation ring)``."""
+    from ..presets import FORMATIONS
+
+    found: list[str] = []
+    names = [form] if isinstance(form, str) and form in FORMATIONS else []
+    names += [f for f in FORMATIONS if f not in names]
+    todo = list(names)
+    for n in (None, *range(3, 33)):  # the presets' own n first, then n = 3, 4, ...
+        for f in list(todo):
+            layout = _layout(f, n)
+            if layout is not None and layout[1] == slots:
+                opts = [] if f == form else [f"--formation {f}"]
+                opts += [] if n is None else [f"--n-agents {n}"]
+                found.append(" ".join(opts) or "no --n-agents")
+                todo.remove(f)
+    if not found:
+        return f"run it on a formation with {slots} co-leaders"
+    more = f" (or {', '.join(found[1:4])})" if len(found) > 1 else ""
+    return f"run it with {found[0]}{more}"
 
 
 def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) -> None:
@@ -288,60 +327,69 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
         return
     head = f"controller {c.name}: "
     trained, trained_n = _trained(c, "formation"), _trained(c, "n_agents")
+    run_n = base_kwargs.get("n_agents")
+    run_shape = (per,) if c.shared else obs.shape
+    run_obs = f"observations {run_shape}" + (" per co-leader" if c.shared else " per environment")
+    layout_t = _layout(trained, trained_n) if trained is not None else None
     if trained is not None and not fixed:
-        n_eval = base_kwargs.get("n_agents")
         same_form = _plain_value(trained) == _plain_value(form)
-        agents_t = _agents_of(trained, trained_n)
-        agents_r = scenario.n
-        if not same_form or (agents_t is not None and agents_t != agents_r):
-            fix = []
+        if not same_form or (layout_t is not None and layout_t[0] != scenario.n):
+            t_agents = f"{layout_t[0]} agents" if layout_t else "its agents"
+            t_slots = f"{layout_t[1]} co-leader slots, " if layout_t else ""
+            t_obs = f"observations {c.obs_shape}" if c.obs_shape else "its observations"
             if not same_form:
-                fix.append(f"--formation {_cli_value(trained)}")
-            if trained_n is not None:
-                fix.append(f"--n-agents {trained_n}")
-            elif n_eval is not None:
-                fix.append(f"no --n-agents (the preset's default, {agents_t} agents)")
-            run = (per,) if c.shared else obs.shape
-            slots_t = (
-                f"{c.obs_shape[-1] // per} co-leader slots, "
-                if c.obs_shape and not c.shared and c.obs_shape[-1] % per == 0
-                else ""
-            )
-            if not same_form:
-                differs = "the formation differs"
-                if c.obs_shape == run:
-                    differs += " (the same observation shape, other agents in its slots)"
+                differs = f"the formation differs ({trained!r} against {form!r})"
+                if c.obs_shape == run_shape:
+                    differs += ": the same observation shape, but other agents in its slots"
             else:
-                differs = f"the agent count differs ({agents_t} against {agents_r})"
+                differs = f"the agent count differs ({t_agents} against {scenario.n})"
+            fix = _run_with(None if same_form else trained, trained_n, run_n, layout_t)
             raise ValueError(
                 head
-                + f"trained on formation {trained!r} with "
-                + (f"{agents_t} agents" if agents_t is not None else "its agents")
-                + (f" ({slots_t}observations {c.obs_shape})" if c.obs_shape else "")
-                + f"; this run has formation {form!r} with {agents_r} agents ({n_slots} "
-                + f"co-leader slots, observations {run}"
-                + ("" if c.shared else " per environment")
-                + f"): {differs}; run it with {' and '.join(fix)}, or use a checkpoint "
-                + f"trained on formation {form!r}"
-                + (f" with {agents_r} agents" if same_form else "")
+                + f"{differs}: trained on formation {trained!r} with {t_agents} ({t_slots}"
+                + f"{t_obs}), this run has formation {form!r} with {scenario.n} agents "
+                + f"({n_slots} co-leader slots, {run_obs}); run it with {fix}, or use a "
+                + f"checkpoint trained on formation {form!r} with {scenario.n} agents"
             )
     if c.obs_shape is not None:
         if c.obs_shape == (per,) and (per,) != obs.shape and not c.shared:
             c.shared = True  # a parameter-sharing policy without a sidecar that says so
-        want = (per,) if c.shared else obs.shape
-        if c.obs_shape != want:
-            if c.shared or c.obs_shape[-1] % per:
-                what = f"the width per co-leader differs ({c.obs_shape[-1]} against {per})"
+            run_shape = (per,)
+            run_obs = f"observations {run_shape} per co-leader"
+        if c.obs_shape != run_shape:
+            width = c.obs_shape[-1]
+            if c.shared or len(c.obs_shape) != 1 or width % per:
+                raise ValueError(
+                    head
+                    + f"the observation width differs: the policy takes {c.obs_shape}"
+                    + (" per co-leader" if c.shared else "")
+                    + f", {where} gives {run_shape}"
+                    + (" per co-leader" if c.shared else f" ({per} per co-leader slot)")
+                    + "; it was trained with other observation settings: use a checkpoint "
+                    "trained with this run's"
+                )
+            slots = width // per
+            if fixed:
+                fix = f"use a scenario with {slots} co-leaders"
+            elif layout_t is not None and layout_t[1] == slots:
+                fix = "run it with " + _run_with(
+                    None if _plain_value(trained) == _plain_value(form) else trained,
+                    trained_n,
+                    run_n,
+                    layout_t,
+                )
             else:
-                what = f"the co-leader slots differ ({c.obs_shape[-1] // per} against {n_slots})"
+                fix = _presets_with(slots, form)
+            trained_on = (
+                f" (trained on formation {trained!r} with {layout_t[0]} agents)"
+                if layout_t is not None
+                else ""
+            )
             raise ValueError(
                 head
-                + f"the policy takes observations of shape {c.obs_shape}, but {where} gives "
-                + f"{want}"
-                + (" per co-leader" if c.shared else " per environment")
-                + f": {what}; evaluate it on a formation with as many co-leaders as it was "
-                "trained on"
-                + (f" (--formation {_cli_value(trained)})" if trained is not None else "")
+                + f"the co-leader slots differ ({slots} against {n_slots}): the policy takes "
+                + f"observations {c.obs_shape}{trained_on}, {where} gives {run_shape}; "
+                + f"{fix}, or a checkpoint trained with {n_slots} co-leaders"
             )
     field = _trained(c, "field")
     run_field = base_kwargs.get("field", "medium")
