@@ -122,6 +122,12 @@ def main(argv=None) -> int:
         help="do not add all-avoid on the formations with interior robots",
     )
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="let SB3 checkpoints that need their pickles load with pickle, which runs any "
+        "code the file holds: only for checkpoints you trust",
+    )
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument(
         "--learned", default="learned", help="the learned controller of the markdown table"
@@ -149,6 +155,7 @@ def main(argv=None) -> int:
             threads=args.threads,
             all_avoid_where_interior=not args.no_all_avoid,
             log=lambda text: print(text, flush=True),
+            trust_checkpoints=args.trust_checkpoint,
         )
         report["config"]["seconds"] = round(time.perf_counter() - t0, 1)
         report["config"]["command"] = "python " + " ".join(

@@ -96,6 +96,8 @@ def _obs(width: int, rows: int = 16) -> np.ndarray:
 
 
 def _same_actions(a, b, rows: int = 64) -> None:
+    """Models ``a`` and ``b`` have the same spaces (bounds included) and act alike."""
+    assert a.observation_space == b.observation_space and a.action_space == b.action_space
     obs = _obs(a.observation_space.shape[0], rows)
     want = b.predict(obs, deterministic=True)[0]
     assert np.array_equal(a.predict(obs, deterministic=True)[0], want)

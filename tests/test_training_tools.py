@@ -213,8 +213,8 @@ def test_mismatch_messages_name_the_property_and_the_fix(tmp_path):
         (ring, {},
          ["the formation differs ('ring' against 'pentagon')", "run it with --formation ring,"]),
         (wedge, {},
-         ["the formation differs ('wedge' against 'pentagon'): the same observation shape, "
-          "but other agents in its slots", "run it with --formation wedge,"]),
+         ["the formation differs ('wedge' against 'pentagon') (the same observation shape, "
+          "but other agents in its slots)", "run it with --formation wedge,"]),
     ]  # fmt: skip
     for path, run, said in cases:
         with pytest.raises(ValueError) as e:

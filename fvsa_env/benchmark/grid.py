@@ -29,10 +29,11 @@ CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner")
 INTERIOR = ("grid", "ring")
 
 
-def controller(name: str, formation: str, field: str) -> Controller:
+def controller(name: str, formation: str, field: str, trust: bool = False) -> Controller:
     """A grid controller, by its name (``LABEL=NAME`` for one shown as LABEL,
-    ``seed1=learned=runs/.../best.pt``)."""
-    return resolve(name, formation, field)
+    ``seed1=learned=runs/.../best.pt``); ``trust`` as :func:`fvsa_env.controllers.resolve`
+    takes it."""
+    return resolve(name, formation, field, trust=trust)
 
 
 def run_grid(
@@ -44,6 +45,7 @@ def run_grid(
     num_envs: int = 64,
     threads: int = 0,
     log: Any = None,
+    trust_checkpoints: bool = False,
 ) -> dict[str, Any]:
     out: dict[str, Any] = {
         "config": {
@@ -67,7 +69,7 @@ def run_grid(
         base = {"formation": formation, "field": field}
         skipped: dict[str, str] = {}
         for name in names:
-            c = controller(name, formation, field)
+            c = controller(name, formation, field, trust_checkpoints)
             try:  # a policy for other formations (the pentagon specialist) sits this one out
                 check_controller(c, base)
             except ValueError as e:

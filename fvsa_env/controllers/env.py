@@ -33,12 +33,15 @@ __all__ = ["ControlledEnv"]
 class ControlledEnv(gym.Wrapper):
     """``FVSAEnv`` with the controller ``controller`` (a :class:`Controller` or a name
     for :func:`fvsa_env.controllers.resolve`, resolved for the env's preset or scenario).
-    ``max_episode_steps`` (None: no limit) truncates as ``FVSA-v0`` does."""
+    ``max_episode_steps`` (None: no limit) truncates as ``FVSA-v0`` does. ``trust``: a
+    checkpoint named by ``controller`` may be unpickled (see
+    :func:`fvsa_env.controllers.resolve`); off, nothing in it is."""
 
     def __init__(
         self,
         controller: Controller | str,
         max_episode_steps: int | None = None,
+        trust: bool = False,
         **env_kwargs: Any,
     ) -> None:
         scn = env_kwargs.get("scenario")
@@ -49,7 +52,7 @@ class ControlledEnv(gym.Wrapper):
             from .registry import resolve
 
             kw = {**ENV_DEFAULTS, **env_kwargs}
-            controller = resolve(controller, kw["formation"], kw["field"], scn)
+            controller = resolve(controller, kw["formation"], kw["field"], scn, trust)
         self.controller = controller
         env: gym.Env = FVSAEnv(**{**env_kwargs, **controller.env_kwargs})
         if max_episode_steps is not None:

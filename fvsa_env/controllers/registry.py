@@ -340,7 +340,7 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
             if not same_form:
                 differs = f"the formation differs ({trained!r} against {form!r})"
                 if c.obs_shape == run_shape:
-                    differs += ": the same observation shape, but other agents in its slots"
+                    differs += " (the same observation shape, but other agents in its slots)"
             else:
                 differs = f"the agent count differs ({t_agents} against {scenario.n})"
             fix = _run_with(None if same_form else trained, trained_n, run_n, layout_t)
