@@ -248,6 +248,23 @@ def test_mismatch_messages_name_the_property_and_the_fix(tmp_path):
                                                           "n_agents": 7, "field": "dense"})  # fmt: skip
 
 
+@pytest.mark.parametrize("shared", [False, True], ids=["central", "shared"])
+def test_an_observation_width_mismatch_names_k_obstacles(tmp_path, shared):
+    venv = SB3VecEnv(1, field="sparse", seed=0, k_obstacles=2, shared=shared)
+    path = save_checkpoint(residual_model("ppo", venv), tmp_path / "k2.zip")
+    base = {"formation": "pentagon", "field": "sparse"}
+    ev.check_controller(ev.resolve(f"learned={path}", "pentagon", "sparse"), base)  # sidecar
+    bare = tmp_path / "bare.zip"
+    shutil.copy(path, bare)
+    with pytest.raises(ValueError) as e:
+        ev.check_controller(ev.resolve(f"learned={bare}", "pentagon", "sparse"), base)
+    msg = str(e.value)
+    assert "the observation width differs" in msg, msg
+    fix = f"learned={bare}[k_obstacles=2]"
+    assert f"trained with k_obstacles 2 (this run has 4): run it as {fix}," in msg, msg
+    ev.check_controller(ev.resolve(fix, "pentagon", "sparse"), base)  # the fix fits
+
+
 def test_the_field_note_is_a_cli_warning_line(tmp_path, capsys):
     venv = SB3VecEnv(1, field="sparse", seed=0)
     path = save_checkpoint(residual_model("ppo", venv), tmp_path / "sparse.zip")

@@ -278,6 +278,35 @@ def _run_with(
     return " ".join(opts) if opts else "the formation it was trained on"
 
 
+def _width_fix(c: Controller, per_slot: list[float], base_kwargs: dict[str, Any]) -> str:
+    """The fix of an observation width per co-leader slot (the first of ``per_slot`` that
+    fits) that differs from the run's: the ``k_obstacles`` that gives it (a slot holds a
+    fixed part and one block per observed obstacle), else a checkpoint trained with this
+    run's observations."""
+    from ..envs.single import FVSAEnv
+
+    kw = {**base_kwargs, **c.env_kwargs}
+    k = int(kw.get("k_obstacles") or 4)
+    widths = []
+    for kk in (k, k + 1):
+        env = FVSAEnv(**{**kw, "k_obstacles": kk})
+        widths.append(env.obs_per_slot)
+        env.close()
+    step = widths[1] - widths[0]
+    fixed = widths[0] - step * k
+    fits = [(w - fixed) / step for w in per_slot if step and w >= fixed]
+    want = next((x for x in fits if x == int(x)), -1.0)
+    if want >= 0:
+        spec = c.spec or c.name
+        spec = spec[:-1] + ";" if spec.endswith("]") else spec + "["
+        return (
+            f"it was trained with k_obstacles {int(want)} (this run has {k}): run it as "
+            f"{spec}k_obstacles={int(want)}], or use a checkpoint trained with "
+            f"k_obstacles {k}"
+        )
+    return "use a checkpoint trained with this run's observations"
+
+
 def _presets_with(slots: int, form: Any) -> str:
     """The options of formation presets with ``slots`` co-leaders (this run's formation at
     another n first), as a fix: ``run it with --n-agents 7 (or --formation ring)``."""
@@ -365,8 +394,8 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
                     + (" per co-leader" if c.shared else "")
                     + f", {where} gives {run_shape}"
                     + (" per co-leader" if c.shared else f" ({per} per co-leader slot)")
-                    + "; it was trained with other observation settings: use a checkpoint "
-                    "trained with this run's"
+                    + "; "
+                    + _width_fix(c, [width] if c.shared else [width / n_slots, width], base_kwargs)
                 )
             slots = width // per
             if fixed:
