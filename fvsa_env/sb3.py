@@ -610,9 +610,10 @@ def pickle_names(raw: bytes) -> list[str]:
                 module, _, name = str(arg).partition(" ")
                 names.append(f"{module}.{name}")
             if op.name == "STACK_GLOBAL":
-                name, module = (stack.pop() if stack else None), (stack.pop() if stack else None)
-                ok = isinstance(module, str) and isinstance(name, str)
-                names.append(f"{module}.{name}" if ok else "?")
+                top = stack.pop() if stack else None
+                under = stack.pop() if stack else None
+                ok = isinstance(under, str) and isinstance(top, str)
+                names.append(f"{under}.{top}" if ok else "?")
                 stack.append(None)
                 continue
             if op.name in ("PUT", "BINPUT", "LONG_BINPUT"):

@@ -224,9 +224,7 @@ def test_the_shipped_student_is_tensors_only():
 
 
 @pytest.mark.parametrize("algo", ["ppo", "a2c", "sac", "td3", "ddpg"])
-def test_freshly_trained_checkpoints_load_without_trust_and_act_as_sb3_loads_them(
-    algo, tmp_path
-):
+def test_freshly_trained_checkpoints_load_without_trust_and_act_as_sb3_loads_them(algo, tmp_path):
     kw: dict = {"device": "cpu", "seed": 0}
     if algo in ("sac", "td3", "ddpg"):
         kw.update(buffer_size=200, learning_starts=16, batch_size=16)

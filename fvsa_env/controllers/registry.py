@@ -264,9 +264,7 @@ def _layout(formation: Any, n_agents: Any) -> tuple[int, int] | None:
     return s.n, len(s.coleaders)
 
 
-def _run_with(
-    formation: Any, trained_n: Any, run_n: Any, layout: tuple[int, int] | None
-) -> str:
+def _run_with(formation: Any, trained_n: Any, run_n: Any, layout: tuple[int, int] | None) -> str:
     """The options that give a checkpoint its training formation: ``--formation`` (when
     ``formation`` is not None: it differs) and ``--n-agents`` as it was trained."""
     opts = [] if formation is None else [f"--formation {_cli_value(formation)}"]
