@@ -218,9 +218,18 @@ def test_the_shipped_specialist_loads_without_trust_and_acts_as_sb3_loads_it():
     ev.check_controller(c, {"formation": "pentagon", "field": "medium"})
 
 
-def test_the_shipped_student_is_tensors_only():
-    c = resolve("learned", "pentagon", "medium")  # student_waypoint.pt, weights_only=True
+def test_the_shipped_learned_student_reads_tensors_only(monkeypatch):
+    calls: list[dict] = []
+    real = torch.load
+
+    def load(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(torch, "load", load)
+    c = resolve("learned", "pentagon", "medium")  # the shipped student_waypoint.pt
     ev.check_controller(c, {"formation": "pentagon", "field": "medium"})
+    assert calls and all(k.get("weights_only") is True for k in calls), calls
 
 
 @pytest.mark.parametrize("algo", ["ppo", "a2c", "sac", "td3", "ddpg"])
