@@ -205,6 +205,14 @@ def _shipped_scenarios() -> str:
     return ", ".join(short.get(s, s) for s in scenarios.names())
 
 
+#: The help of --trust-checkpoint (evaluate and simulate).
+TRUST_HELP = (
+    "load SB3 checkpoints that need their pickles (a custom policy class) with pickle, which "
+    "runs any code the file holds: only for checkpoints you trust (without it, checkpoints "
+    "are rebuilt from their description and read as tensors only)"
+)
+
+
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "scenario",
@@ -237,6 +245,7 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
         "read-only files (replaced), refused otherwise",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="do not print the table")
+    p.add_argument("--trust-checkpoint", action="store_true", help=TRUST_HELP)
 
 
 def _simulate_run(args: argparse.Namespace) -> int:
@@ -261,7 +270,13 @@ def _simulate_run(args: argparse.Namespace) -> int:
         _require(EVALUATE_NEEDS, "rl", "simulate --controller")
         from .controllers.rollout import simulate as simulate_with
 
-        rollout = simulate_with(scenario, args.controller, duration=args.duration, dt=args.dt)
+        rollout = simulate_with(
+            scenario,
+            args.controller,
+            duration=args.duration,
+            dt=args.dt,
+            trust=args.trust_checkpoint,
+        )
 
     written = []
     if args.out:
@@ -463,6 +478,7 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ray-cpus", type=int, default=None, help="CPUs of the --ray local instance (all)"
     )
+    p.add_argument("--trust-checkpoint", action="store_true", help=TRUST_HELP)
 
 
 #: What ``evaluate`` imports beyond numpy (all in the ``rl`` extra).
@@ -570,6 +586,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
             scenarios=args.scenario,
             kept=run.kept if run is not None else (),
             on_record=run.write if run is not None else None,
+            trust_checkpoints=args.trust_checkpoint,
         )
         if run is not None:
             run.close()
@@ -585,7 +602,9 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         if run is not None and Path(csv_path) != run.path / "episodes.csv":
             ev.write_csv(report, run.path / "episodes.csv")  # the run's own, in order too
         if plots:
-            for f in ev.make_plots(report, plots, overwrite=args.overwrite):
+            for f in ev.make_plots(
+                report, plots, overwrite=args.overwrite, trust_checkpoints=args.trust_checkpoint
+            ):
                 print(f"wrote {printable(str(f))}")
     except KeyboardInterrupt as e:
         if run is not None:
@@ -646,9 +665,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the CLI prints it: one line, ``warning: <message>``, on stderr."""
+    from ._io import printable
+
+    print(f"warning: {printable(str(message))}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input, 130 Ctrl-C, 143
-    SIGTERM)."""
+    SIGTERM). Warnings print as one line each, ``warning: <message>``."""
+    import warnings
+
+    with warnings.catch_warnings():  # restored on return (main runs inside tests too)
+        warnings.showwarning = _warning_line
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     import signal
     import threading
 

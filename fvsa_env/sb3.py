@@ -510,13 +510,380 @@ def normalizer(meta: dict[str, Any]):
     return apply
 
 
-def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+def load_checkpoint(
+    path: str | Path, device: str = "cpu", trust: bool = False
+) -> tuple[Any, dict[str, Any]]:
     """``(model, sidecar)`` of a checkpoint written by :func:`save_checkpoint` (or any SB3
-    zip: then the sidecar is ``{}`` and the algorithm is read from the zip)."""
+    zip: then the sidecar is ``{}`` and the algorithm is read from the zip).
+
+    Nothing in the file is unpickled: the model is rebuilt from its description (the
+    sidecar's algorithm, the zip's JSON ``data``: the policy's architecture, the spaces, the
+    hyper-parameters written as JSON) and its weights are read with
+    ``torch.load(..., weights_only=True)``. The model predicts exactly as the saved one; what
+    SB3 keeps only as a pickle (schedules, the replay buffer's class, the last observations)
+    takes its default or its written value, so continue training from it with care.
+
+    The pickles SB3 writes into ``data`` are read as opcodes only (:func:`pickle_names`):
+    one that refers to anything SB3's own pickles do not (``builtins.exec``, a custom policy
+    class, a custom activation) makes the checkpoint an :class:`UntrustedCheckpoint` error
+    naming the file, the entry and ``--trust-checkpoint``. ``trust=True`` loads such a
+    checkpoint with SB3's own loader, which unpickles the file and so runs any code its
+    author put in it (a ``UserWarning`` says so); a checkpoint that needs no pickle loads as
+    without ``trust``. Weights are read with ``weights_only=True`` either way."""
     p = Path(path)
     meta = read_sidecar(p)
-    model = algorithm_of(p, meta.get("algo")).load(p, device=device)
-    return model, meta
+    cls = algorithm_of(p, meta.get("algo"))
+    try:
+        return _load_weights_only(p, cls, meta, device), meta
+    except UntrustedCheckpoint as e:
+        if not trust:
+            raise UntrustedCheckpoint(
+                f"checkpoint {p}: {e}; it is not loaded (nothing in it ran): loading it would "
+                "run code from the file. Only if you trust the file, pass --trust-checkpoint "
+                "(trust=True in the Python API)"
+            ) from None
+        import warnings
+
+        warnings.warn(
+            f"checkpoint {p}: {e}; loading it with pickle as --trust-checkpoint (trust=True) "
+            "asks: this runs any code the file holds",
+            UserWarning,
+            stacklevel=2,
+        )
+    return cls.load(p, device=device), meta
+
+
+class UntrustedCheckpoint(ValueError):
+    """An SB3 checkpoint that cannot be rebuilt without unpickling (running code from it)."""
+
+
+#: The names a pickle in an SB3 zip's ``data`` may refer to, as SB3 writes them (module
+#: prefixes ending in ``.``, else exact modules, each with the names allowed, ``*``: any):
+#: its classes, schedules, buffers, spaces, NumPy arrays and torch's layers and optimizers.
+#: A pickle that names anything else (``builtins.exec``, ``os.system``, a custom class) is
+#: not what SB3 writes: the checkpoint is refused without ``trust``. Nothing is unpickled
+#: either way; this only tells an ordinary zip from a crafted or custom one.
+_PICKLE_NAMES: dict[str, tuple[str, ...]] = {
+    "stable_baselines3.": ("*",),
+    "gymnasium.spaces.": ("*",),
+    "torch.nn.modules.activation": ("*",),
+    "torch.optim.": ("*",),
+    "collections": ("deque", "OrderedDict"),
+    "copyreg": ("_reconstructor",),
+    "builtins": ("object", "dict", "list", "tuple", "set", "frozenset", "float", "int"),
+    "numpy": ("dtype", "ndarray", "float32", "float64", "int64", "bool_"),
+    "numpy._core.numeric": ("_frombuffer",),
+    "numpy.core.numeric": ("_frombuffer",),
+    "numpy._core.multiarray": ("_reconstruct", "scalar"),
+    "numpy.core.multiarray": ("_reconstruct", "scalar"),
+    "numpy.random._pickle": (
+        "__generator_ctor",
+        "__bit_generator_ctor",
+        "__randomstate_ctor",
+    ),
+    "numpy.random._pcg64": ("PCG64",),
+    "numpy.random._mt19937": ("MT19937",),
+    "numpy.random._generator": ("Generator",),
+    "numpy.random.bit_generator": ("*",),
+}
+
+
+def _allowed_name(module: str, name: str) -> bool:
+    for key, names in _PICKLE_NAMES.items():
+        if module == key or (key.endswith(".") and module.startswith(key)):
+            if "*" in names or name in names:
+                return True
+    return False
+
+
+def pickle_names(raw: bytes) -> list[str]:
+    """The globals (``module.name``) that pickle ``raw`` would import, read from its opcodes
+    without running them (:mod:`pickletools` parses; nothing is unpickled). A name that the
+    opcodes do not spell out (``STACK_GLOBAL`` of computed strings) is ``"?"``; a pickle
+    that does not parse is a ``ValueError``."""
+    import pickletools
+
+    mark = object()
+    stack: list[Any] = []
+    memo: dict[Any, Any] = {}
+    names: list[str] = []
+    strings = {"STRING", "BINSTRING", "SHORT_BINSTRING", "UNICODE", "BINUNICODE"}
+    strings |= {"SHORT_BINUNICODE", "BINUNICODE8"}
+    try:
+        for op, arg, _pos in pickletools.genops(raw):
+            before, after = op.stack_before, op.stack_after
+            if op.name in ("GLOBAL", "INST"):
+                module, _, name = str(arg).partition(" ")
+                names.append(f"{module}.{name}")
+            if op.name == "STACK_GLOBAL":
+                top = stack.pop() if stack else None
+                under = stack.pop() if stack else None
+                ok = isinstance(under, str) and isinstance(top, str)
+                names.append(f"{under}.{top}" if ok else "?")
+                stack.append(None)
+                continue
+            if op.name in ("PUT", "BINPUT", "LONG_BINPUT"):
+                memo[arg] = stack[-1] if stack else None
+                continue
+            if op.name == "MEMOIZE":
+                memo[len(memo)] = stack[-1] if stack else None
+                continue
+            if op.name in ("GET", "BINGET", "LONG_BINGET"):
+                stack.append(memo.get(arg))
+                continue
+            if op.name == "DUP":
+                stack.append(stack[-1] if stack else None)
+                continue
+            popped_mark = op.name == "POP" and bool(stack) and stack[-1] is mark
+            if pickletools.markobject in before or popped_mark:
+                while stack and stack.pop() is not mark:
+                    pass  # the slice above the mark, then the mark
+                # what lies under the mark (SETITEMS' dict, APPENDS' list), popped too
+                cut = before.index(pickletools.markobject) if not popped_mark else 0
+                before = before[:cut]
+            n = len(before)
+            if n:
+                del stack[-n:]
+            for a in after:
+                if a is pickletools.markobject:
+                    stack.append(mark)
+                else:
+                    stack.append(arg if op.name in strings else None)
+    except Exception as e:  # noqa: BLE001 - any parse failure: not a pickle SB3 wrote
+        raise ValueError(f"a pickle that does not parse ({e})") from None
+    return names
+
+
+def _foreign_names(raw: bytes) -> list[str]:
+    """The names pickle ``raw`` refers to that SB3's own pickles do not (see
+    :data:`_PICKLE_NAMES`)."""
+    out = []
+    for full in pickle_names(raw):
+        module, _, name = full.rpartition(".")
+        if full == "?" or not _allowed_name(module, name):
+            out.append(full)
+    return out
+
+
+#: Classes an SB3 zip names (as text) that the weights-only loader rebuilds, by the text.
+_SAFE_CLASSES = {
+    **{
+        f"torch.nn.modules.activation.{n}": ("torch.nn", n)
+        for n in ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus")
+    },
+    **{
+        f"torch.optim.{m}.{n}": ("torch.optim", n)
+        for m, n in (("adam", "Adam"), ("adamw", "AdamW"), ("rmsprop", "RMSprop"), ("sgd", "SGD"))
+    },
+    "stable_baselines3.common.torch_layers.FlattenExtractor": (
+        "stable_baselines3.common.torch_layers",
+        "FlattenExtractor",
+    ),
+}
+
+#: Entries of an SB3 zip's ``data`` that only a pickle holds and prediction does not use:
+#: left out (SB3 recreates them when training starts).
+_UNUSED = (
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+    "action_noise",
+)
+
+
+def _class_text(text: Any) -> str | None:
+    """``"a.b.C"`` of a class's text ``"<class 'a.b.C'>"``; None for other text."""
+    import re
+
+    m = re.fullmatch(r"<class '([\w.]+)'>", str(text))
+    return m.group(1) if m else None
+
+
+def _safe_class(text: Any, what: str) -> Any:
+    import importlib
+
+    name = _class_text(text)
+    if name not in _SAFE_CLASSES:
+        raise UntrustedCheckpoint(f"{what} is {text!r}, which only its pickle can rebuild")
+    module, attr = _SAFE_CLASSES[name]
+    return getattr(importlib.import_module(module), attr)
+
+
+def _plain_kwargs(entry: Any) -> dict[str, Any]:
+    """The policy's keyword arguments of a ``data`` entry, from its JSON text alone."""
+    if not isinstance(entry, dict):
+        return {}
+    if ":serialized:" not in entry:
+        return dict(entry)
+    out: dict[str, Any] = {}
+    for k, v in entry.items():
+        if k in (":type:", ":serialized:"):
+            continue
+        if k.endswith("_class") or k.endswith("_fn"):
+            out[k] = _safe_class(v, f"policy_kwargs[{k!r}]")
+        elif isinstance(v, str) and v.startswith("<"):
+            raise UntrustedCheckpoint(f"policy_kwargs[{k!r}] is {v!r}, which only its pickle holds")
+        else:
+            out[k] = v
+    return out
+
+
+def _numbers(text: Any, size: int) -> np.ndarray | None:
+    """A numpy array's printed text (``"[-1. -1.]"``) as ``size`` floats; None if it was
+    summarised (``...``) with unequal values or does not parse."""
+    words = str(text).replace("[", " ").replace("]", " ").split()
+    try:
+        vals = [float(w) for w in words if w != "..."]
+    except ValueError:
+        return None
+    if len(vals) == size:
+        return np.asarray(vals)
+    if "..." in words and vals and len(set(vals)) == 1:
+        return np.full(size, vals[0])
+    return None
+
+
+def _box(entry: Any, what: str, shape: Sequence[int] | None) -> spaces.Box:
+    """A Box space from its JSON text in ``data`` (shape, dtype, bounds)."""
+    import re
+
+    if not isinstance(entry, dict) or "Box" not in str(entry.get(":type:", "")):
+        raise UntrustedCheckpoint(f"{what} is not a Box space ({entry.get(':type:')!r})")
+    written = entry.get("_shape", shape)
+    dims = tuple(int(x) for x in re.findall(r"\d+", str(written)))
+    if not dims or (shape is not None and tuple(shape) != dims):
+        raise ValueError(f"{what}: shape {written!r} does not match the sidecar's {shape}")
+    size = int(np.prod(dims))
+    dtype = np.dtype(str(entry.get("dtype", "float32")))
+    bounds = []
+    for key in ("low", "high"):
+        text = entry.get(f"{key}_repr")
+        vals = None
+        if text is not None:
+            vals = _numbers(text, 1)
+            vals = None if vals is None else np.full(size, vals[0])
+        if vals is None:
+            vals = _numbers(entry.get(key), size)
+        if vals is None:
+            raise UntrustedCheckpoint(f"{what}: its {key} bound cannot be read from its text")
+        bounds.append(vals.reshape(dims).astype(dtype))
+    return spaces.Box(bounds[0], bounds[1], dims, dtype.type)
+
+
+def _schedule(entry: Any, default: float) -> Any:
+    """A constant schedule of the value written in a schedule's text (else ``default``)."""
+    import re
+
+    from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
+
+    m = re.search(r"ConstantSchedule\(val=([-+0-9.eE]+)\)", str(entry))
+    return FloatSchedule(ConstantSchedule(float(m.group(1)) if m else default))
+
+
+def _pickles(raw: dict[str, Any]) -> dict[str, bytes]:
+    """The pickles of an SB3 zip's ``data``, by entry, as bytes (not unpickled)."""
+    import base64
+    import binascii
+
+    out = {}
+    for key, entry in raw.items():
+        if isinstance(entry, dict) and ":serialized:" in entry:
+            try:
+                out[key] = base64.b64decode(str(entry[":serialized:"]), validate=True)
+            except (binascii.Error, ValueError):
+                raise ValueError(f"its data entry {key!r} is not base64") from None
+    return out
+
+
+def _load_weights_only(path: Path, cls: Any, meta: dict[str, Any], device: str) -> Any:
+    """The SB3 model of ``path`` rebuilt without unpickling (see :func:`load_checkpoint`)."""
+    import io
+    import pickle
+    import zipfile
+
+    import torch
+    from stable_baselines3.common.save_util import recursive_setattr
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            raw = json.loads(z.read("data"))
+            weights = {
+                name[: -len(".pth")]: torch.load(
+                    io.BytesIO(z.read(name)), map_location=device, weights_only=True
+                )
+                for name in z.namelist()
+                if name.endswith(".pth")
+            }
+    except (pickle.UnpicklingError, RuntimeError) as e:
+        raise ValueError(f"its weights cannot be read as tensors alone ({e})") from None
+    if not isinstance(raw, dict):
+        raise ValueError("its data is not a JSON object")
+    policy = cls.policy_aliases["MlpPolicy"]
+    pickles = _pickles(raw)
+    for key, blob in pickles.items():
+        foreign = _foreign_names(blob)
+        if foreign:
+            raise UntrustedCheckpoint(
+                f"its data entry {key!r} is a pickle that refers to "
+                f"{', '.join(dict.fromkeys(foreign))}, which SB3 does not write"
+            )
+    data: dict[str, Any] = {}
+    for key, entry in raw.items():
+        pickled = key in pickles
+        if key == "policy_class":
+            named = pickle_names(pickles[key]) if pickled else []
+            own = f"{policy.__module__}.{policy.__qualname__}"
+            if named != [own]:
+                raise UntrustedCheckpoint(
+                    f"its policy class is {', '.join(named) or repr(entry)}, not "
+                    f"{cls.__name__}'s MlpPolicy ({own}), which this loader rebuilds"
+                )
+            data[key] = policy
+        elif key == "policy_kwargs":
+            kw = _plain_kwargs(entry)
+            kw.pop("device", None)
+            arch = kw.get("net_arch")
+            if isinstance(arch, list) and arch and isinstance(arch[0], dict):
+                kw["net_arch"] = arch[0]  # SB3 < 1.8's layout, as SB3's loader converts it
+            data[key] = kw
+        elif key == "observation_space":
+            data[key] = _box(entry, key, meta.get("observation_shape"))
+        elif key == "action_space":
+            data[key] = _box(entry, key, meta.get("action_shape"))
+        elif key in ("rollout_buffer_class", "replay_buffer_class"):
+            base = "RolloutBuffer" if key.startswith("rollout") else "ReplayBuffer"
+            init = str(entry.get("__init__", "")) if isinstance(entry, dict) else str(entry)
+            if pickled and f"{base}.__init__" not in init:
+                raise UntrustedCheckpoint(f"its {key} is a class only its pickle can rebuild")
+            data[key] = None  # the algorithm's default, RolloutBuffer / ReplayBuffer
+        elif key in ("lr_schedule", "clip_range", "clip_range_vf") and pickled:
+            data[key] = _schedule(entry, float(raw.get("learning_rate", 3e-4)))
+        elif key == "train_freq" and pickled:
+            data[key] = 1  # SB3's default; used only to train
+        elif key in _UNUSED:
+            data[key] = None
+        elif pickled:
+            raise UntrustedCheckpoint(
+                f"its entry {key!r} ({entry.get(':type:')}) is a pickle, which loading would run"
+            )
+        else:
+            data[key] = entry
+    for key in ("observation_space", "action_space"):
+        if key not in data:
+            raise ValueError(f"its data has no {key}")
+    model = cls(policy=policy, env=None, device=device, _init_setup_model=False)
+    model.__dict__.update(data)
+    model._setup_model()
+    variables = weights.pop("pytorch_variables", None) or weights.pop("tensors", None) or {}
+    try:
+        model.set_parameters(weights, exact_match=True, device=device)
+        for name, value in dict(variables).items():
+            recursive_setattr(model, f"{name}.data", value.data)
+    except (RuntimeError, ValueError, KeyError, AttributeError) as e:
+        raise ValueError(f"its weights do not fit its {policy.__qualname__} ({e})") from None
+    return model
 
 
 def algorithm_of(path: str | Path, hint: str | None = None):

@@ -44,7 +44,7 @@ def use_loopback() -> None:
 
 #: Controllers resolved in this worker process, by (name, formation, field): a worker that
 #: plays several waves of the learned policy loads the checkpoint once.
-_RESOLVED: dict[tuple[str, str, str], Any] = {}
+_RESOLVED: dict[tuple[str, str, str, bool], Any] = {}
 
 
 def _ray():
@@ -102,15 +102,16 @@ def _shard(
     base: dict[str, Any],
     max_episode_steps: int,
     progress: Any,
+    trust: bool = False,
 ) -> tuple[list[dict], float]:
     """One wave: the first ``n_real`` of ``seeds`` are the shard's fields, the rest pad the
     vector env to the local run's size (their records are dropped)."""
     from ..controllers import resolve
     from .episodes import run_episodes
 
-    key = (name, repr(formation), repr(field))
+    key = (name, repr(formation), repr(field), trust)
     if key not in _RESOLVED:
-        _RESOLVED[key] = resolve(name, formation, field)
+        _RESOLVED[key] = resolve(name, formation, field, trust=trust)
     c = _RESOLVED[key]
     real = set(seeds[:n_real])
     t0 = time.perf_counter()
@@ -150,6 +151,7 @@ def run_controllers(
     num_cpus: int | None = None,
     done: dict[str, set[int]] | None = None,
     on_record: Any = None,
+    trust: bool = False,
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Play every (controller, wave) as a Ray task; returns the records by controller (sorted
     by seed, as the local run) and each controller's summed task seconds. ``done``: the
@@ -173,6 +175,7 @@ def run_controllers(
             bar,
             done or {},
             on_record,
+            trust,
         )
     finally:
         if not already:
@@ -180,7 +183,18 @@ def run_controllers(
 
 
 def _run(
-    ray, resolved, seeds, base, formation, field, num_envs, max_episode_steps, bar, done, on_record
+    ray,
+    resolved,
+    seeds,
+    base,
+    formation,
+    field,
+    num_envs,
+    max_episode_steps,
+    bar,
+    done,
+    on_record,
+    trust,
 ):
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
@@ -205,7 +219,15 @@ def _run(
                 continue
             padded = list(range(wave[0], wave[0] + k))
             ref = task.remote(
-                c.spec, formation, field, padded, len(wave), base, max_episode_steps, progress
+                c.spec,
+                formation,
+                field,
+                padded,
+                len(wave),
+                base,
+                max_episode_steps,
+                progress,
+                trust,
             )
             refs[ref] = c.name
     by: dict[str, list[dict]] = {c.name: [] for c in resolved}

@@ -111,8 +111,12 @@ def _checkpoint_kind(path: Path) -> str:
     return "sb3"
 
 
-def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source: str):
-    """A checkpoint controller and where its law comes from."""
+def _checkpoint(
+    name: str, kind: str, path: Path, gains: dict[str, Any], source: str, trust: bool = False
+):
+    """A checkpoint controller and where its law comes from (``trust``: SB3 zips may be
+    unpickled, see :mod:`fvsa_env.controllers.checkpoint`; the other kinds hold tensors
+    only)."""
     if not path.exists():
         raise FileNotFoundError(f"{name}: no policy at {path}: no such file")
     if kind == "learned":
@@ -127,16 +131,22 @@ def _checkpoint(name: str, kind: str, path: Path, gains: dict[str, Any], source:
         return ppo_dnu.load(name, path, gains), source
     from . import checkpoint
 
-    c = checkpoint.load(name, path, gains)
+    c = checkpoint.load(name, path, gains, trust)
     return c, "the checkpoint's" if "nu_gain" in c.meta.get("env_kwargs", {}) else source
 
 
 def resolve(
-    name: str, formation: Any = "pentagon", field: Any = "medium", scenario: Any = None
+    name: str,
+    formation: Any = "pentagon",
+    field: Any = "medium",
+    scenario: Any = None,
+    trust: bool = False,
 ) -> Controller:
     """Turn a controller name (see the module table) into a :class:`Controller` for the
     preset ``formation/field`` (its tuned gains), or for a fixed ``scenario`` (its own
-    gains: nothing is added to them)."""
+    gains: nothing is added to them). A checkpoint is loaded without unpickling anything;
+    ``trust=True`` lets an SB3 zip that needs its pickles (a custom policy class) load them,
+    which runs any code in the file (the CLI's ``--trust-checkpoint``)."""
     overrides: dict[str, Any] = {}
     base = name
     if name.endswith("]") and "[" in name:
@@ -146,7 +156,7 @@ def resolve(
     if eq and head not in CHECKPOINT_KINDS:
         if not head or not rest:
             raise ValueError(f"controller {name!r}: expected LABEL=NAME")
-        c = resolve(rest, formation, field, scenario)
+        c = resolve(rest, formation, field, scenario, trust)
         c.name, c.spec = head, name
         c.env_kwargs.update(overrides)
         return c
@@ -183,7 +193,7 @@ def resolve(
     elif base == "ppo-dnu-pentagon":
         c, source = _checkpoint(name, "sb3", SHIPPED_PPO_DNU_PENTAGON, gains, source)
     elif eq:
-        c, source = _checkpoint(name, head, Path(rest), gains, source)
+        c, source = _checkpoint(name, head, Path(rest), gains, source, trust)
     elif ":" in base:
         from .user import load
 
@@ -217,13 +227,14 @@ def _fmt_law(law: dict[str, Any]) -> str:
     )
 
 
-def _trained_formation(c: Controller) -> tuple[Any, Any]:
-    """(formation, n_agents) a checkpoint was trained with, from its sidecar (None if unknown)."""
+def _trained(c: Controller, key: str) -> Any:
+    """What a checkpoint was trained with under env keyword ``key``, from its sidecar (its
+    policy keywords, then its training keywords; None if it does not say)."""
     for section in ("env_kwargs", "train_kwargs"):
         kw = c.meta.get(section, {})
-        if "formation" in kw:
-            return kw["formation"], kw.get("n_agents")
-    return None, None
+        if key in kw:
+            return kw[key]
+    return None
 
 
 def _plain_value(x: Any) -> Any:
@@ -236,11 +247,94 @@ def _plain_value(x: Any) -> Any:
     return x
 
 
+def _cli_value(x: Any) -> str:
+    """A formation or field as the CLI takes it: a preset name, or a JSON object."""
+    return x if isinstance(x, str) else "'" + json.dumps(_plain_value(x)) + "'"
+
+
+def _layout(formation: Any, n_agents: Any) -> tuple[int, int] | None:
+    """(agents, co-leader slots) of a formation preset at ``n_agents`` (None: its default);
+    None if it cannot be built."""
+    from ..scenario import Scenario
+
+    try:
+        s = Scenario.random(0, formation=formation, field="empty", n_agents=n_agents)
+    except (ValueError, TypeError):
+        return None
+    return s.n, len(s.coleaders)
+
+
+def _run_with(formation: Any, trained_n: Any, run_n: Any, layout: tuple[int, int] | None) -> str:
+    """The options that give a checkpoint its training formation: ``--formation`` (when
+    ``formation`` is not None: it differs) and ``--n-agents`` as it was trained."""
+    opts = [] if formation is None else [f"--formation {_cli_value(formation)}"]
+    if trained_n is not None:
+        opts.append(f"--n-agents {trained_n}")
+    elif run_n is not None:
+        agents = f", {layout[0]} agents" if layout is not None else ""
+        opts.append(f"no --n-agents (the preset's default{agents})")
+    return " ".join(opts) if opts else "the formation it was trained on"
+
+
+def _width_fix(c: Controller, per_slot: list[float], base_kwargs: dict[str, Any]) -> str:
+    """The fix of an observation width per co-leader slot (the first of ``per_slot`` that
+    fits) that differs from the run's: the ``k_obstacles`` that gives it (a slot holds a
+    fixed part and one block per observed obstacle), else a checkpoint trained with this
+    run's observations."""
+    from ..envs.single import FVSAEnv
+
+    kw = {**base_kwargs, **c.env_kwargs}
+    k = int(kw.get("k_obstacles") or 4)
+    widths = []
+    for kk in (k, k + 1):
+        env = FVSAEnv(**{**kw, "k_obstacles": kk})
+        widths.append(env.obs_per_slot)
+        env.close()
+    step = widths[1] - widths[0]
+    fixed = widths[0] - step * k
+    fits = [(w - fixed) / step for w in per_slot if step and w >= fixed]
+    want = next((x for x in fits if x == int(x)), -1.0)
+    if want >= 0:
+        spec = c.spec or c.name
+        spec = spec[:-1] + ";" if spec.endswith("]") else spec + "["
+        return (
+            f"it was trained with k_obstacles {int(want)} (this run has {k}): run it as "
+            f"{spec}k_obstacles={int(want)}], or use a checkpoint trained with "
+            f"k_obstacles {k}"
+        )
+    return "use a checkpoint trained with this run's observations"
+
+
+def _presets_with(slots: int, form: Any) -> str:
+    """The options of formation presets with ``slots`` co-leaders (this run's formation at
+    another n first), as a fix: ``run it with --n-agents 7 (or --formation ring)``."""
+    from ..presets import FORMATIONS
+
+    found: list[str] = []
+    names = [form] if isinstance(form, str) and form in FORMATIONS else []
+    names += [f for f in FORMATIONS if f not in names]
+    todo = list(names)
+    for n in (None, *range(3, 33)):  # the presets' own n first, then n = 3, 4, ...
+        for f in list(todo):
+            layout = _layout(f, n)
+            if layout is not None and layout[1] == slots:
+                opts = [] if f == form else [f"--formation {f}"]
+                opts += [] if n is None else [f"--n-agents {n}"]
+                found.append(" ".join(opts) or "no --n-agents")
+                todo.remove(f)
+    if not found:
+        return f"run it on a formation with {slots} co-leaders"
+    more = f" (or {', '.join(found[1:4])})" if len(found) > 1 else ""
+    return f"run it with {found[0]}{more}"
+
+
 def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) -> None:
-    """Check that ``c`` fits the formation before anything runs: a checkpoint's
-    observation shape, and a policy's output shape on a probe batch of ``rows`` real
-    observations. The error names the controller and the expected shape. Binds ``c`` to
-    the env's slot layout."""
+    """Check that ``c`` fits the run before anything runs: a checkpoint's formation, agent
+    count and co-leader slots (from its sidecar, else its observation shape), and a
+    policy's output shape on a probe batch of ``rows`` real observations. An error names the
+    controller, the property that differs with both values, and the options that fix it; a
+    checkpoint trained on another field than the run's gets a ``UserWarning`` (it runs).
+    Binds ``c`` to the env's slot layout."""
     import numpy as np
 
     from ..envs.single import FVSAEnv
@@ -251,52 +345,90 @@ def check_controller(c: Controller, base_kwargs: dict[str, Any], rows: int = 2) 
     per = env.obs_per_slot
     scenario = env.scenario
     form = base_kwargs.get("formation", "pentagon")
-    if base_kwargs.get("scenario") is not None:
-        where = f"scenario {base_kwargs['scenario']} ({n_slots} co-leader slots, {per} " + (
-            "observations each)"
-        )
-    else:
-        where = f"formation {form!r} ({n_slots} co-leader slots, {per} observations each)"
+    fixed = base_kwargs.get("scenario") is not None
+    where = f"scenario {base_kwargs['scenario']}" if fixed else f"formation {form!r}"
+    where += f" ({scenario.n} agents, {n_slots} co-leader slots of {per} observations)"
     env.close()
     c.bind(n_slots, act_dim, env.dt)
     if c.policy is None:
         return
-    trained, trained_n = _trained_formation(c)
-    # the n evaluated: the one given, else the preset's own (so the hint below is the same
-    # whether --n-agents was given or left to the preset; a parameter-sharing policy takes
-    # any n, unless one is given that is not its own)
-    n_eval = base_kwargs.get("n_agents")
-    if n_eval is None and not c.shared:
-        n_eval = scenario.n
-    if (
-        trained is not None
-        and base_kwargs.get("scenario") is None
-        and (
-            _plain_value(trained) != _plain_value(form)
-            or (trained_n is not None and n_eval is not None and trained_n != n_eval)
-        )
-    ):
-        sized = f" with n_agents {trained_n}" if trained_n is not None else ""
-        raise ValueError(
-            f"controller {c.name}: the policy was trained on formation {trained!r}{sized}"
-            + (f" and takes observations of shape {c.obs_shape}" if c.obs_shape else "")
-            + f"; {where} gives {(per,) if c.shared else obs.shape}"
-            + ("" if c.shared else " per environment")
-            + f"; pass --formation {trained}"
-            + (f" --n-agents {trained_n}" if trained_n is not None else "")
-            + " or a checkpoint trained on this formation"
-        )
+    head = f"controller {c.name}: "
+    trained, trained_n = _trained(c, "formation"), _trained(c, "n_agents")
+    run_n = base_kwargs.get("n_agents")
+    run_shape = (per,) if c.shared else obs.shape
+    run_obs = f"observations {run_shape}" + (" per co-leader" if c.shared else " per environment")
+    layout_t = _layout(trained, trained_n) if trained is not None else None
+    if trained is not None and not fixed:
+        same_form = _plain_value(trained) == _plain_value(form)
+        # a parameter-sharing policy takes any n, unless one is given that is not its own
+        other_n = layout_t is not None and layout_t[0] != scenario.n
+        if not same_form or (other_n and not (c.shared and run_n is None)):
+            t_agents = f"{layout_t[0]} agents" if layout_t else "its agents"
+            t_slots = f"{layout_t[1]} co-leader slots, " if layout_t else ""
+            t_obs = f"observations {c.obs_shape}" if c.obs_shape else "its observations"
+            if not same_form:
+                differs = f"the formation differs ({trained!r} against {form!r})"
+                if c.obs_shape == run_shape:
+                    differs += " (the same observation shape, but other agents in its slots)"
+            else:
+                differs = f"the agent count differs ({t_agents} against {scenario.n})"
+            fix = _run_with(None if same_form else trained, trained_n, run_n, layout_t)
+            raise ValueError(
+                head
+                + f"{differs}: trained on formation {trained!r} with {t_agents} ({t_slots}"
+                + f"{t_obs}), this run has formation {form!r} with {scenario.n} agents "
+                + f"({n_slots} co-leader slots, {run_obs}); run it with {fix}, or use a "
+                + f"checkpoint trained on formation {form!r} with {scenario.n} agents"
+            )
     if c.obs_shape is not None:
         if c.obs_shape == (per,) and (per,) != obs.shape and not c.shared:
             c.shared = True  # a parameter-sharing policy without a sidecar that says so
-        want = (per,) if c.shared else obs.shape
-        if c.obs_shape != want:
-            raise ValueError(
-                f"controller {c.name}: the policy takes observations of shape {c.obs_shape}, "
-                f"but {where} gives {want}"
-                + (" per co-leader" if c.shared else "")
-                + "; evaluate it on the formation it was trained on"
+            run_shape = (per,)
+            run_obs = f"observations {run_shape} per co-leader"
+        if c.obs_shape != run_shape:
+            width = c.obs_shape[-1]
+            if c.shared or len(c.obs_shape) != 1 or width % per:
+                raise ValueError(
+                    head
+                    + f"the observation width differs: the policy takes {c.obs_shape}"
+                    + (" per co-leader" if c.shared else "")
+                    + f", {where} gives {run_shape}"
+                    + (" per co-leader" if c.shared else f" ({per} per co-leader slot)")
+                    + "; "
+                    + _width_fix(c, [width] if c.shared else [width / n_slots, width], base_kwargs)
+                )
+            slots = width // per
+            if fixed:
+                fix = f"use a scenario with {slots} co-leaders"
+            elif layout_t is not None and layout_t[1] == slots:
+                fix = "run it with " + _run_with(
+                    None if _plain_value(trained) == _plain_value(form) else trained,
+                    trained_n,
+                    run_n,
+                    layout_t,
+                )
+            else:
+                fix = _presets_with(slots, form)
+            trained_on = (
+                f" (trained on formation {trained!r} with {layout_t[0]} agents)"
+                if layout_t is not None
+                else ""
             )
+            raise ValueError(
+                head
+                + f"the co-leader slots differ ({slots} against {n_slots}): the policy takes "
+                + f"observations {c.obs_shape}{trained_on}, {where} gives {run_shape}; "
+                + f"{fix}, or a checkpoint trained with {n_slots} co-leaders"
+            )
+    field = _trained(c, "field")
+    run_field = base_kwargs.get("field", "medium")
+    if field is not None and not fixed and _plain_value(field) != _plain_value(run_field):
+        warnings.warn(
+            head + f"trained on field {field!r}, run on field {run_field!r} (it may do worse "
+            "off the field it was trained on)",
+            UserWarning,
+            stacklevel=2,
+        )
     batch = np.repeat(obs[None], rows, axis=0)
     c.reset(None, [scenario] * rows if c.needs_scenarios else None)
     c.act(batch)
