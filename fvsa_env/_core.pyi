@@ -15,6 +15,7 @@ __all__ = [
     "FIELD_PRESETS",
     "FORMATION_PRESETS",
     "METRIC_INFO",
+    "MAX_AGENTS",
     "MAX_EPISODE_STEPS",
     "METRIC_KINDS",
     "METRIC_NAMES",
@@ -48,6 +49,7 @@ FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]
 AGENT_FEATURES: int
 MAX_EPISODE_STEPS: int
+MAX_AGENTS: int
 ARK_TABLEAU: dict[str, Any]
 
 def env_defaults() -> dict[str, Any]: ...
@@ -174,6 +176,7 @@ class CoreBatch:
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...
     def step(self, actions: npt.NDArray[np.float32]) -> dict[str, Any]: ...
     def reset_where(self, mask: npt.NDArray[np.bool_]) -> npt.NDArray[np.float32]: ...
+    def memory_estimate(self) -> float: ...
     def __len__(self) -> int: ...
     @property
     def obs_dim(self) -> int: ...

@@ -92,6 +92,16 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
     return root
 
 
+def _check_rows(d: Mapping[str, Any]) -> None:
+    """Refuse a shape of more than ``MAX_AGENTS`` rows before any row is converted (a
+    300 000-row list took seconds to copy only to be refused)."""
+    f = d.get("formation")
+    shape = f.get("shape") if isinstance(f, Mapping) else None
+    limit = getattr(_core, "MAX_AGENTS", 100_000)
+    if isinstance(shape, (list, tuple, np.ndarray)) and len(shape) > limit:
+        raise ValueError(f"formation.shape: has {len(shape)} agents, more than the limit of {limit}")
+
+
 def _merge(base: dict, over: Mapping) -> dict:
     out = copy.deepcopy(base)
     for k, v in over.items():
@@ -132,6 +142,7 @@ class Scenario:
         """Validate a dict with the keys of a scenario file."""
         if not isinstance(d, Mapping):
             raise TypeError(f"scenario: expected a dict, got {type(d).__name__}")
+        _check_rows(d)
         return cls(_core.CoreScenario.from_dict(_plain(d)))
 
     @classmethod

@@ -4,7 +4,8 @@
 //! exactly one Python exception class in one place (`src/python/errors.rs`):
 //! [`Error::Type`] → `TypeError`, [`Error::Memory`] → `MemoryError`, [`Error::Io`] →
 //! `OSError`, [`Error::Connection`] → `ConnectionError`, [`Error::Unauthenticated`] →
-//! `PermissionError`, every other variant → `ValueError`.
+//! `PermissionError`, [`Error::Interrupted`] → `KeyboardInterrupt` (or whatever the
+//! interpreter's SIGINT handler raised), every other variant → `ValueError`.
 
 use std::fmt;
 
@@ -70,6 +71,9 @@ pub enum Error {
         /// The server's message.
         message: String,
     },
+    /// A long call stopped because it was interrupted (Ctrl-C, see `crate::interrupt`);
+    /// the state is that of a failed step.
+    Interrupted,
     /// A scenario text could not be parsed (TOML or JSON syntax).
     Parse {
         /// `"toml"` or `"json"`.
@@ -113,6 +117,7 @@ impl fmt::Display for Error {
             }
             Error::MissingKey { key } => write!(f, "{key}: required key is missing"),
             Error::Parse { format, message } => write!(f, "cannot parse {format}: {message}"),
+            Error::Interrupted => write!(f, "interrupted"),
             Error::Memory { what, message }
             | Error::Io { what, message }
             | Error::Connection { what, message }

@@ -21,7 +21,7 @@
 //!
 //! | layer | module | what it owns |
 //! |---|---|---|
-//! | leaf | `error`, `simd` | the error type; lane arithmetic ([`Simd`] levels chosen at run time) |
+//! | leaf | `error`, `simd`, `interrupt` | the error type; lane arithmetic ([`Simd`] levels chosen at run time); the stop flag that long loops poll (Ctrl-C) |
 //! | geometry | `geometry` | norm, coordinate order, [`Obstacle`] |
 //! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its defaults, its parser and bounds |
 //! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
@@ -37,6 +37,7 @@ pub mod control;
 mod env;
 mod error;
 mod geometry;
+mod interrupt;
 mod model;
 mod presets;
 #[cfg(test)]

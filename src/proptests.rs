@@ -267,3 +267,84 @@ proptest! {
         }
     }
 }
+
+/// Shapes of 2 … 600 agents at every scale and spacing (1e-9 m … 1e4 m), anywhere within
+/// the coordinates' bound: lattices, lines and clusters.
+fn shape_at_any_scale() -> impl Strategy<Value = (Vec<[f64; 2]>, f64)> {
+    (
+        2usize..600,
+        0u8..3,
+        -8.9f64..4.0,
+        -1.0f64..1.0,
+        -1.0f64..1.0,
+        any::<u64>(),
+        prop::sample::select(vec![0.0, 1e-6, 0.1, 1.0]),
+    )
+        .prop_map(|(n, kind, log_spacing, ox, oy, seed, cd)| {
+            let s = 10f64.powf(log_spacing);
+            let w = (n as f64).sqrt().ceil() as usize;
+            let mut h = seed | 1;
+            let mut unit = || {
+                // xorshift: a cheap, seeded cluster
+                h ^= h << 13;
+                h ^= h >> 7;
+                h ^= h << 17;
+                (h >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let pts: Vec<[f64; 2]> = (0..n)
+                .map(|i| match kind {
+                    0 => [(i % w) as f64 * s, (i / w) as f64 * s],
+                    1 => [i as f64 * s, 0.0],
+                    _ => [unit() * s * w as f64, unit() * s * w as f64],
+                })
+                .collect();
+            let extent = pts
+                .iter()
+                .flat_map(|p| p.iter())
+                .fold(0.0f64, |a, &x| a.max(x.abs()));
+            let room = (1e6 - extent).max(0.0) * 0.5;
+            let pts = pts
+                .into_iter()
+                .map(|p| [p[0] + ox * room, p[1] + oy * room])
+                .collect();
+            (pts, cd)
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    /// A shape at any scale and spacing is refused naming the shape (points closer than
+    /// 1e-9 m, or packed within the contact distance) or simulates one control step to a
+    /// finite state (or a clear error) in bounded time; never a panic.
+    #[test]
+    fn shapes_at_every_scale_validate_or_simulate(case in shape_at_any_scale()) {
+        let (shape, cd) = case;
+        let v = map(vec![
+            (
+                "formation",
+                map(vec![(
+                    "shape",
+                    Value::List(shape.iter().map(|p| pair(p[0], p[1])).collect()),
+                )]),
+            ),
+            (
+                "sim",
+                map(vec![
+                    ("duration", Value::Float(0.1)),
+                    ("contact_distance", Value::Float(cd)),
+                ]),
+            ),
+        ]);
+        let t = std::time::Instant::now();
+        match Scenario::from_value(&v) {
+            Err(e) => prop_assert!(e.to_string().starts_with("formation.shape"), "{e}"),
+            Ok(s) => {
+                if let Ok(r) = crate::model::sim::simulate(&s, None, None) {
+                    prop_assert!(r.positions.iter().all(|x| x.is_finite()));
+                }
+            }
+        }
+        prop_assert!(t.elapsed().as_secs_f64() < 30.0, "{} agents: {:?}", shape.len(), t.elapsed());
+    }
+}

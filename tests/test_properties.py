@@ -286,3 +286,113 @@ def test_actions_of_any_dtype_shape_and_stride(mode, data):
     np.testing.assert_array_equal(out[0], want[0])
     assert out[1] == want[1]
     assert np.isfinite(out[0]).all() and math.isfinite(out[1])
+
+
+# ------------------------------------------------------------------------------ scales
+
+
+@st.composite
+def shapes_at_any_scale(draw):
+    """Shapes of 2 … 3000 agents at every scale, spacing and place: lattices, clusters and
+    lines, spacing 1e-9 m … 1e4 m, anywhere within the coordinates' bound."""
+    n = draw(st.integers(2, 3000))
+    kind = draw(st.sampled_from(["grid", "line", "cluster", "two clusters"]))
+    spacing = 10.0 ** draw(st.floats(-8.9, 4.0))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32)))
+    if kind == "grid":
+        w = int(np.ceil(np.sqrt(n)))
+        pts = np.stack([np.arange(n) % w, np.arange(n) // w], 1) * spacing
+    elif kind == "line":
+        pts = np.stack([np.arange(n) * spacing, np.zeros(n)], 1)
+    else:
+        pts = rng.uniform(0, spacing * np.sqrt(n), (n, 2))
+        if kind == "two clusters":
+            pts[n // 2 :] += 1e3 * spacing
+    extent = np.abs(pts).max()
+    room = max(0.0, 1e6 - extent)
+    off = np.array([draw(st.floats(-1.0, 1.0)), draw(st.floats(-1.0, 1.0))]) * room * 0.5
+    return (pts + off).tolist()
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shapes_at_any_scale(), st.sampled_from([0.0, 1e-6, 0.1, 1.0]))
+def test_shapes_at_every_scale_are_refused_at_once_or_simulate_quickly(shape, cd):
+    import time
+
+    d = {"formation": {"shape": shape}, "sim": {"duration": 0.1, "contact_distance": cd}}
+    t = time.perf_counter()
+    try:
+        s = Scenario.from_dict(d)
+    except ValueError as e:  # points closer than 1e-9 m, or packed within the contact distance
+        msg = str(e)
+        assert msg.startswith("formation.shape") or msg.startswith("start."), msg
+        assert time.perf_counter() - t < 2.0
+        return
+    r = simulate(s)
+    _finite_rollout(r)
+    assert time.perf_counter() - t < 20.0, (len(shape), time.perf_counter() - t)
+
+
+# ------------------------------------------------------------------------------ threads
+
+thread_ops = st.lists(
+    st.sampled_from(["step", "reset", "pickle", "deepcopy", "positions", "metrics", "scenario"]),
+    min_size=1,
+    max_size=12,
+)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(thread_ops, min_size=2, max_size=4), st.booleans())
+def test_threads_stepping_pickling_and_reading_one_env(programs, vector):
+    """Threads run random calls on one env at once: each call succeeds or is the
+    RuntimeError naming the busy class, never a panic or a wrong state; afterwards the env
+    steps on as before."""
+    import pickle
+    import threading
+
+    from fvsa_env.envs.vector import FVSAVectorEnv
+
+    env = FVSAVectorEnv(num_envs=3, threads=2) if vector else FVSAEnv(field="dense")
+    env.reset(seed=3)
+    shape = env.action_space.shape
+    errors: list[BaseException] = []
+
+    def call(op):
+        a = np.zeros(shape, np.float32)
+        if op == "step":
+            out = env.step(a)
+            assert np.isfinite(out[0]).all()
+        elif op == "reset":
+            env.reset(seed=5)
+        elif op == "pickle":
+            pickle.loads(pickle.dumps(env))
+        elif op == "deepcopy":
+            copy.deepcopy(env)
+        elif op == "positions":
+            p = env.positions(0) if vector else env.positions
+            assert np.isfinite(p).all()
+        elif op == "metrics":
+            env.reward_terms() if vector else env.metrics()
+        else:
+            env.scenario(0) if vector else env.scenario
+
+    def run(program):
+        for op in program:
+            try:
+                call(op)
+            except RuntimeError as e:
+                if "in use by another thread" not in str(e):
+                    errors.append(e)
+            except BaseException as e:  # noqa: BLE001 - reported below
+                errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(p,)) for p in programs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not any(t.is_alive() for t in threads), "a thread hangs"
+    assert not errors, errors
+    out = env.step(np.zeros(shape, np.float32))
+    assert np.isfinite(out[0]).all()

@@ -96,10 +96,13 @@ impl Batch {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
-        check_batch(&cfg, num_envs)?;
+        check_batch(&cfg, num_envs, max_steps)?;
         let cfg = Arc::new(cfg);
         let envs = (0..num_envs)
-            .map(|_| Env::new(cfg.clone()))
+            .map(|_| {
+                crate::interrupt::poll(1 << 8)?;
+                Env::new(cfg.clone())
+            })
             .collect::<Result<Vec<_>>>()?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -115,6 +118,12 @@ impl Batch {
             groups4: vec![],
             groups8: vec![],
         })
+    }
+
+    /// The estimated memory of this batch (bytes): [`memory_estimate`], checked against the
+    /// available memory before the batch was built.
+    pub fn memory_estimate(&self) -> f64 {
+        memory_estimate(&self.cfg, self.envs.len(), self.max_steps)
     }
 
     /// A batch of existing environments (all built from `cfg`), e.g. copies of another
@@ -213,7 +222,7 @@ impl Batch {
         let od = self.cfg.obs_dim();
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
-        self.pool.install(|| {
+        crate::interrupt::run_on_pool(&self.pool, || {
             envs.par_iter_mut()
                 .zip(obs.par_chunks_mut(od))
                 .enumerate()
@@ -241,7 +250,7 @@ impl Batch {
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
         let needs = &mut self.needs_reset;
-        self.pool.install(|| {
+        crate::interrupt::run_on_pool(&self.pool, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(od))
@@ -401,7 +410,7 @@ fn step_each(
             .zip(actions.chunks(p.ad))
             .try_for_each(one_env)
     } else {
-        pool.install(|| {
+        crate::interrupt::run_on_pool(pool, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(p.od))
@@ -438,7 +447,7 @@ fn step_groups<const L: usize>(
             .zip(groups.iter_mut())
             .try_for_each(one_group)
     } else {
-        pool.install(|| {
+        crate::interrupt::run_on_pool(pool, || {
             envs.par_chunks_mut(POOL)
                 .zip(needs.par_chunks_mut(POOL))
                 .zip(obs.par_chunks_mut(p.od * POOL))
@@ -542,27 +551,46 @@ fn step_group<const L: usize>(
     Ok(())
 }
 
-/// Check a batch of `num_envs` environments of `cfg` against
-/// [`MAX_ENVS`](crate::scenario::limits::MAX_ENVS) and the memory bound.
-fn check_batch(cfg: &EnvConfig, num_envs: usize) -> Result<()> {
+/// Estimated bytes of a batch of `num_envs` environments of `cfg` whose episodes last at
+/// most `max_steps` control steps ([`env_bytes`](crate::scenario::limits::env_bytes) each).
+pub fn memory_estimate(cfg: &EnvConfig, num_envs: usize, max_steps: Option<usize>) -> f64 {
     use crate::env::Source;
-    use crate::scenario::limits::{MAX_ENVS, check_memory, env_bytes};
+    use crate::scenario::limits::{EnvSize, env_bytes};
+    let (n, k, duration, max_substep) = match &cfg.source {
+        Source::Fixed(s) => (s.n(), s.obstacles.len(), s.sim.duration, s.sim.max_substep),
+        Source::Random { formation, field } => (
+            formation.n.unwrap_or(formation.shape.len().max(9)),
+            field.n_obstacles,
+            field.duration,
+            crate::scenario::Sim::default().max_substep,
+        ),
+    };
+    let episode = (duration / cfg.dt).min(crate::scenario::limits::MAX_STEPS);
+    let steps = max_steps.map_or(episode, |m| (m as f64).min(episode));
+    num_envs as f64
+        * env_bytes(&EnvSize {
+            agents: n,
+            obstacles: k,
+            obs_dim: cfg.obs_dim(),
+            act_dim: cfg.act_dim(),
+            episode_steps: steps,
+            substeps: (cfg.dt / max_substep).ceil(),
+        })
+}
+
+/// Check a batch of `num_envs` environments of `cfg` against
+/// [`MAX_ENVS`](crate::scenario::limits::MAX_ENVS) and its [`memory_estimate`].
+fn check_batch(cfg: &EnvConfig, num_envs: usize, max_steps: Option<usize>) -> Result<()> {
+    use crate::scenario::limits::{MAX_ENVS, check_memory};
     if num_envs > MAX_ENVS {
         return Err(Error::value(
             "num_envs",
             format!("must be at most {MAX_ENVS}, got {num_envs}"),
         ));
     }
-    let (n, k) = match &cfg.source {
-        Source::Fixed(s) => (s.n(), s.obstacles.len()),
-        Source::Random { formation, field } => (
-            formation.n.unwrap_or(formation.shape.len().max(9)),
-            field.n_obstacles,
-        ),
-    };
     check_memory(
         &format!("num_envs={num_envs}"),
-        num_envs as f64 * env_bytes(n, k),
+        memory_estimate(cfg, num_envs, max_steps),
     )
 }
 

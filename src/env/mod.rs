@@ -442,6 +442,8 @@ impl Env {
         let s = self
             .acc
             .observe_step(&self.model, &self.state, u2, &self.integ);
+        // the metrics have read the step's substeps: a long trace gives its memory back
+        self.integ.trace.trim();
         self.last = s;
         let wts = &cfg.weights;
         let reached = s.max_goal_error < cfg.goal_tolerance && s.max_speed < cfg.speed_tolerance;

@@ -182,17 +182,118 @@ impl Trace {
             self.v[a].clear();
         }
     }
-    pub(crate) fn push(&mut self, s: &State) {
+    /// States a trace keeps room for between control steps; [`Trace::trim`] gives back the
+    /// memory of a longer one.
+    pub const KEPT_STATES: usize = crate::scenario::limits::TRACE_KEPT_STATES;
+
+    /// After the step's substeps have been read: a trace with room for more than 2 ×
+    /// [`Trace::KEPT_STATES`] states (a long control step, in a contact or near an obstacle)
+    /// is emptied and shrunk to [`Trace::KEPT_STATES`], so an environment's memory does not
+    /// stay at the longest control step it ever took (with many environments, that was most
+    /// of a batch's memory).
+    pub(crate) fn trim(&mut self) {
+        let keep = Self::KEPT_STATES * self.n;
+        if self.x[0].capacity() <= 2 * keep {
+            return;
+        }
+        self.h.clear();
+        self.h.shrink_to(Self::KEPT_STATES);
+        for a in 0..2 {
+            for arr in [&mut self.x[a], &mut self.v[a]] {
+                arr.clear();
+                arr.shrink_to(keep);
+            }
+        }
+    }
+
+    /// Room for the states of a control step of at least `substeps` substeps (dt over
+    /// `sim.max_substep`: a lower bound on the substeps it takes) of `n` agents, checked
+    /// against the available memory before any substep is taken. Small traces (below 64 MiB)
+    /// are not checked here: they grow in [`Trace::push`].
+    pub(crate) fn reserve_for(&mut self, n: usize, substeps: f64) -> Result<()> {
+        let states = substeps.ceil() + 1.0;
+        let bytes = 32.0 * states * n as f64;
+        if bytes < (64 << 20) as f64 || states * n as f64 <= self.x[0].capacity() as f64 {
+            return Ok(());
+        }
+        crate::scenario::limits::check_memory("sim.max_substep", bytes)
+            .map_err(|e| trace_memory(e, states as usize, n))?;
+        let want = states as usize * n;
+        for a in 0..2 {
+            for arr in [&mut self.x[a], &mut self.v[a]] {
+                let add = want.saturating_sub(arr.len());
+                arr.try_reserve_exact(add).map_err(|_| {
+                    trace_memory(
+                        Error::Memory {
+                            what: "sim.max_substep".into(),
+                            message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+                        },
+                        states as usize,
+                        n,
+                    )
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Append state `s`. The trace grows by doubling, and each growth is checked against
+    /// the available memory first ([`crate::scenario::limits::check_memory`]): a control
+    /// step whose substeps do not fit is an [`Error::Memory`] naming `sim.max_substep`,
+    /// never an abort.
+    pub(crate) fn push(&mut self, s: &State) -> Result<()> {
+        let n = s.x[0].len();
+        if self.x[0].capacity() - self.x[0].len() < n {
+            let states = self.x[0].len() / n.max(1) + 1;
+            let want = (2 * states).max(4) * n;
+            let add = want - self.x[0].len();
+            // four arrays of `want` floats, and the old ones alive while they are copied
+            let bytes = 4.0 * 8.0 * (want + self.x[0].capacity()) as f64;
+            crate::scenario::limits::check_memory("sim.max_substep", bytes).map_err(|e| {
+                trace_memory(e, states, n)
+            })?;
+            for a in 0..2 {
+                for arr in [&mut self.x[a], &mut self.v[a]] {
+                    arr.try_reserve_exact(add).map_err(|_| {
+                        trace_memory(
+                            Error::Memory {
+                                what: "sim.max_substep".into(),
+                                message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+                            },
+                            states,
+                            n,
+                        )
+                    })?;
+                }
+            }
+        }
         for a in 0..2 {
             self.x[a].extend_from_slice(&s.x[a]);
             self.v[a].extend_from_slice(&s.v[a]);
         }
+        Ok(())
     }
     /// Agent i's position and velocity in stored state k.
     #[inline]
     pub fn at(&self, k: usize, i: usize) -> ([f64; 2], [f64; 2]) {
         let j = k * self.n + i;
         ([self.x[0][j], self.x[1][j]], [self.v[0][j], self.v[1][j]])
+    }
+}
+
+/// The memory error of a trace of `states` states of `n` agents, with what to change.
+#[cold]
+fn trace_memory(e: Error, states: usize, n: usize) -> Error {
+    match e {
+        Error::Memory { what, message } => Error::Memory {
+            what,
+            message: format!(
+                "the trace of one control step (every accepted substep's state, 32 bytes per \
+                 agent: {states} states × {n} agents) {message}; raise sim.max_substep or \
+                 lower the number of agents"
+            ),
+        },
+        e => e,
     }
 }
 
@@ -973,7 +1074,7 @@ impl<const L: usize> LaneWork<L> {
         lane: &mut Lane<'_>,
         pr: &mut Progress,
         dt: f64,
-    ) {
+    ) -> Result<()> {
         let s = &mut *lane.state;
         for a in 0..2 {
             for (p, &i) in lm.order[a].iter().enumerate() {
@@ -989,7 +1090,7 @@ impl<const L: usize> LaneWork<L> {
         pr.accepted += 1;
         let tr = &mut lane.integ.trace;
         tr.h.push(pr.h);
-        tr.push(s);
+        tr.push(s)
     }
 
     /// A model, its state and its residual into lane l (the model repacked only if the lane
@@ -1051,7 +1152,14 @@ impl<const L: usize> LaneWork<L> {
             return None;
         }
         lane.integ.trace.clear(lane.model.n);
-        lane.integ.trace.push(lane.state);
+        if let Err(e) = lane.integ.trace.reserve_for(lane.model.n, dt / max_substep) {
+            *out = Err(e);
+            return None;
+        }
+        if let Err(e) = lane.integ.trace.push(lane.state) {
+            *out = Err(e);
+            return None;
+        }
         if lane.integ.h_next.is_nan() || lane.integ.h_next <= 0.0 {
             lane.integ.h_next = max_substep.min(dt);
         }
@@ -1156,7 +1264,9 @@ impl<const L: usize> LaneWork<L> {
             let p = &mut pr[l];
             let max_substep = lm.max_substep[l];
             p.rem = dt - p.done;
-            if touching[l] {
+            if let Err(error) = crate::interrupt::poll(lm.n as u64) {
+                out[e] = fail(&mut lanes[e], p, error);
+            } else if touching[l] {
                 p.kind = Kind::Contact;
                 (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
                 any_contact = true;
@@ -1199,10 +1309,12 @@ impl<const L: usize> LaneWork<L> {
             let err = err.0[l];
             if err <= 1.0 {
                 StepControl::accepted(lane.integ, p, err);
-                self.accept(lm, l, lane, p, dt);
+                let kept = self.accept(lm, l, lane, p, dt);
                 p.retried = false;
                 moved = true;
-                if !(p.done < dt) {
+                if let Err(error) = kept {
+                    out[e] = fail(lane, p, error);
+                } else if !(p.done < dt) {
                     out[e] = finish(lane, p, dt);
                 }
             } else if !StepControl::rejected(lane.integ, p, err) {
@@ -1232,9 +1344,11 @@ impl<const L: usize> LaneWork<L> {
                 continue;
             };
             let (p, lane) = (&mut pr[l], &mut lanes[e]);
-            self.accept(lm, l, lane, p, dt);
+            let kept = self.accept(lm, l, lane, p, dt);
             moved = true;
-            if p.accepted + p.rejected >= MAX_SUBSTEPS {
+            if let Err(error) = kept {
+                out[e] = fail(lane, p, error);
+            } else if p.accepted + p.rejected >= MAX_SUBSTEPS {
                 let error = StepError::contact_too_long(p.t0, dt);
                 out[e] = fail(lane, p, error);
             } else if !(p.done < dt) {

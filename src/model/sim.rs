@@ -53,6 +53,26 @@ fn push_state(s: &State, pos: &mut Vec<f64>, vel: &mut Vec<f64>) {
     }
 }
 
+/// Room in the dense output for `add` more agent states, checked against the available
+/// memory before it grows (doubling): a dense output larger than the memory is an
+/// [`Error::Memory`], never an abort.
+fn grow_dense(d: &mut Dense, add: usize) -> Result<()> {
+    let (len, cap) = (d.positions.len(), d.positions.capacity());
+    if cap - len >= 2 * add {
+        return Ok(());
+    }
+    let want = (2 * cap).max(len + 2 * add);
+    let bytes = 2.0 * 8.0 * (want + cap) as f64;
+    crate::scenario::limits::check_memory("dense", bytes)?;
+    for v in [&mut d.positions, &mut d.velocities] {
+        v.try_reserve_exact(want - v.len()).map_err(|_| Error::Memory {
+            what: "dense".into(),
+            message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+        })?;
+    }
+    Ok(())
+}
+
 /// Simulate a scenario with the analytic law. `duration`, `dt` override the scenario's.
 pub fn simulate(scn: &Scenario, duration: Option<f64>, dt: Option<f64>) -> Result<Rollout> {
     simulate_dense(scn, duration, dt, false)
@@ -116,7 +136,12 @@ pub fn simulate_dense(
     )?;
     // t, the substep count, and positions, velocities and controls: 6 floats per agent and
     // sample (the dense output, when asked for, grows with the substeps taken)
-    let bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 2.0) * 8.0;
+    let mut bytes = (steps as f64 + 1.0) * (6.0 * scn.n() as f64 + 2.0) * 8.0;
+    if dense {
+        // at least dt / max_substep substeps per control step, 4 floats per agent each
+        let per_step = (scn.sim.dt / scn.sim.max_substep).ceil();
+        bytes += steps as f64 * per_step * (4.0 * scn.n() as f64 + 1.0) * 8.0;
+    }
     crate::scenario::limits::check_memory("simulate", bytes)?;
     let model = Model::new(&scn);
     let mut state = Model::initial_state(&scn);
@@ -151,6 +176,7 @@ pub fn simulate_dense(
                 (1, (k - 1) as f64 * dt)
             };
             let states = if k == 0 { 1 } else { tr.states() };
+            grow_dense(d, (states - first) * n)?;
             let mut tk = t0;
             for j in first..states {
                 if j > 0 {

@@ -212,6 +212,9 @@ pub fn random_scenario(
             }
         }
     }
+    if obstacles.is_empty() && field.n_obstacles > 0 {
+        return Err(no_obstacle_fits(&shape, formation, field, seed));
+    }
     let name = format!(
         "random seed={seed} formation={}{} field={}",
         formation.preset,
@@ -237,6 +240,44 @@ pub fn random_scenario(
     };
     // Validate through the ordinary path so a random scenario is an ordinary one.
     Scenario::from_value(&scn.to_value())
+}
+
+/// The error of a field none of whose obstacles could be placed: every candidate came
+/// within the margin of a start or goal position (a formation as large as the path, or
+/// larger, leaves no room), named with the sizes that decide it.
+#[cold]
+fn no_obstacle_fits(
+    shape: &[[f64; 2]],
+    formation: &FormationSpec,
+    field: &FieldSpec,
+    seed: u64,
+) -> Error {
+    let ([x0, x1], [y0, y1]) = crate::geometry::bounds(
+        &shape.iter().map(|p| p[0]).collect::<Vec<_>>(),
+        &shape.iter().map(|p| p[1]).collect::<Vec<_>>(),
+    );
+    let across = (x1 - x0).max(y1 - y0);
+    Error::value(
+        "field.n_obstacles",
+        format!(
+            "none of the {} obstacles of field {:?} could be placed (seed {seed}): every \
+             candidate (radius {}–{} m, at 0.2–0.8 of the {}–{} m path, ±{} m aside) came within \
+             the margin of {} m of a start or goal position of the {} formation of {} agents, \
+             {} m across; use a smaller formation, or a field with a longer distance or a \
+             smaller margin",
+            field.n_obstacles,
+            field.preset,
+            limits::num(field.radius[0]),
+            limits::num(field.radius[1]),
+            limits::num(field.distance[0]),
+            limits::num(field.distance[1]),
+            limits::num(field.lateral),
+            limits::num(field.margin),
+            formation.preset,
+            shape.len(),
+            limits::num((across * 10.0).round() / 10.0),
+        ),
+    )
 }
 
 /// Co-leader count of a formation spec (for fixed-size spaces); None if it varies by seed.

@@ -2,7 +2,7 @@
 
 use super::PyScenario;
 use super::convert;
-use super::errors::{IntoPy, borrow, borrow_mut};
+use super::errors::{IntoPy, borrow, borrow_mut, detach};
 use crate::env::Batch;
 use crate::env::{AGENT_FEATURES, Env, EnvConfig, REWARD_TERM_COUNT, REWARD_TERMS};
 use crate::model::metrics::{METRIC_COUNT, METRIC_NAMES, metrics_vector};
@@ -145,7 +145,7 @@ impl PyEnv {
     fn new(cfg: &Bound<'_, PyAny>, scenario: Option<PyRef<'_, PyScenario>>) -> PyResult<Self> {
         let config = config(cfg, scenario.as_deref())?;
         Ok(PyEnv {
-            env: Env::new(Arc::new(config)).py()?,
+            env: crate::interrupt::owned(|| Env::new(Arc::new(config))).py()?,
             cfg: cfg.clone().unbind(),
             fixed: scenario.map(|s| s.clone()),
             hist: History::default(),
@@ -191,7 +191,7 @@ impl PyEnv {
         let mut me = Self::new(cfg, scenario)?;
         let hist = History::from_py(history)?;
         let env = &mut me.env;
-        py.detach(|| hist.replay(env)).py()?;
+        detach(py, || hist.replay(env)).py()?;
         me.hist = hist;
         Ok(me)
     }
@@ -205,7 +205,8 @@ impl PyEnv {
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let mut me = borrow_mut(slf)?;
         let seed = seed_arg(seed)?;
-        me.env.reset(seed).py()?;
+        let env = &mut me.env;
+        crate::interrupt::owned(|| env.reset(seed)).py()?;
         me.hist.reset(seed);
         let mut o = vec![0.0f32; me.env.config().obs_dim()];
         me.env.observe(&mut o);
@@ -229,7 +230,8 @@ impl PyEnv {
         let mut me = borrow_mut(slf)?;
         let a = action.as_slice()?;
         me.env.check_action(a).py()?;
-        let out = match me.env.step(a) {
+        let env = &mut me.env;
+        let out = match crate::interrupt::owned(|| env.step(a)) {
             Ok(out) => out,
             Err(e) => {
                 me.hist.unreplayable = Some(format!("a step failed: {e}"));
@@ -434,7 +436,10 @@ impl PyBatch {
         };
         let config = config(cfg, scenario.as_deref())?;
         Ok(PyBatch {
-            batch: Batch::new(config, num_envs, threads, max_episode_steps).py()?,
+            batch: detach(cfg.py(), || {
+                Batch::new(config, num_envs, threads, max_episode_steps)
+            })
+            .py()?,
             cfg: cfg.clone().unbind(),
             fixed: scenario.map(|s| s.clone()),
             threads,
@@ -514,8 +519,7 @@ impl PyBatch {
         }
         // replayed on this thread, not the pool's: allocations stay in one malloc arena,
         // so repeated pickles keep the RSS flat (benchmarks/soak.py)
-        let envs = py
-            .detach(|| {
+        let envs = detach(py, || {
                 hist.iter()
                     .map(|h| {
                         let mut e = Env::new(config.clone())?;
@@ -558,7 +562,7 @@ impl PyBatch {
         let n = me.batch.len();
         let od = me.batch.config().obs_dim();
         let b = &mut me.batch;
-        let obs = py.detach(|| b.reset(seed)).py()?;
+        let obs = detach(py, || b.reset(seed)).py()?;
         for (i, h) in me.hist.iter_mut().enumerate() {
             h.reset(seed.map(|s| s + i as u64));
         }
@@ -585,7 +589,7 @@ impl PyBatch {
         let a = actions.as_slice()?;
         let needs_before: Vec<bool> = (0..n).map(|i| me.batch.needs_reset(i)).collect();
         let b = &mut me.batch;
-        let out = match py.detach(|| b.step(a)) {
+        let out = match detach(py, || b.step(a)) {
             Ok(out) => out,
             Err(e) => {
                 // Some sub-environments may have advanced before one failed: put every one
@@ -636,13 +640,19 @@ impl PyBatch {
         let od = me.batch.config().obs_dim();
         let m = mask.as_slice()?;
         let b = &mut me.batch;
-        let obs = py.detach(|| b.reset_where(m)).py()?;
+        let obs = detach(py, || b.reset_where(m)).py()?;
         for (h, &reset) in me.hist.iter_mut().zip(m) {
             if reset {
                 h.reset(None);
             }
         }
         obs.into_pyarray(py).reshape([n, od])
+    }
+
+    /// The estimated memory of the batch (bytes), checked against the available memory
+    /// before it was built.
+    fn memory_estimate(slf: &Bound<'_, Self>) -> PyResult<f64> {
+        Ok(borrow(slf)?.batch.memory_estimate())
     }
 
     fn __len__(slf: &Bound<'_, Self>) -> PyResult<usize> {
@@ -753,7 +763,7 @@ impl PyBatch {
         let cfg = Arc::new(self.batch.config().clone());
         let hist = &self.hist;
         // on this thread, as in `_restore`: one malloc arena keeps the RSS flat
-        let envs = py.detach(|| {
+        let envs = detach(py, || {
             hist.iter()
                 .map(|h| {
                     let mut e = Env::new(cfg.clone())?;

@@ -3,7 +3,7 @@
 
 use crate::error::Error;
 use pyo3::exceptions::{
-    PyConnectionError, PyMemoryError, PyOSError, PyPermissionError, PyRuntimeError, PyTypeError,
+    PyConnectionError, PyKeyboardInterrupt, PyMemoryError, PyOSError, PyPermissionError, PyRuntimeError, PyTypeError,
     PyValueError,
 };
 use pyo3::prelude::*;
@@ -18,11 +18,39 @@ pub fn to_py(e: Error) -> PyErr {
         Error::Io { .. } => PyOSError::new_err(msg),
         Error::Connection { .. } => PyConnectionError::new_err(msg),
         Error::Unauthenticated { .. } => PyPermissionError::new_err(msg),
+        Error::Interrupted => {
+            PENDING.with(|p| p.take()).unwrap_or_else(|| PyKeyboardInterrupt::new_err(()))
+        }
         Error::Value { .. }
         | Error::UnknownKey { .. }
         | Error::MissingKey { .. }
         | Error::Parse { .. } => PyValueError::new_err(msg),
     }
+}
+
+thread_local! {
+    /// The exception the interpreter's signal handler raised during this thread's last
+    /// interrupted call (KeyboardInterrupt for Ctrl-C), raised in place of
+    /// [`Error::Interrupted`].
+    static PENDING: std::cell::RefCell<Option<PyErr>> = const { std::cell::RefCell::new(None) };
+}
+
+/// The interrupt hook (`crate::interrupt`): run the interpreter's signal handlers (on the
+/// main thread; elsewhere this does nothing) and stop the call if one raised.
+pub fn check_signals() -> bool {
+    Python::attach(|py| match py.check_signals() {
+        Ok(()) => false,
+        Err(e) => {
+            PENDING.with(|p| *p.borrow_mut() = Some(e));
+            true
+        }
+    })
+}
+
+/// `py.detach(f)` as a call that Ctrl-C interrupts (see `crate::interrupt`): `f` runs
+/// without the GIL, and its long loops return [`Error::Interrupted`] within 0.1 s of SIGINT.
+pub fn detach<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> T {
+    py.detach(|| crate::interrupt::owned(f))
 }
 
 /// `?`-friendly extension.

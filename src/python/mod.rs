@@ -168,9 +168,7 @@ fn simulate<'py>(
     dense: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let scn = scenario.inner.clone();
-    let r = py
-        .detach(move || sim::simulate_dense(&scn, duration, dt, dense))
-        .py()?;
+    let r = errors::detach(py, move || sim::simulate_dense(&scn, duration, dt, dense)).py()?;
     let n = r.n;
     let t1 = r.t.len();
     let d = PyDict::new(py);
@@ -251,6 +249,10 @@ fn simd_detected() -> &'static str {
 /// The extension module `fvsa_env._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // NumPy's C API is loaded here, at import, not inside the first call that makes an array
+    // (where a KeyboardInterrupt while numpy imports became a panic in rust-numpy)
+    let _ = PyArray1::<f64>::zeros(m.py(), 0, false);
+    crate::interrupt::set_hook(errors::check_signals);
     m.add_class::<PyScenario>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(random_scenario, m)?)?;
@@ -258,5 +260,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     envs::register(m)?;
     serve::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_AGENTS", crate::scenario::limits::MAX_AGENTS)?;
     Ok(())
 }

@@ -193,11 +193,56 @@ pub fn check_steps(key: &str, duration: f64, dt: f64) -> Result<usize> {
     Ok(steps as usize)
 }
 
-/// Estimated bytes of one environment with `n` agents and `k` obstacles: the model, state,
-/// integrator and metric arrays (a few dozen floats per agent) and the per-agent obstacle
-/// tables; measured RSS is below this (README, "Trusting inputs").
-pub fn env_bytes(n: usize, k: usize) -> f64 {
-    8192.0 + 1024.0 * n as f64 + 16.0 * (n as f64) * (k as f64)
+/// What the memory of one environment of a batch depends on.
+#[derive(Debug, Clone, Copy)]
+pub struct EnvSize {
+    /// Agents.
+    pub agents: usize,
+    /// Obstacles.
+    pub obstacles: usize,
+    /// Observation floats.
+    pub obs_dim: usize,
+    /// Action floats.
+    pub act_dim: usize,
+    /// Control steps of the longest episode (the replay log grows with them).
+    pub episode_steps: f64,
+    /// Substeps of a control step at least (dt / max_substep).
+    pub substeps: f64,
+}
+
+/// Bytes of an environment of a batch apart from its agents' and obstacles' arrays: its
+/// structs, the scenario's name and strings, hash tables and the allocator's overhead.
+pub const ENV_FIXED_BYTES: f64 = 6144.0;
+/// Bytes per agent: the scenario (shape, start, per-agent values), the model (goals, chain
+/// orders and slots, masses, link constants, flags), state and residual, the metrics'
+/// arrays (x order and ranks, travel bounds, two cell grids) and the controls' workspace,
+/// with the allocator's rounding; measured, see `tests/test_resources.py`.
+pub const AGENT_BYTES: f64 = 1100.0;
+/// States the integrator's trace keeps room for between control steps (it gives back the
+/// memory of more than twice as many, `Trace::trim`).
+pub const TRACE_KEPT_STATES: usize = 8;
+/// Bytes per agent of each state the integrator's trace keeps room for (positions and
+/// velocities, two axes).
+pub const TRACE_STATE_BYTES: f64 = 32.0;
+/// Bytes per agent and obstacle: the sides s_ik (a float) and the contact flags.
+pub const AGENT_OBSTACLE_BYTES: f64 = 24.0;
+
+/// Estimated bytes of one environment of a batch: its arrays (per agent, per agent and
+/// obstacle), the integrator's trace at the room it keeps between steps (or the states of
+/// its shortest control step, if more), the observation in the three copies a step holds
+/// (the batch's, the NumPy array, the previous step's), and the replay log of a whole
+/// episode (4 bytes per action value, with the room of its doubling). A batch is checked
+/// against the available memory with this before it is built; `tests/test_resources.py`
+/// measures it against the resident memory.
+pub fn env_bytes(e: &EnvSize) -> f64 {
+    let n = e.agents as f64;
+    let states = (e.substeps + 1.0).max(2.0 * TRACE_KEPT_STATES as f64);
+    ENV_FIXED_BYTES
+        + AGENT_BYTES * n
+        + AGENT_OBSTACLE_BYTES * n * e.obstacles as f64
+        + TRACE_STATE_BYTES * n * states
+        + 3.0 * 4.0 * e.obs_dim as f64
+        + 2.0 * 4.0 * e.act_dim as f64 * e.episode_steps
 }
 
 #[cfg(test)]

@@ -104,8 +104,28 @@ fn pairs(v: &Value, key: &str) -> Result<Vec<[f64; 2]>> {
     list(v, key)?
         .iter()
         .enumerate()
-        .map(|(i, r)| pair(r, &format!("{key}[{i}]")))
+        .map(|(i, r)| {
+            // two finite numbers: no key to format (a row of a large shape costs a few ns)
+            if let Value::List(l) = r
+                && let [a, b] = l.as_slice()
+                && let (Some(x), Some(y)) = (finite(a), finite(b))
+            {
+                return Ok([x, y]);
+            }
+            pair(r, &format!("{key}[{i}]"))
+        })
         .collect()
+}
+
+/// A finite number as f64, None for anything else (the error comes from [`number`]).
+#[inline]
+fn finite(v: &Value) -> Option<f64> {
+    let x = match v {
+        Value::Int(i) => *i as f64,
+        Value::Float(f) => *f,
+        _ => return None,
+    };
+    x.is_finite().then_some(x)
 }
 
 fn pairs_n(v: &Value, key: &str, n: usize) -> Result<Vec<[f64; 2]>> {
@@ -308,6 +328,19 @@ impl Scenario {
         let (s, sk) = sub(f, &fk, "shape").ok_or(Error::MissingKey {
             key: "formation.shape".into(),
         })?;
+        // the row count first: an oversized shape is refused before its rows are read
+        if let Value::List(rows) = s
+            && rows.len() > limits::MAX_AGENTS
+        {
+            return Err(Error::value(
+                &sk,
+                format!(
+                    "has {} agents, more than the limit of {}",
+                    rows.len(),
+                    limits::MAX_AGENTS
+                ),
+            ));
+        }
         let shape = pairs(s, &sk)?;
         let n = shape.len();
         if n < 2 {
@@ -523,6 +556,7 @@ impl Scenario {
         };
         scn.check_bounds()?;
         scn.check_obstacle_overlap()?;
+        scn.check_contact_pairs()?;
         Ok(scn)
     }
 }

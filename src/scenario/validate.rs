@@ -75,7 +75,75 @@ pub(super) fn check_distinct(shape: &[[f64; 2]], key: &str) -> Result<()> {
     Ok(())
 }
 
+/// Most pairs of agents in contact (closer than `sim.contact_distance`) that a desired
+/// shape or a start layout may hold, per agent: [`CONTACT_PAIRS_PER_AGENT`] × n + 64.
+pub const CONTACT_PAIRS_PER_AGENT: usize = 4;
+
+/// Pairs of `points` that are surely in contact: the points are hashed to square cells of
+/// side `cd`/2 (a cell's diagonal is below `cd`, so every pair within a cell is in contact),
+/// and each cell of m points counts m(m−1)/2. A lower bound on the pairs in contact, which
+/// grows as fast as they do (every pair in contact lies in a 5 × 5 block of cells); O(n)
+/// expected. Returns the count and the fullest cell's first point.
+fn pairs_surely_in_contact(points: &[[f64; 2]], cd: f64) -> (u64, usize, u64) {
+    use std::collections::HashMap;
+    let side = cd / 2.0;
+    if !(side > 0.0) || points.len() < 2 {
+        return (0, 0, 0);
+    }
+    // coordinates within ±1e6 m, side ≥ the smallest positive double / 2: indices saturate
+    // (`as i64`) rather than overflow, which only merges cells far beyond any coordinate
+    let cell = |p: &[f64; 2]| ((p[0] / side).floor() as i64, (p[1] / side).floor() as i64);
+    let mut grid: HashMap<(i64, i64), (u64, usize)> = HashMap::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        grid.entry(cell(p)).or_insert((0, i)).0 += 1;
+    }
+    let (mut pairs, mut worst, mut most) = (0u64, 0usize, 0u64);
+    for &(m, first) in grid.values() {
+        pairs += m * (m - 1) / 2;
+        if m > most {
+            (most, worst) = (m, first);
+        }
+    }
+    (pairs, worst, most)
+}
+
 impl Scenario {
+    /// Desired points and start positions not packed within the contact distance: more
+    /// pairs surely in contact than [`CONTACT_PAIRS_PER_AGENT`] × n + 64 is an error. Robots
+    /// closer than `sim.contact_distance` are in contact; a layout with many of them in
+    /// contact at once has no physical meaning, and every pair in contact costs the metrics
+    /// of every step (all n² of them for a shape packed within the contact distance).
+    pub(super) fn check_contact_pairs(&self) -> Result<()> {
+        let cd = self.sim.contact_distance;
+        let n = self.n();
+        let limit = (CONTACT_PAIRS_PER_AGENT * n + 64) as u64;
+        let start = match &self.start {
+            Start::Positions(p) => Some(p),
+            Start::Center(_) => None,
+        };
+        for (key, points) in [("formation.shape", Some(&self.shape)), ("start.positions", start)] {
+            let Some(points) = points else { continue };
+            let (pairs, first, most) = pairs_surely_in_contact(points, cd);
+            if pairs > limit {
+                let p = points[first];
+                return Err(Error::value(
+                    key,
+                    format!(
+                        "at least {pairs} pairs of agents closer than sim.contact_distance = {} m \
+                         (more than {limit}, {CONTACT_PAIRS_PER_AGENT} per agent + 64): {most} \
+                         agents lie within {} m of each other around [{}, {}], robots in \
+                         contact; spread the points or lower sim.contact_distance",
+                        limits::num(cd),
+                        limits::num(cd / 2.0 * std::f64::consts::SQRT_2),
+                        p[0],
+                        p[1]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The stated bounds of [`crate::scenario::limits`], each error naming the key that holds the value.
     pub(super) fn check_bounds(&self) -> Result<()> {
         use limits::within;

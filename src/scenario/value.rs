@@ -235,6 +235,16 @@ impl<'de> serde::de::Visitor<'de> for JsonVisitor {
     ) -> std::result::Result<Value, A::Error> {
         let mut v = Vec::new();
         while let Some(JsonValue(x)) = seq.next_element()? {
+            // no list of a scenario is longer (one item per agent): an oversized one stops
+            // the parse here instead of after the whole text is read and validated
+            if v.len() == super::limits::MAX_AGENTS {
+                return Err(serde::de::Error::custom(format!(
+                    "a list of more than {} items (no list of a scenario is longer: one item \
+                     per agent, at most {} agents)",
+                    super::limits::MAX_AGENTS,
+                    super::limits::MAX_AGENTS
+                )));
+            }
             v.push(x);
         }
         Ok(Value::List(v))

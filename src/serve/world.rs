@@ -122,6 +122,8 @@ impl From<Error> for Refusal {
                 (code::INTERNAL, "OSError")
             }
             Error::Type { .. } => (code::INVALID_ARGUMENT, "TypeError"),
+            // the server installs no interrupt hook: never raised there
+            Error::Interrupted => (code::INTERNAL, "RuntimeError"),
             Error::Value { .. }
             | Error::UnknownKey { .. }
             | Error::MissingKey { .. }
