@@ -66,7 +66,8 @@ pub use model::metrics::{
 };
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{
-    FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, random_scenario, tuned_gains,
+    FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, obstacle_note, random_scenario,
+    tuned_gains,
     tuned_presets,
 };
 pub use scenario::value::Value;

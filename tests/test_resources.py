@@ -287,12 +287,18 @@ def test_an_oversized_shape_is_refused_before_its_rows_are_read(fmt):
 # -- random fields -----------------------------------------------------------------------
 
 
-def test_a_field_with_no_room_for_its_obstacles_is_an_error_naming_why():
-    with pytest.raises(ValueError) as e:
-        Scenario.random(0, formation={"preset": "random", "n": 2000}, field="medium")
-    msg = str(e.value)
-    assert msg.startswith("field.n_obstacles:"), msg
+def test_a_field_with_no_room_for_its_obstacles_warns_naming_why():
+    with pytest.warns(UserWarning) as w:
+        s = Scenario.random(0, formation={"preset": "random", "n": 2000}, field="medium")
+    assert len(s.obstacles) == 0
+    msg = str(w[0].message)
+    assert msg.startswith('field "medium": none of its 4 obstacles'), msg
     assert "2000 agents" in msg and "margin" in msg, msg
+    # the envs warn when their first episode has none
+    from fvsa_env.envs.single import FVSAEnv
+
+    with pytest.warns(UserWarning, match="none of its 4 obstacles"):
+        FVSAEnv(formation="random", n_agents=2000, field="medium")
 
 
 def test_preset_fields_of_the_default_formations_still_get_their_obstacles():

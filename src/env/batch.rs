@@ -51,6 +51,8 @@ pub struct Batch {
     needs_reset: Vec<bool>,
     max_steps: Option<usize>,
     pool: rayon::ThreadPool,
+    /// The stop flag the pool's workers poll (`crate::interrupt`).
+    stop: crate::interrupt::Stop,
     cfg: Arc<EnvConfig>,
     simd: Simd,
     groups4: Vec<Option<Box<Group<4>>>>,
@@ -104,15 +106,14 @@ impl Batch {
                 Env::new(cfg.clone())
             })
             .collect::<Result<Vec<_>>>()?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::value("threads", e.to_string()))?;
+        let stop = crate::interrupt::Stop::default();
+        let pool = crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             needs_reset: vec![false; num_envs],
             envs,
             max_steps,
             pool,
+            stop,
             cfg,
             simd: Simd::active()?,
             groups4: vec![],
@@ -145,15 +146,14 @@ impl Batch {
                 ),
             ));
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::value("threads", e.to_string()))?;
+        let stop = crate::interrupt::Stop::default();
+        let pool = crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             envs,
             needs_reset,
             max_steps,
             pool,
+            stop,
             cfg,
             simd: Simd::active()?,
             groups4: vec![],
@@ -222,7 +222,7 @@ impl Batch {
         let od = self.cfg.obs_dim();
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
-        crate::interrupt::run_on_pool(&self.pool, || {
+        crate::interrupt::run_on_pool(&self.pool, &self.stop, || {
             envs.par_iter_mut()
                 .zip(obs.par_chunks_mut(od))
                 .enumerate()
@@ -250,7 +250,7 @@ impl Batch {
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
         let needs = &mut self.needs_reset;
-        crate::interrupt::run_on_pool(&self.pool, || {
+        crate::interrupt::run_on_pool(&self.pool, &self.stop, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(od))
@@ -293,7 +293,8 @@ impl Batch {
             ad,
             single: n == 1 || self.pool.current_num_threads() == 1,
         };
-        let (envs, needs, pool) = (&mut self.envs, &mut self.needs_reset, &self.pool);
+        let (envs, needs) = (&mut self.envs, &mut self.needs_reset);
+        let pool = (&self.pool, &self.stop);
         match self.simd {
             Simd::Avx512 => step_groups(
                 envs,
@@ -390,7 +391,7 @@ fn step_each(
     obs: &mut [f32],
     ones: &mut [One],
     actions: &[f32],
-    pool: &rayon::ThreadPool,
+    (pool, stop): (&rayon::ThreadPool, &crate::interrupt::Stop),
     p: &Parts,
 ) -> Result<()> {
     let one_env = |((((e, need), o), one), a): EnvSlots<'_>| -> Result<()> {
@@ -410,7 +411,7 @@ fn step_each(
             .zip(actions.chunks(p.ad))
             .try_for_each(one_env)
     } else {
-        crate::interrupt::run_on_pool(pool, || {
+        crate::interrupt::run_on_pool(pool, stop, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(p.od))
@@ -431,7 +432,7 @@ fn step_groups<const L: usize>(
     actions: &[f32],
     groups: &mut Vec<Option<Box<Group<L>>>>,
     run: Runner<L>,
-    pool: &rayon::ThreadPool,
+    (pool, stop): (&rayon::ThreadPool, &crate::interrupt::Stop),
     p: &Parts,
 ) -> Result<()> {
     groups.resize_with(envs.len().div_ceil(POOL), || None);
@@ -447,7 +448,7 @@ fn step_groups<const L: usize>(
             .zip(groups.iter_mut())
             .try_for_each(one_group)
     } else {
-        crate::interrupt::run_on_pool(pool, || {
+        crate::interrupt::run_on_pool(pool, stop, || {
             envs.par_chunks_mut(POOL)
                 .zip(needs.par_chunks_mut(POOL))
                 .zip(obs.par_chunks_mut(p.od * POOL))

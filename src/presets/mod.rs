@@ -212,9 +212,6 @@ pub fn random_scenario(
             }
         }
     }
-    if obstacles.is_empty() && field.n_obstacles > 0 {
-        return Err(no_obstacle_fits(&shape, formation, field, seed));
-    }
     let name = format!(
         "random seed={seed} formation={}{} field={}",
         formation.preset,
@@ -242,42 +239,39 @@ pub fn random_scenario(
     Scenario::from_value(&scn.to_value())
 }
 
-/// The error of a field none of whose obstacles could be placed: every candidate came
-/// within the margin of a start or goal position (a formation as large as the path, or
-/// larger, leaves no room), named with the sizes that decide it.
-#[cold]
-fn no_obstacle_fits(
-    shape: &[[f64; 2]],
-    formation: &FormationSpec,
-    field: &FieldSpec,
-    seed: u64,
-) -> Error {
+/// Why a random scenario drawn from `field` has none of its obstacles, if it has none of
+/// the `n_obstacles` ≥ 1 the field asks for: every candidate came within the margin of a
+/// start or goal position (a formation as large as the path leaves no room), named with the
+/// sizes that decide it. The bindings warn with it; None when the field got an obstacle.
+pub fn obstacle_note(scn: &Scenario, formation: &FormationSpec, field: &FieldSpec) -> Option<String> {
+    if !scn.obstacles.is_empty() || field.n_obstacles == 0 {
+        return None;
+    }
+    let shape = &scn.shape;
     let ([x0, x1], [y0, y1]) = crate::geometry::bounds(
         &shape.iter().map(|p| p[0]).collect::<Vec<_>>(),
         &shape.iter().map(|p| p[1]).collect::<Vec<_>>(),
     );
     let across = (x1 - x0).max(y1 - y0);
-    Error::value(
-        "field.n_obstacles",
-        format!(
-            "none of the {} obstacles of field {:?} could be placed (seed {seed}): every \
-             candidate (radius {}–{} m, at 0.2–0.8 of the {}–{} m path, ±{} m aside) came within \
-             the margin of {} m of a start or goal position of the {} formation of {} agents, \
-             {} m across; use a smaller formation, or a field with a longer distance or a \
-             smaller margin",
-            field.n_obstacles,
-            field.preset,
-            limits::num(field.radius[0]),
-            limits::num(field.radius[1]),
-            limits::num(field.distance[0]),
-            limits::num(field.distance[1]),
-            limits::num(field.lateral),
-            limits::num(field.margin),
-            formation.preset,
-            shape.len(),
-            limits::num((across * 10.0).round() / 10.0),
-        ),
-    )
+    Some(format!(
+        "field {:?}: none of its {} obstacles could be placed in {:?}: every candidate \
+         (radius {}–{} m, at 0.2–0.8 of the {}–{} m path, ±{} m aside) came within the \
+         margin of {} m of a start or goal position of the {} formation of {} agents, {} m \
+         across; the scenario has no obstacles (use a smaller formation, or a field with a \
+         longer distance or a smaller margin)",
+        field.preset,
+        field.n_obstacles,
+        scn.name,
+        limits::num(field.radius[0]),
+        limits::num(field.radius[1]),
+        limits::num(field.distance[0]),
+        limits::num(field.distance[1]),
+        limits::num(field.lateral),
+        limits::num(field.margin),
+        formation.preset,
+        shape.len(),
+        limits::num((across * 10.0).round() / 10.0),
+    ))
 }
 
 /// Co-leader count of a formation spec (for fixed-size spaces); None if it varies by seed.

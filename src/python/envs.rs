@@ -22,6 +22,17 @@ fn config(cfg: &Bound<'_, PyAny>, scenario: Option<&PyScenario>) -> PyResult<Env
 /// Largest thread count of a batch.
 const MAX_THREADS: i128 = 1024;
 
+/// Warn when the first episode of a random field got none of the field's obstacles
+/// (`crate::presets::obstacle_note`: the formation leaves them no room).
+fn warn_field(py: Python<'_>, env: &Env) -> PyResult<()> {
+    if let crate::env::Source::Random { formation, field } = &env.config().source
+        && let Some(note) = crate::presets::obstacle_note(&env.scenario, formation, field)
+    {
+        super::warn(py, &note)?;
+    }
+    Ok(())
+}
+
 fn seed_arg(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
     match seed {
         Some(s) if !s.is_none() => Ok(Some(
@@ -144,8 +155,10 @@ impl PyEnv {
     #[pyo3(signature = (cfg, scenario=None))]
     fn new(cfg: &Bound<'_, PyAny>, scenario: Option<PyRef<'_, PyScenario>>) -> PyResult<Self> {
         let config = config(cfg, scenario.as_deref())?;
+        let env = crate::interrupt::owned(|| Env::new(Arc::new(config))).py()?;
+        warn_field(cfg.py(), &env)?;
         Ok(PyEnv {
-            env: crate::interrupt::owned(|| Env::new(Arc::new(config))).py()?,
+            env,
             cfg: cfg.clone().unbind(),
             fixed: scenario.map(|s| s.clone()),
             hist: History::default(),
@@ -435,11 +448,13 @@ impl PyBatch {
             _ => None,
         };
         let config = config(cfg, scenario.as_deref())?;
+        let batch = detach(cfg.py(), || {
+            Batch::new(config, num_envs, threads, max_episode_steps)
+        })
+        .py()?;
+        warn_field(cfg.py(), batch.env(0))?;
         Ok(PyBatch {
-            batch: detach(cfg.py(), || {
-                Batch::new(config, num_envs, threads, max_episode_steps)
-            })
-            .py()?,
+            batch,
             cfg: cfg.clone().unbind(),
             fixed: scenario.map(|s| s.clone()),
             threads,
@@ -591,6 +606,14 @@ impl PyBatch {
         let b = &mut me.batch;
         let out = match detach(py, || b.step(a)) {
             Ok(out) => out,
+            Err(crate::Error::Interrupted) => {
+                // Ctrl-C: no replay of every episode (it would take as long as they did);
+                // the sub-environments stopped mid-step, and the batch needs a reset
+                for h in &mut me.hist {
+                    h.unreplayable = Some("a step was interrupted; reset the batch".into());
+                }
+                return Err(super::errors::to_py(crate::Error::Interrupted));
+            }
             Err(e) => {
                 // Some sub-environments may have advanced before one failed: put every one
                 // back where it was (replaying its history), so a failed step changes nothing.

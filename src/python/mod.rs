@@ -234,9 +234,18 @@ fn random_scenario(
         }
         None => crate::scenario::Gains::default(),
     };
-    Ok(PyScenario::wrap(
-        crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?,
-    ))
+    let scn = crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?;
+    if let Some(note) = crate::presets::obstacle_note(&scn, &fs, &fd) {
+        warn(formation.py(), &note)?;
+    }
+    Ok(PyScenario::wrap(scn))
+}
+
+/// A `UserWarning` with `message` (raised instead where warnings are errors).
+pub(crate) fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
+    let text = std::ffi::CString::new(message.replace('\0', " ")).unwrap_or_default();
+    let cat = py.get_type::<pyo3::exceptions::PyUserWarning>();
+    PyErr::warn(py, &cat, &text, 1)
 }
 
 /// The best SIMD level this CPU has for the native batch: "scalar", "avx2" or "avx512"
