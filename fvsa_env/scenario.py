@@ -97,9 +97,11 @@ def _check_rows(d: Mapping[str, Any]) -> None:
     300 000-row list took seconds to copy only to be refused)."""
     f = d.get("formation")
     shape = f.get("shape") if isinstance(f, Mapping) else None
-    limit = getattr(_core, "MAX_AGENTS", 100_000)
+    limit = _core.MAX_AGENTS
     if isinstance(shape, (list, tuple, np.ndarray)) and len(shape) > limit:
-        raise ValueError(f"formation.shape: has {len(shape)} agents, more than the limit of {limit}")
+        raise ValueError(
+            f"formation.shape: has {len(shape)} agents, more than the limit of {limit}"
+        )
 
 
 def _merge(base: dict, over: Mapping) -> dict:

@@ -42,7 +42,11 @@ fn flag() -> Option<Stop> {
 }
 
 fn stopped() -> bool {
-    FLAG.with(|f| f.borrow().as_ref().is_some_and(|s| s.load(Ordering::Relaxed)))
+    FLAG.with(|f| {
+        f.borrow()
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
+    })
 }
 
 /// Install the hook (once per process; later calls keep the first).

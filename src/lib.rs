@@ -67,8 +67,7 @@ pub use model::metrics::{
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{
     FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, obstacle_note, random_scenario,
-    tuned_gains,
-    tuned_presets,
+    tuned_gains, tuned_presets,
 };
 pub use scenario::value::Value;
 pub use scenario::{AvoidMode, CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};

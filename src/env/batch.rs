@@ -107,7 +107,8 @@ impl Batch {
             })
             .collect::<Result<Vec<_>>>()?;
         let stop = crate::interrupt::Stop::default();
-        let pool = crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
+        let pool =
+            crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             needs_reset: vec![false; num_envs],
             envs,
@@ -121,7 +122,7 @@ impl Batch {
         })
     }
 
-    /// The estimated memory of this batch (bytes): [`memory_estimate`], checked against the
+    /// The estimated memory of this batch (bytes): `env::batch::memory_estimate`, checked against the
     /// available memory before the batch was built.
     pub fn memory_estimate(&self) -> f64 {
         memory_estimate(&self.cfg, self.envs.len(), self.max_steps)
@@ -147,7 +148,8 @@ impl Batch {
             ));
         }
         let stop = crate::interrupt::Stop::default();
-        let pool = crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
+        let pool =
+            crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             envs,
             needs_reset,

@@ -182,7 +182,7 @@ impl Trace {
             self.v[a].clear();
         }
     }
-    /// States a trace keeps room for between control steps; [`Trace::trim`] gives back the
+    /// States a trace keeps room for between control steps; `Trace::trim` gives back the
     /// memory of a longer one.
     pub const KEPT_STATES: usize = crate::scenario::limits::TRACE_KEPT_STATES;
 
@@ -226,7 +226,10 @@ impl Trace {
                     trace_memory(
                         Error::Memory {
                             what: "sim.max_substep".into(),
-                            message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+                            message: format!(
+                                "needs {:.3} GB, which cannot be reserved",
+                                bytes / 1e9
+                            ),
                         },
                         states as usize,
                         n,
@@ -249,16 +252,18 @@ impl Trace {
             let add = want - self.x[0].len();
             // four arrays of `want` floats, and the old ones alive while they are copied
             let bytes = 4.0 * 8.0 * (want + self.x[0].capacity()) as f64;
-            crate::scenario::limits::check_memory("sim.max_substep", bytes).map_err(|e| {
-                trace_memory(e, states, n)
-            })?;
+            crate::scenario::limits::check_memory("sim.max_substep", bytes)
+                .map_err(|e| trace_memory(e, states, n))?;
             for a in 0..2 {
                 for arr in [&mut self.x[a], &mut self.v[a]] {
                     arr.try_reserve_exact(add).map_err(|_| {
                         trace_memory(
                             Error::Memory {
                                 what: "sim.max_substep".into(),
-                                message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+                                message: format!(
+                                    "needs {:.3} GB, which cannot be reserved",
+                                    bytes / 1e9
+                                ),
                             },
                             states,
                             n,

@@ -65,10 +65,11 @@ fn grow_dense(d: &mut Dense, add: usize) -> Result<()> {
     let bytes = 2.0 * 8.0 * (want + cap) as f64;
     crate::scenario::limits::check_memory("dense", bytes)?;
     for v in [&mut d.positions, &mut d.velocities] {
-        v.try_reserve_exact(want - v.len()).map_err(|_| Error::Memory {
-            what: "dense".into(),
-            message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
-        })?;
+        v.try_reserve_exact(want - v.len())
+            .map_err(|_| Error::Memory {
+                what: "dense".into(),
+                message: format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9),
+            })?;
     }
     Ok(())
 }

@@ -243,7 +243,11 @@ pub fn random_scenario(
 /// the `n_obstacles` ≥ 1 the field asks for: every candidate came within the margin of a
 /// start or goal position (a formation as large as the path leaves no room), named with the
 /// sizes that decide it. The bindings warn with it; None when the field got an obstacle.
-pub fn obstacle_note(scn: &Scenario, formation: &FormationSpec, field: &FieldSpec) -> Option<String> {
+pub fn obstacle_note(
+    scn: &Scenario,
+    formation: &FormationSpec,
+    field: &FieldSpec,
+) -> Option<String> {
     if !scn.obstacles.is_empty() || field.n_obstacles == 0 {
         return None;
     }

@@ -535,15 +535,15 @@ impl PyBatch {
         // replayed on this thread, not the pool's: allocations stay in one malloc arena,
         // so repeated pickles keep the RSS flat (benchmarks/soak.py)
         let envs = detach(py, || {
-                hist.iter()
-                    .map(|h| {
-                        let mut e = Env::new(config.clone())?;
-                        h.replay(&mut e)?;
-                        Ok(e)
-                    })
-                    .collect::<crate::Result<Vec<_>>>()
-            })
-            .py()?;
+            hist.iter()
+                .map(|h| {
+                    let mut e = Env::new(config.clone())?;
+                    h.replay(&mut e)?;
+                    Ok(e)
+                })
+                .collect::<crate::Result<Vec<_>>>()
+        })
+        .py()?;
         Ok(PyBatch {
             batch: Batch::from_envs(config, envs, needs_reset, threads, max_episode_steps).py()?,
             cfg: cfg.clone().unbind(),

@@ -3,8 +3,8 @@
 
 use crate::error::Error;
 use pyo3::exceptions::{
-    PyConnectionError, PyKeyboardInterrupt, PyMemoryError, PyOSError, PyPermissionError, PyRuntimeError, PyTypeError,
-    PyValueError,
+    PyConnectionError, PyKeyboardInterrupt, PyMemoryError, PyOSError, PyPermissionError,
+    PyRuntimeError, PyTypeError, PyValueError,
 };
 use pyo3::prelude::*;
 use pyo3::{PyClass, PyErr};
@@ -18,9 +18,9 @@ pub fn to_py(e: Error) -> PyErr {
         Error::Io { .. } => PyOSError::new_err(msg),
         Error::Connection { .. } => PyConnectionError::new_err(msg),
         Error::Unauthenticated { .. } => PyPermissionError::new_err(msg),
-        Error::Interrupted => {
-            PENDING.with(|p| p.take()).unwrap_or_else(|| PyKeyboardInterrupt::new_err(()))
-        }
+        Error::Interrupted => PENDING
+            .with(|p| p.take())
+            .unwrap_or_else(|| PyKeyboardInterrupt::new_err(())),
         Error::Value { .. }
         | Error::UnknownKey { .. }
         | Error::MissingKey { .. }

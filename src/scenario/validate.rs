@@ -87,7 +87,7 @@ pub const CONTACT_PAIRS_PER_AGENT: usize = 4;
 fn pairs_surely_in_contact(points: &[[f64; 2]], cd: f64) -> (u64, usize, u64) {
     use std::collections::HashMap;
     let side = cd / 2.0;
-    if !(side > 0.0) || points.len() < 2 {
+    if side.is_nan() || side <= 0.0 || points.len() < 2 {
         return (0, 0, 0);
     }
     // coordinates within ±1e6 m, side ≥ the smallest positive double / 2: indices saturate
@@ -121,7 +121,10 @@ impl Scenario {
             Start::Positions(p) => Some(p),
             Start::Center(_) => None,
         };
-        for (key, points) in [("formation.shape", Some(&self.shape)), ("start.positions", start)] {
+        for (key, points) in [
+            ("formation.shape", Some(&self.shape)),
+            ("start.positions", start),
+        ] {
             let Some(points) = points else { continue };
             let (pairs, first, most) = pairs_surely_in_contact(points, cd);
             if pairs > limit {
