@@ -76,6 +76,10 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
             stack.pop()
             continue
         k, v = pending.pop()
+        rows = _number_rows(v)
+        if rows is not None:  # a shape's rows: copied at once, not one container at a time
+            out[k] = rows
+            continue
         c = container(v)
         if c is None:
             out[k] = leaf(v)
@@ -90,6 +94,18 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
         out[k] = c[0]
         stack.append((c[0], c[1][::-1], path + [k]))
     return root
+
+
+def _number_rows(x: Any) -> list[list[Any]] | None:
+    """A list of lists of plain numbers (a shape, positions) copied as they are; None for
+    anything else (converted item by item)."""
+    if type(x) is not list or not x:
+        return None
+    plain = (int, float)
+    for r in x:
+        if type(r) is not list or not all(type(v) in plain for v in r):
+            return None
+    return [r[:] for r in x]
 
 
 def _check_rows(d: Mapping[str, Any]) -> None:
