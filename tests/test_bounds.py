@@ -274,8 +274,10 @@ def test_duplicate_check_reports_the_right_pair():
 def test_duplicate_check_at_the_largest_agent_count():
     # collinear and tightly packed: every point shares its abscissa's neighbourhood
     n = 100_000
+    # (1e-3 m apart: in contact at the default contact distance, so that check is off here)
     shape = np.stack([np.arange(n) * 1e-3, np.zeros(n)], axis=1)
-    assert Scenario.from_dict({"formation": {"shape": shape}}).n == n
+    sim = {"contact_distance": 0.0}
+    assert Scenario.from_dict({"formation": {"shape": shape}, "sim": sim}).n == n
     shape[-1] = shape[12345]
     with pytest.raises(ValueError, match=f"agents 12345 and {n - 1} share"):
-        Scenario.from_dict({"formation": {"shape": shape}})
+        Scenario.from_dict({"formation": {"shape": shape}, "sim": sim})

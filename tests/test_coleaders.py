@@ -59,7 +59,14 @@ def exact_boundary(pts) -> list[int]:
 
 
 def coleaders(shape) -> list[int]:
-    s = Scenario.from_dict({"formation": {"shape": np.asarray(shape, float).tolist()}})
+    # scaled down, the agents are within the contact distance of each other: that check is
+    # off here (co-leaders are a property of the shape alone)
+    s = Scenario.from_dict(
+        {
+            "formation": {"shape": np.asarray(shape, float).tolist()},
+            "sim": {"contact_distance": 0.0},
+        }
+    )
     return [int(i) for i in s.coleaders]
 
 
