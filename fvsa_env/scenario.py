@@ -76,6 +76,10 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
             stack.pop()
             continue
         k, v = pending.pop()
+        rows = _number_rows(v)
+        if rows is not None:  # a shape's rows: copied at once, not one container at a time
+            out[k] = rows
+            continue
         c = container(v)
         if c is None:
             out[k] = leaf(v)
@@ -90,6 +94,30 @@ def _plain(obj: Any, name: str = "scenario") -> Any:
         out[k] = c[0]
         stack.append((c[0], c[1][::-1], path + [k]))
     return root
+
+
+def _number_rows(x: Any) -> list[list[Any]] | None:
+    """A list of lists of plain numbers (a shape, positions) copied as they are; None for
+    anything else (converted item by item)."""
+    if type(x) is not list or not x:
+        return None
+    plain = (int, float)
+    for r in x:
+        if type(r) is not list or not all(type(v) in plain for v in r):
+            return None
+    return [r[:] for r in x]
+
+
+def _check_rows(d: Mapping[str, Any]) -> None:
+    """Refuse a shape of more than ``MAX_AGENTS`` rows before any row is converted (a
+    300 000-row list took seconds to copy only to be refused)."""
+    f = d.get("formation")
+    shape = f.get("shape") if isinstance(f, Mapping) else None
+    limit = _core.MAX_AGENTS
+    if isinstance(shape, (list, tuple, np.ndarray)) and len(shape) > limit:
+        raise ValueError(
+            f"formation.shape: has {len(shape)} agents, more than the limit of {limit}"
+        )
 
 
 def _merge(base: dict, over: Mapping) -> dict:
@@ -142,6 +170,7 @@ class Scenario:
         """Validate a dict with the keys of a scenario file."""
         if not isinstance(d, Mapping):
             raise TypeError(f"scenario: expected a dict, got {type(d).__name__}")
+        _check_rows(d)
         return cls(_core.CoreScenario.from_dict(_plain(d)))
 
     @classmethod

@@ -21,7 +21,7 @@
 //!
 //! | layer | module | what it owns |
 //! |---|---|---|
-//! | leaf | `error`, `simd` | the error type; lane arithmetic ([`Simd`] levels chosen at run time) |
+//! | leaf | `error`, `simd`, `interrupt` | the error type; lane arithmetic ([`Simd`] levels chosen at run time); the stop flag that long loops poll (Ctrl-C) |
 //! | geometry | `geometry` | norm, coordinate order, [`Obstacle`] |
 //! | scenario | `scenario` (+ `value`, `limits`) | the scenario schema, its defaults, its parser and bounds |
 //! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
@@ -37,6 +37,7 @@ pub mod control;
 mod env;
 mod error;
 mod geometry;
+mod interrupt;
 mod model;
 mod presets;
 #[cfg(test)]
@@ -65,8 +66,8 @@ pub use model::metrics::{
 };
 pub use model::sim::{Dense, Rollout, simulate, simulate_dense};
 pub use presets::{
-    FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, random_scenario, tuned_gains,
-    tuned_presets,
+    FIELD_PRESETS, FORMATION_PRESETS, FieldSpec, FormationSpec, obstacle_note, random_scenario,
+    tuned_gains, tuned_presets,
 };
 pub use scenario::value::Value;
 pub use scenario::{AvoidMode, CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};

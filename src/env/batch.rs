@@ -53,6 +53,8 @@ pub struct Batch {
     needs_reset: Vec<bool>,
     max_steps: Option<usize>,
     pool: rayon::ThreadPool,
+    /// The stop flag the pool's workers poll (`crate::interrupt`).
+    stop: crate::interrupt::Stop,
     cfg: Arc<EnvConfig>,
     simd: Simd,
     groups4: Vec<Option<Box<Group<4>>>>,
@@ -98,25 +100,34 @@ impl Batch {
         if num_envs == 0 {
             return Err(Error::value("num_envs", "must be >= 1, got 0"));
         }
-        check_batch(&cfg, num_envs)?;
+        check_batch(&cfg, num_envs, max_steps)?;
         let cfg = Arc::new(cfg);
         let envs = (0..num_envs)
-            .map(|_| Env::new(cfg.clone()))
+            .map(|_| {
+                crate::interrupt::poll(1 << 8)?;
+                Env::new(cfg.clone())
+            })
             .collect::<Result<Vec<_>>>()?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::value("threads", e.to_string()))?;
+        let stop = crate::interrupt::Stop::default();
+        let pool =
+            crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             needs_reset: vec![false; num_envs],
             envs,
             max_steps,
             pool,
+            stop,
             cfg,
             simd: Simd::active()?,
             groups4: vec![],
             groups8: vec![],
         })
+    }
+
+    /// The estimated memory of this batch (bytes): `env::batch::memory_estimate`, checked against the
+    /// available memory before the batch was built.
+    pub fn memory_estimate(&self) -> f64 {
+        memory_estimate(&self.cfg, self.envs.len(), self.max_steps)
     }
 
     /// A batch of existing environments (all built from `cfg`), e.g. copies of another
@@ -138,15 +149,15 @@ impl Batch {
                 ),
             ));
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::value("threads", e.to_string()))?;
+        let stop = crate::interrupt::Stop::default();
+        let pool =
+            crate::interrupt::pool(threads, &stop).map_err(|e| Error::value("threads", e))?;
         Ok(Batch {
             envs,
             needs_reset,
             max_steps,
             pool,
+            stop,
             cfg,
             simd: Simd::active()?,
             groups4: vec![],
@@ -215,7 +226,7 @@ impl Batch {
         let od = self.cfg.obs_dim();
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
-        self.pool.install(|| {
+        crate::interrupt::run_on_pool(&self.pool, &self.stop, || {
             envs.par_iter_mut()
                 .zip(obs.par_chunks_mut(od))
                 .enumerate()
@@ -243,7 +254,7 @@ impl Batch {
         let mut obs = vec![0.0f32; self.envs.len() * od];
         let envs = &mut self.envs;
         let needs = &mut self.needs_reset;
-        self.pool.install(|| {
+        crate::interrupt::run_on_pool(&self.pool, &self.stop, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(od))
@@ -286,7 +297,8 @@ impl Batch {
             ad,
             single: n == 1 || self.pool.current_num_threads() == 1,
         };
-        let (envs, needs, pool) = (&mut self.envs, &mut self.needs_reset, &self.pool);
+        let (envs, needs) = (&mut self.envs, &mut self.needs_reset);
+        let pool = (&self.pool, &self.stop);
         match self.simd {
             Simd::Avx512 => step_groups(
                 envs,
@@ -385,7 +397,7 @@ fn step_each(
     obs: &mut [f32],
     ones: &mut [One],
     actions: &[f32],
-    pool: &rayon::ThreadPool,
+    (pool, stop): (&rayon::ThreadPool, &crate::interrupt::Stop),
     p: &Parts,
 ) -> Result<()> {
     let one_env = |((((e, need), o), one), a): EnvSlots<'_>| -> Result<()> {
@@ -405,7 +417,7 @@ fn step_each(
             .zip(actions.chunks(p.ad))
             .try_for_each(one_env)
     } else {
-        pool.install(|| {
+        crate::interrupt::run_on_pool(pool, stop, || {
             envs.par_iter_mut()
                 .zip(needs.par_iter_mut())
                 .zip(obs.par_chunks_mut(p.od))
@@ -426,7 +438,7 @@ fn step_groups<const L: usize>(
     actions: &[f32],
     groups: &mut Vec<Option<Box<Group<L>>>>,
     run: Runner<L>,
-    pool: &rayon::ThreadPool,
+    (pool, stop): (&rayon::ThreadPool, &crate::interrupt::Stop),
     p: &Parts,
 ) -> Result<()> {
     groups.resize_with(envs.len().div_ceil(POOL), || None);
@@ -442,7 +454,7 @@ fn step_groups<const L: usize>(
             .zip(groups.iter_mut())
             .try_for_each(one_group)
     } else {
-        pool.install(|| {
+        crate::interrupt::run_on_pool(pool, stop, || {
             envs.par_chunks_mut(POOL)
                 .zip(needs.par_chunks_mut(POOL))
                 .zip(obs.par_chunks_mut(p.od * POOL))
@@ -546,27 +558,46 @@ fn step_group<const L: usize>(
     Ok(())
 }
 
-/// Check a batch of `num_envs` environments of `cfg` against
-/// [`MAX_ENVS`](crate::scenario::limits::MAX_ENVS) and the memory bound.
-fn check_batch(cfg: &EnvConfig, num_envs: usize) -> Result<()> {
+/// Estimated bytes of a batch of `num_envs` environments of `cfg` whose episodes last at
+/// most `max_steps` control steps ([`env_bytes`](crate::scenario::limits::env_bytes) each).
+pub fn memory_estimate(cfg: &EnvConfig, num_envs: usize, max_steps: Option<usize>) -> f64 {
     use crate::env::Source;
-    use crate::scenario::limits::{MAX_ENVS, check_memory, env_bytes};
+    use crate::scenario::limits::{EnvSize, env_bytes};
+    let (n, k, duration, max_substep) = match &cfg.source {
+        Source::Fixed(s) => (s.n(), s.obstacles.len(), s.sim.duration, s.sim.max_substep),
+        Source::Random { formation, field } => (
+            formation.n.unwrap_or(formation.shape.len().max(9)),
+            field.n_obstacles,
+            field.duration,
+            crate::scenario::Sim::default().max_substep,
+        ),
+    };
+    let episode = (duration / cfg.dt).min(crate::scenario::limits::MAX_STEPS);
+    let steps = max_steps.map_or(episode, |m| (m as f64).min(episode));
+    num_envs as f64
+        * env_bytes(&EnvSize {
+            agents: n,
+            obstacles: k,
+            obs_dim: cfg.obs_dim(),
+            act_dim: cfg.act_dim(),
+            episode_steps: steps,
+            substeps: (cfg.dt / max_substep).ceil(),
+        })
+}
+
+/// Check a batch of `num_envs` environments of `cfg` against
+/// [`MAX_ENVS`](crate::scenario::limits::MAX_ENVS) and its [`memory_estimate`].
+fn check_batch(cfg: &EnvConfig, num_envs: usize, max_steps: Option<usize>) -> Result<()> {
+    use crate::scenario::limits::{MAX_ENVS, check_memory};
     if num_envs > MAX_ENVS {
         return Err(Error::value(
             "num_envs",
             format!("must be at most {MAX_ENVS}, got {num_envs}"),
         ));
     }
-    let (n, k) = match &cfg.source {
-        Source::Fixed(s) => (s.n(), s.obstacles.len()),
-        Source::Random { formation, field } => (
-            formation.n.unwrap_or(formation.shape.len().max(9)),
-            field.n_obstacles,
-        ),
-    };
     check_memory(
         &format!("num_envs={num_envs}"),
-        num_envs as f64 * env_bytes(n, k),
+        memory_estimate(cfg, num_envs, max_steps),
     )
 }
 

@@ -168,9 +168,7 @@ fn simulate<'py>(
     dense: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let scn = scenario.inner.clone();
-    let r = py
-        .detach(move || sim::simulate_dense(&scn, duration, dt, dense))
-        .py()?;
+    let r = errors::detach(py, move || sim::simulate_dense(&scn, duration, dt, dense)).py()?;
     let n = r.n;
     let t1 = r.t.len();
     let d = PyDict::new(py);
@@ -236,9 +234,18 @@ fn random_scenario(
         }
         None => crate::scenario::Gains::default(),
     };
-    Ok(PyScenario::wrap(
-        crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?,
-    ))
+    let scn = crate::presets::random_scenario(seed, &fs, &fd, ctl).py()?;
+    if let Some(note) = crate::presets::obstacle_note(&scn, &fs, &fd) {
+        warn(formation.py(), &note)?;
+    }
+    Ok(PyScenario::wrap(scn))
+}
+
+/// A `UserWarning` with `message` (raised instead where warnings are errors).
+pub(crate) fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
+    let text = std::ffi::CString::new(message.replace('\0', " ")).unwrap_or_default();
+    let cat = py.get_type::<pyo3::exceptions::PyUserWarning>();
+    PyErr::warn(py, &cat, &text, 1)
 }
 
 /// The best SIMD level this CPU has for the native batch: "scalar", "avx2" or "avx512"
@@ -251,6 +258,10 @@ fn simd_detected() -> &'static str {
 /// The extension module `fvsa_env._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // NumPy's C API is loaded here, at import, not inside the first call that makes an array
+    // (where a KeyboardInterrupt while numpy imports became a panic in rust-numpy)
+    let _ = PyArray1::<f64>::zeros(m.py(), 0, false);
+    crate::interrupt::set_hook(errors::check_signals);
     m.add_class::<PyScenario>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(random_scenario, m)?)?;
@@ -258,5 +269,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     envs::register(m)?;
     serve::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_AGENTS", crate::scenario::limits::MAX_AGENTS)?;
     Ok(())
 }
