@@ -5,7 +5,6 @@ rendering without a display says so instead of silently sleeping."""
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import matplotlib
 
@@ -14,8 +13,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from fvsa_env import benchmark as ev  # noqa: E402
-from fvsa_env.benchmark import plots  # noqa: E402
 from fvsa_env.envs.single import FVSAEnv  # noqa: E402
+from tests.helpers.common import plotted_figures  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -29,19 +28,7 @@ def figures(tmp_path_factory):
         progress=False,
         max_episode_steps=200,
     )
-    captured = {}
-    real = plots.save_figure
-
-    def keep(fig, path, **kw):
-        captured[Path(path).name] = fig
-        return real(fig, path, **kw)
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(plots, "save_figure", keep)
-    try:
-        files = ev.make_plots(report, tmp_path_factory.mktemp("plots"), n_fields=2)
-    finally:
-        mp.undo()
+    files, captured = plotted_figures(report, tmp_path_factory.mktemp("plots"))
     assert [f.name for f in files] == ["rates.png", "clearance_hist.png", "fields_grid.png"]
     assert all(f.stat().st_size > 5000 for f in files)
     return captured

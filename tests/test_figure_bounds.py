@@ -16,6 +16,7 @@ pytest.importorskip("scipy")
 
 from fvsa_env import benchmark as ev  # noqa: E402
 from fvsa_env.benchmark import plots  # noqa: E402
+from tests.helpers.common import plotted_figures  # noqa: E402
 
 CONTROLLERS = ["analytic", "no-avoid", "all-avoid", "analytic-paper"]
 
@@ -45,20 +46,7 @@ def _subset(report: dict, names: list[str]) -> dict:
 
 
 def _figures(report: dict, out: Path) -> dict:
-    captured = {}
-    real = plots.save_figure
-
-    def keep(fig, path, **kw):
-        captured[Path(path).name] = fig
-        return real(fig, path, **kw)
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(plots, "save_figure", keep)
-    try:
-        ev.make_plots(report, out, n_fields=2)
-    finally:
-        mp.undo()
-    return captured
+    return plotted_figures(report, out)[1]
 
 
 def _tight(fig):

@@ -222,19 +222,7 @@ impl Trace {
         for a in 0..2 {
             for arr in [&mut self.x[a], &mut self.v[a]] {
                 let add = want.saturating_sub(arr.len());
-                arr.try_reserve_exact(add).map_err(|_| {
-                    trace_memory(
-                        Error::Memory {
-                            what: "sim.max_substep".into(),
-                            message: format!(
-                                "needs {:.3} GB, which cannot be reserved",
-                                bytes / 1e9
-                            ),
-                        },
-                        states as usize,
-                        n,
-                    )
-                })?;
+                reserve_trace(arr, add, bytes, states as usize, n)?;
             }
         }
         Ok(())
@@ -256,19 +244,7 @@ impl Trace {
                 .map_err(|e| trace_memory(e, states, n))?;
             for a in 0..2 {
                 for arr in [&mut self.x[a], &mut self.v[a]] {
-                    arr.try_reserve_exact(add).map_err(|_| {
-                        trace_memory(
-                            Error::Memory {
-                                what: "sim.max_substep".into(),
-                                message: format!(
-                                    "needs {:.3} GB, which cannot be reserved",
-                                    bytes / 1e9
-                                ),
-                            },
-                            states,
-                            n,
-                        )
-                    })?;
+                    reserve_trace(arr, add, bytes, states, n)?;
                 }
             }
         }
@@ -284,6 +260,23 @@ impl Trace {
         let j = k * self.n + i;
         ([self.x[0][j], self.x[1][j]], [self.v[0][j], self.v[1][j]])
     }
+}
+
+/// Reserve `add` more floats in one of a trace's arrays, fallibly: a refusal of the
+/// allocator is the trace's memory error (`bytes`: the whole trace's need) instead of an
+/// abort.
+fn reserve_trace(
+    arr: &mut Vec<f64>,
+    add: usize,
+    bytes: f64,
+    states: usize,
+    n: usize,
+) -> Result<()> {
+    arr.try_reserve_exact(add).map_err(|_| {
+        let message = format!("needs {:.3} GB, which cannot be reserved", bytes / 1e9);
+        let what = "sim.max_substep".into();
+        trace_memory(Error::Memory { what, message }, states, n)
+    })
 }
 
 /// The memory error of a trace of `states` states of `n` agents, with what to change.

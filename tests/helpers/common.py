@@ -101,3 +101,27 @@ def top_level_imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             out.add(node.module.split(".")[0])
     return out
+
+
+def plotted_figures(report: dict, out: Path, n_fields: int = 2) -> tuple[list[Path], dict]:
+    """The benchmark's figures of ``report``: the files make_plots writes into ``out``, and
+    each matplotlib figure by file name, kept as it was saved."""
+    import pytest
+
+    from fvsa_env import benchmark as ev
+    from fvsa_env.benchmark import plots
+
+    captured = {}
+    real = plots.save_figure
+
+    def keep(fig, path, **kw):
+        captured[Path(path).name] = fig
+        return real(fig, path, **kw)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(plots, "save_figure", keep)
+    try:
+        files = ev.make_plots(report, out, n_fields=n_fields)
+    finally:
+        mp.undo()
+    return files, captured
