@@ -524,6 +524,7 @@ def _run_dir(args: argparse.Namespace, plot_files: Sequence[str]):
 def _interrupted(e: KeyboardInterrupt, run: Any, total: int) -> CLIError:
     """The one line an interrupted evaluate ends with, and its exit code (128 + signal)."""
     from ._io import printable
+    from .benchmark.rundir import EPISODES
 
     code = 143 if isinstance(e, _Terminated) else 130
     what = "interrupted" + (" (SIGTERM)" if code == 143 else "")
@@ -535,7 +536,7 @@ def _interrupted(e: KeyboardInterrupt, run: Any, total: int) -> CLIError:
         return CLIError(f"{what} before any episode ended: nothing kept{gone}", code)
     return CLIError(
         f"{what}: kept {kept} of {total} episodes in "
-        f"{printable(str(run.path / 'episodes.csv'))}; the same command with --resume "
+        f"{printable(str(run.path / EPISODES))}; the same command with --resume "
         "continues the run",
         code,
     )
@@ -545,12 +546,13 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     _require(EVALUATE_NEEDS, "rl", "evaluate")
     from . import benchmark as ev
     from ._io import check_distinct, check_output, printable
+    from .benchmark.rundir import EPISODES, RESULTS
 
     run = _run_dir(args, ev.PLOT_FILES)
     json_path, csv_path, plots = args.json, args.csv, args.plots
     if args.out is not None:
-        json_path = json_path or args.out / "results.json"
-        csv_path = csv_path or args.out / "episodes.csv"
+        json_path = json_path or args.out / RESULTS
+        csv_path = csv_path or args.out / EPISODES
         plots = plots or args.out
     # every output is checked before the run, so a bad path does not cost the results
     outputs = [(f, p) for f, p in (("--json", json_path), ("--csv", csv_path)) if p]
@@ -599,8 +601,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
         if csv_path:
             ev.write_csv(report, csv_path, args.overwrite)
             print(f"wrote {printable(str(csv_path))}")
-        if run is not None and Path(csv_path) != run.path / "episodes.csv":
-            ev.write_csv(report, run.path / "episodes.csv")  # the run's own, in order too
+        if run is not None and Path(csv_path) != run.path / EPISODES:
+            ev.write_csv(report, run.path / EPISODES)  # the run's own, in order too
         if plots:
             for f in ev.make_plots(
                 report, plots, overwrite=args.overwrite, trust_checkpoints=args.trust_checkpoint

@@ -281,45 +281,35 @@ def test_readme_quick_start_runs_from_the_wheel_in_an_empty_directory(fresh_venv
     work.mkdir()
     py = str(fresh_venv / "bin" / "python")
     env = _no_rust_env()
-    with _dev_packages(fresh_venv):
-        r = subprocess.run(
-            [py, "-c", code + "\nprint(fvsa_env.__file__)"],
-            cwd=work,
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=300,
+
+    def run(*argv: str, timeout: int = 300) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [py, *argv], cwd=work, capture_output=True, text=True, env=env, timeout=timeout
         )
+
+    with _dev_packages(fresh_venv):
+        r = run("-c", code + "\nprint(fvsa_env.__file__)")
         assert r.returncode == 0, r.stderr[-3000:]
         assert r.stdout.strip().splitlines()[-1].startswith(str(fresh_venv)), r.stdout
         for line in commands:
             argv = shlex.split(line)
             assert argv[0] == "python", line  # the README's commands, run by the wheel's python
-            r = subprocess.run(
-                [py, *argv[1:]], cwd=work, capture_output=True, text=True, env=env, timeout=600
-            )
+            r = run(*argv[1:], timeout=600)
             assert r.returncode == 0, (line, r.stderr[-3000:])
         # the outputs the quick start names, written into the empty directory
         for f in ("fig3.png", "m.json", "rollout.npz"):
             assert (work / f).is_file(), f
         # the shipped example controller, by the name the docs give it
-        r = subprocess.run(
-            [
-                py,
-                "-m",
-                "fvsa_env",
-                "evaluate",
-                "--controllers",
-                "fvsa_env.examples.my_controller:same_turn",
-                "--scenario",
-                "fig3",
-                "--no-progress",
-            ],
-            cwd=work,
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=300,
+        controller = "fvsa_env.examples.my_controller:same_turn"
+        r = run(
+            "-m",
+            "fvsa_env",
+            "evaluate",
+            "--controllers",
+            controller,
+            "--scenario",
+            "fig3",
+            "--no-progress",
         )
         assert r.returncode == 0, r.stderr[-3000:]
 
