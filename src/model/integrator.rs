@@ -185,6 +185,10 @@ impl Trace {
     /// States a trace keeps room for between control steps; `Trace::trim` gives back the
     /// memory of a longer one.
     pub const KEPT_STATES: usize = crate::scenario::limits::TRACE_KEPT_STATES;
+    /// A trace growth of at least this many bytes (64 MiB) is checked against the available
+    /// memory before it is made (`scenario::limits::check_memory`); smaller ones only
+    /// reserve fallibly.
+    pub const CHECKED_BYTES: f64 = (64u64 << 20) as f64;
 
     /// After the step's substeps have been read: a trace with room for more than 2 ×
     /// [`Trace::KEPT_STATES`] states (a long control step, in a contact or near an obstacle)
@@ -213,7 +217,7 @@ impl Trace {
     pub(crate) fn reserve_for(&mut self, n: usize, substeps: f64) -> Result<()> {
         let states = substeps.ceil() + 1.0;
         let bytes = 32.0 * states * n as f64;
-        if bytes < (64 << 20) as f64 || states * n as f64 <= self.x[0].capacity() as f64 {
+        if bytes < Self::CHECKED_BYTES || states * n as f64 <= self.x[0].capacity() as f64 {
             return Ok(());
         }
         crate::scenario::limits::check_memory("sim.max_substep", bytes)
@@ -228,10 +232,11 @@ impl Trace {
         Ok(())
     }
 
-    /// Append state `s`. The trace grows by doubling, and each growth is checked against
-    /// the available memory first ([`crate::scenario::limits::check_memory`]): a control
-    /// step whose substeps do not fit is an [`Error::Memory`] naming `sim.max_substep`,
-    /// never an abort.
+    /// Append state `s`. The trace grows by doubling; a growth of at least
+    /// [`Trace::CHECKED_BYTES`] is checked against the available memory first
+    /// ([`crate::scenario::limits::check_memory`]), and every growth reserves fallibly: a
+    /// control step whose substeps do not fit is an [`Error::Memory`] naming
+    /// `sim.max_substep`, never an abort.
     pub(crate) fn push(&mut self, s: &State) -> Result<()> {
         let n = s.x[0].len();
         if self.x[0].capacity() - self.x[0].len() < n {
@@ -240,8 +245,12 @@ impl Trace {
             let add = want - self.x[0].len();
             // four arrays of `want` floats, and the old ones alive while they are copied
             let bytes = 4.0 * 8.0 * (want + self.x[0].capacity()) as f64;
-            crate::scenario::limits::check_memory("sim.max_substep", bytes)
-                .map_err(|e| trace_memory(e, states, n))?;
+            // the available memory is read (from the OS) only for a large growth: a small one
+            // happens at most control steps, and its reservation below is fallible anyway
+            if bytes >= Self::CHECKED_BYTES {
+                crate::scenario::limits::check_memory("sim.max_substep", bytes)
+                    .map_err(|e| trace_memory(e, states, n))?;
+            }
             for a in 0..2 {
                 for arr in [&mut self.x[a], &mut self.v[a]] {
                     reserve_trace(arr, add, bytes, states, n)?;
