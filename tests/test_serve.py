@@ -324,6 +324,38 @@ def test_remote_episode_equals_the_local_episode(kwargs, transport):
 
 
 @pytest.mark.parametrize("transport", ["native", "grpc"])
+def test_remote_step_refuses_what_the_local_step_refuses(transport):
+    remote = RemoteEnv(address(), field="sparse", transport=transport)
+    local = FVSAEnv(field="sparse")
+    try:
+        remote.reset(seed=3)
+        local.reset(seed=3)
+        n = local.action_space.shape[0]
+        for bad in (np.nan, np.inf, -np.inf):
+            a = np.zeros(n, np.float32)
+            a[n - 1] = bad
+            with pytest.raises(ValueError) as r:
+                remote.step(a)
+            with pytest.raises(ValueError) as lo:
+                local.step(a)
+            assert str(r.value) == str(lo.value)
+            assert f"action[{n - 1}]" in str(r.value)
+        # a step the server refuses (an action of the wrong size, past the env's own
+        # check) raises its exception naming the tensor, and the episode goes on
+        client = remote._client
+        call = remote._calls[False]
+        with pytest.raises(ValueError, match="action"):
+            client.step_values(call, np.zeros(n + 1, np.float32))
+        obs, *_ = remote.step(np.zeros(n, np.float32))
+        lobs, *_ = local.step(np.zeros(n, np.float32))
+        assert obs.dtype == np.float32 and obs.shape == lobs.shape
+        np.testing.assert_array_equal(obs, lobs)
+    finally:
+        remote.close()
+        local.close()
+
+
+@pytest.mark.parametrize("transport", ["native", "grpc"])
 def test_remote_vector_env_equals_the_native_batch(transport):
     kw = {"field": "medium", "info_dicts": True, "max_episode_steps": 30}
     remote = gym.make_vec("FVSA-v0", num_envs=4, server=address(), transport=transport, **kw)

@@ -169,6 +169,31 @@ class Client:
                 raise _refusal(e) from None
         return resp.step
 
+    def step_values(self, call: StepCall, action: np.ndarray) -> tuple[int, list[Any]]:
+        """One step of a single environment with the float32 ``action`` (checked finite,
+        naming the index, and clipped to [-1, 1] as locally): ``(state, values)``, one
+        value per uid of ``call`` (an array for a tensor with a shape, a Python scalar for
+        a scalar). The native transport assembles and reads the messages in Rust, the
+        GIL released while the request travels; a response it does not read (a refusal)
+        is read here."""
+        if self._native is not None:
+            r = self._native.step_values(action, call.uids)
+            if not isinstance(r, bytes):
+                return r
+            resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(r)
+            try:
+                step = message_utils.unpack_environment_response(resp, "step")
+            except dm_error.DmEnvRpcError as e:
+                raise _refusal(e) from None
+        else:
+            check_finite(action, "action")
+            step = self.step(call, np.clip(action, -1.0, 1.0))
+        values = []
+        for u in call.uids:
+            v = unpack(step.observations[u])
+            values.append(v.item() if np.ndim(v) == 0 else v)
+        return step.state, values
+
     def read_property(self, key: str) -> Any:
         """A property of the joined world (the protocol's properties extension)."""
         req = properties_pb2.PropertyRequest(
@@ -195,6 +220,17 @@ class Client:
             self.close()
         except Exception:  # interpreter shutdown: nothing left to close
             pass
+
+
+def check_finite(a: np.ndarray, name: str) -> None:
+    """The local engine's ValueError for a NaN or infinite action, naming the index (the
+    value spelled as the engine spells it: NaN, inf, -inf)."""
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = ", ".join(map(str, idx))
+        shown = "NaN" if np.isnan(a[idx]) else ("inf" if a[idx] > 0 else "-inf")
+        raise ValueError(f"{name}[{where}]: must be finite, got {shown}")
 
 
 def _payload_bytes(sub: Any) -> memoryview:

@@ -32,9 +32,9 @@ from ._client import (
     UID,
     Client,
     StepCall,
+    check_finite,
     create_and_join,
     metrics_dict,
-    scalar,
     seed_settings,
     unpack,
     world_settings,
@@ -48,15 +48,6 @@ _RUNNING = dm_env_rpc_pb2.EnvironmentStateType.RUNNING
 
 def _unpack(resp: Any, name: str) -> Any:
     return unpack(resp.observations[UID[name]])
-
-
-def _check_finite(a: np.ndarray, name: str) -> None:
-    """The local engine's ValueError for a NaN or infinite action, naming the index."""
-    bad = ~np.isfinite(a)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        where = ", ".join(map(str, idx))
-        raise ValueError(f"{name}[{where}]: must be finite, got {a[idx]}")
 
 
 def _connection_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -220,23 +211,17 @@ class RemoteEnv(gym.Env):
                 "(the server starts the next episode there)"
             )
         a = engine_action(action, self._act_shape)
-        _check_finite(a, "action")
-        a = np.clip(a, -1.0, 1.0)
-        resp = self._client.step(self._calls[self.track_agent_features], a)
+        track = self.track_agent_features
+        state, values = self._client.step_values(self._calls[track], a)
+        obs, reward, is_success, collided, terms, contacts = values[:6]
         self._steps += 1
-        terminated = resp.state == _TERMINATED
+        terminated = state == _TERMINATED
         self._ended = terminated
-        o = resp.observations
-        obs = unpack(o[UID["observation"]])
-        reward = float(scalar(o[UID["reward"]]))
-        self._terms = tuple(o[UID["reward_terms"]].doubles.array)
-        if self.track_agent_features:
-            self._features = unpack(o[UID["agent_features"]]).ravel()
-        info: dict[str, Any] = {
-            "is_success": bool(scalar(o[UID["is_success"]])),
-            "collided": bool(scalar(o[UID["collided"]])),
-        }
-        contacts = int(scalar(o[UID["contacts_so_far"]]))
+        self._terms = tuple(terms.tolist())
+        if track:
+            self._features = values[6].ravel()
+        info: dict[str, Any] = {"is_success": bool(is_success), "collided": bool(collided)}
+        contacts = int(contacts)
         info["episode_collided"] = contacts > 0
         info["contacts_so_far"] = contacts
         if self.info_dicts:
@@ -339,7 +324,7 @@ class RemoteVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("step() before reset(): call reset() first")
         a = engine_action(actions, self._act_shape, "actions")
-        _check_finite(a, "actions")
+        check_finite(a, "actions")
         a = np.clip(a, -1.0, 1.0)
         resp = self._client.step(self._step_call, a)
         obs = np.asarray(_unpack(resp, "observation"), np.float32)

@@ -4,6 +4,7 @@
 
 use super::errors::{IntoPy, borrow, borrow_mut};
 use crate::serve::{ServeConfig, Server};
+use pyo3::IntoPyObjectExt;
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use std::time::Duration;
@@ -168,6 +169,73 @@ impl PyClient {
         Ok(pyo3::types::PyBytes::new(py, &resp))
     }
 
+    /// One `StepRequest` of a single environment, assembled, sent and read here: the
+    /// float32 `action` (uid 1; checked finite, naming the index, then clipped to
+    /// [-1, 1] as the local env clips it) and the observations `uids`. Returns `(state,
+    /// values)` with one value per uid, in order: a numpy array for a tensor with a shape,
+    /// the Python scalar for a scalar tensor. Any other response (a refusal, a payload of
+    /// another kind, a broadcast tensor) is returned as its serialized bytes for the
+    /// caller's general path.
+    fn step_values<'py>(
+        slf: &Bound<'py, Self>,
+        py: Python<'py>,
+        action: numpy::PyReadonlyArray1<'py, f32>,
+        uids: Vec<u64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        use crate::serve::proto::{
+            EnvironmentRequest, EnvironmentResponse, StepRequest, Tensor, environment_request,
+            environment_response, tensor::FloatArray, tensor::Payload,
+        };
+        use prost::Message;
+        let a = action.as_slice()?;
+        let mut data = Vec::with_capacity(a.len());
+        for (i, &v) in a.iter().enumerate() {
+            if !v.is_finite() {
+                // the local engine's message for the same action
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "action[{i}]: must be finite, got {v}"
+                )));
+            }
+            data.push(v.clamp(-1.0, 1.0));
+        }
+        let tensor = Tensor {
+            shape: vec![a.len() as i32],
+            payload: Some(Payload::Floats(FloatArray { array: data })),
+        };
+        let req = EnvironmentRequest {
+            payload: Some(environment_request::Payload::Step(StepRequest {
+                actions: std::iter::once((1, tensor)).collect(),
+                requested_observations: uids.clone(),
+            })),
+        };
+        let me = borrow(slf)?;
+        let inner = &me.inner;
+        let raw = py
+            .detach(|| {
+                let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
+                c.send_bytes(bytes::Bytes::from(req.encode_to_vec()))
+            })
+            .py()?;
+        let general = |py: Python<'py>| Ok(pyo3::types::PyBytes::new(py, &raw).into_any());
+        let Ok(EnvironmentResponse {
+            payload: Some(environment_response::Payload::Step(step)),
+        }) = EnvironmentResponse::decode(raw.clone())
+        else {
+            return general(py);
+        };
+        let mut values = Vec::with_capacity(uids.len());
+        for u in &uids {
+            let Some(t) = step.observations.get(u) else {
+                return general(py);
+            };
+            let Some(v) = step_value(py, t)? else {
+                return general(py);
+            };
+            values.push(v);
+        }
+        (step.state, values).into_bound_py_any(py)
+    }
+
     /// Close the stream (idempotent).
     fn close(slf: &Bound<'_, Self>, py: Python<'_>) -> PyResult<()> {
         let me = borrow(slf)?;
@@ -175,6 +243,45 @@ impl PyClient {
         py.detach(|| inner.lock().unwrap_or_else(|p| p.into_inner()).close());
         Ok(())
     }
+}
+
+/// A response tensor as [`PyClient::step_values`] gives it (`None`: a tensor the caller's
+/// general path reads, such as a broadcast payload).
+fn step_value<'py>(
+    py: Python<'py>,
+    t: &crate::serve::proto::Tensor,
+) -> PyResult<Option<Bound<'py, PyAny>>> {
+    use crate::serve::proto::tensor::Payload;
+    use numpy::{IntoPyArray, PyArrayMethods};
+    let shape: Option<Vec<usize>> = t.shape.iter().map(|&d| usize::try_from(d).ok()).collect();
+    let Some(shape) = shape else {
+        return Ok(None);
+    };
+    let size: usize = shape.iter().product();
+    macro_rules! value {
+        ($arr:expr) => {{
+            let a = &$arr.array;
+            if shape.is_empty() {
+                if a.len() != 1 {
+                    return Ok(None);
+                }
+                a[0].into_bound_py_any(py)?
+            } else {
+                if a.len() != size {
+                    return Ok(None);
+                }
+                a.clone().into_pyarray(py).reshape(shape)?.into_any()
+            }
+        }};
+    }
+    Ok(Some(match t.payload.as_ref() {
+        Some(Payload::Floats(x)) => value!(x),
+        Some(Payload::Doubles(x)) => value!(x),
+        Some(Payload::Bools(x)) => value!(x),
+        Some(Payload::Int64s(x)) => value!(x),
+        Some(Payload::Uint64s(x)) => value!(x),
+        _ => return Ok(None),
+    }))
 }
 
 /// Add the server class to the module.
