@@ -273,17 +273,22 @@ def test_a_few_agents_in_contact_are_still_a_valid_scenario():
     assert s.n == 5
 
 
-@pytest.mark.parametrize("fmt", ["dict", "json"])
+@pytest.mark.parametrize("fmt", ["dict", "json", "toml", "toml-tables"])
 def test_an_oversized_shape_is_refused_before_its_rows_are_read(fmt):
     shape = _grid(300_000, 1.0)
     d = {"formation": {"shape": shape}}
-    text = json.dumps(d)
+    if fmt == "json":
+        text = json.dumps(d)
+    elif fmt == "toml":
+        text = "[formation]\nshape = [\n" + ",\n".join(f"  [{x}, {y}]" for x, y in shape) + "\n]\n"
+    else:
+        text = "".join(f"[[formation.shape]]\nx = {x}\ny = {y}\n" for x, y in shape)
     t = time.perf_counter()
     with pytest.raises(ValueError) as e:
         if fmt == "dict":
             Scenario.from_dict(d)
         else:
-            _core.CoreScenario.from_text(text, "json")
+            _core.CoreScenario.from_text(text, fmt.split("-")[0])
     took = time.perf_counter() - t
     assert "100000" in str(e.value), str(e.value)
     assert took <= 0.5, took

@@ -24,6 +24,155 @@ pub enum Value {
     Map(Vec<(String, Value)>),
 }
 
+/// Checks, in one pass over the bytes, that no array of a TOML text holds more than
+/// `limit` items and no array of tables (`[[name]]`) more than `limit` tables. Strings
+/// (basic, literal and their multi-line forms) and comments are skipped, so brackets and
+/// commas inside them count for nothing; a table header (`[name]` at the start of a line,
+/// outside any value) opens no array. The text is not otherwise checked: the parser does
+/// that. The error names the line and column of the first item past the limit.
+pub fn toml_lists_within_limit(text: &str, limit: usize) -> std::result::Result<(), String> {
+    enum Frame {
+        /// An array: the items seen so far, and whether the next token starts an item.
+        Array { items: usize, expect: bool },
+        Inline,
+    }
+    let b = text.as_bytes();
+    let at = |i: usize| {
+        let line = b[..i].iter().filter(|&&c| c == b'\n').count() + 1;
+        let col = i - b[..i].iter().rposition(|&c| c == b'\n').map_or(0, |p| p + 1) + 1;
+        (line, col)
+    };
+    let too_long = |i: usize, what: &str| {
+        let (line, col) = at(i);
+        format!(
+            "{what} of more than {limit} items (no list of a scenario is longer: one item per \
+             agent, at most {limit} agents) at line {line} column {col}"
+        )
+    };
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut headers: std::collections::HashMap<&[u8], usize> = std::collections::HashMap::new();
+    let mut line_start = true;
+    let mut i = 0;
+    while i < b.len() {
+        let c = b[i];
+        match c {
+            b'\n' => {
+                line_start = stack.is_empty();
+                i += 1;
+                continue;
+            }
+            b' ' | b'\t' | b'\r' => {
+                i += 1;
+                continue;
+            }
+            b'#' => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+                continue;
+            }
+            _ => {}
+        }
+        if line_start && c == b'[' {
+            // a table header: its name runs to the closing bracket(s) on this line
+            let aot = b.get(i + 1) == Some(&b'[');
+            let start = i + if aot { 2 } else { 1 };
+            let mut j = start;
+            while j < b.len() && b[j] != b']' && b[j] != b'\n' {
+                if b[j] == b'"' || b[j] == b'\'' {
+                    j = skip_toml_string(b, j);
+                } else {
+                    j += 1;
+                }
+            }
+            if aot {
+                let name = b[start..j.min(b.len())].trim_ascii();
+                let n = headers.entry(name).or_insert(0);
+                *n += 1;
+                if *n > limit {
+                    return Err(too_long(i, "an array of tables"));
+                }
+            }
+            while j < b.len() && b[j] != b'\n' && b[j] != b'#' {
+                j += 1;
+            }
+            i = j;
+            continue;
+        }
+        line_start = false;
+        // a token inside an array that follows its `[` or a comma starts an item
+        if !matches!(c, b']' | b',')
+            && let Some(Frame::Array { items, expect }) = stack.last_mut()
+            && *expect
+        {
+            *expect = false;
+            *items += 1;
+            if *items > limit {
+                return Err(too_long(i, "a list"));
+            }
+        }
+        match c {
+            b'"' | b'\'' => {
+                i = skip_toml_string(b, i);
+                continue;
+            }
+            b'[' => stack.push(Frame::Array {
+                items: 0,
+                expect: true,
+            }),
+            b'{' => stack.push(Frame::Inline),
+            b']' | b'}' => {
+                stack.pop();
+                if stack.is_empty() {
+                    line_start = false;
+                }
+            }
+            b',' => {
+                if let Some(Frame::Array { expect, .. }) = stack.last_mut() {
+                    *expect = true;
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    Ok(())
+}
+
+/// The index just past the TOML string that starts at `i` (a `"` or `'`; triple quotes
+/// open a multi-line string; backslash escapes in basic strings only). An unterminated
+/// string runs to the end of its line (or of the text, multi-line): the parser reports it.
+fn skip_toml_string(b: &[u8], i: usize) -> usize {
+    let q = b[i];
+    let triple = b.len() >= i + 3 && b[i + 1] == q && b[i + 2] == q;
+    let mut j = i + if triple { 3 } else { 1 };
+    while j < b.len() {
+        let c = b[j];
+        if c == b'\\' && q == b'"' {
+            j += 2;
+            continue;
+        }
+        if !triple && c == b'\n' {
+            return j;
+        }
+        if c == q {
+            if !triple {
+                return j + 1;
+            }
+            if b.len() >= j + 3 && b[j + 1] == q && b[j + 2] == q {
+                // up to two quotes may end the content right before the closing three
+                let mut k = j + 3;
+                while k < b.len() && b[k] == q && k < j + 5 {
+                    k += 1;
+                }
+                return k;
+            }
+        }
+        j += 1;
+    }
+    b.len()
+}
+
 impl Value {
     /// Short name of the type, for error messages.
     pub fn type_name(&self) -> &'static str {
@@ -57,8 +206,16 @@ impl Value {
         }
     }
 
-    /// Parse TOML text.
+    /// Parse TOML text. An array (or array of tables) of more items than any list of a
+    /// scenario may hold is refused by [`toml_lists_within_limit`] before the text is
+    /// parsed: the TOML parser reads the whole document first.
     pub fn from_toml_str(text: &str) -> Result<Value> {
+        toml_lists_within_limit(text, super::limits::MAX_AGENTS).map_err(|message| {
+            Error::Parse {
+                format: "toml",
+                message,
+            }
+        })?;
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Parse {
             format: "toml",
             message: e.to_string().trim().to_string(),
@@ -263,5 +420,47 @@ impl<'de> serde::de::Visitor<'de> for JsonVisitor {
             items.push((k, v));
         }
         Ok(Value::Map(items))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::toml_lists_within_limit as check;
+
+    #[test]
+    fn arrays_up_to_the_limit_pass_and_one_more_item_is_refused() {
+        assert!(check("a = [1, 2, 3]", 3).is_ok());
+        assert!(check("a = [1, 2, 3,]", 3).is_ok());
+        assert!(check("a = [\n  1,\n  2,\n  3, # three\n]\n", 3).is_ok());
+        let e = check("a = [1, 2, 3, 4]", 3).unwrap_err();
+        assert!(e.contains("more than 3 items") && e.ends_with("line 1 column 15"), "{e}");
+        // nested: each array counts its own items
+        assert!(check("s = [[1, 2], [3, 4], [5, 6]]", 3).is_ok());
+        assert!(check("s = [[1, 2], [3, 4], [5, 6], [7, 8]]", 3).is_err());
+        assert!(check("t = { s = [1, 2, 3, 4] }", 3).is_err());
+        assert!(check("a = []\nb = [ ]", 0).is_ok());
+    }
+
+    #[test]
+    fn strings_comments_and_headers_hold_no_items() {
+        let ok = [
+            "a = [\"x,y,z,w\", 'p,q,[r', \"\"\"m,\n[n],o\"\"\"]",
+            "a = ['''1,2,3,4''', \"esc \\\" , , ,\"]",
+            "# [1, 2, 3, 4, 5]\na = 1",
+            "[formation]\n[formation.x]\n[[a]]\n[[a]]\n",
+            "[\"a,b,c,d\"]\nx = 1",
+        ];
+        for t in ok {
+            assert!(check(t, 3).is_ok(), "{t:?}: {:?}", check(t, 3));
+        }
+    }
+
+    #[test]
+    fn arrays_of_tables_count_their_tables() {
+        let three = "[[f.shape]]\nx = 1\n".repeat(3);
+        assert!(check(&three, 3).is_ok());
+        let four = "[[f.shape]]\nx = 1\n".repeat(4);
+        let e = check(&four, 3).unwrap_err();
+        assert!(e.starts_with("an array of tables") && e.contains("line 7"), "{e}");
     }
 }
