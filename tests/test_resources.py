@@ -46,39 +46,53 @@ def _grid(n: int, spacing: float) -> list[list[float]]:
 
 
 TRACE_CASE = """
-    import time
+    import resource, signal, time
     import numpy as np
     from fvsa_env import Scenario, simulate
     n = 1024
     shape = [[float(i % 32), float(i // 32)] for i in range(n)]
     s = Scenario.from_dict({"formation": {"shape": shape},
                             "sim": {"duration": 0.05, "dt": 0.05, "max_substep": 0.05 / 1e6}})
+    # a Ctrl-C after 3 s, from the kernel (the env's step holds the GIL: no thread of this
+    # process could send it)
+    signal.signal(signal.SIGALRM, signal.default_int_handler)
+    signal.setitimer(signal.ITIMER_REAL, 3.0)
     t = time.perf_counter()
     try:
         CALL
         print("ok")
     except MemoryError as e:
         print("MemoryError", round(time.perf_counter() - t, 3), e)
+    except KeyboardInterrupt:
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print("KeyboardInterrupt", round(time.perf_counter() - t, 3), round(rss))
 """
 
-
-@pytest.mark.parametrize(
-    "call",
-    [
-        "simulate(s)",
-        "simulate(s, dense=True)",
-        "import gymnasium as gym, fvsa_env; e = gym.make('FVSA-v0', scenario=s, dt=0.05);"
-        " e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32))",
-    ],
+ENV_STEP = (
+    "import gymnasium as gym, fvsa_env; e = gym.make('FVSA-v0', scenario=s, dt=0.05);"
+    " e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32))"
 )
-def test_a_trace_larger_than_the_memory_is_a_memory_error_before_the_step(call):
-    # 1e6 substeps of 1024 agents: a 32 GB trace; under a 4 GiB address space this aborted
-    # in Trace::push (rc 134)
+
+
+@pytest.mark.parametrize("call", ["simulate(s)", ENV_STEP])
+def test_a_control_step_of_a_million_substeps_runs_in_bounded_memory(call):
+    # 1e6 substeps of 1024 agents: a 32 GB trace if the control step were kept whole (under
+    # a 4 GiB address space this aborted in Trace::push, rc 134); taken in chunks of
+    # 4 MiB, it runs until interrupted, its memory that of the model
     r = _run(TRACE_CASE.replace("CALL", call), limit_gib=4)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("KeyboardInterrupt"), r.stdout + r.stderr[-2000:]
+    _, took, rss_mb = r.stdout.split()
+    assert float(took) < 5.0, r.stdout
+    assert float(rss_mb) < 400, r.stdout
+
+
+def test_a_dense_output_larger_than_the_memory_is_a_memory_error_before_the_step():
+    # the dense output keeps every substep: 1e6 substeps of 1024 agents do not fit
+    r = _run(TRACE_CASE.replace("CALL", "simulate(s, dense=True)"), limit_gib=4)
+    assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("MemoryError"), r.stdout + r.stderr[-2000:]
-    # the trace names the field; the dense output (its substeps) is part of the rollout
-    assert ("simulate:" if "dense" in call else "sim.max_substep") in r.stdout, r.stdout
+    assert "simulate:" in r.stdout, r.stdout
     assert float(r.stdout.split()[1]) < 2.0, r.stdout
 
 

@@ -536,18 +536,30 @@ fn step_group<const L: usize>(
         }
     } else {
         let g = group.as_mut().expect("a lane group was packed above");
-        let mut lanes: Vec<Lane<'_>> = envs
-            .iter_mut()
-            .enumerate()
-            .filter(|(j, _)| stepping[*j])
-            .map(|(_, e)| e.lane())
-            .collect();
-        let mut out: Vec<Result<()>> = lanes.iter().map(|_| Ok(())).collect();
-        // SAFETY: `run` is compiled for an instruction set the CPU has (runner4 / runner8
-        // check `Simd::detected`).
-        unsafe { run(&mut g.work, &mut g.lm, &mut lanes, &mut out, p.dt) };
-        drop(lanes);
-        out.into_iter().collect::<Result<Vec<()>>>()?;
+        // a control step of more substeps than a trace chunk holds pauses with its chunk
+        // full: the chunk is read, and the environments that paused go on together
+        let mut going = stepping;
+        while going.iter().any(|&s| s) {
+            let mut lanes: Vec<Lane<'_>> = envs
+                .iter_mut()
+                .enumerate()
+                .filter(|(j, _)| going[*j])
+                .map(|(_, e)| e.lane())
+                .collect();
+            let mut out: Vec<Result<()>> = lanes.iter().map(|_| Ok(())).collect();
+            // SAFETY: `run` is compiled for an instruction set the CPU has (runner4 /
+            // runner8 check `Simd::detected`).
+            unsafe { run(&mut g.work, &mut g.lm, &mut lanes, &mut out, p.dt) };
+            drop(lanes);
+            if let Err(e) = out.into_iter().collect::<Result<Vec<()>>>() {
+                // the batch step fails here: no control step is left half-taken
+                envs.iter_mut().for_each(Env::cancel_chunks);
+                return Err(e);
+            }
+            for (j, e) in envs.iter_mut().enumerate() {
+                going[j] = going[j] && e.read_chunk();
+            }
+        }
     }
     for (j, e) in envs.iter_mut().enumerate() {
         if stepping[j] {
@@ -699,6 +711,75 @@ mod tests {
             };
             assert!(grouped, "{:?} never stepped a lane group", b.simd());
         }
+    }
+
+    /// Control steps taken in chunks of 3 trace states (every step of this config): the
+    /// batch steps the same bits as in one piece, and as single environments in chunks.
+    #[test]
+    fn control_steps_in_chunks_are_the_same_steps_in_the_batch() {
+        use crate::model::metrics::{METRIC_NAMES, MIN_RESOLUTION};
+        let n = 11;
+        let mut whole = Batch::new(cfg(), n, 2, Some(50)).unwrap();
+        let mut chunked = Batch::new(cfg(), n, 2, Some(50)).unwrap();
+        chunked
+            .envs
+            .iter_mut()
+            .for_each(|e| e.integ.chunk_states = Some(3));
+        let mut singles: Vec<Env> = (0..n).map(|_| Env::new(Arc::new(cfg())).unwrap()).collect();
+        singles
+            .iter_mut()
+            .for_each(|e| e.integ.chunk_states = Some(3));
+        assert_eq!(
+            whole.reset(Some(100)).unwrap(),
+            chunked.reset(Some(100)).unwrap()
+        );
+        for (i, e) in singles.iter_mut().enumerate() {
+            e.reset(Some(100 + i as u64)).unwrap();
+        }
+        let (od, ad) = (cfg().obs_dim(), cfg().act_dim());
+        let mut done = vec![false; n];
+        let mut long_steps = 0;
+        for t in 0..120 {
+            let acts: Vec<f32> = (0..n * ad)
+                .map(|k| (((k * 7 + t * 3) % 11) as f32 / 5.0) - 1.0)
+                .collect();
+            let (w, c) = (whole.step(&acts).unwrap(), chunked.step(&acts).unwrap());
+            assert_eq!(c.obs, w.obs, "step {t}");
+            assert_eq!(c.reward, w.reward, "step {t}");
+            assert_eq!(c.reset, w.reset);
+            for (k, (x, y)) in c.metrics.iter().zip(&w.metrics).enumerate() {
+                let name = METRIC_NAMES[k % METRIC_NAMES.len()];
+                let close = x.to_bits() == y.to_bits() || (x - y).abs() <= MIN_RESOLUTION;
+                assert!(close, "{name} step {t}: {x} vs {y}");
+            }
+            long_steps += chunked
+                .envs
+                .iter()
+                .filter(|e| e.last_substeps() > 2)
+                .count();
+            for (i, e) in singles.iter_mut().enumerate() {
+                let mut o = vec![0.0; od];
+                if done[i] {
+                    e.reset(None).unwrap();
+                    done[i] = false;
+                } else {
+                    let s = e.step(&acts[i * ad..(i + 1) * ad]).unwrap();
+                    assert_eq!(s.reward, c.reward[i]);
+                    done[i] = s.terminated || e.steps >= 50;
+                }
+                e.observe(&mut o);
+                assert_eq!(&c.obs[i * od..(i + 1) * od], &o[..], "env {i} step {t}");
+            }
+        }
+        assert!(long_steps > 0, "no control step was taken in chunks");
+        assert!(
+            chunked
+                .groups4
+                .iter()
+                .chain(&whole.groups4)
+                .any(Option::is_some)
+                || Simd::detected() == Simd::Scalar
+        );
     }
 
     #[test]

@@ -231,7 +231,9 @@ impl Env {
         } else {
             self.res.clear();
         }
+        let chunk = self.integ.chunk_states;
         self.integ = Integrator::new(n);
+        self.integ.chunk_states = chunk;
         self.acc = Accumulator::new(&self.model, s.sim.contact_distance);
         self.slots.clear();
         self.slots
@@ -425,9 +427,31 @@ impl Env {
 
     /// The integration of [`Env::step`], alone (between [`Env::begin_step`] and
     /// [`Env::end_step`]).
+    /// A control step taken in chunks (a long one: `Trace::chunk_states`) has its chunks
+    /// read by the metrics as they fill; the last one is read by [`Env::end_step`].
     pub(crate) fn integrate(&mut self) -> Result<()> {
+        let (model, acc) = (&self.model, &mut self.acc);
         self.integ
-            .step(&self.model, &mut self.state, &self.res, self.cfg.dt)
+            .step_streamed(model, &mut self.state, &self.res, self.cfg.dt, |integ| {
+                acc.observe_chunk(model, integ);
+                Ok(())
+            })
+    }
+
+    /// Give up a control step paused in a lane group (its batch step failed): the state
+    /// stays at its last accepted substep, and the next step starts a control step.
+    pub(crate) fn cancel_chunks(&mut self) {
+        self.integ.cancel_paused();
+    }
+
+    /// Read the full chunk of a control step paused in a lane group (see
+    /// [`Env::integrate`]); true if there was one, and the step goes on in the next call.
+    pub(crate) fn read_chunk(&mut self) -> bool {
+        if !self.integ.is_paused() {
+            return false;
+        }
+        self.acc.observe_chunk(&self.model, &self.integ);
+        true
     }
 
     /// The last part of [`Env::step`], after the integration: the sample, its metrics and

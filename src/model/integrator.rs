@@ -190,6 +190,18 @@ impl Trace {
     /// reserve fallibly.
     pub const CHECKED_BYTES: f64 = (64u64 << 20) as f64;
 
+    /// The states of one chunk of a control step for `n` agents: as many as
+    /// [`TRACE_CHUNK_BYTES`](crate::scenario::limits::TRACE_CHUNK_BYTES) hold (32 bytes per
+    /// agent and state), and at least
+    /// [`TRACE_CHUNK_MIN_STATES`](crate::scenario::limits::TRACE_CHUNK_MIN_STATES). A
+    /// control step of more substeps is taken in chunks: the trace is handed to the caller
+    /// when it is full ([`Integrator::step_streamed`]) and starts again from its last state,
+    /// so its memory is bounded whatever `sim.max_substep` asks for.
+    pub fn chunk_states(n: usize) -> usize {
+        use crate::scenario::limits::{TRACE_CHUNK_BYTES, TRACE_CHUNK_MIN_STATES};
+        (TRACE_CHUNK_BYTES / (32 * n.max(1))).max(TRACE_CHUNK_MIN_STATES)
+    }
+
     /// After the step's substeps have been read: a trace with room for more than 2 ×
     /// [`Trace::KEPT_STATES`] states (a long control step, in a contact or near an obstacle)
     /// is emptied and shrunk to [`Trace::KEPT_STATES`], so an environment's memory does not
@@ -211,11 +223,12 @@ impl Trace {
     }
 
     /// Room for the states of a control step of at least `substeps` substeps (dt over
-    /// `sim.max_substep`: a lower bound on the substeps it takes) of `n` agents, checked
+    /// `sim.max_substep`: a lower bound on the substeps it takes) of `n` agents, at most a
+    /// chunk of `chunk` states ([`Trace::chunk_states`]), checked
     /// against the available memory before any substep is taken. Small traces (below 64 MiB)
     /// are not checked here: they grow in [`Trace::push`].
-    pub(crate) fn reserve_for(&mut self, n: usize, substeps: f64) -> Result<()> {
-        let states = substeps.ceil() + 1.0;
+    pub(crate) fn reserve_for(&mut self, n: usize, substeps: f64, chunk: usize) -> Result<()> {
+        let states = (substeps.ceil() + 1.0).min(chunk as f64);
         let bytes = 32.0 * states * n as f64;
         if bytes < Self::CHECKED_BYTES || states * n as f64 <= self.x[0].capacity() as f64 {
             return Ok(());
@@ -320,6 +333,15 @@ pub struct Integrator {
     pub last_substeps: usize,
     /// Substeps rejected in the last control step.
     pub last_rejected: usize,
+    /// Substeps accepted in the chunk the trace holds (all of the last control step's
+    /// unless it was taken in chunks, see [`Integrator::step_streamed`]).
+    pub chunk_substeps: usize,
+    /// Substeps rejected in the chunk the trace holds.
+    pub chunk_rejected: usize,
+    /// States per chunk of a control step (None: [`Trace::chunk_states`]).
+    pub chunk_states: Option<usize>,
+    /// A control step paused with a full trace: where it stands.
+    paused: Option<Progress>,
     /// Substeps accepted in total.
     pub total_substeps: u64,
     /// Substeps rejected in total.
@@ -339,6 +361,10 @@ impl Integrator {
             err_prev: 1.0,
             last_substeps: 0,
             last_rejected: 0,
+            chunk_substeps: 0,
+            chunk_rejected: 0,
+            chunk_states: None,
+            paused: None,
             total_substeps: 0,
             total_rejected: 0,
             trace: Trace::default(),
@@ -355,6 +381,53 @@ impl Integrator {
     /// control step needs more than [`MAX_SUBSTEPS`] attempts, or if the state stops being
     /// finite; the state is then left at the last accepted substep.
     pub fn step(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
+        self.step_streamed(m, s, r, dt, |_| Ok(()))
+    }
+
+    /// [`Integrator::step`], handing every full chunk of the control step's trace to
+    /// `chunk` before the trace starts again from its last state: a control step of more
+    /// substeps than [`Trace::chunk_states`] holds is taken in chunks, its memory bounded.
+    /// The trajectory is the same bits as in one piece (the step-size controller does not
+    /// see the chunks). The last chunk is left in [`Integrator::trace`], as by
+    /// [`Integrator::step`]; `chunk_substeps` and `chunk_rejected` count each chunk's
+    /// substeps, `last_substeps` and `last_rejected` the whole control step's.
+    ///
+    /// An error of `chunk` ends the control step there, the state at its last accepted
+    /// substep.
+    pub fn step_streamed(
+        &mut self,
+        m: &Model,
+        s: &mut State,
+        r: &Residual,
+        dt: f64,
+        mut chunk: impl FnMut(&Integrator) -> Result<()>,
+    ) -> Result<()> {
+        loop {
+            self.step_part(m, s, r, dt)?;
+            if !self.is_paused() {
+                return Ok(());
+            }
+            if let Err(e) = chunk(self) {
+                self.paused = None;
+                return Err(e);
+            }
+        }
+    }
+
+    /// True while a control step is paused with a full trace: the next step call with the
+    /// same dt goes on with it.
+    pub fn is_paused(&self) -> bool {
+        self.paused.is_some()
+    }
+
+    /// Give up a paused control step: the next step call starts a control step from the
+    /// state as it is (its last accepted substep).
+    pub fn cancel_paused(&mut self) {
+        self.paused = None;
+    }
+
+    /// One chunk of a control step (the whole of it, unless the trace fills first).
+    fn step_part(&mut self, m: &Model, s: &mut State, r: &Residual, dt: f64) -> Result<()> {
         let mut lm = match self.lm.take() {
             Some(lm) if lm.fits(m) => lm,
             _ => LaneModel::new(m, 0),
@@ -378,10 +451,13 @@ impl Integrator {
         out
     }
 
-    /// Record a control step's substep counts.
-    pub(crate) fn finish_counts(&mut self, accepted: usize, rejected: usize) {
-        self.last_substeps = accepted;
-        self.last_rejected = rejected;
+    /// Record the substep counts of a control step or of its chunk that ends here.
+    fn finish_counts(&mut self, p: &Progress) {
+        let (accepted, rejected) = (p.accepted - p.base_accepted, p.rejected - p.base_rejected);
+        self.last_substeps = p.accepted;
+        self.last_rejected = p.rejected;
+        self.chunk_substeps = accepted;
+        self.chunk_rejected = rejected;
         self.total_substeps += accepted as u64;
         self.total_rejected += rejected as u64;
     }
@@ -758,7 +834,7 @@ enum StageOut {
 }
 
 /// The kind of substep a lane takes in one round of its group.
-#[derive(Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
     /// Finished, failed, or not a lane of this group.
     Idle,
@@ -769,12 +845,15 @@ enum Kind {
 }
 
 /// One lane's place in its control step.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 struct Progress {
     t0: f64,
     done: f64,
     accepted: usize,
     rejected: usize,
+    /// The counts at the start of the trace's chunk.
+    base_accepted: usize,
+    base_rejected: usize,
     retried: bool,
     kind: Kind,
     h: f64,
@@ -788,6 +867,8 @@ impl Progress {
         done: 0.0,
         accepted: 0,
         rejected: 0,
+        base_accepted: 0,
+        base_rejected: 0,
         retried: false,
         kind: Kind::Idle,
         h: 0.0,
@@ -1158,14 +1239,30 @@ impl<const L: usize> LaneWork<L> {
             *out = Err(StepError::max_substep_too_small(max_substep, dt));
             return None;
         }
-        lane.integ.trace.clear(lane.model.n);
-        if let Err(e) = lane.integ.trace.reserve_for(lane.model.n, dt / max_substep) {
+        let n = lane.model.n;
+        let chunk = lane
+            .integ
+            .chunk_states
+            .unwrap_or_else(|| Trace::chunk_states(n))
+            .max(2);
+        lane.integ.trace.clear(n);
+        if let Err(e) = lane.integ.trace.reserve_for(n, dt / max_substep, chunk) {
+            lane.integ.paused = None;
             *out = Err(e);
             return None;
         }
         if let Err(e) = lane.integ.trace.push(lane.state) {
+            lane.integ.paused = None;
             *out = Err(e);
             return None;
+        }
+        if let Some(mut p) = lane.integ.paused.take() {
+            // a paused control step goes on from its last accepted substep (the trace's
+            // first state now), its controller untouched
+            p.base_accepted = p.accepted;
+            p.base_rejected = p.rejected;
+            p.kind = Kind::Ark;
+            return Some(p);
         }
         if lane.integ.h_next.is_nan() || lane.integ.h_next <= 0.0 {
             lane.integ.h_next = max_substep.min(dt);
@@ -1323,6 +1420,8 @@ impl<const L: usize> LaneWork<L> {
                     out[e] = fail(lane, p, error);
                 } else if !(p.done < dt) {
                     out[e] = finish(lane, p, dt);
+                } else if lane.integ.trace.states() >= chunk_of(lane) {
+                    pause(lane, p);
                 }
             } else if !StepControl::rejected(lane.integ, p, err) {
                 let error =
@@ -1360,6 +1459,8 @@ impl<const L: usize> LaneWork<L> {
                 out[e] = fail(lane, p, error);
             } else if !(p.done < dt) {
                 out[e] = finish(lane, p, dt);
+            } else if lane.integ.trace.states() >= chunk_of(lane) {
+                pause(lane, p);
             }
         }
         moved
@@ -1548,7 +1649,7 @@ pub(crate) fn contact_bound(m: &Model, s: &State, r: &Residual) -> (f64, bool) {
 #[inline(always)]
 fn finish(lane: &mut Lane<'_>, p: &mut Progress, dt: f64) -> Result<()> {
     lane.state.t = p.t0 + dt;
-    lane.integ.finish_counts(p.accepted, p.rejected);
+    lane.integ.finish_counts(p);
     p.kind = Kind::Idle;
     if !lane.state.is_finite() {
         return Err(Error::value(
@@ -1566,9 +1667,29 @@ fn finish(lane: &mut Lane<'_>, p: &mut Progress, dt: f64) -> Result<()> {
 /// and its state is left at its last accepted substep.
 #[inline(always)]
 fn fail(lane: &mut Lane<'_>, p: &mut Progress, error: Error) -> Result<()> {
-    lane.integ.finish_counts(p.accepted, p.rejected);
+    lane.integ.finish_counts(p);
+    lane.integ.paused = None;
     p.kind = Kind::Idle;
     Err(error)
+}
+
+/// The states of a chunk of lane's control step ([`Trace::chunk_states`] unless set).
+#[inline(always)]
+fn chunk_of(lane: &Lane<'_>) -> usize {
+    let n = lane.model.n;
+    lane.integ
+        .chunk_states
+        .unwrap_or_else(|| Trace::chunk_states(n))
+        .max(2)
+}
+
+/// A lane's control step paused with a full trace: its chunk's counts, and where it stands
+/// for the call that goes on with it; the lane is idle after it.
+#[inline(always)]
+fn pause(lane: &mut Lane<'_>, p: &mut Progress) {
+    lane.integ.finish_counts(p);
+    p.kind = Kind::Idle;
+    lane.integ.paused = Some(*p);
 }
 
 /// The next substep for a wanted size and the time `rem` left in the control step: the rest

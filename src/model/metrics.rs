@@ -231,6 +231,14 @@ pub struct Accumulator {
     touched: Vec<bool>,
     /// Pairs in contact at some time during the current control step.
     pairs_step: HashSet<u64>,
+    /// The current control step's chunks so far (see [`Accumulator::observe_chunk`]):
+    /// obstacle events, deepest penetration, pair events, and whether any was read.
+    step_obs_events: u32,
+    step_pen: f64,
+    step_pair_events: u32,
+    step_open: bool,
+    /// Pairs the between-sample sweep found in contact at the trace's last state.
+    pairs_end: HashSet<u64>,
 }
 
 impl Accumulator {
@@ -268,6 +276,11 @@ impl Accumulator {
             reach: vec![0.0; model.n],
             touched: vec![false; model.n],
             pairs_step: HashSet::new(),
+            step_obs_events: 0,
+            step_pen: 0.0,
+            step_pair_events: 0,
+            step_open: false,
+            pairs_end: HashSet::new(),
         }
     }
 
@@ -292,14 +305,13 @@ impl Accumulator {
     /// the step's substeps, ending at `s`): contacts and minima between the samples
     /// included, see the module documentation.
     pub fn observe_step(&mut self, m: &Model, s: &State, u2: f64, integ: &Integrator) -> Sample {
-        let tr = &integ.trace;
-        self.substeps += integ.last_substeps as u64;
-        self.rejected += integ.last_rejected as u64;
-        if tr.states() < 2 {
+        self.between(m, integ);
+        self.step_open = false;
+        let (new_obs, pen, new_pairs) =
+            (self.step_obs_events, self.step_pen, self.step_pair_events);
+        if integ.last_substeps == 0 {
             return self.sample(m, s, u2, false);
         }
-        let (new_obs, pen) = self.between_obstacles(m, tr);
-        let new_pairs = self.between_pairs(tr);
         let mut out = self.sample(m, s, u2, true);
         out.agents_in_obstacle = self.touched.iter().filter(|&&t| t).count() as u32;
         out.new_obstacle_contacts = new_obs;
@@ -314,13 +326,62 @@ impl Accumulator {
         out
     }
 
-    /// Obstacles between the samples of one control step: events, minima, and the agents
-    /// that touched (into `self.touched`, which also gets the agents inside at the end).
+    /// A full chunk of a control step taken in chunks (`Integrator::step_streamed`): its
+    /// substeps between the samples are read as those of a whole step are, and the pairs in
+    /// contact at its last state, found as at a sample, become the next chunk's start (a
+    /// pair in contact there that was not at the chunk's start and that the sweep did not
+    /// see, closer than the contact distance by less than [`MIN_RESOLUTION`], enters
+    /// there). The control step's sample
+    /// ([`Accumulator::observe_step`], after its last chunk) reports the whole step.
+    pub fn observe_chunk(&mut self, m: &Model, integ: &Integrator) {
+        self.between(m, integ);
+        let tr = &integ.trace;
+        let last = tr.states() - 1;
+        let n = tr.n;
+        let (xs, ys) = (&tr.x[0][last * n..], &tr.x[1][last * n..]);
+        let best = self.closest_and_contacts(xs, ys);
+        self.min_pair = self.min_pair.min(best);
+        // in contact at the chunk's start, or seen in contact at its end by the sweep
+        let (start, end) = (&self.pairs, &self.pairs_end);
+        let entered: Vec<u64> = (self.pairs_now.iter())
+            .filter(|p| !start.contains(p) && !end.contains(p))
+            .copied()
+            .collect();
+        self.agent_events += entered.len() as u64;
+        self.step_pair_events += entered.len() as u32;
+        self.pairs_step.extend(entered);
+        std::mem::swap(&mut self.pairs, &mut self.pairs_now);
+    }
+
+    /// The substeps between the samples that the trace holds (a control step, or a chunk
+    /// of one): counts, contact events, minima, into the control step's figures.
+    fn between(&mut self, m: &Model, integ: &Integrator) {
+        let tr = &integ.trace;
+        self.substeps += integ.chunk_substeps as u64;
+        self.rejected += integ.chunk_rejected as u64;
+        if !self.step_open {
+            self.step_open = true;
+            self.touched.iter_mut().for_each(|t| *t = false);
+            self.pairs_step.clear();
+            (self.step_obs_events, self.step_pen, self.step_pair_events) = (0, 0.0, 0);
+        }
+        if tr.states() < 2 {
+            return;
+        }
+        let (new_obs, pen) = self.between_obstacles(m, tr);
+        let new_pairs = self.between_pairs(tr);
+        self.step_obs_events += new_obs;
+        self.step_pen = self.step_pen.max(pen);
+        self.step_pair_events += new_pairs;
+    }
+
+    /// Obstacles between the samples of one control step (or chunk): events, minima, and
+    /// the agents that touched (into `self.touched`, which also gets the agents inside at
+    /// the end).
     fn between_obstacles(&mut self, m: &Model, tr: &Trace) -> (u32, f64) {
         let n = m.n;
         let k = m.obstacles.len();
         let states = tr.states();
-        self.touched.iter_mut().for_each(|t| *t = false);
         // travel bound of every agent over the step
         for i in 0..n {
             let (p0, _) = tr.at(0, i);
@@ -390,7 +451,7 @@ impl Accumulator {
     /// pairs in contact at some time (into `self.pairs_step`). Uses `self.reach`.
     fn between_pairs(&mut self, tr: &Trace) -> u32 {
         let states = tr.states();
-        self.pairs_step.clear();
+        self.pairs_end.clear();
         let cd = self.contact_distance;
         let thr = cd.max(self.min_pair);
         let rmax = self.reach.iter().fold(0.0f64, |a, &b| a.max(b));
@@ -429,6 +490,9 @@ impl Accumulator {
                 inc = norm2(db) < cd;
                 da = db;
                 dva = dvb;
+            }
+            if inc {
+                self.pairs_end.insert(key);
             }
         }
         events

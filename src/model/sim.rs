@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::model::dynamics::{Model, Residual, State};
-use crate::model::integrator::Integrator;
+use crate::model::integrator::{Integrator, Trace};
 use crate::model::metrics::{Accumulator, Metrics};
 use crate::scenario::Scenario;
 
@@ -86,6 +86,18 @@ pub fn simulate_dense(
     dt: Option<f64>,
     dense: bool,
 ) -> Result<Rollout> {
+    simulate_chunked(scn, duration, dt, dense, None)
+}
+
+/// [`simulate_dense`] with control steps taken in chunks of `chunk` trace states (None:
+/// `Trace::chunk_states`): the tests' way to take every long step in chunks.
+pub(crate) fn simulate_chunked(
+    scn: &Scenario,
+    duration: Option<f64>,
+    dt: Option<f64>,
+    dense: bool,
+    chunk: Option<usize>,
+) -> Result<Rollout> {
     let mut scn = scn.clone();
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
@@ -147,6 +159,7 @@ pub fn simulate_dense(
     let model = Model::new(&scn);
     let mut state = Model::initial_state(&scn);
     let mut integ = Integrator::new(model.n);
+    integ.chunk_states = chunk;
     let res = Residual::zeros(model.n);
     let mut acc = Accumulator::new(&model, scn.sim.contact_distance);
     let steps = scn.steps();
@@ -164,39 +177,34 @@ pub fn simulate_dense(
     let mut per_step = Vec::with_capacity(steps);
     let mut dn = dense.then(Dense::default);
     for k in 0..=steps {
-        if k > 0 {
-            integ.step(&model, &mut state, &res, dt)?;
-            state.t = k as f64 * dt;
-            per_step.push(integ.last_substeps as u32);
+        if let Some(d) = dn.as_mut().filter(|_| k == 0) {
+            grow_dense(d, n)?;
+            d.t.push(0.0);
+            for i in 0..n {
+                d.positions.extend_from_slice(&state.pos(i));
+                d.velocities.extend_from_slice(&state.vel(i));
+            }
         }
-        if let Some(d) = dn.as_mut() {
-            let tr = &integ.trace;
-            let (first, t0) = if k == 0 {
-                (0, 0.0)
-            } else {
-                (1, (k - 1) as f64 * dt)
-            };
-            let states = if k == 0 { 1 } else { tr.states() };
-            grow_dense(d, (states - first) * n)?;
+        if k > 0 {
+            // the substeps of a control step, chunk by chunk (a long control step is taken
+            // in chunks, `Trace::chunk_states`): each chunk's states after its first (the
+            // last one of the chunk or sample before) into the dense output
+            let t0 = (k - 1) as f64 * dt;
             let mut tk = t0;
-            for j in first..states {
-                if j > 0 {
-                    tk += tr.h[j - 1];
+            let mut substeps = 0;
+            integ.step_streamed(&model, &mut state, &res, dt, |integ| {
+                if let Some(d) = dn.as_mut() {
+                    tk = dense_chunk(d, &integ.trace, tk, None)?;
                 }
-                d.t.push(if j + 1 == states && k > 0 {
-                    state.t
-                } else {
-                    tk
-                });
-                for i in 0..n {
-                    let (p, v) = if k == 0 {
-                        (state.pos(i), state.vel(i))
-                    } else {
-                        tr.at(j, i)
-                    };
-                    d.positions.extend_from_slice(&p);
-                    d.velocities.extend_from_slice(&v);
-                }
+                acc.observe_chunk(&model, integ);
+                substeps += integ.chunk_substeps;
+                Ok(())
+            })?;
+            state.t = k as f64 * dt;
+            substeps += integ.chunk_substeps;
+            per_step.push(substeps as u32);
+            if let Some(d) = dn.as_mut() {
+                dense_chunk(d, &integ.trace, tk, Some(state.t))?;
             }
         }
         model.controls(&state, &res, &mut u, &mut ws);
@@ -227,6 +235,28 @@ pub fn simulate_dense(
     })
 }
 
+/// Append the states of `tr` after its first to the dense output, at the times of its
+/// substeps from `t0` (the last one at `end` when given: the control step's exact end);
+/// returns the time of the last state.
+fn dense_chunk(d: &mut Dense, tr: &Trace, t0: f64, end: Option<f64>) -> Result<f64> {
+    let (n, states) = (tr.n, tr.states());
+    grow_dense(d, states.saturating_sub(1) * n)?;
+    let mut tk = t0;
+    for j in 1..states {
+        tk += tr.h[j - 1];
+        d.t.push(match end {
+            Some(t) if j + 1 == states => t,
+            _ => tk,
+        });
+        for i in 0..n {
+            let (p, v) = tr.at(j, i);
+            d.positions.extend_from_slice(&p);
+            d.velocities.extend_from_slice(&v);
+        }
+    }
+    Ok(tk)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -242,6 +272,73 @@ mod tests {
                 *h = h.wrapping_mul(0x0100_0000_01b3);
             }
         }
+    }
+
+    /// A control step taken in chunks is the same step: the same bits of every sample and
+    /// of the dense output, the same substeps, the same contact events and penetrations, and
+    /// minima within the metrics' resolution; here in chunks of 2 to 5 states, through
+    /// contacts (ν off drives the formation into the obstacles) and near misses.
+    #[test]
+    fn control_steps_taken_in_chunks_are_the_same_steps() {
+        use crate::model::metrics::{MIN_RESOLUTION, MetricValue};
+        let (mut contacts, mut pair_contacts) = (0, 0);
+        let mut chunked_steps = 0;
+        // the ring's contact distance puts neighbours in and out of contact (a pair that
+        // stays within MIN_RESOLUTION of the contact distance, as the grid's 1 m neighbours
+        // at a contact distance of 1 m do, may enter at a chunk boundary where the sweep of
+        // a whole step sees it enter once)
+        for (formation, n, field, seed, nu_off, contact) in [
+            ("pentagon", None, "dense", 21, true, None),
+            ("ring", Some(10), "dense", 12, false, Some(0.99)),
+            ("grid", None, "gap", 13, true, Some(0.999)),
+            ("random", Some(7), "medium", 15, false, None),
+        ] {
+            let mut s = scenario(formation, n, field, seed);
+            if nu_off {
+                s.controller.nu_gain = 0.0;
+            }
+            if let Some(c) = contact {
+                s.sim.contact_distance = c;
+            }
+            let whole = simulate_chunked(&s, Some(6.0), None, true, None).unwrap();
+            for chunk in [2, 3, 5] {
+                let r = simulate_chunked(&s, Some(6.0), None, true, Some(chunk)).unwrap();
+                assert_eq!(r.positions, whole.positions);
+                assert_eq!(r.velocities, whole.velocities);
+                assert_eq!(r.controls, whole.controls);
+                assert_eq!(r.substeps_per_step, whole.substeps_per_step);
+                assert_eq!(r.substeps, whole.substeps);
+                let (d, w) = (r.dense.as_ref().unwrap(), whole.dense.as_ref().unwrap());
+                assert_eq!(
+                    (&d.t, &d.positions, &d.velocities),
+                    (&w.t, &w.positions, &w.velocities)
+                );
+                for ((name, a), (_, b)) in r.metrics.entries().iter().zip(whole.metrics.entries()) {
+                    match (a, b) {
+                        (MetricValue::Real(x), MetricValue::Real(y)) if x.is_finite() => {
+                            assert!((x - y).abs() <= MIN_RESOLUTION, "{name}: {x} vs {y}")
+                        }
+                        _ => assert_eq!(*a, b, "{name}"),
+                    }
+                }
+            }
+            chunked_steps += whole
+                .substeps_per_step
+                .iter()
+                .filter(|&&k| k + 1 > 2)
+                .count();
+            contacts += whole.metrics.obstacle_contacts;
+            pair_contacts += whole.metrics.agent_contacts;
+        }
+        assert!(
+            contacts > 0,
+            "no contact: the chunks of a contact are not tested"
+        );
+        assert!(
+            pair_contacts > 0,
+            "no pair contact: the chunks' pairs are not tested"
+        );
+        assert!(chunked_steps > 0);
     }
 
     /// The engine's trajectories are pinned to the bit: rollouts of the analytic law (every

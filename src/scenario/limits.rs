@@ -221,6 +221,12 @@ pub const AGENT_BYTES: f64 = 1100.0;
 /// States the integrator's trace keeps room for between control steps (it gives back the
 /// memory of more than twice as many, `Trace::trim`).
 pub const TRACE_KEPT_STATES: usize = 8;
+/// Bytes of one chunk of a control step's trace (4 MiB): a control step of more substeps
+/// than this holds is taken in chunks, each read by the metrics (and the dense output)
+/// before the next, so a trace never holds more (`Trace::chunk_states`).
+pub const TRACE_CHUNK_BYTES: usize = 4 << 20;
+/// States of a chunk at least, whatever the number of agents.
+pub const TRACE_CHUNK_MIN_STATES: usize = 8;
 /// Bytes per agent of each state the integrator's trace keeps room for (positions and
 /// velocities, two axes).
 pub const TRACE_STATE_BYTES: f64 = 32.0;
@@ -229,14 +235,19 @@ pub const AGENT_OBSTACLE_BYTES: f64 = 24.0;
 
 /// Estimated bytes of one environment of a batch: its arrays (per agent, per agent and
 /// obstacle), the integrator's trace at the room it keeps between steps (or the states of
-/// its shortest control step, if more), the observation in the three copies a step holds
+/// its shortest control step, if more, up to a chunk of [`TRACE_CHUNK_BYTES`]), the
+/// observation in the three copies a step holds
 /// (the batch's, the NumPy array, the previous step's), and the replay log of a whole
 /// episode (4 bytes per action value, with the room of its doubling). A batch is checked
 /// against the available memory with this before it is built; `tests/test_resources.py`
 /// measures it against the resident memory.
 pub fn env_bytes(e: &EnvSize) -> f64 {
     let n = e.agents as f64;
-    let states = (e.substeps + 1.0).max(2.0 * TRACE_KEPT_STATES as f64);
+    // a control step of more substeps than a chunk holds is taken in chunks
+    let chunk = (TRACE_CHUNK_BYTES / (32 * e.agents.max(1))).max(TRACE_CHUNK_MIN_STATES);
+    let states = (e.substeps + 1.0)
+        .max(2.0 * TRACE_KEPT_STATES as f64)
+        .min(chunk as f64);
     ENV_FIXED_BYTES
         + AGENT_BYTES * n
         + AGENT_OBSTACLE_BYTES * n * e.obstacles as f64

@@ -33,13 +33,20 @@ pub enum Value {
 pub fn toml_lists_within_limit(text: &str, limit: usize) -> std::result::Result<(), String> {
     enum Frame {
         /// An array: the items seen so far, and whether the next token starts an item.
-        Array { items: usize, expect: bool },
+        Array {
+            items: usize,
+            expect: bool,
+        },
         Inline,
     }
     let b = text.as_bytes();
     let at = |i: usize| {
         let line = b[..i].iter().filter(|&&c| c == b'\n').count() + 1;
-        let col = i - b[..i].iter().rposition(|&c| c == b'\n').map_or(0, |p| p + 1) + 1;
+        let col = i - b[..i]
+            .iter()
+            .rposition(|&c| c == b'\n')
+            .map_or(0, |p| p + 1)
+            + 1;
         (line, col)
     };
     let too_long = |i: usize, what: &str| {
@@ -433,7 +440,10 @@ mod tests {
         assert!(check("a = [1, 2, 3,]", 3).is_ok());
         assert!(check("a = [\n  1,\n  2,\n  3, # three\n]\n", 3).is_ok());
         let e = check("a = [1, 2, 3, 4]", 3).unwrap_err();
-        assert!(e.contains("more than 3 items") && e.ends_with("line 1 column 15"), "{e}");
+        assert!(
+            e.contains("more than 3 items") && e.ends_with("line 1 column 15"),
+            "{e}"
+        );
         // nested: each array counts its own items
         assert!(check("s = [[1, 2], [3, 4], [5, 6]]", 3).is_ok());
         assert!(check("s = [[1, 2], [3, 4], [5, 6], [7, 8]]", 3).is_err());
@@ -461,6 +471,9 @@ mod tests {
         assert!(check(&three, 3).is_ok());
         let four = "[[f.shape]]\nx = 1\n".repeat(4);
         let e = check(&four, 3).unwrap_err();
-        assert!(e.starts_with("an array of tables") && e.contains("line 7"), "{e}");
+        assert!(
+            e.starts_with("an array of tables") && e.contains("line 7"),
+            "{e}"
+        );
     }
 }
