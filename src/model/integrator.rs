@@ -190,10 +190,9 @@ impl Trace {
     /// reserve fallibly.
     pub const CHECKED_BYTES: f64 = (64u64 << 20) as f64;
 
-    /// The states of one chunk of a control step for `n` agents: as many as
-    /// [`TRACE_CHUNK_BYTES`](crate::scenario::limits::TRACE_CHUNK_BYTES) hold (32 bytes per
-    /// agent and state), and at least
-    /// [`TRACE_CHUNK_MIN_STATES`](crate::scenario::limits::TRACE_CHUNK_MIN_STATES). A
+    /// The states of one chunk of a control step for `n` agents: as many as 4 MiB hold
+    /// (`scenario::limits::TRACE_CHUNK_BYTES`; 32 bytes per agent and state), and at least
+    /// 8 (`TRACE_CHUNK_MIN_STATES`). A
     /// control step of more substeps is taken in chunks: the trace is handed to the caller
     /// when it is full ([`Integrator::step_streamed`]) and starts again from its last state,
     /// so its memory is bounded whatever `sim.max_substep` asks for.

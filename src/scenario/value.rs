@@ -214,7 +214,7 @@ impl Value {
     }
 
     /// Parse TOML text. An array (or array of tables) of more items than any list of a
-    /// scenario may hold is refused by [`toml_lists_within_limit`] before the text is
+    /// scenario may hold is refused by `toml_lists_within_limit` before the text is
     /// parsed: the TOML parser reads the whole document first.
     pub fn from_toml_str(text: &str) -> Result<Value> {
         toml_lists_within_limit(text, super::limits::MAX_AGENTS).map_err(|message| {
