@@ -42,6 +42,8 @@ CONTROLLERS: dict[str, str] = {
     "all-avoid": "nu on every agent, tuned gain",
     "planner": "the privileged planner: a global path through the whole field (read from "
     "the scenario), tracked by the attract law through moving waypoints",
+    "replanner": "the planner on the obstacles observed so far (the env observation only), "
+    "planned again when a new one is seen and every 40 steps (2 s)",
     "student-waypoint": "the planner's student (models/student_waypoint.pt): one "
     "co-leader policy for every formation and n, distilled by DAgger, acting on the attract "
     "law (nu off) from each co-leader's local view",
@@ -186,6 +188,17 @@ def resolve(
             env_kwargs=gains,
             description="privileged planner (global path for the formation, attract law "
             "tracking it through moving waypoints)",
+        )
+        source = "the planner's own"
+    elif base == "replanner":
+        from .replanner import Replanner
+
+        c = Replanner(
+            name,
+            dt=None if scenario is None else scenario.dt,
+            env_kwargs=gains,
+            description="replanner (the planner on the obstacles the co-leaders have "
+            "observed, planned again as the map grows)",
         )
         source = "the planner's own"
     elif base in ("learned", "student-waypoint"):
