@@ -309,3 +309,43 @@ def test_a_batch_busy_on_another_thread_is_a_runtime_error_naming_it():
     # usable once the other thread is done
     c = pickle.loads(pickle.dumps(core))
     np.testing.assert_array_equal(c.step(acts)["obs"], core.step(acts)["obs"])
+
+
+def test_a_long_single_env_step_lets_other_threads_run_and_refuses_a_second_call():
+    # two agents at max_substep = dt / 2e5: one control step takes about a second, the GIL
+    # released meanwhile
+    s = fvsa_env.Scenario.from_dict(
+        {
+            "formation": {"shape": [[0, 0], [1, 0]]},
+            "sim": {"duration": 1.0, "dt": 0.05, "max_substep": 0.05 / 2e5},
+        }
+    )
+    env = FVSAEnv(scenario=s)
+    env.reset(seed=0)
+    core = env._core
+    a = np.zeros(env._act_shape, np.float32)
+    ticks = 0
+    refused: list[str] = []
+    running = threading.Event()
+
+    def other():
+        nonlocal ticks
+        running.wait(10)
+        while running.is_set():
+            ticks += 1
+            try:
+                core.step(a)
+            except RuntimeError as e:
+                refused.append(str(e))
+            threading.Event().wait(0.005)
+
+    t = threading.Thread(target=other)
+    t.start()
+    try:
+        running.set()
+        core.step(a)
+    finally:
+        running.clear()
+        t.join(10)
+    assert ticks >= 5, ticks
+    assert refused and all("in use by another thread" in m for m in refused), refused[:3]

@@ -219,7 +219,7 @@ impl PyEnv {
         let mut me = borrow_mut(slf)?;
         let seed = seed_arg(seed)?;
         let env = &mut me.env;
-        crate::interrupt::owned(|| env.reset(seed)).py()?;
+        super::errors::detach(py, || env.reset(seed)).py()?;
         me.hist.reset(seed);
         let mut o = vec![0.0f32; me.env.config().obs_dim()];
         me.env.observe(&mut o);
@@ -246,7 +246,9 @@ impl PyEnv {
         let a = action.as_slice()?;
         me.env.check_action(a).py()?;
         let env = &mut me.env;
-        let out = match crate::interrupt::owned(|| env.step(a)) {
+        // the GIL is released while the engine steps (a long control step does not stop
+        // the process's other threads; another call on this env meanwhile is refused)
+        let out = match super::errors::detach(py, || env.step(a)) {
             Ok(out) => out,
             Err(e) => {
                 me.hist.unreplayable = Some(format!("a step failed: {e}"));
