@@ -46,7 +46,7 @@ def _grid(n: int, spacing: float) -> list[list[float]]:
 
 
 TRACE_CASE = """
-    import resource, signal, time
+    import signal, time
     import numpy as np
     from fvsa_env import Scenario, simulate
     n = 1024
@@ -64,8 +64,9 @@ TRACE_CASE = """
     except MemoryError as e:
         print("MemoryError", round(time.perf_counter() - t, 3), e)
     except KeyboardInterrupt:
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print("KeyboardInterrupt", round(time.perf_counter() - t, 3), round(rss))
+        # this process's own peak (ru_maxrss would keep the forking test runner's across exec)
+        hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
+        print("KeyboardInterrupt", round(time.perf_counter() - t, 3), int(hwm.split()[1]) // 1024)
 """
 
 ENV_STEP = (
