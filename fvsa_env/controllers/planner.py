@@ -244,6 +244,29 @@ class _Track:
         return self.path[k] + t * (self.path[k + 1] - self.path[k]), tangent
 
 
+def waypoint_accel(tr: _Track, shift: np.ndarray, dt: float) -> np.ndarray:
+    """The acceleration residual bα·d + (b + α)·ḋ (α = b = ``GAIN``) of the waypoint d of
+    ``tr``, moved one control step ``dt`` along its path at ``SPEED`` while the formation's
+    ``shift`` is within ``LEASH`` of it (it stops at the path's end)."""
+    k_p, k_d = GAIN * GAIN, 2.0 * GAIN
+    d, tangent = tr.point(tr.s)
+    ddot = np.zeros(2)
+    if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
+        tr.s += SPEED * dt
+        d, tangent = tr.point(tr.s)
+        if tr.s < tr.cum[-1]:
+            ddot = SPEED * tangent
+    return k_p * d + k_d * ddot
+
+
+def slot_residuals(accel: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Actions (num_envs, 2 · slots): each environment's acceleration residual (num_envs × 2,
+    m/s²) on every active co-leader slot, scaled by ``RESIDUAL_SCALE`` and clipped."""
+    n, n_slots = active.shape
+    res = np.repeat((accel / RESIDUAL_SCALE)[:, None, :], n_slots, axis=1) * active[..., None]
+    return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * n_slots)
+
+
 class Planner(Controller):
     """The planner as a controller (accel mode, ``ENV_KWARGS``): one plan per environment
     row, made at the first step after :meth:`reset` from the row's scenario and the
@@ -274,10 +297,9 @@ class Planner(Controller):
     def _residual(self, obs: np.ndarray) -> np.ndarray:
         k = int(self.env_kwargs.get("k_obstacles", K_OBSTACLES))
         blocks = slots(np.asarray(obs, dtype=np.float32), k)
-        n, n_slots = blocks.shape[0], blocks.shape[1]
+        n = blocks.shape[0]
         active = blocks[:, :, _ACTIVE] > 0.5
         out = np.zeros((n, 2), dtype=np.float64)
-        k_p, k_d = GAIN * GAIN, 2.0 * GAIN
         for i in range(n):
             act = blocks[i][active[i]]
             tr = self.tracks.get(i)
@@ -290,13 +312,5 @@ class Planner(Controller):
                     )
                 tr = _Track(plan({**self.fields[i], "shift": shift}))
                 self.tracks[i] = tr
-            d, tangent = tr.point(tr.s)
-            ddot = np.zeros(2)
-            if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
-                tr.s += SPEED * self.dt
-                d, tangent = tr.point(tr.s)
-                if tr.s < tr.cum[-1]:
-                    ddot = SPEED * tangent
-            out[i] = k_p * d + k_d * ddot
-        res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], n_slots, axis=1) * active[..., None]
-        return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * n_slots)
+            out[i] = waypoint_accel(tr, shift, self.dt)
+        return slot_residuals(out, active)

@@ -179,26 +179,21 @@ def resolve(
         from .analytic import analytic
 
         c = analytic(name, base, gains)
-    elif base == "planner":
+    elif base in ("planner", "replanner"):
         from .planner import Planner
-
-        c = Planner(
-            name,
-            dt=None if scenario is None else scenario.dt,
-            env_kwargs=gains,
-            description="privileged planner (global path for the formation, attract law "
-            "tracking it through moving waypoints)",
-        )
-        source = "the planner's own"
-    elif base == "replanner":
         from .replanner import Replanner
 
-        c = Replanner(
+        kind, what = {
+            "planner": (Planner, "privileged planner (global path for the formation, attract "
+                        "law tracking it through moving waypoints)"),
+            "replanner": (Replanner, "replanner (the planner on the obstacles the co-leaders "
+                          "have observed, planned again as the map grows)"),
+        }[base]  # fmt: skip
+        c = kind(
             name,
             dt=None if scenario is None else scenario.dt,
             env_kwargs=gains,
-            description="replanner (the planner on the obstacles the co-leaders have "
-            "observed, planned again as the map grows)",
+            description=what,
         )
         source = "the planner's own"
     elif base in ("learned", "student-waypoint"):

@@ -28,15 +28,13 @@ from ..observation import BASE, SCALES, obstacle_feature, slot_feature, slot_ind
 from .base import Controller
 from .planner import (
     ENV_KWARGS,
-    GAIN,
     K_OBSTACLES,
-    LEASH,
-    RESIDUAL_SCALE,
-    SPEED,
     _Track,
     formation_shift,
     plan,
     read_field,
+    slot_residuals,
+    waypoint_accel,
 )
 
 #: control steps between two plans when the map has not changed
@@ -123,10 +121,9 @@ class Replanner(Controller):
     def _residual(self, obs: np.ndarray) -> np.ndarray:
         k = int(self.env_kwargs.get("k_obstacles", K_OBSTACLES))
         blocks = slots(np.asarray(obs, dtype=np.float32), k)
-        n, n_slots = blocks.shape[0], blocks.shape[1]
+        n = blocks.shape[0]
         active = blocks[:, :, _ACTIVE] > 0.5
         out = np.zeros((n, 2), dtype=np.float64)
-        k_p, k_d = GAIN * GAIN, 2.0 * GAIN
         for i in range(n):
             if i not in self.maps:
                 raise ValueError(
@@ -147,13 +144,5 @@ class Replanner(Controller):
                 self.age[i] = 0
                 self.plans += 1
             self.age[i] += 1
-            d, tangent = tr.point(tr.s)
-            ddot = np.zeros(2)
-            if tr.s < tr.cum[-1] and np.hypot(*(shift - d)) < LEASH:
-                tr.s += SPEED * self.dt
-                d, tangent = tr.point(tr.s)
-                if tr.s < tr.cum[-1]:
-                    ddot = SPEED * tangent
-            out[i] = k_p * d + k_d * ddot
-        res = np.repeat((out / RESIDUAL_SCALE)[:, None, :], n_slots, axis=1) * active[..., None]
-        return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * n_slots)
+            out[i] = waypoint_accel(tr, shift, self.dt)
+        return slot_residuals(out, active)
