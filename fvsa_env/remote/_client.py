@@ -160,14 +160,7 @@ class Client:
             if action is not None:
                 req.actions[1].CopyFrom(pack_f32(action))
             return self.send(req)
-        raw = self._native.send(call.request_bytes(action))
-        resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(raw)
-        if resp.WhichOneof("payload") != "step":
-            try:
-                return message_utils.unpack_environment_response(resp, "step")
-            except dm_error.DmEnvRpcError as e:
-                raise _refusal(e) from None
-        return resp.step
+        return _read_step(self._native.send(call.request_bytes(action)))
 
     def step_values(self, call: StepCall, action: np.ndarray) -> tuple[int, list[Any]]:
         """One step of a single environment with the float32 ``action`` (checked finite,
@@ -180,11 +173,7 @@ class Client:
             r = self._native.step_values(action, call.uids)
             if not isinstance(r, bytes):
                 return r
-            resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(r)
-            try:
-                step = message_utils.unpack_environment_response(resp, "step")
-            except dm_error.DmEnvRpcError as e:
-                raise _refusal(e) from None
+            step = _read_step(r)
         else:
             check_finite(action, "action")
             step = self.step(call, np.clip(action, -1.0, 1.0))
@@ -220,6 +209,18 @@ class Client:
             self.close()
         except Exception:  # interpreter shutdown: nothing left to close
             pass
+
+
+def _read_step(raw: bytes) -> Any:
+    """The ``StepResponse`` of a serialized ``EnvironmentResponse`` (a refusal raised as
+    the module says)."""
+    resp = dm_env_rpc_pb2.EnvironmentResponse.FromString(raw)
+    if resp.WhichOneof("payload") == "step":
+        return resp.step
+    try:
+        return message_utils.unpack_environment_response(resp, "step")
+    except dm_error.DmEnvRpcError as e:
+        raise _refusal(e) from None
 
 
 def check_finite(a: np.ndarray, name: str) -> None:

@@ -427,6 +427,7 @@ impl Env {
 
     /// The integration of [`Env::step`], alone (between [`Env::begin_step`] and
     /// [`Env::end_step`]).
+    ///
     /// A control step taken in chunks (a long one: `Trace::chunk_states`) has its chunks
     /// read by the metrics as they fill; the last one is read by [`Env::end_step`].
     pub(crate) fn integrate(&mut self) -> Result<()> {

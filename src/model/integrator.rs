@@ -197,8 +197,7 @@ impl Trace {
     /// when it is full ([`Integrator::step_streamed`]) and starts again from its last state,
     /// so its memory is bounded whatever `sim.max_substep` asks for.
     pub fn chunk_states(n: usize) -> usize {
-        use crate::scenario::limits::{TRACE_CHUNK_BYTES, TRACE_CHUNK_MIN_STATES};
-        (TRACE_CHUNK_BYTES / (32 * n.max(1))).max(TRACE_CHUNK_MIN_STATES)
+        crate::scenario::limits::trace_chunk_states(n)
     }
 
     /// After the step's substeps have been read: a trace with room for more than 2 ×
@@ -853,6 +852,8 @@ struct Progress {
     /// The counts at the start of the trace's chunk.
     base_accepted: usize,
     base_rejected: usize,
+    /// States of a chunk of this control step (the trace pauses it when full).
+    chunk: usize,
     retried: bool,
     kind: Kind,
     h: f64,
@@ -868,6 +869,7 @@ impl Progress {
         rejected: 0,
         base_accepted: 0,
         base_rejected: 0,
+        chunk: 0,
         retried: false,
         kind: Kind::Idle,
         h: 0.0,
@@ -1260,6 +1262,7 @@ impl<const L: usize> LaneWork<L> {
             // first state now), its controller untouched
             p.base_accepted = p.accepted;
             p.base_rejected = p.rejected;
+            p.chunk = chunk;
             p.kind = Kind::Ark;
             return Some(p);
         }
@@ -1269,6 +1272,7 @@ impl<const L: usize> LaneWork<L> {
         let mut p = Progress {
             t0: lane.state.t,
             kind: Kind::Ark,
+            chunk,
             ..Progress::IDLE
         };
         // a control step of dt ≤ 0 takes no substep
@@ -1419,7 +1423,7 @@ impl<const L: usize> LaneWork<L> {
                     out[e] = fail(lane, p, error);
                 } else if !(p.done < dt) {
                     out[e] = finish(lane, p, dt);
-                } else if lane.integ.trace.states() >= chunk_of(lane) {
+                } else if lane.integ.trace.states() >= p.chunk {
                     pause(lane, p);
                 }
             } else if !StepControl::rejected(lane.integ, p, err) {
@@ -1458,7 +1462,7 @@ impl<const L: usize> LaneWork<L> {
                 out[e] = fail(lane, p, error);
             } else if !(p.done < dt) {
                 out[e] = finish(lane, p, dt);
-            } else if lane.integ.trace.states() >= chunk_of(lane) {
+            } else if lane.integ.trace.states() >= p.chunk {
                 pause(lane, p);
             }
         }
@@ -1670,16 +1674,6 @@ fn fail(lane: &mut Lane<'_>, p: &mut Progress, error: Error) -> Result<()> {
     lane.integ.paused = None;
     p.kind = Kind::Idle;
     Err(error)
-}
-
-/// The states of a chunk of lane's control step ([`Trace::chunk_states`] unless set).
-#[inline(always)]
-fn chunk_of(lane: &Lane<'_>) -> usize {
-    let n = lane.model.n;
-    lane.integ
-        .chunk_states
-        .unwrap_or_else(|| Trace::chunk_states(n))
-        .max(2)
 }
 
 /// A lane's control step paused with a full trace: its chunk's counts, and where it stands

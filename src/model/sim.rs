@@ -189,20 +189,17 @@ pub(crate) fn simulate_chunked(
             // the substeps of a control step, chunk by chunk (a long control step is taken
             // in chunks, `Trace::chunk_states`): each chunk's states after its first (the
             // last one of the chunk or sample before) into the dense output
-            let t0 = (k - 1) as f64 * dt;
-            let mut tk = t0;
-            let mut substeps = 0;
+            let mut tk = (k - 1) as f64 * dt;
             integ.step_streamed(&model, &mut state, &res, dt, |integ| {
                 if let Some(d) = dn.as_mut() {
                     tk = dense_chunk(d, &integ.trace, tk, None)?;
                 }
                 acc.observe_chunk(&model, integ);
-                substeps += integ.chunk_substeps;
                 Ok(())
             })?;
             state.t = k as f64 * dt;
-            substeps += integ.chunk_substeps;
-            per_step.push(substeps as u32);
+            // the whole control step's substeps, its chunks included
+            per_step.push(integ.last_substeps as u32);
             if let Some(d) = dn.as_mut() {
                 dense_chunk(d, &integ.trace, tk, Some(state.t))?;
             }

@@ -156,16 +156,8 @@ impl PyClient {
         py: Python<'py>,
         request: &[u8],
     ) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
-        let me = borrow(slf)?;
-        let inner = &me.inner;
         // the bytes go as they are: the server decodes and checks them
-        let req = bytes::Bytes::copy_from_slice(request);
-        let resp = py
-            .detach(|| {
-                let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
-                c.send_bytes(req)
-            })
-            .py()?;
+        let resp = roundtrip(slf, py, bytes::Bytes::copy_from_slice(request))?;
         Ok(pyo3::types::PyBytes::new(py, &resp))
     }
 
@@ -208,14 +200,7 @@ impl PyClient {
                 requested_observations: uids.clone(),
             })),
         };
-        let me = borrow(slf)?;
-        let inner = &me.inner;
-        let raw = py
-            .detach(|| {
-                let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
-                c.send_bytes(bytes::Bytes::from(req.encode_to_vec()))
-            })
-            .py()?;
+        let raw = roundtrip(slf, py, bytes::Bytes::from(req.encode_to_vec()))?;
         let general = |py: Python<'py>| Ok(pyo3::types::PyBytes::new(py, &raw).into_any());
         let Ok(EnvironmentResponse {
             payload: Some(environment_response::Payload::Step(step)),
@@ -243,6 +228,22 @@ impl PyClient {
         py.detach(|| inner.lock().unwrap_or_else(|p| p.into_inner()).close());
         Ok(())
     }
+}
+
+/// Send one serialized request on `slf`'s stream and wait for the serialized response, the
+/// GIL released while it travels.
+fn roundtrip(
+    slf: &Bound<'_, PyClient>,
+    py: Python<'_>,
+    request: bytes::Bytes,
+) -> PyResult<bytes::Bytes> {
+    let me = borrow(slf)?;
+    let inner = &me.inner;
+    py.detach(|| {
+        let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
+        c.send_bytes(request)
+    })
+    .py()
 }
 
 /// A response tensor as [`PyClient::step_values`] gives it (`None`: a tensor the caller's

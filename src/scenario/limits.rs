@@ -227,6 +227,13 @@ pub const TRACE_KEPT_STATES: usize = 8;
 pub const TRACE_CHUNK_BYTES: usize = 4 << 20;
 /// States of a chunk at least, whatever the number of agents.
 pub const TRACE_CHUNK_MIN_STATES: usize = 8;
+
+/// The states of one chunk of a control step's trace for `n` agents: as many as
+/// [`TRACE_CHUNK_BYTES`] hold (32 bytes per agent and state), at least
+/// [`TRACE_CHUNK_MIN_STATES`].
+pub fn trace_chunk_states(n: usize) -> usize {
+    (TRACE_CHUNK_BYTES / (32 * n.max(1))).max(TRACE_CHUNK_MIN_STATES)
+}
 /// Bytes per agent of each state the integrator's trace keeps room for (positions and
 /// velocities, two axes).
 pub const TRACE_STATE_BYTES: f64 = 32.0;
@@ -244,7 +251,7 @@ pub const AGENT_OBSTACLE_BYTES: f64 = 24.0;
 pub fn env_bytes(e: &EnvSize) -> f64 {
     let n = e.agents as f64;
     // a control step of more substeps than a chunk holds is taken in chunks
-    let chunk = (TRACE_CHUNK_BYTES / (32 * e.agents.max(1))).max(TRACE_CHUNK_MIN_STATES);
+    let chunk = trace_chunk_states(e.agents);
     let states = (e.substeps + 1.0)
         .max(2.0 * TRACE_KEPT_STATES as f64)
         .min(chunk as f64);
