@@ -27,6 +27,21 @@
 //! carried from one control step to the next and bounded by `sim.max_substep`; steps land
 //! exactly on the control step.
 //!
+//! Control-step boundaries: the held residual jumps there (zero-order hold), and the jump
+//! excites the chain's stiff modes, whose transient the carried step size does not
+//! resolve (on ring10/medium under random actions it started a cascade of about 6
+//! rejections, each shrinking h by up to 10×, at every control step). So a control step
+//! whose residual or model differs from the last one's (bit for bit), and the first one,
+//! restarts the controller: the first attempt takes the starting step size of Hairer,
+//! Nørsett & Wanner on the new right-hand side, in the same weighted norm
+//! (`LaneWork::start_step`), the PI memory is cleared (‖err_n−1‖ = 1), and until an
+//! accepted error norm (after the first) reaches the PI controller's equilibrium
+//! 0.9^10 ≈ 0.35, or an attempt is rejected, the step grows by the elementary controller
+//! h · clamp(0.9 ‖err_n‖^(−1/3), 0.2, 5): the transient decays quickly, and the PI
+//! controller alone, whose integral gain is 0.1, grows the step by only ≈ 1.15× per
+//! substep at the small errors it leaves. A control step with the residual of the last
+//! one (the analytic law, a constant action) keeps the carried step size and memory.
+//!
 //! Inside an obstacle the trajectory is a contact, where accuracy has no meaning (and ν, with
 //! d floored at d_min = `controller.nu_d_min`, reaches g/d_min near the boundary): there the
 //! substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth & Spiteri
@@ -316,6 +331,13 @@ pub struct Integrator {
     pub(crate) h_next: f64,
     /// Error norm of the last accepted substep (PI controller memory).
     pub(crate) err_prev: f64,
+    /// The residual held over the last control step, and the identity of its model: a
+    /// control step whose residual or model differs restarts the controller.
+    res_prev: Residual,
+    model_prev: u64,
+    /// Since the last restart, no rejection and no accepted error norm (after the first)
+    /// of at least `RAMP_END`: the step grows by the elementary controller.
+    pub(crate) ramp: bool,
     /// Substeps accepted in the last control step.
     pub last_substeps: usize,
     /// Substeps rejected in the last control step.
@@ -337,6 +359,12 @@ impl Integrator {
         Integrator {
             h_next: f64::NAN,
             err_prev: 1.0,
+            res_prev: Residual {
+                dnu: vec![],
+                accel: [vec![], vec![]],
+            },
+            model_prev: u64::MAX,
+            ramp: false,
             last_substeps: 0,
             last_rejected: 0,
             total_substeps: 0,
@@ -378,6 +406,34 @@ impl Integrator {
         out
     }
 
+    /// Whether a control step of model `m` with residual `r` starts the controller anew
+    /// (its first step, or a residual or a model other than the last step's, compared bit
+    /// for bit); the residual and the model are remembered for the next step.
+    fn restarts(&mut self, m: &Model, r: &Residual) -> bool {
+        let same = |a: &[f64], b: &[f64]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+        };
+        let p = &self.res_prev;
+        let kept = self.h_next > 0.0
+            && self.model_prev == m.id()
+            && same(&p.dnu, &r.dnu)
+            && same(&p.accel[0], &r.accel[0])
+            && same(&p.accel[1], &r.accel[1]);
+        if !kept {
+            self.model_prev = m.id();
+            let [px, py] = &mut self.res_prev.accel;
+            for (to, from) in [
+                (&mut self.res_prev.dnu, &r.dnu),
+                (px, &r.accel[0]),
+                (py, &r.accel[1]),
+            ] {
+                to.clear();
+                to.extend_from_slice(from);
+            }
+        }
+        !kept
+    }
+
     /// Record a control step's substep counts.
     pub(crate) fn finish_counts(&mut self, accepted: usize, rejected: usize) {
         self.last_substeps = accepted;
@@ -396,6 +452,10 @@ const SAFETY: f64 = 0.9;
 /// PI controller exponents (Gustafsson): 0.7 and 0.4 over the embedded order + 1.
 const K_I: f64 = 0.7 / 3.0;
 const K_P: f64 = 0.4 / 3.0;
+/// The error norm at which the PI controller holds the step size (0.9 e^(−0.1) = 1,
+/// e = 0.9^10 ≈ 0.349): after a restart the elementary controller grows the step until an
+/// accepted error reaches it.
+const RAMP_END: f64 = 0.348_678_440_1;
 
 /// L models of one structure, lane by lane, in the integrator's layout.
 #[derive(Debug, Clone)]
@@ -780,6 +840,8 @@ struct Progress {
     h: f64,
     rem: f64,
     clipped: bool,
+    /// The step-size controller starts anew at this control step ([`LaneWork::start_step`]).
+    restart: bool,
 }
 
 impl Progress {
@@ -793,6 +855,7 @@ impl Progress {
         h: 0.0,
         rem: 0.0,
         clipped: false,
+        restart: false,
     };
 }
 
@@ -1167,12 +1230,10 @@ impl<const L: usize> LaneWork<L> {
             *out = Err(e);
             return None;
         }
-        if lane.integ.h_next.is_nan() || lane.integ.h_next <= 0.0 {
-            lane.integ.h_next = max_substep.min(dt);
-        }
         let mut p = Progress {
             t0: lane.state.t,
             kind: Kind::Ark,
+            restart: lane.integ.restarts(lane.model, lane.res),
             ..Progress::IDLE
         };
         // a control step of dt ≤ 0 takes no substep
@@ -1221,6 +1282,9 @@ impl<const L: usize> LaneWork<L> {
             if !fresh {
                 (h_contact, touching) = self.first_stage(lm);
                 fresh = true;
+                if (0..L).any(|l| env[l].is_some() && pr[l].restart) {
+                    self.restart(lm, lanes, &env, &mut pr);
+                }
             }
             let (h, any_ark, any_contact) =
                 Self::plan(lm, lanes, out, &env, &mut pr, (&h_contact, &touching), dt);
@@ -1245,6 +1309,108 @@ impl<const L: usize> LaneWork<L> {
                 }
             }
         }
+    }
+
+    /// The lanes whose control step restarts the controller take the starting step size
+    /// of [`LaneWork::start_step`] (stage 1 holds the right-hand side at their state), and
+    /// the PI controller's memory is cleared (‖err_n−1‖ = 1).
+    #[inline(always)]
+    fn restart(
+        &mut self,
+        lm: &LaneModel<L>,
+        lanes: &mut [Lane<'_>],
+        env: &[Option<usize>; L],
+        pr: &mut [Progress; L],
+    ) {
+        let h = self.start_step(lm);
+        for l in 0..L {
+            let (Some(e), true) = (env[l], pr[l].restart) else {
+                continue;
+            };
+            let integ = &mut *lanes[e].integ;
+            integ.h_next = h[l];
+            integ.err_prev = 1.0;
+            integ.ramp = true;
+            pr[l].restart = false;
+        }
+    }
+
+    /// The starting step size of Hairer, Nørsett & Wanner (Solving ODEs I, II.4) per lane,
+    /// on the right-hand side f = (v, (F(x, v) + g(x, v))/m) at y_0 (stage 1 must hold it),
+    /// in the controller's weighted RMS norm with the weights of y_0,
+    /// sc_c = atol + rtol·|y_0,c|:
+    ///
+    /// ```text
+    /// d0 = ‖y_0‖,  d1 = ‖f(y_0)‖,  h0 = 0.01 d0/d1   (1e-6 s if d0 or d1 < 1e-5)
+    /// y_1 = y_0 + h0 f(y_0),  d2 = ‖f(y_1) − f(y_0)‖ / h0
+    /// h1 = (0.01 / max(d1, d2))^(1/3)   (max(1e-6 s, 1e-3 h0) if max(d1, d2) ≤ 1e-15)
+    /// h  = min(100 h0, h1)
+    /// ```
+    ///
+    /// The exponent is 1 over the embedded order + 1, as the controller's. d2 measures the
+    /// whole right-hand side's change, the stiff chain's included, so h1 is the step at
+    /// which a jump of the explicit term (the held residual) excites the chain's fast modes
+    /// no more than the tolerance allows: the first attempt after a jump is accepted where
+    /// the carried step size started a cascade of rejections. Uses (xs, vs) and stage 2's
+    /// slots as scratch.
+    #[inline(always)]
+    fn start_step(&mut self, lm: &LaneModel<L>) -> [f64; L] {
+        let n = lm.n;
+        let z = Lanes::<L>::splat(0.0);
+        let (mut d0, mut d1) = (z, z);
+        for a in 0..2 {
+            for &p in &lm.slot[a] {
+                let (x, v) = (self.x0[a][p], self.v0[a][p]);
+                let acc = self.ki[0][a][p] + self.ke[0][a][p];
+                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol + lm.rtol * v.abs());
+                let (yx, yv, fx, fv) = (x / wx, v / wv, v / wx, acc / wv);
+                d0 += yx * yx + yv * yv;
+                d1 += fx * fx + fv * fv;
+            }
+        }
+        let count = Lanes::splat((4 * n) as f64);
+        let (d0, d1) = ((d0 / count).sqrt(), (d1 / count).sqrt());
+        let h0 = Lanes::<L>(std::array::from_fn(|l| {
+            if d0.0[l] < 1e-5 || d1.0[l] < 1e-5 {
+                1e-6
+            } else {
+                0.01 * d0.0[l] / d1.0[l]
+            }
+        }));
+        for a in 0..2 {
+            for p in 0..n {
+                let acc = self.ki[0][a][p] + self.ke[0][a][p];
+                self.xs[a][p] = self.x0[a][p] + h0 * self.v0[a][p];
+                self.vs[a][p] = self.v0[a][p] + h0 * acc;
+            }
+        }
+        let mut ke = std::mem::take(&mut self.ke[1]);
+        lm.explicit_accel(&self.xs, &self.vs, &self.res, &mut ke);
+        self.ke[1] = ke;
+        for a in 0..2 {
+            lm.linear_forces(a, &self.xs[a], &self.vs[a], &mut self.ki[1][a]);
+        }
+        let mut d2 = z;
+        for a in 0..2 {
+            for &p in &lm.slot[a] {
+                let (x, v) = (self.x0[a][p], self.v0[a][p]);
+                let acc0 = self.ki[0][a][p] + self.ke[0][a][p];
+                let acc1 = self.ki[1][a][p] * lm.inv_mass[a][p] + self.ke[1][a][p];
+                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol + lm.rtol * v.abs());
+                let (fx, fv) = ((self.vs[a][p] - v) / wx, (acc1 - acc0) / wv);
+                d2 += fx * fx + fv * fv;
+            }
+        }
+        let d2 = (d2 / count).sqrt() / h0;
+        std::array::from_fn(|l| {
+            let d = d1.0[l].max(d2.0[l]);
+            let h1 = if d <= 1e-15 {
+                (h0.0[l] * 1e-3).max(1e-6)
+            } else {
+                (0.01 / d).powf(1.0 / 3.0)
+            };
+            (100.0 * h0.0[l]).min(h1)
+        })
     }
 
     /// Each busy lane's next substep: a contact substep where its state touches an
@@ -1374,11 +1540,17 @@ struct StepControl;
 impl StepControl {
     /// After an accepted attempt of error norm `err`: the next step size (never larger
     /// right after a rejection; never below the wanted size that landing on the control
-    /// step cut) and the controller's memory.
+    /// step cut) and the controller's memory. The PI controller's factor, or the elementary
+    /// one's, 0.9 ‖err‖^(−1/3), in the ramp after a restart (see the module documentation).
     #[inline(always)]
     fn accepted(ctl: &mut Integrator, p: &Progress, err: f64) {
         let en = err.max(1e-10);
-        let mut fac = (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0);
+        let mut fac = if ctl.ramp {
+            ctl.ramp = en < RAMP_END || p.accepted == 0;
+            (SAFETY * en.powf(-1.0 / 3.0)).clamp(0.2, 5.0)
+        } else {
+            (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0)
+        };
         if p.retried {
             fac = fac.min(1.0);
         }
@@ -1397,6 +1569,7 @@ impl StepControl {
     fn rejected(ctl: &mut Integrator, p: &mut Progress, err: f64) -> bool {
         p.rejected += 1;
         p.retried = true;
+        ctl.ramp = false;
         let fac = if err.is_finite() {
             (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
         } else {
@@ -1890,5 +2063,70 @@ mod tests {
         assert!(!lm.fits(&grid[0].0));
         // room for fewer obstacles than the dense field's 8
         assert!(!LaneModel::<4>::new(&ring[2].0, 0).fits(&ring[1].0));
+    }
+
+    /// A control step restarts the step-size controller exactly when its residual (bit for
+    /// bit) or its model differs from the last step's, or it is the first: the restart
+    /// clears the PI memory, a step with the last step's residual keeps the carried state.
+    #[test]
+    fn a_changed_residual_or_model_restarts_the_controller() {
+        let s = scenario("pentagon", None, 0);
+        let m = Model::new(&s);
+        let mut integ = Integrator::new(m.n);
+        let r0 = Residual::zeros(m.n);
+        assert!(integ.restarts(&m, &r0), "the first step");
+        integ.h_next = 1e-3;
+        assert!(!integ.restarts(&m, &r0));
+        let mut r1 = r0.clone();
+        r1.accel[1][m.coleaders[0]] = f64::from_bits(1);
+        assert!(integ.restarts(&m, &r1), "one bit of the residual");
+        assert!(!integ.restarts(&m, &r1));
+        let mut r2 = r1.clone();
+        r2.dnu[m.coleaders[1]] = -0.0;
+        assert!(integ.restarts(&m, &r2), "-0.0 is another residual than 0.0");
+        assert!(integ.restarts(&Model::new(&s), &r2), "another model");
+        // through a control step: the PI memory is that of the step's own substeps
+        let mut st = Model::initial_state(&s);
+        let mut integ = Integrator::new(m.n);
+        integ.step(&m, &mut st, &r0, 0.05).unwrap();
+        let (h, e) = (integ.h_next, integ.err_prev);
+        assert!(h > 0.0 && e < 1.0);
+        integ.step(&m, &mut st, &r0, 0.0).unwrap();
+        assert_eq!(
+            (integ.h_next, integ.err_prev),
+            (h, e),
+            "a step of dt = 0 moves nothing"
+        );
+    }
+
+    /// Residuals drawn anew at every control step (the actions of an exploring policy:
+    /// Δν up to ±10, accelerations up to ±2 m/s² on every co-leader) cost almost no
+    /// rejected attempts: each jump restarts the controller from the starting step size
+    /// instead of a cascade of rejections from the carried one. Counted over 40 control
+    /// steps of three formations.
+    #[test]
+    fn residual_jumps_do_not_cascade_into_rejections() {
+        let mut rng = 0x0b0a_u64;
+        for formation in ["pentagon", "ring", "wedge"] {
+            let s = preset_scenario(formation, None, "medium", 77);
+            let m = Model::new(&s);
+            let mut st = Model::initial_state(&s);
+            let mut integ = Integrator::new(m.n);
+            let mut r = Residual::zeros(m.n);
+            for _ in 0..40 {
+                for &i in &m.coleaders {
+                    r.dnu[i] = 10.0 * uniform(&mut rng);
+                    r.accel[0][i] = 2.0 * uniform(&mut rng);
+                    r.accel[1][i] = 2.0 * uniform(&mut rng);
+                }
+                integ.step(&m, &mut st, &r, 0.05).unwrap();
+            }
+            let (acc, rej) = (integ.total_substeps, integ.total_rejected);
+            assert!(
+                rej * 100 <= 3 * (acc + rej),
+                "{formation}: {rej} of {} attempts rejected",
+                acc + rej
+            );
+        }
     }
 }

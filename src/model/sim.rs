@@ -304,12 +304,12 @@ mod tests {
         );
         got.push(h);
         let want: [u64; 6] = [
-            0x74e973c417dd266d,
-            0xfd643ac52818fd43,
-            0xd82b95892741231d,
-            0xbe43fec0dfd52d5d,
-            0x78c0d72345662618,
-            0x61c0acb86b4d9d6d,
+            0x65190613686c5ee4,
+            0xb2f8a9c26cf264f0,
+            0x279807bc67da17b3,
+            0x38726b9064bb73c0,
+            0x4347b5c37b286c58,
+            0x7c2f0edde14dd8bc,
         ];
         assert_eq!(got, want, "{got:#x?}");
     }
