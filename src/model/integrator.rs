@@ -1233,14 +1233,14 @@ impl<const L: usize> LaneWork<L> {
         let mut p = Progress {
             t0: lane.state.t,
             kind: Kind::Ark,
-            restart: lane.integ.restarts(lane.model, lane.res),
             ..Progress::IDLE
         };
-        // a control step of dt ≤ 0 takes no substep
+        // a control step of dt ≤ 0 takes no substep (and leaves a restart to the next one)
         if !(0.0 < dt) {
             *out = finish(lane, &mut p, dt);
             return None;
         }
+        p.restart = lane.integ.restarts(lane.model, lane.res);
         Some(p)
     }
 
@@ -1312,8 +1312,9 @@ impl<const L: usize> LaneWork<L> {
     }
 
     /// The lanes whose control step restarts the controller take the starting step size
-    /// of [`LaneWork::start_step`] (stage 1 holds the right-hand side at their state), and
-    /// the PI controller's memory is cleared (‖err_n−1‖ = 1).
+    /// of [`LaneWork::start_step`] (stage 1 holds the right-hand side at their state), the
+    /// PI controller's memory is cleared (‖err_n−1‖ = 1), and the elementary controller's
+    /// ramp begins (see the module documentation).
     #[inline(always)]
     fn restart(
         &mut self,
@@ -2097,6 +2098,10 @@ mod tests {
             (h, e),
             "a step of dt = 0 moves nothing"
         );
+        // a step of dt = 0 with a new residual leaves its restart to the next step
+        integ.step(&m, &mut st, &r1, 0.0).unwrap();
+        assert_eq!((integ.h_next, integ.err_prev), (h, e));
+        assert!(integ.restarts(&m, &r1));
     }
 
     /// Residuals drawn anew at every control step (the actions of an exploring policy:
