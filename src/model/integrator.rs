@@ -568,6 +568,7 @@ pub struct LaneModel<const L: usize> {
     max_substep: [f64; L],
     rtol: Lanes<L>,
     atol: Lanes<L>,
+    atol_v: Lanes<L>,
     /// The identity ([`Model::id`]) of the model in each lane.
     ids: [u64; L],
 }
@@ -616,6 +617,7 @@ impl<const L: usize> LaneModel<L> {
             max_substep: [0.0; L],
             rtol: z,
             atol: z,
+            atol_v: z,
             ids: [u64::MAX; L],
         };
         for l in 0..L {
@@ -678,6 +680,7 @@ impl<const L: usize> LaneModel<L> {
         self.max_substep[l] = m.max_substep;
         self.rtol.0[l] = m.rtol;
         self.atol.0[l] = m.atol;
+        self.atol_v.0[l] = m.atol_velocity;
         self.ids[l] = m.id();
         true
     }
@@ -1207,7 +1210,7 @@ impl<const L: usize> LaneWork<L> {
         for a in 0..2 {
             for &p in &lm.slot[a] {
                 let wx = lm.atol + lm.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
-                let wv = lm.atol + lm.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
+                let wv = lm.atol_v + lm.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
                 let (ex, ev) = (self.xs[a][p] / wx, self.vs[a][p] / wv);
                 sum += ex * ex + ev * ev;
             }
@@ -1463,7 +1466,7 @@ impl<const L: usize> LaneWork<L> {
             for &p in &lm.slot[a] {
                 let (x, v) = (self.x0[a][p], self.v0[a][p]);
                 let acc = self.ki[0][a][p] + self.ke[0][a][p];
-                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol + lm.rtol * v.abs());
+                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol_v + lm.rtol * v.abs());
                 let (yx, yv, fx, fv) = (x / wx, v / wv, v / wx, acc / wv);
                 d0 += yx * yx + yv * yv;
                 d1 += fx * fx + fv * fv;
@@ -1497,7 +1500,7 @@ impl<const L: usize> LaneWork<L> {
                 let (x, v) = (self.x0[a][p], self.v0[a][p]);
                 let acc0 = self.ki[0][a][p] + self.ke[0][a][p];
                 let acc1 = self.ki[1][a][p] * lm.inv_mass[a][p] + self.ke[1][a][p];
-                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol + lm.rtol * v.abs());
+                let (wx, wv) = (lm.atol + lm.rtol * x.abs(), lm.atol_v + lm.rtol * v.abs());
                 let (fx, fv) = ((self.vs[a][p] - v) / wx, (acc1 - acc0) / wv);
                 d2 += fx * fx + fv * fv;
             }
