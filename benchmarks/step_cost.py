@@ -28,6 +28,11 @@ streams and the same seeds; the substeps are counted by the engines' own metrics
 (``substeps_total``, ``rejected_steps``). The target printed beside the figures: random
 actions at most 1.3× the substeps of zero actions, with at most 3 % of the attempts
 rejected.
+
+``--sim KEY=VALUE,...`` gives this build's episodes these integrator settings (the scenario's
+``sim.max_substep``, ``sim.rtol``, ``sim.atol``, ``sim.atol_velocity``; the envs' ``sim``
+keyword), the other build keeping its defaults: an alternative measured against the
+engine as it is, before it becomes a default.
 """
 
 from __future__ import annotations
@@ -63,8 +68,14 @@ def load_other(path: Path) -> ModuleType:
     return mod
 
 
+#: this build's integrator settings (``--sim``)
+SIM: dict[str, float] = {}
+
+
 def one(pkg: ModuleType, gains, seed: int, formation: str, field: str):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
+    if SIM and pkg is fvsa_env:
+        s = s.replace(sim=SIM)
     t0 = time.perf_counter()
     r = pkg.simulate(s)
     ms = 1e3 * (time.perf_counter() - t0)
@@ -230,6 +241,7 @@ def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[
                     acts = action_stream(kind, (args.num_envs, *shape), args.vector_steps, dt, 2)
                 row = {"preset": preset, "interface": iface, "actions": kind}
                 for name, pkg in builds if j % 2 == 0 else builds[::-1]:
+                    kw = {**ENV_PRESETS[preset], **({"sim": SIM} if SIM and name == "this" else {})}
                     if iface == "single":
                         r = run_single(pkg, kw, acts)
                     else:
@@ -292,7 +304,13 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=64, help="with --actions: vector env size")
     ap.add_argument("--vector-steps", type=int, default=600, help="with --actions")
     ap.add_argument("--threads", type=int, default=1, help="with --actions: vector env threads")
+    ap.add_argument(
+        "--sim", default="", help="KEY=VALUE,...: this build's integrator settings (sim.KEY)"
+    )
     args = ap.parse_args()
+    for item in (x for x in args.sim.split(",") if x):
+        k, _, v = item.partition("=")
+        SIM[k.strip()] = float(v)
     other = load_other(args.compare_with.resolve()) if args.compare_with else None
     if args.actions:
         cell = f"{'substeps':>9s} {'rejected':>8s} {'share':>8s} {'us/step':>9s}"
