@@ -12,7 +12,7 @@ GYM_VENV  := .venv-gym
 GYM_PY    := $(GYM_VENV)/bin/python
 GYM_STAMP := $(GYM_VENV)/.deps-stamp
 
-.PHONY: demo test test-fast test-gym-latest build lint paper bench clean
+.PHONY: demo test test-fast test-gym-latest build lint paper bench tables clean
 
 # Extras of pyproject.toml that `make build` installs (their lists live there only).
 EXTRAS ?= rl,plot,test,ray
@@ -103,6 +103,14 @@ paper: build
 # Throughput benchmark (prints a table, writes out/bench/throughput.json).
 bench: build
 	$(PY) benchmarks/throughput.py --out out/bench/throughput.json
+
+# Every published table, figure and JSON regenerated from its command, in dependency order:
+# the gain sweeps, `make build` if the tuned gains changed (the engine embeds them), the
+# evaluations, the paper's figures, the measurements (hours of CPU; docs/results.md lists
+# them). ONLY=a,b runs those artifacts only, DRY_RUN=1 lists the commands and their cost,
+# BEFORE=DIR gives the before/after comparisons an older build's fvsa_env package.
+tables: build
+	$(PY) examples/regenerate_tables.py $(if $(ONLY),--only $(ONLY)) $(if $(DRY_RUN),--dry-run) $(if $(BEFORE),--before $(BEFORE))
 
 clean:
 	rm -rf target $(VENV) $(GYM_VENV) .uv-cache out

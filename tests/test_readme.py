@@ -147,6 +147,12 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)
         return _set(args, "--walls", "100")  # Pillow takes a minute a frame for a 3e4 m one
+    if script == "examples/regenerate_tables.py":
+        if "--dry-run" in args:
+            return args
+        # its smoke mode runs the artifacts at their smallest sizes in a scratch copy
+        assert "--smoke" in args, "a full regeneration takes hours"
+        return _set(args, "--smoke", str(work / "tables-smoke"))
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
@@ -280,8 +286,11 @@ NEEDS = {
 }
 
 
-#: Commands of the slow tier: they start Ray, train, or time a benchmark section.
-SLOW = re.compile(r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper")
+#: Commands of the slow tier: they start Ray, train, time a benchmark section, or run
+#: several of these (the regeneration's smoke mode).
+SLOW = re.compile(
+    r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper|--smoke"
+)
 
 
 @pytest.mark.parametrize(
