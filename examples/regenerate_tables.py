@@ -105,7 +105,11 @@ ARTIFACTS: tuple[Artifact, ...] = (
         720,
         "docs/results.md: about 12 min",
         "yes (the validation fields are seeded)",
-        tables="docs/results.md: the first sweep's table; the tuned gains table (rendered)",
+        copies=(("out/sweep/gain_sweep.csv", "out/sweep/gain_sweep_first.csv"),),
+        tables="docs/results.md: the first sweep's table (its g = 1 and g = 0 columns from "
+        "out/sweep/gain_sweep_first.csv, by hand); the tuned gains table (rendered)",
+        note="the second sweep writes out/sweep/gain_sweep.csv again, so this one's is kept "
+        "as gain_sweep_first.csv",
         smoke=(
             ("--episodes", "2"),
             ("--gains", "5"),

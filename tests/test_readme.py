@@ -45,7 +45,9 @@ def commands() -> list[str]:
             line = re.sub(r"\s+#.*$", "", line).strip()
             if re.match(r"(python|fvsa-env|make|pip|maturin)\s", line):
                 out.append(line)
-    prose = re.sub(r"^```.*?^```", "", README, flags=re.S | re.M)
+    # (fenced blocks indented in a list item too: their fences would pair the backticks
+    # after them the wrong way round)
+    prose = re.sub(r"^[ \t]*```.*?^[ \t]*```", "", README, flags=re.S | re.M)
     for m in re.finditer(r"`([^`]+)`", prose):
         text = " ".join(m.group(1).split())
         argv = text.split()
