@@ -45,7 +45,9 @@ def commands() -> list[str]:
             line = re.sub(r"\s+#.*$", "", line).strip()
             if re.match(r"(python|fvsa-env|make|pip|maturin)\s", line):
                 out.append(line)
-    prose = re.sub(r"^```.*?^```", "", README, flags=re.S | re.M)
+    # (fenced blocks indented in a list item too: their fences would pair the backticks
+    # after them the wrong way round)
+    prose = re.sub(r"^[ \t]*```.*?^[ \t]*```", "", README, flags=re.S | re.M)
     for m in re.finditer(r"`([^`]+)`", prose):
         text = " ".join(m.group(1).split())
         argv = text.split()
@@ -147,6 +149,12 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)
         return _set(args, "--walls", "100")  # Pillow takes a minute a frame for a 3e4 m one
+    if script == "examples/regenerate_tables.py":
+        if "--dry-run" in args:
+            return args
+        # its smoke mode runs the artifacts at their smallest sizes in a scratch copy
+        assert "--smoke" in args, "a full regeneration takes hours"
+        return _set(args, "--smoke", str(work / "tables-smoke"))
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
@@ -280,8 +288,11 @@ NEEDS = {
 }
 
 
-#: Commands of the slow tier: they start Ray, train, or time a benchmark section.
-SLOW = re.compile(r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper")
+#: Commands of the slow tier: they start Ray, train, time a benchmark section, or run
+#: several of these (the regeneration's smoke mode).
+SLOW = re.compile(
+    r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper|--smoke"
+)
 
 
 @pytest.mark.parametrize(
