@@ -22,6 +22,7 @@ __all__ = [
     "OBS_BOUND",
     "OBS_LAYOUT",
     "OBS_SCALES",
+    "RESIDUAL_SCALES",
     "REWARD_TERMS",
     "SERVE_OBSERVATIONS",
     "SERVE_WORLD_SETTINGS",
@@ -44,6 +45,7 @@ SERVE_OBSERVATIONS: list[str]
 SERVE_WORLD_SETTINGS: list[str]
 OBS_BOUND: float
 OBS_SCALES: dict[str, float]
+RESIDUAL_SCALES: dict[str, float]
 OBS_LAYOUT: dict[str, Any]
 FORMATION_PRESETS: list[str]
 FIELD_PRESETS: list[str]

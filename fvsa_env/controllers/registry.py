@@ -44,6 +44,9 @@ CONTROLLERS: dict[str, str] = {
     "the scenario), tracked by the attract law through moving waypoints",
     "replanner": "the planner on the obstacles observed so far (the env observation only), "
     "planned again when a new one is seen and every 40 steps (2 s)",
+    "dnu-ceiling": "the delta-nu label played as a controller: at every step the delta-nu "
+    "that best realizes the privileged planner's acceleration on the tuned law (the ceiling "
+    "of the delta-nu action space)",
     "student-waypoint": "the planner's student (models/student_waypoint.pt): one "
     "co-leader policy for every formation and n, distilled by DAgger, acting on the attract "
     "law (nu off) from each co-leader's local view",
@@ -196,6 +199,16 @@ def resolve(
             description=what,
         )
         source = "the planner's own"
+    elif base == "dnu-ceiling":
+        from .dnu_label import DnuCeiling
+
+        c = DnuCeiling(
+            name,
+            dt=None if scenario is None else scenario.dt,
+            env_kwargs=gains,
+            description="delta-nu ceiling (the best delta-nu toward the privileged planner's "
+            "acceleration, on the tuned law)",
+        )
     elif base in ("learned", "student-waypoint"):
         c, source = _checkpoint(name, "student-waypoint", SHIPPED_STUDENT_WAYPOINT, gains, source)
     elif base == "ppo-dnu-pentagon":

@@ -867,6 +867,11 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scales.set_item("nu", crate::env::OBS_NU_SCALE)?;
     scales.set_item("size", crate::env::OBS_SIZE_SCALE)?;
     m.add("OBS_SCALES", scales)?;
+    // each action mode's residual per unit action when the env's residual_scale is not given
+    let residual = PyDict::new(m.py());
+    residual.set_item("nu", crate::env::DEFAULT_NU_RESIDUAL_SCALE)?;
+    residual.set_item("accel", crate::env::DEFAULT_ACCEL_RESIDUAL_SCALE)?;
+    m.add("RESIDUAL_SCALES", residual)?;
     // the observation's layout: every feature's name, offset and width
     let layout = PyDict::new(m.py());
     for (part, features) in [
