@@ -123,8 +123,12 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rtol", type=float, default=None, help="override sim.rtol")
     ap.add_argument("--atol", type=float, default=None, help="override sim.atol")
+    ap.add_argument(
+        "--atol-velocity", type=float, default=None, help="override sim.atol_velocity (m/s)"
+    )
     args = ap.parse_args()
-    over = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    tols = (("rtol", args.rtol), ("atol", args.atol), ("atol_velocity", args.atol_velocity))
+    over = {k: v for k, v in tols if v is not None}
     rows = {"paper": [], "random": []}
     print(
         f"{'case':30s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "

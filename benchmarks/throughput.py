@@ -2,8 +2,10 @@
 
     .venv/bin/python benchmarks/throughput.py                 # full: ~20 min on 2 free cores
     .venv/bin/python benchmarks/throughput.py --quick         # a smoke run, < 1 min
+    .venv/bin/python benchmarks/throughput.py --compare-with ../parent   # and a previous build
     options: --reps 5  --out out/bench/throughput.json  --presets ring10,n5,grid_dense
              --num-envs 1,64,1024,4096  --threads 1,2  --window 3,12  --skip numpy,...
+             --episode-steps 600  --episode-reps 3
 
 Measured in one run (medians of ``--reps`` repetitions of a fixed number of steps after a
 warm-up), at the paper's stiffness (K = 5500, C = 12000) and the engine's default accuracy,
@@ -24,7 +26,15 @@ on the env defaults (tuned gains), one module of ``benchmarks/perf/`` per sectio
    lanes that would work in lockstep groups; (5c) the native batch at every SIMD level the
    CPU has, against its scalar level;
 
-and ``targets``: every throughput target read off those sections, with its verdict.
+6. ``episodes``: env-steps/s over whole episodes with autoreset (each case in a process of
+   its own, from reset to the end of its episodes: no window, no scaling) of the vector env
+   (ring10 and pentagon, 1024 and 4096 envs), the single env, ``gymnasium.make``, PettingZoo
+   and an SB3 PPO training run, zero and random actions; with ``--compare-with DIR`` the same
+   cases of the build in DIR (a checkout of the parent commit, built with ``make build``),
+   the two builds alternating, and their ratios;
+
+and ``targets``: every throughput target read off those sections, with its verdict (the
+engine-speed targets from the ``episodes`` section, beside the previous build's figure).
 
 The cost of a step depends on the phase of the episode (substeps rise near obstacles), so
 all interfaces are timed on the same window of control steps after reset(seed); a long run
@@ -67,6 +77,7 @@ from perf.envs import (  # noqa: E402
     bench_vector,
     print_envs,
 )
+from perf.episodes import bench_episodes, print_episodes  # noqa: E402
 from perf.roofline import (  # noqa: E402
     bench_lanes,
     bench_roofline,
@@ -82,7 +93,7 @@ from perf.vmas import bench_vmas, print_vmas  # noqa: E402
 
 from fvsa_env.benchmark.report import json_safe  # noqa: E402
 
-SECTIONS = ("env", "numpy", "vmas", "scaling", "roofline")
+SECTIONS = ("env", "numpy", "vmas", "scaling", "roofline", "episodes")
 
 
 def print_report(res: dict) -> None:
@@ -114,6 +125,8 @@ def print_report(res: dict) -> None:
         print_lanes(res["lanes"])
     if "simd" in res:
         print_simd(res["simd"])
+    if "episodes" in res:
+        print_episodes(res["episodes"])
     print_targets(res["targets"])
     secs = ", ".join(f"{k} {v:.1f}" for k, v in res.get("section_seconds", {}).items())
     print(f"wrote {res['out']}  ({res['seconds']:.1f} s: {secs})")
@@ -142,8 +155,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--skip", default="", help=f"comma list of sections to skip: {','.join(SECTIONS)}"
     )
+    ap.add_argument(
+        "--compare-with",
+        type=Path,
+        default=None,
+        help="episodes: a previous build (a checkout built with make build, or its fvsa_env "
+        "directory), measured in the same run",
+    )
+    ap.add_argument("--episode-steps", type=int, default=None, help="episodes: steps per case")
+    ap.add_argument("--episode-reps", type=int, default=None, help="episodes: repetitions")
     args = ap.parse_args(argv)
     cfg = settings(args.quick, args.reps)
+    if args.episode_steps:
+        cfg["episode_steps"] = args.episode_steps
+    if args.episode_reps:
+        cfg["episode_reps"] = args.episode_reps
     if args.num_envs:
         cfg["num_envs"] = [int(x) for x in args.num_envs.split(",")]
     if args.threads:
@@ -192,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         res["roofline"] = section("roofline", bench_roofline, cfg, presets)
         res["lanes"] = section("lanes", bench_lanes, cfg, presets[0])
         res["simd"] = section("simd", bench_simd, cfg, presets)
+    if "episodes" not in skip:
+        res["episodes"] = section("episodes", bench_episodes, cfg, args.compare_with)
     res["targets"] = targets(res)
     res["section_seconds"] = timings
     res["machine"]["loadavg_end"] = _loadavg()

@@ -371,13 +371,29 @@ def test_rotation_step_is_replaced_by_tolerances():
         Scenario.from_dict(d)
 
 
-@pytest.mark.parametrize("key", ["rtol", "atol"])
+@pytest.mark.parametrize("key", ["rtol", "atol", "atol_velocity"])
 @pytest.mark.parametrize("value", [0.0, -1e-6, float("nan")])
 def test_tolerances_must_be_positive(key, value):
     d = dict(CASES)["fig3_one_obstacle"].to_dict()
     d["sim"][key] = value
     with pytest.raises(ValueError, match=f"sim.{key}"):
         Scenario.from_dict(d)
+
+
+def test_velocity_tolerance_weights_only_the_velocities():
+    """sim.atol_velocity is the atol of the velocity components: equal to sim.atol it is the
+    same error test (the same bits); looser, the step is set by the positions' error and
+    takes fewer substeps, the path staying within a few atol_velocity·dt of the tight one."""
+    s = dict(CASES)["fig3_one_obstacle"]
+    base = simulate(s)
+    same = simulate(s.replace(sim={"atol_velocity": s.to_dict()["sim"]["atol"]}))
+    assert np.array_equal(base.positions, same.positions)
+    assert base.substeps == same.substeps
+    loose = s.replace(sim={"atol_velocity": 1e-4})
+    assert loose.to_dict()["sim"]["atol_velocity"] == 1e-4
+    r = simulate(loose)
+    assert r.substeps < 0.75 * base.substeps
+    assert 0 < np.abs(r.positions - base.positions).max() < 1e-4
 
 
 def test_negative_zero_shape_gives_the_same_dynamics():

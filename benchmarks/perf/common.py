@@ -63,6 +63,9 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
             "vmas_num_envs": [1, 64],
             "vmas_min_calls": 5,
             "vmas_agent_steps": 20000,
+            "episode_num_envs": [64],
+            "episode_steps": 60,
+            "episode_reps": 1,
         }
     return {
         "quick": False,
@@ -90,6 +93,9 @@ def settings(quick: bool, reps: int | None) -> dict[str, Any]:
         "vmas_num_envs": [1, 64, 1024],
         "vmas_min_calls": 20,
         "vmas_agent_steps": 400000,
+        "episode_num_envs": [1024, 4096],
+        "episode_steps": MAX_EPISODE_STEPS,
+        "episode_reps": 3,
     }
 
 

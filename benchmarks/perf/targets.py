@@ -112,14 +112,64 @@ def targets(res: dict) -> list[dict]:
                         "verdict": _verdict(r[k], 1.2, "max"),
                     }
                 )
+    out.extend(episode_targets(res.get("episodes")))
+    return out
+
+
+#: the engine's episode-average targets: (interface, preset, envs, actions, goal in env-steps/s)
+EPISODE_GOALS = [
+    ("vector", "ring10", 4096, "zero", 1_000_000),
+    ("vector", "ring10", 4096, "random", 500_000),
+    ("env.unwrapped.step", "ring10", 1, "zero", 100_000),
+    ("env.unwrapped.step", "ring10", 1, "random", 100_000),
+    ("pettingzoo.parallel", "ring10", 1, "zero", 50_000),
+    ("pettingzoo.parallel", "ring10", 1, "random", 50_000),
+]
+
+
+def episode_targets(ep: dict | None) -> list[dict]:
+    """The targets over whole episodes (section ``episodes``), with the previous build's
+    figure from the same run beside this one's."""
+    if not ep:
+        return []
+    out = []
+    for interface, preset, N, actions, goal in EPISODE_GOALS:
+        row = next(
+            (
+                r
+                for r in ep["rows"]
+                if (r["interface"], r["preset"], r["num_envs"], r["actions"])
+                == (interface, preset, N, actions)
+            ),
+            None,
+        )
+        this = (row or {}).get("this", {}).get("env_steps_per_s")
+        prev = (row or {}).get("previous", {}).get("env_steps_per_s")
+        what = f"{N} envs" if interface == "vector" else "one env"
+        out.append(
+            {
+                "target": f"{interface}, {preset}, {what}, {actions} actions, whole episodes "
+                "(env-steps/s)",
+                "goal": goal,
+                "measured": this,
+                "previous": prev,
+                "verdict": _verdict(this, goal),
+            }
+        )
     return out
 
 
 def print_targets(rows: list[dict]) -> None:
     print("-- targets (medians of this run)")
     body = [
-        [r["target"], fmt(r["goal"]) if r["goal"] else "—", fmt(r["measured"]), r["verdict"]]
+        [
+            r["target"],
+            fmt(r["goal"]) if r["goal"] else "—",
+            fmt(r["measured"]),
+            fmt(r["previous"]) if r.get("previous") is not None else "—",
+            r["verdict"],
+        ]
         for r in rows
     ]
-    print(table(["target", "goal", "measured", "verdict"], body))
+    print(table(["target", "goal", "measured", "previous build", "verdict"], body))
     print()

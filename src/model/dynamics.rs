@@ -78,8 +78,11 @@ pub struct Model {
     pub max_substep: f64,
     /// Relative tolerance of the local error test.
     pub rtol: f64,
-    /// Absolute tolerance of the local error test (m, m/s).
+    /// Absolute tolerance of the local error test's positions (m).
     pub atol: f64,
+    /// Absolute tolerance of the local error test's velocities (m/s): `sim.atol_velocity`,
+    /// or `sim.atol`.
+    pub atol_velocity: f64,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -208,6 +211,7 @@ impl Model {
             max_substep: s.sim.max_substep,
             rtol: s.sim.rtol,
             atol: s.sim.atol,
+            atol_velocity: s.sim.atol_velocity.unwrap_or(s.sim.atol),
         }
     }
 

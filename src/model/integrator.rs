@@ -20,7 +20,8 @@
 //! ‖err‖ = √( (1/4n) Σ_c (err_c / (atol + rtol · max(|y_n,c|, |y_n+1,c|)))² )
 //! ```
 //!
-//! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
+//! over every position and velocity component c (`sim.rtol`, `sim.atol`; the velocity
+//! components take `sim.atol_velocity` for atol when it is given). A step is
 //! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
 //! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
 //! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
@@ -508,6 +509,7 @@ pub struct LaneModel<const L: usize> {
     max_substep: [f64; L],
     rtol: Lanes<L>,
     atol: Lanes<L>,
+    atol_v: Lanes<L>,
     /// The identity ([`Model::id`]) of the model in each lane.
     ids: [u64; L],
 }
@@ -556,6 +558,7 @@ impl<const L: usize> LaneModel<L> {
             max_substep: [0.0; L],
             rtol: z,
             atol: z,
+            atol_v: z,
             ids: [u64::MAX; L],
         };
         for l in 0..L {
@@ -618,6 +621,7 @@ impl<const L: usize> LaneModel<L> {
         self.max_substep[l] = m.max_substep;
         self.rtol.0[l] = m.rtol;
         self.atol.0[l] = m.atol;
+        self.atol_v.0[l] = m.atol_velocity;
         self.ids[l] = m.id();
         true
     }
@@ -1144,7 +1148,7 @@ impl<const L: usize> LaneWork<L> {
         for a in 0..2 {
             for &p in &lm.slot[a] {
                 let wx = lm.atol + lm.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
-                let wv = lm.atol + lm.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
+                let wv = lm.atol_v + lm.rtol * self.v0[a][p].abs().max(self.vn[a][p].abs());
                 let (ex, ev) = (self.xs[a][p] / wx, self.vs[a][p] / wv);
                 sum += ex * ex + ev * ev;
             }

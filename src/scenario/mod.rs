@@ -20,7 +20,8 @@
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
 //! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
 //! | `sim.rtol` | rtol | — | 1e-7 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
-//! | `sim.atol` | atol | m, m/s | 1e-7 | same |
+//! | `sim.atol` | atol | m, m/s | 1e-7 | same (positions; velocities too unless `sim.atol_velocity`) |
+//! | `sim.atol_velocity` | atol_v | m/s | atol | absolute tolerance of the velocity components in the same test |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -169,8 +170,11 @@ pub struct Sim {
     pub contact_distance: f64,
     /// Relative tolerance rtol > 0 of the local error test (see [`Integrator`](crate::Integrator)).
     pub rtol: f64,
-    /// Absolute tolerance atol > 0 (m for positions, m/s for velocities).
+    /// Absolute tolerance atol > 0 (m for positions, and m/s for velocities unless
+    /// `atol_velocity` is given).
     pub atol: f64,
+    /// Absolute tolerance of the velocities (m/s) > 0 in the local error test; None: `atol`.
+    pub atol_velocity: Option<f64>,
 }
 
 impl Default for Sim {
@@ -182,6 +186,7 @@ impl Default for Sim {
             contact_distance: 0.1,
             rtol: DEFAULT_RTOL,
             atol: DEFAULT_ATOL,
+            atol_velocity: None,
         }
     }
 }

@@ -508,6 +508,7 @@ impl Scenario {
                     "max_substep",
                     "rtol",
                     "atol",
+                    "atol_velocity",
                     "contact_distance",
                 ],
             )?;
@@ -525,6 +526,9 @@ impl Scenario {
             }
             if let Some((x, k)) = sub(s, &sk, "atol") {
                 sim.atol = positive(x, &k)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "atol_velocity") {
+                sim.atol_velocity = Some(positive(x, &k)?);
             }
             if let Some((x, k)) = sub(s, &sk, "contact_distance") {
                 sim.contact_distance = nonneg(x, &k)?;

@@ -238,6 +238,15 @@ impl Scenario {
         }
         limits::within_incl("sim.rtol", sim.rtol, limits::MIN_TOL, limits::MAX_TOL, "")?;
         limits::within_incl("sim.atol", sim.atol, limits::MIN_TOL, limits::MAX_TOL, "")?;
+        if let Some(atol_v) = sim.atol_velocity {
+            limits::within_incl(
+                "sim.atol_velocity",
+                atol_v,
+                limits::MIN_TOL,
+                limits::MAX_TOL,
+                "",
+            )?;
+        }
         limits::within_incl(
             "sim.contact_distance",
             sim.contact_distance,

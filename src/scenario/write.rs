@@ -54,6 +54,17 @@ impl Scenario {
             start.push(("velocities", points_value(v)));
         }
         let c = &self.controller;
+        let mut sim = vec![
+            ("duration", Value::Float(self.sim.duration)),
+            ("dt", Value::Float(self.sim.dt)),
+            ("max_substep", Value::Float(self.sim.max_substep)),
+            ("rtol", Value::Float(self.sim.rtol)),
+            ("atol", Value::Float(self.sim.atol)),
+        ];
+        if let Some(atol_v) = self.sim.atol_velocity {
+            sim.push(("atol_velocity", Value::Float(atol_v)));
+        }
+        sim.push(("contact_distance", Value::Float(self.sim.contact_distance)));
         let mut top = vec![];
         if !self.name.is_empty() {
             top.push(("name", Value::Str(self.name.clone())));
@@ -95,17 +106,7 @@ impl Scenario {
                         .collect(),
                 ),
             ),
-            (
-                "sim",
-                map(vec![
-                    ("duration", Value::Float(self.sim.duration)),
-                    ("dt", Value::Float(self.sim.dt)),
-                    ("max_substep", Value::Float(self.sim.max_substep)),
-                    ("rtol", Value::Float(self.sim.rtol)),
-                    ("atol", Value::Float(self.sim.atol)),
-                    ("contact_distance", Value::Float(self.sim.contact_distance)),
-                ]),
-            ),
+            ("sim", map(sim)),
         ]);
         map(top)
     }
