@@ -4,6 +4,7 @@ control step, on the same random fields for every engine build.
     python benchmarks/step_cost.py                      # 40 fields per preset, ~1 min
     python benchmarks/step_cost.py --fields 10 --json out/bench/step_cost.json
     python benchmarks/step_cost.py --compare-with ../old/fvsa_env   # an older build, same run
+    python benchmarks/step_cost.py --actions zero,smooth,random --compare-with ../old/fvsa_env
 
 Every formation preset (pentagon, wedge, line, grid, ring, random) × every field preset
 (sparse, medium, dense, gap), at the preset's tuned gains (``fvsa_env.gains``), fields
@@ -13,6 +14,25 @@ too: ``--compare-with DIR`` imports the ``fvsa_env`` package in DIR (a checkout 
 commit, built with ``make build``) under another name and times both builds field by field,
 alternating, in the same process (the same load on the machine for both), and checks that
 the two builds' rollouts (positions, velocities, controls, substeps) are the same bits.
+
+``--actions zero,smooth,random`` measures the environments instead, under residual actions
+held over each control step: substeps and rejected steps per control step, for one env
+(``_core.CoreEnv``, ``--single-steps`` control steps) and the native vector env
+(``_core.CoreBatch``, ``--num-envs`` envs for ``--vector-steps`` steps), over whole episodes
+with autoreset (an episode ends on success or after ``MAX_EPISODE_STEPS``), on the presets
+of ``--env-presets``. The actions: ``zero``; ``random``, uniform on [−1, 1] and drawn anew
+every control step (the jumps of an exploring policy); ``smooth``, an Ornstein–Uhlenbeck
+process per action component (stationary standard deviation 0.5, correlation time 0.5 s,
+clipped to [−1, 1]; a change of about 0.2 per control step). Both builds see the same action
+streams and the same seeds; the substeps are counted by the engines' own metrics
+(``substeps_total``, ``rejected_steps``). The target printed beside the figures: random
+actions at most 1.3× the substeps of zero actions, with at most 3 % of the attempts
+rejected.
+
+``--sim KEY=VALUE,...`` gives this build's episodes these integrator settings (the scenario's
+``sim.max_substep``, ``sim.rtol``, ``sim.atol``, ``sim.atol_velocity``; the envs' ``sim``
+keyword), the other build keeping its defaults: an alternative measured against the
+engine as it is, before it becomes a default.
 """
 
 from __future__ import annotations
@@ -48,8 +68,14 @@ def load_other(path: Path) -> ModuleType:
     return mod
 
 
+#: this build's integrator settings (``--sim``)
+SIM: dict[str, float] = {}
+
+
 def one(pkg: ModuleType, gains, seed: int, formation: str, field: str):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
+    if SIM and pkg is fvsa_env:
+        s = s.replace(sim=SIM)
     t0 = time.perf_counter()
     r = pkg.simulate(s)
     ms = 1e3 * (time.perf_counter() - t0)
@@ -93,6 +119,170 @@ def measure(formation: str, field: str, p: int, fields: int, other: ModuleType |
     return out
 
 
+#: The environments' presets of ``--actions`` (the env keywords of each).
+ENV_PRESETS: dict[str, dict] = {
+    "ring10": {"formation": "ring", "n_agents": 10, "field": "medium"},
+    "pentagon": {"formation": "pentagon", "field": "medium"},
+}
+ACTION_KINDS = ("zero", "smooth", "random")
+#: The smooth actions: an Ornstein–Uhlenbeck process of this stationary standard deviation
+#: and correlation time (s), sampled every control step.
+SMOOTH_STD = 0.5
+SMOOTH_TIME = 0.5
+#: The target: random actions' substeps per control step over zero actions', and the
+#: rejected share of the attempts.
+TARGET_RATIO = 1.3
+TARGET_REJECTED = 0.03
+SEED = 0
+
+
+def action_stream(kind: str, shape: tuple[int, ...], steps: int, dt: float, seed: int):
+    """``steps`` actions of ``shape`` (float32), the same for every build."""
+    rng = np.random.default_rng(seed)
+    if kind == "zero":
+        return np.zeros((steps, *shape), np.float32)
+    if kind == "random":
+        return rng.uniform(-1.0, 1.0, (steps, *shape)).astype(np.float32)
+    if kind != "smooth":
+        raise SystemExit(f"error: --actions: unknown kind {kind!r} (zero, smooth, random)")
+    rho = float(np.exp(-dt / SMOOTH_TIME))
+    kick = SMOOTH_STD * np.sqrt(1.0 - rho * rho)
+    out = np.empty((steps, *shape))
+    a = rng.normal(0.0, SMOOTH_STD, shape)
+    for k in range(steps):
+        out[k] = a
+        a = rho * a + kick * rng.normal(0.0, 1.0, shape)
+    return np.clip(out, -1.0, 1.0).astype(np.float32)
+
+
+def _counts(metrics: dict) -> np.ndarray:
+    return np.array([metrics["substeps_total"], metrics["rejected_steps"]], dtype=float)
+
+
+def envs_of(pkg: ModuleType) -> ModuleType:
+    """The ``envs`` subpackage of a build."""
+    return importlib.import_module(pkg.__name__ + ".envs")
+
+
+def run_single(pkg: ModuleType, kw: dict, acts: np.ndarray) -> dict:
+    """One env over ``len(acts)`` control steps from reset(SEED), resets on success or at
+    the episode limit: accepted and rejected substeps, control steps, seconds."""
+    env = envs_of(pkg).FVSAEnv(**kw)
+    core = env._core
+    limit = int(pkg.MAX_EPISODE_STEPS)
+    core.reset(SEED)
+    tot = np.zeros(2)
+    ep = 0
+    seconds = 0.0
+    for a in acts:
+        t0 = time.perf_counter()
+        done = core.step(a)[2]
+        seconds += time.perf_counter() - t0
+        ep += 1
+        if done or ep >= limit:
+            tot += _counts(core.metrics())
+            core.reset(None)
+            ep = 0
+    tot += _counts(core.metrics())
+    return {"substeps": tot[0], "rejected": tot[1], "steps": len(acts), "seconds": seconds}
+
+
+def run_vector(pkg: ModuleType, kw: dict, acts: np.ndarray, threads: int) -> dict:
+    """The native vector env of ``acts.shape[1]`` envs over ``len(acts)`` steps from
+    reset(SEED) (env i seeded SEED + i), autoreset: the same counts as ``run_single``,
+    control steps counted per env (the autoreset steps, which take none, left out)."""
+    envs = envs_of(pkg)
+    venv = envs.FVSAVectorEnv(num_envs=acts.shape[1], threads=threads, **kw)
+    core = venv._core
+    venv.reset(seed=SEED)
+    names = list(envs.single.METRIC_NAMES)
+    cols = [names.index(k) for k in ("substeps_total", "rejected_steps")]
+    prev = core.metrics_all()[:, cols]
+    tot = np.zeros(2)
+    steps = 0
+    seconds = 0.0
+    for a in acts:
+        t0 = time.perf_counter()
+        out = core.step(a)
+        seconds += time.perf_counter() - t0
+        cur = core.metrics_all()[:, cols]
+        live = ~out["reset"]
+        tot += (cur - prev)[live].sum(axis=0)
+        steps += int(live.sum())
+        prev = cur
+    return {"substeps": tot[0], "rejected": tot[1], "steps": steps, "seconds": seconds}
+
+
+def per_step(r: dict) -> dict:
+    attempts = r["substeps"] + r["rejected"]
+    return {
+        "substeps_per_step": r["substeps"] / r["steps"],
+        "rejected_per_step": r["rejected"] / r["steps"],
+        "rejected_share": r["rejected"] / attempts if attempts else 0.0,
+        "us_per_env_step": 1e6 * r["seconds"] / r["steps"],
+        "control_steps": r["steps"],
+    }
+
+
+def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[dict]:
+    """Every preset × interface × action kind, both builds alternating."""
+    kinds = [k for k in args.actions.split(",") if k]
+    builds = [("this", fvsa_env)] + ([("other", other)] if other is not None else [])
+    rows = []
+    for preset in [p for p in args.env_presets.split(",") if p]:
+        kw = ENV_PRESETS[preset]
+        probe = envs_of(fvsa_env).FVSAEnv(**kw)
+        shape, dt = probe.action_space.shape, float(probe.scenario.to_dict()["sim"]["dt"])
+        for iface in ("single", "vector"):
+            for j, kind in enumerate(kinds):
+                if iface == "single":
+                    acts = action_stream(kind, shape, args.single_steps, dt, 1)
+                else:
+                    acts = action_stream(kind, (args.num_envs, *shape), args.vector_steps, dt, 2)
+                row = {"preset": preset, "interface": iface, "actions": kind}
+                for name, pkg in builds if j % 2 == 0 else builds[::-1]:
+                    kw = {**ENV_PRESETS[preset], **({"sim": SIM} if SIM and name == "this" else {})}
+                    if iface == "single":
+                        r = run_single(pkg, kw, acts)
+                    else:
+                        r = run_vector(pkg, kw, acts, args.threads)
+                    row[name] = per_step(r)
+                rows.append(row)
+                print_action_row(row, other is not None)
+            verdicts(rows, preset, iface, other is not None)
+    return rows
+
+
+def print_action_row(row: dict, both: bool) -> None:
+    def cells(r: dict) -> str:
+        return (
+            f"{r['substeps_per_step']:9.1f} {r['rejected_per_step']:8.2f} "
+            f"{100 * r['rejected_share']:7.1f}% {r['us_per_env_step']:9.1f}"
+        )
+
+    line = f"{row['preset']:9s} {row['interface']:7s} {row['actions']:7s} {cells(row['this'])}"
+    if both:
+        line += f" | {cells(row['other'])}"
+    print(line, flush=True)
+
+
+def verdicts(rows: list[dict], preset: str, iface: str, both: bool) -> None:
+    """The target's line for one preset and interface, for each build."""
+    got = {r["actions"]: r for r in rows if r["preset"] == preset and r["interface"] == iface}
+    if "zero" not in got or "random" not in got:
+        return
+    for name in ("this", "other") if both else ("this",):
+        z, r = got["zero"][name], got["random"][name]
+        ratio = r["substeps_per_step"] / z["substeps_per_step"]
+        share = r["rejected_share"]
+        met = ratio <= TARGET_RATIO and share <= TARGET_REJECTED
+        print(
+            f"  {name:5s} random/zero substeps {ratio:.2f}x (target <= {TARGET_RATIO}x), "
+            f"rejected {100 * share:.1f}% of attempts (target <= {100 * TARGET_REJECTED:g}%): "
+            f"{'met' if met else 'not met'}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -103,8 +293,37 @@ def main() -> None:
     ap.add_argument(
         "--compare-with", type=Path, default=None, help="an older build's fvsa_env/ directory"
     )
+    ap.add_argument(
+        "--actions",
+        default="",
+        help="comma list of zero, smooth, random: the environments under these actions "
+        "instead of the analytic closed loop",
+    )
+    ap.add_argument("--env-presets", default=",".join(ENV_PRESETS), help="with --actions")
+    ap.add_argument("--single-steps", type=int, default=2400, help="with --actions")
+    ap.add_argument("--num-envs", type=int, default=64, help="with --actions: vector env size")
+    ap.add_argument("--vector-steps", type=int, default=600, help="with --actions")
+    ap.add_argument("--threads", type=int, default=1, help="with --actions: vector env threads")
+    ap.add_argument(
+        "--sim", default="", help="KEY=VALUE,...: this build's integrator settings (sim.KEY)"
+    )
     args = ap.parse_args()
+    for item in (x for x in args.sim.split(",") if x):
+        k, _, v = item.partition("=")
+        SIM[k.strip()] = float(v)
     other = load_other(args.compare_with.resolve()) if args.compare_with else None
+    if args.actions:
+        cell = f"{'substeps':>9s} {'rejected':>8s} {'share':>8s} {'us/step':>9s}"
+        head = f"{'preset':9s} {'iface':7s} {'actions':7s} {cell}"
+        if other is not None:
+            head += f" | {cell}  (other build)"
+        print(head)
+        rows = measure_actions(args, other)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            out = {"actions": rows, "settings": {k: str(v) for k, v in vars(args).items()}}
+            args.json.write_text(json.dumps(out, indent=2) + "\n")
+        return
     wanted = [p for p in args.presets.split(",") if p]
     rows = []
     head = f"{'preset':18s} {'n':>3s} {'ms/episode':>11s} {'substeps/step':>14s} {'max':>6s}"

@@ -566,6 +566,33 @@ def test_obstacle_penalty_counts_interior_agents():
     assert penalised, "an interior robot inside an obstacle must be penalised"
 
 
+def test_sim_settings_reach_every_episode():
+    """The `sim` kwarg sets the integrator settings of every episode's scenario: given at the
+    scenario's defaults it is the same episode bit for bit; a looser velocity tolerance is
+    the episode of that scenario (simulate of env.scenario, sample for sample), with fewer
+    substeps."""
+
+    def run(**kw):
+        env = FVSAEnv(field="sparse", **kw)
+        env.reset(seed=3)
+        obs, subs = [], 0
+        for _ in range(40):
+            o, *_ = env.step(np.zeros(env.action_space.shape, np.float32))
+            obs.append(o)
+            subs += env.unwrapped._core.last_substeps
+        return env, np.array(obs), subs
+
+    env0, base, subs0 = run()
+    d = env0.scenario.to_dict()["sim"]
+    _, same, subs_same = run(sim={"rtol": d["rtol"], "atol": d["atol"]})
+    assert np.array_equal(base, same) and subs_same == subs0
+    env1, loose, subs1 = run(sim={"atol_velocity": 1e-4})
+    assert env1.scenario.to_dict()["sim"]["atol_velocity"] == 1e-4
+    assert env1.scenario.to_dict()["sim"]["rtol"] == d["rtol"]
+    assert subs1 < subs0
+    assert not np.array_equal(base, loose)
+
+
 def test_reward_weights_scale_their_terms():
     base = FVSAEnv(field="sparse")
     scaled = FVSAEnv(
@@ -935,6 +962,10 @@ BAD_VALUES = [
     ({"avoid": "sometimes"}, "avoid"),
     ({"reward_weights": {"progress": float("nan")}}, "reward_weights.progress"),
     ({"reward_weights": {"bonus": 1.0}}, "reward_weights.bonus"),
+    ({"sim": {"rtol": 0.0}}, "sim.rtol"),
+    ({"sim": {"atol_velocity": float("nan")}}, "sim.atol_velocity"),
+    ({"sim": {"max_substep": 1e-12}}, "sim.max_substep"),
+    ({"sim": {"dt": 0.1}}, "sim.dt"),
     ({"field": {"preset": "sparse", "n_obstacles": -3}}, "field.n_obstacles"),
     ({"scenario": "fig3", "field": "sparse"}, "field"),
 ]

@@ -110,6 +110,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
+    | sim | None | dict of max_substep, rtol, atol, atol_velocity: the integrator settings of every episode (the scenario keys sim.*) |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |
     | render_mode | None | "rgb_array" or "human" |
 

@@ -57,6 +57,68 @@ impl Default for RewardWeights {
     }
 }
 
+/// The integrator settings an environment gives every episode's scenario (its `sim`
+/// keyword argument): each one given replaces the scenario's `sim.<key>` (see
+/// [`crate::scenario::Sim`]); None keeps the scenario's (a random field's: the defaults).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SimSettings {
+    /// `sim.max_substep` (s).
+    pub max_substep: Option<f64>,
+    /// `sim.rtol`.
+    pub rtol: Option<f64>,
+    /// `sim.atol` (m, and m/s unless `atol_velocity`).
+    pub atol: Option<f64>,
+    /// `sim.atol_velocity` (m/s).
+    pub atol_velocity: Option<f64>,
+}
+
+impl SimSettings {
+    /// The keys of the `sim` keyword argument.
+    pub const KEYS: [&'static str; 4] = ["max_substep", "rtol", "atol", "atol_velocity"];
+
+    /// `sim` with these settings in it.
+    pub fn apply(&self, sim: &mut crate::scenario::Sim) {
+        if let Some(h) = self.max_substep {
+            sim.max_substep = h;
+        }
+        if let Some(x) = self.rtol {
+            sim.rtol = x;
+        }
+        if let Some(x) = self.atol {
+            sim.atol = x;
+        }
+        if let Some(x) = self.atol_velocity {
+            sim.atol_velocity = Some(x);
+        }
+    }
+
+    fn from_value(v: &Value) -> Result<Self> {
+        let Value::Map(items) = v else {
+            return Err(Error::ty("sim", "a table", v.brief()));
+        };
+        let mut out = SimSettings::default();
+        for (k, x) in items {
+            let key = format!("sim.{k}");
+            let slot = match k.as_str() {
+                "max_substep" => &mut out.max_substep,
+                "rtol" => &mut out.rtol,
+                "atol" => &mut out.atol,
+                "atol_velocity" => &mut out.atol_velocity,
+                _ => {
+                    return Err(Error::UnknownKey {
+                        key,
+                        allowed: Self::KEYS.to_vec(),
+                    });
+                }
+            };
+            if !matches!(x, Value::Null) {
+                *slot = Some(cfg_num(x, &key)?);
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// Where episodes come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Source {
@@ -98,6 +160,8 @@ pub struct EnvConfig {
     pub terminate_on_collision: bool,
     /// Co-leader slots (fixed action/observation size; padding when fewer).
     pub slots: usize,
+    /// Integrator settings of every episode.
+    pub sim: SimSettings,
 }
 
 impl EnvConfig {
@@ -180,7 +244,17 @@ impl EnvConfig {
         if self.slots == 0 {
             return Err(Error::value("slots", "must be >= 1"));
         }
-        Ok(())
+        // the integrator settings against the scenario's bounds, at this dt
+        let mut sim = match &self.source {
+            Source::Fixed(s) => s.sim,
+            Source::Random { field, .. } => crate::scenario::Sim {
+                duration: field.duration,
+                ..Default::default()
+            },
+        };
+        sim.dt = self.dt;
+        self.sim.apply(&mut sim);
+        sim.validate()
     }
 }
 
@@ -205,7 +279,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 15] = [
+        const KEYS: [&str; 16] = [
             "formation",
             "n_agents",
             "field",
@@ -221,6 +295,7 @@ impl EnvConfig {
             "slots",
             "override_controller",
             "formation_size",
+            "sim",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -393,6 +468,10 @@ impl EnvConfig {
                 .transpose()?
                 .unwrap_or(false),
             slots,
+            sim: match get("sim") {
+                Some(v) => SimSettings::from_value(v)?,
+                None => SimSettings::default(),
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -443,5 +522,6 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("k_obstacles", Value::Int(DEFAULT_K_OBSTACLES as i64)),
         ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
+        ("sim", Value::Null),
     ]
 }

@@ -198,6 +198,7 @@ impl Env {
             }
         };
         s.sim.dt = cfg.dt;
+        cfg.sim.apply(&mut s.sim);
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(

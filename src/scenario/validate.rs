@@ -217,11 +217,45 @@ impl Scenario {
                 "m",
             )?;
         }
-        let sim = &self.sim;
-        within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
+        self.sim.validate()
+    }
+
+    pub(super) fn check_obstacle_overlap(&self) -> Result<()> {
+        let starts = self.start_positions();
+        let goals = self.goals();
+        for (k, o) in self.obstacles.iter().enumerate() {
+            for i in 0..self.n() {
+                for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
+                    if o.clearance(p) <= 0.0 {
+                        let key = match (what, &self.start) {
+                            ("start", Start::Positions(_)) => format!("start.positions[{i}]"),
+                            ("start", Start::Center(_)) => "start.center".to_string(),
+                            _ => "goal.center".to_string(),
+                        };
+                        return Err(Error::value(
+                            key,
+                            format!(
+                                "agent {i}'s {what} position [{}, {}] lies inside or on obstacles[{k}] (center [{}, {}], radius {})",
+                                p[0], p[1], o.center[0], o.center[1], o.radius
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Sim {
+    /// Check the settings of the `sim` section against their bounds (`limits`), each error
+    /// naming its `sim.` key.
+    pub fn validate(&self) -> Result<()> {
+        let sim = self;
+        limits::within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
         limits::within_incl("sim.dt", sim.dt, limits::MIN_DT, limits::MAX_DT, "s")?;
         limits::check_steps("sim.dt", sim.duration, sim.dt)?;
-        within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
+        limits::within("sim.max_substep", sim.max_substep, 0.0, limits::MAX_DT, "s")?;
         let min_h = sim.dt / limits::MAX_SUBSTEPS as f64;
         if sim.max_substep < min_h {
             return Err(Error::value(
@@ -254,32 +288,6 @@ impl Scenario {
             limits::MAX_LENGTH,
             "m",
         )?;
-        Ok(())
-    }
-
-    pub(super) fn check_obstacle_overlap(&self) -> Result<()> {
-        let starts = self.start_positions();
-        let goals = self.goals();
-        for (k, o) in self.obstacles.iter().enumerate() {
-            for i in 0..self.n() {
-                for (what, p) in [("start", starts[i]), ("goal", goals[i])] {
-                    if o.clearance(p) <= 0.0 {
-                        let key = match (what, &self.start) {
-                            ("start", Start::Positions(_)) => format!("start.positions[{i}]"),
-                            ("start", Start::Center(_)) => "start.center".to_string(),
-                            _ => "goal.center".to_string(),
-                        };
-                        return Err(Error::value(
-                            key,
-                            format!(
-                                "agent {i}'s {what} position [{}, {}] lies inside or on obstacles[{k}] (center [{}, {}], radius {})",
-                                p[0], p[1], o.center[0], o.center[1], o.radius
-                            ),
-                        ));
-                    }
-                }
-            }
-        }
         Ok(())
     }
 }
