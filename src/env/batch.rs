@@ -640,6 +640,7 @@ mod tests {
             speed_tolerance: 0.1,
             terminate_on_collision: false,
             slots: 5,
+            sim: Default::default(),
         }
     }
 
