@@ -164,12 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--episode-steps", type=int, default=None, help="episodes: steps per case")
     ap.add_argument("--episode-reps", type=int, default=None, help="episodes: repetitions")
+    ap.add_argument("--episode-num-envs", default=None, help="episodes: comma list of vector sizes")
     args = ap.parse_args(argv)
     cfg = settings(args.quick, args.reps)
     if args.episode_steps:
         cfg["episode_steps"] = args.episode_steps
     if args.episode_reps:
         cfg["episode_reps"] = args.episode_reps
+    if args.episode_num_envs:
+        cfg["episode_num_envs"] = [int(x) for x in args.episode_num_envs.split(",")]
     if args.num_envs:
         cfg["num_envs"] = [int(x) for x in args.num_envs.split(",")]
     if args.threads:
