@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/throughput.py                 # full: ~20 min on 2 free cores
     .venv/bin/python benchmarks/throughput.py --quick         # a smoke run, < 1 min
-    .venv/bin/python benchmarks/throughput.py --compare-with ../parent   # and a previous build
+    .venv/bin/python benchmarks/throughput.py --episodes --skip env,numpy,vmas,scaling,roofline \
+        --compare-with ../parent/fvsa_env     # whole episodes, this build and a previous one
     options: --reps 5  --out out/bench/throughput.json  --presets ring10,n5,grid_dense
              --num-envs 1,64,1024,4096  --threads 1,2  --window 3,12  --skip numpy,...
              --episode-steps 600  --episode-reps 3
@@ -26,7 +27,7 @@ on the env defaults (tuned gains), one module of ``benchmarks/perf/`` per sectio
    lanes that would work in lockstep groups; (5c) the native batch at every SIMD level the
    CPU has, against its scalar level;
 
-6. ``episodes``: env-steps/s over whole episodes with autoreset (each case in a process of
+6. ``episodes`` (with ``--episodes`` or ``--compare-with``): env-steps/s over whole episodes with autoreset (each case in a process of
    its own, from reset to the end of its episodes: no window, no scaling) of the vector env
    (ring10 and pentagon, 1024 and 4096 envs), the single env, ``gymnasium.make``, PettingZoo
    and an SB3 PPO training run, zero and random actions; with ``--compare-with DIR`` the same
@@ -156,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
         "--skip", default="", help=f"comma list of sections to skip: {','.join(SECTIONS)}"
     )
     ap.add_argument(
+        "--episodes",
+        action="store_true",
+        help="also the episodes section (whole episodes, one process per case; about 20 "
+        "minutes at the full sizes, twice that with --compare-with)",
+    )
+    ap.add_argument(
         "--compare-with",
         type=Path,
         default=None,
@@ -221,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         res["roofline"] = section("roofline", bench_roofline, cfg, presets)
         res["lanes"] = section("lanes", bench_lanes, cfg, presets[0])
         res["simd"] = section("simd", bench_simd, cfg, presets)
-    if "episodes" not in skip:
+    if (args.episodes or args.compare_with) and "episodes" not in skip:
         res["episodes"] = section("episodes", bench_episodes, cfg, args.compare_with)
     res["targets"] = targets(res)
     res["section_seconds"] = timings

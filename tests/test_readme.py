@@ -93,23 +93,25 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         return _set(args, "--rss-tolerance-mb", "1000")  # a short run has no warm-up to speak of
     if script == "benchmarks/accuracy.py":
         return _set(args, "--per-preset", "0")
-    if script == "benchmarks/step_cost.py":
-        if "--compare-with" in args:
-            # the "older build": a copy of this one (a copy, so its extension is a separate
-            # file that loads under the other package name)
-            other = (work / args[args.index("--compare-with") + 1]).resolve()
-            if not other.exists():
-                import fvsa_env
+    if "--compare-with" in args:
+        # the "older build": a copy of this one (a copy, so its extension is a separate
+        # file that loads under the other package name)
+        other = (work / args[args.index("--compare-with") + 1]).resolve()
+        if not other.exists():
+            import fvsa_env
 
-                src = Path(fvsa_env.__file__).parent
-                shutil.copytree(src, other, ignore=shutil.ignore_patterns("__pycache__"))
+            src = Path(fvsa_env.__file__).parent
+            shutil.copytree(src, other, ignore=shutil.ignore_patterns("__pycache__"))
+    if script == "benchmarks/step_cost.py":
         args = _set(args, "--fields", "1")
         return _set(args, "--presets", "pentagon/medium")
     if script == "benchmarks/throughput.py":
+        skipped = args[args.index("--skip") + 1].split(",") if "--skip" in args else []
         args = [a for a in args if a != "--quick"]
         args = _set(args, "--reps", "1")
         args = _set(args, "--presets", "n5")
-        return [*_set(args, "--skip", "numpy,scaling,roofline,vmas"), "--quick"]
+        skip = "numpy,scaling,roofline,vmas" + (",env" if "env" in skipped else "")
+        return [*_set(args, "--skip", skip), "--quick"]
     if script == "examples/train_rllib.py":
         for flag, v in (("--iterations", "1"), ("--train-batch", "100"), ("--minibatch", "50"),
                         ("--epochs", "1"), ("--envs-per-runner", "1"), ("--hidden", "8"),
