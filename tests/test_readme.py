@@ -45,7 +45,9 @@ def commands() -> list[str]:
             line = re.sub(r"\s+#.*$", "", line).strip()
             if re.match(r"(python|fvsa-env|make|pip|maturin)\s", line):
                 out.append(line)
-    prose = re.sub(r"^```.*?^```", "", README, flags=re.S | re.M)
+    # (fenced blocks indented in a list item too: their fences would pair the backticks
+    # after them the wrong way round)
+    prose = re.sub(r"^[ \t]*```.*?^[ \t]*```", "", README, flags=re.S | re.M)
     for m in re.finditer(r"`([^`]+)`", prose):
         text = " ".join(m.group(1).split())
         argv = text.split()
@@ -91,23 +93,25 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         return _set(args, "--rss-tolerance-mb", "1000")  # a short run has no warm-up to speak of
     if script == "benchmarks/accuracy.py":
         return _set(args, "--per-preset", "0")
-    if script == "benchmarks/step_cost.py":
-        if "--compare-with" in args:
-            # the "older build": a copy of this one (a copy, so its extension is a separate
-            # file that loads under the other package name)
-            other = (work / args[args.index("--compare-with") + 1]).resolve()
-            if not other.exists():
-                import fvsa_env
+    if "--compare-with" in args:
+        # the "older build": a copy of this one (a copy, so its extension is a separate
+        # file that loads under the other package name)
+        other = (work / args[args.index("--compare-with") + 1]).resolve()
+        if not other.exists():
+            import fvsa_env
 
-                src = Path(fvsa_env.__file__).parent
-                shutil.copytree(src, other, ignore=shutil.ignore_patterns("__pycache__"))
+            src = Path(fvsa_env.__file__).parent
+            shutil.copytree(src, other, ignore=shutil.ignore_patterns("__pycache__"))
+    if script == "benchmarks/step_cost.py":
         args = _set(args, "--fields", "1")
         return _set(args, "--presets", "pentagon/medium")
     if script == "benchmarks/throughput.py":
+        skipped = args[args.index("--skip") + 1].split(",") if "--skip" in args else []
         args = [a for a in args if a != "--quick"]
         args = _set(args, "--reps", "1")
         args = _set(args, "--presets", "n5")
-        return [*_set(args, "--skip", "numpy,scaling,roofline,vmas"), "--quick"]
+        skip = "numpy,scaling,roofline,vmas" + (",env" if "env" in skipped else "")
+        return [*_set(args, "--skip", skip), "--quick"]
     if script == "examples/train_rllib.py":
         for flag, v in (("--iterations", "1"), ("--train-batch", "100"), ("--minibatch", "50"),
                         ("--epochs", "1"), ("--envs-per-runner", "1"), ("--hidden", "8"),
@@ -147,6 +151,12 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         for flag, v in (("--frames", "1"), ("--repeats", "1"), ("--steps", "5")):
             args = _set(args, flag, v)
         return _set(args, "--walls", "100")  # Pillow takes a minute a frame for a 3e4 m one
+    if script == "examples/regenerate_tables.py":
+        if "--dry-run" in args:
+            return args
+        # its smoke mode runs the artifacts at their smallest sizes in a scratch copy
+        assert "--smoke" in args, "a full regeneration takes hours"
+        return _set(args, "--smoke", str(work / "tables-smoke"))
     raise AssertionError(f"README runs {script}: add its scaling to tests/test_readme.py")
 
 
@@ -280,8 +290,11 @@ NEEDS = {
 }
 
 
-#: Commands of the slow tier: they start Ray, train, or time a benchmark section.
-SLOW = re.compile(r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper")
+#: Commands of the slow tier: they start Ray, train, time a benchmark section, or run
+#: several of these (the regeneration's smoke mode).
+SLOW = re.compile(
+    r"--ray|ray_|rllib|train_|distill_|benchmarks/|evaluate_grid|reproduce_paper|--smoke"
+)
 
 
 @pytest.mark.parametrize(

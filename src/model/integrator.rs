@@ -20,7 +20,8 @@
 //! ‖err‖ = √( (1/4n) Σ_c (err_c / (atol + rtol · max(|y_n,c|, |y_n+1,c|)))² )
 //! ```
 //!
-//! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
+//! over every position and velocity component c (`sim.rtol`, `sim.atol`; the velocity
+//! components take `sim.atol_velocity` for atol when it is given). A step is
 //! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
 //! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
 //! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
