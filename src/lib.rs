@@ -60,7 +60,9 @@ pub use error::{Error, Result};
 pub use geometry::Obstacle;
 pub use model::dynamics::{Model, Residual, State};
 pub use model::formation::{Chain, coleaders};
-pub use model::integrator::{Integrator, MAX_SUBSTEPS, MIN_SUBSTEP, Trace, tableau};
+pub use model::integrator::{
+    ARK3, ARK4, ARK5, Integrator, MAX_STAGES, MAX_SUBSTEPS, MIN_SUBSTEP, Pair, Trace, tableau,
+};
 pub use model::metrics::{
     CONVERGE_TOL, METRIC_COUNT, METRIC_INFO, METRIC_KINDS, METRIC_NAMES, Metrics, metrics_vector,
 };
@@ -70,5 +72,5 @@ pub use presets::{
     tuned_gains, tuned_presets,
 };
 pub use scenario::value::Value;
-pub use scenario::{AvoidMode, CoLeaders, Gains, PerAgent, PerLink, Scenario, Sim, Start};
+pub use scenario::{AvoidMode, CoLeaders, Gains, Method, PerAgent, PerLink, Scenario, Sim, Start};
 pub use simd::Simd;

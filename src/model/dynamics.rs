@@ -80,6 +80,8 @@ pub struct Model {
     pub rtol: f64,
     /// Absolute tolerance of the local error test (m, m/s).
     pub atol: f64,
+    /// The integrator's embedded ARK pair (`sim.method`).
+    pub method: crate::scenario::Method,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -208,6 +210,7 @@ impl Model {
             max_substep: s.sim.max_substep,
             rtol: s.sim.rtol,
             atol: s.sim.atol,
+            method: s.sim.method,
         }
     }
 

@@ -102,6 +102,7 @@ use crate::error::{Error, Result};
 use crate::geometry;
 use crate::model::dynamics::{Model, Residual, State};
 use crate::model::formation::{spring_tension, stencil, stiffness_tension, tension};
+use crate::scenario::Method;
 pub use crate::scenario::limits::MAX_SUBSTEPS;
 use crate::simd::{Lanes, Real};
 
@@ -157,6 +158,326 @@ pub mod tableau {
         2193209047091.0 / 5459859503100.0,
     ];
 }
+
+/// Stages of the largest pair ([`ARK5`]): the size of the integrator's stage storage.
+pub const MAX_STAGES: usize = 8;
+
+/// An embedded additive Runge–Kutta pair of S stages in the integrator's structure: an
+/// explicit first stage, an ESDIRK implicit part of diagonal γ from stage 2 on (one
+/// factorisation of M + γhC + γ²h²K per attempt, one tridiagonal solve per implicit stage
+/// and axis), stiffly accurate (the last implicit row is b), the weights b and the embedded
+/// weights b̂ shared by both parts. The new state is y_n + h Σ b_j f_j, the raw error
+/// estimate h Σ (b_j − b̂_j) f_j; the error filter is (I − γh J_I)⁻¹ with this pair's γ.
+#[derive(Debug)]
+pub struct Pair<const S: usize> {
+    /// The name in scenario files (`sim.method`).
+    pub name: &'static str,
+    /// Order of the solution y.
+    pub order: u32,
+    /// Order of the embedded solution ŷ.
+    pub embedded: u32,
+    /// γ: the diagonal of the implicit tableau.
+    pub gamma: f64,
+    /// Nodes c.
+    pub c: [f64; S],
+    /// Explicit tableau A^E (strictly lower).
+    pub ae: [[f64; S]; S],
+    /// Implicit tableau A^I (lower triangular; the diagonal is γ from stage 2 on).
+    pub ai: [[f64; S]; S],
+    /// Weights b (both parts).
+    pub b: [f64; S],
+    /// Embedded weights b̂ (both parts).
+    pub bhat: [f64; S],
+    /// The error norm at which the PI controller holds the step size,
+    /// 0.9 e^(−0.3/(p̂+1)) = 1, e = 0.9^((p̂+1)/0.3) (see [`RAMP_END`]).
+    pub ramp_end: f64,
+}
+
+impl<const S: usize> Pair<S> {
+    /// The step-size controller's exponents for this pair: over the embedded order + 1.
+    const fn control(&self) -> Control {
+        let q = (self.embedded + 1) as f64;
+        Control {
+            k_i: 0.7 / q,
+            k_p: 0.4 / q,
+            k_e: 1.0 / q,
+            ramp_end: self.ramp_end,
+        }
+    }
+}
+
+/// The step-size controller's constants of a pair: Gustafsson's PI exponents 0.7/q and
+/// 0.4/q, the elementary controller's 1/q (q = embedded order + 1), and the error norm
+/// that ends the ramp after a restart.
+#[derive(Debug, Clone, Copy)]
+struct Control {
+    k_i: f64,
+    k_p: f64,
+    k_e: f64,
+    ramp_end: f64,
+}
+
+/// ARK3(2)4L\[2\]SA (Kennedy & Carpenter 2003; [`tableau`]): `sim.method = "ark3"`.
+pub const ARK3: Pair<4> = Pair {
+    name: "ark3",
+    order: 3,
+    embedded: 2,
+    gamma: tableau::GAMMA,
+    c: tableau::C,
+    ae: tableau::AE,
+    ai: tableau::AI,
+    b: tableau::B,
+    bhat: tableau::BHAT,
+    ramp_end: RAMP_END,
+};
+
+/// ARK4(3)6L\[2\]SA (Kennedy & Carpenter, Appl. Numer. Math. 44 (2003) 139–181), as
+/// tabulated by SUNDIALS/ARKODE (`ARKODE_ARK436L2SA_ERK_6_3_4` and
+/// `ARKODE_ARK436L2SA_DIRK_6_3_4`, src/arkode/arkode_butcher_erk.def and
+/// arkode_butcher_dirk.def, v7.5.0): 6 stages, fourth order, embedded third order,
+/// γ = 1/4, L-stable and stiffly accurate; ARKODE's default fourth-order ARK.
+/// `sim.method = "ark4"`.
+pub const ARK4: Pair<6> = Pair {
+    name: "ark4",
+    order: 4,
+    embedded: 3,
+    gamma: 0.25,
+    c: [0.0, 0.5, 83.0 / 250.0, 31.0 / 50.0, 17.0 / 20.0, 1.0],
+    ae: [
+        [0.0; 6],
+        [0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [13861.0 / 62500.0, 6889.0 / 62500.0, 0.0, 0.0, 0.0, 0.0],
+        [
+            -116923316275.0 / 2393684061468.0,
+            -2731218467317.0 / 15368042101831.0,
+            9408046702089.0 / 11113171139209.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            -451086348788.0 / 2902428689909.0,
+            -2682348792572.0 / 7519795681897.0,
+            12662868775082.0 / 11960479115383.0,
+            3355817975965.0 / 11060851509271.0,
+            0.0,
+            0.0,
+        ],
+        [
+            647845179188.0 / 3216320057751.0,
+            73281519250.0 / 8382639484533.0,
+            552539513391.0 / 3454668386233.0,
+            3354512671639.0 / 8306763924573.0,
+            4040.0 / 17871.0,
+            0.0,
+        ],
+    ],
+    ai: [
+        [0.0; 6],
+        [0.25, 0.25, 0.0, 0.0, 0.0, 0.0],
+        [8611.0 / 62500.0, -1743.0 / 31250.0, 0.25, 0.0, 0.0, 0.0],
+        [
+            5012029.0 / 34652500.0,
+            -654441.0 / 2922500.0,
+            174375.0 / 388108.0,
+            0.25,
+            0.0,
+            0.0,
+        ],
+        [
+            15267082809.0 / 155376265600.0,
+            -71443401.0 / 120774400.0,
+            730878875.0 / 902184768.0,
+            2285395.0 / 8070912.0,
+            0.25,
+            0.0,
+        ],
+        ARK4_B,
+    ],
+    b: ARK4_B,
+    bhat: [
+        4586570599.0 / 29645900160.0,
+        0.0,
+        178811875.0 / 945068544.0,
+        814220225.0 / 1159782912.0,
+        -3700637.0 / 11593932.0,
+        61727.0 / 225920.0,
+    ],
+    ramp_end: 0.245_414_447_434_344_6,
+};
+
+const ARK4_B: [f64; 6] = [
+    82889.0 / 524892.0,
+    0.0,
+    15625.0 / 83664.0,
+    69875.0 / 102672.0,
+    -2260.0 / 8211.0,
+    0.25,
+];
+
+/// ARK5(4)8L\[2\]SA (Kennedy & Carpenter 2003), as tabulated by
+/// SUNDIALS/ARKODE (`ARKODE_ARK548L2SA_ERK_8_4_5` and `ARKODE_ARK548L2SA_DIRK_8_4_5`,
+/// src/arkode/arkode_butcher_erk.def and arkode_butcher_dirk.def, v7.5.0): 8 stages,
+/// fifth order, embedded fourth order, γ = 41/200, L-stable and stiffly accurate;
+/// ARKODE's default fifth-order ARK. `sim.method = "ark5"`.
+pub const ARK5: Pair<8> = Pair {
+    name: "ark5",
+    order: 5,
+    embedded: 4,
+    gamma: 41.0 / 200.0,
+    c: [
+        0.0,
+        41.0 / 100.0,
+        2935347310677.0 / 11292855782101.0,
+        1426016391358.0 / 7196633302097.0,
+        92.0 / 100.0,
+        24.0 / 100.0,
+        3.0 / 5.0,
+        1.0,
+    ],
+    ae: [
+        [0.0; 8],
+        [41.0 / 100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [
+            367902744464.0 / 2072280473677.0,
+            677623207551.0 / 8224143866563.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            1268023523408.0 / 10340822734521.0,
+            0.0,
+            1029933939417.0 / 13636558850479.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            14463281900351.0 / 6315353703477.0,
+            0.0,
+            66114435211212.0 / 5879490589093.0,
+            -54053170152839.0 / 4284798021562.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            14090043504691.0 / 34967701212078.0,
+            0.0,
+            15191511035443.0 / 11219624916014.0,
+            -18461159152457.0 / 12425892160975.0,
+            -281667163811.0 / 9011619295870.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            19230459214898.0 / 13134317526959.0,
+            0.0,
+            21275331358303.0 / 2942455364971.0,
+            -38145345988419.0 / 4862620318723.0,
+            -1.0 / 8.0,
+            -1.0 / 8.0,
+            0.0,
+            0.0,
+        ],
+        [
+            -19977161125411.0 / 11928030595625.0,
+            0.0,
+            -40795976796054.0 / 6384907823539.0,
+            177454434618887.0 / 12078138498510.0,
+            782672205425.0 / 8267701900261.0,
+            -69563011059811.0 / 9646580694205.0,
+            7356628210526.0 / 4942186776405.0,
+            0.0,
+        ],
+    ],
+    ai: [
+        [0.0; 8],
+        [41.0 / 200.0, 41.0 / 200.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [
+            41.0 / 400.0,
+            -567603406766.0 / 11931857230679.0,
+            41.0 / 200.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            683785636431.0 / 9252920307686.0,
+            0.0,
+            -110385047103.0 / 1367015193373.0,
+            41.0 / 200.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            3016520224154.0 / 10081342136671.0,
+            0.0,
+            30586259806659.0 / 12414158314087.0,
+            -22760509404356.0 / 11113319521817.0,
+            41.0 / 200.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            218866479029.0 / 1489978393911.0,
+            0.0,
+            638256894668.0 / 5436446318841.0,
+            -1179710474555.0 / 5321154724896.0,
+            -60928119172.0 / 8023461067671.0,
+            41.0 / 200.0,
+            0.0,
+            0.0,
+        ],
+        [
+            1020004230633.0 / 5715676835656.0,
+            0.0,
+            25762820946817.0 / 25263940353407.0,
+            -2161375909145.0 / 9755907335909.0,
+            -211217309593.0 / 5846859502534.0,
+            -4269925059573.0 / 7827059040749.0,
+            41.0 / 200.0,
+            0.0,
+        ],
+        ARK5_B,
+    ],
+    b: ARK5_B,
+    bhat: [
+        -975461918565.0 / 9796059967033.0,
+        0.0,
+        0.0,
+        78070527104295.0 / 32432590147079.0,
+        -548382580838.0 / 3424219808633.0,
+        -33438840321285.0 / 15594753105479.0,
+        3629800801594.0 / 4656183773603.0,
+        4035322873751.0 / 18575991585200.0,
+    ],
+    ramp_end: 0.172_732_936_949_676,
+};
+
+const ARK5_B: [f64; 8] = [
+    -872700587467.0 / 9133579230613.0,
+    0.0,
+    0.0,
+    22348218063261.0 / 9555858737531.0,
+    -1143369518992.0 / 8141816002931.0,
+    -39379526789629.0 / 19018526304540.0,
+    32727382324388.0 / 42900044865799.0,
+    41.0 / 200.0,
+];
 
 /// Largest rotation ω·h (rad) of a substep in a contact (an agent inside an obstacle), where
 /// only stability is kept.
@@ -523,12 +844,9 @@ const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
 const ARS_DELTA: f64 = 1.0 - 1.0 / (2.0 * ARS_GAMMA);
 /// Safety factor of the step-size controller.
 const SAFETY: f64 = 0.9;
-/// PI controller exponents (Gustafsson): 0.7 and 0.4 over the embedded order + 1.
-const K_I: f64 = 0.7 / 3.0;
-const K_P: f64 = 0.4 / 3.0;
-/// The error norm at which the PI controller holds the step size (0.9 e^(−0.1) = 1,
-/// e = 0.9^10 ≈ 0.349): after a restart the elementary controller grows the step until an
-/// accepted error reaches it.
+/// The error norm at which the PI controller of ARK3(2)4L\[2\]SA holds the step size
+/// (0.9 e^(−0.1) = 1, e = 0.9^10 ≈ 0.349): after a restart the elementary controller grows
+/// the step until an accepted error reaches it. The other pairs' are in [`Pair::ramp_end`].
 const RAMP_END: f64 = 0.348_678_440_1;
 
 /// L models of one structure, lane by lane, in the integrator's layout.
@@ -570,6 +888,8 @@ pub struct LaneModel<const L: usize> {
     atol: Lanes<L>,
     /// The identity ([`Model::id`]) of the model in each lane.
     ids: [u64; L],
+    /// The ARK pair of every lane (part of the structure).
+    method: Method,
 }
 
 impl<const L: usize> LaneModel<L> {
@@ -617,6 +937,7 @@ impl<const L: usize> LaneModel<L> {
             rtol: z,
             atol: z,
             ids: [u64::MAX; L],
+            method: m.method,
         };
         for l in 0..L {
             lm.set_lane(l, m);
@@ -625,7 +946,8 @@ impl<const L: usize> LaneModel<L> {
     }
 
     /// True if `m` can take a lane: the same agents, chain orders, co-leaders and avoidance
-    /// flags, ν on or off alike, and at most as many obstacles as there is room for. Every
+    /// flags, ν on or off alike, the same ARK pair (`sim.method`), and at most as many
+    /// obstacles as there is room for. Every
     /// episode of a formation preset in one field preset fits the lane model of another.
     pub fn fits(&self, m: &Model) -> bool {
         self.n == m.n
@@ -635,6 +957,7 @@ impl<const L: usize> LaneModel<L> {
             && self.avoids == m.avoids
             && self.nu_on == (m.nu_gain != 0.0)
             && self.with_nu == (m.nu_gain > 0.0 && !m.obstacles.is_empty())
+            && self.method == m.method
             && m.obstacles.len() <= self.n_obs
     }
 
@@ -680,6 +1003,16 @@ impl<const L: usize> LaneModel<L> {
         self.atol.0[l] = m.atol;
         self.ids[l] = m.id();
         true
+    }
+
+    /// The step-size controller's constants of the lanes' pair.
+    #[inline(always)]
+    fn control(&self) -> Control {
+        match self.method {
+            Method::Ark3 => ARK3.control(),
+            Method::Ark4 => ARK4.control(),
+            Method::Ark5 => ARK5.control(),
+        }
     }
 
     /// Agent i's obstacles as (centre, radius, side).
@@ -961,11 +1294,11 @@ pub struct LaneWork<const L: usize> {
     fac: [Tridiag<L>; 2],
     fac_h: Option<Lanes<L>>,
     /// Stage velocities V_j (the position part of f_I), per stage and axis.
-    kv: [[Vec<Lanes<L>>; 2]; 4],
+    kv: [[Vec<Lanes<L>>; 2]; MAX_STAGES],
     /// Stage implicit accelerations (u_f + u_a)/m at Y_j.
-    ki: [[Vec<Lanes<L>>; 2]; 4],
+    ki: [[Vec<Lanes<L>>; 2]; MAX_STAGES],
     /// Stage explicit accelerations at Y_j.
-    ke: [[Vec<Lanes<L>>; 2]; 4],
+    ke: [[Vec<Lanes<L>>; 2]; MAX_STAGES],
     /// The state y_n.
     x0: [Vec<Lanes<L>>; 2],
     v0: [Vec<Lanes<L>>; 2],
@@ -1138,16 +1471,33 @@ impl<const L: usize> LaneWork<L> {
         self.solve_stage(lm, gh, StageOut::NewState);
     }
 
-    /// One attempted substep of length h per lane from y_n (stage 1 already evaluated):
-    /// writes the candidate into (xn, vn) and returns the WRMS norm of its error estimate.
+    /// One attempted substep of length h per lane from y_n (stage 1 already evaluated) with
+    /// the lanes' pair: writes the candidate into (xn, vn) and returns the WRMS norm of its
+    /// error estimate.
     #[inline(always)]
     fn attempt(&mut self, lm: &LaneModel<L>, h: Lanes<L>) -> Lanes<L> {
-        use tableau::{AE, AI, B, BHAT, GAMMA, STAGES};
-        let gh = GAMMA * h;
+        match lm.method {
+            Method::Ark3 => self.attempt_with(lm, h, &ARK3),
+            Method::Ark4 => self.attempt_with(lm, h, &ARK4),
+            Method::Ark5 => self.attempt_with(lm, h, &ARK5),
+        }
+    }
+
+    /// [`LaneWork::attempt`] with the pair `pair` of S stages. Terms of a zero coefficient
+    /// are left out (the tableau is a constant: the test is compiled away).
+    #[inline(always)]
+    fn attempt_with<const S: usize>(
+        &mut self,
+        lm: &LaneModel<L>,
+        h: Lanes<L>,
+        pair: &Pair<S>,
+    ) -> Lanes<L> {
+        let (ae, ai, b, bhat) = (&pair.ae, &pair.ai, &pair.b, &pair.bhat);
+        let gh = pair.gamma * h;
         self.factor(lm, gh);
         let n = lm.n;
         let z = Lanes::splat(0.0);
-        for st in 1..STAGES {
+        for st in 1..S {
             for a in 0..2 {
                 // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
                 let (kv, ke, ki) = (&self.kv, &self.ke, &self.ki);
@@ -1156,9 +1506,11 @@ impl<const L: usize> LaneWork<L> {
                 for i in 0..n {
                     let (mut x, mut v) = (z, z);
                     for j in 0..st {
-                        let (ci, ce) = (AI[st][j], AE[st][j]);
-                        x += ci * kv[j][a][i];
-                        v += ce * ke[j][a][i] + ci * ki[j][a][i];
+                        let (ci, ce) = (ai[st][j], ae[st][j]);
+                        if ci != 0.0 || ce != 0.0 {
+                            x += ci * kv[j][a][i];
+                            v += ce * ke[j][a][i] + ci * ki[j][a][i];
+                        }
                     }
                     xs[i] = x0[i] + h * x;
                     vs[i] = v0[i] + h * v;
@@ -1186,13 +1538,15 @@ impl<const L: usize> LaneWork<L> {
             let (ex, ev) = (&mut self.xs[a][..n], &mut self.vs[a][..n]);
             for i in 0..n {
                 let (mut x, mut v, mut e, mut f) = (z, z, z, z);
-                for j in 0..STAGES {
-                    let (b, d) = (B[j], B[j] - BHAT[j]);
-                    let acc = ke[j][a][i] + ki[j][a][i];
-                    x += b * kv[j][a][i];
-                    v += b * acc;
-                    e += d * kv[j][a][i];
-                    f += d * acc;
+                for j in 0..S {
+                    let (b, d) = (b[j], b[j] - bhat[j]);
+                    if b != 0.0 || d != 0.0 {
+                        let acc = ke[j][a][i] + ki[j][a][i];
+                        x += b * kv[j][a][i];
+                        v += b * acc;
+                        e += d * kv[j][a][i];
+                        f += d * acc;
+                    }
                 }
                 xn[i] = x0[i] + h * x;
                 vn[i] = v0[i] + h * v;
@@ -1457,6 +1811,7 @@ impl<const L: usize> LaneWork<L> {
     #[inline(always)]
     fn start_step(&mut self, lm: &LaneModel<L>) -> [f64; L] {
         let n = lm.n;
+        let k_e = lm.control().k_e;
         let z = Lanes::<L>::splat(0.0);
         let (mut d0, mut d1) = (z, z);
         for a in 0..2 {
@@ -1508,7 +1863,7 @@ impl<const L: usize> LaneWork<L> {
             let h1 = if d <= 1e-15 {
                 (h0.0[l] * 1e-3).max(1e-6)
             } else {
-                (0.01 / d).powf(1.0 / 3.0)
+                (0.01 / d).powf(k_e)
             };
             (100.0 * h0.0[l]).min(h1)
         })
@@ -1582,7 +1937,7 @@ impl<const L: usize> LaneWork<L> {
             let (p, lane) = (&mut pr[l], &mut lanes[e]);
             let err = err.0[l];
             if err <= 1.0 {
-                StepControl::accepted(lane.integ, p, err);
+                StepControl::accepted(lm.control(), lane.integ, p, err);
                 let kept = self.accept(lm, l, lane, p, dt);
                 p.retried = false;
                 moved = true;
@@ -1593,7 +1948,7 @@ impl<const L: usize> LaneWork<L> {
                 } else if lane.integ.trace.states() >= p.chunk {
                     pause(lane, p);
                 }
-            } else if !StepControl::rejected(lane.integ, p, err) {
+            } else if !StepControl::rejected(lm.control(), lane.integ, p, err) {
                 let error =
                     StepError::step_too_small(lane.state.t, lm.rtol.0[l], lm.atol.0[l], err);
                 out[e] = fail(lane, p, error);
@@ -1648,13 +2003,13 @@ impl StepControl {
     /// step cut) and the controller's memory. The PI controller's factor, or the elementary
     /// one's, 0.9 ‖err‖^(−1/3), in the ramp after a restart (see the module documentation).
     #[inline(always)]
-    fn accepted(ctl: &mut Integrator, p: &Progress, err: f64) {
+    fn accepted(k: Control, ctl: &mut Integrator, p: &Progress, err: f64) {
         let en = err.max(1e-10);
         let mut fac = if ctl.ramp {
-            ctl.ramp = en < RAMP_END || p.accepted == 0;
-            (SAFETY * en.powf(-1.0 / 3.0)).clamp(0.2, 5.0)
+            ctl.ramp = en < k.ramp_end || p.accepted == 0;
+            (SAFETY * en.powf(-k.k_e)).clamp(0.2, 5.0)
         } else {
-            (SAFETY * en.powf(-K_I) * ctl.err_prev.powf(K_P)).clamp(0.2, 5.0)
+            (SAFETY * en.powf(-k.k_i) * ctl.err_prev.powf(k.k_p)).clamp(0.2, 5.0)
         };
         if p.retried {
             fac = fac.min(1.0);
@@ -1671,12 +2026,12 @@ impl StepControl {
     /// After a rejected attempt of error norm `err`: the counters and the retry's step
     /// size; false if that size fell below [`MIN_SUBSTEP`].
     #[inline(always)]
-    fn rejected(ctl: &mut Integrator, p: &mut Progress, err: f64) -> bool {
+    fn rejected(k: Control, ctl: &mut Integrator, p: &mut Progress, err: f64) -> bool {
         p.rejected += 1;
         p.retried = true;
         ctl.ramp = false;
         let fac = if err.is_finite() {
-            (SAFETY * err.powf(-1.0 / 3.0)).clamp(0.1, 0.9)
+            (SAFETY * err.powf(-k.k_e)).clamp(0.1, 0.9)
         } else {
             0.1
         };
@@ -2216,6 +2571,241 @@ mod tests {
         integ.step(&m, &mut st, &r1, 0.0).unwrap();
         assert_eq!((integ.h_next, integ.err_prev), (h, e));
         assert!(integ.restarts(&m, &r1));
+    }
+
+    /// A rooted tree of the order conditions of an additive Runge–Kutta method: its
+    /// children, each with the part (0 explicit, 1 implicit) whose tableau couples it to
+    /// its parent.
+    #[derive(Clone)]
+    struct Tree(Vec<(usize, Tree)>);
+
+    impl Tree {
+        fn nodes(&self) -> usize {
+            1 + self.0.iter().map(|(_, t)| t.nodes()).sum::<usize>()
+        }
+        /// The density γ(t) = |t| Π γ(children).
+        fn density(&self) -> f64 {
+            self.nodes() as f64 * self.0.iter().map(|(_, t)| t.density()).product::<f64>()
+        }
+        /// The stage vector Φ(t): Π over the children (A^part Φ(child)), elementwise.
+        fn phi(&self, parts: [&[Vec<f64>]; 2]) -> Vec<f64> {
+            let s = parts[0].len();
+            let mut out = vec![1.0; s];
+            for (part, child) in &self.0 {
+                let w = child.phi(parts);
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o *= (0..s).map(|j| parts[*part][i][j] * w[j]).sum::<f64>();
+                }
+            }
+            out
+        }
+    }
+
+    /// Every bicoloured rooted tree of `n` nodes (children in every order and colouring:
+    /// duplicates only repeat a condition).
+    fn trees(n: usize) -> Vec<Tree> {
+        if n == 1 {
+            return vec![Tree(vec![])];
+        }
+        // ordered forests of n − 1 nodes, each root coupled by either part
+        fn forests(n: usize) -> Vec<Vec<(usize, Tree)>> {
+            if n == 0 {
+                return vec![vec![]];
+            }
+            let mut out = Vec::new();
+            for first in 1..=n {
+                for t in trees(first) {
+                    for rest in forests(n - first) {
+                        for part in 0..2 {
+                            let mut f = vec![(part, t.clone())];
+                            f.extend(rest.iter().cloned());
+                            out.push(f);
+                        }
+                    }
+                }
+            }
+            out
+        }
+        forests(n - 1).into_iter().map(Tree).collect()
+    }
+
+    /// The structure and the order conditions of a pair, numerically: row sums c in both
+    /// parts, an explicit first stage, an ESDIRK implicit part of diagonal γ, stiff
+    /// accuracy; b·Φ(t) = 1/γ(t) for every bicoloured tree (the conditions of each part and
+    /// the coupling conditions) up to the pair's order, b̂·Φ(t) = 1/γ(t) up to its embedded
+    /// order, and b̂ not of the full order; the implicit part's stability function
+    /// R(z) = 1 + z b^T (I − zA^I)⁻¹ 1 is L-stable (|R| ≤ 1 on the imaginary axis, R → 0 at
+    /// −∞). Returns the largest residual of the conditions.
+    fn check_pair<const S: usize>(p: &Pair<S>) -> f64 {
+        let name = p.name;
+        let ae: Vec<Vec<f64>> = p.ae.iter().map(|r| r.to_vec()).collect();
+        let ai: Vec<Vec<f64>> = p.ai.iter().map(|r| r.to_vec()).collect();
+        let mut worst: f64 = 0.0;
+        for (part, a) in [("explicit", &ae), ("implicit", &ai)] {
+            for i in 0..S {
+                let row: f64 = a[i].iter().sum();
+                assert!(
+                    (row - p.c[i]).abs() < 1e-12,
+                    "{name} {part} row {i}: {row} vs c"
+                );
+                worst = worst.max((row - p.c[i]).abs());
+            }
+        }
+        assert_eq!(p.c[0], 0.0, "{name}: explicit first stage");
+        for i in 0..S {
+            assert!(
+                p.ae[i][i..].iter().all(|&x| x == 0.0),
+                "{name}: A^E row {i}"
+            );
+            assert!(
+                p.ai[i][i + 1..].iter().all(|&x| x == 0.0),
+                "{name}: A^I row {i}"
+            );
+            let diag = if i == 0 { 0.0 } else { p.gamma };
+            assert_eq!(p.ai[i][i], diag, "{name}: A^I diagonal {i}");
+        }
+        assert_eq!(p.ai[S - 1], p.b, "{name}: stiffly accurate");
+        let cond = |w: &[f64], t: &Tree| {
+            let phi = t.phi([&ae, &ai]);
+            let lhs: f64 = w.iter().zip(&phi).map(|(a, b)| a * b).sum();
+            lhs - 1.0 / t.density()
+        };
+        for order in 1..=p.order as usize {
+            for t in trees(order) {
+                let r = cond(&p.b, &t);
+                assert!(
+                    r.abs() < 1e-10,
+                    "{name}: b fails a condition of order {order}: {r:e}"
+                );
+                worst = worst.max(r.abs());
+            }
+        }
+        for order in 1..=p.embedded as usize {
+            for t in trees(order) {
+                let r = cond(&p.bhat, &t);
+                assert!(
+                    r.abs() < 1e-10,
+                    "{name}: b̂ fails a condition of order {order}: {r:e}"
+                );
+            }
+        }
+        let missed = trees(p.order as usize)
+            .iter()
+            .map(|t| cond(&p.bhat, t).abs())
+            .fold(0.0, f64::max);
+        assert!(missed > 1e-6, "{name}: b̂ is of the full order");
+        // the implicit stability function: (I − zA) w = 1 by forward substitution
+        let r = |z: f64, y: f64| {
+            let mut w = vec![(0.0, 0.0); S];
+            for i in 0..S {
+                let (mut re, mut im) = (1.0, 0.0);
+                for j in 0..i {
+                    let (zr, zi) = (z * p.ai[i][j], y * p.ai[i][j]);
+                    re += zr * w[j].0 - zi * w[j].1;
+                    im += zr * w[j].1 + zi * w[j].0;
+                }
+                let (dr, di) = (1.0 - z * p.ai[i][i], -y * p.ai[i][i]);
+                let den = dr * dr + di * di;
+                w[i] = ((re * dr + im * di) / den, (im * dr - re * di) / den);
+            }
+            let (sr, si) = (0..S).fold((0.0, 0.0), |(a, b), j| {
+                (a + p.b[j] * w[j].0, b + p.b[j] * w[j].1)
+            });
+            let (re, im) = (1.0 + z * sr - y * si, z * si + y * sr);
+            (re * re + im * im).sqrt()
+        };
+        for k in 0..200 {
+            let y = 10f64.powf(-2.0 + 0.05 * k as f64);
+            assert!(
+                r(0.0, y) <= 1.0 + 1e-12,
+                "{name}: |R(i{y})| = {}",
+                r(0.0, y)
+            );
+        }
+        assert!(r(-1e9, 0.0) < 1e-6, "{name}: R(-1e9) = {}", r(-1e9, 0.0));
+        worst
+    }
+
+    #[test]
+    fn pairs_satisfy_their_order_conditions() {
+        for worst in [check_pair(&ARK3), check_pair(&ARK4), check_pair(&ARK5)] {
+            assert!(worst < 1e-10);
+        }
+        for (m, name) in Method::ALL.iter().zip([ARK3.name, ARK4.name, ARK5.name]) {
+            assert_eq!(m.name(), name);
+        }
+        assert!(ARK4.ai.len() <= MAX_STAGES && ARK5.ai.len() == MAX_STAGES);
+        // the PI controller holds the step at the ramp's end: 0.9 e^(−0.3/q) = 1
+        for k in [ARK3.control(), ARK4.control(), ARK5.control()] {
+            let fac = SAFETY * k.ramp_end.powf(-k.k_i) * k.ramp_end.powf(k.k_p);
+            assert!((fac - 1.0).abs() < 1e-9, "{fac}");
+        }
+    }
+
+    /// A smooth, non-stiff version of a formation (soft links, obstacles away from the
+    /// path, a constant residual on the co-leaders) stepped with a fixed step h by the pair
+    /// of `method`, without error control: the final state after `steps` steps.
+    fn fixed_step_run(method: Method, steps: usize, t_end: f64) -> Vec<f64> {
+        let mut s = preset_scenario("pentagon", None, "sparse", 11);
+        s.stiffness = crate::scenario::PerLink::Scalar(40.0);
+        s.damping = crate::scenario::PerLink::Scalar(6.0);
+        s.sim.method = method;
+        let m = Model::new(&s);
+        let st = Model::initial_state(&s);
+        let mut r = Residual::zeros(m.n);
+        for (j, &i) in m.coleaders.iter().enumerate() {
+            r.dnu[i] = 0.7 + 0.3 * j as f64;
+            r.accel[0][i] = 0.4;
+            r.accel[1][i] = -0.2 * j as f64;
+        }
+        let mut lm = LaneModel::<1>::new(&m, 0);
+        let mut w = LaneWork::<1>::default();
+        w.size(lm.n);
+        w.load(&mut lm, 0, &m, &st, &r);
+        let h = Lanes::splat(t_end / steps as f64);
+        for _ in 0..steps {
+            let (_, touching) = w.first_stage(&lm);
+            assert!(!touching[0], "the smooth run touches an obstacle");
+            w.attempt(&lm, h);
+            for a in 0..2 {
+                w.x0[a].clone_from(&w.xn[a]);
+                w.v0[a].clone_from(&w.vn[a]);
+            }
+        }
+        let flat = |v: &[Vec<Lanes<1>>; 2]| v.iter().flatten().map(|z| z.0[0]).collect::<Vec<_>>();
+        [flat(&w.x0), flat(&w.v0)].concat()
+    }
+
+    /// The global error of a fixed step falls by 2^p when the step is halved, p the pair's
+    /// order: measured on a smooth problem against the fifth-order pair at a 64× smaller
+    /// step, the observed order log2(e(h)/e(h/2)) is within 0.35 of 3, 4 and 5.
+    #[test]
+    fn fixed_steps_converge_at_each_pairs_order() {
+        let t_end = 1.0;
+        let reference = fixed_step_run(Method::Ark5, 2560, t_end);
+        for (method, order) in [
+            (Method::Ark3, 3.0),
+            (Method::Ark4, 4.0),
+            (Method::Ark5, 5.0),
+        ] {
+            let err = |steps: usize| {
+                let y = fixed_step_run(method, steps, t_end);
+                y.iter()
+                    .zip(&reference)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            };
+            let (e1, e2, e3) = (err(20), err(40), err(80));
+            let (p1, p2) = ((e1 / e2).log2(), (e2 / e3).log2());
+            eprintln!("{method:?}: errors {e1:.3e} {e2:.3e} {e3:.3e}, orders {p1:.2} {p2:.2}");
+            assert!(e3 > 1e-12, "{method:?}: error {e3:e} at the round-off");
+            for p in [p1, p2] {
+                assert!(
+                    (p - order).abs() < 0.35,
+                    "{method:?}: observed order {p} for {order}"
+                );
+            }
+        }
     }
 
     /// Residuals drawn anew at every control step (the actions of an exploring policy:

@@ -21,6 +21,7 @@
 //! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
 //! | `sim.rtol` | rtol | — | 1e-7 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
 //! | `sim.atol` | atol | m, m/s | 1e-7 | same |
+//! | `sim.method` | — | — | `"ark3"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -120,6 +121,43 @@ impl AvoidMode {
     }
 }
 
+/// The integrator's embedded additive Runge–Kutta pair (`sim.method`; the tableaux and
+/// what each one does are in [`crate::model::integrator`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Method {
+    /// ARK3(2)4L\[2\]SA: 4 stages, third order, embedded second order.
+    #[default]
+    Ark3,
+    /// ARK4(3)6L\[2\]SA: 6 stages, fourth order, embedded third order.
+    Ark4,
+    /// ARK5(4)8L\[2\]SA: 8 stages, fifth order, embedded fourth order.
+    Ark5,
+}
+
+impl Method {
+    /// Every method, in order.
+    pub const ALL: [Method; 3] = [Method::Ark3, Method::Ark4, Method::Ark5];
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ark3 => "ark3",
+            Method::Ark4 => "ark4",
+            Method::Ark5 => "ark5",
+        }
+    }
+    /// Parse a name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == s)
+    }
+    /// The error of an unknown name given for `what`.
+    pub fn unknown(what: &str, s: &str) -> crate::error::Error {
+        crate::error::Error::value(
+            what,
+            format!("unknown integrator method {s:?} (use \"ark3\", \"ark4\" or \"ark5\")"),
+        )
+    }
+}
+
 /// Initial positions.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Start {
@@ -171,6 +209,8 @@ pub struct Sim {
     pub rtol: f64,
     /// Absolute tolerance atol > 0 (m for positions, m/s for velocities).
     pub atol: f64,
+    /// The integrator's embedded ARK pair.
+    pub method: Method,
 }
 
 impl Default for Sim {
@@ -182,9 +222,13 @@ impl Default for Sim {
             contact_distance: 0.1,
             rtol: DEFAULT_RTOL,
             atol: DEFAULT_ATOL,
+            method: DEFAULT_METHOD,
         }
     }
 }
+
+/// Default integrator method (`sim.method`).
+pub const DEFAULT_METHOD: Method = Method::Ark3;
 
 /// Default control step Δt (s): a scenario's `sim.dt`, a random scenario's and an
 /// environment's `dt`.

@@ -508,6 +508,7 @@ impl Scenario {
                     "max_substep",
                     "rtol",
                     "atol",
+                    "method",
                     "contact_distance",
                 ],
             )?;
@@ -528,6 +529,10 @@ impl Scenario {
             }
             if let Some((x, k)) = sub(s, &sk, "contact_distance") {
                 sim.contact_distance = nonneg(x, &k)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "method") {
+                let name = string(x, &k)?;
+                sim.method = Method::parse(name).ok_or_else(|| Method::unknown(&k, name))?;
             }
             if sim.dt > sim.duration {
                 return Err(Error::value(

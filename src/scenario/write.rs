@@ -103,6 +103,7 @@ impl Scenario {
                     ("max_substep", Value::Float(self.sim.max_substep)),
                     ("rtol", Value::Float(self.sim.rtol)),
                     ("atol", Value::Float(self.sim.atol)),
+                    ("method", Value::Str(self.sim.method.name().into())),
                     ("contact_distance", Value::Float(self.sim.contact_distance)),
                 ]),
             ),
