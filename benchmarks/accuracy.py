@@ -11,9 +11,14 @@ Judgement: the engine at its defaults, its dense output (cubic Hermite between a
 substeps) against the Radau solution, every 1 ms, over the whole episode up to the first
 time the reference comes within 5 mm of an obstacle boundary (found by root finding, so
 between the 1 ms points too). The error of a case is the largest distance between an
-agent's two positions over that window. The script prints every case, the distribution of
+agent's two positions over that window; the summary gives besides it the same error at the
+accepted substeps themselves (no interpolation), which tells the integrator's error from
+the dense output's. The script prints every case, the distribution of
 the errors (median, 95th percentile, worst) and of substeps per control step, and a
 stability table at the paper's K = 5500, C = 12000 for control steps up to 0.25 s.
+
+``--method ark3,ark4,ark5`` judges each integrator pair (``sim.method``) on every case
+against the one reference, and prints the distribution per pair.
 """
 
 from __future__ import annotations
@@ -54,24 +59,45 @@ def random_cases(per_preset: int) -> list[tuple[str, fvsa_env.Scenario]]:
     return out
 
 
-def judge(name: str, s: fvsa_env.Scenario) -> dict:
-    """Max position error of the engine against Radau up to the first 5 mm approach."""
-    t0 = time.perf_counter()
-    r = fvsa_env.simulate(s, dense=True)
-    engine_s = time.perf_counter() - t0
-    steps = int(round(r.t[-1] / JUDGE_STEP))
+def judge(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
+    """Max position error of the engine against Radau up to the first 5 mm approach, for
+    each integrator pair of ``methods`` (None: the scenario's), against one reference."""
+    runs = []
+    for method in methods:
+        sm = s if method is None else s.replace(sim={"method": method})
+        t0 = time.perf_counter()
+        r = fvsa_env.simulate(sm, dense=True)
+        runs.append((method, r, time.perf_counter() - t0))
+    steps = int(round(runs[0][1].t[-1] / JUDGE_STEP))
     times = np.arange(steps + 1) * JUDGE_STEP
+    # the reference at the judging grid and at every run's accepted substeps, in one solve
+    every = np.unique(np.concatenate([times, *(r.dense_t for _, r, _ in runs)]))
+    every = every[every <= times[-1]]
     t1 = time.perf_counter()
-    tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), times)
+    tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), every)
     ref_s = time.perf_counter() - t1
+    grid = np.searchsorted(every, times)
+    grid = grid[grid < len(tj)]
+    out = []
+    for method, r, engine_s in runs:
+        at = np.searchsorted(every, r.dense_t)
+        keep = (at < len(tj)) & (every[np.minimum(at, len(every) - 1)] == r.dense_t)
+        nodal = np.linalg.norm(r.dense_positions[keep] - ref[at[keep]], axis=2).max()
+        out.append(row(name, s, method, r, engine_s, tj[grid], ref[grid], ref_s, nodal))
+    return out
+
+
+def row(name, s, method, r, engine_s, tj, ref, ref_s, nodal) -> dict:
     eng = r.interpolate(tj)
     err = np.linalg.norm(eng - ref, axis=2).max(axis=1)
     per_step = np.asarray(r.substeps_per_step, dtype=float)
     return {
         "case": name,
+        "method": method or s.to_dict()["sim"].get("method", "default"),
         "n": int(s.n),
         "nu_gain": float(s.to_dict()["controller"]["nu_gain"]),
         "max_err_m": float(err.max()),
+        "nodal_err_m": float(nodal),
         "judged_until_s": float(tj[-1]),
         "episode_s": float(r.t[-1]),
         "contact": bool(tj[-1] < r.t[-1] - 1e-9),
@@ -92,6 +118,8 @@ def summary(rows: list[dict]) -> dict:
         "err_median": float(np.median(e)),
         "err_p95": float(np.percentile(e, 95)),
         "err_max": float(e.max()),
+        "nodal_err_median": float(np.median([r["nodal_err_m"] for r in rows])),
+        "nodal_err_max": float(max(r["nodal_err_m"] for r in rows)),
         "within_bound": int((e <= BOUND).sum()),
         "substeps_median": float(np.median(sub)),
         "substeps_p95": float(np.percentile(sub, 95)),
@@ -123,29 +151,45 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rtol", type=float, default=None, help="override sim.rtol")
     ap.add_argument("--atol", type=float, default=None, help="override sim.atol")
+    ap.add_argument(
+        "--method",
+        default="",
+        help="comma list of integrator pairs (ark3, ark4, ark5), each judged against the same "
+        "reference (default: the scenarios' own)",
+    )
+    ap.add_argument("--no-paper", action="store_true", help="only the random fields")
     args = ap.parse_args()
     over = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    methods: list[str | None] = [m for m in args.method.split(",") if m] or [None]
     rows = {"paper": [], "random": []}
     print(
-        f"{'case':30s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "
+        f"{'case':30s} {'method':>6s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "
         f"{'substeps/step':>14s} {'max':>5s} {'engine ms':>9s} {'Radau s':>8s}"
     )
-    for kind, cases in (("paper", paper_cases()), ("random", random_cases(args.per_preset))):
+    kinds = [("paper", [] if args.no_paper else paper_cases())]
+    kinds.append(("random", random_cases(args.per_preset)))
+    for kind, cases in kinds:
         for name, s in cases:
-            r = judge(name, s.replace(sim=over) if over else s)
-            rows[kind].append(r)
-            print(
-                f"{r['case']:30s} {r['n']:3d} {r['nu_gain']:5.0f} {r['max_err_m']:12.2e} "
-                f"{r['judged_until_s']:10.3f} {r['substeps_per_step_mean']:14.1f} "
-                f"{r['substeps_per_step_max']:5.0f} {r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
-                flush=True,
-            )
-    summ = {k: summary(v) for k, v in rows.items() if v}
+            for r in judge(name, s.replace(sim=over) if over else s, methods):
+                rows[kind].append(r)
+                print(
+                    f"{r['case']:30s} {r['method']:>6s} {r['n']:3d} {r['nu_gain']:5.0f} "
+                    f"{r['max_err_m']:12.2e} {r['judged_until_s']:10.3f} "
+                    f"{r['substeps_per_step_mean']:14.1f} {r['substeps_per_step_max']:5.0f} "
+                    f"{r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
+                    flush=True,
+                )
+    summ = {
+        f"{k} {m}": summary([r for r in v if r["method"] == m])
+        for k, v in rows.items()
+        for m in dict.fromkeys(r["method"] for r in v)
+    }
     for k, v in summ.items():
         print(
             f"{k}: {v['cases']} cases, error median {v['err_median']:.2e} m, p95 "
             f"{v['err_p95']:.2e} m, worst {v['err_max']:.2e} m ({v['within_bound']} within "
-            f"{BOUND:g} m); substeps/step median {v['substeps_median']:.1f}, p95 "
+            f"{BOUND:g} m); at the substeps (no interpolation) median "
+            f"{v['nodal_err_median']:.2e} m, worst {v['nodal_err_max']:.2e} m; substeps/step median {v['substeps_median']:.1f}, p95 "
             f"{v['substeps_p95']:.1f}, worst step {v['substeps_max']:.0f}"
         )
     stab = stability()

@@ -28,6 +28,10 @@ streams and the same seeds; the substeps are counted by the engines' own metrics
 (``substeps_total``, ``rejected_steps``). The target printed beside the figures: random
 actions at most 1.3× the substeps of zero actions, with at most 3 % of the attempts
 rejected.
+
+``--method ark3,ark4,ark5`` runs this build with each of these integrator pairs
+(``sim.method``, the env keyword ``method``), as separate builds of the same run: field by
+field (or action stream by action stream) alternating, under the same load.
 """
 
 from __future__ import annotations
@@ -63,8 +67,10 @@ def load_other(path: Path) -> ModuleType:
     return mod
 
 
-def one(pkg: ModuleType, gains, seed: int, formation: str, field: str):
+def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: str | None):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
+    if method is not None:
+        s = s.replace(sim={"method": method})
     t0 = time.perf_counter()
     r = pkg.simulate(s)
     ms = 1e3 * (time.perf_counter() - t0)
@@ -80,27 +86,41 @@ def stats(ms: list[float], per_step: list[float]) -> dict:
     }
 
 
-def measure(formation: str, field: str, p: int, fields: int, other: ModuleType | None) -> dict:
+def builds_of(
+    other: ModuleType | None, methods: list[str]
+) -> list[tuple[str, ModuleType, str | None]]:
+    """The builds a run measures: (label, package, integrator method or None)."""
+    if methods:
+        out = [(m, fvsa_env, m) for m in methods]
+    else:
+        out = [("this", fvsa_env, None)]
+    return out + ([("other", other, None)] if other is not None else [])
+
+
+def measure(
+    formation: str, field: str, p: int, fields: int, other: ModuleType | None, methods: list[str]
+) -> dict:
     gains = tuned_gains(formation, field)
-    runs: dict[str, tuple[list[float], list[float]]] = {"this": ([], []), "other": ([], [])}
+    builds = builds_of(other, methods)
+    runs: dict[str, tuple[list[float], list[float]]] = {b[0]: ([], []) for b in builds}
     n = 0
     identical = True
     for k in range(fields):
         seed = 4_000_000 + 1000 * p + k
-        pkgs = [("this", fvsa_env)] + ([("other", other)] if other is not None else [])
-        if k % 2:
-            pkgs.reverse()
+        pkgs = builds if k % 2 == 0 else builds[::-1]
         rollouts = {}
-        for name, pkg in pkgs:
-            ms, sub, n, rollouts[name] = one(pkg, gains, seed, formation, field)
+        for name, pkg, method in pkgs:
+            ms, sub, n, rollouts[name] = one(pkg, gains, seed, formation, field, method)
             runs[name][0].append(ms)
             runs[name][1].append(sub)
-        if other is not None:
+        if other is not None and not methods:
             a, b = rollouts["this"], rollouts["other"]
             identical &= all(
                 np.array_equal(getattr(a, f), getattr(b, f))
                 for f in ("positions", "velocities", "controls", "substeps_per_step")
             )
+    if methods:
+        return {"preset": f"{formation}/{field}", "n": n, **{m: stats(*runs[m]) for m in methods}}
     out = {"preset": f"{formation}/{field}", "n": n, **stats(*runs["this"])}
     if other is not None:
         out["other"] = stats(*runs["other"])
@@ -216,7 +236,7 @@ def per_step(r: dict) -> dict:
 def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[dict]:
     """Every preset × interface × action kind, both builds alternating."""
     kinds = [k for k in args.actions.split(",") if k]
-    builds = [("this", fvsa_env)] + ([("other", other)] if other is not None else [])
+    builds = builds_of(other, methods_of(args))
     rows = []
     for preset in [p for p in args.env_presets.split(",") if p]:
         kw = ENV_PRESETS[preset]
@@ -229,37 +249,41 @@ def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[
                 else:
                     acts = action_stream(kind, (args.num_envs, *shape), args.vector_steps, dt, 2)
                 row = {"preset": preset, "interface": iface, "actions": kind}
-                for name, pkg in builds if j % 2 == 0 else builds[::-1]:
+                for name, pkg, method in builds if j % 2 == 0 else builds[::-1]:
+                    kwm = kw if method is None else {**kw, "method": method}
                     if iface == "single":
-                        r = run_single(pkg, kw, acts)
+                        r = run_single(pkg, kwm, acts)
                     else:
-                        r = run_vector(pkg, kw, acts, args.threads)
+                        r = run_vector(pkg, kwm, acts, args.threads)
                     row[name] = per_step(r)
                 rows.append(row)
-                print_action_row(row, other is not None)
-            verdicts(rows, preset, iface, other is not None)
+                print_action_row(row, [b[0] for b in builds])
+            verdicts(rows, preset, iface, [b[0] for b in builds])
     return rows
 
 
-def print_action_row(row: dict, both: bool) -> None:
+def methods_of(args: argparse.Namespace) -> list[str]:
+    return [m for m in args.method.split(",") if m]
+
+
+def print_action_row(row: dict, names: list[str]) -> None:
     def cells(r: dict) -> str:
         return (
             f"{r['substeps_per_step']:9.1f} {r['rejected_per_step']:8.2f} "
             f"{100 * r['rejected_share']:7.1f}% {r['us_per_env_step']:9.1f}"
         )
 
-    line = f"{row['preset']:9s} {row['interface']:7s} {row['actions']:7s} {cells(row['this'])}"
-    if both:
-        line += f" | {cells(row['other'])}"
+    line = f"{row['preset']:9s} {row['interface']:7s} {row['actions']:7s} "
+    line += " | ".join(cells(row[name]) for name in names)
     print(line, flush=True)
 
 
-def verdicts(rows: list[dict], preset: str, iface: str, both: bool) -> None:
+def verdicts(rows: list[dict], preset: str, iface: str, names: list[str]) -> None:
     """The target's line for one preset and interface, for each build."""
     got = {r["actions"]: r for r in rows if r["preset"] == preset and r["interface"] == iface}
     if "zero" not in got or "random" not in got:
         return
-    for name in ("this", "other") if both else ("this",):
+    for name in names:
         z, r = got["zero"][name], got["random"][name]
         ratio = r["substeps_per_step"] / z["substeps_per_step"]
         share = r["rejected_share"]
@@ -292,14 +316,20 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=64, help="with --actions: vector env size")
     ap.add_argument("--vector-steps", type=int, default=600, help="with --actions")
     ap.add_argument("--threads", type=int, default=1, help="with --actions: vector env threads")
+    ap.add_argument(
+        "--method",
+        default="",
+        help="comma list of integrator pairs (ark3, ark4, ark5): this build with each, "
+        "alternating (default: the scenarios' own)",
+    )
     args = ap.parse_args()
     other = load_other(args.compare_with.resolve()) if args.compare_with else None
+    methods = methods_of(args)
     if args.actions:
         cell = f"{'substeps':>9s} {'rejected':>8s} {'share':>8s} {'us/step':>9s}"
-        head = f"{'preset':9s} {'iface':7s} {'actions':7s} {cell}"
-        if other is not None:
-            head += f" | {cell}  (other build)"
-        print(head)
+        names = [b[0] for b in builds_of(other, methods)]
+        head = f"{'preset':9s} {'iface':7s} {'actions':7s} " + " | ".join([cell] * len(names))
+        print(head + f"  ({', '.join(names)})")
         rows = measure_actions(args, other)
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -308,6 +338,32 @@ def main() -> None:
         return
     wanted = [p for p in args.presets.split(",") if p]
     rows = []
+    if methods and other is not None:
+        raise SystemExit("error: --method and --compare-with: one of them without --actions")
+    if methods:
+        print(
+            f"{'preset':18s} {'n':>3s} "
+            + " | ".join(f"{m + ' ms/ep':>12s} {'substeps/step':>14s} {'max':>6s}" for m in methods)
+        )
+        for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
+            if wanted and f"{fo}/{fi}" not in wanted:
+                continue
+            r = measure(fo, fi, p, args.fields, None, methods)
+            rows.append(r)
+            print(
+                f"{r['preset']:18s} {r['n']:3d} "
+                + " | ".join(
+                    f"{r[m]['ms_per_episode_median']:12.2f} {r[m]['substeps_per_step_mean']:14.1f} "
+                    f"{r[m]['substeps_per_step_max']:6.0f}"
+                    for m in methods
+                ),
+                flush=True,
+            )
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            out = {"fields": args.fields, "methods": methods, "rows": rows}
+            args.json.write_text(json.dumps(out, indent=2) + "\n")
+        return
     head = f"{'preset':18s} {'n':>3s} {'ms/episode':>11s} {'substeps/step':>14s} {'max':>6s}"
     if other is not None:
         head += (
@@ -318,7 +374,7 @@ def main() -> None:
     for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
         if wanted and f"{fo}/{fi}" not in wanted:
             continue
-        r = measure(fo, fi, p, args.fields, other)
+        r = measure(fo, fi, p, args.fields, other, [])
         rows.append(r)
         line = (
             f"{r['preset']:18s} {r['n']:3d} {r['ms_per_episode_median']:11.2f} "

@@ -196,6 +196,7 @@ DEFAULTS = {
         "max_substep": 0.05,
         "rtol": 1e-7,
         "atol": 1e-7,
+        "method": "ark3",
         "contact_distance": 0.1,
     },
 }

@@ -110,6 +110,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
+    | method | None | integrator pair "ark3", "ark4" or "ark5" (None: the scenario's sim.method) |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |
     | render_mode | None | "rgb_array" or "human" |
 

@@ -618,7 +618,7 @@ mod tests {
     use super::*;
     use crate::env::{ActionMode, RewardWeights, Source};
     use crate::presets::{FieldSpec, FormationSpec};
-    use crate::scenario::Gains;
+    use crate::scenario::{Gains, Method};
 
     fn cfg() -> EnvConfig {
         EnvConfig {
@@ -640,11 +640,21 @@ mod tests {
             speed_tolerance: 0.1,
             terminate_on_collision: false,
             slots: 5,
+            method: None,
         }
     }
 
     #[test]
     fn batch_equals_single_envs_and_threads_do_not_matter() {
+        for method in [None, Some(Method::Ark4), Some(Method::Ark5)] {
+            batch_equals_single_envs(method);
+        }
+    }
+
+    /// The batch of every instruction set and thread count steps the bits of single
+    /// environments, with the integrator pair `method`.
+    fn batch_equals_single_envs(method: Option<Method>) {
+        let cfg = || EnvConfig { method, ..cfg() };
         // 11 environments: lane groups of 4 and of 8 with a partly filled last group, and
         // resets scattering the environments that step within a group
         let n = 11;
@@ -677,7 +687,7 @@ mod tests {
             let r1 = batches[0].step(&acts).unwrap();
             for b in &mut batches[1..] {
                 let r = b.step(&acts).unwrap();
-                assert_eq!(r.obs, r1.obs, "{:?} step {t}", b.simd());
+                assert_eq!(r.obs, r1.obs, "{method:?} {:?} step {t}", b.simd());
                 assert_eq!(r.reward, r1.reward);
                 assert_eq!(r.reset, r1.reset);
                 let same_metrics = r
@@ -699,7 +709,11 @@ mod tests {
                     done[i] = s.terminated || e.steps >= 50;
                 }
                 e.observe(&mut o);
-                assert_eq!(&r1.obs[i * od..(i + 1) * od], &o[..], "env {i} step {t}");
+                assert_eq!(
+                    &r1.obs[i * od..(i + 1) * od],
+                    &o[..],
+                    "{method:?} env {i} step {t}"
+                );
             }
         }
         // the lane groups were used, not only the one-at-a-time path

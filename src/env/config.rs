@@ -5,7 +5,7 @@ use super::{OBS_BASE, OBS_PER_OBSTACLE, REWARD_TERMS};
 use crate::error::{Error, Result};
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
-use crate::scenario::{Gains, Scenario};
+use crate::scenario::{Gains, Method, Scenario};
 
 /// What the residual action acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,6 +98,9 @@ pub struct EnvConfig {
     pub terminate_on_collision: bool,
     /// Co-leader slots (fixed action/observation size; padding when fewer).
     pub slots: usize,
+    /// The integrator's ARK pair of every episode (None: the scenario's `sim.method`,
+    /// a random scenario's being the default).
+    pub method: Option<Method>,
 }
 
 impl EnvConfig {
@@ -205,7 +208,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 15] = [
+        const KEYS: [&str; 16] = [
             "formation",
             "n_agents",
             "field",
@@ -221,6 +224,7 @@ impl EnvConfig {
             "slots",
             "override_controller",
             "formation_size",
+            "method",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -393,6 +397,13 @@ impl EnvConfig {
                 .transpose()?
                 .unwrap_or(false),
             slots,
+            method: match get("method") {
+                None => None,
+                Some(Value::Str(s)) => {
+                    Some(Method::parse(s).ok_or_else(|| Method::unknown("method", s))?)
+                }
+                Some(o) => return Err(Error::ty("method", "a string", o.brief())),
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -443,5 +454,6 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("k_obstacles", Value::Int(DEFAULT_K_OBSTACLES as i64)),
         ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
+        ("method", Value::Null),
     ]
 }

@@ -198,6 +198,9 @@ impl Env {
             }
         };
         s.sim.dt = cfg.dt;
+        if let Some(m) = cfg.method {
+            s.sim.method = m;
+        }
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(

@@ -1,10 +1,18 @@
 //! The integrator of the closed-loop system of [`crate::model::dynamics`].
 //!
-//! The scheme is the additive Runge–Kutta pair ARK3(2)4L[2]SA of Kennedy & Carpenter (2003)
-//! (ARKODE's default third-order ARK): an explicit first stage and three implicit stages
-//! with the same diagonal γ ≈ 0.4359, L-stable and stiffly accurate, third order with an
-//! embedded second-order solution ŷ. Each implicit stage is one tridiagonal solve per axis,
-//! in chain order, of
+//! The scheme is an additive Runge–Kutta pair of Kennedy & Carpenter (2003), chosen by
+//! `sim.method` ([`Pair`], the tableaux as ARKODE tabulates them):
+//!
+//! | `sim.method` | pair | stages | order (embedded) | γ |
+//! |---|---|---|---|---|
+//! | `"ark3"` (default) | ARK3(2)4L\[2\]SA ([`ARK3`]) | 4 | 3 (2) | 0.4359 |
+//! | `"ark4"` | ARK4(3)6L\[2\]SA ([`ARK4`]) | 6 | 4 (3) | 1/4 |
+//! | `"ark5"` | ARK5(4)8L\[2\]SA ([`ARK5`]) | 8 | 5 (4) | 41/200 |
+//!
+//! (ARKODE's default ARK pairs of orders 3, 4 and 5). Each has an explicit first stage and
+//! implicit stages with the same diagonal γ (ESDIRK), L-stable and stiffly accurate, with an
+//! embedded solution ŷ one order lower; b and b̂ are shared by the explicit and the implicit
+//! part. Each implicit stage is one tridiagonal solve per axis, in chain order, of
 //!
 //! ```text
 //! (M + γh C_a + γ²h² K_a) V = M v* + γh F_a(x*, 0),   X = x* + γh V
@@ -21,9 +29,10 @@
 //! ```
 //!
 //! over every position and velocity component c (`sim.rtol`, `sim.atol`). A step is
-//! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/3) ‖err_n−1‖^(0.4/3),
-//! 0.2, 5) (Gustafsson's PI controller, exponents over the embedded order + 1 = 3); a
-//! rejected step is retried at h · clamp(0.9 ‖err‖^(−1/3), 0.1, 0.9). The step size is
+//! accepted when ‖err‖ ≤ 1; the next step is h · clamp(0.9 ‖err_n‖^(−0.7/q) ‖err_n−1‖^(0.4/q),
+//! 0.2, 5) (Gustafsson's PI controller, exponents over the pair's embedded order + 1,
+//! q = 3, 4, 5 for ark3, ark4, ark5); a rejected step is retried at
+//! h · clamp(0.9 ‖err‖^(−1/q), 0.1, 0.9). The step size is
 //! carried from one control step to the next and bounded by `sim.max_substep`; steps land
 //! exactly on the control step.
 //!
@@ -36,8 +45,9 @@
 //! Nørsett & Wanner on the new right-hand side, in the same weighted norm
 //! (`LaneWork::start_step`), the PI memory is cleared (‖err_n−1‖ = 1), and until an
 //! accepted error norm (after the first) reaches the PI controller's equilibrium
-//! 0.9^10 ≈ 0.35, or an attempt is rejected, the step grows by the elementary controller
-//! h · clamp(0.9 ‖err_n‖^(−1/3), 0.2, 5): the transient decays quickly, and the PI
+//! 0.9^(q/0.3) (≈ 0.35, 0.25, 0.17 for q = 3, 4, 5), or an attempt is rejected, the step
+//! grows by the elementary controller h · clamp(0.9 ‖err_n‖^(−1/q), 0.2, 5): the transient
+//! decays quickly, and the PI
 //! controller alone, whose integral gain is 0.1, grows the step by only ≈ 1.15× per
 //! substep at the small errors it leaves. A control step with the residual of the last
 //! one (the analytic law, a constant action) keeps the carried step size and memory.
@@ -58,8 +68,16 @@
 //! The local error estimate is filtered before it is measured: the error filter
 //! (`LaneWork::filter_error`) replaces e = (e_x, e_v) by (I − γh J_I)⁻¹ e, J_I the Jacobian
 //! of the implicit part, that is (M + γh C_a + γ²h² K_a) ẽ_v = M e_v − γh K_a e_x and
-//! ẽ_x = e_x + γh ẽ_v, so the chain's stiff modes, damped by the L-stable stages, do not
-//! shrink the step.
+//! ẽ_x = e_x + γh ẽ_v with the pair's γ (the attempt's factorisation), so the chain's stiff
+//! modes, damped by the L-stable stages, do not shrink the step.
+//!
+//! Dense output: between two stored states the trajectory is the cubic Hermite
+//! interpolant of positions and velocities for every pair ([`Trace`]; the metrics' contact
+//! search and `Rollout::interpolate` use it). Its error within a substep is at most
+//! h⁴/384 · max‖q⁗‖, fourth order in h like ark4's local error (h⁵ per step, h⁴ over a
+//! trajectory) and one order below ark5's: at the step sizes the default tolerances give
+//! (h ≤ `sim.max_substep` = 0.05 s) it stays far below the positions' error bound of
+//! `benchmarks/accuracy.py`, which judges the engine through this interpolant.
 //!
 //! [`Integrator`] is the integrator of one environment: a lane group of one.
 //! [`LaneWork::step`] is its scheduling (which environment each lane holds, which kind of
@@ -651,7 +669,7 @@ fn trace_memory(e: Error, states: usize, n: usize) -> Error {
     }
 }
 
-/// The ARK3(2)4L\[2\]SA integrator of one model: its step-size controller, its counters, the
+/// The ARK integrator of one model (the pair of its `sim.method`): its step-size controller, its counters, the
 /// trace of its last control step, and its workspace. Reuse one per model (its step size
 /// carries over between control steps); no allocation per step once the trace has grown to
 /// the longest control step. The arithmetic is that of a lane group of one
@@ -1229,7 +1247,7 @@ enum StageOut {
 enum Kind {
     /// Finished, failed, or not a lane of this group.
     Idle,
-    /// An attempted ARK3(2)4L[2]SA step under error control.
+    /// An attempted step of the lanes' ARK pair under error control.
     Ark,
     /// An ARS(2,2,2) contact substep.
     Contact,
@@ -2414,11 +2432,18 @@ mod tests {
     /// take new environments mid-step) give the bits of each stepped alone, contacts and
     /// rejected steps included.
     fn lanes_equal_single<const L: usize>(
+        method: Method,
         formation: &str,
         n: Option<usize>,
         count: usize,
     ) -> usize {
-        let ms = models(formation, n, count);
+        let ms: Vec<(Model, State)> = (0..count)
+            .map(|k| {
+                let mut s = scenario(formation, n, k);
+                s.sim.method = method;
+                (Model::new(&s), Model::initial_state(&s))
+            })
+            .collect();
         let mut alone: Vec<(State, Integrator)> = ms
             .iter()
             .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
@@ -2449,27 +2474,29 @@ mod tests {
             for k in 0..count {
                 assert!(
                     bits(&alone[k].0, &alone[k].1) == bits(&grouped[k].0, &grouped[k].1),
-                    "environment {k} of {count} in lanes of {L} differs at step {step}"
+                    "{method:?}: environment {k} of {count} in lanes of {L} differs at step {step}"
                 );
             }
         }
         assert!(
             rejected > 0,
-            "no rejected step: the run tests less than it says"
+            "{method:?}: no rejected step: the run tests less than it says"
         );
         contacts
     }
 
     #[test]
     fn lane_groups_equal_single_environments() {
-        let contacts = lanes_equal_single::<4>("ring", Some(10), 7)
-            + lanes_equal_single::<4>("ring", Some(10), 3)
-            + lanes_equal_single::<8>("pentagon", None, 19)
-            + lanes_equal_single::<8>("grid", Some(12), 11);
-        assert!(
-            contacts > 0,
-            "no contact substep: the runs test less than they say"
-        );
+        for method in Method::ALL {
+            let contacts = lanes_equal_single::<4>(method, "ring", Some(10), 7)
+                + lanes_equal_single::<4>(method, "ring", Some(10), 3)
+                + lanes_equal_single::<8>(method, "pentagon", None, 19)
+                + lanes_equal_single::<8>(method, "grid", Some(12), 11);
+            assert!(
+                contacts > 0,
+                "{method:?}: no contact substep: the runs test less than they say"
+            );
+        }
     }
 
     /// An environment whose tolerances cannot be met fails in its lane with the error it
@@ -2533,6 +2560,10 @@ mod tests {
         assert!(!lm.fits(&grid[0].0));
         // room for fewer obstacles than the dense field's 8
         assert!(!LaneModel::<4>::new(&ring[2].0, 0).fits(&ring[1].0));
+        // another integrator pair
+        let mut s = scenario("ring", Some(10), 1);
+        s.sim.method = Method::Ark4;
+        assert!(!lm.fits(&Model::new(&s)));
     }
 
     /// A control step restarts the step-size controller exactly when its residual (bit for

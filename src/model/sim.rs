@@ -338,14 +338,9 @@ mod tests {
         assert!(chunked_steps > 0);
     }
 
-    /// The engine's trajectories are pinned to the bit: rollouts of the analytic law (every
-    /// sample's positions, velocities and controls, the substeps of every control step and the
-    /// metrics) and, with a large residual that drives co-leaders into obstacles (contact
-    /// substeps and rejected steps), every accepted substep's state. A change of the
-    /// arithmetic of the integrator, of its step-size control or of the metrics changes these
-    /// hashes; a change of layout or of loop structure must not.
-    #[test]
-    fn trajectories_are_pinned_to_the_bit() {
+    /// The hashes of [`trajectories_are_pinned_to_the_bit`] for the integrator's pair
+    /// `method`.
+    fn pinned_hashes(method: crate::scenario::Method) -> Vec<u64> {
         let mut got = vec![];
         for (formation, n, field, seed) in [
             ("pentagon", None, "medium", 11),
@@ -354,7 +349,8 @@ mod tests {
             ("line", None, "sparse", 14),
             ("random", Some(7), "medium", 15),
         ] {
-            let s = scenario(formation, n, field, seed);
+            let mut s = scenario(formation, n, field, seed);
+            s.sim.method = method;
             let r = simulate(&s, Some(8.0), None).unwrap();
             let mut h = 0xcbf2_9ce4_8422_2325u64;
             for v in [&r.positions, &r.velocities, &r.controls] {
@@ -370,7 +366,8 @@ mod tests {
             );
             got.push(h);
         }
-        let s = scenario("pentagon", None, "dense", 21);
+        let mut s = scenario("pentagon", None, "dense", 21);
+        s.sim.method = method;
         let model = Model::new(&s);
         let mut state = Model::initial_state(&s);
         let mut integ = Integrator::new(model.n);
@@ -397,14 +394,56 @@ mod tests {
             "the residual run rejects no step: it tests less than it says"
         );
         got.push(h);
-        let want: [u64; 6] = [
-            0x65190613686c5ee4,
-            0xb2f8a9c26cf264f0,
-            0x279807bc67da17b3,
-            0x38726b9064bb73c0,
-            0x4347b5c37b286c58,
-            0x7c2f0edde14dd8bc,
-        ];
-        assert_eq!(got, want, "{got:#x?}");
+        got
+    }
+
+    /// The engine's trajectories are pinned to the bit, for every integrator pair: rollouts
+    /// of the analytic law (every sample's positions, velocities and controls, the substeps
+    /// of every control step and the metrics) and, with a large residual that drives
+    /// co-leaders into obstacles (contact substeps and rejected steps), every accepted
+    /// substep's state. A change of the arithmetic of the integrator, of its step-size
+    /// control or of the metrics changes these hashes; a change of layout or of loop
+    /// structure must not.
+    #[test]
+    fn trajectories_are_pinned_to_the_bit() {
+        use crate::scenario::Method;
+        for (method, want) in [
+            (
+                Method::Ark3,
+                [
+                    0x65190613686c5ee4,
+                    0xb2f8a9c26cf264f0,
+                    0x279807bc67da17b3,
+                    0x38726b9064bb73c0,
+                    0x4347b5c37b286c58,
+                    0x7c2f0edde14dd8bc,
+                ],
+            ),
+            (
+                Method::Ark4,
+                [
+                    0xe52afd706f9810d5,
+                    0xb8c3a35b743070d1,
+                    0x3489a585580e1d4e,
+                    0xb85747dbc9342305,
+                    0x2448effd4da57e59,
+                    0x9b2071c0e829b0d7,
+                ],
+            ),
+            (
+                Method::Ark5,
+                [
+                    0x2fc0f377fe445ee4,
+                    0xe015f539d37ec705,
+                    0xe069bdb5a90ac470,
+                    0xd45128459dd0b6aa,
+                    0xd142e90936d7a4d8,
+                    0xc1dac851f9df7b07,
+                ],
+            ),
+        ] {
+            let got = pinned_hashes(method);
+            assert_eq!(got, want, "{method:?}: {got:#x?}");
+        }
     }
 }
