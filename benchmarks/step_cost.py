@@ -67,10 +67,15 @@ def load_other(path: Path) -> ModuleType:
     return mod
 
 
+#: Settings of ``sim`` that ``--rtol``, ``--atol`` replace in the fields' scenarios.
+SIM_OVERRIDES: dict[str, float] = {}
+
+
 def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: str | None):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
-    if method is not None:
-        s = s.replace(sim={"method": method})
+    over = {**SIM_OVERRIDES, **({"method": method} if method is not None else {})}
+    if over:
+        s = s.replace(sim=over)
     t0 = time.perf_counter()
     r = pkg.simulate(s)
     ms = 1e3 * (time.perf_counter() - t0)
@@ -322,7 +327,12 @@ def main() -> None:
         help="comma list of integrator pairs (ark3, ark4, ark5): this build with each, "
         "alternating (default: the scenarios' own)",
     )
+    ap.add_argument("--rtol", type=float, default=None, help="override sim.rtol (not --actions)")
+    ap.add_argument("--atol", type=float, default=None, help="override sim.atol (not --actions)")
     args = ap.parse_args()
+    SIM_OVERRIDES.update({k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v})
+    if SIM_OVERRIDES and args.actions:
+        raise SystemExit("error: --rtol and --atol apply to the fields, not to --actions")
     other = load_other(args.compare_with.resolve()) if args.compare_with else None
     methods = methods_of(args)
     if args.actions:

@@ -380,6 +380,27 @@ def test_tolerances_must_be_positive(key, value):
         Scenario.from_dict(d)
 
 
+def test_an_unknown_method_is_refused_by_name():
+    d = dict(CASES)["fig3_one_obstacle"].to_dict()
+    d["sim"]["method"] = "ark6"
+    with pytest.raises(ValueError, match=r"sim\.method.*unknown integrator method \"ark6\""):
+        Scenario.from_dict(d)
+
+
+@pytest.mark.parametrize("method", ["ark4", "ark5"])
+def test_every_method_meets_the_reference(method):
+    """fig3 with the higher-order pairs: the rollout's dense output against the Radau
+    reference within the accuracy bound, and the pair is another trajectory than ark3's."""
+    s = dict(CASES)["fig3_one_obstacle"]
+    r = simulate(s.replace(sim={"method": method}), dense=True)
+    base = simulate(s, dense=True)
+    assert not np.array_equal(r.positions, base.positions)
+    times = np.arange(int(round(r.t[-1] / JUDGE_STEP)) + 1) * JUDGE_STEP
+    tj, ref, _ = dense_reference(s.to_dict(), list(s.coleaders), times)
+    err = np.linalg.norm(r.interpolate(tj) - ref, axis=2).max()
+    assert err <= 1e-3, err
+
+
 def test_negative_zero_shape_gives_the_same_dynamics():
     """−0.0 and 0.0 are the same coordinate: same chains, same trajectory."""
     shape = [[0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 2.0]]

@@ -933,6 +933,7 @@ BAD_VALUES = [
     ({"formation_size": -1.0}, "formation_size"),
     ({"nu_gain": float("nan")}, "nu_gain"),
     ({"avoid": "sometimes"}, "avoid"),
+    ({"method": "rk4"}, "method"),
     ({"reward_weights": {"progress": float("nan")}}, "reward_weights.progress"),
     ({"reward_weights": {"bonus": 1.0}}, "reward_weights.bonus"),
     ({"field": {"preset": "sparse", "n_obstacles": -3}}, "field.n_obstacles"),

@@ -361,6 +361,21 @@ radius = 1.0
     }
 
     #[test]
+    fn the_method_is_read_written_and_checked_by_name() {
+        let base = "[formation]\nshape=[[0,0],[1,1]]\n[sim]\n";
+        let s = Scenario::from_toml_str(&format!("{base}method = \"ark4\"\n")).unwrap();
+        assert_eq!(s.sim.method, Method::Ark4);
+        assert_eq!(Scenario::from_value(&s.to_value()).unwrap(), s);
+        let d = Scenario::from_toml_str("[formation]\nshape=[[0,0],[1,1]]\n").unwrap();
+        assert_eq!(d.sim.method, Method::Ark3);
+        let e = Scenario::from_toml_str(&format!("{base}method = \"rk45\"\n")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("sim.method") && msg.contains("\"rk45\""), "{msg}");
+        let e = Scenario::from_toml_str(&format!("{base}method = 4\n")).unwrap_err();
+        assert!(e.to_string().contains("sim.method"), "{e}");
+    }
+
+    #[test]
     fn misspelt_key_is_an_error() {
         let e = Scenario::from_toml_str("[formation]\nshape=[[0,0],[1,1]]\nstifness=3.0\n")
             .unwrap_err();
