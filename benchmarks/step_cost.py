@@ -32,6 +32,8 @@ rejected.
 ``--method ark3,ark4,ark5`` runs this build with each of these integrator pairs
 (``sim.method``, the env keyword ``method``), as separate builds of the same run: field by
 field (or action stream by action stream) alternating, under the same load.
+``--rtol T --atol T`` set the fields' tolerances (the analytic closed loop only: the
+environments take the default ones).
 """
 
 from __future__ import annotations
