@@ -32,7 +32,8 @@ rejected.
 ``--method ark3,ark4,ark5`` runs this build with each of these integrator pairs
 (``sim.method``, the env keyword ``method``), as separate builds of the same run: field by
 field (or action stream by action stream) alternating, under the same load.
-``--rtol T --atol T`` set the fields' tolerances (the analytic closed loop only: the
+``--method ark3,ark4@1e-6`` gives a pair its own tolerance (rtol = atol), for the
+fields. ``--rtol T --atol T`` set the fields' tolerances (the analytic closed loop only: the
 environments take the default ones).
 """
 
@@ -75,7 +76,12 @@ SIM_OVERRIDES: dict[str, float] = {}
 
 def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: str | None):
     s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
-    over = {**SIM_OVERRIDES, **({"method": method} if method is not None else {})}
+    over = dict(SIM_OVERRIDES)
+    if method is not None:
+        name, _, tol = method.partition("@")
+        over["method"] = name
+        if tol:
+            over["rtol"] = over["atol"] = float(tol)
     if over:
         s = s.replace(sim=over)
     t0 = time.perf_counter()
@@ -257,6 +263,8 @@ def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[
                     acts = action_stream(kind, (args.num_envs, *shape), args.vector_steps, dt, 2)
                 row = {"preset": preset, "interface": iface, "actions": kind}
                 for name, pkg, method in builds if j % 2 == 0 else builds[::-1]:
+                    if method is not None and "@" in method:
+                        raise SystemExit("error: --method NAME@TOL applies to the fields only")
                     kwm = kw if method is None else {**kw, "method": method}
                     if iface == "single":
                         r = run_single(pkg, kwm, acts)

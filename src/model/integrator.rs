@@ -860,6 +860,14 @@ impl Integrator {
 const ARS_GAMMA: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
 /// δ of ARS(2,2,2).
 const ARS_DELTA: f64 = 1.0 - 1.0 / (2.0 * ARS_GAMMA);
+/// The exponent of the starting step size ([`LaneWork::start_step`]): 1/3 for every pair,
+/// ARK3(2)4L\[2\]SA's embedded order + 1. Hairer, Nørsett & Wanner's 1/(p + 1) with the
+/// higher pairs' embedded orders (1/4, 1/5) gives a larger first step after a jump of the
+/// residual, where d2 (the stiff chain's transient) is large: their first attempts were
+/// rejected, 7 % (ark4) and 14 % (ark5) of the attempts under random actions on ring10
+/// (benchmarks/step_cost.py --actions), against ≤ 0.1 % with 1/3, which also takes fewer
+/// substeps (the ramp after the restart grows the step from there).
+const START_EXPONENT: f64 = 1.0 / 3.0;
 /// Safety factor of the step-size controller.
 const SAFETY: f64 = 0.9;
 /// The error norm at which the PI controller of ARK3(2)4L\[2\]SA holds the step size
@@ -1820,7 +1828,7 @@ impl<const L: usize> LaneWork<L> {
     /// h  = min(100 h0, h1)
     /// ```
     ///
-    /// The exponent is 1 over the embedded order + 1, as the controller's. d2 measures the
+    /// The exponent is 1/3 for every pair ([`START_EXPONENT`]). d2 measures the
     /// whole right-hand side's change, the stiff chain's included, so h1 is the step at
     /// which a jump of the explicit term (the held residual) excites the chain's fast modes
     /// no more than the tolerance allows: the first attempt after a jump is accepted where
@@ -1829,7 +1837,7 @@ impl<const L: usize> LaneWork<L> {
     #[inline(always)]
     fn start_step(&mut self, lm: &LaneModel<L>) -> [f64; L] {
         let n = lm.n;
-        let k_e = lm.control().k_e;
+        let k_e = START_EXPONENT;
         let z = Lanes::<L>::splat(0.0);
         let (mut d0, mut d1) = (z, z);
         for a in 0..2 {
@@ -2430,13 +2438,13 @@ mod tests {
 
     /// `count` environments stepped through L lanes (more environments than lanes, so lanes
     /// take new environments mid-step) give the bits of each stepped alone, contacts and
-    /// rejected steps included.
+    /// rejected steps included: the contact substeps and the rejected attempts taken.
     fn lanes_equal_single<const L: usize>(
         method: Method,
         formation: &str,
         n: Option<usize>,
         count: usize,
-    ) -> usize {
+    ) -> (usize, usize) {
         let ms: Vec<(Model, State)> = (0..count)
             .map(|k| {
                 let mut s = scenario(formation, n, k);
@@ -2478,23 +2486,27 @@ mod tests {
                 );
             }
         }
-        assert!(
-            rejected > 0,
-            "{method:?}: no rejected step: the run tests less than it says"
-        );
-        contacts
+        (contacts, rejected)
     }
 
     #[test]
     fn lane_groups_equal_single_environments() {
         for method in Method::ALL {
-            let contacts = lanes_equal_single::<4>(method, "ring", Some(10), 7)
-                + lanes_equal_single::<4>(method, "ring", Some(10), 3)
-                + lanes_equal_single::<8>(method, "pentagon", None, 19)
-                + lanes_equal_single::<8>(method, "grid", Some(12), 11);
+            let (mut contacts, mut rejected) = (0, 0);
+            for (c, r) in [
+                lanes_equal_single::<4>(method, "ring", Some(10), 7),
+                lanes_equal_single::<4>(method, "ring", Some(10), 3),
+                lanes_equal_single::<8>(method, "pentagon", None, 19),
+                lanes_equal_single::<8>(method, "grid", Some(12), 11),
+            ] {
+                contacts += c;
+                rejected += r;
+            }
+            eprintln!("{method:?}: {contacts} contact steps, {rejected} rejected attempts");
             assert!(
-                contacts > 0,
-                "{method:?}: no contact substep: the runs test less than they say"
+                contacts > 0 && rejected > 0,
+                "{method:?}: {contacts} contact substeps, {rejected} rejected attempts: the \
+                 runs test less than they say"
             );
         }
     }
@@ -2843,12 +2855,19 @@ mod tests {
     /// Δν up to ±10, accelerations up to ±2 m/s² on every co-leader) cost almost no
     /// rejected attempts: each jump restarts the controller from the starting step size
     /// instead of a cascade of rejections from the carried one. Counted over 40 control
-    /// steps of three formations.
+    /// steps of three formations, for every pair.
     #[test]
     fn residual_jumps_do_not_cascade_into_rejections() {
+        for method in Method::ALL {
+            residual_jumps_with(method);
+        }
+    }
+
+    fn residual_jumps_with(method: Method) {
         let mut rng = 0x0b0a_u64;
         for formation in ["pentagon", "ring", "wedge"] {
-            let s = preset_scenario(formation, None, "medium", 77);
+            let mut s = preset_scenario(formation, None, "medium", 77);
+            s.sim.method = method;
             let m = Model::new(&s);
             let mut st = Model::initial_state(&s);
             let mut integ = Integrator::new(m.n);
@@ -2864,7 +2883,7 @@ mod tests {
             let (acc, rej) = (integ.total_substeps, integ.total_rejected);
             assert!(
                 rej * 100 <= 3 * (acc + rej),
-                "{formation}: {rej} of {} attempts rejected",
+                "{method:?} {formation}: {rej} of {} attempts rejected",
                 acc + rej
             );
         }

@@ -407,7 +407,7 @@ mod tests {
     #[test]
     fn trajectories_are_pinned_to_the_bit() {
         use crate::scenario::Method;
-        for (method, want) in [
+        let pins = [
             (
                 Method::Ark3,
                 [
@@ -422,28 +422,29 @@ mod tests {
             (
                 Method::Ark4,
                 [
-                    0xe52afd706f9810d5,
-                    0xb8c3a35b743070d1,
-                    0x3489a585580e1d4e,
-                    0xb85747dbc9342305,
-                    0x2448effd4da57e59,
-                    0x9b2071c0e829b0d7,
+                    0xd83e1757970a4b50,
+                    0x830cb3df2b258f88,
+                    0xe99ff197c3f2e41c,
+                    0x0632d413624ef341,
+                    0xd3a65ad285941545,
+                    0xdae6b06fa9645872,
                 ],
             ),
             (
                 Method::Ark5,
                 [
-                    0x2fc0f377fe445ee4,
-                    0xe015f539d37ec705,
-                    0xe069bdb5a90ac470,
-                    0xd45128459dd0b6aa,
-                    0xd142e90936d7a4d8,
-                    0xc1dac851f9df7b07,
+                    0x9a214ecc683956b7,
+                    0xeebc8c60c3fae730,
+                    0xab826ae2c569d861,
+                    0x479a07128825f7e8,
+                    0x6db1ba7a44a5ca5a,
+                    0x4b21f22195875659,
                 ],
             ),
-        ] {
-            let got = pinned_hashes(method);
-            assert_eq!(got, want, "{method:?}: {got:#x?}");
-        }
+        ]
+        .map(|(method, want)| (method, pinned_hashes(method), want.to_vec()));
+        let got: Vec<_> = pins.iter().map(|(m, g, _)| (*m, g.clone())).collect();
+        let want: Vec<_> = pins.iter().map(|(m, _, w)| (*m, w.clone())).collect();
+        assert_eq!(got, want, "{got:#x?}");
     }
 }

@@ -370,7 +370,10 @@ radius = 1.0
         assert_eq!(d.sim.method, Method::Ark3);
         let e = Scenario::from_toml_str(&format!("{base}method = \"rk45\"\n")).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("sim.method") && msg.contains("\"rk45\""), "{msg}");
+        assert!(
+            msg.contains("sim.method") && msg.contains("\"rk45\""),
+            "{msg}"
+        );
         let e = Scenario::from_toml_str(&format!("{base}method = 4\n")).unwrap_err();
         assert!(e.to_string().contains("sim.method"), "{e}");
     }
