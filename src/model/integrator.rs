@@ -207,7 +207,8 @@ pub struct Pair<const S: usize> {
     /// Embedded weights b̂ (both parts).
     pub bhat: [f64; S],
     /// The error norm at which the PI controller holds the step size,
-    /// 0.9 e^(−0.3/(p̂+1)) = 1, e = 0.9^((p̂+1)/0.3) (see [`RAMP_END`]).
+    /// 0.9 e^(−0.3/(p̂+1)) = 1, e = 0.9^((p̂+1)/0.3): after a restart the elementary
+    /// controller grows the step until an accepted error reaches it.
     pub ramp_end: f64,
 }
 

@@ -122,7 +122,7 @@ impl AvoidMode {
 }
 
 /// The integrator's embedded additive Runge–Kutta pair (`sim.method`; the tableaux and
-/// what each one does are in [`crate::model::integrator`]).
+/// what each one does are in [`Pair`](crate::Pair) and [`Integrator`](crate::Integrator)).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Method {
     /// ARK3(2)4L\[2\]SA: 4 stages, third order, embedded second order.
