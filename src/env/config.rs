@@ -5,7 +5,7 @@ use super::{OBS_BASE, OBS_PER_OBSTACLE, REWARD_TERMS};
 use crate::error::{Error, Result};
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
-use crate::scenario::{Gains, Scenario};
+use crate::scenario::{Gains, Method, Scenario};
 
 /// What the residual action acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,11 +70,13 @@ pub struct SimSettings {
     pub atol: Option<f64>,
     /// `sim.atol_velocity` (m/s).
     pub atol_velocity: Option<f64>,
+    /// `sim.method`: the integrator's embedded ARK pair.
+    pub method: Option<Method>,
 }
 
 impl SimSettings {
     /// The keys of the `sim` keyword argument.
-    pub const KEYS: [&'static str; 4] = ["max_substep", "rtol", "atol", "atol_velocity"];
+    pub const KEYS: [&'static str; 5] = ["max_substep", "rtol", "atol", "atol_velocity", "method"];
 
     /// `sim` with these settings in it.
     pub fn apply(&self, sim: &mut crate::scenario::Sim) {
@@ -90,6 +92,9 @@ impl SimSettings {
         if let Some(x) = self.atol_velocity {
             sim.atol_velocity = Some(x);
         }
+        if let Some(m) = self.method {
+            sim.method = m;
+        }
     }
 
     fn from_value(v: &Value) -> Result<Self> {
@@ -99,6 +104,16 @@ impl SimSettings {
         let mut out = SimSettings::default();
         for (k, x) in items {
             let key = format!("sim.{k}");
+            if k == "method" {
+                out.method = match x {
+                    Value::Null => None,
+                    Value::Str(s) => {
+                        Some(Method::parse(s).ok_or_else(|| Method::unknown(&key, s))?)
+                    }
+                    o => return Err(Error::ty(&key, "a string", o.brief())),
+                };
+                continue;
+            }
             let slot = match k.as_str() {
                 "max_substep" => &mut out.max_substep,
                 "rtol" => &mut out.rtol,

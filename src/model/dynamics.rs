@@ -83,6 +83,8 @@ pub struct Model {
     /// Absolute tolerance of the local error test's velocities (m/s): `sim.atol_velocity`,
     /// or `sim.atol`.
     pub atol_velocity: f64,
+    /// The integrator's embedded ARK pair (`sim.method`).
+    pub method: crate::scenario::Method,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -212,6 +214,7 @@ impl Model {
             rtol: s.sim.rtol,
             atol: s.sim.atol,
             atol_velocity: s.sim.atol_velocity.unwrap_or(s.sim.atol),
+            method: s.sim.method,
         }
     }
 

@@ -338,14 +338,9 @@ mod tests {
         assert!(chunked_steps > 0);
     }
 
-    /// The engine's trajectories are pinned to the bit: rollouts of the analytic law (every
-    /// sample's positions, velocities and controls, the substeps of every control step and the
-    /// metrics) and, with a large residual that drives co-leaders into obstacles (contact
-    /// substeps and rejected steps), every accepted substep's state. A change of the
-    /// arithmetic of the integrator, of its step-size control or of the metrics changes these
-    /// hashes; a change of layout or of loop structure must not.
-    #[test]
-    fn trajectories_are_pinned_to_the_bit() {
+    /// The hashes of [`trajectories_are_pinned_to_the_bit`] for the integrator's pair
+    /// `method`.
+    fn pinned_hashes(method: crate::scenario::Method) -> Vec<u64> {
         let mut got = vec![];
         for (formation, n, field, seed) in [
             ("pentagon", None, "medium", 11),
@@ -354,7 +349,8 @@ mod tests {
             ("line", None, "sparse", 14),
             ("random", Some(7), "medium", 15),
         ] {
-            let s = scenario(formation, n, field, seed);
+            let mut s = scenario(formation, n, field, seed);
+            s.sim.method = method;
             let r = simulate(&s, Some(8.0), None).unwrap();
             let mut h = 0xcbf2_9ce4_8422_2325u64;
             for v in [&r.positions, &r.velocities, &r.controls] {
@@ -370,7 +366,8 @@ mod tests {
             );
             got.push(h);
         }
-        let s = scenario("pentagon", None, "dense", 21);
+        let mut s = scenario("pentagon", None, "dense", 21);
+        s.sim.method = method;
         let model = Model::new(&s);
         let mut state = Model::initial_state(&s);
         let mut integ = Integrator::new(model.n);
@@ -397,14 +394,57 @@ mod tests {
             "the residual run rejects no step: it tests less than it says"
         );
         got.push(h);
-        let want: [u64; 6] = [
-            0x65190613686c5ee4,
-            0xb2f8a9c26cf264f0,
-            0x279807bc67da17b3,
-            0x38726b9064bb73c0,
-            0x4347b5c37b286c58,
-            0x7c2f0edde14dd8bc,
-        ];
+        got
+    }
+
+    /// The engine's trajectories are pinned to the bit, for every integrator pair: rollouts
+    /// of the analytic law (every sample's positions, velocities and controls, the substeps
+    /// of every control step and the metrics) and, with a large residual that drives
+    /// co-leaders into obstacles (contact substeps and rejected steps), every accepted
+    /// substep's state. A change of the arithmetic of the integrator, of its step-size
+    /// control or of the metrics changes these hashes; a change of layout or of loop
+    /// structure must not.
+    #[test]
+    fn trajectories_are_pinned_to_the_bit() {
+        use crate::scenario::Method;
+        let pins = [
+            (
+                Method::Ark3,
+                [
+                    0x65190613686c5ee4,
+                    0xb2f8a9c26cf264f0,
+                    0x279807bc67da17b3,
+                    0x38726b9064bb73c0,
+                    0x4347b5c37b286c58,
+                    0x7c2f0edde14dd8bc,
+                ],
+            ),
+            (
+                Method::Ark4,
+                [
+                    0xd83e1757970a4b50,
+                    0x830cb3df2b258f88,
+                    0xe99ff197c3f2e41c,
+                    0x0632d413624ef341,
+                    0xd3a65ad285941545,
+                    0xdae6b06fa9645872,
+                ],
+            ),
+            (
+                Method::Ark5,
+                [
+                    0x9a214ecc683956b7,
+                    0xeebc8c60c3fae730,
+                    0xab826ae2c569d861,
+                    0x479a07128825f7e8,
+                    0x6db1ba7a44a5ca5a,
+                    0x4b21f22195875659,
+                ],
+            ),
+        ]
+        .map(|(method, want)| (method, pinned_hashes(method), want.to_vec()));
+        let got: Vec<_> = pins.iter().map(|(m, g, _)| (*m, g.clone())).collect();
+        let want: Vec<_> = pins.iter().map(|(m, _, w)| (*m, w.clone())).collect();
         assert_eq!(got, want, "{got:#x?}");
     }
 }

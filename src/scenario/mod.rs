@@ -22,6 +22,7 @@
 //! | `sim.rtol` | rtol | — | 1e-7 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
 //! | `sim.atol` | atol | m, m/s | 1e-7 | same (positions; velocities too unless `sim.atol_velocity`) |
 //! | `sim.atol_velocity` | atol_v | m/s | atol | absolute tolerance of the velocity components in the same test |
+//! | `sim.method` | — | — | `"ark3"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -121,6 +122,43 @@ impl AvoidMode {
     }
 }
 
+/// The integrator's embedded additive Runge–Kutta pair (`sim.method`; the tableaux and
+/// what each one does are in [`Pair`](crate::Pair) and [`Integrator`](crate::Integrator)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Method {
+    /// ARK3(2)4L\[2\]SA: 4 stages, third order, embedded second order.
+    #[default]
+    Ark3,
+    /// ARK4(3)6L\[2\]SA: 6 stages, fourth order, embedded third order.
+    Ark4,
+    /// ARK5(4)8L\[2\]SA: 8 stages, fifth order, embedded fourth order.
+    Ark5,
+}
+
+impl Method {
+    /// Every method, in order.
+    pub const ALL: [Method; 3] = [Method::Ark3, Method::Ark4, Method::Ark5];
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ark3 => "ark3",
+            Method::Ark4 => "ark4",
+            Method::Ark5 => "ark5",
+        }
+    }
+    /// Parse a name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == s)
+    }
+    /// The error of an unknown name given for `what`.
+    pub fn unknown(what: &str, s: &str) -> crate::error::Error {
+        crate::error::Error::value(
+            what,
+            format!("unknown integrator method {s:?} (use \"ark3\", \"ark4\" or \"ark5\")"),
+        )
+    }
+}
+
 /// Initial positions.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Start {
@@ -175,6 +213,8 @@ pub struct Sim {
     pub atol: f64,
     /// Absolute tolerance of the velocities (m/s) > 0 in the local error test; None: `atol`.
     pub atol_velocity: Option<f64>,
+    /// The integrator's embedded ARK pair.
+    pub method: Method,
 }
 
 impl Default for Sim {
@@ -187,9 +227,13 @@ impl Default for Sim {
             rtol: DEFAULT_RTOL,
             atol: DEFAULT_ATOL,
             atol_velocity: None,
+            method: DEFAULT_METHOD,
         }
     }
 }
+
+/// Default integrator method (`sim.method`).
+pub const DEFAULT_METHOD: Method = Method::Ark3;
 
 /// Default control step Δt (s): a scenario's `sim.dt`, a random scenario's and an
 /// environment's `dt`.
@@ -319,6 +363,24 @@ radius = 1.0
         assert_eq!(s, t);
         let j = Scenario::from_json_str(&s.to_value().to_json_string()).unwrap();
         assert_eq!(s, j);
+    }
+
+    #[test]
+    fn the_method_is_read_written_and_checked_by_name() {
+        let base = "[formation]\nshape=[[0,0],[1,1]]\n[sim]\n";
+        let s = Scenario::from_toml_str(&format!("{base}method = \"ark4\"\n")).unwrap();
+        assert_eq!(s.sim.method, Method::Ark4);
+        assert_eq!(Scenario::from_value(&s.to_value()).unwrap(), s);
+        let d = Scenario::from_toml_str("[formation]\nshape=[[0,0],[1,1]]\n").unwrap();
+        assert_eq!(d.sim.method, Method::Ark3);
+        let e = Scenario::from_toml_str(&format!("{base}method = \"rk45\"\n")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("sim.method") && msg.contains("\"rk45\""),
+            "{msg}"
+        );
+        let e = Scenario::from_toml_str(&format!("{base}method = 4\n")).unwrap_err();
+        assert!(e.to_string().contains("sim.method"), "{e}");
     }
 
     #[test]

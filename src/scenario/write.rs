@@ -64,6 +64,7 @@ impl Scenario {
         if let Some(atol_v) = self.sim.atol_velocity {
             sim.push(("atol_velocity", Value::Float(atol_v)));
         }
+        sim.push(("method", Value::Str(self.sim.method.name().into())));
         sim.push(("contact_distance", Value::Float(self.sim.contact_distance)));
         let mut top = vec![];
         if !self.name.is_empty() {
