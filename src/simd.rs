@@ -30,6 +30,9 @@ pub trait Real:
     fn max(self, o: Self) -> Self;
     /// `f64::min` lane by lane.
     fn min(self, o: Self) -> Self;
+    /// Lane by lane: `yes` where `self <= bound`, else `no` (NaN compares false). A select,
+    /// not arithmetic: the chosen lane's bits pass through unchanged.
+    fn select_le(self, bound: Self, yes: Self, no: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -52,6 +55,10 @@ impl Real for f64 {
     #[inline(always)]
     fn min(self, o: Self) -> Self {
         f64::min(self, o)
+    }
+    #[inline(always)]
+    fn select_le(self, bound: Self, yes: Self, no: Self) -> Self {
+        if self <= bound { yes } else { no }
     }
 }
 
@@ -144,6 +151,16 @@ impl<const L: usize> Real for Lanes<L> {
     #[inline(always)]
     fn min(self, o: Self) -> Self {
         self.zip(o, f64::min)
+    }
+    #[inline(always)]
+    fn select_le(self, bound: Self, yes: Self, no: Self) -> Self {
+        let mut o = no.0;
+        for l in 0..L {
+            if self.0[l] <= bound.0[l] {
+                o[l] = yes.0[l];
+            }
+        }
+        Lanes(o)
     }
 }
 

@@ -57,7 +57,10 @@ class FVSAEnv(gym.Env, EzPickle):
     | 4-5 | R_j = q̇_j + α e_j | / 10 m/s |
     | 6 | analytic ν_j | asinh(ν_j) / 4 |
     | 7 | slot active (1) or padding (0) | |
-    | 8+6m … 13+6m | m-th nearest obstacle: O − q_j (/10 m, 2), radius (/5 m), clearance (/5 m), side s_jm (±1), present (1/0) | |
+    | 8+6m … 13+6m | m-th nearest sensed obstacle: O − q_j (/10 m, 2), radius (/5 m), clearance (/5 m), side s_jm (±1), present (1/0) | |
+
+    With ``sensing_range`` ρ, an obstacle of clearance > ρ is not sensed: it adds nothing to
+    ν_j and its block is padding (zeros, present 0).
 
     ## Rewards
 
@@ -109,6 +112,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
+    | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |
     | render_mode | None | "rgb_array" or "human" |

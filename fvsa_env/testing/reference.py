@@ -206,6 +206,8 @@ class ReferenceModel:
         qc = (self.q0 - self.goals)[:, None, :]  # (n, 1, 2)
         cross = oc[..., 0] * qc[..., 1] - oc[..., 1] * qc[..., 0]
         self.sides = np.where(cross < 0.0, -1.0, 1.0)  # (n, m)
+        # sensing range ρ: obstacle k enters ν_i while ‖q_i − O_k‖ − r_k ≤ ρ (+∞: always)
+        self.sensing_range = float(scenario.get("sensing", {}).get("range", np.inf))
 
         # chains, and the linear part ẏ = A y + c
         self.orders = [chain_order(shape, a) for a in (0, 1)]
@@ -266,13 +268,21 @@ class ReferenceModel:
         u = -(self.b + self.alpha) * v - self.b * self.alpha * e
         return u * self.is_coleader[:, None]
 
+    def sensed_sides(self, clearance: np.ndarray) -> np.ndarray:
+        """The sides s_ik of the sensed obstacles (clearance ≤ ρ), 0 for the others; (n, m)."""
+        if not np.isfinite(self.sensing_range):
+            return self.sides
+        return np.where(clearance <= self.sensing_range, self.sides, 0.0)
+
     def nu(self, q: np.ndarray) -> np.ndarray:
-        """ν_i = g Σ_k s_ik / max(d_ik, d_min) for agents that avoid, 0 for the others; (n,)."""
+        """ν_i = g Σ_k [c_ik ≤ ρ] s_ik / max(d_ik, d_min) for agents that avoid, 0 for the
+        others; (n,)."""
         if len(self.obs_radii) == 0 or self.nu_gain == 0.0:
             return np.zeros(self.n)
         rho = np.linalg.norm(q[:, None, :] - self.obs_centers[None, :, :], axis=2)  # (n, m)
-        d = np.maximum(np.abs(rho - self.obs_radii[None, :]), self.nu_d_min)
-        return self.nu_gain * np.sum(self.sides / d, axis=1) * self.avoids
+        c = rho - self.obs_radii[None, :]
+        d = np.maximum(np.abs(c), self.nu_d_min)
+        return self.nu_gain * np.sum(self.sensed_sides(c) / d, axis=1) * self.avoids
 
     def _nu_and_grad(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ν (n,) and ∇_q ν (n, 2).
@@ -288,10 +298,11 @@ class ReferenceModel:
         signed = rho - self.obs_radii[None, :]
         d_raw = np.abs(signed)
         d = np.maximum(d_raw, self.nu_d_min)
-        nu = self.nu_gain * np.sum(self.sides / d, axis=1) * self.avoids
+        sides = self.sensed_sides(signed)
+        nu = self.nu_gain * np.sum(sides / d, axis=1) * self.avoids
         active = (d_raw > self.nu_d_min) & (rho > 0.0)
         safe_rho = np.where(rho > 0.0, rho, 1.0)
-        coef = np.where(active, -self.sides / d**2 * np.sign(signed) / safe_rho, 0.0)  # (n, m)
+        coef = np.where(active, -sides / d**2 * np.sign(signed) / safe_rho, 0.0)  # (n, m)
         grad = self.nu_gain * np.einsum("nm,nmk->nk", coef, diff) * self.avoids[:, None]
         return nu, grad
 
@@ -318,8 +329,10 @@ class ReferenceModel:
             x, yy, vx, vy = y[:n], y[n : 2 * n], y[2 * n : 3 * n], y[3 * n :]
             ox, oy = self.obs_centers[:, 0], self.obs_centers[:, 1]
             rho = np.hypot(x[:, None] - ox[None, :], yy[:, None] - oy[None, :])  # (n, m)
-            d = np.maximum(np.abs(rho - self.obs_radii[None, :]), self.nu_d_min)
-            nu_m = self._nu_scale * np.sum(self.sides / d, axis=1)  # ν_i / m_i (0 if no avoid)
+            c = rho - self.obs_radii[None, :]
+            d = np.maximum(np.abs(c), self.nu_d_min)
+            # ν_i / m_i (0 if no avoid)
+            nu_m = self._nu_scale * np.sum(self.sensed_sides(c) / d, axis=1)
             rx = vx + self.alpha * (x - self.goals[:, 0])
             ry = vy + self.alpha * (yy - self.goals[:, 1])
             dy[2 * n : 3 * n] -= nu_m * ry  # R^⊥ = (−R_y, R_x)

@@ -640,35 +640,52 @@ mod tests {
             speed_tolerance: 0.1,
             terminate_on_collision: false,
             slots: 5,
+            sensing_range: None,
         }
     }
 
     #[test]
     fn batch_equals_single_envs_and_threads_do_not_matter() {
+        batch_equals_singles(cfg());
+    }
+
+    /// With a sensing range (3 m: obstacles enter and leave it during the episodes) the
+    /// batch's lane groups still give the bits of single environments.
+    #[test]
+    fn batch_equals_single_envs_with_limited_sensing() {
+        batch_equals_singles(EnvConfig {
+            sensing_range: Some(3.0),
+            ..cfg()
+        });
+    }
+
+    fn batch_equals_singles(c: EnvConfig) {
         // 11 environments: lane groups of 4 and of 8 with a partly filled last group, and
         // resets scattering the environments that step within a group
         let n = 11;
         let mut batches = vec![];
         for simd in Simd::ALL.into_iter().filter(|&s| s <= Simd::detected()) {
             for threads in [1, 2] {
-                let mut b = Batch::new(cfg(), n, threads, Some(50)).unwrap();
+                let mut b = Batch::new(c.clone(), n, threads, Some(50)).unwrap();
                 b.set_simd(simd);
                 batches.push(b);
             }
         }
-        let mut singles: Vec<Env> = (0..n).map(|_| Env::new(Arc::new(cfg())).unwrap()).collect();
+        let mut singles: Vec<Env> = (0..n)
+            .map(|_| Env::new(Arc::new(c.clone())).unwrap())
+            .collect();
         let o1 = batches[0].reset(Some(100)).unwrap();
         for b in &mut batches[1..] {
             assert_eq!(b.reset(Some(100)).unwrap(), o1);
         }
-        let od = cfg().obs_dim();
+        let od = c.obs_dim();
         for (i, e) in singles.iter_mut().enumerate() {
             e.reset(Some(100 + i as u64)).unwrap();
             let mut o = vec![0.0; od];
             e.observe(&mut o);
             assert_eq!(&o1[i * od..(i + 1) * od], &o[..]);
         }
-        let ad = cfg().act_dim();
+        let ad = c.act_dim();
         let mut done = vec![false; n];
         for t in 0..120 {
             let acts: Vec<f32> = (0..n * ad)

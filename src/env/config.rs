@@ -98,6 +98,9 @@ pub struct EnvConfig {
     pub terminate_on_collision: bool,
     /// Co-leader slots (fixed action/observation size; padding when fewer).
     pub slots: usize,
+    /// Sensing range ρ (m) of every episode's scenario, replacing its `sensing.range`
+    /// (None: the scenario's own; +∞ for random ones).
+    pub sensing_range: Option<f64>,
 }
 
 impl EnvConfig {
@@ -180,6 +183,12 @@ impl EnvConfig {
         if self.slots == 0 {
             return Err(Error::value("slots", "must be >= 1"));
         }
+        if let Some(r) = self.sensing_range {
+            check_limit("sensing_range", r)?;
+            if r.is_finite() {
+                within("sensing_range", r, 0.0, limits::MAX_LENGTH, "m")?;
+            }
+        }
         Ok(())
     }
 }
@@ -190,6 +199,27 @@ fn cfg_num(v: &Value, key: &str) -> Result<f64> {
         Value::Float(f) if f.is_finite() => Ok(*f),
         Value::Float(f) => Err(Error::value(key, format!("must be finite, got {f}"))),
         o => Err(Error::ty(key, "a number", o.brief())),
+    }
+}
+
+/// A limit > 0, or +∞ for none (None leaves the scenario's own).
+fn check_limit(key: &str, x: f64) -> Result<()> {
+    if x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::value(
+            key,
+            format!("must be > 0 (or inf or None for no limit), got {x}"),
+        ))
+    }
+}
+
+/// A limit kwarg: a number (any, checked by [`EnvConfig::validate`]), +∞ allowed.
+fn cfg_limit(v: &Value, key: &str) -> Result<f64> {
+    match v {
+        Value::Int(i) => Ok(*i as f64),
+        Value::Float(f) => Ok(*f),
+        o => Err(Error::ty(key, "a number or None", o.brief())),
     }
 }
 
@@ -205,7 +235,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 15] = [
+        const KEYS: [&str; 16] = [
             "formation",
             "n_agents",
             "field",
@@ -221,6 +251,7 @@ impl EnvConfig {
             "slots",
             "override_controller",
             "formation_size",
+            "sensing_range",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -393,6 +424,9 @@ impl EnvConfig {
                 .transpose()?
                 .unwrap_or(false),
             slots,
+            sensing_range: get("sensing_range")
+                .map(|x| cfg_limit(x, "sensing_range"))
+                .transpose()?,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -443,5 +477,6 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("k_obstacles", Value::Int(DEFAULT_K_OBSTACLES as i64)),
         ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
+        ("sensing_range", Value::Null),
     ]
 }

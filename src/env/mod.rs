@@ -14,7 +14,11 @@
 //! | 4, 5 | R_j = q̇_j + α e_j | /10 m/s |
 //! | 6 | analytic ν_j | asinh(ν)/4 |
 //! | 7 | slot active (1) or padding (0) | — |
-//! | 8 + 6m … | m-th nearest obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
+//! | 8 + 6m … | m-th nearest sensed obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
+//!
+//! With a sensing range ρ (`sensing_range`, `sensing.range`), an obstacle of clearance > ρ
+//! is not sensed: it is neither in ν_j (index 6) nor among the nearest obstacles, whose
+//! blocks past the sensed ones are padding (all zeros, present = 0).
 
 mod batch;
 mod config;
@@ -198,6 +202,9 @@ impl Env {
             }
         };
         s.sim.dt = cfg.dt;
+        if let Some(r) = cfg.sensing_range {
+            s.sensing.range = r;
+        }
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(
@@ -312,6 +319,10 @@ impl Env {
             let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
                 let c = ob.clearance(q);
+                // beyond the sensing range: not observed (its block stays padding)
+                if c > m.sensing_range {
+                    continue;
+                }
                 let mut pos = len;
                 while pos > 0 && c < best[pos - 1].0 {
                     pos -= 1;

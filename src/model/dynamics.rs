@@ -67,6 +67,10 @@ pub struct Model {
     pub obstacles: Vec<Obstacle>,
     /// s_ik, n × n_obs row-major (fixed at t0).
     pub sides: Vec<f64>,
+    /// Sensing range ρ (m; +∞: unlimited): only obstacles of clearance ≤ ρ enter ν.
+    pub sensing_range: f64,
+    /// u_max (m/s²; +∞: unlimited): the bound on each robot's commanded acceleration.
+    pub u_max: f64,
     /// (b+α) on co-leaders, 0 elsewhere.
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
@@ -199,6 +203,8 @@ impl Model {
             nu_d_min: c.nu_d_min,
             obstacles: s.obstacles.clone(),
             sides,
+            sensing_range: s.sensing.range,
+            u_max: s.actuator.u_max,
             damp_diag,
             spring_diag,
             id: {
@@ -256,7 +262,14 @@ impl Model {
         if !self.avoids[i] || self.nu_gain == 0.0 {
             return 0.0;
         }
-        self.nu_gain * control::nu_unit(q, &self.obstacles, self.sides_of(i), self.nu_d_min)
+        let range = self.sensing_range.is_finite().then_some(self.sensing_range);
+        self.nu_gain * control::nu_unit(q, &self.obstacles, self.sides_of(i), self.nu_d_min, range)
+    }
+
+    /// The sensing range ρ when it is limited.
+    #[inline]
+    pub fn range(&self) -> Option<f64> {
+        self.sensing_range.is_finite().then_some(self.sensing_range)
     }
 
     /// Linear forces F_a(x, v) of axis a (u_f + u_a), agent-indexed, written into `f`.
@@ -606,6 +619,8 @@ mod tests {
                     center: [sx * 0.5 + 0.2, sy * 0.5 - 0.3],
                     radius: 1.0,
                 }],
+                sensing: Default::default(),
+                actuator: Default::default(),
                 sim: Sim::default(),
             };
             let m = Model::new(&s);

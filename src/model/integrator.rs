@@ -336,6 +336,11 @@ pub struct Integrator {
     pub chunk_substeps: usize,
     /// Substeps rejected in the chunk the trace holds.
     pub chunk_rejected: usize,
+    /// Time (s) of the last control step in which some robot was saturated (the accepted
+    /// substeps that start with a robot's commanded acceleration above u_max).
+    pub last_saturated: f64,
+    /// The same, over the chunk the trace holds.
+    pub chunk_saturated: f64,
     /// States per chunk of a control step (None: [`Trace::chunk_states`]).
     pub chunk_states: Option<usize>,
     /// A control step paused with a full trace: where it stands.
@@ -361,6 +366,8 @@ impl Integrator {
             last_rejected: 0,
             chunk_substeps: 0,
             chunk_rejected: 0,
+            last_saturated: 0.0,
+            chunk_saturated: 0.0,
             chunk_states: None,
             paused: None,
             total_substeps: 0,
@@ -456,6 +463,8 @@ impl Integrator {
         self.last_rejected = p.rejected;
         self.chunk_substeps = accepted;
         self.chunk_rejected = rejected;
+        self.last_saturated = p.saturated;
+        self.chunk_saturated = p.saturated - p.base_saturated;
         self.total_substeps += accepted as u64;
         self.total_rejected += rejected as u64;
     }
@@ -505,6 +514,22 @@ pub struct LaneModel<const L: usize> {
     obs_radius: Vec<Lanes<L>>,
     /// s_ik, n × n_obs row-major.
     sides: Vec<Lanes<L>>,
+    /// Sensing range ρ per lane (+∞: unlimited).
+    sensing_range: Lanes<L>,
+    /// Per lane: ρ is finite.
+    ranged: [bool; L],
+    /// Any lane's ρ is finite: the ν sums select the sensed obstacles (in every lane, an
+    /// unlimited one's select keeping every term, the same bits as no select).
+    sensing: bool,
+    /// u_max per lane (+∞: unlimited).
+    u_max: Lanes<L>,
+    /// Per lane: u_max is finite.
+    limited: [bool; L],
+    /// Any lane's u_max is finite: every agent's explicit term is saturated
+    /// ([`control::saturate`]; an unlimited lane's passes through, the same bits).
+    saturating: bool,
+    /// Per agent: its explicit term is evaluated (it is in `explicit`).
+    is_explicit: Vec<bool>,
     max_substep: [f64; L],
     rtol: Lanes<L>,
     atol: Lanes<L>,
@@ -553,6 +578,13 @@ impl<const L: usize> LaneModel<L> {
             obs_center: vec![[z, z]; n_obs],
             obs_radius: vec![z; n_obs],
             sides: vec![z; n * n_obs],
+            sensing_range: Lanes::splat(f64::INFINITY),
+            ranged: [false; L],
+            sensing: false,
+            u_max: Lanes::splat(f64::INFINITY),
+            limited: [false; L],
+            saturating: false,
+            is_explicit: (0..n).map(|i| m.explicit.contains(&i)).collect(),
             max_substep: [0.0; L],
             rtol: z,
             atol: z,
@@ -615,6 +647,12 @@ impl<const L: usize> LaneModel<L> {
                 self.sides[i * self.n_obs + k].0[l] = if k < real { m.sides_of(i)[k] } else { 0.0 };
             }
         }
+        self.sensing_range.0[l] = m.sensing_range;
+        self.ranged[l] = m.sensing_range.is_finite();
+        self.sensing = self.ranged.iter().any(|&r| r);
+        self.u_max.0[l] = m.u_max;
+        self.limited[l] = m.u_max.is_finite();
+        self.saturating = self.limited.iter().any(|&r| r);
         self.max_substep[l] = m.max_substep;
         self.rtol.0[l] = m.rtol;
         self.atol.0[l] = m.atol;
@@ -659,7 +697,13 @@ impl<const L: usize> LaneModel<L> {
         if !self.avoids[i] || !self.nu_on {
             return Lanes::splat(0.0);
         }
-        self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min)
+        self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min, self.range())
+    }
+
+    /// The sensing ranges of the ν sums: None when no lane's is limited.
+    #[inline(always)]
+    fn range(&self) -> Option<Lanes<L>> {
+        self.sensing.then_some(self.sensing_range)
     }
 
     /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν; i is
@@ -718,7 +762,7 @@ impl<const L: usize> LaneModel<L> {
             let vi = [v[0][jx], v[1][jy]];
             let (mut nu, mut bound, mut motion) = (zero, zero, zero);
             if self.avoids[i] && self.with_nu {
-                let t = control::nu_terms_of(q, self.obstacles_of(i), self.nu_d_min);
+                let t = control::nu_terms_of(q, self.obstacles_of(i), self.nu_d_min, self.range());
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 clearance = clearance.min(t.clearance);
@@ -852,6 +896,10 @@ struct Progress {
     /// The counts at the start of the trace's chunk.
     base_accepted: usize,
     base_rejected: usize,
+    /// Time (s) of the accepted substeps that start with a robot saturated, and its value at
+    /// the start of the chunk.
+    saturated: f64,
+    base_saturated: f64,
     /// States of a chunk of this control step (the trace pauses it when full).
     chunk: usize,
     retried: bool,
@@ -869,6 +917,8 @@ impl Progress {
         rejected: 0,
         base_accepted: 0,
         base_rejected: 0,
+        saturated: 0.0,
+        base_saturated: 0.0,
         chunk: 0,
         retried: false,
         kind: Kind::Idle,
@@ -915,6 +965,11 @@ pub struct LaneWork<const L: usize> {
     /// Right-hand sides of the two axes' tridiagonal solves.
     rhs: [Vec<Lanes<L>>; 2],
     res: LaneResidual<L>,
+    /// The saturation wrote the explicit terms of agents without one (`ke`): they are
+    /// zeroed when the group stops saturating.
+    ke_dirty: bool,
+    /// Per lane: 1 where some robot is saturated at y_n (stage 1), else 0.
+    sat0: Lanes<L>,
 }
 
 impl<const L: usize> LaneWork<L> {
@@ -1041,7 +1096,44 @@ impl<const L: usize> LaneWork<L> {
                 self.ki[0][a][p] *= lm.inv_mass[a][p];
             }
         }
-        lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0])
+        let out = lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0]);
+        self.sat0 = Lanes::splat(0.0);
+        if lm.saturating {
+            self.sat0 = self.saturate(lm, 0, false);
+        }
+        out
+    }
+
+    /// The actuator limit u_max on the explicit terms of stage `st`, every agent
+    /// ([`control::saturate`]): with the stage's implicit accelerations (`ki[st]`, forces
+    /// when `forces`, divided by the mass here), where an agent's commanded acceleration
+    /// exceeds u_max its explicit term is replaced by the saturated acceleration minus the
+    /// implicit one. The implicit part stays the linear one; the kink of the saturation is
+    /// on the explicit side, evaluated at the stage values. Returns 1 per lane where some
+    /// agent is saturated.
+    #[inline(always)]
+    fn saturate(&mut self, lm: &LaneModel<L>, st: usize, forces: bool) -> Lanes<L> {
+        let z = Lanes::splat(0.0);
+        let mut any = z;
+        for i in 0..lm.n {
+            let (jx, jy) = (lm.slot[0][i], lm.slot[1][i]);
+            let mut ki = [self.ki[st][0][jx], self.ki[st][1][jy]];
+            if forces {
+                ki[0] *= lm.inv_mass[0][jx];
+                ki[1] *= lm.inv_mass[1][jy];
+            }
+            let ke = if lm.is_explicit[i] {
+                [self.ke[st][0][jx], self.ke[st][1][jy]]
+            } else {
+                [z, z]
+            };
+            let (out, flag) = control::saturate(ki, ke, lm.u_max);
+            self.ke[st][0][jx] = out[0];
+            self.ke[st][1][jy] = out[1];
+            any = any.max(flag);
+        }
+        self.ke_dirty = true;
+        any
     }
 
     /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
@@ -1065,6 +1157,11 @@ impl<const L: usize> LaneWork<L> {
         let w = h * Lanes::splat(1.0 - ARS_GAMMA);
         for a in 0..2 {
             lm.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
+        }
+        if lm.saturating {
+            self.saturate(lm, 1, true);
+        }
+        for a in 0..2 {
             for p in 0..n {
                 self.xs[a][p] = self.x0[a][p] + w * self.vst[a][p];
                 self.vs[a][p] = self.v0[a][p]
@@ -1114,6 +1211,9 @@ impl<const L: usize> LaneWork<L> {
             let mut ke = std::mem::take(&mut self.ke[st]);
             lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut ke);
             self.ke[st] = ke;
+            if lm.saturating {
+                self.saturate(lm, st, false);
+            }
         }
         for a in 0..2 {
             // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
@@ -1174,6 +1274,9 @@ impl<const L: usize> LaneWork<L> {
                 s.v[a][i] = v;
             }
         }
+        if self.sat0.0[l] > 0.0 {
+            pr.saturated += pr.h;
+        }
         pr.done = if pr.h == pr.rem { dt } else { pr.done + pr.h };
         s.t = pr.t0 + pr.done;
         pr.accepted += 1;
@@ -1189,6 +1292,15 @@ impl<const L: usize> LaneWork<L> {
         if lm.set_lane(l, m) {
             // the lane's matrices changed: refactorise whatever the step sizes
             self.fac_h = None;
+        }
+        if self.ke_dirty && !lm.saturating {
+            // agents without an explicit term have a zero one again (every stage's explicit
+            // terms are evaluated before they are read)
+            let z = Lanes::splat(0.0);
+            for ke in self.ke.iter_mut().flatten() {
+                ke.iter_mut().for_each(|g| *g = z);
+            }
+            self.ke_dirty = false;
         }
         for a in 0..2 {
             for (p, &i) in lm.order[a].iter().enumerate() {
@@ -1262,6 +1374,7 @@ impl<const L: usize> LaneWork<L> {
             // first state now), its controller untouched
             p.base_accepted = p.accepted;
             p.base_rejected = p.rejected;
+            p.base_saturated = p.saturated;
             p.chunk = chunk;
             p.kind = Kind::Ark;
             return Some(p);
@@ -1711,9 +1824,20 @@ mod tests {
     }
 
     fn models(formation: &str, n: Option<usize>, count: usize) -> Vec<(Model, State)> {
+        models_with(formation, n, count, |_, _| {})
+    }
+
+    /// [`models`] with environment k's scenario changed by `edit(k, …)` first.
+    fn models_with(
+        formation: &str,
+        n: Option<usize>,
+        count: usize,
+        edit: impl Fn(usize, &mut crate::scenario::Scenario),
+    ) -> Vec<(Model, State)> {
         (0..count)
             .map(|k| {
-                let s = scenario(formation, n, k);
+                let mut s = scenario(formation, n, k);
+                edit(k, &mut s);
                 (Model::new(&s), Model::initial_state(&s))
             })
             .collect()
@@ -1738,7 +1862,12 @@ mod tests {
         let mut rng = 0x5eed_u64;
         let mut compared = 0usize;
         for formation in ["pentagon", "wedge", "line", "grid", "ring"] {
-            let ms = models(formation, None, L);
+            // lanes 0 and 2 with a sensing range of 3 m, 1 and 3 without
+            let ms = models_with(formation, None, L, |k, s| {
+                if k % 2 == 0 {
+                    s.sensing.range = 3.0;
+                }
+            });
             let n_obs = ms.iter().map(|(m, _)| m.obstacles.len()).max().unwrap();
             let mut lm = LaneModel::<L>::new(&ms[0].0, n_obs);
             for (l, (m, _)) in ms.iter().enumerate() {
@@ -1889,7 +2018,11 @@ mod tests {
         n: Option<usize>,
         count: usize,
     ) -> usize {
-        let ms = models(formation, n, count);
+        lanes_equal_single_of::<L>(models(formation, n, count))
+    }
+
+    fn lanes_equal_single_of<const L: usize>(ms: Vec<(Model, State)>) -> usize {
+        let count = ms.len();
         let mut alone: Vec<(State, Integrator)> = ms
             .iter()
             .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
@@ -1941,6 +2074,34 @@ mod tests {
             contacts > 0,
             "no contact substep: the runs test less than they say"
         );
+    }
+
+    /// Lane groups that mix environments with a sensing range (2–4 m: obstacles enter and
+    /// leave it) and without one give the bits of each environment stepped alone, and the
+    /// range changes the trajectories.
+    #[test]
+    fn lane_groups_with_limited_sensing_equal_single_environments() {
+        let ranged = |k: usize, s: &mut crate::scenario::Scenario| {
+            if k % 2 == 0 {
+                s.sensing.range = 2.0 + (k % 3) as f64;
+            }
+        };
+        let contacts = lanes_equal_single_of::<4>(models_with("ring", Some(10), 7, ranged))
+            + lanes_equal_single_of::<8>(models_with("pentagon", None, 19, ranged));
+        assert!(contacts > 0, "no contact substep");
+        // the range is in effect: a ranged environment differs from its unlimited self
+        let (limited, full) = (
+            models_with("pentagon", None, 1, ranged).remove(0),
+            models("pentagon", None, 1).remove(0),
+        );
+        let r = Residual::zeros(limited.0.n);
+        let (mut a, mut b) = (limited.1.clone(), full.1.clone());
+        let (mut ia, mut ib) = (Integrator::new(limited.0.n), Integrator::new(full.0.n));
+        for _ in 0..40 {
+            ia.step(&limited.0, &mut a, &r, 0.05).unwrap();
+            ib.step(&full.0, &mut b, &r, 0.05).unwrap();
+        }
+        assert_ne!(a.x, b.x);
     }
 
     /// An environment whose tolerances cannot be met fails in its lane with the error it

@@ -230,6 +230,8 @@ pub fn random_scenario(
         goal,
         controller,
         obstacles,
+        sensing: Default::default(),
+        actuator: Default::default(),
         sim: Sim {
             duration: field.duration,
             ..Sim::default()

@@ -10,7 +10,8 @@
 //! |---|---|
 //! | coordinates (shape, start, goal, obstacle centres) | \|x\| ≤ 1e6 m |
 //! | initial velocities | \|v\| ≤ 1e4 m/s |
-//! | lengths (obstacle radius, contact distance, d_min, field distances) | ≤ 1e6 m |
+//! | lengths (obstacle radius, contact distance, d_min, sensing range, field distances) | ≤ 1e6 m (a sensing range may be +∞) |
+//! | u_max | ≤ 1e9 m/s² (or +∞) |
 //! | mass | 1e-6 … 1e6 kg |
 //! | stiffness, damping | ≤ 1e9 N/m, N·s/m |
 //! | α, b, nu_gain | ≤ 1e6 |
@@ -32,6 +33,8 @@ pub const MAX_COORD: f64 = 1e6;
 pub const MAX_SPEED: f64 = 1e4;
 /// Largest length: obstacle radius, contact distance, d_min, field distances (m).
 pub const MAX_LENGTH: f64 = 1e6;
+/// Largest finite actuator limit u_max (m/s²).
+pub const MAX_ACCEL: f64 = 1e9;
 /// Smallest mass (kg).
 pub const MIN_MASS: f64 = 1e-6;
 /// Largest mass (kg).

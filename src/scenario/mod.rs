@@ -16,6 +16,8 @@
 //! | `controller.avoid` | — | — | `"coleaders"` | who gets u_r = ν R^⊥ |
 //! | `controller.nu_d_min` | d_min | m | 0.01 | d is floored at d_min so ν stays bounded |
 //! | `obstacles[k].center`, `.radius` | O_k, r_k | m | none | d = |‖q − O‖ − r| |
+//! | `sensing.range` | ρ | m | +∞ (unlimited) | agent j senses obstacle k while ‖q_j − O_k‖ − r_k ≤ ρ: only sensed obstacles enter ν_j and the observation |
+//! | `actuator.u_max` | u_max | m/s² | +∞ (unlimited) | each robot's commanded acceleration a_i = u_i/m_i + a_res,i is saturated: a_i ← a_i · min(1, u_max/‖a_i‖) |
 //! | `sim.duration` | — | s | 20.0 | samples t = 0, dt, …, duration |
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
 //! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
@@ -156,6 +158,38 @@ impl Default for Gains {
     }
 }
 
+/// What the robots sense, the scenario's `[sensing]` section.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensing {
+    /// Sensing range ρ (m) > 0, +∞ for unlimited: agent j senses obstacle k while its
+    /// clearance ‖q_j − O_k‖ − r_k ≤ ρ.
+    pub range: f64,
+}
+
+impl Default for Sensing {
+    fn default() -> Self {
+        Sensing {
+            range: f64::INFINITY,
+        }
+    }
+}
+
+/// The robots' actuators, the scenario's `[actuator]` section.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuator {
+    /// u_max (m/s²) > 0, +∞ for unlimited: the bound on the norm of each robot's commanded
+    /// acceleration (its whole control over its mass, residual included).
+    pub u_max: f64,
+}
+
+impl Default for Actuator {
+    fn default() -> Self {
+        Actuator {
+            u_max: f64::INFINITY,
+        }
+    }
+}
+
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sim {
@@ -233,6 +267,10 @@ pub struct Scenario {
     pub controller: Gains,
     /// Obstacles.
     pub obstacles: Vec<Obstacle>,
+    /// Sensing (written only when limited).
+    pub sensing: Sensing,
+    /// Actuator limits (written only when limited).
+    pub actuator: Actuator,
     /// Simulation settings.
     pub sim: Sim,
 }

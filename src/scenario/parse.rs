@@ -64,6 +64,23 @@ fn positive(v: &Value, key: &str) -> Result<f64> {
     Ok(x)
 }
 
+/// A limit: a number > 0, or +∞ (`inf`) for none; NaN, zero and negatives are errors
+/// naming the key and the value.
+fn limit(v: &Value, key: &str) -> Result<f64> {
+    let x = match v {
+        Value::Int(i) => *i as f64,
+        Value::Float(f) => *f,
+        other => return Err(Error::ty(key, "a number", other.brief())),
+    };
+    if x > 0.0 {
+        return Ok(x);
+    }
+    Err(Error::value(
+        key,
+        format!("must be > 0 (or inf for no limit), got {}", v.brief()),
+    ))
+}
+
 fn nonneg(v: &Value, key: &str) -> Result<f64> {
     let x = number(v, key)?;
     if x < 0.0 {
@@ -295,6 +312,7 @@ impl Scenario {
                 "goal",
                 "controller",
                 "obstacles",
+                "sensing",
                 "sim",
             ],
         )?;
@@ -484,6 +502,16 @@ impl Scenario {
             }
         }
 
+        // sensing, actuator
+        let mut sensing = Sensing::default();
+        if let Some((s, sk)) = sub(v, "", "sensing") {
+            check_keys(s, &sk, &["range"])?;
+            if let Some((x, k)) = sub(s, &sk, "range") {
+                sensing.range = limit(x, &k)?;
+            }
+        }
+        let actuator = Actuator::default();
+
         // sim
         let mut sim = Sim::default();
         if let Some((s, sk)) = sub(v, "", "sim") {
@@ -552,6 +580,8 @@ impl Scenario {
             goal,
             controller,
             obstacles,
+            sensing,
+            actuator,
             sim,
         };
         scn.check_bounds()?;

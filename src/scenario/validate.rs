@@ -217,6 +217,24 @@ impl Scenario {
                 "m",
             )?;
         }
+        if self.sensing.range.is_finite() {
+            within(
+                "sensing.range",
+                self.sensing.range,
+                0.0,
+                limits::MAX_LENGTH,
+                "m",
+            )?;
+        }
+        if self.actuator.u_max.is_finite() {
+            within(
+                "actuator.u_max",
+                self.actuator.u_max,
+                0.0,
+                limits::MAX_ACCEL,
+                "m/s²",
+            )?;
+        }
         let sim = &self.sim;
         within("sim.duration", sim.duration, 0.0, limits::MAX_DURATION, "s")?;
         limits::within_incl("sim.dt", sim.dt, limits::MIN_DT, limits::MAX_DT, "s")?;

@@ -95,18 +95,30 @@ impl Scenario {
                         .collect(),
                 ),
             ),
-            (
-                "sim",
-                map(vec![
-                    ("duration", Value::Float(self.sim.duration)),
-                    ("dt", Value::Float(self.sim.dt)),
-                    ("max_substep", Value::Float(self.sim.max_substep)),
-                    ("rtol", Value::Float(self.sim.rtol)),
-                    ("atol", Value::Float(self.sim.atol)),
-                    ("contact_distance", Value::Float(self.sim.contact_distance)),
-                ]),
-            ),
         ]);
+        if self.sensing.range.is_finite() {
+            top.push((
+                "sensing",
+                map(vec![("range", Value::Float(self.sensing.range))]),
+            ));
+        }
+        if self.actuator.u_max.is_finite() {
+            top.push((
+                "actuator",
+                map(vec![("u_max", Value::Float(self.actuator.u_max))]),
+            ));
+        }
+        top.extend([(
+            "sim",
+            map(vec![
+                ("duration", Value::Float(self.sim.duration)),
+                ("dt", Value::Float(self.sim.dt)),
+                ("max_substep", Value::Float(self.sim.max_substep)),
+                ("rtol", Value::Float(self.sim.rtol)),
+                ("atol", Value::Float(self.sim.atol)),
+                ("contact_distance", Value::Float(self.sim.contact_distance)),
+            ]),
+        )]);
         map(top)
     }
 }

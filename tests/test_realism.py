@@ -1,0 +1,146 @@
+"""The model's options beyond the ideal robot: limited sensing (``sensing_range``).
+
+Each option is off by default (the default trajectories are the pinned ones of the other
+tests); here each is checked for what it does when on, in every environment kind, and for
+its errors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+import fvsa_env
+from fvsa_env import Scenario, simulate
+from fvsa_env.envs.single import FVSAEnv
+from fvsa_env.envs.vector import FVSAVectorEnv
+from tests.helpers.common import PENTAGON
+
+#: A pentagon's path from (−12, −9) to the origin, with a strong ν so that an obstacle
+#: bends it.
+BASE = {
+    "formation": {"shape": PENTAGON},
+    "start": {"center": [-12.0, -9.0]},
+    "goal": {"center": [0.0, 0.0]},
+    "controller": {"nu_gain": 20.0},
+    "sim": {"duration": 6.0},
+}
+#: An obstacle beside that path (about 2.5 m from it at the closest).
+BESIDE = {"center": [-4.0, -6.5], "radius": 1.0}
+
+
+def _min_clearance(rollout, obstacle) -> float:
+    """The least clearance of any agent from ``obstacle`` over the dense trajectory."""
+    q = rollout.dense_positions
+    d = np.linalg.norm(q - np.asarray(obstacle["center"]), axis=-1) - obstacle["radius"]
+    return float(d.min())
+
+
+def _scenario(obstacles, sensing=None) -> Scenario:
+    d = {**BASE, "obstacles": obstacles}
+    if sensing is not None:
+        d["sensing"] = {"range": sensing}
+    return Scenario.from_dict(d)
+
+
+def _bits(a) -> bytes:
+    return np.ascontiguousarray(a, dtype=np.float64).tobytes()
+
+
+def test_an_obstacle_beyond_the_range_changes_nothing_and_one_inside_it_does():
+    free = simulate(_scenario([]), dense=True)
+    reach = _min_clearance(free, BESIDE)
+    assert 1.0 < reach < 5.0, reach
+    # never within 0.95 of its closest approach: not sensed at any stage, the free path's bits
+    beyond = simulate(_scenario([BESIDE], sensing=0.95 * reach))
+    assert _bits(beyond.positions) == _bits(free.positions)
+    assert _bits(beyond.velocities) == _bits(free.velocities)
+    # sensed over part of the path: the path bends
+    inside = simulate(_scenario([BESIDE], sensing=1.2 * reach))
+    unlimited = simulate(_scenario([BESIDE]))
+    assert np.abs(inside.positions - free.positions).max() > 1e-3
+    # and it is sensed later than with no limit: a path between the two
+    assert _bits(inside.positions) != _bits(unlimited.positions)
+    # a range past every clearance the path has is the unlimited law, bit for bit
+    far = simulate(_scenario([BESIDE], sensing=1e3))
+    assert _bits(far.positions) == _bits(unlimited.positions)
+
+
+def test_unsensed_obstacles_are_padding_in_the_observation():
+    scn = _scenario([BESIDE])
+    reach = _min_clearance(simulate(_scenario([]), dense=True), BESIDE)
+    seen = FVSAEnv(scenario=scn, k_obstacles=2)
+    blind = FVSAEnv(scenario=scn, k_obstacles=2, sensing_range=0.95 * reach)
+    free = FVSAEnv(scenario=_scenario([]), k_obstacles=2)
+    obs = [e.reset(seed=0)[0] for e in (seen, blind, free)]
+    per, base = seen.obs_per_slot, 8
+    for o in obs:
+        assert o.shape == obs[0].shape
+    # the unlimited env observes the obstacle in every slot's first block (present = 1)
+    present = obs[0].reshape(-1, per)[:, base + 5]
+    assert (present == 1.0).all()
+    # the blind one sees what an env without the obstacle sees: padding, ν without it
+    np.testing.assert_array_equal(obs[1], obs[2])
+    for t in range(60):
+        outs = [e.step(np.zeros(e.action_space.shape, np.float32)) for e in (blind, free)]
+        np.testing.assert_array_equal(outs[0][0], outs[1][0], err_msg=f"step {t}")
+
+
+def test_sensing_range_none_and_inf_are_the_default_bits():
+    ref = FVSAEnv(field="dense")
+    outs = [ref.reset(seed=5)[0]]
+    for kw in ({"sensing_range": None}, {"sensing_range": math.inf}):
+        e = FVSAEnv(field="dense", **kw)
+        o = e.reset(seed=5)[0]
+        np.testing.assert_array_equal(o, outs[0])
+    a = np.full(ref.action_space.shape, 0.3, dtype=np.float32)
+    e = FVSAEnv(field="dense", sensing_range=math.inf)
+    e.reset(seed=5)
+    for _ in range(30):
+        np.testing.assert_array_equal(ref.step(a)[0], e.step(a)[0])
+
+
+def test_a_sensing_range_replaces_the_scenarios_own():
+    scn = _scenario([BESIDE], sensing=0.5)
+    e = FVSAEnv(scenario=scn, sensing_range=7.0)
+    e.reset(seed=0)
+    assert e.scenario.to_dict()["sensing"] == {"range": 7.0}
+    # without the keyword the scenario's range stands
+    e = FVSAEnv(scenario=scn)
+    e.reset(seed=0)
+    assert e.scenario.to_dict()["sensing"] == {"range": 0.5}
+    # an unlimited range is not written
+    assert "sensing" not in _scenario([BESIDE]).to_dict()
+
+
+@pytest.mark.parametrize("bad", [-1.0, 0.0, float("nan"), -math.inf])
+def test_bad_sensing_ranges_name_the_key_and_value(bad):
+    with pytest.raises(ValueError, match=r"sensing_range: must be > 0.*got (-1|0|NaN|-inf)"):
+        FVSAEnv(sensing_range=bad)
+    with pytest.raises(ValueError, match=r"sensing\.range: must be > 0"):
+        Scenario.from_dict({**BASE, "sensing": {"range": bad}})
+    with pytest.raises(ValueError, match="sensing_range"):
+        FVSAVectorEnv(2, sensing_range=bad)
+
+
+def test_sensing_range_type_and_bound_errors():
+    with pytest.raises(TypeError, match="sensing_range"):
+        FVSAEnv(sensing_range="far")
+    with pytest.raises(ValueError, match=r"sensing_range: must be within"):
+        FVSAEnv(sensing_range=1e7)
+    with pytest.raises(ValueError, match=r"sensing\.range: must be within"):
+        Scenario.from_dict({**BASE, "sensing": {"range": 1e7}})
+    with pytest.raises(ValueError, match=r"sensing\.rnage"):
+        Scenario.from_dict({**BASE, "sensing": {"rnage": 1.0}})
+
+
+def test_checkers_pass_with_limited_sensing():
+    env = gym.make("FVSA-v0", field="dense", sensing_range=3.0)
+    check_env(env.unwrapped, skip_render_check=True)
+    par = fvsa_env.parallel_env(field="dense", sensing_range=3.0)
+    parallel_api_test(par, num_cycles=30)
