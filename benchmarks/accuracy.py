@@ -2,6 +2,7 @@
 
     python benchmarks/accuracy.py                     # 5 fields per preset (120) + paper; ~10 min
     python benchmarks/accuracy.py --per-preset 1 --json out/bench/accuracy.json
+    python benchmarks/accuracy.py --per-preset 1 --u-max 3       # with the actuator limit
 
 Cases: every shipped scenario (fvsa_env/scenarios: the paper's figures), and random fields of
 every formation preset (pentagon, wedge, line, grid, ring, random) × every field preset
@@ -79,6 +80,7 @@ def judge(name: str, s: fvsa_env.Scenario) -> dict:
         "substeps_per_step_mean": float(per_step.mean()),
         "substeps_per_step_max": float(per_step.max()),
         "rejected": int(r.metrics["rejected_steps"]),
+        "saturated_fraction": float(r.metrics["saturated_fraction"]),
         "engine_ms": 1e3 * engine_s,
         "reference_s": ref_s,
     }
@@ -123,21 +125,35 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rtol", type=float, default=None, help="override sim.rtol")
     ap.add_argument("--atol", type=float, default=None, help="override sim.atol")
+    ap.add_argument(
+        "--u-max", type=float, default=None, help="actuator limit u_max (m/s²) on every case"
+    )
+    ap.add_argument(
+        "--sensing-range", type=float, default=None, help="sensing range (m) on every case"
+    )
     args = ap.parse_args()
-    over = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    over: dict = {}
+    sim = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    if sim:
+        over["sim"] = sim
+    if args.u_max is not None:
+        over["actuator"] = {"u_max": args.u_max}
+    if args.sensing_range is not None:
+        over["sensing"] = {"range": args.sensing_range}
     rows = {"paper": [], "random": []}
     print(
         f"{'case':30s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "
-        f"{'substeps/step':>14s} {'max':>5s} {'engine ms':>9s} {'Radau s':>8s}"
+        f"{'substeps/step':>14s} {'max':>5s} {'sat':>5s} {'engine ms':>9s} {'Radau s':>8s}"
     )
     for kind, cases in (("paper", paper_cases()), ("random", random_cases(args.per_preset))):
         for name, s in cases:
-            r = judge(name, s.replace(sim=over) if over else s)
+            r = judge(name, s.replace(**over) if over else s)
             rows[kind].append(r)
             print(
                 f"{r['case']:30s} {r['n']:3d} {r['nu_gain']:5.0f} {r['max_err_m']:12.2e} "
                 f"{r['judged_until_s']:10.3f} {r['substeps_per_step_mean']:14.1f} "
-                f"{r['substeps_per_step_max']:5.0f} {r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
+                f"{r['substeps_per_step_max']:5.0f} {r['saturated_fraction']:5.2f} "
+                f"{r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
                 flush=True,
             )
     summ = {k: summary(v) for k, v in rows.items() if v}

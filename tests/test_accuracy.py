@@ -278,6 +278,41 @@ def test_matches_reference(name, scenario):
     assert err < TOL
 
 
+#: Cases with an actuator limit that saturates the co-leaders for much of the episode (the
+#: reference saturates its right-hand side exactly; the engine on the explicit side).
+#: The reference's Jacobian is by finite differences there (a minute for the four): the
+#: first case is in the fast tier, the others slow.
+SATURATED = [
+    pytest.param(
+        f"{name}-umax{u:g}",
+        dict(CASES)[name].replace(actuator={"u_max": u}),
+        id=f"{name}-umax{u:g}",
+        marks=[] if k == 0 else [pytest.mark.slow],
+    )
+    for k, (name, u) in enumerate(
+        (
+            ("fig3_one_obstacle", 3.0),
+            ("fig4_two_distant_obstacles", 2.0),
+            ("n6-offpath-g40", 2.0),
+            (RANDOM[0][0], 4.0),
+        )
+    )
+]
+
+
+@pytest.mark.parametrize(("name", "scenario"), SATURATED)
+def test_matches_reference_with_saturation(name, scenario):
+    err, until, r, _, _ = _judge(scenario)
+    RESULTS[name] = err
+    frac = r.metrics["saturated_fraction"]
+    print(
+        f"\n{name}: max |q_engine - q_radau| = {err:.2e} m up to t = {until:.3f} s, saturated {frac:.2f}"
+    )
+    assert until > 0.5
+    assert frac > 0.05, "the limit is hardly reached: the case says nothing"
+    assert err < TOL
+
+
 def test_dense_output_passes_through_the_samples():
     s = dict(CASES)["fig3_one_obstacle"]
     r = simulate(s, dense=True)

@@ -1,4 +1,5 @@
-"""The model's options beyond the ideal robot: limited sensing (``sensing_range``).
+"""The model's options beyond the ideal robot: limited sensing (``sensing_range``) and the
+actuator limit (``u_max``).
 
 Each option is off by default (the default trajectories are the pinned ones of the other
 tests); here each is checked for what it does when on, in every environment kind, and for
@@ -30,8 +31,8 @@ BASE = {
     "controller": {"nu_gain": 20.0},
     "sim": {"duration": 6.0},
 }
-#: An obstacle beside that path (about 2.5 m from it at the closest).
-BESIDE = {"center": [-4.0, -6.5], "radius": 1.0}
+#: An obstacle beside that path (about 2 m from the nearest agent at the closest).
+BESIDE = {"center": [-3.0, -7.5], "radius": 1.0}
 
 
 def _min_clearance(rollout, obstacle) -> float:
@@ -143,4 +144,100 @@ def test_checkers_pass_with_limited_sensing():
     env = gym.make("FVSA-v0", field="dense", sensing_range=3.0)
     check_env(env.unwrapped, skip_render_check=True)
     par = fvsa_env.parallel_env(field="dense", sensing_range=3.0)
+    parallel_api_test(par, num_cycles=30)
+
+
+# ---------------------------------------------------------------------------- u_max
+
+
+def test_u_max_bounds_every_robots_acceleration():
+    """‖Δv‖ ≤ u_max·dt over every control step: the saturated acceleration integrated."""
+    u_max, dt = 2.0, 0.05
+    free = FVSAEnv(field="dense", action_mode="accel")
+    lim = FVSAEnv(field="dense", action_mode="accel", u_max=u_max)
+    free.reset(seed=4)
+    lim.reset(seed=4)
+    rng = np.random.default_rng(0)
+    fastest = 0.0
+    for t in range(100):
+        a = rng.uniform(-1, 1, lim.action_space.shape).astype(np.float32)
+        v0 = lim.velocities.copy()
+        f0 = free.velocities.copy()
+        lim.step(a)
+        free.step(a)
+        dv = np.linalg.norm(lim.velocities - v0, axis=1)
+        assert (dv <= u_max * dt * (1 + 1e-4)).all(), (t, dv.max())
+        fastest = max(fastest, float(np.linalg.norm(free.velocities - f0, axis=1).max()) / dt)
+    # the same episode without the limit accelerates well past it
+    assert fastest > 3 * u_max, fastest
+    m = lim.metrics()
+    # away from contacts (where the contact substeps keep stability, not accuracy)
+    assert m["obstacle_contacts"] == 0
+    assert 0.0 < m["saturated_fraction"] <= 1.0
+    assert free.metrics()["saturated_fraction"] == 0.0
+
+
+def test_saturated_fraction_is_1_when_always_saturated_and_0_when_never():
+    # a tiny limit: some robot is saturated all along (the goal is 15 m away)
+    e = FVSAEnv(field="sparse", u_max=1e-3)
+    e.reset(seed=1)
+    for _ in range(20):
+        e.step(np.zeros(e.action_space.shape, np.float32))
+    assert e.metrics()["saturated_fraction"] == pytest.approx(1.0, abs=1e-12)
+    # a huge one: never
+    e = FVSAEnv(field="sparse", u_max=1e8)
+    e.reset(seed=1)
+    for _ in range(20):
+        e.step(np.zeros(e.action_space.shape, np.float32))
+    assert e.metrics()["saturated_fraction"] == 0.0
+
+
+def test_u_max_none_inf_and_huge_are_the_default_bits():
+    ref = FVSAEnv(field="dense")
+    ref.reset(seed=5)
+    envs = [FVSAEnv(field="dense", u_max=u) for u in (None, math.inf)]
+    for e in envs:
+        e.reset(seed=5)
+    a = np.full(ref.action_space.shape, 0.3, dtype=np.float32)
+    for _ in range(30):
+        o = ref.step(a)[0]
+        for e in envs:
+            np.testing.assert_array_equal(e.step(a)[0], o)
+    np.testing.assert_array_equal(envs[0].positions, ref.positions)
+
+
+@pytest.mark.parametrize("bad", [-1.0, 0.0, float("nan"), -math.inf])
+def test_bad_u_max_names_the_key_and_value(bad):
+    with pytest.raises(ValueError, match=r"u_max: must be > 0.*got (-1|0|NaN|-inf)"):
+        FVSAEnv(u_max=bad)
+    with pytest.raises(ValueError, match=r"actuator\.u_max: must be > 0"):
+        Scenario.from_dict({**BASE, "actuator": {"u_max": bad}})
+    with pytest.raises(ValueError, match="u_max"):
+        FVSAVectorEnv(2, u_max=bad)
+
+
+def test_u_max_type_and_bound_errors():
+    with pytest.raises(TypeError, match="u_max"):
+        FVSAEnv(u_max="fast")
+    with pytest.raises(ValueError, match=r"u_max: must be within"):
+        FVSAEnv(u_max=1e12)
+    with pytest.raises(ValueError, match=r"actuator\.u_max: must be within"):
+        Scenario.from_dict({**BASE, "actuator": {"u_max": 1e12}})
+
+
+def test_a_saturated_scenario_round_trips_and_replays(tmp_path):
+    s = _scenario([BESIDE], sensing=3.0).replace(actuator={"u_max": 2.5})
+    d = s.to_dict()
+    assert d["actuator"] == {"u_max": 2.5} and d["sensing"] == {"range": 3.0}
+    for name in ("s.toml", "s.json"):
+        s.save(tmp_path / name)
+        t = Scenario.load(tmp_path / name)
+        assert t.to_dict() == d
+        assert _bits(simulate(t).positions) == _bits(simulate(s).positions)
+
+
+def test_checkers_pass_with_saturation():
+    env = gym.make("FVSA-v0", field="dense", u_max=3.0, action_mode="accel")
+    check_env(env.unwrapped, skip_render_check=True)
+    par = fvsa_env.parallel_env(field="dense", u_max=3.0, sensing_range=3.0)
     parallel_api_test(par, num_cycles=30)

@@ -82,6 +82,7 @@ VARIANTS = {
             {"center": [-3.0, -1.0], "radius": 0.123456789},
         ],
         "sensing": {"range": 4.5},
+        "actuator": {"u_max": 2.5},
         "sim": {"duration": 7.5, "dt": 0.025, "max_substep": 0.005, "contact_distance": 0.0},
     },
     "avoid-none": with_("controller.avoid", "none"),

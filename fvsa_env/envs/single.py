@@ -112,6 +112,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
+    | u_max | None | actuator limit (m/s²; None: the scenario's, unlimited for random fields): each robot's total commanded acceleration, residual included, saturated at ‖a‖ ≤ u_max inside the ODE |
     | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |

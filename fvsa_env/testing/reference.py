@@ -208,6 +208,8 @@ class ReferenceModel:
         self.sides = np.where(cross < 0.0, -1.0, 1.0)  # (n, m)
         # sensing range ρ: obstacle k enters ν_i while ‖q_i − O_k‖ − r_k ≤ ρ (+∞: always)
         self.sensing_range = float(scenario.get("sensing", {}).get("range", np.inf))
+        # actuator limit: each robot's acceleration a_i = u_i/m_i saturated at ‖a_i‖ ≤ u_max
+        self.u_max = float(scenario.get("actuator", {}).get("u_max", np.inf))
 
         # chains, and the linear part ẏ = A y + c
         self.orders = [chain_order(shape, a) for a in (0, 1)]
@@ -337,12 +339,34 @@ class ReferenceModel:
             ry = vy + self.alpha * (yy - self.goals[:, 1])
             dy[2 * n : 3 * n] -= nu_m * ry  # R^⊥ = (−R_y, R_x)
             dy[3 * n :] += nu_m * rx
+        if np.isfinite(self.u_max):
+            ax, ay = dy[2 * n : 3 * n], dy[3 * n :]
+            norm = np.hypot(ax, ay)
+            scale = np.where(norm > self.u_max, self.u_max / np.where(norm > 0, norm, 1.0), 1.0)
+            dy[2 * n : 3 * n] = ax * scale
+            dy[3 * n :] = ay * scale
         return dy
+
+    def saturated(self, y: np.ndarray) -> np.ndarray:
+        """Per robot: its unsaturated acceleration exceeds u_max at state y; (n,)."""
+        if not np.isfinite(self.u_max):
+            return np.zeros(self.n, dtype=bool)
+        acc = self.controls(y) / self.mass[:, None]
+        return np.linalg.norm(acc, axis=1) > self.u_max
+
+    @property
+    def jacobian(self):
+        """The analytic Jacobian for the solver, or None (finite differences) when the
+        actuator limit makes the right-hand side nonsmooth."""
+        return self.jac if not np.isfinite(self.u_max) else None
 
     def rhs_direct(self, t: float, y: np.ndarray) -> np.ndarray:
         """The same ẏ, from the link-by-link forces (a check of the matrix form)."""
         q, v = self.unpack(np.asarray(y, dtype=float))
         acc = self.controls(y) / self.mass[:, None]
+        if np.isfinite(self.u_max):
+            norm = np.linalg.norm(acc, axis=1, keepdims=True)
+            acc = acc * np.minimum(1.0, self.u_max / np.maximum(norm, 1e-300))
         return np.concatenate([v[:, 0], v[:, 1], acc[:, 0], acc[:, 1]])
 
     def jac(self, t: float, y: np.ndarray) -> np.ndarray:
@@ -408,7 +432,7 @@ def reference_trajectory(
             y0,
             method="Radau",
             t_eval=t,
-            jac=model.jac,
+            jac=model.jacobian,
             rtol=rtol,
             atol=atol,
         )
@@ -472,7 +496,7 @@ def dense_reference(
         model.initial_state(),
         method="Radau",
         t_eval=times,
-        jac=model.jac,
+        jac=model.jacobian,
         rtol=rtol,
         atol=atol,
         events=events,

@@ -641,6 +641,7 @@ mod tests {
             terminate_on_collision: false,
             slots: 5,
             sensing_range: None,
+            u_max: None,
         }
     }
 
@@ -654,6 +655,17 @@ mod tests {
     #[test]
     fn batch_equals_single_envs_with_limited_sensing() {
         batch_equals_singles(EnvConfig {
+            sensing_range: Some(3.0),
+            ..cfg()
+        });
+    }
+
+    /// With an actuator limit (saturated for much of the episodes) the batch's lane groups
+    /// give the bits of single environments too.
+    #[test]
+    fn batch_equals_single_envs_with_saturation() {
+        batch_equals_singles(EnvConfig {
+            u_max: Some(4.0),
             sensing_range: Some(3.0),
             ..cfg()
         });

@@ -101,6 +101,9 @@ pub struct EnvConfig {
     /// Sensing range ρ (m) of every episode's scenario, replacing its `sensing.range`
     /// (None: the scenario's own; +∞ for random ones).
     pub sensing_range: Option<f64>,
+    /// Actuator limit u_max (m/s²) of every episode's scenario, replacing its
+    /// `actuator.u_max` (None: the scenario's own; +∞ for random ones).
+    pub u_max: Option<f64>,
 }
 
 impl EnvConfig {
@@ -189,6 +192,12 @@ impl EnvConfig {
                 within("sensing_range", r, 0.0, limits::MAX_LENGTH, "m")?;
             }
         }
+        if let Some(u) = self.u_max {
+            check_limit("u_max", u)?;
+            if u.is_finite() {
+                within("u_max", u, 0.0, limits::MAX_ACCEL, "m/s²")?;
+            }
+        }
         Ok(())
     }
 }
@@ -235,7 +244,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 16] = [
+        const KEYS: [&str; 17] = [
             "formation",
             "n_agents",
             "field",
@@ -252,6 +261,7 @@ impl EnvConfig {
             "override_controller",
             "formation_size",
             "sensing_range",
+            "u_max",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -427,6 +437,7 @@ impl EnvConfig {
             sensing_range: get("sensing_range")
                 .map(|x| cfg_limit(x, "sensing_range"))
                 .transpose()?,
+            u_max: get("u_max").map(|x| cfg_limit(x, "u_max")).transpose()?,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -478,5 +489,6 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
         ("sensing_range", Value::Null),
+        ("u_max", Value::Null),
     ]
 }

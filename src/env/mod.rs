@@ -205,6 +205,9 @@ impl Env {
         if let Some(r) = cfg.sensing_range {
             s.sensing.range = r;
         }
+        if let Some(u) = cfg.u_max {
+            s.actuator.u_max = u;
+        }
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(

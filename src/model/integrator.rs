@@ -1181,6 +1181,8 @@ impl<const L: usize> LaneWork<L> {
         self.factor(lm, gh);
         let n = lm.n;
         let z = Lanes::splat(0.0);
+        // 1 in the lanes where a robot is saturated at some stage
+        let mut saturated = self.sat0;
         for st in 1..STAGES {
             for a in 0..2 {
                 // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
@@ -1212,7 +1214,7 @@ impl<const L: usize> LaneWork<L> {
             lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut ke);
             self.ke[st] = ke;
             if lm.saturating {
-                self.saturate(lm, st, false);
+                saturated = saturated.max(self.saturate(lm, st, false));
             }
         }
         for a in 0..2 {
@@ -1237,10 +1239,30 @@ impl<const L: usize> LaneWork<L> {
                 ev[i] = f * h;
             }
         }
+        // where a robot is saturated, the stiff forces of its chain links are on the
+        // explicit side (the saturation's correction), which the implicit stages do not
+        // damp: there the raw estimate is judged
+        let raw = lm.saturating.then(|| self.error_norm(lm));
         // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
         self.filter_error(lm, gh);
-        // summed agent by agent, axis after axis
-        let mut sum = z;
+        let filtered = self.error_norm(lm);
+        match raw {
+            Some(raw) => Lanes(std::array::from_fn(|l| {
+                if saturated.0[l] > 0.0 {
+                    raw.0[l]
+                } else {
+                    filtered.0[l]
+                }
+            })),
+            None => filtered,
+        }
+    }
+
+    /// The WRMS norm of the error estimate in (xs, vs) against the step from (x0, v0) to
+    /// (xn, vn), summed agent by agent, axis after axis.
+    #[inline(always)]
+    fn error_norm(&self, lm: &LaneModel<L>) -> Lanes<L> {
+        let mut sum = Lanes::splat(0.0);
         for a in 0..2 {
             for &p in &lm.slot[a] {
                 let wx = lm.atol + lm.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
@@ -1249,7 +1271,7 @@ impl<const L: usize> LaneWork<L> {
                 sum += ex * ex + ev * ev;
             }
         }
-        (sum / Lanes::splat((4 * n) as f64)).sqrt()
+        (sum / Lanes::splat((4 * lm.n) as f64)).sqrt()
     }
 
     /// Lane l takes its candidate (xn, vn) of a substep of length h as its new state,
@@ -1864,7 +1886,7 @@ mod tests {
         for formation in ["pentagon", "wedge", "line", "grid", "ring"] {
             // lanes 0 and 2 with a sensing range of 3 m, 1 and 3 without
             let ms = models_with(formation, None, L, |k, s| {
-                if k % 2 == 0 {
+                if k.is_multiple_of(2) {
                     s.sensing.range = 3.0;
                 }
             });
@@ -2082,7 +2104,7 @@ mod tests {
     #[test]
     fn lane_groups_with_limited_sensing_equal_single_environments() {
         let ranged = |k: usize, s: &mut crate::scenario::Scenario| {
-            if k % 2 == 0 {
+            if k.is_multiple_of(2) {
                 s.sensing.range = 2.0 + (k % 3) as f64;
             }
         };
@@ -2102,6 +2124,73 @@ mod tests {
             ib.step(&full.0, &mut b, &r, 0.05).unwrap();
         }
         assert_ne!(a.x, b.x);
+    }
+
+    /// Lane groups that mix environments with an actuator limit (saturated for much of the
+    /// run) and without one, and a group that stops saturating when its limited
+    /// environments are done, give the bits of each environment stepped alone.
+    #[test]
+    fn lane_groups_with_saturation_equal_single_environments() {
+        let limited = |k: usize, s: &mut crate::scenario::Scenario| {
+            if k % 3 != 1 {
+                s.actuator.u_max = 2.0 + k as f64 * 0.5;
+            }
+            if k.is_multiple_of(4) {
+                s.sensing.range = 3.0;
+            }
+        };
+        lanes_equal_single_of::<4>(models_with("ring", Some(10), 7, limited));
+        lanes_equal_single_of::<8>(models_with("pentagon", None, 19, limited));
+        // limited environments first, unlimited after them in the same lanes
+        let mixed = models_with("pentagon", None, 10, |k, s| {
+            if k < 4 {
+                s.actuator.u_max = 3.0;
+            }
+        });
+        lanes_equal_single_of::<4>(mixed);
+    }
+
+    /// With u_max the velocity of every robot changes by at most u_max·dt over a control
+    /// step (the saturated acceleration integrated), where without it the same start
+    /// accelerates several times faster; the saturated time is recorded, and is 0 without
+    /// a limit.
+    #[test]
+    fn saturation_bounds_the_acceleration() {
+        let u_max = 2.0;
+        let (free, mut lim) = (
+            models("pentagon", None, 1).remove(0),
+            models_with("pentagon", None, 1, |_, s| s.actuator.u_max = u_max).remove(0),
+        );
+        let r = Residual::zeros(free.0.n);
+        let (mut a, mut ia) = (free.1.clone(), Integrator::new(free.0.n));
+        let mut ib = Integrator::new(lim.0.n);
+        let (mut fastest, mut saturated) = (0.0f64, 0.0);
+        let dt = 0.05;
+        for step in 0..100 {
+            ia.step(&free.0, &mut a, &r, dt).unwrap();
+            assert_eq!(ia.last_saturated, 0.0);
+            let before = lim.1.clone();
+            ib.step(&lim.0, &mut lim.1, &r, dt).unwrap();
+            saturated += ib.last_saturated;
+            assert!(ib.last_saturated >= 0.0 && ib.last_saturated <= dt * (1.0 + 1e-12));
+            for i in 0..lim.0.n {
+                let dv = geometry::dist(lim.1.vel(i), before.vel(i));
+                assert!(
+                    dv <= u_max * dt * (1.0 + 1e-4),
+                    "step {step} agent {i}: |dv| = {dv} > u_max dt"
+                );
+            }
+            if step == 0 {
+                for i in 0..free.0.n {
+                    fastest = fastest.max(geometry::norm(a.v[0][i], a.v[1][i]) / dt);
+                }
+            }
+        }
+        assert!(
+            fastest > 3.0 * u_max,
+            "the unlimited start is not fast: {fastest}"
+        );
+        assert!(saturated > 0.5, "saturated for {saturated} s only");
     }
 
     /// An environment whose tolerances cannot be met fails in its lane with the error it

@@ -14,6 +14,7 @@
 //! | `path_length` | mean over agents of Σ ‖q_i(t_{k+1}) − q_i(t_k)‖ over the samples (m) |
 //! | `substeps_total` | integrator substeps accepted over the episode |
 //! | `rejected_steps` | integrator substeps rejected by the error test over the episode |
+//! | `saturated_fraction` | fraction of the simulated time in which some robot is saturated (‖a_i‖ > u_max): the accepted substeps whose start state has one, weighted by their length, over the duration; 0 with u_max = +∞ |
 //!
 //! Clearances, pair distances and contact events are taken over the whole trajectory, not
 //! only at the samples: at every accepted integrator substep and at the minimum of the
@@ -154,6 +155,9 @@ metrics! {
     substeps_total: u64 => ("", "integrator substeps accepted"),
     /// Integrator substeps rejected by the error test.
     rejected_steps: u64 => ("", "integrator substeps rejected by the error test"),
+    /// Fraction of the simulated time during which some robot's commanded acceleration is
+    /// saturated at u_max (0 without a limit).
+    saturated_fraction: f64 => ("", "fraction of the time any robot is saturated at u_max"),
 }
 
 /// Number of metrics.
@@ -225,6 +229,8 @@ pub struct Accumulator {
     last: Sample,
     substeps: u64,
     rejected: u64,
+    /// Time (s) with a robot saturated.
+    saturated: f64,
     /// Per agent: its travel bound over the current control step (m).
     reach: Vec<f64>,
     /// Per agent: touched an obstacle during the current control step.
@@ -273,6 +279,7 @@ impl Accumulator {
             last: Sample::default(),
             substeps: 0,
             rejected: 0,
+            saturated: 0.0,
             reach: vec![0.0; model.n],
             touched: vec![false; model.n],
             pairs_step: HashSet::new(),
@@ -359,6 +366,7 @@ impl Accumulator {
         let tr = &integ.trace;
         self.substeps += integ.chunk_substeps as u64;
         self.rejected += integ.chunk_rejected as u64;
+        self.saturated += integ.chunk_saturated;
         if !self.step_open {
             self.step_open = true;
             self.touched.iter_mut().for_each(|t| *t = false);
@@ -694,6 +702,11 @@ impl Accumulator {
             duration: self.t_last,
             substeps_total: self.substeps,
             rejected_steps: self.rejected,
+            saturated_fraction: if self.t_last > 0.0 {
+                (self.saturated / self.t_last).min(1.0)
+            } else {
+                0.0
+            },
         }
     }
 }

@@ -361,13 +361,17 @@ mod tests {
                 fnv(&mut h, v.iter().map(|z| z.to_bits()));
             }
             fnv(&mut h, r.substeps_per_step.iter().map(|&k| u64::from(k)));
+            // the metrics pinned here: those of the ideal robot (the options' metrics, such
+            // as the saturated fraction, are 0 in these runs)
             fnv(
                 &mut h,
                 r.metrics
                     .entries()
                     .iter()
+                    .filter(|(name, _)| *name != "saturated_fraction")
                     .map(|(_, v)| v.as_f64().to_bits()),
             );
+            assert_eq!(r.metrics.saturated_fraction, 0.0);
             got.push(h);
         }
         let s = scenario("pentagon", None, "dense", 21);

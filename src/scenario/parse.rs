@@ -313,6 +313,7 @@ impl Scenario {
                 "controller",
                 "obstacles",
                 "sensing",
+                "actuator",
                 "sim",
             ],
         )?;
@@ -510,7 +511,13 @@ impl Scenario {
                 sensing.range = limit(x, &k)?;
             }
         }
-        let actuator = Actuator::default();
+        let mut actuator = Actuator::default();
+        if let Some((s, sk)) = sub(v, "", "actuator") {
+            check_keys(s, &sk, &["u_max"])?;
+            if let Some((x, k)) = sub(s, &sk, "u_max") {
+                actuator.u_max = limit(x, &k)?;
+            }
+        }
 
         // sim
         let mut sim = Sim::default();
