@@ -62,6 +62,29 @@ def test_success_means_no_contact_and_converged(report):
         assert e["time_to_converge"] is not None
 
 
+def test_safe_reached_and_converged_make_up_success(report):
+    eps = report["episodes"]
+    for e in eps:
+        # success is safe and converged; converging ends within the tolerance: reached
+        assert e["success"] == (e["safe"] and e["converged"]), e
+        assert e["safe"] == (not e["obstacle_collision"])
+        assert not e["converged"] or e["reached"]
+        assert e["reached"] == (e["final_goal_error"] < 0.05)
+    # the fields tell them apart: the no-avoid ablation converges through obstacles (not
+    # safe), and some episodes are safe without success
+    assert any(e["converged"] and not e["safe"] for e in eps)
+    assert any(not e["success"] for e in eps) and any(e["success"] for e in eps)
+    for name, r in report["controllers"].items():
+        mine = [e for e in eps if e["controller"] == name]
+        for key in ("safe", "reached", "converged"):
+            assert r[f"{key}_rate"] == pytest.approx(np.mean([e[key] for e in mine]))
+            lo, hi = r[f"{key}_ci"]
+            assert 0.0 <= lo <= r[f"{key}_rate"] <= hi <= 1.0
+    table = ev.format_report(report)
+    head = table.splitlines()[2]
+    assert "success [95% CI]" in head and " safe " in head and " reached " in head
+
+
 def test_paired_counts_match_records(report):
     by = {
         n: {e["seed"]: e["success"] for e in report["episodes"] if e["controller"] == n}
@@ -175,6 +198,10 @@ def test_json_csv_plots_and_cli(tmp_path, report):
     ev.write_csv(report, tmp_path / "e.csv")
     rows = list(csv.DictReader(open(tmp_path / "e.csv")))
     assert len(rows) == 36 and {"controller", "seed", "success"} <= set(rows[0])
+    assert {"safe", "reached", "converged"} <= set(rows[0])
+    from fvsa_env.benchmark.episodes import parse_record
+
+    assert parse_record(rows[0])["safe"] in (True, False)
     files = ev.make_plots(report, tmp_path / "plots", n_fields=2)
     assert all(f.exists() and f.stat().st_size > 1000 for f in files)
     code = main(

@@ -4,7 +4,9 @@ Field k is ``Scenario.random(k, formation, field)`` (with the controller's gains
 episode an env reset with ``seed=k`` plays; episodes run in waves of ``num_envs``
 consecutive seeds. A fixed scenario (``scenario`` in the env keywords) plays the same field
 whatever the seed. Per episode: success (every agent within ``goal_tolerance`` of its goal
-and slow before the time limit, with no obstacle contact), obstacle contact (any agent;
+and slow before the time limit, with no obstacle contact) and its two parts, safe (no
+obstacle contact) and converged (within ``goal_tolerance`` and slow before the time limit),
+reached (every agent within ``goal_tolerance`` at the end, whatever its speed), obstacle contact (any agent;
 co-leaders and interior agents apart), inter-agent contact, min clearance, min pair
 distance, time to converge, control effort, formation error, path length (:func:`record`).
 """
@@ -17,20 +19,37 @@ from typing import Any
 
 import numpy as np
 
-from .._core import MAX_EPISODE_STEPS
+from .._core import MAX_EPISODE_STEPS, env_defaults
 from ..controllers import Controller
+
+#: the goal tolerance of ``reached`` when the env keywords do not set one (m)
+DEFAULT_GOAL_TOLERANCE: float = float(env_defaults()["goal_tolerance"])
 
 #: the validation seeds (gain sweep, checkpoint selection): [first, end)
 VALIDATION_SEEDS = (1_000_000, 1_010_000)
 
 
-def record(controller: str, seed: int, success: bool, m: dict[str, float], steps: int) -> dict:
-    """One episode's row of the benchmark from its end-of-episode metrics."""
+def record(
+    controller: str,
+    seed: int,
+    success: bool,
+    m: dict[str, float],
+    steps: int,
+    converged: bool,
+    goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+) -> dict:
+    """One episode's row of the benchmark from its end-of-episode metrics. ``converged``:
+    the episode ended on the convergence test (every agent within ``goal_tolerance`` of its
+    goal and slow); success is converged and safe."""
     ttc = m["time_to_converge"]
+    safe = m["obstacle_contacts"] == 0
     return {
         "controller": controller,
         "seed": int(seed),
         "success": bool(success),
+        "safe": bool(safe),
+        "reached": bool(m["final_goal_error"] < goal_tolerance),
+        "converged": bool(converged),
         "obstacle_collision": m["obstacle_contacts"] > 0,
         "coleader_collision": m["obstacle_contacts_coleaders"] > 0,
         "interior_collision": m["obstacle_contacts_interior"] > 0,
@@ -56,6 +75,9 @@ RECORD_TYPES: dict[str, type] = {
     "controller": str,
     "seed": int,
     "success": bool,
+    "safe": bool,
+    "reached": bool,
+    "converged": bool,
     "obstacle_collision": bool,
     "coleader_collision": bool,
     "interior_collision": bool,
@@ -146,6 +168,8 @@ def run_episodes(
     )
     kw = {**base_kwargs, **c.env_kwargs}
     c.bind(venv.n_slots, venv.single_action_space.shape[0], kw.get("dt"))
+    goal_tolerance = float(kw.get("goal_tolerance") or DEFAULT_GOAL_TOLERANCE)
+    stop_on_contact = bool(kw.get("terminate_on_collision"))
     records: list[dict] = []
 
     try:
@@ -167,7 +191,15 @@ def run_episodes(
                     if wave[i] in done:
                         continue
                     m = {key: float(v[i]) for key, v in info["metrics"].items()}
-                    rec = record(c.name, wave[i], bool(info["is_success"][i]), m, int(steps[i]))
+                    success = bool(info["is_success"][i])
+                    # terminated on the convergence test: every termination but one on a
+                    # contact (terminate_on_collision) that did not also converge
+                    converged = success or (
+                        bool(term[i]) and not (stop_on_contact and bool(info["collided"][i]))
+                    )
+                    rec = record(
+                        c.name, wave[i], success, m, int(steps[i]), converged, goal_tolerance
+                    )
                     records.append(rec)
                     if on_record is not None:
                         on_record(rec)

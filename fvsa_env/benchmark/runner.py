@@ -229,7 +229,13 @@ def evaluate(
             "num_envs": num_envs,
             "max_episode_steps": max_episode_steps if files else steps,
             "success": "every agent within goal_tolerance (0.05 m) of its goal and slower than "
-            "0.1 m/s before the time limit, and no obstacle contact in the episode",
+            "0.1 m/s before the time limit, and no obstacle contact in the episode: safe and "
+            "converged",
+            "safe": "no obstacle contact in the episode",
+            "converged": "every agent within goal_tolerance (0.05 m) of its goal and slower "
+            "than 0.1 m/s before the time limit",
+            "reached": "every agent within goal_tolerance (0.05 m) of its goal at the end of "
+            "the episode (no speed test)",
         },
         "controllers": {name: summarize(recs) for name, recs in by.items()},
         "paired": paired_tests(by),

@@ -23,6 +23,9 @@ import numpy as np
 
 RATE_KEYS = (
     "success",
+    "safe",
+    "reached",
+    "converged",
     "obstacle_collision",
     "coleader_collision",
     "interior_collision",
@@ -198,7 +201,7 @@ def summarize(records: Sequence[dict], n_boot: int = 2000, seed: int = 0) -> dic
     for k in MEDIAN_KEYS:
         x = np.array([math.nan if r[k] is None else r[k] for r in records], dtype=float)
         if k == "time_to_converge":
-            out["converged_rate"] = float(np.mean(~np.isnan(x))) if len(x) else math.nan
+            out["settled_rate"] = float(np.mean(~np.isnan(x))) if len(x) else math.nan
         out[f"{k}_median"] = median_ignoring_nan(x[np.isfinite(x)]) if len(x) else math.nan
     return out
 
