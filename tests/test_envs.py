@@ -663,6 +663,19 @@ VEC_CASES = {
     "random-formation": ({"field": "sparse", "formation": "random", "n_agents": 6}, 12, 40, True),
     "limited-sensing": ({"field": "dense", "sensing_range": 2.5}, 15, 50, True),
     "saturation": ({"field": "dense", "u_max": 3.0, "action_mode": "accel"}, 15, 50, True),
+    "perturbations": (
+        {
+            "field": "dense",
+            "obs_noise_position": 0.05,
+            "obs_noise_velocity": 0.02,
+            "action_noise": 0.2,
+            "disturbance_std": 1.0,
+            "disturbance_hold": 0.1,
+        },
+        15,
+        50,
+        True,
+    ),
     "terminations": ({"field": "empty", "alpha": 1.0, "b": 1.0}, 400, 330, False),
 }
 

@@ -1,5 +1,6 @@
-"""The model's options beyond the ideal robot: limited sensing (``sensing_range``) and the
-actuator limit (``u_max``).
+"""The model's options beyond the ideal robot: limited sensing (``sensing_range``), the
+actuator limit (``u_max``) and the seeded perturbations (observation and action noise, a
+held disturbance force).
 
 Each option is off by default (the default trajectories are the pinned ones of the other
 tests); here each is checked for what it does when on, in every environment kind, and for
@@ -96,7 +97,7 @@ def test_sensing_range_none_and_inf_are_the_default_bits():
     ref = FVSAEnv(field="dense")
     outs = [ref.reset(seed=5)[0]]
     for kw in ({"sensing_range": None}, {"sensing_range": math.inf}):
-        e = FVSAEnv(field="dense", **kw)
+        e = FVSAEnv(**({"field": "dense"} | kw))
         o = e.reset(seed=5)[0]
         np.testing.assert_array_equal(o, outs[0])
     a = np.full(ref.action_space.shape, 0.3, dtype=np.float32)
@@ -240,4 +241,116 @@ def test_checkers_pass_with_saturation():
     env = gym.make("FVSA-v0", field="dense", u_max=3.0, action_mode="accel")
     check_env(env.unwrapped, skip_render_check=True)
     par = fvsa_env.parallel_env(field="dense", u_max=3.0, sensing_range=3.0)
+    parallel_api_test(par, num_cycles=30)
+
+
+# ---------------------------------------------------------------------------- perturbations
+
+NOISY = {
+    "obs_noise_position": 0.05,
+    "obs_noise_velocity": 0.02,
+    "action_noise": 0.2,
+    "disturbance_std": 1.0,
+    "disturbance_hold": 0.2,
+}
+
+
+def _episode(seed: int, steps: int = 40, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """Observations and positions of ``steps`` steps of a fixed action from ``reset(seed)``."""
+    e = FVSAEnv(**({"field": "dense"} | kw))
+    obs = [e.reset(seed=seed)[0]]
+    pos = [e.positions.copy()]
+    a = np.full(e.action_space.shape, 0.2, dtype=np.float32)
+    for _ in range(steps):
+        obs.append(e.step(a)[0])
+        pos.append(e.positions.copy())
+    return np.array(obs), np.array(pos)
+
+
+def test_perturbed_episodes_are_reproduced_by_their_seed_and_differ_across_seeds():
+    a = _episode(7, **NOISY)
+    b = _episode(7, **NOISY)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    # a fixed scenario: the seed changes the noise only
+    scn = Scenario.random(7, field="dense")
+    c = [_episode(s, scenario=scn, field=None, **NOISY) for s in (1, 2)]
+    assert not np.array_equal(c[0][1], c[1][1])
+    assert not np.array_equal(c[0][0][0], c[1][0][0])
+
+
+def test_perturbations_at_zero_are_the_unperturbed_bits():
+    zero = {k: 0.0 for k in NOISY}
+    a, b = _episode(7), _episode(7, **zero)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize(
+    "key", ["obs_noise_position", "obs_noise_velocity", "action_noise", "disturbance_std"]
+)
+def test_each_perturbation_changes_the_episode_alone(key):
+    base = _episode(7, steps=20)
+    one = _episode(7, steps=20, **{key: NOISY[key]})
+    if key.startswith("obs_noise"):
+        # the observation only: under a fixed action the trajectory is unchanged
+        np.testing.assert_array_equal(base[1], one[1])
+        assert not np.array_equal(base[0], one[0])
+    else:
+        assert not np.array_equal(base[1], one[1])
+
+
+def test_observation_noise_has_its_sigma():
+    sigma = 0.5
+    e = FVSAEnv(field="empty", obs_noise_position=sigma, k_obstacles=0)
+    clean = FVSAEnv(field="empty", k_obstacles=0)
+    d = []
+    for seed in range(200):
+        o = e.reset(seed=seed)[0]
+        c = clean.reset(seed=seed)[0]
+        # goal error feature: (q − C)/10 m, far inside the clip bound
+        d.append((o[:2] - c[:2]) * 10.0)
+    d = np.concatenate(d)
+    assert abs(d.mean()) < 4 * sigma / math.sqrt(d.size)
+    assert d.std() == pytest.approx(sigma, rel=0.1)
+
+
+def test_a_disturbance_is_held_for_its_time():
+    # nu mode, zero action; the held disturbance acts on every robot, interior ones too
+    kw = {"field": "empty", "formation": "grid", "n_agents": 9, "disturbance_std": 2.0}
+    held = FVSAEnv(**kw, disturbance_hold=0.5)  # 10 control steps
+    each = FVSAEnv(**kw)  # a new draw every step
+    for e in (held, each):
+        e.reset(seed=3)
+    a = np.zeros(held.action_space.shape, np.float32)
+    free = FVSAEnv(field="empty", formation="grid", n_agents=9)
+    free.reset(seed=3)
+    pos = {"held": [], "each": [], "free": []}
+    for _ in range(10):
+        for k, e in (("held", held), ("each", each), ("free", free)):
+            e.step(a)
+            pos[k].append(e.positions.copy())
+    # both move every robot off the undisturbed path, interior ones included
+    for k in ("held", "each"):
+        dev = np.linalg.norm(np.array(pos[k]) - np.array(pos["free"]), axis=2)
+        assert (dev[-1] > 1e-4).all(), (k, dev[-1])
+    # a disturbance held for 10 steps pushes further than 10 independent draws of the same σ
+    dev_h = np.linalg.norm(pos["held"][-1] - pos["free"][-1], axis=1).mean()
+    dev_e = np.linalg.norm(pos["each"][-1] - pos["free"][-1], axis=1).mean()
+    assert dev_h > dev_e
+
+
+@pytest.mark.parametrize("key", list(NOISY))
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), math.inf])
+def test_bad_perturbations_name_the_key_and_value(key, bad):
+    with pytest.raises(ValueError, match=rf"{key}: must be .*got (-1|NaN|inf)"):
+        FVSAEnv(**{key: bad})
+    with pytest.raises(ValueError, match=key):
+        FVSAVectorEnv(2, **{key: bad})
+
+
+def test_checkers_pass_with_perturbations():
+    env = gym.make("FVSA-v0", field="dense", u_max=4.0, **NOISY)
+    check_env(env.unwrapped, skip_render_check=True)
+    par = fvsa_env.parallel_env(field="dense", **NOISY)
     parallel_api_test(par, num_cycles=30)

@@ -113,6 +113,9 @@ class FVSAEnv(gym.Env, EzPickle):
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
     | u_max | None | actuator limit (m/s²; None: the scenario's, unlimited for random fields): each robot's total commanded acceleration, residual included, saturated at ‖a‖ ≤ u_max inside the ODE |
+    | obs_noise_position, obs_noise_velocity | 0, 0 | σ (m, m/s) of the Gaussian noise on each co-leader's observed position and velocity (every feature computed from the noisy values) |
+    | action_noise | 0 | σ of the Gaussian noise on every action component, before clipping |
+    | disturbance_std, disturbance_hold | 0, 0 | σ (m/s²) of a disturbance acceleration on every robot, redrawn every disturbance_hold s (whole control steps, at least one) and held |
     | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |

@@ -642,6 +642,7 @@ mod tests {
             slots: 5,
             sensing_range: None,
             u_max: None,
+            noise: Default::default(),
         }
     }
 
@@ -667,6 +668,24 @@ mod tests {
         batch_equals_singles(EnvConfig {
             u_max: Some(4.0),
             sensing_range: Some(3.0),
+            ..cfg()
+        });
+    }
+
+    /// With every perturbation on (observation and action noise, a disturbance held over
+    /// two control steps), the batch's environments draw them from their own episode seeds
+    /// and give the bits of single environments.
+    #[test]
+    fn batch_equals_single_envs_with_perturbations() {
+        batch_equals_singles(EnvConfig {
+            u_max: Some(6.0),
+            noise: super::super::config::Noise {
+                obs_position: 0.05,
+                obs_velocity: 0.02,
+                action: 0.1,
+                disturbance: 0.5,
+                disturbance_hold: 0.1,
+            },
             ..cfg()
         });
     }

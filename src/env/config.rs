@@ -104,6 +104,39 @@ pub struct EnvConfig {
     /// Actuator limit u_max (m/s²) of every episode's scenario, replacing its
     /// `actuator.u_max` (None: the scenario's own; +∞ for random ones).
     pub u_max: Option<f64>,
+    /// Perturbations drawn from the episode's own generator (all 0: none).
+    pub noise: Noise,
+}
+
+/// The perturbations of an episode, each a standard deviation σ of a Gaussian (0: off),
+/// drawn from the episode's own generator (seeded by its episode seed), so that an episode
+/// is reproduced by its seed.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Noise {
+    /// σ of the observed position of each co-leader (m), per axis and step: every
+    /// position feature (goal error, R, ν, obstacle offsets and clearances) is of the noisy
+    /// position.
+    pub obs_position: f64,
+    /// σ of the observed velocity of each co-leader (m/s), per axis and step (velocity, R).
+    pub obs_velocity: f64,
+    /// σ added to every action component (action units) before it is clipped to [−1, 1].
+    pub action: f64,
+    /// σ of the disturbance acceleration on every robot (m/s²), per axis: piecewise
+    /// constant, drawn anew every `disturbance_hold` and held over the control steps, an
+    /// external force the actuator limit does not saturate.
+    pub disturbance: f64,
+    /// τ (s): how long a disturbance is held (rounded to whole control steps, at least one).
+    pub disturbance_hold: f64,
+}
+
+impl Noise {
+    /// True if any perturbation is on.
+    pub fn any(&self) -> bool {
+        self.obs_position > 0.0
+            || self.obs_velocity > 0.0
+            || self.action > 0.0
+            || self.disturbance > 0.0
+    }
 }
 
 impl EnvConfig {
@@ -192,6 +225,31 @@ impl EnvConfig {
                 within("sensing_range", r, 0.0, limits::MAX_LENGTH, "m")?;
             }
         }
+        let nz = &self.noise;
+        for (k, v, unit) in [
+            ("obs_noise_position", nz.obs_position, "m"),
+            ("obs_noise_velocity", nz.obs_velocity, "m/s"),
+            ("action_noise", nz.action, ""),
+            ("disturbance_std", nz.disturbance, "m/s²"),
+        ] {
+            limits::within_incl(k, v, 0.0, limits::MAX_NOISE, unit)?;
+        }
+        if nz.disturbance_hold.is_nan() || nz.disturbance_hold < 0.0 {
+            return Err(Error::value(
+                "disturbance_hold",
+                format!(
+                    "must be >= 0 s (0: one control step), got {}",
+                    nz.disturbance_hold
+                ),
+            ));
+        }
+        limits::within_incl(
+            "disturbance_hold",
+            nz.disturbance_hold,
+            0.0,
+            limits::MAX_DURATION,
+            "s",
+        )?;
         if let Some(u) = self.u_max {
             check_limit("u_max", u)?;
             if u.is_finite() {
@@ -244,7 +302,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 17] = [
+        const KEYS: [&str; 22] = [
             "formation",
             "n_agents",
             "field",
@@ -262,6 +320,11 @@ impl EnvConfig {
             "formation_size",
             "sensing_range",
             "u_max",
+            "obs_noise_position",
+            "obs_noise_velocity",
+            "action_noise",
+            "disturbance_std",
+            "disturbance_hold",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -438,6 +501,21 @@ impl EnvConfig {
                 .map(|x| cfg_limit(x, "sensing_range"))
                 .transpose()?,
             u_max: get("u_max").map(|x| cfg_limit(x, "u_max")).transpose()?,
+            noise: {
+                let sigma = |k: &str| -> Result<f64> {
+                    get(k)
+                        .map(|x| cfg_limit(x, k))
+                        .transpose()
+                        .map(|x| x.unwrap_or(0.0))
+                };
+                Noise {
+                    obs_position: sigma("obs_noise_position")?,
+                    obs_velocity: sigma("obs_noise_velocity")?,
+                    action: sigma("action_noise")?,
+                    disturbance: sigma("disturbance_std")?,
+                    disturbance_hold: sigma("disturbance_hold")?,
+                }
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -490,5 +568,10 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
         ("sensing_range", Value::Null),
         ("u_max", Value::Null),
+        ("obs_noise_position", Value::Float(0.0)),
+        ("obs_noise_velocity", Value::Float(0.0)),
+        ("action_noise", Value::Float(0.0)),
+        ("disturbance_std", Value::Float(0.0)),
+        ("disturbance_hold", Value::Float(0.0)),
     ]
 }

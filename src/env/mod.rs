@@ -40,6 +40,17 @@ use rand::Rng;
 
 /// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
 pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
+/// Mixed into an episode seed to seed the episode's perturbations ([`Noise`]).
+pub const NOISE_SALT: u64 = 0xD1B5_4A32_D192_ED03;
+
+/// A standard normal number (Box–Muller on two uniform draws, with libm's functions: the
+/// same bits on every platform).
+fn gauss(rng: &mut FieldRng) -> f64 {
+    use rand::RngExt;
+    let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
+    let u2 = rng.random::<f64>();
+    libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(std::f64::consts::TAU * u2)
+}
 /// The observation layout of one slot: its own block's features as (name, offset, width),
 /// offsets from the slot's start. [`Env::observe`] writes them at these offsets, and the
 /// Python package reads names and offsets from here (`_core.OBS_LAYOUT`).
@@ -154,6 +165,12 @@ pub struct Env {
     u: Vec<f64>,
     ws: [Vec<f64>; 2],
     last: Sample,
+    /// The episode's perturbation generator (seeded by the episode seed).
+    noise_rng: FieldRng,
+    /// Per slot: the observation's position and velocity noise of this step (x, y, vx, vy).
+    obs_noise: Vec<[f64; 4]>,
+    /// Control steps the current disturbance is still held.
+    hold_left: usize,
 }
 
 impl Env {
@@ -175,6 +192,9 @@ impl Env {
             u: vec![],
             ws: [vec![], vec![]],
             last: Sample::default(),
+            noise_rng: presets::rng(NOISE_SALT),
+            obs_noise: vec![],
+            hold_left: 0,
             seeds: presets::rng(0),
             scenario,
             cfg,
@@ -250,11 +270,71 @@ impl Env {
             .extend(self.model.coleaders.iter().map(|&i| Some(i)));
         self.slots.resize(self.cfg.slots, None);
         self.steps = 0;
+        self.begin_noise();
         self.model
             .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
         let u2 = self.u.iter().map(|z| z * z).sum();
         self.last = self.acc.observe(&self.model, &self.state, u2);
         self.potential = self.last.mean_goal_error;
+    }
+
+    /// The episode's perturbations from its seed: the generator, the first observation's
+    /// noise, the first disturbance. Nothing is drawn when every σ is 0.
+    fn begin_noise(&mut self) {
+        let nz = self.cfg.noise;
+        self.obs_noise.clear();
+        self.hold_left = 0;
+        self.res.force = [vec![], vec![]];
+        if !nz.any() {
+            return;
+        }
+        self.noise_rng = presets::rng(self.episode_seed ^ NOISE_SALT);
+        self.obs_noise.resize(self.cfg.slots, [0.0; 4]);
+        self.draw_disturbance();
+        self.draw_obs_noise();
+    }
+
+    /// The next control step's disturbance: a new one when the held one has run out.
+    fn draw_disturbance(&mut self) {
+        let nz = self.cfg.noise;
+        if nz.disturbance <= 0.0 {
+            return;
+        }
+        if self.hold_left == 0 {
+            let n = self.model.n;
+            for a in 0..2 {
+                self.res.force[a].resize(n, 0.0);
+            }
+            for i in 0..n {
+                for a in 0..2 {
+                    self.res.force[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
+                }
+            }
+            self.hold_left = ((nz.disturbance_hold / self.cfg.dt).round() as usize).max(1);
+        }
+        self.hold_left -= 1;
+    }
+
+    /// The observation noise of the current state.
+    fn draw_obs_noise(&mut self) {
+        let nz = self.cfg.noise;
+        if nz.obs_position <= 0.0 && nz.obs_velocity <= 0.0 {
+            return;
+        }
+        for k in 0..self.obs_noise.len() {
+            let mut z = [0.0; 4];
+            for (j, zj) in z.iter_mut().enumerate() {
+                let sigma = if j < 2 {
+                    nz.obs_position
+                } else {
+                    nz.obs_velocity
+                };
+                if sigma > 0.0 {
+                    *zj = sigma * gauss(&mut self.noise_rng);
+                }
+            }
+            self.obs_noise[k] = z;
+        }
     }
 
     /// Start a new episode. With a seed s, the episode is field s — the scenario of
@@ -307,8 +387,11 @@ impl Env {
                 o.iter_mut().for_each(|z| *z = 0.0);
                 continue;
             };
-            let q = st.pos(i);
-            let v = st.vel(i);
+            let (mut q, mut v) = (st.pos(i), st.vel(i));
+            if let Some(z) = self.obs_noise.get(slot) {
+                q = [q[0] + z[0], q[1] + z[1]];
+                v = [v[0] + z[2], v[1] + z[3]];
+            }
             let e = [q[0] - m.goal[0][i], q[1] - m.goal[1][i]];
             o[obs::GOAL_ERROR] = clip(e[0] / OBS_LENGTH_SCALE);
             o[obs::GOAL_ERROR + 1] = clip(e[1] / OBS_LENGTH_SCALE);
@@ -403,6 +486,19 @@ impl Env {
         let cfg = &*self.cfg;
         let w = cfg.action_mode.act_per_slot();
         let scale = cfg.residual_scale;
+        let sigma = cfg.noise.action;
+        let rng = &mut self.noise_rng;
+        // the action as it acts: with its noise (drawn for every component of the active
+        // slots, in slot order), then clipped
+        let mut act = |k: usize| -> f64 {
+            let a = action[k] as f64;
+            let a = if sigma > 0.0 {
+                a + sigma * gauss(rng)
+            } else {
+                a
+            };
+            a.clamp(-1.0, 1.0)
+        };
         let mut effort = 0.0;
         let mut active = 0usize;
         for (slot, &i) in self.slots.iter().enumerate() {
@@ -412,13 +508,13 @@ impl Env {
             active += 1;
             match cfg.action_mode {
                 ActionMode::Nu => {
-                    let a = (action[slot] as f64).clamp(-1.0, 1.0);
+                    let a = act(slot);
                     self.res.dnu[i] = scale * a;
                     effort += a * a;
                 }
                 ActionMode::Accel => {
-                    let ax = (action[slot * w] as f64).clamp(-1.0, 1.0);
-                    let ay = (action[slot * w + 1] as f64).clamp(-1.0, 1.0);
+                    let ax = act(slot * w);
+                    let ay = act(slot * w + 1);
                     self.res.accel[0][i] = scale * ax;
                     self.res.accel[1][i] = scale * ay;
                     effort += ax * ax + ay * ay;
@@ -426,6 +522,9 @@ impl Env {
             }
         }
         effort /= (active.max(1) * w) as f64;
+        if self.cfg.noise.disturbance > 0.0 {
+            self.draw_disturbance();
+        }
         Ok(effort)
     }
 
@@ -472,6 +571,7 @@ impl Env {
     /// The last part of [`Env::step`], after the integration: the sample, its metrics and
     /// the reward.
     pub(crate) fn end_step(&mut self, effort: f64) -> StepOut {
+        self.draw_obs_noise();
         let cfg = &*self.cfg;
         let dt = cfg.dt;
 

@@ -125,6 +125,9 @@ pub struct Residual {
     pub dnu: Vec<f64>,
     /// Acceleration residual per axis per agent (m/s²).
     pub accel: [Vec<f64>; 2],
+    /// Disturbance acceleration per axis per agent (m/s², every agent, not saturated by
+    /// u_max; empty or zeros: none).
+    pub force: [Vec<f64>; 2],
 }
 
 impl Residual {
@@ -133,6 +136,7 @@ impl Residual {
         Residual {
             dnu: vec![0.0; n],
             accel: [vec![0.0; n], vec![0.0; n]],
+            force: [vec![], vec![]],
         }
     }
     /// Reset to zero.
@@ -140,6 +144,7 @@ impl Residual {
         self.dnu.iter_mut().for_each(|z| *z = 0.0);
         self.accel
             .iter_mut()
+            .chain(self.force.iter_mut())
             .for_each(|a| a.iter_mut().for_each(|z| *z = 0.0));
     }
 }
@@ -331,6 +336,17 @@ impl Model {
         for a in 0..2 {
             for i in 0..self.n {
                 u[2 * i + a] += self.mass[i] * ws[a][i];
+            }
+        }
+        if self.u_max.is_finite() {
+            // the actuators' saturated control: ‖u_i/m_i‖ ≤ u_max
+            for i in 0..self.n {
+                let a = crate::geometry::norm(u[2 * i], u[2 * i + 1]) * self.inv_mass[i];
+                if a > self.u_max {
+                    let k = self.u_max / a;
+                    u[2 * i] *= k;
+                    u[2 * i + 1] *= k;
+                }
             }
         }
     }

@@ -697,13 +697,18 @@ impl<const L: usize> LaneModel<L> {
         if !self.avoids[i] || !self.nu_on {
             return Lanes::splat(0.0);
         }
-        self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min, self.range())
-    }
-
-    /// The sensing ranges of the ν sums: None when no lane's is limited.
-    #[inline(always)]
-    fn range(&self) -> Option<Lanes<L>> {
-        self.sensing.then_some(self.sensing_range)
+        // two calls, so that the unlimited one is compiled without the select
+        let unit = if self.sensing {
+            control::nu_unit_of(
+                q,
+                self.obstacles_of(i),
+                self.nu_d_min,
+                Some(self.sensing_range),
+            )
+        } else {
+            control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min, None)
+        };
+        self.nu_gain * unit
     }
 
     /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν; i is
@@ -762,7 +767,12 @@ impl<const L: usize> LaneModel<L> {
             let vi = [v[0][jx], v[1][jy]];
             let (mut nu, mut bound, mut motion) = (zero, zero, zero);
             if self.avoids[i] && self.with_nu {
-                let t = control::nu_terms_of(q, self.obstacles_of(i), self.nu_d_min, self.range());
+                let (obs, d_min) = (self.obstacles_of(i), self.nu_d_min);
+                let t = if self.sensing {
+                    control::nu_terms_of(q, obs, d_min, Some(self.sensing_range))
+                } else {
+                    control::nu_terms_of(q, obs, d_min, None)
+                };
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 clearance = clearance.min(t.clearance);
@@ -794,6 +804,10 @@ impl<const L: usize> LaneModel<L> {
 struct LaneResidual<const L: usize> {
     dnu: Vec<Lanes<L>>,
     accel: [Vec<Lanes<L>>; 2],
+    /// The disturbance accelerations of every agent (read only while some lane has one).
+    force: [Vec<Lanes<L>>; 2],
+    /// Per lane: 1 where its disturbance is not zero.
+    forced: Lanes<L>,
 }
 
 /// A factorised tridiagonal matrix (Thomas algorithm) per lane, in chain order.
@@ -970,6 +984,8 @@ pub struct LaneWork<const L: usize> {
     ke_dirty: bool,
     /// Per lane: 1 where some robot is saturated at y_n (stage 1), else 0.
     sat0: Lanes<L>,
+    /// Some lane's residual has a disturbance force (`LaneResidual::force`).
+    forced: bool,
 }
 
 impl<const L: usize> LaneWork<L> {
@@ -994,6 +1010,7 @@ impl<const L: usize> LaneWork<L> {
                 &mut self.vn,
                 &mut self.rhs,
                 &mut self.res.accel,
+                &mut self.res.force,
             ]);
         for pair in all {
             for v in pair.iter_mut() {
@@ -1098,7 +1115,7 @@ impl<const L: usize> LaneWork<L> {
         }
         let out = lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0]);
         self.sat0 = Lanes::splat(0.0);
-        if lm.saturating {
+        if lm.saturating || self.forced {
             self.sat0 = self.saturate(lm, 0, false);
         }
         out
@@ -1109,8 +1126,9 @@ impl<const L: usize> LaneWork<L> {
     /// when `forces`, divided by the mass here), where an agent's commanded acceleration
     /// exceeds u_max its explicit term is replaced by the saturated acceleration minus the
     /// implicit one. The implicit part stays the linear one; the kink of the saturation is
-    /// on the explicit side, evaluated at the stage values. Returns 1 per lane where some
-    /// agent is saturated.
+    /// on the explicit side, evaluated at the stage values. Then the held disturbance
+    /// acceleration of every agent is added (where it is not 0: a select). Returns 1 per lane
+    /// where some agent is saturated.
     #[inline(always)]
     fn saturate(&mut self, lm: &LaneModel<L>, st: usize, forces: bool) -> Lanes<L> {
         let z = Lanes::splat(0.0);
@@ -1127,7 +1145,17 @@ impl<const L: usize> LaneWork<L> {
             } else {
                 [z, z]
             };
-            let (out, flag) = control::saturate(ki, ke, lm.u_max);
+            let (mut out, mut flag) = (ke, z);
+            if lm.saturating {
+                (out, flag) = control::saturate(ki, ke, lm.u_max);
+            }
+            if self.forced {
+                // the disturbance, an external force, is not saturated
+                let d = [self.res.force[0][i], self.res.force[1][i]];
+                for a in 0..2 {
+                    out[a] = d[a].abs().select_le(z, out[a], out[a] + d[a]);
+                }
+            }
             self.ke[st][0][jx] = out[0];
             self.ke[st][1][jy] = out[1];
             any = any.max(flag);
@@ -1158,7 +1186,7 @@ impl<const L: usize> LaneWork<L> {
         for a in 0..2 {
             lm.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
         }
-        if lm.saturating {
+        if lm.saturating || self.forced {
             self.saturate(lm, 1, true);
         }
         for a in 0..2 {
@@ -1213,7 +1241,7 @@ impl<const L: usize> LaneWork<L> {
             let mut ke = std::mem::take(&mut self.ke[st]);
             lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut ke);
             self.ke[st] = ke;
-            if lm.saturating {
+            if lm.saturating || self.forced {
                 saturated = saturated.max(self.saturate(lm, st, false));
             }
         }
@@ -1315,7 +1343,13 @@ impl<const L: usize> LaneWork<L> {
             // the lane's matrices changed: refactorise whatever the step sizes
             self.fac_h = None;
         }
-        if self.ke_dirty && !lm.saturating {
+        self.res.forced.0[l] = if r.force.iter().flatten().any(|&d| d != 0.0) {
+            1.0
+        } else {
+            0.0
+        };
+        self.forced = self.res.forced.0.iter().any(|&f| f > 0.0);
+        if self.ke_dirty && !lm.saturating && !self.forced {
             // agents without an explicit term have a zero one again (every stage's explicit
             // terms are evaluated before they are read)
             let z = Lanes::splat(0.0);
@@ -1335,6 +1369,13 @@ impl<const L: usize> LaneWork<L> {
         }
         for i in 0..lm.n {
             self.res.dnu[i].0[l] = r.dnu[i];
+        }
+        if self.forced {
+            for a in 0..2 {
+                for i in 0..lm.n {
+                    self.res.force[a][i].0[l] = r.force[a].get(i).copied().unwrap_or(0.0);
+                }
+            }
         }
     }
 
@@ -1904,6 +1945,7 @@ mod tests {
                 let mut lr = LaneResidual::<L> {
                     dnu: vec![z; n],
                     accel: [vec![z; n], vec![z; n]],
+                    ..Default::default()
                 };
                 let mut scalar = Vec::new();
                 for (l, (m, _)) in ms.iter().enumerate() {

@@ -35,6 +35,8 @@ pub const MAX_SPEED: f64 = 1e4;
 pub const MAX_LENGTH: f64 = 1e6;
 /// Largest finite actuator limit u_max (m/s²).
 pub const MAX_ACCEL: f64 = 1e9;
+/// Largest standard deviation of a perturbation (m, m/s, m/s² or action units).
+pub const MAX_NOISE: f64 = 1e6;
 /// Smallest mass (kg).
 pub const MIN_MASS: f64 = 1e-6;
 /// Largest mass (kg).
