@@ -663,6 +663,7 @@ VEC_CASES = {
     "random-formation": ({"field": "sparse", "formation": "random", "n_agents": 6}, 12, 40, True),
     "limited-sensing": ({"field": "dense", "sensing_range": 2.5}, 15, 50, True),
     "saturation": ({"field": "dense", "u_max": 3.0, "action_mode": "accel"}, 15, 50, True),
+    "lidar": ({"field": "dense", "observation": "lidar", "lidar_rays": 24}, 15, 50, True),
     "perturbations": (
         {
             "field": "dense",

@@ -1,6 +1,6 @@
 """The model's options beyond the ideal robot: limited sensing (``sensing_range``), the
-actuator limit (``u_max``) and the seeded perturbations (observation and action noise, a
-held disturbance force).
+actuator limit (``u_max``), the seeded perturbations (observation and action noise, a
+held disturbance force) and the lidar observation.
 
 Each option is off by default (the default trajectories are the pinned ones of the other
 tests); here each is checked for what it does when on, in every environment kind, and for
@@ -353,4 +353,64 @@ def test_checkers_pass_with_perturbations():
     env = gym.make("FVSA-v0", field="dense", u_max=4.0, **NOISY)
     check_env(env.unwrapped, skip_render_check=True)
     par = fvsa_env.parallel_env(field="dense", **NOISY)
+    parallel_api_test(par, num_cycles=30)
+
+
+# ---------------------------------------------------------------------------- lidar
+
+
+def _lidar_env(**kw) -> FVSAEnv:
+    scn = Scenario.from_dict(
+        {
+            "formation": {"shape": [[0.0, 0.0], [1.0, 0.0]]},
+            "start": {"positions": [[0.0, 0.0], [1.0, 0.0]]},
+            "goal": {"center": [0.5, -8.0]},
+            "obstacles": [{"center": [0.0, 3.0], "radius": 1.2}],
+        }
+    )
+    return FVSAEnv(scenario=scn, observation="lidar", **kw)
+
+
+def test_lidar_ranges_hit_the_circles():
+    e = _lidar_env(lidar_rays=4, lidar_range=5.0)
+    assert e.observation_space.shape == (2 * (8 + 4),)
+    o = e.reset(seed=0)[0].reshape(2, 12)
+    # robot 0 at the origin: the ray at 90° meets the circle of centre (0, 3), radius 1.2,
+    # at 1.8 m; the others meet nothing (the other robot is no obstacle)
+    np.testing.assert_allclose(o[0, 8:], [1.0, 1.8 / 5.0, 1.0, 1.0], rtol=1e-6)
+    # robot 1 at (1, 0): the ray at 90° (x = 1) cuts it at y = 3 − √(1.2² − 1)
+    hit = 3.0 - math.sqrt(1.2**2 - 1.0)
+    np.testing.assert_allclose(o[1, 8:], [1.0, hit / 5.0, 1.0, 1.0], rtol=1e-6)
+    # the other features are those of the nearest-obstacle observation
+    near = FVSAEnv(scenario=e.scenario, k_obstacles=0)
+    np.testing.assert_array_equal(near.reset(seed=0)[0].reshape(2, 8), o[:, :8])
+
+
+def test_lidar_out_of_range_is_one_and_the_range_scales():
+    far = _lidar_env(lidar_rays=8, lidar_range=1.5).reset(seed=0)[0].reshape(2, 16)
+    assert (far[:, 8:] == 1.0).all()
+    o = _lidar_env(lidar_rays=8, lidar_range=20.0).reset(seed=0)[0].reshape(2, 16)
+    assert o[0, 8 + 2] == pytest.approx(1.8 / 20.0)
+
+
+@pytest.mark.parametrize(
+    ("kw", "key"),
+    [
+        ({"observation": "radar"}, "observation"),
+        ({"observation": "lidar", "lidar_rays": 0}, "lidar_rays"),
+        ({"observation": "lidar", "lidar_rays": 5000}, "lidar_rays"),
+        ({"observation": "lidar", "lidar_range": -1.0}, "lidar_range"),
+        ({"observation": "lidar", "lidar_range": float("nan")}, "lidar_range"),
+    ],
+)
+def test_bad_lidar_settings_name_the_key(kw, key):
+    with pytest.raises(ValueError, match=key):
+        FVSAEnv(**kw)
+
+
+def test_checkers_pass_with_the_lidar():
+    env = gym.make("FVSA-v0", field="dense", observation="lidar", lidar_rays=12)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (env.unwrapped.n_slots * (8 + 12),)
+    par = fvsa_env.parallel_env(field="dense", observation="lidar", sensing_range=3.0)
     parallel_api_test(par, num_cycles=30)

@@ -295,6 +295,15 @@ def _assert_same_info(a: dict, b: dict) -> None:
             "formation": [[0, 0], [1, 0], [0.5, 1], [0.5, 0.3]],
             "field": {"preset": "sparse", "n_obstacles": 3},
         },
+        {
+            "field": "dense",
+            "sensing_range": 3.0,
+            "u_max": 4.0,
+            "obs_noise_position": 0.05,
+            "action_noise": 0.1,
+            "disturbance_std": 0.5,
+            "disturbance_hold": 0.2,
+        },
     ],
 )
 @pytest.mark.parametrize("transport", ["native", "grpc"])
@@ -441,6 +450,9 @@ def test_a_remote_run_reproduces_the_demo_first_field():
         {"nu_gain": "high"},
         {"scenario": {"formation": {"shape": [[0, 0], [0, 0]]}}},
         {"fieldd": "medium"},
+        {"sensing_range": -1.0},
+        {"u_max": 0.0},
+        {"disturbance_std": float("nan")},
     ],
 )
 def test_bad_settings_raise_what_gym_make_raises(kwargs):

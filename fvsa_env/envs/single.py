@@ -112,9 +112,10 @@ class FVSAEnv(gym.Env, EzPickle):
     | reward_weights | defaults above | dict of progress, obstacle, agent, formation, effort, success |
     | terminate_on_collision | False | end on any contact |
     | k_obstacles | 4 | obstacles observed per co-leader |
+    | observation, lidar_rays, lidar_range | "nearest", 16, 10 m | "lidar": in place of the obstacle blocks, lidar_rays floats per slot, ray m at angle 2πm/lidar_rays (world frame) giving the distance to the first obstacle boundary over lidar_range, in [0, 1] |
     | u_max | None | actuator limit (m/s²; None: the scenario's, unlimited for random fields): each robot's total commanded acceleration, residual included, saturated at ‖a‖ ≤ u_max inside the ODE |
     | obs_noise_position, obs_noise_velocity | 0, 0 | σ (m, m/s) of the Gaussian noise on each co-leader's observed position and velocity (every feature computed from the noisy values) |
-    | action_noise | 0 | σ of the Gaussian noise on every action component, before clipping |
+    | action_noise | 0 | σ of the Gaussian noise on every clipped action component (the sum clipped again) |
     | disturbance_std, disturbance_hold | 0, 0 | σ (m/s²) of a disturbance acceleration on every robot, redrawn every disturbance_hold s (whole control steps, at least one) and held |
     | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |

@@ -643,6 +643,7 @@ mod tests {
             sensing_range: None,
             u_max: None,
             noise: Default::default(),
+            lidar: None,
         }
     }
 

@@ -106,7 +106,28 @@ pub struct EnvConfig {
     pub u_max: Option<f64>,
     /// Perturbations drawn from the episode's own generator (all 0: none).
     pub noise: Noise,
+    /// The lidar observation (`observation = "lidar"`): rays per co-leader and their range
+    /// (m), in place of the k nearest obstacles; None: the nearest obstacles.
+    pub lidar: Option<Lidar>,
 }
+
+/// A lidar per co-leader: `rays` rays at angles 2πm/rays (m = 0, 1, …, from the +x axis,
+/// counter-clockwise, world frame) from its position, each giving the distance to the first
+/// obstacle boundary it meets, up to `range`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lidar {
+    /// Rays (1 … 1024).
+    pub rays: usize,
+    /// Range (m) > 0.
+    pub range: f64,
+}
+
+/// Default lidar rays per co-leader.
+pub const DEFAULT_LIDAR_RAYS: usize = 16;
+/// Default lidar range (m).
+pub const DEFAULT_LIDAR_RANGE: f64 = 10.0;
+/// Most lidar rays per co-leader.
+pub const MAX_LIDAR_RAYS: usize = 1024;
 
 /// The perturbations of an episode, each a standard deviation σ of a Gaussian (0: off),
 /// drawn from the episode's own generator (seeded by its episode seed), so that an episode
@@ -119,7 +140,8 @@ pub struct Noise {
     pub obs_position: f64,
     /// σ of the observed velocity of each co-leader (m/s), per axis and step (velocity, R).
     pub obs_velocity: f64,
-    /// σ added to every action component (action units) before it is clipped to [−1, 1].
+    /// σ added to every action component (action units) after it is clipped to [−1, 1];
+    /// the sum is clipped again.
     pub action: f64,
     /// σ of the disturbance acceleration on every robot (m/s²), per axis: piecewise
     /// constant, drawn anew every `disturbance_hold` and held over the control steps, an
@@ -142,7 +164,10 @@ impl Noise {
 impl EnvConfig {
     /// Observation floats per slot.
     pub fn obs_per_slot(&self) -> usize {
-        OBS_BASE + OBS_PER_OBSTACLE * self.k_obstacles
+        match self.lidar {
+            Some(l) => OBS_BASE + l.rays,
+            None => OBS_BASE + OBS_PER_OBSTACLE * self.k_obstacles,
+        }
     }
     /// Observation floats.
     pub fn obs_dim(&self) -> usize {
@@ -250,6 +275,15 @@ impl EnvConfig {
             limits::MAX_DURATION,
             "s",
         )?;
+        if let Some(l) = self.lidar {
+            if l.rays == 0 || l.rays > MAX_LIDAR_RAYS {
+                return Err(Error::value(
+                    "lidar_rays",
+                    format!("must be an integer in 1..={MAX_LIDAR_RAYS}, got {}", l.rays),
+                ));
+            }
+            within("lidar_range", l.range, 0.0, limits::MAX_LENGTH, "m")?;
+        }
         if let Some(u) = self.u_max {
             check_limit("u_max", u)?;
             if u.is_finite() {
@@ -302,7 +336,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 22] = [
+        const KEYS: [&str; 25] = [
             "formation",
             "n_agents",
             "field",
@@ -325,6 +359,9 @@ impl EnvConfig {
             "action_noise",
             "disturbance_std",
             "disturbance_hold",
+            "observation",
+            "lidar_rays",
+            "lidar_range",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -516,6 +553,36 @@ impl EnvConfig {
                     disturbance_hold: sigma("disturbance_hold")?,
                 }
             },
+            lidar: match get("observation") {
+                None => None,
+                Some(Value::Str(s)) if s == "nearest" => None,
+                Some(Value::Str(s)) if s == "lidar" => Some(Lidar {
+                    rays: match get("lidar_rays") {
+                        None => DEFAULT_LIDAR_RAYS,
+                        Some(Value::Int(i)) if *i >= 1 => *i as usize,
+                        Some(o @ Value::Int(_)) => {
+                            return Err(Error::value(
+                                "lidar_rays",
+                                format!(
+                                    "must be an integer in 1..={MAX_LIDAR_RAYS}, got {}",
+                                    o.brief()
+                                ),
+                            ));
+                        }
+                        Some(o) => return Err(Error::ty("lidar_rays", "an int", o.brief())),
+                    },
+                    range: get("lidar_range")
+                        .map(|x| cfg_limit(x, "lidar_range"))
+                        .transpose()?
+                        .unwrap_or(DEFAULT_LIDAR_RANGE),
+                }),
+                Some(o) => {
+                    return Err(Error::value(
+                        "observation",
+                        format!("must be \"nearest\" or \"lidar\", got {}", o.brief()),
+                    ));
+                }
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -573,5 +640,8 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("action_noise", Value::Float(0.0)),
         ("disturbance_std", Value::Float(0.0)),
         ("disturbance_hold", Value::Float(0.0)),
+        ("observation", Value::Str("nearest".into())),
+        ("lidar_rays", Value::Int(DEFAULT_LIDAR_RAYS as i64)),
+        ("lidar_range", Value::Float(DEFAULT_LIDAR_RANGE)),
     ]
 }

@@ -16,6 +16,10 @@
 //! | 7 | slot active (1) or padding (0) | — |
 //! | 8 + 6m … | m-th nearest sensed obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
 //!
+//! With `observation = "lidar"` the obstacle blocks are replaced by `lidar_rays` floats: ray
+//! m at angle 2πm/rays (world frame) from the observed position, the distance to the first
+//! obstacle boundary along it over `lidar_range`, in [0, 1] (1: nothing within range).
+//!
 //! With a sensing range ρ (`sensing_range`, `sensing.range`), an obstacle of clearance > ρ
 //! is not sensed: it is neither in ν_j (index 6) nor among the nearest obstacles, whose
 //! blocks past the sensed ones are padding (all zeros, present = 0).
@@ -42,6 +46,38 @@ use rand::Rng;
 pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
 /// Mixed into an episode seed to seed the episode's perturbations ([`Noise`]).
 pub const NOISE_SALT: u64 = 0xD1B5_4A32_D192_ED03;
+
+/// The lidar of a robot at q: per ray m at angle 2πm/rays (world frame, from +x,
+/// counter-clockwise), the distance to the first obstacle boundary along it over `range`,
+/// in [0, 1] (1: nothing within range; 0 from inside an obstacle).
+fn lidar(
+    q: [f64; 2],
+    obstacles: &[crate::geometry::Obstacle],
+    rays: usize,
+    range: f64,
+    out: &mut [f32],
+) {
+    for (m, r) in out.iter_mut().enumerate() {
+        let th = std::f64::consts::TAU * m as f64 / rays as f64;
+        let d = [libm::cos(th), libm::sin(th)];
+        let mut t_min = range;
+        for o in obstacles {
+            // |q + t d − O|² = r²: t² + 2 b t + c = 0, b = d·(q − O), c = |q − O|² − r²
+            let w = [q[0] - o.center[0], q[1] - o.center[1]];
+            let b = d[0] * w[0] + d[1] * w[1];
+            let c = w[0] * w[0] + w[1] * w[1] - o.radius * o.radius;
+            if c <= 0.0 {
+                t_min = 0.0; // inside (or on) the circle
+                break;
+            }
+            let disc = b * b - c;
+            if b < 0.0 && disc >= 0.0 {
+                t_min = t_min.min(-b - disc.sqrt());
+            }
+        }
+        *r = (t_min / range) as f32;
+    }
+}
 
 /// A standard normal number (Box–Muller on two uniform draws, with libm's functions: the
 /// same bits on every platform).
@@ -420,6 +456,11 @@ impl Env {
                     len = (len + 1).min(k);
                 }
             }
+            if let Some(l) = cfg.lidar {
+                let rays = &mut o[OBS_BASE..OBS_BASE + l.rays];
+                lidar(q, &m.obstacles, l.rays, l.range, rays);
+                continue;
+            }
             let sides = &m.sides[i * n_obs..(i + 1) * n_obs];
             for slot_o in 0..k {
                 let f = &mut o[OBS_BASE + OBS_PER_OBSTACLE * slot_o
@@ -488,16 +529,16 @@ impl Env {
         let scale = cfg.residual_scale;
         let sigma = cfg.noise.action;
         let rng = &mut self.noise_rng;
-        // the action as it acts: with its noise (drawn for every component of the active
-        // slots, in slot order), then clipped
+        // the action as it acts: clipped, then with its noise (drawn for every component of
+        // the active slots, in slot order) and clipped again (a client that clips the
+        // action before sending it gets the same)
         let mut act = |k: usize| -> f64 {
-            let a = action[k] as f64;
-            let a = if sigma > 0.0 {
-                a + sigma * gauss(rng)
+            let a = (action[k] as f64).clamp(-1.0, 1.0);
+            if sigma > 0.0 {
+                (a + sigma * gauss(rng)).clamp(-1.0, 1.0)
             } else {
                 a
-            };
-            a.clamp(-1.0, 1.0)
+            }
         };
         let mut effort = 0.0;
         let mut active = 0usize;
