@@ -44,7 +44,7 @@ use rand::Rng;
 
 /// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
 pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
-/// Mixed into an episode seed to seed the episode's perturbations ([`Noise`]).
+/// Mixed into an episode seed to seed the episode's perturbations (`config::Noise`).
 pub const NOISE_SALT: u64 = 0xD1B5_4A32_D192_ED03;
 
 /// The lidar of a robot at q: per ray m at angle 2πm/rays (world frame, from +x,
