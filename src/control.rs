@@ -145,7 +145,7 @@ pub struct NuTerms<T> {
 
 /// One pass over the obstacles (see [`NuTerms`] and [`nu_unit_of`]). With a sensing range
 /// ρ (`range`), an obstacle of clearance c > ρ has its side replaced by 0 (a lane-wise
-/// select, [`Real::select_le`]): it adds +0 to the signed sum. With ρ = +∞ every obstacle is
+/// select, `Real::select_le`): it adds +0 to the signed sum. With ρ = +∞ every obstacle is
 /// sensed and the sum is the bits of the unlimited one (None).
 #[inline(always)]
 pub fn nu_terms_of<T: Real>(
