@@ -14,7 +14,15 @@
 //! | 4, 5 | R_j = q̇_j + α e_j | /10 m/s |
 //! | 6 | analytic ν_j | asinh(ν)/4 |
 //! | 7 | slot active (1) or padding (0) | — |
-//! | 8 + 6m … | m-th nearest obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
+//! | 8 + 6m … | m-th nearest sensed obstacle (by clearance): O − q_j (/10 m, 2), r (/5 m), clearance ‖q_j − O‖ − r (/5 m), side s_jm, present (1/0) | |
+//!
+//! With `observation = "lidar"` the obstacle blocks are replaced by `lidar_rays` floats: ray
+//! m at angle 2πm/rays (world frame) from the observed position, the distance to the first
+//! obstacle boundary along it over `lidar_range`, in [0, 1] (1: nothing within range).
+//!
+//! With a sensing range ρ (`sensing_range`, `sensing.range`), an obstacle of clearance > ρ
+//! is not sensed: it is neither in ν_j (index 6) nor among the nearest obstacles, whose
+//! blocks past the sensed ones are padding (all zeros, present = 0).
 
 mod batch;
 mod config;
@@ -36,6 +44,49 @@ use rand::Rng;
 
 /// Mixed into a reset seed to seed the episode-seed stream (decorrelates it from the field).
 pub const STREAM_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
+/// Mixed into an episode seed to seed the episode's perturbations (`config::Noise`).
+pub const NOISE_SALT: u64 = 0xD1B5_4A32_D192_ED03;
+
+/// The lidar of a robot at q: per ray m at angle 2πm/rays (world frame, from +x,
+/// counter-clockwise), the distance to the first obstacle boundary along it over `range`,
+/// in [0, 1] (1: nothing within range; 0 from inside an obstacle).
+fn lidar(
+    q: [f64; 2],
+    obstacles: &[crate::geometry::Obstacle],
+    rays: usize,
+    range: f64,
+    out: &mut [f32],
+) {
+    for (m, r) in out.iter_mut().enumerate() {
+        let th = std::f64::consts::TAU * m as f64 / rays as f64;
+        let d = [libm::cos(th), libm::sin(th)];
+        let mut t_min = range;
+        for o in obstacles {
+            // |q + t d − O|² = r²: t² + 2 b t + c = 0, b = d·(q − O), c = |q − O|² − r²
+            let w = [q[0] - o.center[0], q[1] - o.center[1]];
+            let b = d[0] * w[0] + d[1] * w[1];
+            let c = w[0] * w[0] + w[1] * w[1] - o.radius * o.radius;
+            if c <= 0.0 {
+                t_min = 0.0; // inside (or on) the circle
+                break;
+            }
+            let disc = b * b - c;
+            if b < 0.0 && disc >= 0.0 {
+                t_min = t_min.min(-b - disc.sqrt());
+            }
+        }
+        *r = (t_min / range) as f32;
+    }
+}
+
+/// A standard normal number (Box–Muller on two uniform draws, with libm's functions: the
+/// same bits on every platform).
+fn gauss(rng: &mut FieldRng) -> f64 {
+    use rand::RngExt;
+    let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
+    let u2 = rng.random::<f64>();
+    libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(std::f64::consts::TAU * u2)
+}
 /// The observation layout of one slot: its own block's features as (name, offset, width),
 /// offsets from the slot's start. [`Env::observe`] writes them at these offsets, and the
 /// Python package reads names and offsets from here (`_core.OBS_LAYOUT`).
@@ -150,6 +201,12 @@ pub struct Env {
     u: Vec<f64>,
     ws: [Vec<f64>; 2],
     last: Sample,
+    /// The episode's perturbation generator (seeded by the episode seed).
+    noise_rng: FieldRng,
+    /// Per slot: the observation's position and velocity noise of this step (x, y, vx, vy).
+    obs_noise: Vec<[f64; 4]>,
+    /// Control steps the current disturbance is still held.
+    hold_left: usize,
 }
 
 impl Env {
@@ -171,6 +228,9 @@ impl Env {
             u: vec![],
             ws: [vec![], vec![]],
             last: Sample::default(),
+            noise_rng: presets::rng(NOISE_SALT),
+            obs_noise: vec![],
+            hold_left: 0,
             seeds: presets::rng(0),
             scenario,
             cfg,
@@ -199,6 +259,12 @@ impl Env {
         };
         s.sim.dt = cfg.dt;
         cfg.sim.apply(&mut s.sim);
+        if let Some(r) = cfg.sensing_range {
+            s.sensing.range = r;
+        }
+        if let Some(u) = cfg.u_max {
+            s.actuator.u_max = u;
+        }
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(
@@ -241,11 +307,71 @@ impl Env {
             .extend(self.model.coleaders.iter().map(|&i| Some(i)));
         self.slots.resize(self.cfg.slots, None);
         self.steps = 0;
+        self.begin_noise();
         self.model
             .controls(&self.state, &self.res, &mut self.u, &mut self.ws);
         let u2 = self.u.iter().map(|z| z * z).sum();
         self.last = self.acc.observe(&self.model, &self.state, u2);
         self.potential = self.last.mean_goal_error;
+    }
+
+    /// The episode's perturbations from its seed: the generator, the first observation's
+    /// noise, the first disturbance. Nothing is drawn when every σ is 0.
+    fn begin_noise(&mut self) {
+        let nz = self.cfg.noise;
+        self.obs_noise.clear();
+        self.hold_left = 0;
+        self.res.force = [vec![], vec![]];
+        if !nz.any() {
+            return;
+        }
+        self.noise_rng = presets::rng(self.episode_seed ^ NOISE_SALT);
+        self.obs_noise.resize(self.cfg.slots, [0.0; 4]);
+        self.draw_disturbance();
+        self.draw_obs_noise();
+    }
+
+    /// The next control step's disturbance: a new one when the held one has run out.
+    fn draw_disturbance(&mut self) {
+        let nz = self.cfg.noise;
+        if nz.disturbance <= 0.0 {
+            return;
+        }
+        if self.hold_left == 0 {
+            let n = self.model.n;
+            for a in 0..2 {
+                self.res.force[a].resize(n, 0.0);
+            }
+            for i in 0..n {
+                for a in 0..2 {
+                    self.res.force[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
+                }
+            }
+            self.hold_left = ((nz.disturbance_hold / self.cfg.dt).round() as usize).max(1);
+        }
+        self.hold_left -= 1;
+    }
+
+    /// The observation noise of the current state.
+    fn draw_obs_noise(&mut self) {
+        let nz = self.cfg.noise;
+        if nz.obs_position <= 0.0 && nz.obs_velocity <= 0.0 {
+            return;
+        }
+        for k in 0..self.obs_noise.len() {
+            let mut z = [0.0; 4];
+            for (j, zj) in z.iter_mut().enumerate() {
+                let sigma = if j < 2 {
+                    nz.obs_position
+                } else {
+                    nz.obs_velocity
+                };
+                if sigma > 0.0 {
+                    *zj = sigma * gauss(&mut self.noise_rng);
+                }
+            }
+            self.obs_noise[k] = z;
+        }
     }
 
     /// Start a new episode. With a seed s, the episode is field s — the scenario of
@@ -298,8 +424,11 @@ impl Env {
                 o.iter_mut().for_each(|z| *z = 0.0);
                 continue;
             };
-            let q = st.pos(i);
-            let v = st.vel(i);
+            let (mut q, mut v) = (st.pos(i), st.vel(i));
+            if let Some(z) = self.obs_noise.get(slot) {
+                q = [q[0] + z[0], q[1] + z[1]];
+                v = [v[0] + z[2], v[1] + z[3]];
+            }
             let e = [q[0] - m.goal[0][i], q[1] - m.goal[1][i]];
             o[obs::GOAL_ERROR] = clip(e[0] / OBS_LENGTH_SCALE);
             o[obs::GOAL_ERROR + 1] = clip(e[1] / OBS_LENGTH_SCALE);
@@ -313,6 +442,10 @@ impl Env {
             let mut len = 0usize;
             for (j, ob) in m.obstacles.iter().enumerate() {
                 let c = ob.clearance(q);
+                // beyond the sensing range: not observed (its block stays padding)
+                if c > m.sensing_range {
+                    continue;
+                }
                 let mut pos = len;
                 while pos > 0 && c < best[pos - 1].0 {
                     pos -= 1;
@@ -323,6 +456,11 @@ impl Env {
                     best[pos] = (c, j);
                     len = (len + 1).min(k);
                 }
+            }
+            if let Some(l) = cfg.lidar {
+                let rays = &mut o[OBS_BASE..OBS_BASE + l.rays];
+                lidar(q, &m.obstacles, l.rays, l.range, rays);
+                continue;
             }
             let sides = &m.sides[i * n_obs..(i + 1) * n_obs];
             for slot_o in 0..k {
@@ -390,6 +528,19 @@ impl Env {
         let cfg = &*self.cfg;
         let w = cfg.action_mode.act_per_slot();
         let scale = cfg.residual_scale;
+        let sigma = cfg.noise.action;
+        let rng = &mut self.noise_rng;
+        // the action as it acts: clipped, then with its noise (drawn for every component of
+        // the active slots, in slot order) and clipped again (a client that clips the
+        // action before sending it gets the same)
+        let mut act = |k: usize| -> f64 {
+            let a = (action[k] as f64).clamp(-1.0, 1.0);
+            if sigma > 0.0 {
+                (a + sigma * gauss(rng)).clamp(-1.0, 1.0)
+            } else {
+                a
+            }
+        };
         let mut effort = 0.0;
         let mut active = 0usize;
         for (slot, &i) in self.slots.iter().enumerate() {
@@ -399,13 +550,13 @@ impl Env {
             active += 1;
             match cfg.action_mode {
                 ActionMode::Nu => {
-                    let a = (action[slot] as f64).clamp(-1.0, 1.0);
+                    let a = act(slot);
                     self.res.dnu[i] = scale * a;
                     effort += a * a;
                 }
                 ActionMode::Accel => {
-                    let ax = (action[slot * w] as f64).clamp(-1.0, 1.0);
-                    let ay = (action[slot * w + 1] as f64).clamp(-1.0, 1.0);
+                    let ax = act(slot * w);
+                    let ay = act(slot * w + 1);
                     self.res.accel[0][i] = scale * ax;
                     self.res.accel[1][i] = scale * ay;
                     effort += ax * ax + ay * ay;
@@ -413,6 +564,9 @@ impl Env {
             }
         }
         effort /= (active.max(1) * w) as f64;
+        if self.cfg.noise.disturbance > 0.0 {
+            self.draw_disturbance();
+        }
         Ok(effort)
     }
 
@@ -459,6 +613,7 @@ impl Env {
     /// The last part of [`Env::step`], after the integration: the sample, its metrics and
     /// the reward.
     pub(crate) fn end_step(&mut self, effort: f64) -> StepOut {
+        self.draw_obs_noise();
         let cfg = &*self.cfg;
         let dt = cfg.dt;
 

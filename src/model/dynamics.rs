@@ -67,6 +67,10 @@ pub struct Model {
     pub obstacles: Vec<Obstacle>,
     /// s_ik, n × n_obs row-major (fixed at t0).
     pub sides: Vec<f64>,
+    /// Sensing range ρ (m; +∞: unlimited): only obstacles of clearance ≤ ρ enter ν.
+    pub sensing_range: f64,
+    /// u_max (m/s²; +∞: unlimited): the bound on each robot's commanded acceleration.
+    pub u_max: f64,
     /// (b+α) on co-leaders, 0 elsewhere.
     damp_diag: Vec<f64>,
     /// bα on co-leaders, 0 elsewhere.
@@ -124,6 +128,9 @@ pub struct Residual {
     pub dnu: Vec<f64>,
     /// Acceleration residual per axis per agent (m/s²).
     pub accel: [Vec<f64>; 2],
+    /// Disturbance acceleration per axis per agent (m/s², every agent, not saturated by
+    /// u_max; empty or zeros: none).
+    pub force: [Vec<f64>; 2],
 }
 
 impl Residual {
@@ -132,6 +139,7 @@ impl Residual {
         Residual {
             dnu: vec![0.0; n],
             accel: [vec![0.0; n], vec![0.0; n]],
+            force: [vec![], vec![]],
         }
     }
     /// Reset to zero.
@@ -139,6 +147,7 @@ impl Residual {
         self.dnu.iter_mut().for_each(|z| *z = 0.0);
         self.accel
             .iter_mut()
+            .chain(self.force.iter_mut())
             .for_each(|a| a.iter_mut().for_each(|z| *z = 0.0));
     }
 }
@@ -202,6 +211,8 @@ impl Model {
             nu_d_min: c.nu_d_min,
             obstacles: s.obstacles.clone(),
             sides,
+            sensing_range: s.sensing.range,
+            u_max: s.actuator.u_max,
             damp_diag,
             spring_diag,
             id: {
@@ -260,7 +271,14 @@ impl Model {
         if !self.avoids[i] || self.nu_gain == 0.0 {
             return 0.0;
         }
-        self.nu_gain * control::nu_unit(q, &self.obstacles, self.sides_of(i), self.nu_d_min)
+        let range = self.sensing_range.is_finite().then_some(self.sensing_range);
+        self.nu_gain * control::nu_unit(q, &self.obstacles, self.sides_of(i), self.nu_d_min, range)
+    }
+
+    /// The sensing range ρ when it is limited.
+    #[inline]
+    pub fn range(&self) -> Option<f64> {
+        self.sensing_range.is_finite().then_some(self.sensing_range)
     }
 
     /// Linear forces F_a(x, v) of axis a (u_f + u_a), agent-indexed, written into `f`.
@@ -322,6 +340,17 @@ impl Model {
         for a in 0..2 {
             for i in 0..self.n {
                 u[2 * i + a] += self.mass[i] * ws[a][i];
+            }
+        }
+        if self.u_max.is_finite() {
+            // the actuators' saturated control: ‖u_i/m_i‖ ≤ u_max
+            for i in 0..self.n {
+                let a = crate::geometry::norm(u[2 * i], u[2 * i + 1]) * self.inv_mass[i];
+                if a > self.u_max {
+                    let k = self.u_max / a;
+                    u[2 * i] *= k;
+                    u[2 * i + 1] *= k;
+                }
             }
         }
     }
@@ -610,6 +639,8 @@ mod tests {
                     center: [sx * 0.5 + 0.2, sy * 0.5 - 0.3],
                     radius: 1.0,
                 }],
+                sensing: Default::default(),
+                actuator: Default::default(),
                 sim: Sim::default(),
             };
             let m = Model::new(&s);

@@ -337,6 +337,11 @@ pub struct Integrator {
     pub chunk_substeps: usize,
     /// Substeps rejected in the chunk the trace holds.
     pub chunk_rejected: usize,
+    /// Time (s) of the last control step in which some robot was saturated (the accepted
+    /// substeps that start with a robot's commanded acceleration above u_max).
+    pub last_saturated: f64,
+    /// The same, over the chunk the trace holds.
+    pub chunk_saturated: f64,
     /// States per chunk of a control step (None: [`Trace::chunk_states`]).
     pub chunk_states: Option<usize>,
     /// A control step paused with a full trace: where it stands.
@@ -362,6 +367,8 @@ impl Integrator {
             last_rejected: 0,
             chunk_substeps: 0,
             chunk_rejected: 0,
+            last_saturated: 0.0,
+            chunk_saturated: 0.0,
             chunk_states: None,
             paused: None,
             total_substeps: 0,
@@ -457,6 +464,8 @@ impl Integrator {
         self.last_rejected = p.rejected;
         self.chunk_substeps = accepted;
         self.chunk_rejected = rejected;
+        self.last_saturated = p.saturated;
+        self.chunk_saturated = p.saturated - p.base_saturated;
         self.total_substeps += accepted as u64;
         self.total_rejected += rejected as u64;
     }
@@ -506,6 +515,22 @@ pub struct LaneModel<const L: usize> {
     obs_radius: Vec<Lanes<L>>,
     /// s_ik, n × n_obs row-major.
     sides: Vec<Lanes<L>>,
+    /// Sensing range ρ per lane (+∞: unlimited).
+    sensing_range: Lanes<L>,
+    /// Per lane: ρ is finite.
+    ranged: [bool; L],
+    /// Any lane's ρ is finite: the ν sums select the sensed obstacles (in every lane, an
+    /// unlimited one's select keeping every term, the same bits as no select).
+    sensing: bool,
+    /// u_max per lane (+∞: unlimited).
+    u_max: Lanes<L>,
+    /// Per lane: u_max is finite.
+    limited: [bool; L],
+    /// Any lane's u_max is finite: every agent's explicit term is saturated
+    /// ([`control::saturate`]; an unlimited lane's passes through, the same bits).
+    saturating: bool,
+    /// Per agent: its explicit term is evaluated (it is in `explicit`).
+    is_explicit: Vec<bool>,
     max_substep: [f64; L],
     rtol: Lanes<L>,
     atol: Lanes<L>,
@@ -555,6 +580,13 @@ impl<const L: usize> LaneModel<L> {
             obs_center: vec![[z, z]; n_obs],
             obs_radius: vec![z; n_obs],
             sides: vec![z; n * n_obs],
+            sensing_range: Lanes::splat(f64::INFINITY),
+            ranged: [false; L],
+            sensing: false,
+            u_max: Lanes::splat(f64::INFINITY),
+            limited: [false; L],
+            saturating: false,
+            is_explicit: (0..n).map(|i| m.explicit.contains(&i)).collect(),
             max_substep: [0.0; L],
             rtol: z,
             atol: z,
@@ -618,6 +650,12 @@ impl<const L: usize> LaneModel<L> {
                 self.sides[i * self.n_obs + k].0[l] = if k < real { m.sides_of(i)[k] } else { 0.0 };
             }
         }
+        self.sensing_range.0[l] = m.sensing_range;
+        self.ranged[l] = m.sensing_range.is_finite();
+        self.sensing = self.ranged.iter().any(|&r| r);
+        self.u_max.0[l] = m.u_max;
+        self.limited[l] = m.u_max.is_finite();
+        self.saturating = self.limited.iter().any(|&r| r);
         self.max_substep[l] = m.max_substep;
         self.rtol.0[l] = m.rtol;
         self.atol.0[l] = m.atol;
@@ -663,7 +701,18 @@ impl<const L: usize> LaneModel<L> {
         if !self.avoids[i] || !self.nu_on {
             return Lanes::splat(0.0);
         }
-        self.nu_gain * control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min)
+        // two calls, so that the unlimited one is compiled without the select
+        let unit = if self.sensing {
+            control::nu_unit_of(
+                q,
+                self.obstacles_of(i),
+                self.nu_d_min,
+                Some(self.sensing_range),
+            )
+        } else {
+            control::nu_unit_of(q, self.obstacles_of(i), self.nu_d_min, None)
+        };
+        self.nu_gain * unit
     }
 
     /// Agent i's explicit acceleration ((ν + Δν) R^⊥)/m + a_res, given its analytic ν; i is
@@ -722,7 +771,12 @@ impl<const L: usize> LaneModel<L> {
             let vi = [v[0][jx], v[1][jy]];
             let (mut nu, mut bound, mut motion) = (zero, zero, zero);
             if self.avoids[i] && self.with_nu {
-                let t = control::nu_terms_of(q, self.obstacles_of(i), self.nu_d_min);
+                let (obs, d_min) = (self.obstacles_of(i), self.nu_d_min);
+                let t = if self.sensing {
+                    control::nu_terms_of(q, obs, d_min, Some(self.sensing_range))
+                } else {
+                    control::nu_terms_of(q, obs, d_min, None)
+                };
                 nu = self.nu_gain * t.signed;
                 bound = self.nu_gain * t.abs;
                 clearance = clearance.min(t.clearance);
@@ -754,6 +808,10 @@ impl<const L: usize> LaneModel<L> {
 struct LaneResidual<const L: usize> {
     dnu: Vec<Lanes<L>>,
     accel: [Vec<Lanes<L>>; 2],
+    /// The disturbance accelerations of every agent (read only while some lane has one).
+    force: [Vec<Lanes<L>>; 2],
+    /// Per lane: 1 where its disturbance is not zero.
+    forced: Lanes<L>,
 }
 
 /// A factorised tridiagonal matrix (Thomas algorithm) per lane, in chain order.
@@ -856,6 +914,10 @@ struct Progress {
     /// The counts at the start of the trace's chunk.
     base_accepted: usize,
     base_rejected: usize,
+    /// Time (s) of the accepted substeps that start with a robot saturated, and its value at
+    /// the start of the chunk.
+    saturated: f64,
+    base_saturated: f64,
     /// States of a chunk of this control step (the trace pauses it when full).
     chunk: usize,
     retried: bool,
@@ -873,6 +935,8 @@ impl Progress {
         rejected: 0,
         base_accepted: 0,
         base_rejected: 0,
+        saturated: 0.0,
+        base_saturated: 0.0,
         chunk: 0,
         retried: false,
         kind: Kind::Idle,
@@ -919,6 +983,13 @@ pub struct LaneWork<const L: usize> {
     /// Right-hand sides of the two axes' tridiagonal solves.
     rhs: [Vec<Lanes<L>>; 2],
     res: LaneResidual<L>,
+    /// The saturation wrote the explicit terms of agents without one (`ke`): they are
+    /// zeroed when the group stops saturating.
+    ke_dirty: bool,
+    /// Per lane: 1 where some robot is saturated at y_n (stage 1), else 0.
+    sat0: Lanes<L>,
+    /// Some lane's residual has a disturbance force (`LaneResidual::force`).
+    forced: bool,
 }
 
 impl<const L: usize> LaneWork<L> {
@@ -943,6 +1014,7 @@ impl<const L: usize> LaneWork<L> {
                 &mut self.vn,
                 &mut self.rhs,
                 &mut self.res.accel,
+                &mut self.res.force,
             ]);
         for pair in all {
             for v in pair.iter_mut() {
@@ -1045,7 +1117,55 @@ impl<const L: usize> LaneWork<L> {
                 self.ki[0][a][p] *= lm.inv_mass[a][p];
             }
         }
-        lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0])
+        let out = lm.explicit_accel_and_rate(&self.x0, &self.v0, &self.res, &mut self.ke[0]);
+        self.sat0 = Lanes::splat(0.0);
+        if lm.saturating || self.forced {
+            self.sat0 = self.saturate(lm, 0, false);
+        }
+        out
+    }
+
+    /// The actuator limit u_max on the explicit terms of stage `st`, every agent
+    /// ([`control::saturate`]): with the stage's implicit accelerations (`ki[st]`, forces
+    /// when `forces`, divided by the mass here), where an agent's commanded acceleration
+    /// exceeds u_max its explicit term is replaced by the saturated acceleration minus the
+    /// implicit one. The implicit part stays the linear one; the kink of the saturation is
+    /// on the explicit side, evaluated at the stage values. Then the held disturbance
+    /// acceleration of every agent is added (where it is not 0: a select). Returns 1 per lane
+    /// where some agent is saturated.
+    #[inline(always)]
+    fn saturate(&mut self, lm: &LaneModel<L>, st: usize, forces: bool) -> Lanes<L> {
+        let z = Lanes::splat(0.0);
+        let mut any = z;
+        for i in 0..lm.n {
+            let (jx, jy) = (lm.slot[0][i], lm.slot[1][i]);
+            let mut ki = [self.ki[st][0][jx], self.ki[st][1][jy]];
+            if forces {
+                ki[0] *= lm.inv_mass[0][jx];
+                ki[1] *= lm.inv_mass[1][jy];
+            }
+            let ke = if lm.is_explicit[i] {
+                [self.ke[st][0][jx], self.ke[st][1][jy]]
+            } else {
+                [z, z]
+            };
+            let (mut out, mut flag) = (ke, z);
+            if lm.saturating {
+                (out, flag) = control::saturate(ki, ke, lm.u_max);
+            }
+            if self.forced {
+                // the disturbance, an external force, is not saturated
+                let d = [self.res.force[0][i], self.res.force[1][i]];
+                for a in 0..2 {
+                    out[a] = d[a].abs().select_le(z, out[a], out[a] + d[a]);
+                }
+            }
+            self.ke[st][0][jx] = out[0];
+            self.ke[st][1][jy] = out[1];
+            any = any.max(flag);
+        }
+        self.ke_dirty = true;
+        any
     }
 
     /// One substep of the globally stiffly accurate IMEX scheme ARS(2,2,2) (Ascher, Ruuth &
@@ -1069,6 +1189,11 @@ impl<const L: usize> LaneWork<L> {
         let w = h * Lanes::splat(1.0 - ARS_GAMMA);
         for a in 0..2 {
             lm.linear_forces(a, &self.xst[a], &self.vst[a], &mut self.ki[1][a]);
+        }
+        if lm.saturating || self.forced {
+            self.saturate(lm, 1, true);
+        }
+        for a in 0..2 {
             for p in 0..n {
                 self.xs[a][p] = self.x0[a][p] + w * self.vst[a][p];
                 self.vs[a][p] = self.v0[a][p]
@@ -1088,6 +1213,8 @@ impl<const L: usize> LaneWork<L> {
         self.factor(lm, gh);
         let n = lm.n;
         let z = Lanes::splat(0.0);
+        // 1 in the lanes where a robot is saturated at some stage
+        let mut saturated = self.sat0;
         for st in 1..STAGES {
             for a in 0..2 {
                 // predictor: x* = x_n + h Σ_j a^I_sj V_j, v* = v_n + h Σ_j (a^E_sj g_j + a^I_sj f_j)
@@ -1118,6 +1245,9 @@ impl<const L: usize> LaneWork<L> {
             let mut ke = std::mem::take(&mut self.ke[st]);
             lm.explicit_accel(&self.xst, &self.vst, &self.res, &mut ke);
             self.ke[st] = ke;
+            if lm.saturating || self.forced {
+                saturated = saturated.max(self.saturate(lm, st, false));
+            }
         }
         for a in 0..2 {
             // the new state into (xn, vn) and the raw estimate y − ŷ into (xs, vs)
@@ -1141,10 +1271,30 @@ impl<const L: usize> LaneWork<L> {
                 ev[i] = f * h;
             }
         }
+        // where a robot is saturated, the stiff forces of its chain links are on the
+        // explicit side (the saturation's correction), which the implicit stages do not
+        // damp: there the raw estimate is judged
+        let raw = lm.saturating.then(|| self.error_norm(lm));
         // filtered through (I − γh J_I)⁻¹ (see `filter_error`)
         self.filter_error(lm, gh);
-        // summed agent by agent, axis after axis
-        let mut sum = z;
+        let filtered = self.error_norm(lm);
+        match raw {
+            Some(raw) => Lanes(std::array::from_fn(|l| {
+                if saturated.0[l] > 0.0 {
+                    raw.0[l]
+                } else {
+                    filtered.0[l]
+                }
+            })),
+            None => filtered,
+        }
+    }
+
+    /// The WRMS norm of the error estimate in (xs, vs) against the step from (x0, v0) to
+    /// (xn, vn), summed agent by agent, axis after axis.
+    #[inline(always)]
+    fn error_norm(&self, lm: &LaneModel<L>) -> Lanes<L> {
+        let mut sum = Lanes::splat(0.0);
         for a in 0..2 {
             for &p in &lm.slot[a] {
                 let wx = lm.atol + lm.rtol * self.x0[a][p].abs().max(self.xn[a][p].abs());
@@ -1153,7 +1303,7 @@ impl<const L: usize> LaneWork<L> {
                 sum += ex * ex + ev * ev;
             }
         }
-        (sum / Lanes::splat((4 * n) as f64)).sqrt()
+        (sum / Lanes::splat((4 * lm.n) as f64)).sqrt()
     }
 
     /// Lane l takes its candidate (xn, vn) of a substep of length h as its new state,
@@ -1178,6 +1328,9 @@ impl<const L: usize> LaneWork<L> {
                 s.v[a][i] = v;
             }
         }
+        if self.sat0.0[l] > 0.0 {
+            pr.saturated += pr.h;
+        }
         pr.done = if pr.h == pr.rem { dt } else { pr.done + pr.h };
         s.t = pr.t0 + pr.done;
         pr.accepted += 1;
@@ -1194,6 +1347,21 @@ impl<const L: usize> LaneWork<L> {
             // the lane's matrices changed: refactorise whatever the step sizes
             self.fac_h = None;
         }
+        self.res.forced.0[l] = if r.force.iter().flatten().any(|&d| d != 0.0) {
+            1.0
+        } else {
+            0.0
+        };
+        self.forced = self.res.forced.0.iter().any(|&f| f > 0.0);
+        if self.ke_dirty && !lm.saturating && !self.forced {
+            // agents without an explicit term have a zero one again (every stage's explicit
+            // terms are evaluated before they are read)
+            let z = Lanes::splat(0.0);
+            for ke in self.ke.iter_mut().flatten() {
+                ke.iter_mut().for_each(|g| *g = z);
+            }
+            self.ke_dirty = false;
+        }
         for a in 0..2 {
             for (p, &i) in lm.order[a].iter().enumerate() {
                 self.x0[a][p].0[l] = s.x[a][i];
@@ -1205,6 +1373,13 @@ impl<const L: usize> LaneWork<L> {
         }
         for i in 0..lm.n {
             self.res.dnu[i].0[l] = r.dnu[i];
+        }
+        if self.forced {
+            for a in 0..2 {
+                for i in 0..lm.n {
+                    self.res.force[a][i].0[l] = r.force[a].get(i).copied().unwrap_or(0.0);
+                }
+            }
         }
     }
 
@@ -1266,6 +1441,7 @@ impl<const L: usize> LaneWork<L> {
             // first state now), its controller untouched
             p.base_accepted = p.accepted;
             p.base_rejected = p.rejected;
+            p.base_saturated = p.saturated;
             p.chunk = chunk;
             p.kind = Kind::Ark;
             return Some(p);
@@ -1715,9 +1891,20 @@ mod tests {
     }
 
     fn models(formation: &str, n: Option<usize>, count: usize) -> Vec<(Model, State)> {
+        models_with(formation, n, count, |_, _| {})
+    }
+
+    /// [`models`] with environment k's scenario changed by `edit(k, …)` first.
+    fn models_with(
+        formation: &str,
+        n: Option<usize>,
+        count: usize,
+        edit: impl Fn(usize, &mut crate::scenario::Scenario),
+    ) -> Vec<(Model, State)> {
         (0..count)
             .map(|k| {
-                let s = scenario(formation, n, k);
+                let mut s = scenario(formation, n, k);
+                edit(k, &mut s);
                 (Model::new(&s), Model::initial_state(&s))
             })
             .collect()
@@ -1742,7 +1929,12 @@ mod tests {
         let mut rng = 0x5eed_u64;
         let mut compared = 0usize;
         for formation in ["pentagon", "wedge", "line", "grid", "ring"] {
-            let ms = models(formation, None, L);
+            // lanes 0 and 2 with a sensing range of 3 m, 1 and 3 without
+            let ms = models_with(formation, None, L, |k, s| {
+                if k.is_multiple_of(2) {
+                    s.sensing.range = 3.0;
+                }
+            });
             let n_obs = ms.iter().map(|(m, _)| m.obstacles.len()).max().unwrap();
             let mut lm = LaneModel::<L>::new(&ms[0].0, n_obs);
             for (l, (m, _)) in ms.iter().enumerate() {
@@ -1757,6 +1949,7 @@ mod tests {
                 let mut lr = LaneResidual::<L> {
                     dnu: vec![z; n],
                     accel: [vec![z; n], vec![z; n]],
+                    ..Default::default()
                 };
                 let mut scalar = Vec::new();
                 for (l, (m, _)) in ms.iter().enumerate() {
@@ -1893,7 +2086,11 @@ mod tests {
         n: Option<usize>,
         count: usize,
     ) -> usize {
-        let ms = models(formation, n, count);
+        lanes_equal_single_of::<L>(models(formation, n, count))
+    }
+
+    fn lanes_equal_single_of<const L: usize>(ms: Vec<(Model, State)>) -> usize {
+        let count = ms.len();
         let mut alone: Vec<(State, Integrator)> = ms
             .iter()
             .map(|(m, s)| (s.clone(), Integrator::new(m.n)))
@@ -1945,6 +2142,101 @@ mod tests {
             contacts > 0,
             "no contact substep: the runs test less than they say"
         );
+    }
+
+    /// Lane groups that mix environments with a sensing range (2–4 m: obstacles enter and
+    /// leave it) and without one give the bits of each environment stepped alone, and the
+    /// range changes the trajectories.
+    #[test]
+    fn lane_groups_with_limited_sensing_equal_single_environments() {
+        let ranged = |k: usize, s: &mut crate::scenario::Scenario| {
+            if k.is_multiple_of(2) {
+                s.sensing.range = 2.0 + (k % 3) as f64;
+            }
+        };
+        let contacts = lanes_equal_single_of::<4>(models_with("ring", Some(10), 7, ranged))
+            + lanes_equal_single_of::<8>(models_with("pentagon", None, 19, ranged));
+        assert!(contacts > 0, "no contact substep");
+        // the range is in effect: a ranged environment differs from its unlimited self
+        let (limited, full) = (
+            models_with("pentagon", None, 1, ranged).remove(0),
+            models("pentagon", None, 1).remove(0),
+        );
+        let r = Residual::zeros(limited.0.n);
+        let (mut a, mut b) = (limited.1.clone(), full.1.clone());
+        let (mut ia, mut ib) = (Integrator::new(limited.0.n), Integrator::new(full.0.n));
+        for _ in 0..40 {
+            ia.step(&limited.0, &mut a, &r, 0.05).unwrap();
+            ib.step(&full.0, &mut b, &r, 0.05).unwrap();
+        }
+        assert_ne!(a.x, b.x);
+    }
+
+    /// Lane groups that mix environments with an actuator limit (saturated for much of the
+    /// run) and without one, and a group that stops saturating when its limited
+    /// environments are done, give the bits of each environment stepped alone.
+    #[test]
+    fn lane_groups_with_saturation_equal_single_environments() {
+        let limited = |k: usize, s: &mut crate::scenario::Scenario| {
+            if k % 3 != 1 {
+                s.actuator.u_max = 2.0 + k as f64 * 0.5;
+            }
+            if k.is_multiple_of(4) {
+                s.sensing.range = 3.0;
+            }
+        };
+        lanes_equal_single_of::<4>(models_with("ring", Some(10), 7, limited));
+        lanes_equal_single_of::<8>(models_with("pentagon", None, 19, limited));
+        // limited environments first, unlimited after them in the same lanes
+        let mixed = models_with("pentagon", None, 10, |k, s| {
+            if k < 4 {
+                s.actuator.u_max = 3.0;
+            }
+        });
+        lanes_equal_single_of::<4>(mixed);
+    }
+
+    /// With u_max the velocity of every robot changes by at most u_max·dt over a control
+    /// step (the saturated acceleration integrated), where without it the same start
+    /// accelerates several times faster; the saturated time is recorded, and is 0 without
+    /// a limit.
+    #[test]
+    fn saturation_bounds_the_acceleration() {
+        let u_max = 2.0;
+        let (free, mut lim) = (
+            models("pentagon", None, 1).remove(0),
+            models_with("pentagon", None, 1, |_, s| s.actuator.u_max = u_max).remove(0),
+        );
+        let r = Residual::zeros(free.0.n);
+        let (mut a, mut ia) = (free.1.clone(), Integrator::new(free.0.n));
+        let mut ib = Integrator::new(lim.0.n);
+        let (mut fastest, mut saturated) = (0.0f64, 0.0);
+        let dt = 0.05;
+        for step in 0..100 {
+            ia.step(&free.0, &mut a, &r, dt).unwrap();
+            assert_eq!(ia.last_saturated, 0.0);
+            let before = lim.1.clone();
+            ib.step(&lim.0, &mut lim.1, &r, dt).unwrap();
+            saturated += ib.last_saturated;
+            assert!(ib.last_saturated >= 0.0 && ib.last_saturated <= dt * (1.0 + 1e-12));
+            for i in 0..lim.0.n {
+                let dv = geometry::dist(lim.1.vel(i), before.vel(i));
+                assert!(
+                    dv <= u_max * dt * (1.0 + 1e-4),
+                    "step {step} agent {i}: |dv| = {dv} > u_max dt"
+                );
+            }
+            if step == 0 {
+                for i in 0..free.0.n {
+                    fastest = fastest.max(geometry::norm(a.v[0][i], a.v[1][i]) / dt);
+                }
+            }
+        }
+        assert!(
+            fastest > 3.0 * u_max,
+            "the unlimited start is not fast: {fastest}"
+        );
+        assert!(saturated > 0.5, "saturated for {saturated} s only");
     }
 
     /// An environment whose tolerances cannot be met fails in its lane with the error it

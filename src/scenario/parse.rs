@@ -64,6 +64,23 @@ fn positive(v: &Value, key: &str) -> Result<f64> {
     Ok(x)
 }
 
+/// A limit: a number > 0, or +∞ (`inf`) for none; NaN, zero and negatives are errors
+/// naming the key and the value.
+fn limit(v: &Value, key: &str) -> Result<f64> {
+    let x = match v {
+        Value::Int(i) => *i as f64,
+        Value::Float(f) => *f,
+        other => return Err(Error::ty(key, "a number", other.brief())),
+    };
+    if x > 0.0 {
+        return Ok(x);
+    }
+    Err(Error::value(
+        key,
+        format!("must be > 0 (or inf for no limit), got {}", v.brief()),
+    ))
+}
+
 fn nonneg(v: &Value, key: &str) -> Result<f64> {
     let x = number(v, key)?;
     if x < 0.0 {
@@ -295,6 +312,8 @@ impl Scenario {
                 "goal",
                 "controller",
                 "obstacles",
+                "sensing",
+                "actuator",
                 "sim",
             ],
         )?;
@@ -484,6 +503,22 @@ impl Scenario {
             }
         }
 
+        // sensing, actuator
+        let mut sensing = Sensing::default();
+        if let Some((s, sk)) = sub(v, "", "sensing") {
+            check_keys(s, &sk, &["range"])?;
+            if let Some((x, k)) = sub(s, &sk, "range") {
+                sensing.range = limit(x, &k)?;
+            }
+        }
+        let mut actuator = Actuator::default();
+        if let Some((s, sk)) = sub(v, "", "actuator") {
+            check_keys(s, &sk, &["u_max"])?;
+            if let Some((x, k)) = sub(s, &sk, "u_max") {
+                actuator.u_max = limit(x, &k)?;
+            }
+        }
+
         // sim
         let mut sim = Sim::default();
         if let Some((s, sk)) = sub(v, "", "sim") {
@@ -556,6 +591,8 @@ impl Scenario {
             goal,
             controller,
             obstacles,
+            sensing,
+            actuator,
             sim,
         };
         scn.check_bounds()?;

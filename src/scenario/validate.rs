@@ -217,6 +217,24 @@ impl Scenario {
                 "m",
             )?;
         }
+        if self.sensing.range.is_finite() {
+            within(
+                "sensing.range",
+                self.sensing.range,
+                0.0,
+                limits::MAX_LENGTH,
+                "m",
+            )?;
+        }
+        if self.actuator.u_max.is_finite() {
+            within(
+                "actuator.u_max",
+                self.actuator.u_max,
+                0.0,
+                limits::MAX_ACCEL,
+                "m/s²",
+            )?;
+        }
         self.sim.validate()
     }
 

@@ -106,8 +106,20 @@ impl Scenario {
                         .collect(),
                 ),
             ),
-            ("sim", map(sim)),
         ]);
+        if self.sensing.range.is_finite() {
+            top.push((
+                "sensing",
+                map(vec![("range", Value::Float(self.sensing.range))]),
+            ));
+        }
+        if self.actuator.u_max.is_finite() {
+            top.push((
+                "actuator",
+                map(vec![("u_max", Value::Float(self.actuator.u_max))]),
+            ));
+        }
+        top.push(("sim", map(sim)));
         map(top)
     }
 }
