@@ -591,6 +591,11 @@ def find_table(text: str, first_line: str) -> tuple[int, int]:
     the fence."""
     lines = text.split("\n")
     starts = [i for i, line in enumerate(lines) if line == first_line]
+    if not starts:
+        # a table whose columns changed: the one that begins with the same first two
+        # column names (so a stale table is found, and rewritten or reported as stale)
+        head = first_line.split()[:2] if not first_line.startswith("|") else None
+        starts = [i for i, line in enumerate(lines) if head and line.split()[:2] == head]
     if len(starts) != 1:
         raise LookupError(f"{len(starts)} tables begin with {first_line!r}")
     start = end = starts[0]
