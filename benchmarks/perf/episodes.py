@@ -29,16 +29,10 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 HERE = Path(__file__).resolve()
 ROOT = HERE.parents[2]
 
-#: the env presets of the cases (the keyword arguments of FVSA-v0)
-PRESET_KW: dict[str, dict[str, Any]] = {
-    "ring10": {"formation": "ring", "n_agents": 10, "field": "medium"},
-    "n5": {"formation": "pentagon", "field": "medium"},
-}
 #: action draws per environment in the random pools
 POOL = 64
 
@@ -86,7 +80,7 @@ def _vector(case: dict, episode_steps: int) -> dict:
     import fvsa_env  # noqa: F401  (registers FVSA-v0)
 
     N = case["num_envs"]
-    venv = gym.make_vec("FVSA-v0", num_envs=N, threads=case["threads"], **PRESET_KW[case["preset"]])
+    venv = gym.make_vec("FVSA-v0", num_envs=N, threads=case["threads"], **case["env_kwargs"])
     acts = _pool(np.random.default_rng(54321), venv.action_space.shape, case["actions"])
     venv.reset(seed=0)
     episodes = 0
@@ -110,7 +104,7 @@ def _single(case: dict, episode_steps: int) -> dict:
 
     import fvsa_env
 
-    kw = PRESET_KW[case["preset"]]
+    kw = case["env_kwargs"]
     steps = 10 * episode_steps
     rng = np.random.default_rng(12345)
     episodes = 0
@@ -171,7 +165,7 @@ def _ppo(case: dict, episode_steps: int) -> dict:
         num_envs=case["num_envs"],
         threads=case["threads"],
         max_episode_steps=episode_steps,
-        **PRESET_KW[case["preset"]],
+        **case["env_kwargs"],
     )
     venv.seed(0)
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=1024, seed=0, device="cpu", verbose=0)
@@ -230,6 +224,8 @@ def _run(root: Path, case: dict, episode_steps: int) -> dict:
 
 
 def bench_episodes(cfg: dict, other: Path | None) -> dict:
+    from .common import PRESETS  # the benchmark's presets; the workers get their keywords
+
     builds = {"this": ROOT}
     if other is not None:
         builds["previous"] = package_root(other)
@@ -239,7 +235,8 @@ def bench_episodes(cfg: dict, other: Path | None) -> dict:
         for rep in range(cfg["episode_reps"]):
             order = list(builds) if rep % 2 == 0 else list(builds)[::-1]
             for b in order:
-                runs[b].append(_run(builds[b], case, cfg["episode_steps"]))
+                kw = {**case, "env_kwargs": PRESETS[case["preset"]]}
+                runs[b].append(_run(builds[b], kw, cfg["episode_steps"]))
         row = dict(case)
         for b, rs in runs.items():
             ok = [r for r in rs if "error" not in r]
