@@ -2,6 +2,7 @@
 
     python benchmarks/accuracy.py                     # 5 fields per preset (120) + paper; ~10 min
     python benchmarks/accuracy.py --per-preset 1 --json out/bench/accuracy.json
+    python benchmarks/accuracy.py --per-preset 1 --u-max 3       # with the actuator limit
 
 Cases: every shipped scenario (fvsa_env/scenarios: the paper's figures), and random fields of
 every formation preset (pentagon, wedge, line, grid, ring, random) × every field preset
@@ -105,6 +106,7 @@ def row(name, s, method, r, engine_s, tj, ref, ref_s, nodal) -> dict:
         "substeps_per_step_mean": float(per_step.mean()),
         "substeps_per_step_max": float(per_step.max()),
         "rejected": int(r.metrics["rejected_steps"]),
+        "saturated_fraction": float(r.metrics["saturated_fraction"]),
         "engine_ms": 1e3 * engine_s,
         "reference_s": ref_s,
     }
@@ -161,26 +163,41 @@ def main() -> None:
         "reference (default: the scenarios' own)",
     )
     ap.add_argument("--no-paper", action="store_true", help="only the random fields")
+    ap.add_argument(
+        "--u-max", type=float, default=None, help="actuator limit u_max (m/s²) on every case"
+    )
+    ap.add_argument(
+        "--sensing-range", type=float, default=None, help="sensing range (m) on every case"
+    )
     args = ap.parse_args()
+    over: dict = {}
     tols = (("rtol", args.rtol), ("atol", args.atol), ("atol_velocity", args.atol_velocity))
-    over = {k: v for k, v in tols if v is not None}
+    sim = {k: v for k, v in tols if v is not None}
+    if sim:
+        over["sim"] = sim
+    if args.u_max is not None:
+        over["actuator"] = {"u_max": args.u_max}
+    if args.sensing_range is not None:
+        over["sensing"] = {"range": args.sensing_range}
     methods: list[str | None] = [m for m in args.method.split(",") if m] or [None]
     rows = {"paper": [], "random": []}
     print(
-        f"{'case':30s} {'method':>6s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} {'judged (s)':>10s} "
-        f"{'substeps/step':>14s} {'max':>5s} {'engine ms':>9s} {'Radau s':>8s}"
+        f"{'case':30s} {'method':>6s} {'n':>3s} {'g':>5s} {'max err (m)':>12s} "
+        f"{'judged (s)':>10s} {'substeps/step':>14s} {'max':>5s} {'sat':>5s} "
+        f"{'engine ms':>9s} {'Radau s':>8s}"
     )
     kinds = [("paper", [] if args.no_paper else paper_cases())]
     kinds.append(("random", random_cases(args.per_preset)))
     for kind, cases in kinds:
         for name, s in cases:
-            for r in judge(name, s.replace(sim=over) if over else s, methods):
+            for r in judge(name, s.replace(**over) if over else s, methods):
                 rows[kind].append(r)
                 print(
                     f"{r['case']:30s} {r['method']:>6s} {r['n']:3d} {r['nu_gain']:5.0f} "
                     f"{r['max_err_m']:12.2e} {r['judged_until_s']:10.3f} "
                     f"{r['substeps_per_step_mean']:14.1f} {r['substeps_per_step_max']:5.0f} "
-                    f"{r['engine_ms']:9.1f} {r['reference_s']:8.1f}",
+                    f"{r['saturated_fraction']:5.2f} {r['engine_ms']:9.1f} "
+                    f"{r['reference_s']:8.1f}",
                     flush=True,
                 )
     summ = {

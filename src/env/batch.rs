@@ -642,50 +642,94 @@ mod tests {
             terminate_on_collision: false,
             slots: 5,
             sim: Default::default(),
+            sensing_range: None,
+            u_max: None,
+            noise: Default::default(),
+            lidar: None,
         }
     }
 
     #[test]
     fn batch_equals_single_envs_and_threads_do_not_matter() {
         for method in [None, Some(Method::Ark4), Some(Method::Ark5)] {
-            batch_equals_single_envs(method);
+            batch_equals_singles(EnvConfig {
+                sim: SimSettings {
+                    method,
+                    ..Default::default()
+                },
+                ..cfg()
+            });
         }
     }
 
-    /// The batch of every instruction set and thread count steps the bits of single
-    /// environments, with the integrator pair `method`.
-    fn batch_equals_single_envs(method: Option<Method>) {
-        let cfg = || EnvConfig {
-            sim: SimSettings {
-                method,
-                ..Default::default()
+    /// With a sensing range (3 m: obstacles enter and leave it during the episodes) the
+    /// batch's lane groups still give the bits of single environments.
+    #[test]
+    fn batch_equals_single_envs_with_limited_sensing() {
+        batch_equals_singles(EnvConfig {
+            sensing_range: Some(3.0),
+            ..cfg()
+        });
+    }
+
+    /// With an actuator limit (saturated for much of the episodes) the batch's lane groups
+    /// give the bits of single environments too.
+    #[test]
+    fn batch_equals_single_envs_with_saturation() {
+        batch_equals_singles(EnvConfig {
+            u_max: Some(4.0),
+            sensing_range: Some(3.0),
+            ..cfg()
+        });
+    }
+
+    /// With every perturbation on (observation and action noise, a disturbance held over
+    /// two control steps), the batch's environments draw them from their own episode seeds
+    /// and give the bits of single environments.
+    #[test]
+    fn batch_equals_single_envs_with_perturbations() {
+        batch_equals_singles(EnvConfig {
+            u_max: Some(6.0),
+            noise: super::super::config::Noise {
+                obs_position: 0.05,
+                obs_velocity: 0.02,
+                action: 0.1,
+                disturbance: 0.5,
+                disturbance_hold: 0.1,
             },
             ..cfg()
-        };
+        });
+    }
+
+    /// The batch of every instruction set and thread count steps the bits of single
+    /// environments of `c`.
+    fn batch_equals_singles(c: EnvConfig) {
         // 11 environments: lane groups of 4 and of 8 with a partly filled last group, and
         // resets scattering the environments that step within a group
         let n = 11;
         let mut batches = vec![];
         for simd in Simd::ALL.into_iter().filter(|&s| s <= Simd::detected()) {
             for threads in [1, 2] {
-                let mut b = Batch::new(cfg(), n, threads, Some(50)).unwrap();
+                let mut b = Batch::new(c.clone(), n, threads, Some(50)).unwrap();
                 b.set_simd(simd);
                 batches.push(b);
             }
         }
-        let mut singles: Vec<Env> = (0..n).map(|_| Env::new(Arc::new(cfg())).unwrap()).collect();
+        let mut singles: Vec<Env> = (0..n)
+            .map(|_| Env::new(Arc::new(c.clone())).unwrap())
+            .collect();
         let o1 = batches[0].reset(Some(100)).unwrap();
         for b in &mut batches[1..] {
             assert_eq!(b.reset(Some(100)).unwrap(), o1);
         }
-        let od = cfg().obs_dim();
+        let od = c.obs_dim();
         for (i, e) in singles.iter_mut().enumerate() {
             e.reset(Some(100 + i as u64)).unwrap();
             let mut o = vec![0.0; od];
             e.observe(&mut o);
             assert_eq!(&o1[i * od..(i + 1) * od], &o[..]);
         }
-        let ad = cfg().act_dim();
+        let ad = c.act_dim();
         let mut done = vec![false; n];
         for t in 0..120 {
             let acts: Vec<f32> = (0..n * ad)
@@ -694,7 +738,7 @@ mod tests {
             let r1 = batches[0].step(&acts).unwrap();
             for b in &mut batches[1..] {
                 let r = b.step(&acts).unwrap();
-                assert_eq!(r.obs, r1.obs, "{method:?} {:?} step {t}", b.simd());
+                assert_eq!(r.obs, r1.obs, "{:?} {:?} step {t}", c.sim.method, b.simd());
                 assert_eq!(r.reward, r1.reward);
                 assert_eq!(r.reset, r1.reset);
                 let same_metrics = r
@@ -719,7 +763,8 @@ mod tests {
                 assert_eq!(
                     &r1.obs[i * od..(i + 1) * od],
                     &o[..],
-                    "{method:?} env {i} step {t}"
+                    "{:?} env {i} step {t}",
+                    c.sim.method
                 );
             }
         }

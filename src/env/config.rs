@@ -177,12 +177,76 @@ pub struct EnvConfig {
     pub slots: usize,
     /// Integrator settings of every episode.
     pub sim: SimSettings,
+    /// Sensing range ρ (m) of every episode's scenario, replacing its `sensing.range`
+    /// (None: the scenario's own; +∞ for random ones).
+    pub sensing_range: Option<f64>,
+    /// Actuator limit u_max (m/s²) of every episode's scenario, replacing its
+    /// `actuator.u_max` (None: the scenario's own; +∞ for random ones).
+    pub u_max: Option<f64>,
+    /// Perturbations drawn from the episode's own generator (all 0: none).
+    pub noise: Noise,
+    /// The lidar observation (`observation = "lidar"`): rays per co-leader and their range
+    /// (m), in place of the k nearest obstacles; None: the nearest obstacles.
+    pub lidar: Option<Lidar>,
+}
+
+/// A lidar per co-leader: `rays` rays at angles 2πm/rays (m = 0, 1, …, from the +x axis,
+/// counter-clockwise, world frame) from its position, each giving the distance to the first
+/// obstacle boundary it meets, up to `range`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lidar {
+    /// Rays (1 … 1024).
+    pub rays: usize,
+    /// Range (m) > 0.
+    pub range: f64,
+}
+
+/// Default lidar rays per co-leader.
+pub const DEFAULT_LIDAR_RAYS: usize = 16;
+/// Default lidar range (m).
+pub const DEFAULT_LIDAR_RANGE: f64 = 10.0;
+/// Most lidar rays per co-leader.
+pub const MAX_LIDAR_RAYS: usize = 1024;
+
+/// The perturbations of an episode, each a standard deviation σ of a Gaussian (0: off),
+/// drawn from the episode's own generator (seeded by its episode seed), so that an episode
+/// is reproduced by its seed.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Noise {
+    /// σ of the observed position of each co-leader (m), per axis and step: every
+    /// position feature (goal error, R, ν, obstacle offsets and clearances) is of the noisy
+    /// position.
+    pub obs_position: f64,
+    /// σ of the observed velocity of each co-leader (m/s), per axis and step (velocity, R).
+    pub obs_velocity: f64,
+    /// σ added to every action component (action units) after it is clipped to [−1, 1];
+    /// the sum is clipped again.
+    pub action: f64,
+    /// σ of the disturbance acceleration on every robot (m/s²), per axis: piecewise
+    /// constant, drawn anew every `disturbance_hold` and held over the control steps, an
+    /// external force the actuator limit does not saturate.
+    pub disturbance: f64,
+    /// τ (s): how long a disturbance is held (rounded to whole control steps, at least one).
+    pub disturbance_hold: f64,
+}
+
+impl Noise {
+    /// True if any perturbation is on.
+    pub fn any(&self) -> bool {
+        self.obs_position > 0.0
+            || self.obs_velocity > 0.0
+            || self.action > 0.0
+            || self.disturbance > 0.0
+    }
 }
 
 impl EnvConfig {
     /// Observation floats per slot.
     pub fn obs_per_slot(&self) -> usize {
-        OBS_BASE + OBS_PER_OBSTACLE * self.k_obstacles
+        match self.lidar {
+            Some(l) => OBS_BASE + l.rays,
+            None => OBS_BASE + OBS_PER_OBSTACLE * self.k_obstacles,
+        }
     }
     /// Observation floats.
     pub fn obs_dim(&self) -> usize {
@@ -259,6 +323,52 @@ impl EnvConfig {
         if self.slots == 0 {
             return Err(Error::value("slots", "must be >= 1"));
         }
+        if let Some(r) = self.sensing_range {
+            check_limit("sensing_range", r)?;
+            if r.is_finite() {
+                within("sensing_range", r, 0.0, limits::MAX_LENGTH, "m")?;
+            }
+        }
+        let nz = &self.noise;
+        for (k, v, unit) in [
+            ("obs_noise_position", nz.obs_position, "m"),
+            ("obs_noise_velocity", nz.obs_velocity, "m/s"),
+            ("action_noise", nz.action, ""),
+            ("disturbance_std", nz.disturbance, "m/s²"),
+        ] {
+            limits::within_incl(k, v, 0.0, limits::MAX_NOISE, unit)?;
+        }
+        if nz.disturbance_hold.is_nan() || nz.disturbance_hold < 0.0 {
+            return Err(Error::value(
+                "disturbance_hold",
+                format!(
+                    "must be >= 0 s (0: one control step), got {}",
+                    nz.disturbance_hold
+                ),
+            ));
+        }
+        limits::within_incl(
+            "disturbance_hold",
+            nz.disturbance_hold,
+            0.0,
+            limits::MAX_DURATION,
+            "s",
+        )?;
+        if let Some(l) = self.lidar {
+            if l.rays == 0 || l.rays > MAX_LIDAR_RAYS {
+                return Err(Error::value(
+                    "lidar_rays",
+                    format!("must be an integer in 1..={MAX_LIDAR_RAYS}, got {}", l.rays),
+                ));
+            }
+            within("lidar_range", l.range, 0.0, limits::MAX_LENGTH, "m")?;
+        }
+        if let Some(u) = self.u_max {
+            check_limit("u_max", u)?;
+            if u.is_finite() {
+                within("u_max", u, 0.0, limits::MAX_ACCEL, "m/s²")?;
+            }
+        }
         // the integrator settings against the scenario's bounds, at this dt
         let mut sim = match &self.source {
             Source::Fixed(s) => s.sim,
@@ -282,6 +392,27 @@ fn cfg_num(v: &Value, key: &str) -> Result<f64> {
     }
 }
 
+/// A limit > 0, or +∞ for none (None leaves the scenario's own).
+fn check_limit(key: &str, x: f64) -> Result<()> {
+    if x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::value(
+            key,
+            format!("must be > 0 (or inf or None for no limit), got {x}"),
+        ))
+    }
+}
+
+/// A limit kwarg: a number (any, checked by [`EnvConfig::validate`]), +∞ allowed.
+fn cfg_limit(v: &Value, key: &str) -> Result<f64> {
+    match v {
+        Value::Int(i) => Ok(*i as f64),
+        Value::Float(f) => Ok(*f),
+        o => Err(Error::ty(key, "a number or None", o.brief())),
+    }
+}
+
 fn cfg_bool(v: &Value, key: &str) -> Result<bool> {
     match v {
         Value::Bool(b) => Ok(*b),
@@ -294,7 +425,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 16] = [
+        const KEYS: [&str; 26] = [
             "formation",
             "n_agents",
             "field",
@@ -311,6 +442,16 @@ impl EnvConfig {
             "override_controller",
             "formation_size",
             "sim",
+            "sensing_range",
+            "u_max",
+            "obs_noise_position",
+            "obs_noise_velocity",
+            "action_noise",
+            "disturbance_std",
+            "disturbance_hold",
+            "observation",
+            "lidar_rays",
+            "lidar_range",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -487,6 +628,55 @@ impl EnvConfig {
                 Some(v) => SimSettings::from_value(v)?,
                 None => SimSettings::default(),
             },
+            sensing_range: get("sensing_range")
+                .map(|x| cfg_limit(x, "sensing_range"))
+                .transpose()?,
+            u_max: get("u_max").map(|x| cfg_limit(x, "u_max")).transpose()?,
+            noise: {
+                let sigma = |k: &str| -> Result<f64> {
+                    get(k)
+                        .map(|x| cfg_limit(x, k))
+                        .transpose()
+                        .map(|x| x.unwrap_or(0.0))
+                };
+                Noise {
+                    obs_position: sigma("obs_noise_position")?,
+                    obs_velocity: sigma("obs_noise_velocity")?,
+                    action: sigma("action_noise")?,
+                    disturbance: sigma("disturbance_std")?,
+                    disturbance_hold: sigma("disturbance_hold")?,
+                }
+            },
+            lidar: match get("observation") {
+                None => None,
+                Some(Value::Str(s)) if s == "nearest" => None,
+                Some(Value::Str(s)) if s == "lidar" => Some(Lidar {
+                    rays: match get("lidar_rays") {
+                        None => DEFAULT_LIDAR_RAYS,
+                        Some(Value::Int(i)) if *i >= 1 => *i as usize,
+                        Some(o @ Value::Int(_)) => {
+                            return Err(Error::value(
+                                "lidar_rays",
+                                format!(
+                                    "must be an integer in 1..={MAX_LIDAR_RAYS}, got {}",
+                                    o.brief()
+                                ),
+                            ));
+                        }
+                        Some(o) => return Err(Error::ty("lidar_rays", "an int", o.brief())),
+                    },
+                    range: get("lidar_range")
+                        .map(|x| cfg_limit(x, "lidar_range"))
+                        .transpose()?
+                        .unwrap_or(DEFAULT_LIDAR_RANGE),
+                }),
+                Some(o) => {
+                    return Err(Error::value(
+                        "observation",
+                        format!("must be \"nearest\" or \"lidar\", got {}", o.brief()),
+                    ));
+                }
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -538,5 +728,15 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("goal_tolerance", Value::Float(DEFAULT_GOAL_TOLERANCE)),
         ("speed_tolerance", Value::Float(DEFAULT_SPEED_TOLERANCE)),
         ("sim", Value::Null),
+        ("sensing_range", Value::Null),
+        ("u_max", Value::Null),
+        ("obs_noise_position", Value::Float(0.0)),
+        ("obs_noise_velocity", Value::Float(0.0)),
+        ("action_noise", Value::Float(0.0)),
+        ("disturbance_std", Value::Float(0.0)),
+        ("disturbance_hold", Value::Float(0.0)),
+        ("observation", Value::Str("nearest".into())),
+        ("lidar_rays", Value::Int(DEFAULT_LIDAR_RAYS as i64)),
+        ("lidar_range", Value::Float(DEFAULT_LIDAR_RANGE)),
     ]
 }
