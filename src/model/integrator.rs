@@ -2880,9 +2880,9 @@ mod tests {
         assert!(!lm.fits(&grid[0].0));
         // room for fewer obstacles than the dense field's 8
         assert!(!LaneModel::<4>::new(&ring[2].0, 0).fits(&ring[1].0));
-        // another integrator pair
+        // another integrator pair than the default
         let mut s = scenario("ring", Some(10), 1);
-        s.sim.method = Method::Ark4;
+        s.sim.method = Method::Ark3;
         assert!(!lm.fits(&Model::new(&s)));
     }
 

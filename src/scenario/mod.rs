@@ -21,10 +21,10 @@
 //! | `sim.duration` | — | s | 20.0 | samples t = 0, dt, …, duration |
 //! | `sim.dt` | Δt | s | 0.05 | control / sampling step |
 //! | `sim.max_substep` | h_max | s | 0.05 | largest integrator substep (upper bound of the step-size controller) |
-//! | `sim.rtol` | rtol | — | 1e-7 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
-//! | `sim.atol` | atol | m, m/s | 1e-7 | same (positions; velocities too unless `sim.atol_velocity`) |
+//! | `sim.rtol` | rtol | — | 1e-6 | local error test: WRMS of err_c / (atol + rtol·\|y_c\|) ≤ 1 over positions and velocities |
+//! | `sim.atol` | atol | m, m/s | 1e-6 | same (positions; velocities too unless `sim.atol_velocity`) |
 //! | `sim.atol_velocity` | atol_v | m/s | atol | absolute tolerance of the velocity components in the same test |
-//! | `sim.method` | — | — | `"ark3"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
+//! | `sim.method` | — | — | `"ark4"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -267,7 +267,7 @@ impl Default for Sim {
 }
 
 /// Default integrator method (`sim.method`).
-pub const DEFAULT_METHOD: Method = Method::Ark3;
+pub const DEFAULT_METHOD: Method = Method::Ark4;
 
 /// Default control step Δt (s): a scenario's `sim.dt`, a random scenario's and an
 /// environment's `dt`.
@@ -283,10 +283,10 @@ pub const DEFAULT_STIFFNESS: f64 = 5500.0;
 pub const DEFAULT_DAMPING: f64 = 12000.0;
 
 /// Default relative tolerance of the integrator's local error test.
-pub const DEFAULT_RTOL: f64 = 1e-7;
+pub const DEFAULT_RTOL: f64 = 1e-6;
 
 /// Default absolute tolerance of the integrator's local error test (m, m/s).
-pub const DEFAULT_ATOL: f64 = 1e-7;
+pub const DEFAULT_ATOL: f64 = 1e-6;
 
 /// Default largest substep h_max of the integrator (s).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.05;
@@ -406,11 +406,12 @@ radius = 1.0
     #[test]
     fn the_method_is_read_written_and_checked_by_name() {
         let base = "[formation]\nshape=[[0,0],[1,1]]\n[sim]\n";
-        let s = Scenario::from_toml_str(&format!("{base}method = \"ark4\"\n")).unwrap();
-        assert_eq!(s.sim.method, Method::Ark4);
+        let s = Scenario::from_toml_str(&format!("{base}method = \"ark3\"\n")).unwrap();
+        assert_eq!(s.sim.method, Method::Ark3);
         assert_eq!(Scenario::from_value(&s.to_value()).unwrap(), s);
         let d = Scenario::from_toml_str("[formation]\nshape=[[0,0],[1,1]]\n").unwrap();
-        assert_eq!(d.sim.method, Method::Ark3);
+        assert_eq!(d.sim.method, DEFAULT_METHOD);
+        assert_eq!(DEFAULT_METHOD, Method::Ark4);
         let e = Scenario::from_toml_str(&format!("{base}method = \"rk45\"\n")).unwrap_err();
         let msg = e.to_string();
         assert!(
