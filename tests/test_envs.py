@@ -704,6 +704,18 @@ VEC_CASES = {
         50,
         True,
     ),
+    "randomization": (
+        {
+            "field": "dense",
+            "randomize_mass": 1.5,
+            "randomize_spring": 1.5,
+            "randomize_radius": 1.3,
+            "action_noise": 0.1,
+        },
+        15,
+        50,
+        True,
+    ),
     "terminations": ({"field": "empty", "alpha": 1.0, "b": 1.0}, 400, 330, False),
 }
 

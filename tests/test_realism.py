@@ -1,6 +1,7 @@
 """The model's options beyond the ideal robot: limited sensing (``sensing_range``), the
 actuator limit (``u_max``), the seeded perturbations (observation and action noise, a
-held disturbance force) and the lidar observation.
+held disturbance force), the lidar observation and the per-episode randomization of the
+masses, links and obstacle radii (``randomize_*``).
 
 Each option is off by default (the default trajectories are the pinned ones of the other
 tests); here each is checked for what it does when on, in every environment kind, and for
@@ -413,4 +414,140 @@ def test_checkers_pass_with_the_lidar():
     check_env(env.unwrapped, skip_render_check=True)
     assert env.observation_space.shape == (env.unwrapped.n_slots * (8 + 12),)
     par = fvsa_env.parallel_env(field="dense", observation="lidar", sensing_range=3.0)
+    parallel_api_test(par, num_cycles=30)
+
+
+# ---------------------------------------------------------------------------- randomization
+
+RANDOMIZED = {"randomize_mass": 1.3, "randomize_spring": 1.3, "randomize_radius": 1.2}
+
+
+def _drawn(seed: int, **kw) -> dict:
+    """The scenario dict of the episode ``reset(seed)`` draws (dense field)."""
+    e = FVSAEnv(**({"field": "dense"} | kw))
+    e.reset(seed=seed)
+    return e.scenario.to_dict()
+
+
+def test_randomized_values_are_within_their_factors_and_differ_across_episodes():
+    f_m, f_s, f_r = (RANDOMIZED[k] for k in RANDOMIZED)
+    tol = 1 + 1e-12
+    masses = []
+    for seed in range(4):
+        plain, d = _drawn(seed), _drawn(seed, **RANDOMIZED)
+        m = np.asarray(d["formation"]["mass"])
+        assert m.shape == (5,) and plain["formation"]["mass"] == 1.0
+        assert ((m >= 1 / f_m / tol) & (m <= f_m * tol)).all(), m
+        masses.append(m)
+        for key, base in (("stiffness", 5500.0), ("damping", 12000.0)):
+            links = d["formation"][key]
+            for axis in ("x", "y"):
+                v = np.asarray(links[axis])
+                assert v.shape == (4,)
+                assert ((v >= base / f_s / tol) & (v <= base * f_s * tol)).all(), (key, v)
+            assert links["x"] != links["y"]  # each link of each chain drawn apart
+        # the same field (centres, start, goal), each radius within its factor
+        r0 = np.array([o["radius"] for o in plain["obstacles"]])
+        r = np.array([o["radius"] for o in d["obstacles"]])
+        assert [o["center"] for o in d["obstacles"]] == [o["center"] for o in plain["obstacles"]]
+        assert d["start"] == plain["start"] and d["goal"] == plain["goal"]
+        assert ((r >= r0 / f_r / tol) & (r <= r0 * f_r * tol)).all()
+        assert not np.array_equal(r, r0)
+    assert len({m.tobytes() for m in masses}) == 4
+    # a streamed episode draws too
+    e = FVSAEnv(field="dense", **RANDOMIZED)
+    e.reset(seed=0)
+    e.reset()
+    assert e.scenario.to_dict()["formation"]["mass"] != _drawn(0, **RANDOMIZED)["formation"]["mass"]
+
+
+def test_randomized_episodes_are_reproduced_by_their_seed_and_replayed_by_simulate():
+    a = _episode(3, steps=30, **RANDOMIZED)
+    b = _episode(3, steps=30, **RANDOMIZED)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert _drawn(3, **RANDOMIZED) == _drawn(3, **RANDOMIZED)
+    # the engine integrates the drawn values: a zero-action episode is simulate() of the
+    # episode's scenario, sample for sample
+    e = FVSAEnv(field="dense", **RANDOMIZED)
+    e.reset(seed=3)
+    ref = simulate(e.scenario)
+    zero = np.zeros(e.action_space.shape, np.float32)
+    for t in range(1, 41):
+        e.step(zero)
+        np.testing.assert_array_equal(e.positions, ref.positions[t], err_msg=f"step {t}")
+    assert not np.array_equal(ref.positions[:41], simulate(Scenario.random(3, field="dense")).positions[:41])
+
+
+def test_a_heavier_formation_responds_more_slowly():
+    """From rest, the attract law's force is the same whatever the masses: the episode whose
+    robots are heavier in total has moved its centre of mass less after a second."""
+    scn = Scenario.from_dict({**BASE, "obstacles": []})
+    e = FVSAEnv(scenario=scn, randomize_mass=2.0)
+    moved = {}
+    zero = np.zeros(e.action_space.shape, np.float32)
+    for seed in range(8):
+        e.reset(seed=seed)
+        m = np.asarray(e.scenario.to_dict()["formation"]["mass"])
+        c0 = (m[:, None] * e.positions).sum(0) / m.sum()
+        for _ in range(20):
+            e.step(zero)
+        c1 = (m[:, None] * e.positions).sum(0) / m.sum()
+        moved[m.sum()] = float(np.linalg.norm(c1 - c0))
+    totals = sorted(moved)
+    assert totals[-1] > totals[0] * 1.3  # the draws span a range of total masses
+    d = [moved[t] for t in totals]
+    assert all(x > y for x, y in zip(d, d[1:], strict=False)), d
+
+
+def test_randomization_at_factor_one_is_the_default_bits():
+    ones = {k: 1.0 for k in RANDOMIZED}
+    a, b = _episode(7), _episode(7, **ones)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert _drawn(7, **ones) == _drawn(7)
+    # a kind at 1 keeps its values; the others' draws do not depend on it
+    only_mass = _drawn(7, randomize_mass=1.3)
+    every = _drawn(7, **RANDOMIZED)
+    assert only_mass["formation"]["mass"] == every["formation"]["mass"]
+    assert only_mass["formation"]["stiffness"] == 5500.0
+    assert only_mass["obstacles"] == _drawn(7)["obstacles"]
+
+
+def test_a_grown_obstacle_never_covers_a_start_or_goal():
+    """At the largest factor the radius of an obstacle is capped at half its clearance from
+    the nearest start or goal position: every episode starts (no scenario error), with every
+    robot outside every obstacle."""
+    e = FVSAEnv(field="dense", randomize_radius=10.0)
+    plain = FVSAEnv(field="dense")
+    grew = 0
+    for seed in range(10):
+        e.reset(seed=seed)
+        plain.reset(seed=seed)
+        pts = np.vstack([e.scenario.start_positions, e.scenario.goals])
+        obs, obs0 = e.scenario.obstacles, plain.scenario.obstacles  # (k, 3): x, y, r
+        for o, o0 in zip(obs, obs0, strict=True):
+            c = np.linalg.norm(pts - o[:2], axis=1).min() - o[2]
+            c0 = np.linalg.norm(pts - o0[:2], axis=1).min() - o0[2]
+            assert c >= 0.5 * c0 - 1e-9 and c > 0, (seed, c, c0)
+            grew += o[2] > o0[2]
+    assert grew > 0
+
+
+@pytest.mark.parametrize("key", list(RANDOMIZED))
+@pytest.mark.parametrize("bad", [0.5, 0.0, -1.0, float("nan"), math.inf, 11.0])
+def test_bad_randomization_factors_name_the_key_and_value(key, bad):
+    pattern = rf"{key}: must be a factor within \[1, 10\].*got (0.5|0|-1|NaN|inf|11)"
+    with pytest.raises(ValueError, match=pattern):
+        FVSAEnv(**{key: bad})
+    with pytest.raises(ValueError, match=key):
+        FVSAVectorEnv(2, **{key: bad})
+    with pytest.raises(TypeError, match=key):
+        FVSAEnv(**{key: "large"})
+
+
+def test_checkers_pass_with_randomization():
+    env = gym.make("FVSA-v0", field="dense", **RANDOMIZED)
+    check_env(env.unwrapped, skip_render_check=True)
+    par = fvsa_env.parallel_env(field="dense", **RANDOMIZED)
     parallel_api_test(par, num_cycles=30)

@@ -645,6 +645,7 @@ mod tests {
             u_max: None,
             noise: Default::default(),
             lidar: None,
+            randomize: Default::default(),
         }
     }
 
@@ -687,6 +688,24 @@ mod tests {
                 action: 0.1,
                 disturbance: 0.5,
                 disturbance_hold: 0.1,
+            },
+            ..cfg()
+        });
+    }
+
+    /// With every mass, link and radius randomized per episode (and a perturbation on), each
+    /// environment of the batch draws its episode's scenario as it does alone.
+    #[test]
+    fn batch_equals_single_envs_with_randomization() {
+        batch_equals_singles(EnvConfig {
+            randomize: super::super::config::Randomize {
+                mass: 1.5,
+                spring: 1.5,
+                radius: 1.3,
+            },
+            noise: super::super::config::Noise {
+                disturbance: 0.5,
+                ..Default::default()
             },
             ..cfg()
         });

@@ -173,7 +173,45 @@ pub struct EnvConfig {
     /// The lidar observation (`observation = "lidar"`): rays per co-leader and their range
     /// (m), in place of the k nearest obstacles; None: the nearest obstacles.
     pub lidar: Option<Lidar>,
+    /// Per-episode randomization of the robots and obstacles (all factors 1: none).
+    pub randomize: Randomize,
 }
+
+/// Per-episode randomization of the robots and obstacles: each a factor f ≥ 1 (1: off),
+/// every value x of its kind drawn log-uniformly within [x/f, x·f], x·exp(U(−ln f, ln f)),
+/// from the episode's own generator (seeded by its episode seed), so that an episode is
+/// reproduced by its seed (see [`super::randomize`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Randomize {
+    /// f of each robot's mass m_i, per robot.
+    pub mass: f64,
+    /// f of each link's stiffness K_{a,k} and damping C_{a,k}, per link of each axis's
+    /// chain, K and C drawn apart.
+    pub spring: f64,
+    /// f of each obstacle's radius r_k, per obstacle (an obstacle's growth is capped so that
+    /// it keeps at least half its clearance from every start and goal position).
+    pub radius: f64,
+}
+
+impl Default for Randomize {
+    fn default() -> Self {
+        Randomize {
+            mass: 1.0,
+            spring: 1.0,
+            radius: 1.0,
+        }
+    }
+}
+
+impl Randomize {
+    /// True if any factor is above 1.
+    pub fn any(&self) -> bool {
+        self.mass > 1.0 || self.spring > 1.0 || self.radius > 1.0
+    }
+}
+
+/// Largest randomization factor (a range of ×/÷ 10).
+pub const MAX_RANDOMIZE_FACTOR: f64 = 10.0;
 
 /// A lidar per co-leader: `rays` rays at angles 2πm/rays (m = 0, 1, …, from the +x axis,
 /// counter-clockwise, world frame) from its position, each giving the distance to the first
@@ -339,6 +377,23 @@ impl EnvConfig {
             limits::MAX_DURATION,
             "s",
         )?;
+        let rz = &self.randomize;
+        for (k, f) in [
+            ("randomize_mass", rz.mass),
+            ("randomize_spring", rz.spring),
+            ("randomize_radius", rz.radius),
+        ] {
+            if !(f.is_finite() && (1.0..=MAX_RANDOMIZE_FACTOR).contains(&f)) {
+                return Err(Error::value(
+                    k,
+                    format!(
+                        "must be a factor within [1, {}] (1: not randomized), got {}",
+                        limits::num(MAX_RANDOMIZE_FACTOR),
+                        limits::num(f)
+                    ),
+                ));
+            }
+        }
         if let Some(l) = self.lidar {
             if l.rays == 0 || l.rays > MAX_LIDAR_RAYS {
                 return Err(Error::value(
@@ -410,7 +465,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 26] = [
+        const KEYS: [&str; 29] = [
             "formation",
             "n_agents",
             "field",
@@ -437,6 +492,9 @@ impl EnvConfig {
             "observation",
             "lidar_rays",
             "lidar_range",
+            "randomize_mass",
+            "randomize_spring",
+            "randomize_radius",
         ];
         let Value::Map(items) = v else {
             return Err(Error::ty("config", "a table", v.brief()));
@@ -662,6 +720,19 @@ impl EnvConfig {
                     ));
                 }
             },
+            randomize: {
+                let factor = |k: &str| -> Result<f64> {
+                    get(k)
+                        .map(|x| cfg_limit(x, k))
+                        .transpose()
+                        .map(|x| x.unwrap_or(1.0))
+                };
+                Randomize {
+                    mass: factor("randomize_mass")?,
+                    spring: factor("randomize_spring")?,
+                    radius: factor("randomize_radius")?,
+                }
+            },
         };
         cfg.validate()?;
         Ok(cfg)
@@ -723,5 +794,8 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("observation", Value::Str("nearest".into())),
         ("lidar_rays", Value::Int(DEFAULT_LIDAR_RAYS as i64)),
         ("lidar_range", Value::Float(DEFAULT_LIDAR_RANGE)),
+        ("randomize_mass", Value::Float(1.0)),
+        ("randomize_spring", Value::Float(1.0)),
+        ("randomize_radius", Value::Float(1.0)),
     ]
 }

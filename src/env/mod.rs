@@ -23,9 +23,14 @@
 //! With a sensing range ρ (`sensing_range`, `sensing.range`), an obstacle of clearance > ρ
 //! is not sensed: it is neither in ν_j (index 6) nor among the nearest obstacles, whose
 //! blocks past the sensed ones are padding (all zeros, present = 0).
+//!
+//! With `randomize_mass`, `randomize_spring` or `randomize_radius` above 1, each episode's
+//! scenario ([`Env::scenario`]) holds its own drawn masses, link constants and obstacle
+//! radii (see `randomize`): `simulate` of it replays the episode's zero-action trajectory.
 
 mod batch;
 mod config;
+mod randomize;
 
 pub use batch::{Batch, BatchOut};
 pub use config::{
@@ -265,6 +270,7 @@ impl Env {
         if let Some(u) = cfg.u_max {
             s.actuator.u_max = u;
         }
+        randomize::randomize(&mut s, &cfg.randomize, seed);
         let n_co = crate::model::formation::coleaders(&s.shape, &s.coleaders).len();
         if n_co > cfg.slots {
             return Err(Error::value(
