@@ -6,9 +6,18 @@ analytic law. ``all-avoid`` (ν on every robot) joins on the formations with int
 
     python examples/evaluate_grid.py --episodes 300 --json docs/eval_grid.json --markdown
     python examples/evaluate_grid.py --presets ring/medium,grid/dense --episodes 100
+    python examples/evaluate_grid.py --presets pentagon/medium --conditions clean,noisy,realistic
 
 ``--markdown`` prints the README's table (one row per preset) after the plain one.
 ``--from-json`` only prints the tables of an earlier run.
+
+``--conditions A,B,...`` (names of :mod:`fvsa_env.conditions`) plays the grid under each
+benchmark condition and prints, per preset, a table of controllers × conditions: the
+success rate, and against the analytic law under the same condition the fields won/lost
+and McNemar's p (the controllers of a condition play the same fields and the same seeds of
+the noise and randomization: paired). The analytic law takes the gains tuned under each
+condition where ``models/tuned_gains_<NAME>.json`` has them (``examples/sweep_gain.py
+--condition NAME``).
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import time
 from pathlib import Path
 
 from fvsa_env.benchmark import grid as pg
+from fvsa_env.conditions import CONDITIONS, split_conditions
 from fvsa_env.report import format_p
 
 
@@ -109,6 +119,35 @@ def plot(report: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def markdown_conditions(report: dict) -> str:
+    """Per preset, a Markdown table of controllers × conditions: success (%), and against
+    analytic under that condition the fields won/lost and McNemar's p (bold where the
+    controller does better at p < 0.05)."""
+    out: list[str] = []
+    for preset in pg.condition_presets(report):
+        head, *rows = pg.condition_rows(report, preset, ".1e", emphasize=True)
+        out += [f"**{preset}**: success (%), and won/lost against analytic, McNemar p", ""]
+        out += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+        out += ["| " + " | ".join(r) + " |" for r in rows]
+        out.append("")
+    return "\n".join(out).rstrip()
+
+
+def _stamp(report: dict, t0: float, argv) -> None:
+    """The run's seconds and command, in its config."""
+    report["config"]["seconds"] = round(time.perf_counter() - t0, 1)
+    report["config"]["command"] = "python " + " ".join(
+        [Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]
+    )
+
+
+def _write_json(report: dict, path: Path) -> None:
+    from fvsa_env.report import json_safe
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(json_safe(report), indent=1) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -135,6 +174,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--figure", type=Path, default=None, help="bar chart of success per preset")
     ap.add_argument(
+        "--conditions",
+        default=None,
+        metavar="A,B,...",
+        help="benchmark conditions (" + ", ".join(CONDITIONS) + "): the table of "
+        "controllers x conditions for each preset",
+    )
+    ap.add_argument(
         "--from-json",
         type=Path,
         nargs="+",
@@ -143,6 +189,10 @@ def main(argv=None) -> int:
         "same fields with different controllers",
     )
     args = ap.parse_args(argv)
+    if args.conditions is not None or (
+        args.from_json is not None and "conditions" in json.loads(args.from_json[0].read_text())
+    ):
+        return _conditions_main(args, argv)
     if args.from_json is not None:
         report = pg.merge([json.loads(p.read_text()) for p in args.from_json])
         if args.json is not None:
@@ -158,21 +208,44 @@ def main(argv=None) -> int:
             log=lambda text: print(text, flush=True),
             trust_checkpoints=args.trust_checkpoint,
         )
-        report["config"]["seconds"] = round(time.perf_counter() - t0, 1)
-        report["config"]["command"] = "python " + " ".join(
-            [Path(sys.argv[0]).as_posix(), *(argv or sys.argv[1:])]
-        )
+        _stamp(report, t0, argv)
         if args.json is not None:
-            from fvsa_env.report import json_safe
-
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(json_safe(report), indent=1) + "\n")
+            _write_json(report, args.json)
     print(pg.format_grid(report))
     if args.figure is not None:
         plot(report, args.figure)
     if args.markdown:
         print()
         print(markdown(report, args.learned))
+    return 0
+
+
+def _conditions_main(args: argparse.Namespace, argv) -> int:
+    """``--conditions``: the grid under each condition, the tables controllers ×
+    conditions (or those of earlier runs, with ``--from-json``)."""
+    if args.figure is not None:
+        raise SystemExit("--figure: not with --conditions (the tables and the JSON hold it)")
+    if args.from_json is not None:
+        report = pg.merge_conditions([json.loads(p.read_text()) for p in args.from_json])
+    else:
+        t0 = time.perf_counter()
+        report = pg.run_conditions(
+            args.presets.split(","),
+            args.controllers.split(","),
+            split_conditions(args.conditions),
+            episodes=args.episodes,
+            threads=args.threads,
+            all_avoid_where_interior=not args.no_all_avoid,
+            log=lambda text: print(text + "\n", flush=True),
+            trust_checkpoints=args.trust_checkpoint,
+        )
+        _stamp(report, t0, argv)
+    if args.json is not None:
+        _write_json(report, args.json)
+    print(pg.format_conditions(report))
+    if args.markdown:
+        print()
+        print(markdown_conditions(report))
     return 0
 
 

@@ -9,6 +9,13 @@ curves to ``docs/figures/gain_sweep.png`` and ``out/sweep/gain_sweep.csv``.
 
     python examples/sweep_gain.py                       # the documented sweep (~6 min, 2 cores)
     python examples/sweep_gain.py --episodes 50 --presets pentagon/medium   # quick look
+    python examples/sweep_gain.py --condition sensing-5m --presets pentagon/medium
+
+``--condition NAME`` (a benchmark condition of :mod:`fvsa_env.conditions`) sweeps under that
+condition's env keywords and writes ``fvsa_env/models/tuned_gains_<NAME>.json`` instead (the
+clean table is left alone; ``clean`` is the clean table itself), with the curves in
+``out/sweep/<NAME>/``: ``evaluate --condition NAME`` and ``evaluate_grid.py --conditions``
+give the analytic law those gains (the engine does not embed them: no rebuild).
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ import time
 from pathlib import Path
 
 from fvsa_env import benchmark as ev
+from fvsa_env.conditions import CLEAN, CONDITIONS
+from fvsa_env.gains import condition_gains_file
 
 GAINS = [0.0, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 100.0, 200.0]
 ALPHAS = [0.5, 1.0, 2.0]
@@ -35,15 +44,41 @@ def main() -> None:
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--gains", default=",".join(map(str, GAINS)))
     ap.add_argument("--alphas", default=",".join(map(str, ALPHAS)))
-    ap.add_argument("--out", type=Path, default=Path("out/sweep"))
-    ap.add_argument("--write", type=Path, default=ev.TUNED_GAINS, help="tuned gains JSON to write")
-    ap.add_argument("--figure", type=Path, default=Path("docs/figures/gain_sweep.png"))
+    ap.add_argument(
+        "--condition",
+        choices=list(CONDITIONS),
+        default=None,
+        metavar="NAME",
+        help="sweep under this benchmark condition (" + ", ".join(CONDITIONS) + ")",
+    )
+    ap.add_argument("--out", type=Path, default=None, help="the CSV's folder (out/sweep)")
+    ap.add_argument(
+        "--write",
+        type=Path,
+        default=None,
+        help="tuned gains JSON to write (models/tuned_gains.json; with --condition NAME, "
+        "models/tuned_gains_NAME.json)",
+    )
+    ap.add_argument(
+        "--figure",
+        type=Path,
+        default=None,
+        help="the curves (docs/figures/gain_sweep.png; with --condition NAME, "
+        "out/sweep/NAME/gain_sweep.png)",
+    )
     args = ap.parse_args()
+    cond = args.condition if args.condition != CLEAN else None
+    env_kwargs = {} if cond is None else CONDITIONS[cond].kwargs()
+    write = args.write or condition_gains_file(args.condition or CLEAN)
+    out = args.out or Path("out/sweep") / (cond or "")
+    figure = args.figure or (
+        Path("docs/figures/gain_sweep.png") if cond is None else out / "gain_sweep.png"
+    )
     gains = [float(g) for g in args.gains.split(",")]
     alphas = [float(a) for a in args.alphas.split(",")]
     seed0 = ev.VALIDATION_SEEDS[0]
     rows = []
-    table = json.loads(args.write.read_text()) if args.write.exists() else {}
+    table = json.loads(write.read_text()) if write.exists() else {}
     for preset in args.presets.split(","):
         formation, field = preset.split("/")
         t0 = time.perf_counter()
@@ -51,7 +86,9 @@ def main() -> None:
             for g in gains:
                 c = ev.Controller("analytic", {"nu_gain": g, "alpha": a, "b": a})
                 recs = ev.run_episodes(
-                    c, range(seed0, seed0 + args.episodes), {"formation": formation, "field": field}
+                    c,
+                    range(seed0, seed0 + args.episodes),
+                    {"formation": formation, "field": field, **env_kwargs},
                 )
                 s = ev.summarize(recs, n_boot=200)
                 rows.append(
@@ -88,21 +125,24 @@ def main() -> None:
             "sweep": {"gains": gains, "alpha_eq_b": alphas},
             "command": "python " + " ".join(sys.argv),
         }
+        if cond is not None:
+            table[preset]["condition"] = cond
+            table[preset]["condition_env_kwargs"] = env_kwargs
         print(
             f"-> {preset}: best g={best['nu_gain']} alpha=b={best['alpha']} ({time.perf_counter() - t0:.0f} s)"
         )
-    if "pentagon/medium" in table:
+    if "pentagon/medium" in table and cond is None:  # (a condition's table has no fallback)
         table["default"] = {k: table["pentagon/medium"][k] for k in ("nu_gain", "alpha", "b")}
-    args.write.parent.mkdir(parents=True, exist_ok=True)
-    args.write.write_text(json.dumps(table, indent=2) + "\n")
-    args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / "gain_sweep.csv", "w", newline="") as f:
+    write.parent.mkdir(parents=True, exist_ok=True)
+    write.write_text(json.dumps(table, indent=2) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "gain_sweep.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, args.figure)
-    print(f"wrote {args.write}, {args.out / 'gain_sweep.csv'}, {args.figure}")
-    if args.write.resolve() == ev.TUNED_GAINS.resolve():
+    plot(rows, figure)
+    print(f"wrote {write}, {out / 'gain_sweep.csv'}, {figure}")
+    if write.resolve() == ev.TUNED_GAINS.resolve():
         print(
             "the engine embeds this table at build time: rebuild it (make build) to use the new gains"
         )

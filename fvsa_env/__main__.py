@@ -371,6 +371,7 @@ def _controllers_epilog() -> str:
 
 def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     from .benchmark.runner import DEFAULT_CONTROLLERS, EVALUATION_SEED
+    from .conditions import CONDITIONS, describe_kwargs
 
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = _controllers_epilog()
@@ -479,6 +480,16 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         "--ray-cpus", type=int, default=None, help="CPUs of the --ray local instance (all)"
     )
     p.add_argument("--trust-checkpoint", action="store_true", help=TRUST_HELP)
+    p.add_argument(
+        "--condition",
+        choices=list(CONDITIONS),
+        default=None,
+        metavar="NAME",
+        help="a benchmark condition, whose env keywords every controller gets alike (the "
+        "analytic law on the gains tuned under it, models/tuned_gains_NAME.json, where there "
+        "are); recorded in the JSON and CSV: "
+        + "; ".join(f"{c.name}: {describe_kwargs(c.env_kwargs)}" for c in CONDITIONS.values()),
+    )
 
 
 #: What ``evaluate`` imports beyond numpy (all in the ``rl`` extra).
@@ -516,6 +527,7 @@ def _run_dir(args: argparse.Namespace, plot_files: Sequence[str]):
         "n_agents": None if files else args.n_agents,
         "num_envs": args.num_envs,
         "max_episode_steps": args.max_episode_steps,
+        "condition": args.condition,
     }
     names = [RESULTS, EPISODES, *plot_files]
     return RunDir(args.out, arguments, names, resume=args.resume, overwrite=args.overwrite)
@@ -589,6 +601,7 @@ def _evaluate_run(args: argparse.Namespace) -> int:
             kept=run.kept if run is not None else (),
             on_record=run.write if run is not None else None,
             trust_checkpoints=args.trust_checkpoint,
+            condition=args.condition,
         )
         if run is not None:
             run.close()

@@ -27,7 +27,7 @@
 //! | control | [`control`] | the co-leader law u_a, R, ν, u_r as pure functions |
 //! | model | `model::formation`, `model::dynamics`, `model::integrator`, `model::metrics`, `model::sim` | chains and co-leaders; the model and its forces; its IMEX integrator (SIMD lanes across environments, one environment a group of one); metrics; the analytic rollout |
 //! | presets | `presets` | seeded random formations and obstacle fields |
-//! | env | `env` (+ `config`, `batch`) | one RL episode, its configuration and observation layout, the batch |
+//! | env | `env` (+ `config`, `randomize`, `batch`) | one RL episode, its configuration and observation layout, the batch |
 //! | serve | [`serve`] (feature `serve`, on by default) | the dm_env_rpc server: worlds of environments or batches over gRPC; its Rust client |
 //! | python | `python` (feature `python`) | the PyO3 binding, nothing else |
 //!

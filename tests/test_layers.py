@@ -34,6 +34,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "scenario",
             "scenarios",
             "gains",
+            "conditions",
             "presets",
             "report",
             "render",

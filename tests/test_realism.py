@@ -253,6 +253,7 @@ NOISY = {
     "action_noise": 0.2,
     "disturbance_std": 1.0,
     "disturbance_hold": 0.2,
+    "actuator_noise": 0.5,
 }
 
 
@@ -288,7 +289,14 @@ def test_perturbations_at_zero_are_the_unperturbed_bits():
 
 
 @pytest.mark.parametrize(
-    "key", ["obs_noise_position", "obs_noise_velocity", "action_noise", "disturbance_std"]
+    "key",
+    [
+        "obs_noise_position",
+        "obs_noise_velocity",
+        "action_noise",
+        "disturbance_std",
+        "actuator_noise",
+    ],
 )
 def test_each_perturbation_changes_the_episode_alone(key):
     base = _episode(7, steps=20)
@@ -339,6 +347,28 @@ def test_a_disturbance_is_held_for_its_time():
     dev_h = np.linalg.norm(pos["held"][-1] - pos["free"][-1], axis=1).mean()
     dev_e = np.linalg.norm(pos["each"][-1] - pos["free"][-1], axis=1).mean()
     assert dev_h > dev_e
+
+
+def test_actuator_noise_is_drawn_anew_every_control_step_on_every_robot():
+    """Every robot, interior ones included, gets a new acceleration draw each control step."""
+    kw = {"field": "empty", "formation": "grid", "n_agents": 9}
+    free, noisy = FVSAEnv(**kw), FVSAEnv(**kw, actuator_noise=0.5)
+    for e in (free, noisy):
+        e.reset(seed=3)
+    a = np.zeros(free.action_space.shape, np.float32)
+    dv = []
+    for _ in range(6):
+        v0, w0 = free.velocities.copy(), noisy.velocities.copy()
+        free.step(a)
+        noisy.step(a)
+        dv.append((noisy.velocities - w0) - (free.velocities - v0))
+    dv = np.array(dv)  # (steps, agents, 2): the noise's own velocity change per step
+    # every robot, interior ones included, and a new direction every step
+    assert (np.linalg.norm(dv, axis=2) > 1e-4).all()
+    cos = (
+        (dv[1:] * dv[:-1]).sum(2) / np.linalg.norm(dv[1:], axis=2) / np.linalg.norm(dv[:-1], axis=2)
+    )
+    assert np.abs(cos).mean() < 0.9
 
 
 @pytest.mark.parametrize("key", list(NOISY))
@@ -476,7 +506,9 @@ def test_randomized_episodes_are_reproduced_by_their_seed_and_replayed_by_simula
     for t in range(1, 41):
         e.step(zero)
         np.testing.assert_array_equal(e.positions, ref.positions[t], err_msg=f"step {t}")
-    assert not np.array_equal(ref.positions[:41], simulate(Scenario.random(3, field="dense")).positions[:41])
+    assert not np.array_equal(
+        ref.positions[:41], simulate(Scenario.random(3, field="dense")).positions[:41]
+    )
 
 
 def test_a_heavier_formation_responds_more_slowly():

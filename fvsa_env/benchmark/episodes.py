@@ -95,6 +95,7 @@ RECORD_TYPES: dict[str, type] = {
     "final_goal_error": float,
     "steps": int,
     "scenario": str,  # with scenario files only: the file played
+    "condition": str,  # with a benchmark condition only: its name
 }
 
 

@@ -13,9 +13,9 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from .. import presets
+from .. import conditions, presets
 from ..controllers import Controller, check_controller, resolve
-from ..gains import gains_source
+from ..gains import law_gains
 from ..report import format_p
 from .episodes import run_episodes
 from .runner import EVALUATION_SEED
@@ -30,11 +30,13 @@ CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner")
 INTERIOR = ("grid", "ring")
 
 
-def controller(name: str, formation: str, field: str, trust: bool = False) -> Controller:
+def controller(
+    name: str, formation: str, field: str, trust: bool = False, condition: str | None = None
+) -> Controller:
     """A grid controller, by its name (``LABEL=NAME`` for one shown as LABEL,
-    ``seed1=learned=runs/.../best.pt``); ``trust`` as :func:`fvsa_env.controllers.resolve`
-    takes it."""
-    return resolve(name, formation, field, trust=trust)
+    ``seed1=learned=runs/.../best.pt``); ``trust`` and ``condition`` as
+    :func:`fvsa_env.controllers.resolve` takes them."""
+    return resolve(name, formation, field, trust=trust, condition=condition)
 
 
 def run_grid(
@@ -47,7 +49,10 @@ def run_grid(
     threads: int = 0,
     log: Any = None,
     trust_checkpoints: bool = False,
+    condition: str | None = None,
 ) -> dict[str, Any]:
+    """The grid (see the module docstring); under benchmark ``condition`` (None: none) every
+    controller gets its env keywords, and the config says which."""
     out: dict[str, Any] = {
         "config": {
             "episodes": episodes,
@@ -59,6 +64,9 @@ def run_grid(
         },
         "presets": {},
     }
+    if condition is not None:
+        out["config"]["condition"] = condition
+        out["config"]["condition_env_kwargs"] = conditions.condition(condition).kwargs()
     seeds = range(seed, seed + episodes)
     for preset in presets:
         formation, field = preset.split("/")
@@ -70,7 +78,7 @@ def run_grid(
         base = {"formation": formation, "field": field}
         skipped: dict[str, str] = {}
         for name in names:
-            c = controller(name, formation, field, trust_checkpoints)
+            c = controller(name, formation, field, trust_checkpoints, condition)
             try:  # a policy for other formations (the pentagon specialist) sits this one out
                 check_controller(c, base)
             except ValueError as e:
@@ -84,7 +92,7 @@ def run_grid(
             seconds[c.name] = round(time.perf_counter() - t0, 1)
         outcomes = {n: _outcomes(r) for n, r in by.items()}
         out["presets"][preset] = {
-            "gains_source": gains_source(formation, field),
+            "gains_source": law_gains(condition, formation, field)[1],
             "seconds": seconds,
             "controllers": {n: summarize(r, n_boot=200) for n, r in by.items()},
             "paired": _paired(outcomes),
@@ -182,3 +190,105 @@ def format_grid(report: dict[str, Any], presets: Sequence[str] | None = None) ->
                 f"{100 * s['agent_collision_rate']:5.1f}% {wl:>21s} {p:>12s}"
             )
     return "\n".join(lines)
+
+
+def run_conditions(
+    presets: Sequence[str],
+    controllers: Sequence[str],
+    names: Sequence[str],
+    log: Any = None,
+    **grid: Any,
+) -> dict[str, Any]:
+    """The grid of ``presets`` × ``controllers`` under each benchmark condition of
+    ``names``: ``{"config", "conditions": {name: run_grid's report}}``. Within a condition
+    every controller plays the same fields (and the same seeds of the perturbations and
+    randomization), so its tests are paired as the grid's; ``grid``: :func:`run_grid`'s
+    other arguments."""
+    out: dict[str, Any] = {"config": {}, "conditions": {}}
+    for name in names:
+        rep = run_grid(presets, controllers, condition=name, **grid)
+        out["conditions"][name] = rep
+        if log is not None:  # this condition's column, as it ends
+            log(format_conditions({"conditions": {name: rep}}))
+    first = out["conditions"][names[0]]["config"]
+    out["config"] = {
+        **{k: v for k, v in first.items() if k not in ("condition", "condition_env_kwargs")},
+        "conditions": list(names),
+        "condition_env_kwargs": {n: conditions.condition(n).kwargs() for n in names},
+        "presets": list(presets),
+    }
+    return out
+
+
+def merge_conditions(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One report of :func:`run_conditions` from runs of the same fields with different
+    controllers or conditions (each condition's grid merged by :func:`merge`)."""
+    names: list[str] = []
+    for r in reports:
+        names += [n for n in r["config"]["conditions"] if n not in names]
+    out: dict[str, Any] = {"config": dict(reports[0]["config"]), "conditions": {}}
+    for n in names:
+        out["conditions"][n] = merge([r["conditions"][n] for r in reports if n in r["conditions"]])
+    out["config"]["conditions"] = names
+    out["config"]["condition_env_kwargs"] = {
+        n: out["conditions"][n]["config"].get("condition_env_kwargs", {}) for n in names
+    }
+    out["config"]["controllers"] = list(
+        dict.fromkeys(c for g in out["conditions"].values() for c in g["config"]["controllers"])
+    )
+    return out
+
+
+def condition_presets(report: dict[str, Any]) -> list[str]:
+    """The presets of a :func:`run_conditions` report, in the order they first ran."""
+    return list(dict.fromkeys(p for g in report["conditions"].values() for p in g["presets"]))
+
+
+def condition_rows(
+    report: dict[str, Any], preset: str, p_format: str = ".2g", emphasize: bool = False
+) -> list[list[str]]:
+    """The table of ``preset`` in a :func:`run_conditions` report: a header row
+    (``controller`` and the conditions), then one row per controller (in the order they
+    first ran) with a cell per condition: the success rate (%), and for every controller
+    but analytic, against analytic under that condition, ``(won/lost, p)`` (McNemar's p in
+    ``p_format``; with ``emphasize``, in bold where the controller does better at
+    p < 0.05); "—" where it did not run."""
+    conds = list(report["conditions"])
+    cells: dict[str, dict[str, str]] = {}
+    for cond, grid in report["conditions"].items():
+        entry = grid["presets"].get(preset)
+        if entry is None:
+            continue
+        summaries = entry["controllers"]
+        for name, s in summaries.items():
+            text = f"{100 * s['success_rate']:.1f}"
+            t = _p_against_analytic(entry, name)
+            if t is not None:
+                won = t["only_b_succeeds"] if t["b"] == name else t["only_a_succeeds"]
+                lost = t["only_a_succeeds"] if t["b"] == name else t["only_b_succeeds"]
+                p = format_p(t["p_value"], p_format)
+                better = s["success_rate"] > summaries["analytic"]["success_rate"]
+                if emphasize and better and t["p_value"] < 0.05:
+                    p = f"**{p}**"
+                text += f" ({won}/{lost}, {p})"
+            cells.setdefault(name, {})[cond] = text
+    rows = [["controller", *conds]]
+    rows += [[name, *(by.get(c, "—") for c in conds)] for name, by in cells.items()]
+    return rows
+
+
+def format_conditions(report: dict[str, Any]) -> str:
+    """Per preset, one line per controller and one column per condition
+    (:func:`condition_rows`)."""
+    lines: list[str] = []
+    for preset in condition_presets(report):
+        rows = condition_rows(report, preset)
+        widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+        lines.append(
+            f"{preset}: success % under each condition (won/lost against analytic on the same "
+            "fields, McNemar p)"
+        )
+        for r in rows:
+            lines.append("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)).rstrip())
+        lines.append("")
+    return "\n".join(lines).rstrip()

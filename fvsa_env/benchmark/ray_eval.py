@@ -44,7 +44,7 @@ def use_loopback() -> None:
 
 #: Controllers resolved in this worker process, by (name, formation, field): a worker that
 #: plays several waves of the learned policy loads the checkpoint once.
-_RESOLVED: dict[tuple[str, str, str, bool], Any] = {}
+_RESOLVED: dict[tuple[str, str, str, bool, str | None], Any] = {}
 
 
 def _ray():
@@ -103,15 +103,16 @@ def _shard(
     max_episode_steps: int,
     progress: Any,
     trust: bool = False,
+    condition: str | None = None,
 ) -> tuple[list[dict], float]:
     """One wave: the first ``n_real`` of ``seeds`` are the shard's fields, the rest pad the
     vector env to the local run's size (their records are dropped)."""
     from ..controllers import resolve
     from .episodes import run_episodes
 
-    key = (name, repr(formation), repr(field), trust)
+    key = (name, repr(formation), repr(field), trust, condition)
     if key not in _RESOLVED:
-        _RESOLVED[key] = resolve(name, formation, field, trust=trust)
+        _RESOLVED[key] = resolve(name, formation, field, trust=trust, condition=condition)
     c = _RESOLVED[key]
     real = set(seeds[:n_real])
     t0 = time.perf_counter()
@@ -152,11 +153,13 @@ def run_controllers(
     done: dict[str, set[int]] | None = None,
     on_record: Any = None,
     trust: bool = False,
+    condition: str | None = None,
 ) -> tuple[dict[str, list[dict]], dict[str, float]]:
     """Play every (controller, wave) as a Ray task; returns the records by controller (sorted
     by seed, as the local run) and each controller's summed task seconds. ``done``: the
     seeds already played, by controller name (their waves are skipped when whole, and
-    their records left out); ``on_record`` is called with each record as its task returns."""
+    their records left out); ``on_record`` is called with each record as its task returns.
+    ``condition``: the benchmark condition every task resolves its controller under."""
     if address == "local":
         use_loopback()
     ray = _ray()
@@ -176,6 +179,7 @@ def run_controllers(
             done or {},
             on_record,
             trust,
+            condition,
         )
     finally:
         if not already:
@@ -195,6 +199,7 @@ def _run(
     done,
     on_record,
     trust,
+    condition,
 ):
     seeds = list(seeds)
     k = max(1, min(num_envs, len(seeds)))
@@ -228,6 +233,7 @@ def _run(
                 max_episode_steps,
                 progress,
                 trust,
+                condition,
             )
             refs[ref] = c.name
     by: dict[str, list[dict]] = {c.name: [] for c in resolved}

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write, write_text
+from ..conditions import describe_kwargs
 from ..report import format_p, format_table, format_value, json_safe
 
 
@@ -59,6 +60,12 @@ def format_report(report: dict[str, Any]) -> str:
         head += (
             f"\nanalytic gains: untuned default (the pentagon/medium gains): "
             f"{cfg['formation']}/{cfg['field']} was not swept (examples/sweep_gain.py)"
+        )
+    cond = cfg.get("condition")
+    if cond:
+        head += (
+            f"\ncondition {cond['name']}: {describe_kwargs(cond['env_kwargs'])}"
+            f"\nanalytic gains under it: {cond['analytic_gains']}"
         )
     lines = [head, "", format_table(rows, cols), ""]
     if report["paired"]:

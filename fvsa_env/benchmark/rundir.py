@@ -55,6 +55,7 @@ RESULT_ARGUMENTS = {
     "n_agents": "--n-agents",
     "num_envs": "--num-envs",
     "max_episode_steps": "--max-episode-steps",
+    "condition": "--condition",
 }
 
 
@@ -90,7 +91,12 @@ class RunDir:
         self.arguments = {k: arguments.get(k) for k in RESULT_ARGUMENTS}
         self.outputs = [*dict.fromkeys([*outputs, EPISODES, RESULTS])]
         self.scenario_column = bool(self.arguments["scenario"])
-        self.fields = [k for k in RECORD_TYPES if k != "scenario" or self.scenario_column]
+        # the columns a run has only with its option: the scenario file, the condition
+        optional = {
+            "scenario": self.scenario_column,
+            "condition": bool(self.arguments["condition"]),
+        }
+        self.fields = [k for k in RECORD_TYPES if optional.get(k, True)]
         self.created = not self.path.exists()
         # the folders this run makes: the directory and any missing parents
         self._made = [q for q in (self.path, *self.path.parents) if not q.exists()]

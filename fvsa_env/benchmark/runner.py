@@ -20,10 +20,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .. import conditions
 from .._core import MAX_EPISODE_STEPS
 from ..controllers import DEFAULT_CONTROLLERS, Controller, check_controller, resolve
 from ..controllers import split_controllers as split_controllers
-from ..gains import gains_source, is_tuned
+from ..gains import gains_source, is_tuned, law_gains
 from ..scenario import Scenario
 from .episodes import run_episodes
 from .summary import paired_tests, summarize
@@ -93,6 +94,7 @@ def evaluate(
     kept: Sequence[dict] = (),
     on_record: Callable[[dict], None] | None = None,
     trust_checkpoints: bool = False,
+    condition: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark; returns ``{"config", "controllers", "paired", "episodes",
     "seconds"}``.
@@ -114,7 +116,13 @@ def evaluate(
     uninterrupted run gives, record for record. ``on_record`` is called with each new
     record as its episode ends. ``seconds`` (each controller's wall time, of this call's
     episodes only) is not part of the results: ``write_json`` leaves it out, so the file
-    depends on the inputs alone."""
+    depends on the inputs alone.
+
+    ``condition``: a benchmark condition (:mod:`fvsa_env.conditions`) whose env keywords
+    every controller gets (over its own), the analytic variants on the gains tuned under it
+    where there are (:func:`fvsa_env.gains.law_gains`); every record then has the column
+    ``condition``, and the config the condition, its keywords and the analytic law's
+    gains. None (the default) is the run without one: the records and config of before."""
     if isinstance(controllers, str):
         controllers = split_controllers(controllers)
     if len(set(controllers)) != len(controllers):
@@ -133,10 +141,16 @@ def evaluate(
         base = {k: v for k, v in base.items() if k not in ("formation", "field", "n_agents")}
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
+    cond = None if condition is None else conditions.condition(condition)
+    if cond is not None:
+        on_record = _tagged(cond.name, on_record)
     steps = MAX_EPISODE_STEPS if max_episode_steps is None else int(max_episode_steps)
     if files:
         resolved_by_file = [
-            [resolve(c, scenario=scn, trust=trust_checkpoints) for c in controllers]
+            [
+                resolve(c, scenario=scn, trust=trust_checkpoints, condition=condition)
+                for c in controllers
+            ]
             for _, scn in files
         ]
         for (_, scn), ctrls in zip(files, resolved_by_file, strict=True):
@@ -144,7 +158,10 @@ def evaluate(
                 check_controller(c, base | {"scenario": scn, "dt": scn.dt})
         resolved = resolved_by_file[0]
     else:
-        resolved = [resolve(c, formation, field, trust=trust_checkpoints) for c in controllers]
+        resolved = [
+            resolve(c, formation, field, trust=trust_checkpoints, condition=condition)
+            for c in controllers
+        ]
         for c in resolved:  # every controller fits the formation before any episode runs
             check_controller(c, base)
     seeds = list(range(seed, seed + episodes))
@@ -190,6 +207,7 @@ def evaluate(
                 done={n: set(d) for n, d in done.items()},
                 on_record=on_record,
                 trust=trust_checkpoints,
+                condition=condition,
             )
         else:
             for c in resolved:
@@ -212,7 +230,10 @@ def evaluate(
     for name, recs in by.items():  # the kept episodes and the new ones, in seed order
         recs.extend(done[name].values())
         recs.sort(key=lambda r: r["seed"])
-    report = {
+        if cond is not None:  # (the ones a Ray task returned too)
+            for r in recs:
+                r["condition"] = cond.name
+    report: dict[str, Any] = {
         "config": {
             "controllers": list(controllers),
             "descriptions": {c.name: c.description for c in resolved},
@@ -242,7 +263,27 @@ def evaluate(
         "episodes": [r for recs in by.values() for r in recs],
         "seconds": timing,
     }
+    if cond is not None:
+        report["config"]["condition"] = {
+            "name": cond.name,
+            "env_kwargs": cond.kwargs(),
+            "meaning": cond.meaning,
+            "analytic_gains": "each scenario's own"
+            if files
+            else law_gains(cond.name, formation, field)[1],
+        }
     return report
+
+
+def _tagged(name: str, on_record: Callable[[dict], None] | None) -> Callable[[dict], None]:
+    """``on_record`` that first puts the condition ``name`` in the record."""
+
+    def tag(r: dict) -> None:
+        r["condition"] = name
+        if on_record is not None:
+            on_record(r)
+
+    return tag
 
 
 def _kept_by_controller(

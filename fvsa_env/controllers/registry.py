@@ -10,7 +10,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from ..gains import gains_source, tuned_gains
+from ..gains import gains_source, law_gains, tuned_gains
 from .base import Controller
 
 __all__ = [
@@ -146,12 +146,16 @@ def resolve(
     field: Any = "medium",
     scenario: Any = None,
     trust: bool = False,
+    condition: str | None = None,
 ) -> Controller:
     """Turn a controller name (see the module table) into a :class:`Controller` for the
     preset ``formation/field`` (its tuned gains), or for a fixed ``scenario`` (its own
     gains: nothing is added to them). A checkpoint is loaded without unpickling anything;
     ``trust=True`` lets an SB3 zip that needs its pickles (a custom policy class) load them,
-    which runs any code in the file (the CLI's ``--trust-checkpoint``)."""
+    which runs any code in the file (the CLI's ``--trust-checkpoint``). ``condition``: the
+    benchmark condition of the run; the analytic variants then take the gains tuned under
+    it, where there are (:func:`fvsa_env.gains.law_gains`; the other controllers keep the
+    law they were built on)."""
     overrides: dict[str, Any] = {}
     base = name
     if name.endswith("]") and "[" in name:
@@ -161,7 +165,7 @@ def resolve(
     if eq and head not in CHECKPOINT_KINDS:
         if not head or not rest:
             raise ValueError(f"controller {name!r}: expected LABEL=NAME")
-        c = resolve(rest, formation, field, scenario, trust)
+        c = resolve(rest, formation, field, scenario, trust, condition)
         c.name, c.spec = head, name
         c.env_kwargs.update(overrides)
         return c
@@ -181,6 +185,8 @@ def resolve(
     if base in ("analytic", "analytic-paper", "no-avoid", "all-avoid"):
         from .analytic import analytic
 
+        if scenario is None:
+            gains, source = law_gains(condition, formation, field)
         c = analytic(name, base, gains)
     elif base in ("planner", "replanner"):
         from .planner import Planner
@@ -226,6 +232,8 @@ def resolve(
             + ", KIND=PATH, module:callable)"
         )
     c.env_kwargs.update(overrides)
+    if condition is not None:
+        _apply_condition(c, condition, overrides)
     c.spec = name
     law: dict[str, Any] = {
         k: c.env_kwargs[k] for k in ("nu_gain", "alpha", "b", "avoid") if k in c.env_kwargs
@@ -238,6 +246,22 @@ def resolve(
         f"{c.description}: {_fmt_law(law)} ({note})" if law else (f"{c.description} ({note})")
     )
     return c
+
+
+def _apply_condition(c: Controller, name: str, overrides: dict[str, Any]) -> None:
+    """Give ``c`` the env keywords of benchmark condition ``name``, over its own (a
+    checkpoint's sidecar may hold some: the condition applies to every controller alike); a
+    ``[key=value]`` override of one of them is a ``ValueError``."""
+    from ..conditions import condition
+
+    kw = condition(name).env_kwargs
+    clash = sorted(k for k in overrides if k in kw)
+    if clash:
+        raise ValueError(
+            f"controller {c.name}: sets {', '.join(clash)}, which condition {name} sets for "
+            "every controller alike; drop the override, or run without --condition"
+        )
+    c.env_kwargs.update(kw)
 
 
 def _fmt_law(law: dict[str, Any]) -> str:

@@ -117,6 +117,8 @@ class FVSAEnv(gym.Env, EzPickle):
     | obs_noise_position, obs_noise_velocity | 0, 0 | σ (m, m/s) of the Gaussian noise on each co-leader's observed position and velocity (every feature computed from the noisy values) |
     | action_noise | 0 | σ of the Gaussian noise on every clipped action component (the sum clipped again) |
     | disturbance_std, disturbance_hold | 0, 0 | σ (m/s²) of a disturbance acceleration on every robot, redrawn every disturbance_hold s (whole control steps, at least one) and held |
+    | actuator_noise | 0 | σ (m/s²) of an acceleration on every robot, redrawn every control step (added to the disturbance) |
+    | randomize_mass, randomize_spring, randomize_radius | 1, 1, 1 | factors f in [1, 10] (1: off): each episode's masses, link K and C (each link apart) and obstacle radii, each x·exp(U(−ln f, ln f)); a grown obstacle keeps half its clearance from every start and goal |
     | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
     | sim | None | dict of max_substep, rtol, atol, atol_velocity: the integrator settings of every episode (the scenario keys sim.*) |

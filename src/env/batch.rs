@@ -688,6 +688,7 @@ mod tests {
                 action: 0.1,
                 disturbance: 0.5,
                 disturbance_hold: 0.1,
+                actuator: 0.3,
             },
             ..cfg()
         });
@@ -704,7 +705,7 @@ mod tests {
                 radius: 1.3,
             },
             noise: super::super::config::Noise {
-                disturbance: 0.5,
+                actuator: 0.5,
                 ..Default::default()
             },
             ..cfg()

@@ -251,6 +251,11 @@ pub struct Noise {
     pub disturbance: f64,
     /// τ (s): how long a disturbance is held (rounded to whole control steps, at least one).
     pub disturbance_hold: f64,
+    /// σ of the actuator noise on every robot (m/s²), per axis: an acceleration drawn anew
+    /// every control step and held over it, added to the disturbance (an input of the
+    /// substeps that the actuator limit does not saturate). Unlike `action`, its physical
+    /// size is the same whatever a controller's action mode and residual scale.
+    pub actuator: f64,
 }
 
 impl Noise {
@@ -260,6 +265,7 @@ impl Noise {
             || self.obs_velocity > 0.0
             || self.action > 0.0
             || self.disturbance > 0.0
+            || self.actuator > 0.0
     }
 }
 
@@ -358,6 +364,7 @@ impl EnvConfig {
             ("obs_noise_velocity", nz.obs_velocity, "m/s"),
             ("action_noise", nz.action, ""),
             ("disturbance_std", nz.disturbance, "m/s²"),
+            ("actuator_noise", nz.actuator, "m/s²"),
         ] {
             limits::within_incl(k, v, 0.0, limits::MAX_NOISE, unit)?;
         }
@@ -465,7 +472,7 @@ impl EnvConfig {
     /// their defaults). `scenario` is the fixed scenario, if any (then `formation`/`field` are
     /// not used). Every key is checked; unknown ones are errors.
     pub fn from_value(v: &Value, scenario: Option<Scenario>) -> Result<Self> {
-        const KEYS: [&str; 29] = [
+        const KEYS: [&str; 30] = [
             "formation",
             "n_agents",
             "field",
@@ -489,6 +496,7 @@ impl EnvConfig {
             "action_noise",
             "disturbance_std",
             "disturbance_hold",
+            "actuator_noise",
             "observation",
             "lidar_rays",
             "lidar_range",
@@ -510,6 +518,13 @@ impl EnvConfig {
         let get = |k: &str| match v.get(k) {
             None | Some(Value::Null) => None,
             Some(x) => Some(x),
+        };
+        // a number kwarg (any value: `validate` checks it), `default` when not given
+        let number_or = |k: &str, default: f64| -> Result<f64> {
+            get(k)
+                .map(|x| cfg_limit(x, k))
+                .transpose()
+                .map(|x| x.unwrap_or(default))
         };
         let n_agents = match get("n_agents") {
             None => None,
@@ -676,18 +691,14 @@ impl EnvConfig {
                 .transpose()?,
             u_max: get("u_max").map(|x| cfg_limit(x, "u_max")).transpose()?,
             noise: {
-                let sigma = |k: &str| -> Result<f64> {
-                    get(k)
-                        .map(|x| cfg_limit(x, k))
-                        .transpose()
-                        .map(|x| x.unwrap_or(0.0))
-                };
+                let sigma = |k: &str| number_or(k, 0.0);
                 Noise {
                     obs_position: sigma("obs_noise_position")?,
                     obs_velocity: sigma("obs_noise_velocity")?,
                     action: sigma("action_noise")?,
                     disturbance: sigma("disturbance_std")?,
                     disturbance_hold: sigma("disturbance_hold")?,
+                    actuator: sigma("actuator_noise")?,
                 }
             },
             lidar: match get("observation") {
@@ -721,12 +732,7 @@ impl EnvConfig {
                 }
             },
             randomize: {
-                let factor = |k: &str| -> Result<f64> {
-                    get(k)
-                        .map(|x| cfg_limit(x, k))
-                        .transpose()
-                        .map(|x| x.unwrap_or(1.0))
-                };
+                let factor = |k: &str| number_or(k, 1.0);
                 Randomize {
                     mass: factor("randomize_mass")?,
                     spring: factor("randomize_spring")?,
@@ -791,6 +797,7 @@ pub fn env_defaults() -> Vec<(&'static str, Value)> {
         ("action_noise", Value::Float(0.0)),
         ("disturbance_std", Value::Float(0.0)),
         ("disturbance_hold", Value::Float(0.0)),
+        ("actuator_noise", Value::Float(0.0)),
         ("observation", Value::Str("nearest".into())),
         ("lidar_rays", Value::Int(DEFAULT_LIDAR_RAYS as i64)),
         ("lidar_range", Value::Float(DEFAULT_LIDAR_RANGE)),

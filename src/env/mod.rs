@@ -212,6 +212,8 @@ pub struct Env {
     obs_noise: Vec<[f64; 4]>,
     /// Control steps the current disturbance is still held.
     hold_left: usize,
+    /// The held disturbance per axis and agent (m/s²; empty: none).
+    held: [Vec<f64>; 2],
 }
 
 impl Env {
@@ -236,6 +238,7 @@ impl Env {
             noise_rng: presets::rng(NOISE_SALT),
             obs_noise: vec![],
             hold_left: 0,
+            held: [vec![], vec![]],
             seeds: presets::rng(0),
             scenario,
             cfg,
@@ -328,6 +331,7 @@ impl Env {
         self.obs_noise.clear();
         self.hold_left = 0;
         self.res.force = [vec![], vec![]];
+        self.held = [vec![], vec![]];
         if !nz.any() {
             return;
         }
@@ -346,16 +350,38 @@ impl Env {
         if self.hold_left == 0 {
             let n = self.model.n;
             for a in 0..2 {
-                self.res.force[a].resize(n, 0.0);
+                self.held[a].resize(n, 0.0);
             }
             for i in 0..n {
                 for a in 0..2 {
-                    self.res.force[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
+                    self.held[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
                 }
             }
             self.hold_left = ((nz.disturbance_hold / self.cfg.dt).round() as usize).max(1);
         }
         self.hold_left -= 1;
+    }
+
+    /// The external acceleration of the next control step on every robot: the held
+    /// disturbance plus, with `actuator_noise`, a new draw per axis and robot (agent order,
+    /// x then y).
+    fn draw_force(&mut self) {
+        let nz = self.cfg.noise;
+        self.draw_disturbance();
+        let n = self.model.n;
+        for a in 0..2 {
+            self.res.force[a].resize(n, 0.0);
+        }
+        for i in 0..n {
+            for a in 0..2 {
+                let held = self.held[a].get(i).copied().unwrap_or(0.0);
+                self.res.force[a][i] = if nz.actuator > 0.0 {
+                    held + nz.actuator * gauss(&mut self.noise_rng)
+                } else {
+                    held
+                };
+            }
+        }
     }
 
     /// The observation noise of the current state.
@@ -570,8 +596,8 @@ impl Env {
             }
         }
         effort /= (active.max(1) * w) as f64;
-        if self.cfg.noise.disturbance > 0.0 {
-            self.draw_disturbance();
+        if self.cfg.noise.disturbance > 0.0 || self.cfg.noise.actuator > 0.0 {
+            self.draw_force();
         }
         Ok(effort)
     }
