@@ -89,8 +89,9 @@ def test_a_condition_reaches_every_controller_and_changes_the_episodes():
     assert cond["name"] == "noisy" and cond["env_kwargs"] == kw
     # every controller alike: the planner too, and an override of a condition key is refused
     assert kw.items() <= resolve("planner", condition="noisy").env_kwargs.items()
-    with pytest.raises(ValueError, match="sets u_max, which condition saturated sets"):
-        resolve("analytic[u_max=5]", condition="saturated")
+    for spec in ("analytic[u_max=5]", "mine=analytic[u_max=5]"):
+        with pytest.raises(ValueError, match="sets u_max, which condition saturated sets"):
+            resolve(spec, condition="saturated")
 
 
 def test_evaluate_cli_records_the_condition(tmp_path, capsys):

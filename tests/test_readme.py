@@ -130,6 +130,10 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
     if script == "examples/evaluate_grid.py":
         args = _set(args, "--episodes", "2")
         args = _set(args, "--presets", "pentagon/medium,ring/medium")
+        if "--conditions" in args:  # the first and the last (every condition at once)
+            args = _set(args, "--presets", "pentagon/medium")
+            named = args[args.index("--conditions") + 1].split(",")
+            args = _set(args, "--conditions", ",".join(dict.fromkeys([named[0], named[-1]])))
         return _set(args, "--threads", "1")
     if script == "examples/train_generalist.py":
         args = [a for a in args if a not in ("--ship", "--resume")]

@@ -5,6 +5,11 @@ controller of a preset (paired), McNemar's exact test against the tuned analytic
 controller and returns ``{"config", "presets": {preset: {"controllers": summaries,
 "paired": tests}}}``; ``format_grid`` prints one row per preset and controller (success,
 obstacle, interior and agent contact, p against ``analytic``).
+
+``run_conditions`` plays that grid under each of several benchmark conditions
+(:mod:`fvsa_env.conditions`), ``{"config", "conditions": {name: run_grid's report}}``, and
+``format_conditions`` prints per preset a table of controllers × conditions (success, and
+won/lost and p against ``analytic`` under the same condition).
 """
 
 from __future__ import annotations

@@ -168,6 +168,8 @@ def resolve(
         c = resolve(rest, formation, field, scenario, trust, condition)
         c.name, c.spec = head, name
         c.env_kwargs.update(overrides)
+        if condition is not None:
+            _apply_condition(c, condition, overrides)
         return c
     if base in DEPRECATED:
         warnings.warn(
