@@ -61,16 +61,20 @@ build: $(STAMP)
 demo: build
 	$(PY) -m fvsa_env evaluate --out out/eval --overwrite
 
-# Every test: Rust unit tests (no Python needed), then the Python suite.
+# Every test: Rust unit tests (no Python needed), then the Python suite on PYTEST_WORKERS
+# processes (pytest-xdist; a test file's tests stay together, in order, on one of them:
+# the README test's commands build on each other). PYTEST_WORKERS=0 runs it in this process.
+PYTEST_WORKERS ?= 2
+PYTEST = $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 test: build
 	cargo test -q
-	$(PY) -m pytest -q
+	$(PYTEST)
 	$(MAKE) test-gym-latest
 
 # The fast tier: every test not marked slow (a few minutes; `make test` runs them all).
 test-fast: build
 	cargo test -q
-	$(PY) -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 # The env/API tests on the newest gymnasium and PettingZoo (no Ray, no SB3 there). The
 # virtualenv is made afresh (so it has the newest versions), and maturin installs the
@@ -83,7 +87,7 @@ $(GYM_STAMP): pyproject.toml Makefile | build
 
 test-gym-latest: build $(GYM_STAMP)
 	$(GYM_PY) -c "import gymnasium, pettingzoo; print('gymnasium', gymnasium.__version__, 'pettingzoo', pettingzoo.__version__)"
-	$(GYM_PY) -m pytest -q tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
+	$(GYM_PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile tests/test_envs.py tests/test_pettingzoo.py -k "not sb3"
 
 # Linters: cargo fmt, clippy and rustdoc (deny warnings), ruff (lint and format), mypy on the package
 # (configured in pyproject.toml).

@@ -164,6 +164,12 @@ def main() -> None:
     )
     ap.add_argument("--no-paper", action="store_true", help="only the random fields")
     ap.add_argument(
+        "--cases",
+        default="",
+        help="comma list of case names (a paper scenario's file stem, or formation/field for "
+        "a random preset's fields): only these (default: every case)",
+    )
+    ap.add_argument(
         "--u-max", type=float, default=None, help="actuator limit u_max (m/s²) on every case"
     )
     ap.add_argument(
@@ -186,10 +192,13 @@ def main() -> None:
         f"{'judged (s)':>10s} {'substeps/step':>14s} {'max':>5s} {'sat':>5s} "
         f"{'engine ms':>9s} {'Radau s':>8s}"
     )
+    wanted = {c for c in args.cases.split(",") if c}
     kinds = [("paper", [] if args.no_paper else paper_cases())]
     kinds.append(("random", random_cases(args.per_preset)))
     for kind, cases in kinds:
         for name, s in cases:
+            if wanted and name not in wanted and name.split(" #")[0] not in wanted:
+                continue
             for r in judge(name, s.replace(**over) if over else s, methods):
                 rows[kind].append(r)
                 print(

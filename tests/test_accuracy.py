@@ -1,6 +1,6 @@
 """The engine against an independent stiff reference (scipy Radau, rtol = atol = 1e-10).
 
-At the default settings (dt = 0.05 s, rtol = atol = 1e-7) the engine's trajectory — its
+At the default settings (dt = 0.05 s, ARK4(3)6L, rtol = atol = 1e-6) the engine's trajectory — its
 dense output, the cubic Hermite interpolant between accepted substeps, compared every
 1 ms — stays within 1e-3 m of the reference over the whole episode, up to the first time
 the reference comes within 5 mm of an obstacle boundary. Cases: every scenario in
@@ -280,8 +280,10 @@ def test_matches_reference(name, scenario):
 
 #: Cases with an actuator limit that saturates the co-leaders for much of the episode (the
 #: reference saturates its right-hand side exactly; the engine on the explicit side).
-#: The reference's Jacobian is by finite differences there (a minute for the four): the
-#: first case is in the fast tier, the others slow.
+#: The reference's Jacobian is by finite differences there, which makes a long saturated
+#: episode cost minutes of Radau (fig4 at u_max 2: over three): the test keeps a paper case
+#: (fast tier) and a random field (slow); `benchmarks/accuracy.py --u-max` judges every
+#: paper case and random field with the limit.
 SATURATED = [
     pytest.param(
         f"{name}-umax{u:g}",
@@ -292,8 +294,6 @@ SATURATED = [
     for k, (name, u) in enumerate(
         (
             ("fig3_one_obstacle", 3.0),
-            ("fig4_two_distant_obstacles", 2.0),
-            ("n6-offpath-g40", 2.0),
             (RANDOM[0][0], 4.0),
         )
     )
@@ -438,10 +438,10 @@ def test_an_unknown_method_is_refused_by_name():
         Scenario.from_dict(d)
 
 
-@pytest.mark.parametrize("method", ["ark4", "ark5"])
+@pytest.mark.parametrize("method", ["ark3", "ark5"])
 def test_every_method_meets_the_reference(method):
-    """fig3 with the higher-order pairs: the rollout's dense output against the Radau
-    reference within the accuracy bound, and the pair is another trajectory than ark3's."""
+    """fig3 with the other pairs than the default (ark4): the rollout's dense output against
+    the Radau reference within the accuracy bound, and the pair is another trajectory."""
     s = dict(CASES)["fig3_one_obstacle"]
     r = simulate(s.replace(sim={"method": method}), dense=True)
     base = simulate(s, dense=True)

@@ -295,7 +295,7 @@ ZERO_CASES = [
     ("sparse", 5, {"formation": "grid", "n_agents": 9}),
     ("sparse", 6, {"formation": "random", "n_agents": 6}),
     ("sparse", 7, {"formation": "ring", "n_agents": 12, "dt": 0.1}),
-    ("dense", 8, {"sim": {"method": "ark4"}}),
+    ("dense", 8, {"sim": {"method": "ark3"}}),
     ("medium", 9, {"sim": {"method": "ark5"}, "formation": "ring", "n_agents": 10}),
 ]
 
@@ -305,7 +305,7 @@ def test_zero_action_reproduces_simulate_on_random_fields(field, seed, extra):
     env = gym.make("FVSA-v0", field=field, **extra)
     pos, vel, scn = _zero_action_episode(env, seed)
     assert scn.dt == env.unwrapped.dt
-    assert scn.to_dict()["sim"]["method"] == extra.get("sim", {}).get("method", "ark3")
+    assert scn.to_dict()["sim"]["method"] == extra.get("sim", {}).get("method", "ark4")
     ref = simulate(scn)
     k = min(len(pos), len(ref.positions))
     assert k >= 50, "episode too short to compare"

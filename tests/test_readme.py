@@ -92,7 +92,9 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         args = _set(args, "--pickle-every", "200")
         return _set(args, "--rss-tolerance-mb", "1000")  # a short run has no warm-up to speak of
     if script == "benchmarks/accuracy.py":
-        return _set(args, "--per-preset", "0")
+        # one paper case: a saturated episode costs Radau minutes (tests/test_accuracy.py
+        # judges the saturated cases)
+        return _set(_set(args, "--per-preset", "0"), "--cases", "fig3_one_obstacle")
     if "--compare-with" in args:
         # the "older build": a copy of this one (a copy, so its extension is a separate
         # file that loads under the other package name)
@@ -111,6 +113,11 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
         args = _set(args, "--reps", "1")
         args = _set(args, "--presets", "n5")
         skip = "numpy,scaling,roofline,vmas" + (",env" if "env" in skipped else "")
+        if "--episodes" in args or "--compare-with" in args:
+            # whole episodes of a few small envs, each case a process, one repeat
+            for flag, v in (("--episode-num-envs", "4"), ("--episode-steps", "40"),
+                            ("--episode-reps", "1")):  # fmt: skip
+                args = _set(args, flag, v)
         return [*_set(args, "--skip", skip), "--quick"]
     if script == "examples/train_rllib.py":
         for flag, v in (("--iterations", "1"), ("--train-batch", "100"), ("--minibatch", "50"),
@@ -204,11 +211,35 @@ def _run(cmd: str, work: Path, monkeypatch) -> None:
         return
     assert argv[0] == "python" and argv[1].endswith(".py"), cmd
     script, args = argv[1], _scale(argv[1], argv[2:], work)
+    # two documented commands that differ only in what scaling sets (their sizes, Ray's
+    # runner count) or in where they write are one run at the test's size
+    key = (script, *_without_outputs(args))
+    if key in _SCALED_RUNS:
+        print(f"{cmd}: at the test's size the same run as {_SCALED_RUNS[key]}")
+        return
+    _SCALED_RUNS[key] = cmd
     monkeypatch.setattr(sys, "argv", [script, *args])
     try:
         runpy.run_path(str(work / script), run_name="__main__")
     except SystemExit as e:
         assert e.code in (0, None), (cmd, e.code)
+
+
+#: The scaled script runs done so far (script and arguments without their outputs) and the
+#: documented command of each.
+_SCALED_RUNS: dict[tuple[str, ...], str] = {}
+
+
+def _without_outputs(args: list[str]) -> list[str]:
+    out, skip = [], False
+    for a in args:
+        if skip:
+            skip = False
+        elif a in ("--out", "--json"):
+            skip = True
+        else:
+            out.append(a)
+    return out
 
 
 def _make_targets() -> set[str]:

@@ -196,9 +196,9 @@ DEFAULTS = {
         "duration": 20.0,
         "dt": 0.05,
         "max_substep": 0.05,
-        "rtol": 1e-7,
-        "atol": 1e-7,
-        "method": "ark3",
+        "rtol": 1e-6,
+        "atol": 1e-6,
+        "method": "ark4",
         "contact_distance": 0.1,
     },
 }
