@@ -80,7 +80,9 @@ pub struct Model {
     id: u64,
     /// Largest substep h_max (s).
     pub max_substep: f64,
-    /// Relative tolerance of the local error test.
+    /// Relative tolerance of the local error test (`sim.rtol`, at most
+    /// `SATURATED_TOL` = 1e-8 under an actuator limit, as are
+    /// the two atols).
     pub rtol: f64,
     /// Absolute tolerance of the local error test's positions (m).
     pub atol: f64,
@@ -158,6 +160,12 @@ impl Model {
     /// Build the model of a validated scenario (sides s_ik from its start positions).
     pub fn new(s: &Scenario) -> Self {
         let n = s.n();
+        // with an actuator limit the tolerances are at most SATURATED_TOL
+        let tol_cap = if s.actuator.u_max.is_finite() {
+            crate::scenario::SATURATED_TOL
+        } else {
+            f64::INFINITY
+        };
         let mass: Vec<f64> = (0..n).map(|i| s.mass.get(i)).collect();
         let chains = [
             Chain::new(&s.shape, 0, &s.stiffness, &s.damping),
@@ -222,9 +230,9 @@ impl Model {
                 NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
             },
             max_substep: s.sim.max_substep,
-            rtol: s.sim.rtol,
-            atol: s.sim.atol,
-            atol_velocity: s.sim.atol_velocity.unwrap_or(s.sim.atol),
+            rtol: s.sim.rtol.min(tol_cap),
+            atol: s.sim.atol.min(tol_cap),
+            atol_velocity: s.sim.atol_velocity.unwrap_or(s.sim.atol).min(tol_cap),
             method: s.sim.method,
         }
     }

@@ -288,6 +288,16 @@ pub const DEFAULT_RTOL: f64 = 1e-6;
 /// Default absolute tolerance of the integrator's local error test (m, m/s).
 pub const DEFAULT_ATOL: f64 = 1e-6;
 
+/// The largest rtol and atol (m, m/s) of the local error test under an actuator limit
+/// (`actuator.u_max` finite): looser `sim.rtol`, `sim.atol` or `sim.atol_velocity` are
+/// taken as this. Where a robot is saturated the chain's stiff forces are on the explicit
+/// side and the error estimate is the raw one across the saturation's kink, which lets the
+/// path drift at the default tolerance. Against the Radau reference, with ARK4(3)6L: fig3 at
+/// u_max = 3 m/s² 0.51 m off at 1e-6, 1.6e-4 m at 1e-7; a pentagon/sparse field at u_max =
+/// 4 m/s² 1.9e-3 m off at 1e-7, 1.6e-5 m at 1e-8 (13 004 substeps, where ARK3(2)4L at 1e-7
+/// takes 23 057 for 7.8e-4 m).
+pub const SATURATED_TOL: f64 = 1e-8;
+
 /// Default largest substep h_max of the integrator (s).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.05;
 
