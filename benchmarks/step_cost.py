@@ -80,15 +80,25 @@ SIM: dict[str, float | str] = {}
 SIM_OVERRIDES: dict[str, float] = {}
 
 
-def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: str | None):
-    s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
+def sim_of(
+    pkg: ModuleType, method: str | None, fields: dict[str, float] | None = None
+) -> dict[str, float | str]:
+    """The ``sim`` settings a build runs with: this build's ``--sim``, then ``fields`` (the
+    fields' ``--rtol``/``--atol``), then the pair of ``--method`` (NAME or NAME@TOL, TOL its
+    rtol = atol)."""
     over: dict[str, float | str] = dict(SIM) if pkg is fvsa_env else {}
-    over.update(SIM_OVERRIDES)
+    over.update(fields or {})
     if method is not None:
         name, _, tol = method.partition("@")
         over["method"] = name
         if tol:
             over["rtol"] = over["atol"] = float(tol)
+    return over
+
+
+def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: str | None):
+    s = pkg.Scenario.random(seed, formation=formation, field=field, controller=gains)
+    over = sim_of(pkg, method, SIM_OVERRIDES)
     if over:
         s = s.replace(sim=over)
     t0 = time.perf_counter()
@@ -272,9 +282,7 @@ def measure_actions(args: argparse.Namespace, other: ModuleType | None) -> list[
                 for name, pkg, method in builds if j % 2 == 0 else builds[::-1]:
                     if method is not None and "@" in method:
                         raise SystemExit("error: --method NAME@TOL applies to the fields only")
-                    sim: dict[str, float | str] = dict(SIM) if pkg is fvsa_env else {}
-                    if method is not None:
-                        sim["method"] = method
+                    sim = sim_of(pkg, method)
                     kwm = {**kw, "sim": sim} if sim else kw
                     if iface == "single":
                         r = run_single(pkg, kwm, acts)

@@ -107,9 +107,7 @@ impl SimSettings {
             if k == "method" {
                 out.method = match x {
                     Value::Null => None,
-                    Value::Str(s) => {
-                        Some(Method::parse(s).ok_or_else(|| Method::unknown(&key, s))?)
-                    }
+                    Value::Str(s) => Some(Method::named(&key, s)?),
                     o => return Err(Error::ty(&key, "a string", o.brief())),
                 };
                 continue;

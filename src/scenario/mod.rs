@@ -152,12 +152,14 @@ impl Method {
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|m| m.name() == s)
     }
-    /// The error of an unknown name given for `what`.
-    pub fn unknown(what: &str, s: &str) -> crate::error::Error {
-        crate::error::Error::value(
-            what,
-            format!("unknown integrator method {s:?} (use \"ark3\", \"ark4\" or \"ark5\")"),
-        )
+    /// The method named `s`, given for `what`; an unknown name is an error naming both.
+    pub fn named(what: &str, s: &str) -> crate::error::Result<Self> {
+        Self::parse(s).ok_or_else(|| {
+            crate::error::Error::value(
+                what,
+                format!("unknown integrator method {s:?} (use \"ark3\", \"ark4\" or \"ark5\")"),
+            )
+        })
     }
 }
 

@@ -571,7 +571,7 @@ impl Scenario {
             }
             if let Some((x, k)) = sub(s, &sk, "method") {
                 let name = string(x, &k)?;
-                sim.method = Method::parse(name).ok_or_else(|| Method::unknown(&k, name))?;
+                sim.method = Method::named(&k, name)?;
             }
             if sim.dt > sim.duration {
                 return Err(Error::value(
