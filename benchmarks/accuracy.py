@@ -19,7 +19,16 @@ the errors (median, 95th percentile, worst) and of substeps per control step, an
 stability table at the paper's K = 5500, C = 12000 for control steps up to 0.25 s.
 
 ``--method ark3,ark4,ark5`` judges each integrator pair (``sim.method``) on every case
-against the one reference, and prints the distribution per pair.
+against the one reference, and prints the distribution per pair; ``ark4/ars`` is a pair with
+the other contact scheme (``sim.contact_scheme = "ars"``: ARS(2,2,2) substeps without error
+test inside obstacles).
+
+``--contacts N`` judges contacts besides: for every preset, the first N fields (seeds
+3 100 000 + 1000·p + k, k < 60) whose run at the defaults enters an obstacle. The reference
+is then solved over the whole episode, and every 1 ms the two are compared: the penetration
+depth (the smallest obstacle clearance of any agent, negative inside), and the path after the
+contact (the largest distance between an agent's two positions from the reference's first
+entry into an obstacle to the end). The target: both within 1 cm, or within 5 % of the depth.
 """
 
 from __future__ import annotations
@@ -60,12 +69,123 @@ def random_cases(per_preset: int) -> list[tuple[str, fvsa_env.Scenario]]:
     return out
 
 
+def with_method(s: fvsa_env.Scenario, method: str | None) -> fvsa_env.Scenario:
+    """``s`` with the integrator pair ``method`` (NAME or NAME/SCHEME, SCHEME its
+    ``sim.contact_scheme``; None: the scenario's own)."""
+    if method is None:
+        return s
+    name, _, scheme = method.partition("/")
+    return s.replace(sim={"method": name, **({"contact_scheme": scheme} if scheme else {})})
+
+
+#: The contact target (m): depth and path after a contact within this, or within
+#: CONTACT_SHARE of the depth.
+CONTACT_BOUND = 0.01
+CONTACT_SHARE = 0.05
+
+
+def contact_cases(per_preset: int, over: dict, wanted: set) -> list[tuple[str, fvsa_env.Scenario]]:
+    """For every preset (of ``wanted``, if any), the first ``per_preset`` fields whose run
+    enters an obstacle."""
+    out = []
+    for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
+        if wanted and f"{fo}/{fi}" not in wanted:
+            continue
+        found = 0
+        for k in range(60):
+            seed = 3_100_000 + 1000 * p + k
+            s = fvsa_env.Scenario.random(
+                seed, formation=fo, field=fi, controller=tuned_gains(fo, fi)
+            )
+            s = s.replace(**over) if over else s
+            if fvsa_env.simulate(s).metrics["min_obstacle_clearance"] < 0.0:
+                out.append((f"{fo}/{fi} #{seed}", s))
+                found += 1
+                if found == per_preset:
+                    break
+    return out
+
+
+def clearance(model, positions: np.ndarray) -> np.ndarray:
+    """The smallest obstacle clearance of any agent at each time (m, negative inside)."""
+    d = positions[:, :, None, :] - model.obs_centers[None, None]
+    return (np.linalg.norm(d, axis=3) - model.obs_radii[None, None]).min(axis=(1, 2))
+
+
+def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
+    """Penetration depth and path after the contact of each pair against one Radau solution
+    over the whole episode (no stop at the first approach)."""
+    runs = []
+    for method in methods:
+        t0 = time.perf_counter()
+        r = fvsa_env.simulate(with_method(s, method), dense=True)
+        runs.append((method, r, time.perf_counter() - t0))
+    steps = int(round(runs[0][1].t[-1] / JUDGE_STEP))
+    times = np.arange(steps + 1) * JUDGE_STEP
+    t1 = time.perf_counter()
+    ref, model = full_reference(s.to_dict(), list(s.coleaders), times)
+    ref_s = time.perf_counter() - t1
+    c_ref = clearance(model, ref)
+    first = int(np.argmax(c_ref < 0.0)) if (c_ref < 0.0).any() else len(times) - 1
+    out = []
+    for method, r, engine_s in runs:
+        eng = r.interpolate(times)
+        err = np.linalg.norm(eng - ref, axis=2).max(axis=1)
+        depth_ref, depth = float(c_ref.min()), float(clearance(model, eng).min())
+        per_step = np.asarray(r.substeps_per_step, dtype=float)
+        allowed = max(CONTACT_BOUND, CONTACT_SHARE * max(-depth_ref, 0.0))
+        depth_err, path_err = abs(depth - depth_ref), float(err[first:].max())
+        out.append(
+            {
+                "case": name,
+                "method": method or s.to_dict()["sim"].get("method", "default"),
+                "n": int(s.n),
+                "depth_ref_m": depth_ref,
+                "depth_m": depth,
+                "depth_err_m": depth_err,
+                "path_err_after_contact_m": path_err,
+                "err_before_contact_m": float(err[: first + 1].max()),
+                "allowed_m": allowed,
+                "within": bool(depth_err <= allowed and path_err <= allowed),
+                "substeps": int(r.substeps),
+                "substeps_per_step_mean": float(per_step.mean()),
+                "rejected": int(r.metrics["rejected_steps"]),
+                "engine_ms": 1e3 * engine_s,
+                "reference_s": ref_s,
+            }
+        )
+    return out
+
+
+def full_reference(scenario: dict, coleaders: list[int], times: np.ndarray):
+    """Radau positions (len(times), n, 2) over the whole episode, and the reference model."""
+    from scipy.integrate import solve_ivp
+
+    from fvsa_env.testing.reference import ReferenceModel
+
+    model = ReferenceModel(scenario, coleaders)
+    sol = solve_ivp(
+        model.rhs,
+        (0.0, float(times[-1])),
+        model.initial_state(),
+        method="Radau",
+        t_eval=times,
+        jac=model.jacobian,
+        rtol=1e-10,
+        atol=1e-10,
+    )
+    if not sol.success:
+        raise RuntimeError(f"Radau failed: {sol.message}")
+    n = model.n
+    return np.stack([sol.y[:n].T, sol.y[n : 2 * n].T], axis=2), model
+
+
 def judge(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
     """Max position error of the engine against Radau up to the first 5 mm approach, for
     each integrator pair of ``methods`` (None: the scenario's), against one reference."""
     runs = []
     for method in methods:
-        sm = s if method is None else s.replace(sim={"method": method})
+        sm = with_method(s, method)
         t0 = time.perf_counter()
         r = fvsa_env.simulate(sm, dense=True)
         runs.append((method, r, time.perf_counter() - t0))
@@ -145,6 +265,39 @@ def stability() -> list[dict]:
     return out
 
 
+def judge_contacts(per_preset: int, over: dict, methods: list[str | None], wanted: set) -> list:
+    """The contact judgement of ``--contacts``: prints every case and each pair's summary."""
+    if per_preset <= 0:
+        return []
+    print(
+        f"\n{'contact case':30s} {'method':>8s} {'depth ref (m)':>13s} {'depth err':>10s} "
+        f"{'path err':>9s} {'allowed':>8s} {'substeps/step':>13s} {'rejected':>8s}"
+    )
+    rows = []
+    for name, s in contact_cases(per_preset, over, wanted):
+        for r in judge_contact(name, s, methods):
+            rows.append(r)
+            print(
+                f"{r['case']:30s} {r['method']:>8s} {r['depth_ref_m']:13.4f} "
+                f"{r['depth_err_m']:10.2e} {r['path_err_after_contact_m']:9.2e} "
+                f"{r['allowed_m']:8.3f} {r['substeps_per_step_mean']:13.1f} {r['rejected']:8d}",
+                flush=True,
+            )
+    for m in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == m]
+        depth = np.array([r["depth_err_m"] for r in mine])
+        path = np.array([r["path_err_after_contact_m"] for r in mine])
+        sub = np.array([r["substeps_per_step_mean"] for r in mine])
+        print(
+            f"contacts {m}: {len(mine)} cases, {sum(r['within'] for r in mine)} within the "
+            f"target (depth and path after the contact within {CONTACT_BOUND:g} m or "
+            f"{100 * CONTACT_SHARE:g} % of the depth); depth error median {np.median(depth):.2e} "
+            f"m, worst {depth.max():.2e} m; path after the contact median {np.median(path):.2e} "
+            f"m, worst {path.max():.2e} m; substeps/step mean {sub.mean():.2f}"
+        )
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -175,9 +328,27 @@ def main() -> None:
     ap.add_argument(
         "--sensing-range", type=float, default=None, help="sensing range (m) on every case"
     )
+    ap.add_argument(
+        "--contact-tol-scale",
+        type=float,
+        default=None,
+        help="override sim.contact_tol_scale (the tolerances' factor in a contact)",
+    )
+    ap.add_argument(
+        "--contacts",
+        type=int,
+        default=0,
+        help="contact fields per preset, judged on depth and path after the contact",
+    )
+    ap.add_argument("--no-stability", action="store_true", help="skip the stability table")
     args = ap.parse_args()
     over: dict = {}
-    tols = (("rtol", args.rtol), ("atol", args.atol), ("atol_velocity", args.atol_velocity))
+    tols = (
+        ("rtol", args.rtol),
+        ("atol", args.atol),
+        ("atol_velocity", args.atol_velocity),
+        ("contact_tol_scale", args.contact_tol_scale),
+    )
     sim = {k: v for k, v in tols if v is not None}
     if sim:
         over["sim"] = sim
@@ -214,6 +385,7 @@ def main() -> None:
         for k, v in rows.items()
         for m in dict.fromkeys(r["method"] for r in v)
     }
+    contact_rows = judge_contacts(args.contacts, over, methods, wanted)
     for k, v in summ.items():
         print(
             f"{k}: {v['cases']} cases, error median {v['err_median']:.2e} m, p95 "
@@ -222,18 +394,22 @@ def main() -> None:
             f"{v['nodal_err_median']:.2e} m, worst {v['nodal_err_max']:.2e} m; substeps/step median {v['substeps_median']:.1f}, p95 "
             f"{v['substeps_p95']:.1f}, worst step {v['substeps_max']:.0f}"
         )
-    stab = stability()
+    stab = [] if args.no_stability else stability()
     print(
         f"\n{'dt (s)':>7s} {'finite':>7s} {'final goal err (m)':>19s} {'substeps':>9s}   (fig3, K=5500, C=12000)"
     )
-    for r in stab:
+    for r in stab:  # empty with --no-stability
         print(
             f"{r['dt']:7.2f} {r['finite']!s:>7s} {r['final_goal_error_m']:19.2e} {r['substeps']:9d}"
         )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(
-            json.dumps({"cases": rows, "summary": summ, "stability": stab}, indent=2) + "\n"
+            json.dumps(
+                {"cases": rows, "summary": summ, "contacts": contact_rows, "stability": stab},
+                indent=2,
+            )
+            + "\n"
         )
 
 

@@ -30,14 +30,16 @@ actions at most 1.3× the substeps of zero actions, with at most 3 % of the atte
 rejected.
 
 ``--sim KEY=VALUE,...`` gives this build's episodes these integrator settings (the scenario's
-``sim.max_substep``, ``sim.rtol``, ``sim.atol``, ``sim.atol_velocity``, ``sim.method``; the
-envs' ``sim`` keyword), the other build keeping its defaults: an alternative measured against
-the engine as it is, before it becomes a default.
+``sim.max_substep``, ``sim.rtol``, ``sim.atol``, ``sim.atol_velocity``, ``sim.method``,
+``sim.contact_scheme``; the envs' ``sim`` keyword), the other build keeping its defaults: an
+alternative measured against the engine as it is, before it becomes a default.
 ``--method ark3,ark4,ark5`` runs this build with each of these integrator pairs
 (``sim.method``), as separate builds of the same run: field by field (or action stream by
 action stream) alternating, under the same load.
 ``--method ark3,ark4@1e-6`` gives a pair its own tolerance (rtol = atol), for the
-fields. ``--rtol T --atol T`` set the fields' tolerances (the analytic closed loop only: the
+fields; ``--method ark4,ark4/ars`` runs a pair with another contact scheme
+(``sim.contact_scheme``). The per-preset table counts besides the fields whose run enters an
+obstacle and their substeps, and the last lines give every method against the first. ``--rtol T --atol T`` set the fields' tolerances (the analytic closed loop only: the
 environments take ``--sim``).
 """
 
@@ -84,15 +86,18 @@ def sim_of(
     pkg: ModuleType, method: str | None, fields: dict[str, float] | None = None
 ) -> dict[str, float | str]:
     """The ``sim`` settings a build runs with: this build's ``--sim``, then ``fields`` (the
-    fields' ``--rtol``/``--atol``), then the pair of ``--method`` (NAME or NAME@TOL, TOL its
-    rtol = atol)."""
+    fields' ``--rtol``/``--atol``), then the pair of ``--method`` (NAME, NAME@TOL with TOL its
+    rtol = atol, and either with /SCHEME, its ``sim.contact_scheme``)."""
     over: dict[str, float | str] = dict(SIM) if pkg is fvsa_env else {}
     over.update(fields or {})
     if method is not None:
+        method, _, scheme = method.partition("/")
         name, _, tol = method.partition("@")
         over["method"] = name
         if tol:
             over["rtol"] = over["atol"] = float(tol)
+        if scheme:
+            over["contact_scheme"] = scheme
     return over
 
 
@@ -107,12 +112,19 @@ def one(pkg: ModuleType, gains, seed: int, formation: str, field: str, method: s
     return ms, r.substeps / (len(r.t) - 1), int(s.n), r
 
 
-def stats(ms: list[float], per_step: list[float]) -> dict:
+def stats(ms: list[float], per_step: list[float], contact: list[bool]) -> dict:
+    """Cost over the fields, and over the fields whose run enters an obstacle (``contact``:
+    the run's minimum obstacle clearance below 0)."""
+    c = np.asarray(contact, dtype=bool)
+    sub = np.asarray(per_step)
     return {
         "ms_per_episode_median": float(np.median(ms)),
         "ms_per_episode_mean": float(np.mean(ms)),
         "substeps_per_step_mean": float(np.mean(per_step)),
         "substeps_per_step_max": float(np.max(per_step)),
+        "contact_fields": int(c.sum()),
+        "contact_substeps_per_step_mean": float(sub[c].mean()) if c.any() else float("nan"),
+        "contact_ms_per_episode_mean": float(np.asarray(ms)[c].mean()) if c.any() else float("nan"),
     }
 
 
@@ -132,7 +144,9 @@ def measure(
 ) -> dict:
     gains = tuned_gains(formation, field)
     builds = builds_of(other, methods)
-    runs: dict[str, tuple[list[float], list[float]]] = {b[0]: ([], []) for b in builds}
+    runs: dict[str, tuple[list[float], list[float], list[bool]]] = {
+        b[0]: ([], [], []) for b in builds
+    }
     n = 0
     identical = True
     for k in range(fields):
@@ -143,6 +157,7 @@ def measure(
             ms, sub, n, rollouts[name] = one(pkg, gains, seed, formation, field, method)
             runs[name][0].append(ms)
             runs[name][1].append(sub)
+            runs[name][2].append(rollouts[name].metrics["min_obstacle_clearance"] < 0.0)
         if other is not None and not methods:
             a, b = rollouts["this"], rollouts["other"]
             identical &= all(
@@ -328,6 +343,28 @@ def verdicts(rows: list[dict], preset: str, iface: str, names: list[str]) -> Non
         )
 
 
+def summarize_methods(rows: list[dict], methods: list[str]) -> None:
+    """Each method against the first over the presets: the geometric mean of the ratios of
+    the mean substeps per control step and of the mean ms per episode, over all fields and
+    over the contact fields."""
+    if len(methods) < 2 or not rows:
+        return
+    base = methods[0]
+    for m in methods[1:]:
+        parts = []
+        for key, what in (
+            ("substeps_per_step_mean", "substeps/step"),
+            ("ms_per_episode_mean", "ms/episode"),
+            ("contact_substeps_per_step_mean", "contact fields' substeps/step"),
+            ("contact_ms_per_episode_mean", "contact fields' ms/episode"),
+        ):
+            q = [r[m][key] / r[base][key] for r in rows if np.isfinite(r[base][key])]
+            q = [x for x in q if np.isfinite(x) and x > 0]
+            if q:
+                parts.append(f"{what} {float(np.exp(np.mean(np.log(q)))):.2f}x")
+        print(f"{m} / {base} (geometric mean over presets): " + ", ".join(parts))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -365,7 +402,8 @@ def main() -> None:
     args = ap.parse_args()
     for item in (x for x in args.sim.split(",") if x):
         k, _, v = item.partition("=")
-        SIM[k.strip()] = v.strip() if k.strip() == "method" else float(v)
+        k, v = k.strip(), v.strip()
+        SIM[k] = v if k in ("method", "contact_scheme") else float(v)
     SIM_OVERRIDES.update({k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v})
     if SIM_OVERRIDES and args.actions:
         raise SystemExit("error: --rtol and --atol apply to the fields, not to --actions")
@@ -389,7 +427,12 @@ def main() -> None:
     if methods:
         print(
             f"{'preset':18s} {'n':>3s} "
-            + " | ".join(f"{m + ' ms/ep':>12s} {'substeps/step':>14s} {'max':>6s}" for m in methods)
+            + " | ".join(
+                f"{m + ' ms/ep':>12s} {'substeps/step':>14s} {'max':>6s} {'contact':>7s} "
+                f"{'substeps/step':>13s}"
+                for m in methods
+            )
+            + "  (contact: fields entering an obstacle, and their substeps/step)"
         )
         for p, (fo, fi) in enumerate((fo, fi) for fo in FORMATIONS for fi in FIELDS):
             if wanted and f"{fo}/{fi}" not in wanted:
@@ -400,11 +443,13 @@ def main() -> None:
                 f"{r['preset']:18s} {r['n']:3d} "
                 + " | ".join(
                     f"{r[m]['ms_per_episode_median']:12.2f} {r[m]['substeps_per_step_mean']:14.1f} "
-                    f"{r[m]['substeps_per_step_max']:6.0f}"
+                    f"{r[m]['substeps_per_step_max']:6.0f} {r[m]['contact_fields']:7d} "
+                    f"{r[m]['contact_substeps_per_step_mean']:13.1f}"
                     for m in methods
                 ),
                 flush=True,
             )
+        summarize_methods(rows, methods)
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             out = {"fields": args.fields, "methods": methods, "rows": rows}

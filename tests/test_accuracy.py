@@ -23,6 +23,8 @@ import pytest
 
 pytest.importorskip("scipy")
 
+from scipy.integrate import solve_ivp  # noqa: E402
+
 from fvsa_env import (  # noqa: E402
     Scenario,
     presets,  # noqa: E402
@@ -452,6 +454,89 @@ def test_every_method_meets_the_reference(method):
     assert err <= 1e-3, err
 
 
+#: A pentagon/medium field of ``benchmarks/accuracy.py --contacts`` whose formation crosses an
+#: obstacle 0.82 m deep; the ARS(2,2,2) contact substeps, without error test, leave its depth
+#: 15 cm and its path after the contact 30 cm off the reference.
+CONTACT_FIELD = ("pentagon", "medium", 3_101_001)
+
+
+def _contact_errors(s: Scenario) -> tuple[float, float, float]:
+    """(reference depth, depth error, largest position error after the reference's first
+    entry) of the engine on ``s``, every 1 ms against Radau over the whole episode."""
+    r = simulate(s, dense=True)
+    times = np.arange(int(round(r.t[-1] / JUDGE_STEP)) + 1) * JUDGE_STEP
+    model = ReferenceModel(s.to_dict(), list(s.coleaders))
+    sol = solve_ivp(
+        model.rhs,
+        (0.0, float(times[-1])),
+        model.initial_state(),
+        method="Radau",
+        t_eval=times,
+        jac=model.jacobian,
+        rtol=1e-10,
+        atol=1e-10,
+    )
+    n = model.n
+    ref = np.stack([sol.y[:n].T, sol.y[n : 2 * n].T], axis=2)
+
+    def clear(p):
+        d = p[:, :, None, :] - model.obs_centers[None, None]
+        return (np.linalg.norm(d, axis=3) - model.obs_radii[None, None]).min(axis=(1, 2))
+
+    c_ref, eng = clear(ref), r.interpolate(times)
+    first = int(np.argmax(c_ref < 0.0))
+    assert c_ref[first] < 0.0, "the reference does not enter an obstacle"
+    path = float(np.linalg.norm(eng - ref, axis=2)[first:].max())
+    return float(c_ref.min()), abs(float(clear(eng).min()) - float(c_ref.min())), path
+
+
+def test_contacts_match_the_reference():
+    """Inside an obstacle the error test goes on (at sim.contact_tol_scale times the
+    tolerances): the penetration depth and the path after the contact are within 1 cm or 5 %
+    of the depth of the Radau reference; the ARS contact substeps (no error test) are not."""
+    fo, fi, seed = CONTACT_FIELD
+    s = Scenario.random(seed, formation=fo, field=fi, controller=tuned_gains(fo, fi))
+    depth, depth_err, path_err = _contact_errors(s)
+    allowed = max(0.01, 0.05 * -depth)
+    assert depth < -0.5
+    assert depth_err <= allowed and path_err <= allowed, (depth, depth_err, path_err)
+    _, ars_depth_err, ars_path_err = _contact_errors(s.replace(sim={"contact_scheme": "ars"}))
+    assert max(ars_depth_err, ars_path_err) > allowed, (ars_depth_err, ars_path_err)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("contact_scheme", "rk4", r"sim\.contact_scheme.*unknown contact scheme \"rk4\""),
+        ("contact_scheme", 1.0, r"sim\.contact_scheme"),
+        ("contact_tol_scale", 0.0, r"sim\.contact_tol_scale.*got 0"),
+        ("contact_tol_scale", float("inf"), r"sim\.contact_tol_scale"),
+    ],
+)
+def test_bad_contact_settings_are_refused_by_name(key, value, match):
+    d = dict(CASES)["fig3_one_obstacle"].to_dict()
+    d["sim"][key] = value
+    with pytest.raises((ValueError, TypeError), match=match):
+        Scenario.from_dict(d)
+
+
+def test_contact_settings_round_trip_and_reach_the_engine():
+    """The contact settings survive to_dict/from_dict, and a contact's tolerance changes the
+    trajectory of a run through an obstacle only (fig3 has no contact: the same bits)."""
+    fo, fi, seed = CONTACT_FIELD
+    s = Scenario.random(seed, formation=fo, field=fi, controller=tuned_gains(fo, fi))
+    t = s.replace(sim={"contact_tol_scale": 1.0, "contact_scheme": "ark"})
+    assert Scenario.from_dict(t.to_dict()).to_dict()["sim"]["contact_tol_scale"] == 1.0
+    a, b = simulate(s), simulate(t)
+    assert not np.array_equal(a.positions, b.positions)
+    assert b.substeps > a.substeps
+    fig3 = dict(CASES)["fig3_one_obstacle"]
+    assert np.array_equal(
+        simulate(fig3).positions,
+        simulate(fig3.replace(sim={"contact_tol_scale": 1.0})).positions,
+    )
+
+
 def test_negative_zero_shape_gives_the_same_dynamics():
     """−0.0 and 0.0 are the same coordinate: same chains, same trajectory."""
     shape = [[0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [-1.0, 0.5], [0.5, 2.0]]
@@ -466,7 +551,7 @@ def test_negative_zero_shape_gives_the_same_dynamics():
 def test_touching_runs_go_on(name, stem, gain):
     """Agents cross an obstacle boundary (nu reaches its floor g/d_min): the run goes on,
     stays finite, still converges, and the metrics record the penetration. The error
-    against Radau is printed only (no accuracy is claimed for such runs)."""
+    against Radau is printed only here (test_contacts_match_the_reference judges a contact)."""
     s = Scenario.load(SCENARIOS / f"{stem}.toml").replace(controller={"nu_gain": gain})
     err, r, pos, _, _ = _compare(s)
     RESULTS[f"{name} (touching, not bounded)"] = err

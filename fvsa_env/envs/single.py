@@ -121,7 +121,7 @@ class FVSAEnv(gym.Env, EzPickle):
     | randomize_mass, randomize_spring, randomize_radius | 1, 1, 1 | factors f in [1, 10] (1: off): each episode's masses, link K and C (each link apart) and obstacle radii, each x·exp(U(−ln f, ln f)); a grown obstacle keeps half its clearance from every start and goal |
     | sensing_range | None | sensing range ρ (m; None: the scenario's, unlimited for random fields): obstacles of clearance > ρ are neither in ν nor observed |
     | goal_tolerance, speed_tolerance | 0.05 m, 0.1 m/s | success test |
-    | sim | None | dict of max_substep, rtol, atol, atol_velocity, method: the integrator settings of every episode (the scenario keys sim.*; method is "ark3", "ark4" or "ark5") |
+    | sim | None | dict of max_substep, rtol, atol, atol_velocity, method, contact_scheme: the integrator settings of every episode (the scenario keys sim.*; method is "ark3", "ark4" or "ark5", contact_scheme "ark" or "ars") |
     | info_dicts | False | also put the dicts reward_terms and metrics in info |
     | render_mode | None | "rgb_array" or "human" |
 

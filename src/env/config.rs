@@ -5,7 +5,7 @@ use super::{OBS_BASE, OBS_PER_OBSTACLE, REWARD_TERMS};
 use crate::error::{Error, Result};
 use crate::presets::{self, FieldSpec, FormationSpec};
 use crate::scenario::value::Value;
-use crate::scenario::{Gains, Method, Scenario};
+use crate::scenario::{ContactScheme, Gains, Method, Scenario};
 
 /// What the residual action acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,11 +72,23 @@ pub struct SimSettings {
     pub atol_velocity: Option<f64>,
     /// `sim.method`: the integrator's embedded ARK pair.
     pub method: Option<Method>,
+    /// `sim.contact_scheme`: the substeps inside obstacles.
+    pub contact_scheme: Option<ContactScheme>,
+    /// `sim.contact_tol_scale`: the factor of the tolerances in a contact.
+    pub contact_tol_scale: Option<f64>,
 }
 
 impl SimSettings {
     /// The keys of the `sim` keyword argument.
-    pub const KEYS: [&'static str; 5] = ["max_substep", "rtol", "atol", "atol_velocity", "method"];
+    pub const KEYS: [&'static str; 7] = [
+        "max_substep",
+        "rtol",
+        "atol",
+        "atol_velocity",
+        "method",
+        "contact_scheme",
+        "contact_tol_scale",
+    ];
 
     /// `sim` with these settings in it.
     pub fn apply(&self, sim: &mut crate::scenario::Sim) {
@@ -95,6 +107,12 @@ impl SimSettings {
         if let Some(m) = self.method {
             sim.method = m;
         }
+        if let Some(c) = self.contact_scheme {
+            sim.contact_scheme = c;
+        }
+        if let Some(x) = self.contact_tol_scale {
+            sim.contact_tol_scale = x;
+        }
     }
 
     fn from_value(v: &Value) -> Result<Self> {
@@ -112,11 +130,20 @@ impl SimSettings {
                 };
                 continue;
             }
+            if k == "contact_scheme" {
+                out.contact_scheme = match x {
+                    Value::Null => None,
+                    Value::Str(s) => Some(ContactScheme::named(&key, s)?),
+                    o => return Err(Error::ty(&key, "a string", o.brief())),
+                };
+                continue;
+            }
             let slot = match k.as_str() {
                 "max_substep" => &mut out.max_substep,
                 "rtol" => &mut out.rtol,
                 "atol" => &mut out.atol,
                 "atol_velocity" => &mut out.atol_velocity,
+                "contact_tol_scale" => &mut out.contact_tol_scale,
                 _ => {
                     return Err(Error::UnknownKey {
                         key,
@@ -136,7 +163,7 @@ impl SimSettings {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Source {
     /// The same scenario every episode.
-    Fixed(Scenario),
+    Fixed(Box<Scenario>),
     /// A random formation and field per episode.
     Random {
         /// Formation.
@@ -569,7 +596,7 @@ impl EnvConfig {
         }
         let fixed = scenario.is_some();
         let source = match scenario {
-            Some(s) => Source::Fixed(s),
+            Some(s) => Source::Fixed(Box::new(s)),
             None => {
                 let mut formation = FormationSpec::from_value(
                     get("formation").unwrap_or(&Value::Str(DEFAULT_FORMATION.into())),

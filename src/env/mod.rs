@@ -255,7 +255,7 @@ impl Env {
     fn draw(cfg: &EnvConfig, seed: u64) -> Result<Scenario> {
         let mut s = match &cfg.source {
             Source::Fixed(s) => {
-                let mut s = s.clone();
+                let mut s = (**s).clone();
                 if cfg.override_controller {
                     s.controller = cfg.controller;
                 }

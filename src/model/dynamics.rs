@@ -91,6 +91,10 @@ pub struct Model {
     pub atol_velocity: f64,
     /// The integrator's embedded ARK pair (`sim.method`).
     pub method: crate::scenario::Method,
+    /// The substeps inside obstacles (`sim.contact_scheme`).
+    pub contact_scheme: crate::scenario::ContactScheme,
+    /// The factor of every tolerance of the error test in a contact (`sim.contact_tol_scale`).
+    pub contact_tol_scale: f64,
 }
 
 /// Positions and velocities, structure of arrays: `x[a][i]`, `v[a][i]` for axis a.
@@ -234,6 +238,8 @@ impl Model {
             atol: s.sim.atol.min(tol_cap),
             atol_velocity: s.sim.atol_velocity.unwrap_or(s.sim.atol).min(tol_cap),
             method: s.sim.method,
+            contact_scheme: s.sim.contact_scheme,
+            contact_tol_scale: s.sim.contact_tol_scale,
         }
     }
 
@@ -443,10 +449,11 @@ mod tests {
 
     #[test]
     fn inside_an_obstacle_only_stability_is_kept() {
-        // Two co-leaders inside an obstacle: the control step takes about dt / h_contact
-        // substeps (h_contact moves as the agents do; twice that, +2 for the landing, at
-        // most) however tight the tolerances.
+        // Two co-leaders inside an obstacle, with the ARS contact substeps: the control
+        // step takes about dt / h_contact substeps (h_contact moves as the agents do; twice
+        // that, +2 for the landing, at most) however tight the tolerances.
         let mut s = scenario("[formation]\nshape = [[0.0, 0.0], [1.0, 0.0]]\n");
+        s.sim.contact_scheme = crate::scenario::ContactScheme::Ars;
         s.start = Start::Center([-30.0, 0.0]);
         s.obstacles = vec![Obstacle {
             center: [10.0, 10.0],

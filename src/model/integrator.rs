@@ -5,8 +5,8 @@
 //!
 //! | `sim.method` | pair | stages | order (embedded) | γ |
 //! |---|---|---|---|---|
-//! | `"ark3"` (default) | ARK3(2)4L\[2\]SA ([`ARK3`]) | 4 | 3 (2) | 0.4359 |
-//! | `"ark4"` | ARK4(3)6L\[2\]SA ([`ARK4`]) | 6 | 4 (3) | 1/4 |
+//! | `"ark3"` | ARK3(2)4L\[2\]SA ([`ARK3`]) | 4 | 3 (2) | 0.4359 |
+//! | `"ark4"` (default) | ARK4(3)6L\[2\]SA ([`ARK4`]) | 6 | 4 (3) | 1/4 |
 //! | `"ark5"` | ARK5(4)8L\[2\]SA ([`ARK5`]) | 8 | 5 (4) | 41/200 |
 //!
 //! (ARKODE's default ARK pairs of orders 3, 4 and 5). Each has an explicit first stage and
@@ -53,15 +53,21 @@
 //! substep at the small errors it leaves. A control step with the residual of the last
 //! one (the analytic law, a constant action) keeps the carried step size and memory.
 //!
-//! Inside an obstacle the trajectory is a contact, where accuracy has no meaning (and ν, with
-//! d floored at d_min = `controller.nu_d_min`, reaches g/d_min near the boundary): there the
-//! substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth & Spiteri
-//! 1997), without error test, of ω·h ≤ [`CONTACT_ROTATION_STEP`] (ω = max_i |ν_i + Δν_i|/m_i,
-//! the rate at which the explicit term turns R_i) and ‖q̇_i‖·h ≤ [`CONTACT_MOTION`]·d_i. Its new
-//! state is its last implicit stage, so the large explicit term is passed through the stiff
-//! chain before it reaches the velocities (the ARK pair's final explicit weights would apply
-//! it directly and kick one agent against the dampers). The cost of a contact stays bounded
-//! (≈ dt/h substeps per control step) and the scheme stable. Everywhere else the error test
+//! Inside an obstacle the trajectory is a contact (ν, with d floored at d_min =
+//! `controller.nu_d_min`, reaches g/d_min near the boundary). With `sim.contact_scheme =
+//! "ark"` (the default) the pair and its error test go on there, the error norm of a lane
+//! whose stage 1 has an agent inside an obstacle divided by `sim.contact_tol_scale` (every
+//! tolerance that many times larger): the penetration depth and the path after the contact
+//! stay under error control, and resolving the boundary layer of ν (≈ g/d over a few d_min)
+//! at the contact's looser tolerance costs about what the bounded substeps below cost. With
+//! `"ars"` the substep is one of the globally stiffly accurate ARS(2,2,2) (Ascher, Ruuth &
+//! Spiteri 1997), without error test, of ω·h ≤ [`CONTACT_ROTATION_STEP`] (ω = max_i |ν_i +
+//! Δν_i|/m_i, the rate at which the explicit term turns R_i) and ‖q̇_i‖·h ≤
+//! [`CONTACT_MOTION`]·d_i. Its new state is its last implicit stage, so the large explicit
+//! term is passed through the stiff chain before it reaches the velocities (the ARK pair's
+//! final explicit weights, without the error test, would apply it directly and kick one
+//! agent against the dampers). The cost of such a contact stays bounded (≈ dt/h substeps
+//! per control step), its path is not under error control. Outside obstacles the error test
 //! alone sets the step. A control step that would need more than
 //! [`MAX_SUBSTEPS`] attempts, or a step size below [`MIN_SUBSTEP`], is an error, never a
 //! silent truncation.
@@ -121,8 +127,8 @@ use crate::error::{Error, Result};
 use crate::geometry;
 use crate::model::dynamics::{Model, Residual, State};
 use crate::model::formation::{spring_tension, stencil, stiffness_tension, tension};
-use crate::scenario::Method;
 pub use crate::scenario::limits::MAX_SUBSTEPS;
+use crate::scenario::{ContactScheme, Method};
 use crate::simd::{Lanes, Real};
 
 /// The ARK3(2)4L\[2\]SA tableaux (Kennedy & Carpenter 2003, as tabulated by ARKODE).
@@ -950,6 +956,10 @@ pub struct LaneModel<const L: usize> {
     ids: [u64; L],
     /// The ARK pair of every lane (part of the structure).
     method: Method,
+    /// Per lane: whether a contact takes ARS(2,2,2) substeps (`sim.contact_scheme = "ars"`).
+    ars_contacts: [bool; L],
+    /// Per lane: 1 / `sim.contact_tol_scale`, the factor of the error norm in a contact.
+    contact_inv_scale: [f64; L],
 }
 
 impl<const L: usize> LaneModel<L> {
@@ -1006,6 +1016,8 @@ impl<const L: usize> LaneModel<L> {
             atol_v: z,
             ids: [u64::MAX; L],
             method: m.method,
+            ars_contacts: [false; L],
+            contact_inv_scale: [1.0; L],
         };
         for l in 0..L {
             lm.set_lane(l, m);
@@ -1073,6 +1085,8 @@ impl<const L: usize> LaneModel<L> {
         self.limited[l] = m.u_max.is_finite();
         self.saturating = self.limited.iter().any(|&r| r);
         self.max_substep[l] = m.max_substep;
+        self.ars_contacts[l] = m.contact_scheme == ContactScheme::Ars;
+        self.contact_inv_scale[l] = 1.0 / m.contact_tol_scale;
         self.rtol.0[l] = m.rtol;
         self.atol.0[l] = m.atol;
         self.atol_v.0[l] = m.atol_velocity;
@@ -1956,7 +1970,13 @@ impl<const L: usize> LaneWork<L> {
             let (h, any_ark, any_contact) =
                 Self::plan(lm, lanes, out, &env, &mut pr, (&h_contact, &touching), dt);
             if any_ark {
-                let err = self.attempt(lm, h);
+                let mut err = self.attempt(lm, h);
+                // in a contact the tolerances are sim.contact_tol_scale times the others
+                for l in 0..L {
+                    if touching[l] {
+                        err.0[l] *= lm.contact_inv_scale[l];
+                    }
+                }
                 fresh &= !self.judge_attempts(lm, lanes, out, &env, &mut pr, err, dt);
             }
             if any_contact {
@@ -2114,7 +2134,7 @@ impl<const L: usize> LaneWork<L> {
             p.rem = dt - p.done;
             if let Err(error) = crate::interrupt::poll(lm.n as u64) {
                 out[e] = fail(&mut lanes[e], p, error);
-            } else if touching[l] {
+            } else if touching[l] && lm.ars_contacts[l] {
                 p.kind = Kind::Contact;
                 (p.h, _) = land(h_contact[l].min(max_substep), p.rem);
                 any_contact = true;
@@ -2655,8 +2675,12 @@ mod tests {
         n: Option<usize>,
         count: usize,
     ) -> (usize, usize) {
-        lanes_equal_single_of::<L>(models_with(formation, n, count, |_, s| {
-            s.sim.method = method
+        // every other environment takes ARS contact substeps: the scheme is a lane's own
+        lanes_equal_single_of::<L>(models_with(formation, n, count, |k, s| {
+            s.sim.method = method;
+            if k % 2 == 1 {
+                s.sim.contact_scheme = ContactScheme::Ars;
+            }
         }))
     }
 
@@ -2682,7 +2706,9 @@ mod tests {
                 .collect();
             for (k, (m, _)) in ms.iter().enumerate() {
                 let (s, it) = &mut alone[k];
-                contacts += usize::from(contact_bound(m, s, &res[k]).1);
+                // the ARS contact substeps taken (the other lanes resolve contacts by ARK)
+                let ars = m.contact_scheme == ContactScheme::Ars;
+                contacts += usize::from(ars && contact_bound(m, s, &res[k]).1);
                 it.step(m, s, &res[k], 0.05).unwrap();
                 rejected += it.last_rejected;
             }
@@ -2725,13 +2751,16 @@ mod tests {
     }
 
     /// Lane groups that mix environments with a sensing range (2–4 m: obstacles enter and
-    /// leave it) and without one give the bits of each environment stepped alone, and the
+    /// leave it) and without one, and both contact schemes, give the bits of each environment stepped alone, and the
     /// range changes the trajectories.
     #[test]
     fn lane_groups_with_limited_sensing_equal_single_environments() {
         let ranged = |k: usize, s: &mut crate::scenario::Scenario| {
             if k.is_multiple_of(2) {
                 s.sensing.range = 2.0 + (k % 3) as f64;
+            }
+            if k % 3 != 1 {
+                s.sim.contact_scheme = ContactScheme::Ars;
             }
         };
         let contacts = lanes_equal_single_of::<4>(models_with("ring", Some(10), 7, ranged)).0

@@ -340,7 +340,10 @@ mod tests {
 
     /// The hashes of [`trajectories_are_pinned_to_the_bit`] for the integrator's pair
     /// `method`.
-    fn pinned_hashes(method: crate::scenario::Method) -> Vec<u64> {
+    fn pinned_hashes(
+        method: crate::scenario::Method,
+        contacts: crate::scenario::ContactScheme,
+    ) -> Vec<u64> {
         let mut got = vec![];
         for (formation, n, field, seed) in [
             ("pentagon", None, "medium", 11),
@@ -351,6 +354,7 @@ mod tests {
         ] {
             let mut s = scenario(formation, n, field, seed);
             s.sim.method = method;
+            s.sim.contact_scheme = contacts;
             let r = simulate(&s, Some(8.0), None).unwrap();
             let mut h = 0xcbf2_9ce4_8422_2325u64;
             for v in [&r.positions, &r.velocities, &r.controls] {
@@ -372,6 +376,7 @@ mod tests {
         }
         let mut s = scenario("pentagon", None, "dense", 21);
         s.sim.method = method;
+        s.sim.contact_scheme = contacts;
         let model = Model::new(&s);
         let mut state = Model::initial_state(&s);
         let mut integ = Integrator::new(model.n);
@@ -410,45 +415,68 @@ mod tests {
     /// structure must not.
     #[test]
     fn trajectories_are_pinned_to_the_bit() {
-        use crate::scenario::Method;
+        use crate::scenario::{ContactScheme, Method};
         let pins = [
             (
                 Method::Ark3,
                 [
                     0xfb3a2532312f9267,
-                    0x8266b076689df364,
+                    0x2973eba5c5ae4789,
                     0x2deea889af7777c5,
-                    0x3c363347357a8b7f,
-                    0xd0b2b87bb4d7a916,
-                    0x42dbe6945363f877,
+                    0x7fc8c75fd86cf926,
+                    0x5203cd64a06437ce,
+                    0x7818dc31104c726b,
                 ],
             ),
             (
                 Method::Ark4,
                 [
                     0xa76f261f059d0823,
-                    0x271bc8d8321f4ac0,
+                    0x010b893cfcc38b5c,
                     0x2e71cdce2f6747f5,
-                    0x42f07a59886c8ee2,
-                    0x7a01134de17114aa,
-                    0x1e07af9892fcfe76,
+                    0x07d6110ad30f808f,
+                    0x030841223e0361e5,
+                    0xed53343b0aa62a69,
                 ],
             ),
             (
                 Method::Ark5,
                 [
                     0x48689f02a4087f5a,
-                    0x62f60b4005a13f47,
+                    0x2c4c4af995944992,
                     0x7eb4ce1cb7c27116,
-                    0xdc03d307babeb321,
-                    0x22ce22fb32932e27,
-                    0xc738a73cd181f68e,
+                    0x5c23e7626d2effe7,
+                    0x2a3a5af6fe979e1c,
+                    0xfd21feb6fc9e8414,
                 ],
             ),
         ]
-        .map(|(method, want)| (method, pinned_hashes(method), want.to_vec()));
+        .map(|(method, want)| {
+            (
+                method,
+                pinned_hashes(method, ContactScheme::Ark),
+                want.to_vec(),
+            )
+        });
         let got: Vec<_> = pins.iter().map(|(m, g, _)| (*m, g.clone())).collect();
         let want: Vec<_> = pins.iter().map(|(m, _, w)| (*m, w.clone())).collect();
+        assert_eq!(got, want, "{got:#x?}");
+    }
+
+    /// The ARS contact substeps (`sim.contact_scheme = "ars"`) give the bits of the engine
+    /// before contacts kept the error test: its pins, with ARK4(3)6L.
+    #[test]
+    fn ars_contact_trajectories_are_pinned_to_the_bit() {
+        use crate::scenario::{ContactScheme, Method};
+        let got = pinned_hashes(Method::Ark4, ContactScheme::Ars);
+        let want = [
+            0xa76f261f059d0823,
+            0x271bc8d8321f4ac0,
+            0x2e71cdce2f6747f5,
+            0x42f07a59886c8ee2,
+            0x7a01134de17114aa,
+            0x1e07af9892fcfe76,
+        ];
         assert_eq!(got, want, "{got:#x?}");
     }
 }

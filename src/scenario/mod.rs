@@ -25,6 +25,8 @@
 //! | `sim.atol` | atol | m, m/s | 1e-6 | same (positions; velocities too unless `sim.atol_velocity`) |
 //! | `sim.atol_velocity` | atol_v | m/s | atol | absolute tolerance of the velocity components in the same test |
 //! | `sim.method` | — | — | `"ark4"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
+//! | `sim.contact_scheme` | — | — | `"ark"` | the substeps while a robot is inside an obstacle: `"ark"` (the pair of `sim.method` with its error test, as everywhere) or `"ars"` (ARS(2,2,2) substeps of ω·h ≤ 0.5 without error test: bounded cost, the path inaccurate) |
+//! | `sim.contact_tol_scale` | — | — | 100 | with `contact_scheme = "ark"`, every tolerance of the error test (rtol, atol, atol_velocity) is multiplied by it while a robot is inside an obstacle |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -163,6 +165,45 @@ impl Method {
     }
 }
 
+/// The substeps of a contact (`sim.contact_scheme`): while a robot is inside an obstacle,
+/// where ν reaches g/d_min near the boundary and turns R^⊥ at up to g/(d_min·m) rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ContactScheme {
+    /// `"ark"`: the pair of `sim.method` with its error test, as outside obstacles: the
+    /// penetration depth and the path after a contact are as accurate as the rest of the
+    /// trajectory, at the cost of resolving the pass through the boundary layer of ν.
+    #[default]
+    Ark,
+    /// `"ars"`: ARS(2,2,2) substeps without error test, of ω·h ≤ 0.5 (ω = max_i |ν_i +
+    /// Δν_i|/m_i) and ‖q̇_i‖·h ≤ 5·d_i: a bounded cost per contact, the path inside the
+    /// obstacle and after it not under error control.
+    Ars,
+}
+
+impl ContactScheme {
+    /// Every scheme, in order.
+    pub const ALL: [ContactScheme; 2] = [ContactScheme::Ark, ContactScheme::Ars];
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            ContactScheme::Ark => "ark",
+            ContactScheme::Ars => "ars",
+        }
+    }
+    /// The scheme named `s`, given for `what`; an unknown name is an error naming both.
+    pub fn named(what: &str, s: &str) -> crate::error::Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                crate::error::Error::value(
+                    what,
+                    format!("unknown contact scheme {s:?} (use \"ark\" or \"ars\")"),
+                )
+            })
+    }
+}
+
 /// Initial positions.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Start {
@@ -251,6 +292,11 @@ pub struct Sim {
     pub atol_velocity: Option<f64>,
     /// The integrator's embedded ARK pair.
     pub method: Method,
+    /// The substeps taken while a robot is inside an obstacle.
+    pub contact_scheme: ContactScheme,
+    /// The factor (> 0) of every tolerance of the error test (rtol, atol, atol_velocity)
+    /// during a contact, with `contact_scheme` = `Ark`.
+    pub contact_tol_scale: f64,
 }
 
 impl Default for Sim {
@@ -264,9 +310,19 @@ impl Default for Sim {
             atol: DEFAULT_ATOL,
             atol_velocity: None,
             method: DEFAULT_METHOD,
+            contact_scheme: ContactScheme::Ark,
+            contact_tol_scale: DEFAULT_CONTACT_TOL_SCALE,
         }
     }
 }
+
+/// Default factor of the error test's tolerances during a contact (`sim.contact_tol_scale`):
+/// with rtol = atol = 1e-6 a contact is integrated at 1e-4. On pentagon/medium contact fields
+/// (`benchmarks/accuracy.py --contacts`) that keeps the penetration depth within 1 mm and the
+/// path after the contact within 1.5 cm of the Radau reference, at about the substeps of the
+/// ARS(2,2,2) contact substeps; at 1 (the free flight's tolerances) the contact fields take
+/// about 1.6× those substeps, at 1000 the path after a contact drifts by up to 0.6 m.
+pub const DEFAULT_CONTACT_TOL_SCALE: f64 = 100.0;
 
 /// Default integrator method (`sim.method`).
 pub const DEFAULT_METHOD: Method = Method::Ark4;

@@ -545,6 +545,8 @@ impl Scenario {
                     "atol",
                     "atol_velocity",
                     "method",
+                    "contact_scheme",
+                    "contact_tol_scale",
                     "contact_distance",
                 ],
             )?;
@@ -572,6 +574,13 @@ impl Scenario {
             if let Some((x, k)) = sub(s, &sk, "method") {
                 let name = string(x, &k)?;
                 sim.method = Method::named(&k, name)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "contact_tol_scale") {
+                sim.contact_tol_scale = positive(x, &k)?;
+            }
+            if let Some((x, k)) = sub(s, &sk, "contact_scheme") {
+                let name = string(x, &k)?;
+                sim.contact_scheme = ContactScheme::named(&k, name)?;
             }
             if sim.dt > sim.duration {
                 return Err(Error::value(

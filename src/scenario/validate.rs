@@ -300,6 +300,13 @@ impl Sim {
             )?;
         }
         limits::within_incl(
+            "sim.contact_tol_scale",
+            sim.contact_tol_scale,
+            1e-3,
+            1e6,
+            "",
+        )?;
+        limits::within_incl(
             "sim.contact_distance",
             sim.contact_distance,
             0.0,

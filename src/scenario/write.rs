@@ -65,6 +65,18 @@ impl Scenario {
             sim.push(("atol_velocity", Value::Float(atol_v)));
         }
         sim.push(("method", Value::Str(self.sim.method.name().into())));
+        if self.sim.contact_tol_scale != DEFAULT_CONTACT_TOL_SCALE {
+            sim.push((
+                "contact_tol_scale",
+                Value::Float(self.sim.contact_tol_scale),
+            ));
+        }
+        if self.sim.contact_scheme != ContactScheme::default() {
+            sim.push((
+                "contact_scheme",
+                Value::Str(self.sim.contact_scheme.name().into()),
+            ));
+        }
         sim.push(("contact_distance", Value::Float(self.sim.contact_distance)));
         let mut top = vec![];
         if !self.name.is_empty() {
