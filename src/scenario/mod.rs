@@ -26,7 +26,7 @@
 //! | `sim.atol_velocity` | atol_v | m/s | atol | absolute tolerance of the velocity components in the same test |
 //! | `sim.method` | — | — | `"ark4"` | the integrator's embedded ARK pair: `"ark3"` (ARK3(2)4L\[2\]SA), `"ark4"` (ARK4(3)6L\[2\]SA) or `"ark5"` (ARK5(4)8L\[2\]SA) |
 //! | `sim.contact_scheme` | — | — | `"ark"` | the substeps while a robot is inside an obstacle: `"ark"` (the pair of `sim.method` with its error test, as everywhere) or `"ars"` (ARS(2,2,2) substeps of ω·h ≤ 0.5 without error test: bounded cost, the path inaccurate) |
-//! | `sim.contact_tol_scale` | — | — | 100 | with `contact_scheme = "ark"`, every tolerance of the error test (rtol, atol, atol_velocity) is multiplied by it while a robot is inside an obstacle |
+//! | `sim.contact_tol_scale` | — | — | 10 | with `contact_scheme = "ark"`, every tolerance of the error test (rtol, atol, atol_velocity) is multiplied by it while a robot is inside an obstacle |
 //! | `sim.contact_distance` | — | m | 0.1 | two agents closer than this are in contact |
 
 pub mod limits;
@@ -294,8 +294,8 @@ pub struct Sim {
     pub method: Method,
     /// The substeps taken while a robot is inside an obstacle.
     pub contact_scheme: ContactScheme,
-    /// The factor (> 0) of every tolerance of the error test (rtol, atol, atol_velocity)
-    /// during a contact, with `contact_scheme` = `Ark`.
+    /// The factor (within [1e-3, 1e6]) of every tolerance of the error test (rtol, atol,
+    /// atol_velocity) during a contact, with `contact_scheme` = `Ark`.
     pub contact_tol_scale: f64,
 }
 
@@ -317,12 +317,14 @@ impl Default for Sim {
 }
 
 /// Default factor of the error test's tolerances during a contact (`sim.contact_tol_scale`):
-/// with rtol = atol = 1e-6 a contact is integrated at 1e-4. On pentagon/medium contact fields
-/// (`benchmarks/accuracy.py --contacts`) that keeps the penetration depth within 1 mm and the
-/// path after the contact within 1.5 cm of the Radau reference, at about the substeps of the
-/// ARS(2,2,2) contact substeps; at 1 (the free flight's tolerances) the contact fields take
-/// about 1.6× those substeps, at 1000 the path after a contact drifts by up to 0.6 m.
-pub const DEFAULT_CONTACT_TOL_SCALE: f64 = 100.0;
+/// with rtol = atol = 1e-6 a contact is integrated at 1e-5. Measured on 48 contact fields, two
+/// per preset (`benchmarks/accuracy.py --contacts 2`), against the Radau reference over the
+/// whole episode: at 10 every field keeps its penetration depth (worst 2.6 mm off) and its
+/// path after the contact (worst 2.2 cm, within 5 % of its 1.0 m depth) within the contact
+/// target of 1 cm or 5 % of the depth, at 4.33 substeps per control step where the ARS(2,2,2)
+/// substeps take 3.89 (and miss the target on 18 of the 48: up to 31 cm in depth, 1.7 m in
+/// the path). At 30: 47 of 48, 3.88 substeps; at 100: 43 of 48 (1.7 m off on one), 3.60.
+pub const DEFAULT_CONTACT_TOL_SCALE: f64 = 10.0;
 
 /// Default integrator method (`sim.method`).
 pub const DEFAULT_METHOD: Method = Method::Ark4;
