@@ -8,6 +8,7 @@ import numpy.typing as npt
 __all__ = [
     "AGENT_FEATURES",
     "ARK_TABLEAU",
+    "ARK_TABLEAUS",
     "Client",
     "CoreBatch",
     "CoreEnv",
@@ -53,6 +54,7 @@ AGENT_FEATURES: int
 MAX_EPISODE_STEPS: int
 MAX_AGENTS: int
 ARK_TABLEAU: dict[str, Any]
+ARK_TABLEAUS: dict[str, dict[str, Any]]
 
 def env_defaults() -> dict[str, Any]: ...
 def tuned_gains(formation: Any, field: Any) -> dict[str, float]: ...

@@ -80,13 +80,19 @@ DIV_CYCLES = 4.0
 
 def flop_model(n: int, n_explicit: int, n_obstacles: int, refactor_fraction: float) -> dict:
     """Operations per agent per accepted substep (both axes), from the tableau's structure."""
-    stages = int(_core.ARK_TABLEAU["stages"])
+    tab = _core.ARK_TABLEAU  # the default pair's (sim.method)
+    stages = int(tab["stages"])
     links = (n - 1) / n  # per agent, per chain
     e = PER_ELEMENT
-    implicit = range(1, stages)  # stage st has st predictor terms
+    # stage st's predictor has a term for each earlier stage of a nonzero coefficient (the
+    # engine leaves the zero ones out)
+    implicit = [
+        sum(1 for j in range(st) if tab["ae"][st][j] != 0.0 or tab["ai"][st][j] != 0.0)
+        for st in range(1, stages)
+    ]
     per_axis = {
         "stage 1 (linear forces, /m)": e["diagonal force"] + links * e["spring-damper link"] + 1,
-        "predictors": sum(st * e["predictor term"] + e["predictor close"] for st in implicit),
+        "predictors": sum(k * e["predictor term"] + e["predictor close"] for k in implicit),
         "implicit stages (springs, rhs, sweep, update)": (stages - 1)
         * (e["stage rhs and update"] + links * e["spring link"] + e["thomas unknown"]),
         "new state and error estimate": stages * e["combine term"] + e["combine close"],

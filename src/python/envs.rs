@@ -894,14 +894,35 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FIELD_PRESETS", crate::presets::FIELD_PRESETS.to_vec())?;
     m.add("AGENT_FEATURES", AGENT_FEATURES)?;
     m.add("MAX_EPISODE_STEPS", crate::env::DEFAULT_MAX_EPISODE_STEPS)?;
-    // the integrator's tableau, for cost models that follow its structure
-    let t = PyDict::new(m.py());
-    t.set_item("stages", crate::tableau::STAGES)?;
-    t.set_item("ae", crate::tableau::AE.map(|r| r.to_vec()).to_vec())?;
-    t.set_item("ai", crate::tableau::AI.map(|r| r.to_vec()).to_vec())?;
-    m.add("ARK_TABLEAU", t)?;
+    // the integrator's tableaux, for cost models that follow their structure: every pair by
+    // its `sim.method` name, and the default pair's
+    let all = PyDict::new(m.py());
+    all.set_item(crate::ARK3.name, pair_dict(m.py(), &crate::ARK3)?)?;
+    all.set_item(crate::ARK4.name, pair_dict(m.py(), &crate::ARK4)?)?;
+    all.set_item(crate::ARK5.name, pair_dict(m.py(), &crate::ARK5)?)?;
+    m.add(
+        "ARK_TABLEAU",
+        all.get_item(crate::scenario::DEFAULT_METHOD.name())?,
+    )?;
+    m.add("ARK_TABLEAUS", all)?;
     m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_gains, m)?)?;
     m.add_function(wrap_pyfunction!(tuned_presets, m)?)?;
     Ok(())
+}
+
+/// One ARK pair as a dict: its name, stages, orders, γ and the two tableaux.
+fn pair_dict<'py, const S: usize>(
+    py: Python<'py>,
+    p: &crate::Pair<S>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let t = PyDict::new(py);
+    t.set_item("name", p.name)?;
+    t.set_item("stages", S)?;
+    t.set_item("order", p.order)?;
+    t.set_item("embedded_order", p.embedded)?;
+    t.set_item("gamma", p.gamma)?;
+    t.set_item("ae", p.ae.map(|r| r.to_vec()).to_vec())?;
+    t.set_item("ai", p.ai.map(|r| r.to_vec()).to_vec())?;
+    Ok(t)
 }
