@@ -349,6 +349,23 @@ def test_a_disturbance_is_held_for_its_time():
     assert dev_h > dev_e
 
 
+def test_the_first_disturbance_is_held_for_its_whole_time():
+    """A hold of 3 control steps and one of 10 draw the same first disturbance: the two
+    episodes are the same bits for the first 3 steps, and part at the 4th, where the shorter
+    hold draws its second disturbance."""
+    kw = {"field": "empty", "formation": "grid", "n_agents": 9, "disturbance_std": 2.0}
+    short, long = FVSAEnv(**kw, disturbance_hold=0.15), FVSAEnv(**kw, disturbance_hold=0.5)
+    for e in (short, long):
+        e.reset(seed=5)
+    a = np.zeros(short.action_space.shape, np.float32)
+    same = []
+    for _ in range(4):
+        for e in (short, long):
+            e.step(a)
+        same.append(np.array_equal(short.positions, long.positions))
+    assert same == [True, True, True, False]
+
+
 def test_actuator_noise_is_drawn_anew_every_control_step_on_every_robot():
     """Every robot, interior ones included, gets a new acceleration draw each control step."""
     kw = {"field": "empty", "formation": "grid", "n_agents": 9}

@@ -337,27 +337,37 @@ impl Env {
         }
         self.noise_rng = presets::rng(self.episode_seed ^ NOISE_SALT);
         self.obs_noise.resize(self.cfg.slots, [0.0; 4]);
-        self.draw_disturbance();
+        if nz.disturbance > 0.0 {
+            self.new_disturbance();
+        }
         self.draw_obs_noise();
     }
 
-    /// The next control step's disturbance: a new one when the held one has run out.
-    fn draw_disturbance(&mut self) {
+    /// A new disturbance on every robot (agent order, x then y), held for
+    /// round(`disturbance_hold` / dt) control steps (at least one).
+    fn new_disturbance(&mut self) {
         let nz = self.cfg.noise;
-        if nz.disturbance <= 0.0 {
+        let n = self.model.n;
+        for a in 0..2 {
+            self.held[a].resize(n, 0.0);
+        }
+        for i in 0..n {
+            for a in 0..2 {
+                self.held[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
+            }
+        }
+        self.hold_left = ((nz.disturbance_hold / self.cfg.dt).round() as usize).max(1);
+    }
+
+    /// The next control step's disturbance: the held one, or a new one when it has been
+    /// held for its control steps (the first one is drawn at the reset and held from the
+    /// first step on).
+    fn draw_disturbance(&mut self) {
+        if self.cfg.noise.disturbance <= 0.0 {
             return;
         }
         if self.hold_left == 0 {
-            let n = self.model.n;
-            for a in 0..2 {
-                self.held[a].resize(n, 0.0);
-            }
-            for i in 0..n {
-                for a in 0..2 {
-                    self.held[a][i] = nz.disturbance * gauss(&mut self.noise_rng);
-                }
-            }
-            self.hold_left = ((nz.disturbance_hold / self.cfg.dt).round() as usize).max(1);
+            self.new_disturbance();
         }
         self.hold_left -= 1;
     }
