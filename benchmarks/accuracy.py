@@ -43,7 +43,7 @@ import numpy as np
 import fvsa_env
 from fvsa_env import presets
 from fvsa_env.gains import tuned_gains
-from fvsa_env.testing.reference import JUDGE_STEP, dense_reference
+from fvsa_env.testing.reference import JUDGE_STEP, dense_reference, obstacle_clearance
 
 FORMATIONS = presets.FORMATIONS
 FIELDS = presets.OBSTACLE_FIELDS
@@ -106,12 +106,6 @@ def contact_cases(per_preset: int, over: dict, wanted: set) -> list[tuple[str, f
     return out
 
 
-def clearance(model, positions: np.ndarray) -> np.ndarray:
-    """The smallest obstacle clearance of any agent at each time (m, negative inside)."""
-    d = positions[:, :, None, :] - model.obs_centers[None, None]
-    return (np.linalg.norm(d, axis=3) - model.obs_radii[None, None]).min(axis=(1, 2))
-
-
 def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
     """Penetration depth and path after the contact of each pair against one Radau solution
     over the whole episode (no stop at the first approach)."""
@@ -123,15 +117,15 @@ def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) ->
     steps = int(round(runs[0][1].t[-1] / JUDGE_STEP))
     times = np.arange(steps + 1) * JUDGE_STEP
     t1 = time.perf_counter()
-    ref, model = full_reference(s.to_dict(), list(s.coleaders), times)
+    _, ref, model = dense_reference(s.to_dict(), list(s.coleaders), times, until_approach=False)
     ref_s = time.perf_counter() - t1
-    c_ref = clearance(model, ref)
+    c_ref = obstacle_clearance(model, ref)
     first = int(np.argmax(c_ref < 0.0)) if (c_ref < 0.0).any() else len(times) - 1
     out = []
     for method, r, engine_s in runs:
         eng = r.interpolate(times)
         err = np.linalg.norm(eng - ref, axis=2).max(axis=1)
-        depth_ref, depth = float(c_ref.min()), float(clearance(model, eng).min())
+        depth_ref, depth = float(c_ref.min()), float(obstacle_clearance(model, eng).min())
         per_step = np.asarray(r.substeps_per_step, dtype=float)
         allowed = max(CONTACT_BOUND, CONTACT_SHARE * max(-depth_ref, 0.0))
         depth_err, path_err = abs(depth - depth_ref), float(err[first:].max())
@@ -155,29 +149,6 @@ def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) ->
             }
         )
     return out
-
-
-def full_reference(scenario: dict, coleaders: list[int], times: np.ndarray):
-    """Radau positions (len(times), n, 2) over the whole episode, and the reference model."""
-    from scipy.integrate import solve_ivp
-
-    from fvsa_env.testing.reference import ReferenceModel
-
-    model = ReferenceModel(scenario, coleaders)
-    sol = solve_ivp(
-        model.rhs,
-        (0.0, float(times[-1])),
-        model.initial_state(),
-        method="Radau",
-        t_eval=times,
-        jac=model.jacobian,
-        rtol=1e-10,
-        atol=1e-10,
-    )
-    if not sol.success:
-        raise RuntimeError(f"Radau failed: {sol.message}")
-    n = model.n
-    return np.stack([sol.y[:n].T, sol.y[n : 2 * n].T], axis=2), model
 
 
 def judge(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
@@ -395,10 +366,11 @@ def main() -> None:
             f"{v['substeps_p95']:.1f}, worst step {v['substeps_max']:.0f}"
         )
     stab = [] if args.no_stability else stability()
-    print(
-        f"\n{'dt (s)':>7s} {'finite':>7s} {'final goal err (m)':>19s} {'substeps':>9s}   (fig3, K=5500, C=12000)"
-    )
-    for r in stab:  # empty with --no-stability
+    if stab:
+        print(
+            f"\n{'dt (s)':>7s} {'finite':>7s} {'final goal err (m)':>19s} {'substeps':>9s}   (fig3, K=5500, C=12000)"
+        )
+    for r in stab:
         print(
             f"{r['dt']:7.2f} {r['finite']!s:>7s} {r['final_goal_error_m']:19.2e} {r['substeps']:9d}"
         )

@@ -23,8 +23,6 @@ import pytest
 
 pytest.importorskip("scipy")
 
-from scipy.integrate import solve_ivp  # noqa: E402
-
 from fvsa_env import (  # noqa: E402
     Scenario,
     presets,  # noqa: E402
@@ -36,6 +34,7 @@ from fvsa_env.testing.reference import (  # noqa: E402
     JUDGE_STEP,
     ReferenceModel,
     dense_reference,
+    obstacle_clearance,
     reference_trajectory,
     sample_times,
 )
@@ -465,29 +464,13 @@ def _contact_errors(s: Scenario) -> tuple[float, float, float]:
     entry) of the engine on ``s``, every 1 ms against Radau over the whole episode."""
     r = simulate(s, dense=True)
     times = np.arange(int(round(r.t[-1] / JUDGE_STEP)) + 1) * JUDGE_STEP
-    model = ReferenceModel(s.to_dict(), list(s.coleaders))
-    sol = solve_ivp(
-        model.rhs,
-        (0.0, float(times[-1])),
-        model.initial_state(),
-        method="Radau",
-        t_eval=times,
-        jac=model.jacobian,
-        rtol=1e-10,
-        atol=1e-10,
-    )
-    n = model.n
-    ref = np.stack([sol.y[:n].T, sol.y[n : 2 * n].T], axis=2)
-
-    def clear(p):
-        d = p[:, :, None, :] - model.obs_centers[None, None]
-        return (np.linalg.norm(d, axis=3) - model.obs_radii[None, None]).min(axis=(1, 2))
-
-    c_ref, eng = clear(ref), r.interpolate(times)
+    _, ref, model = dense_reference(s.to_dict(), list(s.coleaders), times, until_approach=False)
+    c_ref, eng = obstacle_clearance(model, ref), r.interpolate(times)
     first = int(np.argmax(c_ref < 0.0))
     assert c_ref[first] < 0.0, "the reference does not enter an obstacle"
     path = float(np.linalg.norm(eng - ref, axis=2)[first:].max())
-    return float(c_ref.min()), abs(float(clear(eng).min()) - float(c_ref.min())), path
+    depth = float(c_ref.min())
+    return depth, abs(float(obstacle_clearance(model, eng).min()) - depth), path
 
 
 def test_contacts_match_the_reference():

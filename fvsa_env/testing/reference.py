@@ -467,20 +467,29 @@ CONTACT_MARGIN = 0.005
 JUDGE_STEP = 1e-3
 
 
+def obstacle_clearance(model: ReferenceModel, positions: np.ndarray) -> np.ndarray:
+    """The smallest obstacle clearance ‖q_i − O_k‖ − r_k of any agent at each time of
+    ``positions`` (T, n, 2), in m (negative inside an obstacle)."""
+    d = positions[:, :, None, :] - model.obs_centers[None, None]
+    return (np.linalg.norm(d, axis=3) - model.obs_radii[None, None]).min(axis=(1, 2))
+
+
 def dense_reference(
     scenario: dict,
     coleaders: Sequence[int] | None,
     times: np.ndarray,
     rtol: float = 1e-10,
     atol: float = 1e-10,
+    until_approach: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, ReferenceModel]:
     """Radau positions at ``times`` (sorted, from 0), stopped at the first time an agent comes
     within :data:`CONTACT_MARGIN` of an obstacle boundary (found by root finding on the
     clearance, so between the ``times`` too). Returns (judged times, positions
-    (len, n, 2), model): the times up to (excluding) that first approach."""
+    (len, n, 2), model): the times up to (excluding) that first approach. With
+    ``until_approach=False`` the solve goes on to the last time, through every contact."""
     model = ReferenceModel(scenario, coleaders)
     events = None
-    if len(model.obs_radii):
+    if len(model.obs_radii) and until_approach:
 
         def approach(_t: float, y: np.ndarray) -> float:
             q, _ = model.unpack(y)
