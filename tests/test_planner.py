@@ -87,3 +87,28 @@ def test_planner_reaches_the_goal_without_contact(formation, field):
     recs = run_episodes(c, seeds, {"formation": formation, "field": field}, num_envs=24)
     ok = np.array([r["success"] for r in recs])
     assert ok.mean() >= 0.9, ok.mean()
+
+
+def test_the_waypoint_residual_divides_by_each_co_leaders_mass():
+    """The attract law is a force and the planner's residual an acceleration: the residual
+    is divided by each co-leader's mass (the episode's drawn masses), so that the law is
+    attracted to the waypoint itself. With unit masses it is the undivided one, bit for bit;
+    under randomized masses the planner reaches every goal (with the undivided residual it
+    fell short on a third of these fields)."""
+    kw = {"formation": "pentagon", "field": "medium", "randomize_mass": 1.25}
+    venv = FVSAVectorEnv(num_envs=1, **kw, **pl.ENV_KWARGS)
+    venv.reset(seed=VALIDATION_SEEDS[0])
+    s = venv.scenario(0)
+    m = np.asarray(s.to_dict()["formation"]["mass"], dtype=float)
+    assert np.array_equal(pl.slot_inverse_masses(s), 1.0 / m[np.asarray(s.coleaders)])
+    active = np.ones((1, 5), dtype=bool)
+    accel = np.array([[30.0, -20.0]])
+    unit = pl.slot_residuals(accel, active).reshape(5, 2)
+    assert np.array_equal(unit, pl.slot_residuals(accel, active, np.ones((1, 5))).reshape(5, 2))
+    scaled = pl.slot_residuals(accel, active, pl.slot_inverse_masses(s)[None]).reshape(5, 2)
+    assert np.allclose(scaled, unit / m[np.asarray(s.coleaders)][:, None], rtol=1e-6)
+    c = resolve("planner", "pentagon", "medium")
+    seeds = range(VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + 12)
+    recs = run_episodes(c, seeds, {"formation": "pentagon", "field": "medium",
+                                   "randomize_mass": 1.25}, num_envs=12)  # fmt: skip
+    assert all(r["reached"] for r in recs), [r["final_goal_error"] for r in recs]

@@ -18,8 +18,10 @@ that sits in an inflated disc is left by the shortest way).
 Tracking: the co-leaders run the attract law u_a = −(b + α) q̇_j − bα e_j with α = b =
 ``GAIN`` and no ν (``avoid="none"``: the path already avoids the obstacles, and ν's fixed
 passing sides would fight a path that passes on the other side), plus the acceleration
-residual bα d + (b + α) ḋ, which turns it into −(b + α)(q̇_j − ḋ) − bα(e_j − d): the same
-law attracted to the moving waypoint C_j + d(t). The waypoint d(t) moves along the path at
+residual (bα d + (b + α) ḋ)/m_j, which turns it into −((b + α)(q̇_j − ḋ) + bα(e_j − d))/m_j:
+the same law attracted to the moving waypoint C_j + d(t) (the attract law is a force and the
+residual an acceleration, so the residual is divided by the co-leader's mass m_j, read from
+the episode's scenario with the field: its drawn masses under ``randomize_mass``). The waypoint d(t) moves along the path at
 ``SPEED`` while the formation keeps within ``LEASH`` of it, and stops at the goal (d = 0).
 The formation term u_f and the interior robots are untouched.
 """
@@ -259,12 +261,25 @@ def waypoint_accel(tr: _Track, shift: np.ndarray, dt: float) -> np.ndarray:
     return k_p * d + k_d * ddot
 
 
-def slot_residuals(accel: np.ndarray, active: np.ndarray) -> np.ndarray:
+def slot_residuals(
+    accel: np.ndarray, active: np.ndarray, inv_mass: np.ndarray | None = None
+) -> np.ndarray:
     """Actions (num_envs, 2 · slots): each environment's acceleration residual (num_envs × 2,
-    m/s²) on every active co-leader slot, scaled by ``RESIDUAL_SCALE`` and clipped."""
+    m/s²) on every active co-leader slot, times the slot's 1/m (``inv_mass``, num_envs ×
+    slots; unit masses without it), scaled by ``RESIDUAL_SCALE`` and clipped."""
     n, n_slots = active.shape
     res = np.repeat((accel / RESIDUAL_SCALE)[:, None, :], n_slots, axis=1) * active[..., None]
+    if inv_mass is not None:
+        res = res * inv_mass[..., None]
     return np.clip(res, -1.0, 1.0).astype(np.float32).reshape(n, 2 * n_slots)
+
+
+def slot_inverse_masses(scenario: Any) -> np.ndarray:
+    """1/m of each co-leader of ``scenario``, in its co-leader order (the observation's and the
+    action's slot order)."""
+    mass = scenario.to_dict()["formation"].get("mass", 1.0)
+    m = np.broadcast_to(np.asarray(mass, dtype=np.float64), (int(scenario.n),))
+    return 1.0 / m[np.asarray(scenario.coleaders, dtype=int)]
 
 
 class Planner(Controller):
@@ -282,6 +297,7 @@ class Planner(Controller):
             self.dt = float(dt)
         self.tracks: dict[int, _Track] = {}
         self.fields: dict[int, dict[str, np.ndarray]] = {}
+        self.inv_mass: dict[int, np.ndarray] = {}
 
     def reset(self, rows: Sequence[int] | None = None, scenarios: Sequence[Any] | None = None):
         if scenarios is None:
@@ -292,6 +308,7 @@ class Planner(Controller):
         rows = range(len(scenarios)) if rows is None else rows
         for i, scn in zip(rows, scenarios, strict=True):
             self.fields[int(i)] = read_field(scn)
+            self.inv_mass[int(i)] = slot_inverse_masses(scn)
             self.tracks.pop(int(i), None)
 
     def _residual(self, obs: np.ndarray) -> np.ndarray:
@@ -313,4 +330,9 @@ class Planner(Controller):
                 tr = _Track(plan({**self.fields[i], "shift": shift}))
                 self.tracks[i] = tr
             out[i] = waypoint_accel(tr, shift, self.dt)
-        return slot_residuals(out, active)
+        inv_mass = np.ones(active.shape)
+        for i in range(n):
+            m = self.inv_mass.get(i)
+            if m is not None:
+                inv_mass[i, : len(m)] = m[: active.shape[1]]
+        return slot_residuals(out, active, inv_mass)
