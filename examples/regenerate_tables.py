@@ -294,15 +294,18 @@ ARTIFACTS: tuple[Artifact, ...] = (
     Artifact(
         "accuracy",
         "measurement",
-        ("python benchmarks/accuracy.py --per-preset 5 --json out/bench/accuracy.json",),
+        (
+            "python benchmarks/accuracy.py --per-preset 5 --contacts 2 --method ark4,ark4/ars "
+            "--json out/bench/accuracy.json",
+        ),
         ("out/bench/accuracy.json",),
-        600,
-        "docs/engine.md: about 10 minutes",
+        900,
+        "docs/engine.md: about 15 minutes",
         "yes (errors and substeps; not its seconds)",
         depends=(GAINS,),
         tables="docs/engine.md: Accuracy (both tables, the summary, the stability paragraph), "
         "by hand",
-        smoke=(("--per-preset", "0"),),
+        smoke=(("--per-preset", "0"), ("--contacts", "0")),
     ),
     Artifact(
         "step_cost",
