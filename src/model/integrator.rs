@@ -511,7 +511,9 @@ pub const CONTACT_ROTATION_STEP: f64 = 0.5;
 /// Largest motion of an agent in a contact substep, in units of its distance to the nearest
 /// boundary.
 pub const CONTACT_MOTION: f64 = 5.0;
-/// Smallest step size (s) the controller may ask for outside a contact; below it, an error.
+/// Smallest step size (s) the controller may ask for (every ARK attempt, in a contact too with
+/// `sim.contact_scheme = "ark"`; the ARS contact substeps have their own bound); below it, an
+/// error.
 pub const MIN_SUBSTEP: f64 = crate::scenario::limits::MIN_DT;
 
 /// The accepted substeps of the last control step: the state at its start and after every
