@@ -106,14 +106,21 @@ def contact_cases(per_preset: int, over: dict, wanted: set) -> list[tuple[str, f
     return out
 
 
+def run_methods(s: fvsa_env.Scenario, methods: list[str | None]) -> list[tuple]:
+    """(method, dense rollout, engine seconds) of ``s`` with each pair of ``methods``."""
+    runs = []
+    for method in methods:
+        sm = with_method(s, method)
+        t0 = time.perf_counter()
+        r = fvsa_env.simulate(sm, dense=True)
+        runs.append((method, r, time.perf_counter() - t0))
+    return runs
+
+
 def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
     """Penetration depth and path after the contact of each pair against one Radau solution
     over the whole episode (no stop at the first approach)."""
-    runs = []
-    for method in methods:
-        t0 = time.perf_counter()
-        r = fvsa_env.simulate(with_method(s, method), dense=True)
-        runs.append((method, r, time.perf_counter() - t0))
+    runs = run_methods(s, methods)
     steps = int(round(runs[0][1].t[-1] / JUDGE_STEP))
     times = np.arange(steps + 1) * JUDGE_STEP
     t1 = time.perf_counter()
@@ -154,12 +161,7 @@ def judge_contact(name: str, s: fvsa_env.Scenario, methods: list[str | None]) ->
 def judge(name: str, s: fvsa_env.Scenario, methods: list[str | None]) -> list[dict]:
     """Max position error of the engine against Radau up to the first 5 mm approach, for
     each integrator pair of ``methods`` (None: the scenario's), against one reference."""
-    runs = []
-    for method in methods:
-        sm = with_method(s, method)
-        t0 = time.perf_counter()
-        r = fvsa_env.simulate(sm, dense=True)
-        runs.append((method, r, time.perf_counter() - t0))
+    runs = run_methods(s, methods)
     steps = int(round(runs[0][1].t[-1] / JUDGE_STEP))
     times = np.arange(steps + 1) * JUDGE_STEP
     # the reference at the judging grid and at every run's accepted substeps, in one solve

@@ -122,20 +122,18 @@ impl SimSettings {
         let mut out = SimSettings::default();
         for (k, x) in items {
             let key = format!("sim.{k}");
+            // the keys whose value is a name (None: the scenario's own)
+            let name = || match x {
+                Value::Null => Ok(None),
+                Value::Str(s) => Ok(Some(s.as_str())),
+                o => Err(Error::ty(&key, "a string", o.brief())),
+            };
             if k == "method" {
-                out.method = match x {
-                    Value::Null => None,
-                    Value::Str(s) => Some(Method::named(&key, s)?),
-                    o => return Err(Error::ty(&key, "a string", o.brief())),
-                };
+                out.method = name()?.map(|s| Method::named(&key, s)).transpose()?;
                 continue;
             }
             if k == "contact_scheme" {
-                out.contact_scheme = match x {
-                    Value::Null => None,
-                    Value::Str(s) => Some(ContactScheme::named(&key, s)?),
-                    o => return Err(Error::ty(&key, "a string", o.brief())),
-                };
+                out.contact_scheme = name()?.map(|s| ContactScheme::named(&key, s)).transpose()?;
                 continue;
             }
             let slot = match k.as_str() {

@@ -156,13 +156,28 @@ impl Method {
     }
     /// The method named `s`, given for `what`; an unknown name is an error naming both.
     pub fn named(what: &str, s: &str) -> crate::error::Result<Self> {
-        Self::parse(s).ok_or_else(|| {
-            crate::error::Error::value(
-                what,
-                format!("unknown integrator method {s:?} (use \"ark3\", \"ark4\" or \"ark5\")"),
-            )
-        })
+        by_name(&Self::ALL, Self::name, "integrator method", what, s)
     }
+}
+
+/// The value of `all` whose `name` is `s`, given for `what`; an unknown name is an error
+/// naming `what`, the `kind` of value and every name, e.g. `unknown contact scheme "x" (use
+/// "ark" or "ars")`.
+fn by_name<T: Copy>(
+    all: &[T],
+    name: fn(T) -> &'static str,
+    kind: &str,
+    what: &str,
+    s: &str,
+) -> crate::error::Result<T> {
+    all.iter().copied().find(|&v| name(v) == s).ok_or_else(|| {
+        let names: Vec<String> = all.iter().map(|&v| format!("{:?}", name(v))).collect();
+        let choices = match names.split_last() {
+            Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+            _ => names.concat(),
+        };
+        crate::error::Error::value(what, format!("unknown {kind} {s:?} (use {choices})"))
+    })
 }
 
 /// The substeps of a contact (`sim.contact_scheme`): while a robot is inside an obstacle,
@@ -192,15 +207,7 @@ impl ContactScheme {
     }
     /// The scheme named `s`, given for `what`; an unknown name is an error naming both.
     pub fn named(what: &str, s: &str) -> crate::error::Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                crate::error::Error::value(
-                    what,
-                    format!("unknown contact scheme {s:?} (use \"ark\" or \"ars\")"),
-                )
-            })
+        by_name(&Self::ALL, Self::name, "contact scheme", what, s)
     }
 }
 
