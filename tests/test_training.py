@@ -58,6 +58,56 @@ def test_dagger_end_to_end_writes_a_student_that_every_entry_point_runs(tmp_path
     assert len(run_episodes(c, range(2_000_000, 2_000_002), PRESET)) == 2
 
 
+def test_collect_plays_under_a_condition():
+    rng = np.random.default_rng(0)
+    seeds = range(2**62, 2**62 + 2)
+    clean = dagger.collect(PRESET, seeds, None, 4, 4, 0.0, rng)
+    rng = np.random.default_rng(0)
+    noisy = dagger.collect(PRESET, seeds, None, 4, 4, 0.0, rng, dagger.condition_kwargs("noisy"))
+    assert clean[0].shape[1:] == noisy[0].shape[1:]
+    # the same fields, but the observation is noisy: the student's inputs differ
+    n = min(len(clean[0]), len(noisy[0]))
+    assert not np.array_equal(clean[0][:n], noisy[0][:n])
+    rng = np.random.default_rng(0)
+    again = dagger.collect(PRESET, seeds, None, 4, 4, 0.0, rng, dagger.condition_kwargs("clean"))
+    assert np.array_equal(clean[0], again[0]) and np.array_equal(clean[1], again[1])
+
+
+def _validation(**means):
+    return {n: {"mean_success_rate": m, "presets": []} for n, m in means.items()}
+
+
+def test_ship_rule_needs_better_on_the_mix_and_at_most_the_tolerance_lost_on_the_first():
+    base = _validation(clean=0.95, realistic=0.50)
+    ok, why = dagger.ship_rule(_validation(clean=0.94, realistic=0.60), base, 0.02)
+    assert ok and "better" in why and "within" in why
+    ok, why = dagger.ship_rule(_validation(clean=0.92, realistic=0.60), base, 0.02)
+    assert not ok and "beyond" in why  # 3 points lost on clean
+    ok, why = dagger.ship_rule(_validation(clean=0.99, realistic=0.50), base, 0.02)
+    assert not ok and "not better" in why  # equal is not better
+    with pytest.raises(ValueError, match="a condition besides the first"):
+        dagger.ship_rule(_validation(clean=1.0), _validation(clean=0.5), 0.02)
+
+
+@pytest.mark.slow
+def test_dagger_with_a_condition_mix_from_a_student_applies_the_ship_rule(tmp_path):
+    init = tmp_path / "init.pt"
+    torch.manual_seed(0)
+    student.save(student.WaypointNet(4, 16), init)
+    out = tmp_path / "run"
+    code = dagger.main(
+        ["--iterations", "0", "--episodes", "1", "--updates", "5", "--val-episodes", "1",
+         "--val-presets", "pentagon/medium", "--conditions", "clean,noisy", "--init", str(init),
+         "--baseline", str(init), "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    meta = json.loads((out / "best.json").read_text())
+    assert meta["conditions"] == ["clean", "noisy"] and meta["hidden"] == 16
+    assert set(meta["curve"][0]["conditions"]) == {"clean", "noisy"}
+    assert set(meta["baseline_validation"]) == {"clean", "noisy"}
+    assert isinstance(meta["ship_rule"]["holds"], bool) and meta["ship_rule"]["reason"]
+
+
 @pytest.mark.slow
 def test_ppo_dnu_end_to_end(tmp_path):
     from fvsa_env.training import ppo_dnu

@@ -21,6 +21,19 @@ evaluate``) and the iteration with the best mean success is kept.
 
     python -m fvsa_env.training.dagger --iterations 8 --seed 0 --out runs/student-s0
 
+``--conditions clean,realistic`` (benchmark conditions, :mod:`fvsa_env.conditions`) is the
+training mix: every preset's ``--episodes`` training fields are played under each condition
+(the condition's env keywords: sensing, noise, disturbance, actuator limit, randomized
+robots), and the student is validated under each; the kept iteration has the best mean over
+the conditions of the mean validation success. The expert still plans on the whole field
+(the drawn radii included) and labels from the observation the student gets, noise and all.
+``--init CHECKPOINT`` starts from a student's weights (the student drives from the first
+iteration: there is no expert iteration). ``--baseline CHECKPOINT`` validates that student
+on the same fields under the same conditions and applies the shipping rule to the kept
+iteration: it must do better than the baseline on the mean over the conditions after the
+first, and lose at most ``--ship-tolerance`` (0.02) of the first condition's mean success;
+``--ship`` then ships only if the rule holds.
+
 Outputs in ``--out``: ``best.pt`` + ``best.json`` (the sidecar: env keywords, budget,
 command, the per-preset validation curve), ``curve.csv``, ``curve.png``. ``--ship`` (from a
 checkout) copies the best student to ``fvsa_env/models/student_waypoint.pt`` (+ ``.json``)
@@ -40,6 +53,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .. import conditions
 from .._core import MAX_EPISODE_STEPS
 from ..benchmark import preset_rates
 from ..benchmark.grid import FIELDS, PRESETS
@@ -69,13 +83,21 @@ def training_presets() -> list[dict[str, Any]]:
 
 
 def collect(
-    preset: dict, seeds: range, drive, k: int, stride: int, noise: float, rng: np.random.Generator
+    preset: dict,
+    seeds: range,
+    drive,
+    k: int,
+    stride: int,
+    noise: float,
+    rng: np.random.Generator,
+    condition_kwargs: dict[str, Any] | None = None,
 ):
     """Play one episode per seed, the expert (:class:`~fvsa_env.controllers.student.Expert`,
     given each episode's scenario) labelling every state; ``drive`` (None: the expert, its
     waypoint offset by ``noise`` m, redrawn every second) chooses the actions. Returns the
     student's observations (m, S, width) and targets (m, S, 4) of every ``stride``-th step
-    of the live episodes, and the episodes' successes."""
+    of the live episodes, and the episodes' successes. ``condition_kwargs``: a benchmark
+    condition's env keywords, the episodes are played under."""
     width = per_slot(k)
     expert = student.Expert(k)
     venv = FVSAVectorEnv(
@@ -84,6 +106,7 @@ def collect(
         max_episode_steps=MAX_EPISODE_STEPS,
         **preset,
         **student.env_kwargs(k),
+        **(condition_kwargs or {}),
     )
     obs, _ = venv.reset(seed=seeds[0])
     expert.reset(None, [venv.scenario(i) for i in range(len(seeds))])
@@ -112,10 +135,59 @@ def collect(
     return np.concatenate(xs), np.concatenate(ys), ok
 
 
-def validate(net, k: int, episodes: int, presets: list[str]) -> list[dict]:
-    """The student on the validation fields of every preset."""
-    c = Controller("student", student.env_kwargs(k), student.policy_function(net))
+def validate(
+    net, k: int, episodes: int, presets: list[str], condition_kwargs: dict[str, Any] | None = None
+) -> list[dict]:
+    """The student on the validation fields of every preset (under a benchmark condition's
+    env keywords ``condition_kwargs``)."""
+    kw = {**student.env_kwargs(k), **(condition_kwargs or {})}
+    c = Controller("student", kw, student.policy_function(net))
     return preset_rates(c, presets, episodes)
+
+
+def validate_conditions(
+    net, k: int, episodes: int, presets: list[str], conditions: list[str]
+) -> dict[str, dict[str, Any]]:
+    """:func:`validate` under each benchmark condition: ``{name: {"mean_success_rate",
+    "presets"}}``."""
+    out = {}
+    for name in conditions:
+        per = validate(net, k, episodes, presets, condition_kwargs(name))
+        out[name] = {
+            "mean_success_rate": float(np.mean([r["success_rate"] for r in per])),
+            "presets": per,
+        }
+    return out
+
+
+def condition_kwargs(name: str) -> dict[str, Any]:
+    """The env keywords of benchmark condition ``name`` (none for ``clean``)."""
+    return conditions.condition(name).kwargs()
+
+
+def ship_rule(
+    new: dict[str, dict[str, Any]], baseline: dict[str, dict[str, Any]], tolerance: float
+) -> tuple[bool, str]:
+    """The shipping rule, on validation results of :func:`validate_conditions` under the
+    same conditions: the new student must do better than the baseline on the mean over the
+    conditions after the first, and lose at most ``tolerance`` of the first condition's mean
+    success. Returns (holds, the reason in words)."""
+    names = list(new)
+    first, rest = names[0], names[1:]
+    if not rest:
+        raise ValueError("ship rule: needs a condition besides the first (--conditions A,B)")
+    mean_new = float(np.mean([new[n]["mean_success_rate"] for n in rest]))
+    mean_old = float(np.mean([baseline[n]["mean_success_rate"] for n in rest]))
+    drop = baseline[first]["mean_success_rate"] - new[first]["mean_success_rate"]
+    better = mean_new > mean_old
+    kept = drop <= tolerance
+    text = (
+        f"{'+'.join(rest)}: {100 * mean_new:.1f} % against the baseline's {100 * mean_old:.1f} % "
+        f"({'better' if better else 'not better'}); {first}: {100 * new[first]['mean_success_rate']:.1f} % "
+        f"against {100 * baseline[first]['mean_success_rate']:.1f} % (a loss of {100 * drop:.1f} "
+        f"points, {'within' if kept else 'beyond'} {100 * tolerance:.0f})"
+    )
+    return better and kept, text
 
 
 def validate_analytic(presets: list[str], episodes: int) -> list[dict]:
@@ -148,9 +220,12 @@ def fit(net, opt, data: dict, updates: int, batch: int, rng: np.random.Generator
     return float(np.mean(losses[-max(1, updates // 4) :]))
 
 
-def plot(rows: list[dict], path: Path, seed: int, analytic: list[dict]) -> None:
+def plot(
+    rows: list[dict], path: Path, seed: int, analytic: list[dict], expert_first: bool = True
+) -> None:
     """Validation success per formation and per field over the iterations, against the tuned
-    analytic law on the same validation fields (dotted)."""
+    analytic law on the same validation fields (dotted); ``expert_first``: iteration 0 is
+    the expert's (else the student of ``--init`` drove from the start)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,7 +266,11 @@ def plot(rows: list[dict], path: Path, seed: int, analytic: list[dict]) -> None:
             lw=1.5,
             label="dotted: the tuned analytic law",
         )
-        ax.set_xlabel("DAgger iteration (0: the expert drives)")
+        ax.set_xlabel(
+            "DAgger iteration (0: the expert drives)"
+            if expert_first
+            else "DAgger iteration (from the --init student)"
+        )
         ax.set_title(
             ["per formation (mean over its fields)", "per field (mean over its formations)"][part]
         )
@@ -234,6 +313,32 @@ def main(argv=None) -> int:
         default=None,
         help="comma-separated formation/field presets to validate on (default: all 24)",
     )
+    ap.add_argument(
+        "--conditions",
+        default="clean",
+        metavar="A,B,...",
+        help="the training mix: benchmark conditions every preset's training fields are "
+        "played under, and the student validated under (" + ", ".join(conditions.CONDITIONS) + ")",
+    )
+    ap.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from this student checkpoint's weights (no expert iteration)",
+    )
+    ap.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="a student checkpoint validated on the same fields; the shipping rule compares "
+        "the kept iteration with it",
+    )
+    ap.add_argument(
+        "--ship-tolerance",
+        type=float,
+        default=0.02,
+        help="the largest loss of the first condition's mean validation success the rule allows",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--ship", action="store_true")
@@ -259,36 +364,56 @@ def main(argv=None) -> int:
         return 0
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
+    mix = conditions.split_conditions(args.conditions)
+    if len(mix) > 9:
+        raise SystemExit("--conditions: at most 9 (each has its own range of training seeds)")
+    if args.baseline is not None and len(mix) < 2:
+        raise SystemExit("--baseline: the shipping rule needs a second condition (--conditions)")
     out = args.out or Path("runs") / f"student-s{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
-    net = student.WaypointNet(args.k_obstacles, args.hidden)
+    if args.init is not None:
+        net, _ = student.load_net(args.init)
+        args.k_obstacles, args.hidden = net.k, net.hidden
+    else:
+        net = student.WaypointNet(args.k_obstacles, args.hidden)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     presets = training_presets()
     # every label so far, by slot count: (observations, targets)
     data: dict[int, list[np.ndarray]] = {}
     rows: list[dict] = []
     analytic = validate_analytic(val_presets, args.val_episodes)
+    baseline = None
+    if args.baseline is not None:
+        base_net, _ = student.load_net(args.baseline)
+        baseline = validate_conditions(base_net, base_net.k, args.val_episodes, val_presets, mix)
+        print(
+            "[baseline] "
+            + " ".join(f"{n}={v['mean_success_rate']:.3f}" for n, v in baseline.items()),
+            flush=True,
+        )
     best, t0 = -1.0, time.perf_counter()
     samples = 0
     for it in range(args.iterations + 1):
         t_it = time.perf_counter()
-        drive = None if it == 0 else student.policy_function(net)
+        drive = None if it == 0 and args.init is None else student.policy_function(net)
         won = []
         new: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
-        for p_i, preset in enumerate(presets):
-            first = TRAINING_SEED + args.seed * 10**12 + it * 10**9 + p_i * 10**6
-            x, y, ok = collect(
-                preset,
-                range(first, first + args.episodes),
-                drive,
-                args.k_obstacles,
-                args.stride,
-                args.expert_noise,
-                rng,
-            )
-            won.append(ok.mean())
-            new.setdefault(x.shape[1], []).append((x, y))
-            samples += len(x)
+        for c_i, cond in enumerate(mix):
+            for p_i, preset in enumerate(presets):
+                first = TRAINING_SEED + args.seed * 10**12 + c_i * 10**11 + it * 10**9 + p_i * 10**6
+                x, y, ok = collect(
+                    preset,
+                    range(first, first + args.episodes),
+                    drive,
+                    args.k_obstacles,
+                    args.stride,
+                    args.expert_noise,
+                    rng,
+                    condition_kwargs(cond),
+                )
+                won.append(ok.mean())
+                new.setdefault(x.shape[1], []).append((x, y))
+                samples += len(x)
         for s, parts in new.items():  # appended once per iteration, in the order played
             old = [data[s]] if s in data else []
             data[s] = [
@@ -298,8 +423,11 @@ def main(argv=None) -> int:
         t_collect = time.perf_counter()
         loss = fit(net, opt, data, args.updates, args.batch_size, rng)
         t_fit = time.perf_counter()
-        per = validate(net, args.k_obstacles, args.val_episodes, val_presets)
-        mean = float(np.mean([r["success_rate"] for r in per]))
+        by_condition = validate_conditions(
+            net, args.k_obstacles, args.val_episodes, val_presets, mix
+        )
+        per = by_condition[mix[0]]["presets"]
+        mean = float(np.mean([v["mean_success_rate"] for v in by_condition.values()]))
         row = {
             "iteration": it,
             "seconds": round(time.perf_counter() - t0, 1),
@@ -308,14 +436,25 @@ def main(argv=None) -> int:
             # on the training fields of this iteration: the noisy expert's success
             # (iteration 0) or the student's, driving
             "driver_success_rate": float(np.mean(won)),
+            # the first condition's presets; with a mix, the mean over the conditions
             "mean_success_rate": mean,
             "presets": per,
         }
+        if len(mix) > 1:
+            row["conditions"] = by_condition
         rows.append(row)
         print(
             f"[iteration {it}] {row['seconds']:.0f} s (collect {t_collect - t_it:.0f}, fit {t_fit - t_collect:.0f}) "
             f"labels {samples} loss {loss:.4f} driving {row['driver_success_rate']:.3f} "
-            f"validation {mean:.3f} | "
+            f"validation {mean:.3f}"
+            + (
+                " ("
+                + " ".join(f"{n}={v['mean_success_rate']:.3f}" for n, v in by_condition.items())
+                + ")"
+                if len(mix) > 1
+                else ""
+            )
+            + " | "
             + " ".join(f"{r['preset']}={r['success_rate']:.2f}" for r in per),
             flush=True,
         )
@@ -327,6 +466,13 @@ def main(argv=None) -> int:
             "command": " ".join(["python -m fvsa_env.training.dagger", *(argv or sys.argv[1:])]),
             "curve": rows,
             "analytic_validation": analytic,
+            "conditions": mix,
+            **({"init": str(args.init)} if args.init is not None else {}),
+            **(
+                {"baseline": str(args.baseline), "baseline_validation": baseline}
+                if baseline is not None
+                else {}
+            ),
         }
         student.save(net, out / "last.pt", **extra)
         student.save(net, out / f"iteration-{it}.pt", **extra)
@@ -354,10 +500,20 @@ def main(argv=None) -> int:
                         p["obstacle_collision_rate"],
                     ]
                 )
-    plot(rows, out / "curve.png", args.seed, analytic)
+    plot(rows, out / "curve.png", args.seed, analytic, expert_first=args.init is None)
     print(f"best validation mean success {best:.3f} at iteration {meta['iteration']}; wrote {out}")
+    holds = True
+    if baseline is not None:
+        kept = rows[meta["iteration"]]["conditions"]
+        holds, why = ship_rule(kept, baseline, args.ship_tolerance)
+        meta["ship_rule"] = {"holds": holds, "reason": why, "tolerance": args.ship_tolerance}
+        (out / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
+        print(f"shipping rule {'holds' if holds else 'fails'}: {why}")
     if args.ship:
-        ship(out, "best.pt", "student_waypoint.pt", "generalist_curve.png")
+        if holds:
+            ship(out, "best.pt", "student_waypoint.pt", "generalist_curve.png")
+        else:
+            print("not shipped: the shipping rule fails")
     return 0
 
 
