@@ -8,7 +8,9 @@ analytic law. ``all-avoid`` (ν on every robot) joins on the formations with int
     python examples/evaluate_grid.py --presets ring/medium,grid/dense --episodes 100
     python examples/evaluate_grid.py --presets pentagon/medium --conditions clean,noisy,realistic
 
-``--markdown`` prints the README's table (one row per preset) after the plain one.
+``--markdown`` prints the README's table (one row per preset) after the plain one, and
+``--figure PATH`` draws success per preset (with ``--conditions``: per preset and condition,
+the safe rate marked on each bar).
 ``--from-json`` only prints the tables of an earlier run.
 
 ``--conditions A,B,...`` (names of :mod:`fvsa_env.conditions`) plays the grid under each
@@ -119,18 +121,135 @@ def plot(report: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def markdown_conditions(report: dict) -> str:
-    """Per preset, a Markdown table of controllers × conditions: success (%), and against
-    analytic under that condition the fields won/lost and McNemar's p (bold where the
-    controller does better at p < 0.05)."""
-    out: list[str] = []
+def _table(rows: list[list[str]]) -> list[str]:
+    head, *body = rows
+    return [
+        "| " + " | ".join(head) + " |",
+        "|---" * len(head) + "|",
+        *("| " + " | ".join(r) + " |" for r in body),
+    ]
+
+
+def conditions_summary(report: dict) -> str:
+    """The Markdown table of controllers × conditions over every preset at once: mean
+    success, and the presets won and lost against analytic at p < 0.05 (the README's)."""
+    return "\n".join(_table(pg.condition_summary_rows(report)))
+
+
+def conditions_table(report: dict, rates: bool = False) -> str:
+    """One Markdown table of (preset, controller) × conditions: the success (%) with the
+    fields won/lost against analytic under that condition and McNemar's p (bold where the
+    controller does better at p < 0.05); with ``rates``, the safe / reached rates (%)."""
+    label = "controller: safe / reached (%)" if rates else "controller: success (%) (won/lost, p)"
+    rows = [["preset", label, *report["conditions"]]]
     for preset in pg.condition_presets(report):
-        head, *rows = pg.condition_rows(report, preset, ".1e", emphasize=True)
-        out += [f"**{preset}**: success (%), and won/lost against analytic, McNemar p", ""]
-        out += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
-        out += ["| " + " | ".join(r) + " |" for r in rows]
-        out.append("")
-    return "\n".join(out).rstrip()
+        if rates:
+            body = pg.condition_rate_rows(report, preset)[1:]
+        else:
+            body = pg.condition_rows(report, preset, ".1e", emphasize=True)[1:]
+        rows += [[preset, *r] for r in body]
+    return "\n".join(_table(rows))
+
+
+def markdown_conditions(report: dict) -> str:
+    """The Markdown tables of a conditions run: :func:`conditions_summary`, then
+    :func:`conditions_table` of success and of the safe / reached rates."""
+    presets = pg.condition_presets(report)
+    plural = "s" if len(presets) > 1 else ""
+    return "\n".join(
+        [
+            f"**{len(presets)} preset{plural}** ({', '.join(presets)}): mean success (%); "
+            "presets where the controller does better (↑) or worse (↓) than analytic at "
+            "McNemar p < 0.05",
+            "",
+            conditions_summary(report),
+            "",
+            "Per preset: success (%), and won/lost against analytic, McNemar p",
+            "",
+            conditions_table(report),
+            "",
+            "Per preset: safe (no obstacle contact) / reached (at the goal at the end) (%)",
+            "",
+            conditions_table(report, rates=True),
+        ]
+    )
+
+
+#: the grid's controllers' colours (others take the default cycle)
+COLORS = {
+    "analytic": "tab:gray",
+    "ppo-dnu-pentagon": "tab:orange",
+    "learned": "tab:blue",
+    "planner": "tab:green",
+    "replanner": "tab:purple",
+}
+
+
+def plot_conditions(report: dict, path: Path) -> None:
+    """One panel per preset: success under each condition, a bar per controller with its
+    95 % Wilson interval, and the safe rate (no obstacle contact) as a black tick on it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    presets = pg.condition_presets(report)
+    conds = list(report["conditions"])
+    names = [r[0] for r in pg.condition_summary_rows(report)[1:]]
+    cols = 2 if len(presets) > 1 else 1
+    rows = -(-len(presets) // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(7.2 * cols, 2.9 * rows), squeeze=False, sharey=True
+    )
+    x = np.arange(len(conds))
+    w = 0.8 / len(names)
+    for ax, preset in zip(axes.flat, presets, strict=False):
+        for k, n in enumerate(names):
+            runs = [report["conditions"][c]["presets"].get(preset, {}) for c in conds]
+            runs = [r.get("controllers", {}).get(n) for r in runs]
+            y = np.array([np.nan if r is None else r["success_rate"] for r in runs])
+            safe = np.array([np.nan if r is None else r["safe_rate"] for r in runs])
+            ci = np.array([[np.nan, np.nan] if r is None else r["success_ci"] for r in runs])
+            at = x + (k - (len(names) - 1) / 2) * w
+            ax.bar(
+                at,
+                100 * y,
+                w,
+                yerr=100 * np.abs(ci.T - y),
+                capsize=1.2,
+                color=COLORS.get(n, f"C{k}"),
+                label=n,
+                error_kw={"lw": 0.6},
+            )
+            ax.plot(at, 100 * safe, "_", color="k", ms=5, mew=1.2)
+        ax.set_title(preset, fontsize=10)
+        ax.set_xticks(x, conds, fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_yticks(range(0, 101, 25))
+        ax.grid(axis="y", alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("success (%), 95 % CI")
+    for ax in list(axes.flat)[len(presets) :]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    handles.append(plt.Line2D([], [], color="k", marker="_", ls="", ms=8, mew=1.5))
+    labels.append("safe (no obstacle contact)")
+    spare = list(axes.flat)[len(presets) :]
+    n_ep = report["config"]["episodes"]
+    title = (
+        f"success under each benchmark condition, {n_ep} held-out fields per preset "
+        "(within a condition the same fields and noise seeds for every controller)"
+    )
+    if spare:
+        spare[0].legend(handles, labels, loc="center", fontsize=9, frameon=False)
+    else:
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _stamp(report: dict, t0: float, argv) -> None:
@@ -223,8 +342,6 @@ def main(argv=None) -> int:
 def _conditions_main(args: argparse.Namespace, argv) -> int:
     """``--conditions``: the grid under each condition, the tables controllers ×
     conditions (or those of earlier runs, with ``--from-json``)."""
-    if args.figure is not None:
-        raise SystemExit("--figure: not with --conditions (the tables and the JSON hold it)")
     if args.from_json is not None:
         report = pg.merge_conditions([json.loads(p.read_text()) for p in args.from_json])
     else:
@@ -243,6 +360,8 @@ def _conditions_main(args: argparse.Namespace, argv) -> int:
     if args.json is not None:
         _write_json(report, args.json)
     print(pg.format_conditions(report))
+    if args.figure is not None:
+        plot_conditions(report, args.figure)
     if args.markdown:
         print()
         print(markdown_conditions(report))

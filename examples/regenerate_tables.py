@@ -55,6 +55,11 @@ GAINS = "fvsa_env/models/tuned_gains.json"
 
 #: the presets of the first gain sweep and of the second (the other 19)
 SWEEP1 = "pentagon/medium,pentagon/sparse,pentagon/dense,pentagon/gap,ring/medium"
+#: the benchmark conditions but clean (each has its own gain sweep), and all of them
+CONDITIONS_SWEPT = ("sensing-5m", "noisy", "disturbed", "saturated", "randomized", "realistic")
+CONDITIONS_ALL = ("clean", *CONDITIONS_SWEPT)
+#: the conditions grid's controllers
+CONDITION_CONTROLLERS = "analytic,learned,ppo-dnu-pentagon,planner,replanner"
 SWEEP2 = (
     "wedge/sparse,wedge/medium,wedge/dense,wedge/gap,line/sparse,line/medium,line/dense,"
     "line/gap,grid/sparse,grid/medium,grid/dense,grid/gap,ring/sparse,ring/dense,ring/gap,"
@@ -142,6 +147,27 @@ ARTIFACTS: tuple[Artifact, ...] = (
         "this one with --write, --figure and --out into runs/sweep: a rerun changes that text",
     ),
     Artifact(
+        "gains_conditions",
+        "gains",
+        tuple(
+            f"python examples/sweep_gain.py --condition {c} --episodes 100 "
+            f"--gains 0,1,2,5,10,15,20,30,50,100 --presets {SWEEP1}"
+            for c in CONDITIONS_SWEPT
+        ),
+        tuple(f"fvsa_env/models/tuned_gains_{c}.json" for c in CONDITIONS_SWEPT),
+        None,
+        "measured below in the docs (docs/benchmark.md: Benchmark conditions)",
+        "yes (the validation fields and the perturbations' seeds are seeded)",
+        tables="docs/benchmark.md: the gains tuned under each condition (by hand)",
+        smoke=(
+            ("--episodes", "2"),
+            ("--gains", "5"),
+            ("--alphas", "1"),
+            ("--presets", "pentagon/medium"),
+        ),
+        note="each writes its condition's file, and the curves to out/sweep/NAME/",
+    ),
+    Artifact(
         "demo",
         "evaluation",
         ("python -m fvsa_env evaluate --out out/eval --overwrite",),
@@ -207,6 +233,34 @@ ARTIFACTS: tuple[Artifact, ...] = (
         ),
         note="the committed file was run one controller at a time and merged with --from-json "
         "(the same results); its config.command is the first run's",
+    ),
+    Artifact(
+        "eval_conditions",
+        "evaluation",
+        (
+            f"python examples/evaluate_grid.py --presets {SWEEP1} --controllers "
+            f"{CONDITION_CONTROLLERS} --conditions {','.join(CONDITIONS_ALL)} --episodes 300 "
+            "--json docs/eval_conditions.json --figure docs/figures/eval_conditions.png "
+            "--markdown",
+        ),
+        ("docs/eval_conditions.json", "docs/figures/eval_conditions.png"),
+        None,
+        "the JSON's config.seconds",
+        "results yes; its seconds and config.command, no",
+        depends=(
+            *(f"fvsa_env/models/tuned_gains_{c}.json" for c in CONDITIONS_SWEPT),
+            "fvsa_env/models/student_waypoint.pt",
+            "fvsa_env/models/ppo_dnu_pentagon.zip",
+        ),
+        tables="README: Benchmark conditions, the grid (rendered); docs/benchmark.md: the "
+        "tables per preset (rendered)",
+        smoke=(
+            ("--episodes", "2"),
+            ("--presets", "pentagon/medium"),
+            ("--controllers", "analytic,planner"),
+            ("--conditions", "clean,noisy"),
+            ("--threads", "1"),
+        ),
     ),
     Artifact(
         "replanner",
@@ -571,6 +625,22 @@ def render_generalist(report: dict) -> str:
     return "\n".join(lines)
 
 
+def render_conditions(report: dict) -> str:
+    """The README's conditions grid: ``evaluate_grid.py --conditions ... --markdown``'s
+    summary table of docs/eval_conditions.json."""
+    return _load_example("evaluate_grid").conditions_summary(report)
+
+
+def render_conditions_success(report: dict) -> str:
+    """docs/benchmark.md's per-preset success under each condition."""
+    return _load_example("evaluate_grid").conditions_table(report)
+
+
+def render_conditions_rates(report: dict) -> str:
+    """docs/benchmark.md's per-preset safe / reached rates under each condition."""
+    return _load_example("evaluate_grid").conditions_table(report, rates=True)
+
+
 @dataclass(frozen=True)
 class DocTable:
     """A table of a doc rendered from a JSON: found in the doc by its first line."""
@@ -585,6 +655,9 @@ DOC_TABLES: tuple[DocTable, ...] = (
     DocTable("README.md", "docs/eval_results.json", render_demo),
     DocTable("docs/results.md", GAINS, render_tuned_gains),
     DocTable("docs/results.md", "docs/generalist_eval.json", render_generalist),
+    DocTable("README.md", "docs/eval_conditions.json", render_conditions),
+    DocTable("docs/benchmark.md", "docs/eval_conditions.json", render_conditions_success),
+    DocTable("docs/benchmark.md", "docs/eval_conditions.json", render_conditions_rates),
 )
 
 

@@ -161,11 +161,18 @@ def test_evaluate_grid_tables_controllers_by_conditions(tmp_path, monkeypatch, c
         "--conditions",
         "clean,saturated",
         "--markdown",
+        "--figure",
+        str(tmp_path / "conditions.png"),
         monkeypatch=monkeypatch,
     )
     text = capsys.readouterr().out
     assert "pentagon/sparse: success % under each condition" in text
     assert "| controller | clean | saturated |" in text
+    assert (
+        "**1 preset** (pentagon/sparse)" in text
+        and "| preset | controller: safe / reached (%) | clean | saturated |" in text
+    )
+    assert (tmp_path / "conditions.png").stat().st_size > 10_000
     doc = json.loads(out.read_text())
     assert doc["config"]["conditions"] == ["clean", "saturated"]
     assert doc["config"]["condition_env_kwargs"]["saturated"] == {"u_max": 2.0}
@@ -205,3 +212,45 @@ def test_sweep_gain_under_a_condition_writes_its_own_file(tmp_path, monkeypatch)
     assert entry["nu_gain"] in (5.0, 20.0) and entry["validation_episodes"] == 2
     assert "default" not in table  # a condition's table falls back to the clean one
     assert (tmp_path / "sweep" / "gain_sweep.csv").exists() and (tmp_path / "sweep.png").exists()
+
+
+def _entry(rates: dict[str, float], p: float) -> dict:
+    controllers = {
+        n: {"success_rate": r, "safe_rate": min(1.0, r + 0.1), "reached_rate": r}
+        for n, r in rates.items()
+    }
+    paired = [
+        {"a": "analytic", "b": n, "p_value": p, "only_a_succeeds": 1, "only_b_succeeds": 9}
+        for n in rates
+        if n != "analytic"
+    ]
+    return {"controllers": controllers, "paired": paired}
+
+
+def test_the_condition_summary_counts_presets_won_and_lost_and_says_where_a_controller_sat_out():
+    from fvsa_env.benchmark import grid as pg
+
+    report = {
+        "conditions": {
+            "clean": {
+                "presets": {
+                    "a/x": _entry({"analytic": 0.2, "learned": 0.8, "special": 0.6}, 0.001),
+                    "b/x": _entry({"analytic": 0.5, "learned": 0.4}, 0.01),
+                }
+            },
+            "noisy": {
+                "presets": {
+                    "a/x": _entry({"analytic": 0.2, "learned": 0.3, "special": 0.1}, 0.2),
+                    "b/x": _entry({"analytic": 0.5, "learned": 0.6}, 0.3),
+                }
+            },
+        }
+    }
+    head, *rows = pg.condition_summary_rows(report)
+    assert head == ["controller", "clean", "noisy"]
+    by = {r[0]: r[1:] for r in rows}
+    assert by["analytic"] == ["35.0", "35.0"]
+    assert by["learned"] == ["60.0 (1↑ 1↓)", "45.0 (0↑ 0↓)"]  # p ≥ 0.05 counts neither way
+    assert by["special"] == ["60.0 (1↑ 0↓) [1 preset]", "10.0 (0↑ 0↓) [1 preset]"]
+    safe = pg.condition_rate_rows(report, "a/x")
+    assert safe[1] == ["analytic", "30.0 / 20.0", "30.0 / 20.0"]

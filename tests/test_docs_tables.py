@@ -117,7 +117,10 @@ def test_every_published_file_is_regenerated_or_said_not_to_be():
         p.relative_to(ROOT).as_posix()
         for p in [*(ROOT / "docs").glob("*.json"), *(ROOT / "docs" / "figures").rglob("*")]
         if p.is_file()
-    } | {regen.GAINS}
+    } | {
+        p.relative_to(ROOT).as_posix()
+        for p in (ROOT / "fvsa_env" / "models").glob("tuned_gains*.json")
+    }
     covered = {o for a in regen.ARTIFACTS for o in a.outputs} | set(regen.NOT_REGENERATED)
     assert published - covered == set()
     assert {o for o in covered if not o.startswith("out/")} - published == set()

@@ -18,6 +18,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from .. import conditions, presets
 from ..controllers import Controller, check_controller, resolve
 from ..gains import law_gains
@@ -279,6 +281,74 @@ def condition_rows(
             cells.setdefault(name, {})[cond] = text
     rows = [["controller", *conds]]
     rows += [[name, *(by.get(c, "—") for c in conds)] for name, by in cells.items()]
+    return rows
+
+
+def condition_rate_rows(
+    report: dict[str, Any], preset: str, keys: Sequence[str] = ("safe", "reached")
+) -> list[list[str]]:
+    """The rates ``keys`` of ``preset`` in a :func:`run_conditions` report, as
+    :func:`condition_rows` lays them out: a header row, then one row per controller with a
+    cell per condition, the rates (%) joined by " / " ("—" where it did not run). By
+    default safety and arrival apart from success: *safe* (no obstacle contact) and
+    *reached* (every robot within the goal tolerance at the end, whatever its speed)."""
+    conds = list(report["conditions"])
+    cells: dict[str, dict[str, str]] = {}
+    for cond, grid in report["conditions"].items():
+        entry = grid["presets"].get(preset)
+        if entry is None:
+            continue
+        for name, s in entry["controllers"].items():
+            text = " / ".join(f"{100 * s[f'{k}_rate']:.1f}" for k in keys)
+            cells.setdefault(name, {})[cond] = text
+    rows = [["controller", *conds]]
+    rows += [[name, *(by.get(c, "—") for c in conds)] for name, by in cells.items()]
+    return rows
+
+
+def condition_summary_rows(report: dict[str, Any], alpha: float = 0.05) -> list[list[str]]:
+    """Every preset of a :func:`run_conditions` report at once: a header row, then one row
+    per controller with a cell per condition, its mean success (%) over the presets it ran
+    on, and against analytic under that condition the number of presets where it does
+    better (↑) and worse (↓) at McNemar p < ``alpha`` (uncorrected; the per-preset tables
+    give each p), and how many presets it ran on where that is not all of them."""
+    conds = list(report["conditions"])
+    presets = condition_presets(report)
+    names: list[str] = []
+    for grid in report["conditions"].values():
+        for entry in grid["presets"].values():
+            names += [n for n in entry["controllers"] if n not in names]
+    rows = [["controller", *conds]]
+    for name in names:
+        row = [name]
+        for cond in conds:
+            entries = [
+                e
+                for p in presets
+                if (e := report["conditions"][cond]["presets"].get(p)) is not None
+                and name in e["controllers"]
+            ]
+            if not entries:
+                row.append("—")
+                continue
+            mean = np.mean([e["controllers"][name]["success_rate"] for e in entries])
+            text = f"{100 * mean:.1f}"
+            if name != "analytic":
+                up = down = 0
+                for e in entries:
+                    t = _p_against_analytic(e, name)
+                    if t is None or t["p_value"] >= alpha:
+                        continue
+                    mine = e["controllers"][name]["success_rate"]
+                    if mine > e["controllers"]["analytic"]["success_rate"]:
+                        up += 1
+                    elif mine < e["controllers"]["analytic"]["success_rate"]:
+                        down += 1
+                text += f" ({up}↑ {down}↓)"
+            if len(entries) < len(presets):
+                text += f" [{len(entries)} preset{'s' if len(entries) > 1 else ''}]"
+            row.append(text)
+        rows.append(row)
     return rows
 
 
