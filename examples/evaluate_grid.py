@@ -35,36 +35,50 @@ from fvsa_env.conditions import CONDITIONS, split_conditions
 from fvsa_env.report import format_p
 
 
+def _test_cell(t: dict | None, better: bool) -> str:
+    """``won/lost, p (Holm p)``, in bold where the controller does better at Holm p < 0.05."""
+    if t is None:
+        return "—"
+    p = f"{format_p(t['p_value'], '.1e')} ({format_p(t['p_holm'], '.1e')})"
+    return f"{t['won']}/{t['lost']}, " + (f"**{p}**" if better and t["p_holm"] < 0.05 else p)
+
+
 def markdown(report: dict, learned: str = "learned") -> str:
     """One row per preset: success of analytic / ``learned`` / planner, the paired test of
-    ``learned`` against analytic, and each contact rate as analytic / learned / planner
-    ("—" where a controller did not run on the preset). The pentagon specialist
-    ``ppo-dnu-pentagon`` gets a success column of its own where it ran."""
+    ``learned`` against analytic (McNemar's p, and in brackets Holm's adjustment over the
+    presets), and each contact rate as analytic / learned / planner ("—" where a controller
+    did not run on the preset). The pentagon specialist ``ppo-dnu-pentagon`` gets a success
+    column of its own where it ran; where the replanner ran, it gets one too, with the test
+    of ``learned`` against it."""
     names = ("analytic", learned, "planner")
-    lines = [
-        f"| preset | success: analytic | {learned} | planner | ppo-dnu-pentagon "
-        f"| {learned} vs analytic: won/lost, p "
-        "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for preset, e in report["presets"].items():
+    presets = report["presets"]
+    replanner = any("replanner" in e["controllers"] for e in presets.values())
+    against = ("analytic", "replanner") if replanner else ("analytic",)
+    tests = {b: pg.holm_across_presets(report, learned, b) for b in against}
+    extra = (" | replanner",) if replanner else ()
+    extra_test = (f" | {learned} vs replanner: won/lost, p (Holm)",) if replanner else ()
+    head = (
+        f"| preset | success: analytic | {learned} | planner | ppo-dnu-pentagon{''.join(extra)} "
+        f"| {learned} vs analytic: won/lost, p (Holm){''.join(extra_test)} "
+        "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |"
+    )
+    lines = [head, "|---" * head.count(" | ") + "|---|"]
+    for preset, e in presets.items():
         c = e["controllers"]
 
         def rate(n: str, key: str, c=c) -> str:
             return f"{100 * c[n][key]:.1f}" if n in c else "—"
 
-        t = next((x for x in e["paired"] if {x["a"], x["b"]} == {"analytic", learned}), None)
-        test = "—"
-        if t is not None:
-            won = t["only_b_succeeds"] if t["b"] == learned else t["only_a_succeeds"]
-            lost = t["only_a_succeeds"] if t["b"] == learned else t["only_b_succeeds"]
-            better = c[learned]["success_rate"] > c["analytic"]["success_rate"]
-            p = format_p(t["p_value"], ".1e")
-            test = f"{won}/{lost}, " + (f"**{p}**" if better and t["p_value"] < 0.05 else p)
-        cells = [rate(n, "success_rate") for n in (*names, "ppo-dnu-pentagon")]
+        success = [rate(n, "success_rate") for n in (*names, "ppo-dnu-pentagon")]
+        if replanner:
+            success.append(rate("replanner", "success_rate"))
+        cells = []
+        for b in against:
+            better = learned in c and b in c and c[learned]["success_rate"] > c[b]["success_rate"]
+            cells.append(_test_cell(tests[b].get(preset), better))
         for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):
             cells.append(" / ".join(rate(n, key) for n in names))
-        lines.append(f"| {preset} | " + " | ".join(cells[:4] + [test] + cells[4:]) + " |")
+        lines.append(f"| {preset} | " + " | ".join(success + cells) + " |")
     return "\n".join(lines)
 
 

@@ -250,3 +250,24 @@ def test_summarize_rate():
     json.dumps(s)
     e = st.summarize_rate([])
     assert math.isnan(e["rate"]) and e["ci"] == [0.0, 1.0] and e["n"] == 0
+
+
+def test_holm_known_values_and_order():
+    assert st.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    # step-down: monotone in the sorted order, capped at 1, NaN left out of the family
+    adj = st.holm([0.5, float("nan"), 0.001, 0.02])
+    assert math.isnan(adj[1])
+    assert adj[2] == pytest.approx(0.003) and adj[3] == pytest.approx(0.04)
+    assert adj[0] == pytest.approx(min(1.0, max(0.04, 0.5)))
+    assert st.holm([]) == [] and st.holm([0.7]) == [0.7]
+    with pytest.raises(ValueError, match="p-values"):
+        st.holm([0.1, 1.5])
+
+
+def test_holm_rejects_what_bonferroni_does_and_never_fewer():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        p = rng.uniform(0, 0.1, size=8)
+        adj = np.array(st.holm(p))
+        assert np.all(adj >= p - 1e-15)  # never below the raw p
+        assert np.all((np.minimum(1, 8 * p) < 0.05) <= (adj < 0.05))

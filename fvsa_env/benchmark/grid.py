@@ -26,7 +26,7 @@ from ..gains import law_gains
 from ..report import format_p
 from .episodes import run_episodes
 from .runner import EVALUATION_SEED
-from .summary import paired_tests, summarize
+from .summary import holm, paired_tests, summarize
 
 #: the engine's presets, in its order (no empty field: it has nothing to avoid)
 FORMATIONS = presets.FORMATIONS
@@ -35,6 +35,9 @@ PRESETS = tuple(f"{f}/{fl}" for f in FORMATIONS for fl in FIELDS)
 #: the controllers of the grid; ``all-avoid`` only where there are interior robots
 CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner")
 INTERIOR = ("grid", "ring")
+#: the baselines every other controller of a preset is tested against (where they ran):
+#: the tuned law, and the non-learned replanner on the same observation
+BASELINES = ("analytic", "replanner")
 
 
 def controller(
@@ -133,11 +136,40 @@ def _records(o: dict[str, Any]) -> list[dict]:
 
 
 def _paired(outcomes: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """McNemar against ``analytic`` for every other controller, from the kept outcomes."""
-    if "analytic" not in outcomes:
+    """McNemar against each of :data:`BASELINES` that ran, for every other controller, from
+    the kept outcomes."""
+    if not any(b in outcomes for b in BASELINES):
         return []
     by = {n: _records(o) for n, o in outcomes.items()}
-    return [t for t in paired_tests(by) if "analytic" in (t["a"], t["b"])]
+    return [t for t in paired_tests(by) if t["a"] in BASELINES or t["b"] in BASELINES]
+
+
+def paired_test(entry: dict[str, Any], name: str, baseline: str) -> dict[str, Any] | None:
+    """The paired test of ``name`` against ``baseline`` in a preset's entry (recomputed from
+    its kept outcomes, so a report written before a baseline was tested has it too), with
+    ``won`` and ``lost`` from ``name``'s side; None where either did not run."""
+    outcomes = entry.get("outcomes", {})
+    if name == baseline or name not in outcomes or baseline not in outcomes:
+        return None
+    by = {n: _records(outcomes[n]) for n in (baseline, name)}
+    (t,) = paired_tests(by)
+    return {**t, "won": t["only_b_succeeds"], "lost": t["only_a_succeeds"]}
+
+
+def holm_across_presets(
+    report: dict[str, Any], name: str, baseline: str
+) -> dict[str, dict[str, Any]]:
+    """``{preset: test}`` of ``name`` against ``baseline`` on every preset of a
+    :func:`run_grid` report where both ran (:func:`paired_test`), each with ``p_holm``:
+    its McNemar p adjusted by Holm's method over those presets (one family per controller
+    and baseline)."""
+    tests = {
+        preset: t
+        for preset, e in report["presets"].items()
+        if (t := paired_test(e, name, baseline)) is not None
+    }
+    adjusted = holm([t["p_value"] for t in tests.values()])
+    return {p: {**t, "p_holm": a} for (p, t), a in zip(tests.items(), adjusted, strict=True)}
 
 
 def merge(reports: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -206,6 +206,30 @@ def summarize(records: Sequence[dict], n_boot: int = 2000, seed: int = 0) -> dic
     return out
 
 
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values (Holm 1979), in the input order.
+
+    With the m p-values sorted, p(1) ≤ … ≤ p(m), the adjusted p(i) is
+    max over j ≤ i of min(1, (m − j + 1)·p(j)); rejecting where the adjusted p < α keeps the
+    family-wise error rate at α. NaN stays NaN and is not counted in m.
+    [0.01, 0.04, 0.03] → [0.03, 0.06, 0.06].
+    """
+    p = np.asarray(p_values, dtype=float)
+    out = np.full(p.shape, math.nan)
+    ok = np.flatnonzero(~np.isnan(p))
+    if ok.size == 0:
+        return out.tolist()
+    if np.any((p[ok] < 0) | (p[ok] > 1)):
+        raise ValueError(f"p-values must be in [0, 1], got {p_values!r}")
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = order.size
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
 def paired_tests(by_controller: dict[str, list[dict]]) -> list[dict[str, Any]]:
     """McNemar's exact test on success for every pair of controllers, paired by seed."""
     out = []
