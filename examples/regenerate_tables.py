@@ -546,6 +546,10 @@ NOT_REGENERATED = {
     "central --timesteps 3000000 --seed 0 --no-progress --out runs/final-ppo-central-s0 --ship",
     "docs/figures/generalist_curve.png": "python examples/distill_planner.py --iterations 8 "
     "--episodes 16 --batch-size 512 --seed 0 --out runs/student-s0",
+    "docs/figures/generalist_realistic_curve.png": "python examples/distill_planner.py --init "
+    "fvsa_env/models/student_waypoint.pt --baseline fvsa_env/models/student_waypoint.pt "
+    "--conditions clean,realistic --iterations 3 --episodes 16 --batch-size 512 --seed 0 "
+    "--out runs/student-realistic-s0",
     "docs/figures/generalist_ppo_curve.png": "python examples/train_generalist.py --timesteps "
     "30000000 --max-seconds 3500 --seed 0 --out runs/generalist-s0 --resume",
 }

@@ -251,31 +251,48 @@ def plot(
                 it, [mean(r["presets"]) for r in rows], marker="o", ms=3, color=color, label=name
             )
             ax.axhline(mean(analytic), color=color, ls=":", lw=1)
-        ax.plot(
-            it,
-            [r["mean_success_rate"] for r in rows],
-            "k-",
-            lw=2.2,
-            marker="o",
-            label="all presets",
-        )
+        mix = list(rows[0].get("conditions", {}))
+        if mix:  # one black line per condition of the training mix
+            for style, cond in zip(("-", "--", "-.", ":"), mix, strict=False):
+                ax.plot(
+                    it,
+                    [r["conditions"][cond]["mean_success_rate"] for r in rows],
+                    "k" + style,
+                    lw=2.2,
+                    marker="o",
+                    label=f"all presets, {cond}",
+                )
+        else:
+            ax.plot(
+                it,
+                [r["mean_success_rate"] for r in rows],
+                "k-",
+                lw=2.2,
+                marker="o",
+                label="all presets",
+            )
+        ax.set_xticks(it)
         ax.axhline(
             np.mean([p["success_rate"] for p in analytic]),
             color="k",
             ls=":",
             lw=1.5,
-            label="dotted: the tuned analytic law",
+            label="dotted: the tuned analytic law" + (f" ({mix[0]})" if mix else ""),
         )
         ax.set_xlabel(
             "DAgger iteration (0: the expert drives)"
             if expert_first
             else "DAgger iteration (from the --init student)"
         )
+        first = f"; under {mix[0]}" if mix else ""
         ax.set_title(
-            ["per formation (mean over its fields)", "per field (mean over its formations)"][part]
+            [
+                f"per formation (mean over its fields{first})",
+                f"per field (mean over its formations{first})",
+            ][part]
         )
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=2, loc="lower right")
+        ax.legend(fontsize=7.5, ncol=2, loc="lower right", framealpha=0.92)
     axes[0].set_ylabel("student's success on validation fields")
     axes[0].set_ylim(0, 1.02)
     fig.suptitle(f"planner student (DAgger), seed {seed}: validation success, 24 presets")
@@ -359,7 +376,13 @@ def main(argv=None) -> int:
             presets_run = [p["preset"] for p in meta["curve"][0]["presets"]]
             meta["analytic_validation"] = validate_analytic(presets_run, args.val_episodes)
             (args.replot / "best.json").write_text(json.dumps(meta, indent=2) + "\n")
-        plot(meta["curve"], args.replot / "curve.png", meta["seed"], meta["analytic_validation"])
+        plot(
+            meta["curve"],
+            args.replot / "curve.png",
+            meta["seed"],
+            meta["analytic_validation"],
+            expert_first="init" not in meta,
+        )
         print(f"wrote {args.replot / 'curve.png'}")
         return 0
     torch.manual_seed(args.seed)
