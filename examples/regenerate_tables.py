@@ -155,8 +155,8 @@ ARTIFACTS: tuple[Artifact, ...] = (
             for c in CONDITIONS_SWEPT
         ),
         tuple(f"fvsa_env/models/tuned_gains_{c}.json" for c in CONDITIONS_SWEPT),
-        None,
-        "measured below in the docs (docs/benchmark.md: Benchmark conditions)",
+        3770,
+        "the sweeps' printed seconds, 35 to 2 699 s each, while other runs shared the cores",
         "yes (the validation fields and the perturbations' seeds are seeded)",
         tables="docs/benchmark.md: the gains tuned under each condition (by hand)",
         smoke=(
