@@ -82,6 +82,16 @@ def markdown(report: dict, learned: str = "learned") -> str:
     return "\n".join(lines)
 
 
+#: the grid's controllers' colours (others take the default cycle)
+COLORS = {
+    "analytic": "tab:gray",
+    "ppo-dnu-pentagon": "tab:orange",
+    "learned": "tab:blue",
+    "planner": "tab:green",
+    "replanner": "tab:purple",
+}
+
+
 def plot(report: dict, path: Path) -> None:
     """Success per preset with 95 % Wilson intervals, one bar per controller (none where a
     controller did not run on the preset)."""
@@ -92,14 +102,9 @@ def plot(report: dict, path: Path) -> None:
     import numpy as np
 
     presets = list(report["presets"])
-    order = ("analytic", "ppo-dnu-pentagon", "learned", "planner")
+    order = ("analytic", "ppo-dnu-pentagon", "learned", "replanner", "planner")
     names = [n for n in order if n in report["config"]["controllers"]]
-    colors = {
-        "analytic": "tab:gray",
-        "ppo-dnu-pentagon": "tab:orange",
-        "learned": "tab:blue",
-        "planner": "tab:green",
-    }
+    colors = COLORS
     fig, ax = plt.subplots(figsize=(15, 3.8))
     x = np.arange(len(presets))
     w = 0.8 / len(names)
@@ -128,7 +133,7 @@ def plot(report: dict, path: Path) -> None:
         f"success on {n_ep} held-out fields per preset (the same fields for every controller)",
         fontsize=10,
     )
-    ax.legend(fontsize=8, ncol=4, loc="upper left", frameon=False)
+    ax.legend(fontsize=8, ncol=len(names), loc="upper left", frameon=False)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -187,16 +192,6 @@ def markdown_conditions(report: dict) -> str:
             conditions_table(report, rates=True),
         ]
     )
-
-
-#: the grid's controllers' colours (others take the default cycle)
-COLORS = {
-    "analytic": "tab:gray",
-    "ppo-dnu-pentagon": "tab:orange",
-    "learned": "tab:blue",
-    "planner": "tab:green",
-    "replanner": "tab:purple",
-}
 
 
 def plot_conditions(report: dict, path: Path) -> None:

@@ -33,7 +33,7 @@ FORMATIONS = presets.FORMATIONS
 FIELDS = presets.OBSTACLE_FIELDS
 PRESETS = tuple(f"{f}/{fl}" for f in FORMATIONS for fl in FIELDS)
 #: the controllers of the grid; ``all-avoid`` only where there are interior robots
-CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner")
+CONTROLLERS = ("analytic", "learned", "ppo-dnu-pentagon", "planner", "replanner")
 INTERIOR = ("grid", "ring")
 #: the baselines every other controller of a preset is tested against (where they ran):
 #: the tuned law, and the non-learned replanner on the same observation
