@@ -35,11 +35,16 @@ from fvsa_env.conditions import CONDITIONS, split_conditions
 from fvsa_env.report import format_p
 
 
+def _p(p: float) -> str:
+    """A p-value: two decimals from 0.01 up, else in scientific notation."""
+    return f"{p:.2f}" if p >= 0.01 else format_p(p, ".1e")
+
+
 def _test_cell(t: dict | None, better: bool) -> str:
     """``won/lost, p (Holm p)``, in bold where the controller does better at Holm p < 0.05."""
     if t is None:
         return "—"
-    p = f"{format_p(t['p_value'], '.1e')} ({format_p(t['p_holm'], '.1e')})"
+    p = f"{_p(t['p_value'])} ({_p(t['p_holm'])})"
     return f"{t['won']}/{t['lost']}, " + (f"**{p}**" if better and t["p_holm"] < 0.05 else p)
 
 

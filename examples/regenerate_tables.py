@@ -216,8 +216,9 @@ ARTIFACTS: tuple[Artifact, ...] = (
             "--figure docs/figures/eval_grid.png --markdown",
         ),
         ("docs/eval_grid.json", "docs/figures/eval_grid.png"),
-        1560,
-        "the JSON's per-preset seconds: 1 558 s in all, the planner 986 s of it (one thread)",
+        2840,
+        "the JSON's per-preset seconds: 1 558 s in all before the replanner (the planner 986 s "
+        "of it, one thread), and the replanner's 1 283 s",
         "results yes; its seconds and config.command, no",
         depends=(
             GAINS,
@@ -232,7 +233,7 @@ ARTIFACTS: tuple[Artifact, ...] = (
             ("--threads", "1"),
         ),
         note="the committed file was run one controller at a time and merged with --from-json "
-        "(the same results); its config.command is the first run's",
+        "(the same results); its config.command and config.seconds are the first run's",
     ),
     Artifact(
         "eval_conditions",
@@ -244,8 +245,8 @@ ARTIFACTS: tuple[Artifact, ...] = (
             "--markdown",
         ),
         ("docs/eval_conditions.json", "docs/figures/eval_conditions.png"),
-        None,
-        "the JSON's config.seconds",
+        4415,
+        "the JSON's config.seconds (other runs shared the 2 cores)",
         "results yes; its seconds and config.command, no",
         depends=(
             *(f"fvsa_env/models/tuned_gains_{c}.json" for c in CONDITIONS_SWEPT),

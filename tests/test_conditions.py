@@ -97,11 +97,13 @@ def test_a_condition_reaches_every_controller_and_changes_the_episodes():
 def test_evaluate_cli_records_the_condition(tmp_path, capsys):
     out = tmp_path / "run"
     argv = ["evaluate", "--controllers", "analytic", "--episodes", "2", "--num-envs", "2"]
-    argv += ["--field", "sparse", "--max-episode-steps", "40", "--no-progress"]
+    # wedge/sparse: a preset no gain sweep under a condition covered
+    argv += ["--formation", "wedge", "--field", "sparse", "--max-episode-steps", "40"]
+    argv += ["--no-progress"]
     assert main([*argv, "--condition", "disturbed", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "condition disturbed: disturbance_std = 0.2 m/s², disturbance_hold = 1 s" in text
-    assert "analytic gains under it: tuned for pentagon/sparse; none tuned under condition" in text
+    assert "analytic gains under it: tuned for wedge/sparse; none tuned under condition" in text
     doc = json.loads((out / "results.json").read_text())
     assert doc["config"]["condition"]["name"] == "disturbed"
     with open(out / "episodes.csv", newline="") as f:

@@ -81,10 +81,15 @@ def test_a_changed_number_is_caught_and_rendered_back(name, tmp_path):
     t = TABLES[name]
     data = json.loads((root / t.source).read_text(encoding="utf-8"))
     key = "validation_success_rate" if t.source == regen.GAINS else "success_rate"
+    if t.render is regen.render_conditions_rates:
+        key = "safe_rate"
     assert _bump_first(data, key)
     (root / t.source).write_text(json.dumps(data), encoding="utf-8")
-    assert _mismatches(root) == [name]
-    assert regen.rewrite_doc_table(root, t)
+    # the tables of one JSON (the conditions grid has three) may all show that number
+    wrong = _mismatches(root)
+    assert name in wrong and {TABLES[w].source for w in wrong} == {t.source}
+    for w in wrong:
+        assert regen.rewrite_doc_table(root, TABLES[w])
     assert _mismatches(root) == []
     assert not regen.rewrite_doc_table(root, t)  # nothing left to change
 
