@@ -189,6 +189,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         if not self.agents:
             raise RuntimeError("step() called with no live agents: call reset() first")
         w, slot_of = self._act_per_slot, self._slot_of
+        shape = (w,)
         full = np.zeros(self._act_dim, dtype=np.float32)
         for agent, act in action_dict.items():
             s = slot_of.get(agent)
@@ -196,9 +197,19 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
                 if agent in self.possible_agents:
                     continue  # not a co-leader this episode
                 raise ValueError(f"actions: unknown agent {agent!r}; agents are {self.agents}")
-            # the other envs' check: real numbers of the agent's width, finite, clipped
-            full[s * w : (s + 1) * w] = as_action(act, (w,), f"actions[{agent!r}]")
-        obs, reward, terminated, success, collided, _terms, contacts = self._core.step(full)
+            # the other envs' check: real numbers of the agent's width, finite, clipped; a
+            # float32 action of that width goes to the engine as it is (it checks the
+            # whole action for finiteness before it steps, and clips to [-1, 1]: the same)
+            if not (type(act) is np.ndarray and act.dtype == np.float32 and act.shape == shape):
+                act = as_action(act, shape, f"actions[{agent!r}]")
+            full[s * w : (s + 1) * w] = act
+        try:
+            obs, reward, terminated, success, collided, _terms, contacts = self._core.step(full)
+        except ValueError:
+            for agent, act in action_dict.items():  # the error naming the agent
+                if agent in slot_of:
+                    as_action(act, shape, f"actions[{agent!r}]")
+            raise
         self._steps += 1
         truncated = not terminated and self._steps >= self.max_episode_steps
         live = self.agents
