@@ -292,25 +292,36 @@ def condition_rows(
     but analytic, against analytic under that condition, ``(won/lost, p)`` (McNemar's p in
     ``p_format``; with ``emphasize``, in bold where the controller does better at
     p < 0.05); "—" where it did not run."""
+
+    def cell(entry: dict[str, Any], name: str) -> str:
+        s = entry["controllers"][name]
+        text = f"{100 * s['success_rate']:.1f}"
+        t = _p_against_analytic(entry, name)
+        if t is not None:
+            won = t["only_b_succeeds"] if t["b"] == name else t["only_a_succeeds"]
+            lost = t["only_a_succeeds"] if t["b"] == name else t["only_b_succeeds"]
+            p = format_p(t["p_value"], p_format)
+            better = s["success_rate"] > entry["controllers"]["analytic"]["success_rate"]
+            if emphasize and better and t["p_value"] < 0.05:
+                p = f"**{p}**"
+            text += f" ({won}/{lost}, {p})"
+        return text
+
+    return _condition_table(report, preset, cell)
+
+
+def _condition_table(report: dict[str, Any], preset: str, cell: Any) -> list[list[str]]:
+    """A header row (``controller`` and the conditions), then one row per controller (in
+    the order they first ran) with ``cell(entry, name)`` per condition ("—" where it did not
+    run)."""
     conds = list(report["conditions"])
     cells: dict[str, dict[str, str]] = {}
     for cond, grid in report["conditions"].items():
         entry = grid["presets"].get(preset)
         if entry is None:
             continue
-        summaries = entry["controllers"]
-        for name, s in summaries.items():
-            text = f"{100 * s['success_rate']:.1f}"
-            t = _p_against_analytic(entry, name)
-            if t is not None:
-                won = t["only_b_succeeds"] if t["b"] == name else t["only_a_succeeds"]
-                lost = t["only_a_succeeds"] if t["b"] == name else t["only_b_succeeds"]
-                p = format_p(t["p_value"], p_format)
-                better = s["success_rate"] > summaries["analytic"]["success_rate"]
-                if emphasize and better and t["p_value"] < 0.05:
-                    p = f"**{p}**"
-                text += f" ({won}/{lost}, {p})"
-            cells.setdefault(name, {})[cond] = text
+        for name in entry["controllers"]:
+            cells.setdefault(name, {})[cond] = cell(entry, name)
     rows = [["controller", *conds]]
     rows += [[name, *(by.get(c, "—") for c in conds)] for name, by in cells.items()]
     return rows
@@ -324,18 +335,12 @@ def condition_rate_rows(
     cell per condition, the rates (%) joined by " / " ("—" where it did not run). By
     default safety and arrival apart from success: *safe* (no obstacle contact) and
     *reached* (every robot within the goal tolerance at the end, whatever its speed)."""
-    conds = list(report["conditions"])
-    cells: dict[str, dict[str, str]] = {}
-    for cond, grid in report["conditions"].items():
-        entry = grid["presets"].get(preset)
-        if entry is None:
-            continue
-        for name, s in entry["controllers"].items():
-            text = " / ".join(f"{100 * s[f'{k}_rate']:.1f}" for k in keys)
-            cells.setdefault(name, {})[cond] = text
-    rows = [["controller", *conds]]
-    rows += [[name, *(by.get(c, "—") for c in conds)] for name, by in cells.items()]
-    return rows
+
+    def cell(entry: dict[str, Any], name: str) -> str:
+        s = entry["controllers"][name]
+        return " / ".join(f"{100 * s[f'{k}_rate']:.1f}" for k in keys)
+
+    return _condition_table(report, preset, cell)
 
 
 def condition_summary_rows(report: dict[str, Any], alpha: float = 0.05) -> list[list[str]]:
