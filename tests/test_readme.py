@@ -155,6 +155,9 @@ def _scale(script: str, args: list[str], work: Path) -> list[str]:
                         ("--val-episodes", "1"),
                         ("--val-presets", "pentagon/medium,random/gap")):  # fmt: skip
             args = _set(args, flag, v)
+        for flag in ("--init", "--baseline"):  # the shipped student, read from the checkout
+            if flag in args:
+                args = _set(args, flag, str(ROOT / args[args.index(flag) + 1]))
         return args
     if script == "benchmarks/serve.py":
         return [*args, "--quick"]
