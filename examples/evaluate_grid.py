@@ -52,7 +52,8 @@ def markdown(report: dict, learned: str = "learned") -> str:
     """One row per preset: success of analytic / ``learned`` / planner, the paired test of
     ``learned`` against analytic (McNemar's p, and in brackets Holm's adjustment over the
     presets), and each contact rate as analytic / learned / planner ("—" where a controller
-    did not run on the preset). The pentagon specialist ``ppo-dnu-pentagon`` gets a success
+    did not run on the preset), and the reached rate (every robot at the goal at the end,
+    whatever its speed) the same way. The pentagon specialist ``ppo-dnu-pentagon`` gets a success
     column of its own where it ran; where the replanner ran, it gets one too, with the test
     of ``learned`` against it."""
     names = ("analytic", learned, "planner")
@@ -65,7 +66,8 @@ def markdown(report: dict, learned: str = "learned") -> str:
     head = (
         f"| preset | success: analytic | {learned} | planner | ppo-dnu-pentagon{''.join(extra)} "
         f"| {learned} vs analytic: won/lost, p (Holm){''.join(extra_test)} "
-        "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) |"
+        "| obstacle contact (a / l / p) | interior contact (a / l / p) | agent contact (a / l / p) "
+        "| reached (a / l / p) |"
     )
     lines = [head, "|---" * head.count(" | ") + "|---|"]
     for preset, e in presets.items():
@@ -81,7 +83,12 @@ def markdown(report: dict, learned: str = "learned") -> str:
         for b in against:
             better = learned in c and b in c and c[learned]["success_rate"] > c[b]["success_rate"]
             cells.append(_test_cell(tests[b].get(preset), better))
-        for key in ("obstacle_collision_rate", "interior_collision_rate", "agent_collision_rate"):
+        for key in (
+            "obstacle_collision_rate",
+            "interior_collision_rate",
+            "agent_collision_rate",
+            "reached_rate",
+        ):
             cells.append(" / ".join(rate(n, key) for n in names))
         lines.append(f"| {preset} | " + " | ".join(success + cells) + " |")
     return "\n".join(lines)
