@@ -116,7 +116,6 @@ def plot(report: dict, path: Path) -> None:
     presets = list(report["presets"])
     order = ("analytic", "ppo-dnu-pentagon", "learned", "replanner", "planner")
     names = [n for n in order if n in report["config"]["controllers"]]
-    colors = COLORS
     fig, ax = plt.subplots(figsize=(15, 3.8))
     x = np.arange(len(presets))
     w = 0.8 / len(names)
@@ -130,7 +129,7 @@ def plot(report: dict, path: Path) -> None:
             w,
             yerr=100 * np.abs(ci.T - y),
             capsize=1.5,
-            color=colors[n],
+            color=COLORS[n],
             label=n,
             error_kw={"lw": 0.7},
         )

@@ -41,7 +41,14 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.rllib.utils.typing import AgentID, MultiAgentDict
 
 from . import _core
-from .envs.common import ENV_DEFAULTS, as_action, build_config, check_count, engine_seed
+from .envs.common import (
+    ENV_DEFAULTS,
+    as_action,
+    build_config,
+    check_count,
+    check_each_action,
+    engine_seed,
+)
 
 __all__ = ["FVSAMultiAgentEnv", "make_single", "make_multi", "register", "ENV_IDS"]
 
@@ -206,9 +213,7 @@ class FVSAMultiAgentEnv(MultiAgentEnv):
         try:
             obs, reward, terminated, success, collided, _terms, contacts = self._core.step(full)
         except ValueError:
-            for agent, act in action_dict.items():  # the error naming the agent
-                if agent in slot_of:
-                    as_action(act, shape, f"actions[{agent!r}]")
+            check_each_action(action_dict, shape, slot_of)  # the error naming the agent
             raise
         self._steps += 1
         truncated = not terminated and self._steps >= self.max_episode_steps

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Container, Mapping
 from typing import Any
 
 import numpy as np
@@ -159,6 +160,17 @@ def engine_action(action: Any, shape: tuple[int, ...], name: str = "action") -> 
     ):
         return action
     return as_action(action, shape, name)
+
+
+def check_each_action(
+    actions: Mapping[Any, Any], shape: tuple[int, ...], agents: Container[Any] | None = None
+) -> None:
+    """Check every action of a multi-agent step (those of ``agents`` only, when given) as
+    :func:`as_action` does: its error names the agent, and the index of the first bad value.
+    The multi-agent envs call it after the engine refused the whole action, to say whose."""
+    for agent, act in actions.items():
+        if agents is None or agent in agents:
+            as_action(act, shape, f"actions[{agent!r}]")
 
 
 def as_action(action: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:

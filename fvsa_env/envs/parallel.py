@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .. import _core
-from .common import as_action, check_count
+from .common import as_action, check_count, check_each_action
 from .single import FVSAEnv
 
 
@@ -239,8 +239,7 @@ class FVSAParallelEnv(ParallelEnv):
 
     def _raise_non_finite(self, actions: dict[str, Any]) -> None:
         """The ValueError naming the agent and the index of the first non-finite action."""
-        for agent, act in actions.items():
-            as_action(act, (self._act_per_slot,), f"actions[{agent!r}]")
+        check_each_action(actions, (self._act_per_slot,))
 
     def state(self) -> np.ndarray:
         if self._obs is None:
